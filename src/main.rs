@@ -1,1 +1,111 @@
-fn main() {}
+//! `holoplan`: the product binary. It only parses the command line and calls the libraries.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use holoplan_server::{Config, RawConfig};
+
+/// holoplan: plan, select, solve and execute robot arm motions from an AR headset.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Serve the holoplan gRPC API (gRPC, gRPC-Web, reflection, health) on one port.
+    Serve {
+        /// Address to listen on.
+        #[arg(long, env = "HOLOPLAN_LISTEN", default_value = "127.0.0.1:50051")]
+        listen: String,
+        /// Where session recordings (.mcap) are written; never the golden recordings/ folder.
+        #[arg(long, env = "HOLOPLAN_SESSIONS_DIR", default_value = "./sessions")]
+        sessions_dir: String,
+        /// The robot: `sim` (embedded simulated arm) or `kortex://HOST[:PORT]`.
+        #[arg(long, env = "HOLOPLAN_ROBOT", default_value = "sim")]
+        robot: String,
+    },
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Serve {
+            listen,
+            sessions_dir,
+            robot,
+        } => serve(RawConfig {
+            listen,
+            sessions_dir,
+            robot,
+        }),
+    }
+}
+
+fn serve(raw: RawConfig) -> ExitCode {
+    let config = match Config::from_raw(&raw) {
+        Ok(config) => config,
+        Err(errors) => {
+            eprintln!("holoplan serve: {errors}");
+            return ExitCode::from(2);
+        }
+    };
+    let runtime = match tokio::runtime::Runtime::new() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("holoplan serve: cannot start the runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    runtime.block_on(async move {
+        let listener = match tokio::net::TcpListener::bind(config.listen).await {
+            Ok(l) => l,
+            Err(e) => {
+                eprintln!("holoplan serve: cannot listen on {}: {e}", config.listen);
+                return ExitCode::FAILURE;
+            }
+        };
+        match holoplan_server::run(listener, config, shutdown_signal()).await {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("holoplan serve: {e}");
+                ExitCode::FAILURE
+            }
+        }
+    })
+}
+
+/// Resolves on SIGINT or SIGTERM, so in-flight calls can finish before the process exits.
+async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        {
+            Ok(s) => s,
+            Err(e) => {
+                tracing::warn!("no SIGTERM handler: {e}");
+                let _ = ctrl_c.await;
+                return;
+            }
+        };
+        tokio::select! {
+            _ = ctrl_c => {}
+            _ = term.recv() => {}
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = ctrl_c.await;
+    }
+    tracing::info!("shutting down: letting in-flight calls finish");
+}

@@ -1,1 +1,76 @@
-//! placeholder
+//! The holoplan v1 wire contract.
+//!
+//! - [`pb`]: the generated prost messages and tonic client/server for `holoplan.v1`, and the
+//!   encoded [`pb::FILE_DESCRIPTOR_SET`] (for server reflection and MCAP schemas).
+//! - [`convert`]: wire -> domain conversions that validate as they go and name the offending
+//!   field by its proto path (`scene.obstacles[3].box.half_extents.x: must be > 0`).
+//!
+//! The .proto files live under `proto/holoplan/v1/`, rooted at `proto/`, so any stock protoc
+//! (grpcio-tools, Grpc.Tools) generates stubs from them directly.
+#![forbid(unsafe_code)]
+
+pub mod convert;
+
+/// Generated protobuf types and services of the `holoplan.v1` package.
+#[allow(missing_docs, unreachable_pub, clippy::all, clippy::pedantic)]
+pub mod pb {
+    tonic::include_proto!("holoplan.v1");
+
+    /// The encoded `FileDescriptorSet` of every holoplan v1 file (with source info, so
+    /// reflection shows the proto comments).
+    pub const FILE_DESCRIPTOR_SET: &[u8] =
+        include_bytes!(concat!(env!("OUT_DIR"), "/holoplan_descriptor.bin"));
+}
+
+/// The fully qualified service name, as reflection and health report it.
+pub const SERVICE_NAME: &str = "holoplan.v1.HoloPlan";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use prost::Message;
+
+    #[test]
+    fn file_descriptor_set_decodes_and_holds_the_service() {
+        let fds = prost_types::FileDescriptorSet::decode(pb::FILE_DESCRIPTOR_SET).unwrap();
+        let service = fds
+            .file
+            .iter()
+            .flat_map(|f| f.service.iter().map(move |s| (f.package(), s)))
+            .find(|(p, s)| *p == "holoplan.v1" && s.name() == "HoloPlan")
+            .expect("service in descriptor");
+        let methods: Vec<&str> = service.1.method.iter().map(|m| m.name()).collect();
+        for rpc in [
+            "CreateSession",
+            "GetSession",
+            "CloseSession",
+            "Calibrate",
+            "ReportAccuracy",
+            "UpdateScene",
+            "PlanCandidates",
+            "StreamCandidates",
+            "SelectPath",
+            "ReportHologramMotion",
+            "WatchSelection",
+            "SolveIK",
+            "Preview",
+            "Execute",
+            "Stop",
+            "EmergencyStop",
+            "ClearFaults",
+            "CommandGripper",
+            "GetRobotState",
+            "WatchRobot",
+        ] {
+            assert!(methods.contains(&rpc), "{rpc} missing");
+        }
+        // Headsets speak gRPC-Web: nothing may be client-streaming.
+        assert!(service.1.method.iter().all(|m| !m.client_streaming()));
+    }
+
+    #[test]
+    fn descriptor_keeps_comments_for_reflection() {
+        let fds = prost_types::FileDescriptorSet::decode(pb::FILE_DESCRIPTOR_SET).unwrap();
+        assert!(fds.file.iter().all(|f| f.source_code_info.is_some()));
+    }
+}

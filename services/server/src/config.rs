@@ -1,0 +1,219 @@
+//! The server's configuration: parsed from flags and environment by the binary, validated here
+//! with every error reported at once.
+
+use std::{net::SocketAddr, path::PathBuf, time::Duration};
+
+use serde::Serialize;
+
+use crate::limits::Limits;
+
+/// Which robot the server drives.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub enum RobotSpec {
+    /// The embedded simulated arm (the default; no robot needed).
+    Sim,
+    /// A Kinova arm through its Kortex TCP API.
+    Kortex {
+        /// Host name or address.
+        host: String,
+        /// TCP port (10000 by default).
+        port: u16,
+    },
+}
+
+impl RobotSpec {
+    /// The spec as the operator writes it: `sim` or `kortex://HOST:PORT`.
+    pub fn to_uri(&self) -> String {
+        match self {
+            Self::Sim => "sim".to_owned(),
+            Self::Kortex { host, port } => format!("kortex://{host}:{port}"),
+        }
+    }
+}
+
+/// The Kortex API's TCP port.
+pub const KORTEX_DEFAULT_PORT: u16 = 10000;
+
+/// Parses `sim` or `kortex://HOST[:PORT]`.
+pub fn parse_robot(text: &str) -> Result<RobotSpec, String> {
+    if text == "sim" {
+        return Ok(RobotSpec::Sim);
+    }
+    let Some(rest) = text.strip_prefix("kortex://") else {
+        return Err(format!(
+            "robot {text:?}: expected `sim` or `kortex://HOST[:PORT]`"
+        ));
+    };
+    // `[v6addr]:port`, `host:port` or `host`.
+    let (host, port_text) = if let Some(after) = rest.strip_prefix('[') {
+        let Some((h, tail)) = after.split_once(']') else {
+            return Err(format!("robot {text:?}: unclosed [ in host"));
+        };
+        (h, tail.strip_prefix(':'))
+    } else {
+        match rest.split_once(':') {
+            Some((h, p)) => (h, Some(p)),
+            None => (rest, None),
+        }
+    };
+    let port = match port_text {
+        None => KORTEX_DEFAULT_PORT,
+        Some(p) => match p.parse::<u16>() {
+            Ok(port) if port > 0 => port,
+            _ => return Err(format!("robot {text:?}: port {p:?} must be in 1..=65535")),
+        },
+    };
+    if host.is_empty() || host.contains('/') {
+        return Err(format!("robot {text:?}: missing or malformed host"));
+    }
+    Ok(RobotSpec::Kortex {
+        host: host.to_owned(),
+        port,
+    })
+}
+
+/// The configuration as the operator typed it (flags or environment), before validation.
+#[derive(Debug, Clone, Default)]
+pub struct RawConfig {
+    /// `--listen` / `HOLOPLAN_LISTEN`.
+    pub listen: String,
+    /// `--sessions-dir` / `HOLOPLAN_SESSIONS_DIR`.
+    pub sessions_dir: String,
+    /// `--robot` / `HOLOPLAN_ROBOT`.
+    pub robot: String,
+}
+
+/// The validated configuration.
+#[derive(Debug, Clone, Serialize)]
+pub struct Config {
+    /// Where to listen (used by the binary to bind; `run` takes a bound listener).
+    pub listen: SocketAddr,
+    /// Where session recordings go (never the golden `recordings/`).
+    pub sessions_dir: PathBuf,
+    /// Whether sessions are recorded.
+    pub record_sessions: bool,
+    /// The robot.
+    pub robot: RobotSpec,
+    /// Request limits.
+    pub limits: Limits,
+    /// A session unused for this long is closed (its recording finished).
+    #[serde(with = "duration_s")]
+    pub session_idle_timeout: Duration,
+    /// How often idle sessions are looked for.
+    #[serde(with = "duration_s")]
+    pub idle_sweep_period: Duration,
+}
+
+mod duration_s {
+    use serde::Serializer;
+    use std::time::Duration;
+
+    pub(super) fn serialize<S: Serializer>(d: &Duration, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_f64(d.as_secs_f64())
+    }
+}
+
+impl Config {
+    /// A configuration with every default, listening on `listen`, recording into
+    /// `sessions_dir`.
+    pub fn new(listen: SocketAddr, sessions_dir: PathBuf) -> Self {
+        Self {
+            listen,
+            sessions_dir,
+            record_sessions: true,
+            robot: RobotSpec::Sim,
+            limits: Limits::default(),
+            session_idle_timeout: Duration::from_secs(30 * 60),
+            idle_sweep_period: Duration::from_secs(10),
+        }
+    }
+
+    /// Validates what the operator typed, reporting every problem at once.
+    pub fn from_raw(raw: &RawConfig) -> Result<Self, ConfigErrors> {
+        let mut errors = Vec::new();
+        let listen = raw
+            .listen
+            .parse::<SocketAddr>()
+            .map_err(|_| {
+                errors.push(format!(
+                    "listen {:?}: expected an address like 127.0.0.1:50051",
+                    raw.listen
+                ))
+            })
+            .ok();
+        let sessions_dir = PathBuf::from(&raw.sessions_dir);
+        if raw.sessions_dir.is_empty() {
+            errors.push("sessions-dir: must not be empty".to_owned());
+        } else if sessions_dir.file_name().is_some_and(|n| n == "recordings") {
+            errors.push(format!(
+                "sessions-dir {:?}: must not be the golden recordings/ folder",
+                raw.sessions_dir
+            ));
+        }
+        let robot = parse_robot(&raw.robot).map_err(|e| errors.push(e)).ok();
+        match (listen, robot) {
+            (Some(listen), Some(robot)) if errors.is_empty() => {
+                let mut config = Self::new(listen, sessions_dir);
+                config.robot = robot;
+                Ok(config)
+            }
+            _ => Err(ConfigErrors(errors)),
+        }
+    }
+}
+
+/// Every problem found in a configuration.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("invalid configuration:\n  {}", .0.join("\n  "))]
+pub struct ConfigErrors(pub Vec<String>);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn raw(listen: &str, dir: &str, robot: &str) -> RawConfig {
+        RawConfig {
+            listen: listen.into(),
+            sessions_dir: dir.into(),
+            robot: robot.into(),
+        }
+    }
+
+    #[test]
+    fn defaults_parse() {
+        let c = Config::from_raw(&raw("127.0.0.1:50051", "./sessions", "sim")).unwrap();
+        assert_eq!(c.robot, RobotSpec::Sim);
+        assert_eq!(c.limits, Limits::default());
+    }
+
+    #[test]
+    fn robot_uris() {
+        assert_eq!(
+            parse_robot("kortex://192.168.1.10").unwrap(),
+            RobotSpec::Kortex {
+                host: "192.168.1.10".into(),
+                port: 10000
+            }
+        );
+        assert_eq!(
+            parse_robot("kortex://arm.local:10005").unwrap(),
+            RobotSpec::Kortex {
+                host: "arm.local".into(),
+                port: 10005
+            }
+        );
+        assert!(parse_robot("kortex://").is_err());
+        assert!(parse_robot("kortex://h:0").is_err());
+        assert!(parse_robot("kortex://h:99999").is_err());
+        assert!(parse_robot("ros://x").is_err());
+    }
+
+    #[test]
+    fn every_error_is_reported_at_once() {
+        let e = Config::from_raw(&raw("nonsense", "recordings", "robot")).unwrap_err();
+        assert_eq!(e.0.len(), 3, "{e}");
+        assert!(e.to_string().contains("listen"));
+        assert!(e.to_string().contains("sessions-dir"));
+        assert!(e.to_string().contains("robot"));
+    }
+}

@@ -1,0 +1,243 @@
+//! The one table from service errors to gRPC status codes (DESIGN.md, "Errors").
+//!
+//! Every handler returns [`ServiceError`]; `From<ServiceError> for Status` is the only place a
+//! code is chosen, and each row has a test below. UNKNOWN is never produced: anything unexpected
+//! is INTERNAL.
+
+use holoplan_proto::convert::FieldError;
+use tonic::{Code, Status};
+use tonic_types::{ErrorDetails, StatusExt};
+
+/// Everything a holoplan RPC can fail with.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ServiceError {
+    /// Malformed or out-of-range input, or over a request limit.
+    #[error(transparent)]
+    InvalidArgument(#[from] FieldError),
+    /// An unknown session, plan, candidate or trajectory (or another session's).
+    #[error("{kind} {id:?} not found")]
+    NotFound {
+        /// What was looked up: "session", "candidate", ...
+        kind: &'static str,
+        /// The id given.
+        id: String,
+    },
+    /// The session or robot is in the wrong state for this request.
+    #[error("{what}: session is {state}; {needed}")]
+    FailedPrecondition {
+        /// What was refused.
+        what: String,
+        /// The current state.
+        state: String,
+        /// What is needed first.
+        needed: String,
+    },
+    /// The robot is busy with another trajectory, or an execution stopped or faulted mid-way.
+    #[error("{0}")]
+    Aborted(String),
+    /// The robot is unreachable or its connection was lost.
+    #[error("robot unavailable: {0}")]
+    Unavailable(String),
+    /// Server capacity: too many sessions, load shed.
+    #[error("{what}: limit {limit} reached")]
+    ResourceExhausted {
+        /// What ran out.
+        what: &'static str,
+        /// The configured limit.
+        limit: usize,
+    },
+    /// A robot-moving RPC without the right operator token.
+    #[error("{0}")]
+    Unauthenticated(String),
+    /// The call's deadline passed.
+    #[error("deadline exceeded: {0}")]
+    DeadlineExceeded(String),
+    /// A capability that is not built yet.
+    #[error("{rpc} is not available yet: {capability}")]
+    Unimplemented {
+        /// The RPC.
+        rpc: &'static str,
+        /// The capability it needs.
+        capability: &'static str,
+    },
+    /// A bug.
+    #[error("internal error: {0}")]
+    Internal(String),
+}
+
+impl ServiceError {
+    /// A FAILED_PRECONDITION naming the state and what is needed.
+    pub fn precondition(
+        what: impl Into<String>,
+        state: impl Into<String>,
+        needed: impl Into<String>,
+    ) -> Self {
+        Self::FailedPrecondition {
+            what: what.into(),
+            state: state.into(),
+            needed: needed.into(),
+        }
+    }
+
+    /// A NOT_FOUND for `kind` `id`.
+    pub fn not_found(kind: &'static str, id: impl Into<String>) -> Self {
+        Self::NotFound {
+            kind,
+            id: id.into(),
+        }
+    }
+
+    /// The gRPC code of this error (the table).
+    pub fn code(&self) -> Code {
+        match self {
+            Self::InvalidArgument(_) => Code::InvalidArgument,
+            Self::NotFound { .. } => Code::NotFound,
+            Self::FailedPrecondition { .. } => Code::FailedPrecondition,
+            Self::Aborted(_) => Code::Aborted,
+            Self::Unavailable(_) => Code::Unavailable,
+            Self::ResourceExhausted { .. } => Code::ResourceExhausted,
+            Self::Unauthenticated(_) => Code::Unauthenticated,
+            Self::DeadlineExceeded(_) => Code::DeadlineExceeded,
+            Self::Unimplemented { .. } => Code::Unimplemented,
+            Self::Internal(_) => Code::Internal,
+        }
+    }
+}
+
+impl From<ServiceError> for Status {
+    fn from(error: ServiceError) -> Self {
+        let code = error.code();
+        let message = error.to_string();
+        match &error {
+            ServiceError::InvalidArgument(field) => Status::with_error_details(
+                code,
+                message,
+                ErrorDetails::with_bad_request_violation(field.path.clone(), field.rule.clone()),
+            ),
+            ServiceError::FailedPrecondition { what, state, needed } => {
+                Status::with_error_details(
+                    code,
+                    message,
+                    ErrorDetails::with_precondition_failure_violation(
+                        "STATE",
+                        format!("session/{state}"),
+                        format!("{what}: {needed}"),
+                    ),
+                )
+            }
+            _ => Status::new(code, message),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use holoplan_proto::convert::FieldPath;
+
+    fn status(e: ServiceError) -> Status {
+        e.into()
+    }
+
+    #[test]
+    fn invalid_argument_names_the_field_and_carries_a_violation() {
+        let e = FieldPath::root()
+            .field("scene")
+            .field("obstacles")
+            .index(3)
+            .field("box")
+            .field("half_extents")
+            .field("x")
+            .error("must be > 0");
+        let s = status(e.into());
+        assert_eq!(s.code(), Code::InvalidArgument);
+        assert_eq!(
+            s.message(),
+            "scene.obstacles[3].box.half_extents.x: must be > 0"
+        );
+        let details = s.get_error_details();
+        let br = details.bad_request().expect("bad request detail");
+        assert_eq!(
+            br.field_violations[0].field,
+            "scene.obstacles[3].box.half_extents.x"
+        );
+    }
+
+    #[test]
+    fn not_found_row() {
+        let s = status(ServiceError::not_found("session", "abc"));
+        assert_eq!(s.code(), Code::NotFound);
+        assert!(s.message().contains("session \"abc\""));
+    }
+
+    #[test]
+    fn failed_precondition_row_names_state_and_need() {
+        let s = status(ServiceError::precondition(
+            "SolveIK",
+            "SESSION_PLANNED",
+            "select a candidate first (SelectPath)",
+        ));
+        assert_eq!(s.code(), Code::FailedPrecondition);
+        assert!(s.message().contains("SESSION_PLANNED"));
+        assert!(s.message().contains("SelectPath"));
+        assert!(s.get_error_details().precondition_failure().is_some());
+    }
+
+    #[test]
+    fn aborted_row() {
+        assert_eq!(
+            status(ServiceError::Aborted("robot busy".into())).code(),
+            Code::Aborted
+        );
+    }
+
+    #[test]
+    fn unavailable_row() {
+        assert_eq!(
+            status(ServiceError::Unavailable("connection lost".into())).code(),
+            Code::Unavailable
+        );
+    }
+
+    #[test]
+    fn resource_exhausted_row() {
+        let s = status(ServiceError::ResourceExhausted {
+            what: "open sessions",
+            limit: 64,
+        });
+        assert_eq!(s.code(), Code::ResourceExhausted);
+        assert!(s.message().contains("64"));
+    }
+
+    #[test]
+    fn unauthenticated_row() {
+        assert_eq!(
+            status(ServiceError::Unauthenticated("missing token".into())).code(),
+            Code::Unauthenticated
+        );
+    }
+
+    #[test]
+    fn deadline_row() {
+        assert_eq!(
+            status(ServiceError::DeadlineExceeded("planning".into())).code(),
+            Code::DeadlineExceeded
+        );
+    }
+
+    #[test]
+    fn internal_row_never_unknown() {
+        let s = status(ServiceError::Internal("bug".into()));
+        assert_eq!(s.code(), Code::Internal);
+    }
+
+    #[test]
+    fn unimplemented_names_the_capability() {
+        let s = status(ServiceError::Unimplemented {
+            rpc: "Execute",
+            capability: "robot execution (issue: Kortex gateway)",
+        });
+        assert_eq!(s.code(), Code::Unimplemented);
+        assert!(s.message().contains("Execute"));
+    }
+}

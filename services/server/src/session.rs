@@ -1,0 +1,318 @@
+//! Sessions: the per-operator state (seed, handedness, robot model, calibration, scene, plan,
+//! selection, trajectories) and the table of open sessions with its limit and idle expiry.
+//!
+//! Ids handed out inside a session (plans, candidates, trajectories) are counters of that
+//! session, so a replay of the same requests hands out the same ids; the session id itself is
+//! random (from OS entropy) unless a replay forces the recorded one.
+
+use std::{collections::BTreeMap, sync::Arc};
+
+use holoplan_planner::{model::RobotModel, seeds};
+use tokio::{sync::Mutex, time::Instant};
+
+use crate::{error::ServiceError, limits::Limits};
+
+/// Where a session is in its flow (DESIGN.md, "Session flow").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum FlowState {
+    /// Nothing planned yet.
+    Created,
+    /// Candidates planned, none selected.
+    Planned,
+    /// A candidate selected.
+    Selected,
+    /// The selection solved into a trajectory.
+    Solved,
+    /// Executing.
+    Executing,
+    /// The last execution completed.
+    Done,
+    /// The last execution was stopped or faulted.
+    Aborted,
+}
+
+impl FlowState {
+    /// The wire name (`SESSION_PLANNED`), used in FAILED_PRECONDITION messages.
+    pub fn wire_name(self) -> &'static str {
+        match self {
+            Self::Created => "SESSION_CREATED",
+            Self::Planned => "SESSION_PLANNED",
+            Self::Selected => "SESSION_SELECTED",
+            Self::Solved => "SESSION_SOLVED",
+            Self::Executing => "SESSION_EXECUTING",
+            Self::Done => "SESSION_DONE",
+            Self::Aborted => "SESSION_ABORTED",
+        }
+    }
+}
+
+/// The client's world handedness.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ClientHandedness {
+    /// Right-handed, passed through.
+    RightHanded,
+    /// Unity: left-handed, y up, z forward.
+    UnityLeftHanded,
+}
+
+/// What CreateSession asked for, validated.
+#[derive(Debug, Clone)]
+pub struct SessionSpec {
+    /// Operator's label.
+    pub label: String,
+    /// Session seed (already drawn if the client gave none).
+    pub seed: u64,
+    /// Client handedness.
+    pub handedness: ClientHandedness,
+    /// The robot model.
+    pub model: Arc<RobotModel>,
+    /// Hologram-motion selection threshold, metres.
+    pub motion_threshold_m: f64,
+}
+
+/// One open session.
+#[derive(Debug)]
+pub struct Session {
+    /// The session id.
+    pub id: String,
+    /// What it was created with.
+    pub spec: SessionSpec,
+    /// Where it is in its flow.
+    pub state: FlowState,
+    /// Requests seen so far; the next request gets `request_count + 1`.
+    pub request_count: u64,
+    /// Current calibration version (0 = none).
+    pub calibration_version: u32,
+    /// Current scene version (0 = empty).
+    pub scene_version: u32,
+    /// When the session was last used (for idle expiry; never recorded).
+    pub last_used: Instant,
+}
+
+impl Session {
+    /// Counts a request and returns its sequence number in the session (1-based).
+    pub fn next_sequence(&mut self) -> u64 {
+        self.request_count += 1;
+        self.request_count
+    }
+
+    /// The seed of a request: the one it carries, or derived from the session seed and the
+    /// request's sequence number.
+    pub fn request_seed(&self, given: Option<u64>, sequence: u64) -> u64 {
+        given.unwrap_or_else(|| seeds::derive_request_seed(self.spec.seed, sequence))
+    }
+
+    /// Refuses unless the session is in one of `allowed`, naming the current state and `needed`.
+    pub fn require_state(
+        &self,
+        what: &str,
+        allowed: &[FlowState],
+        needed: &str,
+    ) -> Result<(), ServiceError> {
+        if allowed.contains(&self.state) {
+            Ok(())
+        } else {
+            Err(ServiceError::precondition(
+                what,
+                self.state.wire_name(),
+                needed,
+            ))
+        }
+    }
+}
+
+/// A shared handle on one session; requests on a session are serialised by its lock.
+pub type SessionHandle = Arc<Mutex<Session>>;
+
+/// The open sessions.
+#[derive(Debug)]
+pub struct Sessions {
+    open: std::sync::Mutex<BTreeMap<String, SessionHandle>>,
+    limits: Limits,
+}
+
+impl Sessions {
+    /// An empty table.
+    pub fn new(limits: Limits) -> Self {
+        Self {
+            open: std::sync::Mutex::new(BTreeMap::new()),
+            limits,
+        }
+    }
+
+    fn table(&self) -> std::sync::MutexGuard<'_, BTreeMap<String, SessionHandle>> {
+        // A panic while holding this lock cannot leave the map inconsistent (every update is a
+        // single insert or remove), so a poisoned lock is still usable.
+        self.open.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Opens a session with `id`, refusing past the session limit.
+    pub fn open(&self, id: String, spec: SessionSpec) -> Result<SessionHandle, ServiceError> {
+        let mut open = self.table();
+        if open.len() >= self.limits.max_sessions {
+            return Err(ServiceError::ResourceExhausted {
+                what: "open sessions",
+                limit: self.limits.max_sessions,
+            });
+        }
+        if open.contains_key(&id) {
+            return Err(ServiceError::Internal(format!(
+                "session id {id:?} already in use"
+            )));
+        }
+        let handle = Arc::new(Mutex::new(Session {
+            id: id.clone(),
+            spec,
+            state: FlowState::Created,
+            request_count: 0,
+            calibration_version: 0,
+            scene_version: 0,
+            last_used: Instant::now(),
+        }));
+        open.insert(id, handle.clone());
+        Ok(handle)
+    }
+
+    /// The session `id`, or NOT_FOUND.
+    pub fn get(&self, id: &str) -> Result<SessionHandle, ServiceError> {
+        self.table()
+            .get(id)
+            .cloned()
+            .ok_or_else(|| ServiceError::not_found("session", id))
+    }
+
+    /// Removes the session `id`, or NOT_FOUND.
+    pub fn remove(&self, id: &str) -> Result<SessionHandle, ServiceError> {
+        self.table()
+            .remove(id)
+            .ok_or_else(|| ServiceError::not_found("session", id))
+    }
+
+    /// Number of open sessions.
+    pub fn len(&self) -> usize {
+        self.table().len()
+    }
+
+    /// Whether no session is open.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Removes and returns the sessions unused since before `cutoff`. A session busy with a
+    /// request (its lock held) is in use, so it is kept.
+    pub fn take_idle(&self, cutoff: Instant) -> Vec<SessionHandle> {
+        let mut open = self.table();
+        let idle: Vec<String> = open
+            .iter()
+            .filter(|(_, s)| s.try_lock().is_ok_and(|s| s.last_used < cutoff))
+            .map(|(id, _)| id.clone())
+            .collect();
+        idle.iter().filter_map(|id| open.remove(id)).collect()
+    }
+}
+
+/// A fresh random session id (128 bits from OS entropy, hex).
+pub fn random_session_id() -> Result<String, ServiceError> {
+    let mut bytes = [0u8; 16];
+    getrandom::fill(&mut bytes)
+        .map_err(|e| ServiceError::Internal(format!("OS entropy unavailable: {e}")))?;
+    Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
+}
+
+/// A fresh session seed from OS entropy.
+pub fn random_seed() -> Result<u64, ServiceError> {
+    let mut bytes = [0u8; 8];
+    getrandom::fill(&mut bytes)
+        .map_err(|e| ServiceError::Internal(format!("OS entropy unavailable: {e}")))?;
+    Ok(u64::from_le_bytes(bytes))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> SessionSpec {
+        SessionSpec {
+            label: String::new(),
+            seed: 1,
+            handedness: ClientHandedness::RightHanded,
+            model: Arc::new(RobotModel::gen3_robotiq_2f85()),
+            motion_threshold_m: 0.005,
+        }
+    }
+
+    #[tokio::test]
+    async fn session_limit_at_and_past() {
+        let limits = Limits {
+            max_sessions: 2,
+            ..Limits::default()
+        };
+        let sessions = Sessions::new(limits);
+        sessions.open("a".into(), spec()).unwrap();
+        sessions.open("b".into(), spec()).unwrap();
+        let e = sessions.open("c".into(), spec()).unwrap_err();
+        assert!(matches!(
+            e,
+            ServiceError::ResourceExhausted { limit: 2, .. }
+        ));
+        sessions.remove("a").unwrap();
+        sessions.open("c".into(), spec()).unwrap();
+    }
+
+    #[tokio::test]
+    async fn unknown_session_is_not_found() {
+        let sessions = Sessions::new(Limits::default());
+        assert!(matches!(
+            sessions.get("nope"),
+            Err(ServiceError::NotFound { kind: "session", .. })
+        ));
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn idle_sessions_expire_busy_ones_do_not() {
+        let sessions = Sessions::new(Limits::default());
+        let a = sessions.open("a".into(), spec()).unwrap();
+        let _b = sessions.open("b".into(), spec()).unwrap();
+        tokio::time::advance(std::time::Duration::from_secs(60)).await;
+        let held = a.lock().await;
+        let taken = sessions.take_idle(Instant::now());
+        assert_eq!(taken.len(), 1, "only the unlocked idle session goes");
+        drop(held);
+        assert_eq!(sessions.take_idle(Instant::now()).len(), 1);
+        assert!(sessions.is_empty());
+    }
+
+    #[test]
+    fn request_seeds_derive_from_session_seed_and_sequence() {
+        let mut s = Session {
+            id: "x".into(),
+            spec: spec(),
+            state: FlowState::Created,
+            request_count: 0,
+            calibration_version: 0,
+            scene_version: 0,
+            last_used: Instant::now(),
+        };
+        let n = s.next_sequence();
+        assert_eq!(n, 1);
+        assert_eq!(s.request_seed(Some(0), n), 0, "0 is a valid seed");
+        assert_eq!(s.request_seed(None, n), seeds::derive_request_seed(1, 1));
+    }
+
+    #[test]
+    fn state_errors_name_the_state() {
+        let s = Session {
+            id: "x".into(),
+            spec: spec(),
+            state: FlowState::Planned,
+            request_count: 0,
+            calibration_version: 0,
+            scene_version: 0,
+            last_used: Instant::now(),
+        };
+        let e = s
+            .require_state("SolveIK", &[FlowState::Selected], "select a candidate first")
+            .unwrap_err();
+        assert!(e.to_string().contains("SESSION_PLANNED"), "{e}");
+    }
+}

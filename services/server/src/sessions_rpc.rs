@@ -1,0 +1,196 @@
+//! CreateSession, GetSession, CloseSession.
+
+use std::sync::Arc;
+
+use holoplan_planner::model::{JointKind, RobotModel};
+use holoplan_proto::{
+    convert::{self, FieldPath},
+    pb,
+};
+
+use crate::{
+    error::ServiceError,
+    service::session_id,
+    session::{self, ClientHandedness, FlowState, Session, SessionSpec},
+    state::{self, ServerState},
+};
+
+/// Default hologram-motion selection threshold, metres (DESIGN: 5 mm).
+pub const DEFAULT_MOTION_THRESHOLD_M: f64 = 0.005;
+
+/// Validates a CreateSession request into a session spec (the seed drawn if absent).
+pub fn session_spec(
+    state: &ServerState,
+    request: &pb::CreateSessionRequest,
+) -> Result<SessionSpec, ServiceError> {
+    let root = FieldPath::root();
+    let limits = &state.config.limits;
+    convert::short_string(&root.field("label"), &request.label, limits.max_label_bytes)?;
+    let handedness = match pb::Handedness::try_from(request.handedness) {
+        Ok(pb::Handedness::RightHanded) => ClientHandedness::RightHanded,
+        Ok(pb::Handedness::UnityLeftHanded) => ClientHandedness::UnityLeftHanded,
+        Err(_) => {
+            return Err(root
+                .field("handedness")
+                .error(format!(
+                    "unknown handedness {} (RIGHT_HANDED or UNITY_LEFT_HANDED)",
+                    request.handedness
+                ))
+                .into());
+        }
+    };
+    let motion_threshold_m = match request.motion_threshold_m {
+        None => DEFAULT_MOTION_THRESHOLD_M,
+        Some(t) => {
+            let path = root.field("motion_threshold_m");
+            let t = convert::positive(&path, t)?;
+            if t > 1.0 {
+                return Err(path.error("must be in (0, 1] metres").into());
+            }
+            t
+        }
+    };
+    let model = robot_model(state, request.robot_model.as_ref())?;
+    let seed = match request.seed {
+        Some(seed) => seed,
+        None => session::random_seed()?,
+    };
+    Ok(SessionSpec {
+        label: request.label.clone(),
+        seed,
+        handedness,
+        model,
+        motion_threshold_m,
+    })
+}
+
+fn robot_model(
+    state: &ServerState,
+    spec: Option<&pb::RobotModelSpec>,
+) -> Result<Arc<RobotModel>, ServiceError> {
+    let path = FieldPath::root().field("robot_model");
+    let Some(spec) = spec else {
+        return Ok(state::gen3_robotiq_2f85());
+    };
+    match &spec.model {
+        None => Ok(state::gen3_robotiq_2f85()),
+        Some(pb::robot_model_spec::Model::Builtin(b)) => match pb::BuiltinModel::try_from(*b) {
+            Ok(pb::BuiltinModel::Gen3Robotiq2f85) => Ok(state::gen3_robotiq_2f85()),
+            Ok(pb::BuiltinModel::Gen3NoGripper) => Ok(state::gen3_no_gripper()),
+            Err(_) => Err(path
+                .field("builtin")
+                .error(format!("unknown built-in model {b}"))
+                .into()),
+        },
+        Some(pb::robot_model_spec::Model::Urdf(urdf)) => {
+            let limit = state.config.limits.max_urdf_bytes;
+            convert::short_string(&path.field("urdf"), urdf, limit)?;
+            for (name, value) in [("base_link", &spec.base_link), ("tip_link", &spec.tip_link)] {
+                if value.is_empty() {
+                    return Err(path.field(name).error("is required with urdf").into());
+                }
+            }
+            RobotModel::from_urdf(urdf, &spec.base_link, &spec.tip_link)
+                .map(Arc::new)
+                .map_err(|e| path.field("urdf").error(e.to_string()).into())
+        }
+    }
+}
+
+/// The wire description of a session.
+pub fn session_info(session: &Session) -> pb::SessionInfo {
+    let model = &session.spec.model;
+    pb::SessionInfo {
+        session_id: session.id.clone(),
+        label: session.spec.label.clone(),
+        seed: session.spec.seed,
+        handedness: match session.spec.handedness {
+            ClientHandedness::RightHanded => pb::Handedness::RightHanded,
+            ClientHandedness::UnityLeftHanded => pb::Handedness::UnityLeftHanded,
+        } as i32,
+        robot_model_name: model.name().to_owned(),
+        robot_model_digest: model.digest_hex().to_owned(),
+        joints: model
+            .joints()
+            .iter()
+            .map(|j| {
+                let (lower_rad, upper_rad) = match j.kind {
+                    JointKind::Revolute {
+                        lower_rad,
+                        upper_rad,
+                    } => (Some(lower_rad), Some(upper_rad)),
+                    JointKind::Continuous => (None, None),
+                };
+                pb::JointInfo {
+                    name: j.name.clone(),
+                    lower_rad,
+                    upper_rad,
+                    velocity_limit_rad_s: j.velocity_limit_rad_s,
+                    acceleration_limit_rad_s2: j.acceleration_limit_rad_s2,
+                }
+            })
+            .collect(),
+        state: wire_state(session.state) as i32,
+        calibration_version: session.calibration_version,
+        scene_version: session.scene_version,
+        request_count: session.request_count,
+        motion_threshold_m: session.spec.motion_threshold_m,
+    }
+}
+
+/// The wire value of a flow state.
+pub fn wire_state(state: FlowState) -> pb::SessionState {
+    match state {
+        FlowState::Created => pb::SessionState::SessionCreated,
+        FlowState::Planned => pb::SessionState::SessionPlanned,
+        FlowState::Selected => pb::SessionState::SessionSelected,
+        FlowState::Solved => pb::SessionState::SessionSolved,
+        FlowState::Executing => pb::SessionState::SessionExecuting,
+        FlowState::Done => pb::SessionState::SessionDone,
+        FlowState::Aborted => pb::SessionState::SessionAborted,
+    }
+}
+
+/// CreateSession.
+pub fn create_session(
+    state: &ServerState,
+    request: pb::CreateSessionRequest,
+) -> Result<pb::CreateSessionResponse, ServiceError> {
+    let spec = session_spec(state, &request)?;
+    let id = session::random_session_id()?;
+    let handle = state.sessions.open(id, spec)?;
+    let mut session = handle
+        .try_lock()
+        .map_err(|_| ServiceError::Internal("new session locked".into()))?;
+    session.next_sequence();
+    Ok(pb::CreateSessionResponse {
+        session: Some(session_info(&session)),
+    })
+}
+
+/// GetSession.
+pub async fn get_session(
+    state: &ServerState,
+    request: pb::GetSessionRequest,
+) -> Result<pb::GetSessionResponse, ServiceError> {
+    let handle = state.sessions.get(session_id(&request.session_id)?)?;
+    let mut session = handle.lock().await;
+    session.next_sequence();
+    session.last_used = tokio::time::Instant::now();
+    Ok(pb::GetSessionResponse {
+        session: Some(session_info(&session)),
+    })
+}
+
+/// CloseSession.
+pub async fn close_session(
+    state: &ServerState,
+    request: pb::CloseSessionRequest,
+) -> Result<pb::CloseSessionResponse, ServiceError> {
+    let handle = state.sessions.remove(session_id(&request.session_id)?)?;
+    let mut session = handle.lock().await;
+    session.next_sequence();
+    Ok(pb::CloseSessionResponse {
+        session: Some(session_info(&session)),
+    })
+}
