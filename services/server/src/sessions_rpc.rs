@@ -16,10 +16,10 @@ use crate::{
 };
 
 /// Default hologram-motion selection threshold, metres (DESIGN: 5 mm).
-pub const DEFAULT_MOTION_THRESHOLD_M: f64 = 0.005;
+pub(crate) const DEFAULT_MOTION_THRESHOLD_M: f64 = 0.005;
 
 /// Validates a CreateSession request into a session spec (the seed drawn if absent).
-pub fn session_spec(
+pub(crate) fn session_spec(
     state: &ServerState,
     request: &pb::CreateSessionRequest,
 ) -> Result<SessionSpec, ServiceError> {
@@ -98,7 +98,7 @@ fn robot_model(
 }
 
 /// The wire description of a session.
-pub fn session_info(session: &Session) -> pb::SessionInfo {
+pub(crate) fn session_info(session: &Session) -> pb::SessionInfo {
     let model = &session.spec.model;
     pb::SessionInfo {
         session_id: session.id.clone(),
@@ -139,7 +139,7 @@ pub fn session_info(session: &Session) -> pb::SessionInfo {
 }
 
 /// The wire value of a flow state.
-pub fn wire_state(state: FlowState) -> pb::SessionState {
+pub(crate) fn wire_state(state: FlowState) -> pb::SessionState {
     match state {
         FlowState::Created => pb::SessionState::SessionCreated,
         FlowState::Planned => pb::SessionState::SessionPlanned,
@@ -152,7 +152,7 @@ pub fn wire_state(state: FlowState) -> pb::SessionState {
 }
 
 /// CreateSession.
-pub fn create_session(
+pub(crate) fn create_session(
     state: &ServerState,
     request: pb::CreateSessionRequest,
 ) -> Result<pb::CreateSessionResponse, ServiceError> {
@@ -169,7 +169,7 @@ pub fn create_session(
 }
 
 /// GetSession.
-pub async fn get_session(
+pub(crate) async fn get_session(
     state: &ServerState,
     request: pb::GetSessionRequest,
 ) -> Result<pb::GetSessionResponse, ServiceError> {
@@ -183,7 +183,7 @@ pub async fn get_session(
 }
 
 /// CloseSession.
-pub async fn close_session(
+pub(crate) async fn close_session(
     state: &ServerState,
     request: pb::CloseSessionRequest,
 ) -> Result<pb::CloseSessionResponse, ServiceError> {
