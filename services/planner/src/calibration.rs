@@ -11,7 +11,7 @@
 //! # Method
 //! 1. Validate (finite, within [`MAX_COORDINATE_M`], weights > 0) and normalise weights by the
 //!    largest one (weights are relative; this keeps sums far from overflow).
-//! 2. Weighted Kabsch through the SVD of the 3x3 cross-covariance (see [`kabsch`]): the rotation
+//! 2. Weighted Kabsch through the SVD of the 3x3 cross-covariance (submodule `kabsch`): the rotation
 //!    is `V diag(1, 1, d) U^T` with `d = sign det(V U^T)`, so a reflection is fixed into the
 //!    nearest rotation. A pose pair counts as six virtual points at `+-L` along its axes
 //!    (`L` = [`CalibrationOptions::pose_lever_arm_m`]), so one pose pair alone determines the
@@ -337,6 +337,18 @@ pub enum CalibrationError {
     /// The SVD did not converge: a bug (input is validated finite), INTERNAL.
     #[error("internal: the SVD of the cross-covariance did not converge")]
     SvdFailed,
+}
+
+impl CalibrationError {
+    /// The report carried by a refusal ([`Self::RmsTooHigh`]: the fit; [`Self::NoConsensus`]:
+    /// the fit of all pairs), for the server's Status details.
+    pub fn report(&self) -> Option<&CalibrationReport> {
+        match self {
+            Self::RmsTooHigh { report, .. } => Some(report),
+            Self::NoConsensus { all_pairs_fit, .. } => Some(all_pairs_fit),
+            _ => None,
+        }
+    }
 }
 
 impl From<kabsch::SvdFailed> for CalibrationError {

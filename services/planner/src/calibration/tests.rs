@@ -152,7 +152,7 @@ proptest! {
 #[test]
 fn five_mm_noise_stays_within_the_derived_bound() {
     let options = no_rejection();
-    let (mut rotation_ratio_sum, mut centroid_ratio_sum) = (0.0, 0.0);
+    let (mut rotation_ratio_sum, mut centroid_ratio_sum, mut rms_ratio_sum) = (0.0, 0.0, 0.0);
     let seeds = 400u64;
     for seed in 0..seeds {
         let mut noise = Noise::new(seed);
@@ -177,9 +177,12 @@ fn five_mm_noise_stays_within_the_derived_bound() {
             "seed {seed}"
         );
         rotation_ratio_sum += rotation * rotation / rotation_ms;
+        rms_ratio_sum += (report.rms_m / expected_rms_m(12)).powi(2);
         centroid_ratio_sum += centroid * centroid / centroid_ms;
         assert!((report.scale_diagnostic - 1.0).abs() < 0.05, "seed {seed}");
     }
+    let rms_ratio_mean = rms_ratio_sum / seeds as Real;
+    assert!((0.9..1.1).contains(&rms_ratio_mean), "{rms_ratio_mean}");
     let rotation_mean = rotation_ratio_sum / seeds as Real;
     let centroid_mean = centroid_ratio_sum / seeds as Real;
     assert!((0.8..1.2).contains(&rotation_mean), "{rotation_mean}");
@@ -313,6 +316,7 @@ fn unrelated_pairs_have_no_consensus_and_carry_the_all_pairs_fit() {
             assert_eq!(all_pairs_fit.residuals_m.len(), 12);
             assert_eq!(all_pairs_fit.inliers.len(), 12);
             assert!(all_pairs_fit.rms_m > 0.1);
+            assert_eq!(all_pairs_fit.ransac_iterations_run, 0);
         }
         other => panic!("expected NoConsensus, got {other:?}"),
     }
@@ -735,5 +739,8 @@ fn check_rms_passes_at_the_limit_and_refuses_past_it_with_the_report() {
         }
         other => panic!("{other:?}"),
     }
+    let refused = check_rms(report.clone(), limit).unwrap_err();
+    assert_eq!(refused.report(), Some(&report));
+    assert!(refused.to_string().starts_with("calibration rms "));
     assert!(check_rms(report, Real::NAN).is_err());
 }
