@@ -387,7 +387,7 @@ pub fn fit(
     let needed = needed_inliers(options, n);
     let consensus = ransac::consensus(&correspondences, options, seed)?;
     let mut inlier = consensus.inlier;
-    let mut fitted = None;
+    let mut refitted = false;
     for _ in 0..MAX_REFIT_ROUNDS {
         if inlier.iter().filter(|&&x| x).count() < needed {
             break;
@@ -399,13 +399,13 @@ pub fn fit(
             changed |= now != *flag;
             *flag = now;
         }
-        fitted = Some(refit);
+        refitted = true;
         if !changed {
             break;
         }
     }
     let count = inlier.iter().filter(|&&x| x).count();
-    if count < needed || fitted.is_none() {
+    if count < needed || !refitted {
         let all_inliers = vec![true; n];
         return Err(CalibrationError::NoConsensus {
             best_inliers: u32::try_from(count).unwrap_or(u32::MAX),
