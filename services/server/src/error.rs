@@ -5,6 +5,7 @@
 //! is INTERNAL.
 
 use holoplan_proto::convert::FieldError;
+use prost::Message;
 use tonic::{Code, Status};
 use tonic_types::{ErrorDetails, StatusExt};
 
@@ -31,6 +32,8 @@ pub enum ServiceError {
         state: String,
         /// What is needed first.
         needed: String,
+        /// Structured details beyond the PreconditionFailure (a refused fit's report).
+        details: Vec<prost_types::Any>,
     },
     /// The robot is busy with another trajectory, or an execution stopped or faulted mid-way.
     #[error("{0}")]
@@ -72,10 +75,21 @@ impl ServiceError {
         state: impl Into<String>,
         needed: impl Into<String>,
     ) -> Self {
+        Self::precondition_with_details(what, state, needed, Vec::new())
+    }
+
+    /// A FAILED_PRECONDITION that also carries structured `details` (packed `Any`s).
+    pub fn precondition_with_details(
+        what: impl Into<String>,
+        state: impl Into<String>,
+        needed: impl Into<String>,
+        details: Vec<prost_types::Any>,
+    ) -> Self {
         Self::FailedPrecondition {
             what: what.into(),
             state: state.into(),
             needed: needed.into(),
+            details,
         }
     }
 
@@ -114,16 +128,30 @@ impl From<ServiceError> for Status {
                 message,
                 ErrorDetails::with_bad_request_violation(field.path.clone(), field.rule.clone()),
             ),
-            ServiceError::FailedPrecondition { what, state, needed } => {
-                Status::with_error_details(
-                    code,
-                    message,
-                    ErrorDetails::with_precondition_failure_violation(
-                        "STATE",
-                        format!("session/{state}"),
-                        format!("{what}: {needed}"),
-                    ),
-                )
+            ServiceError::FailedPrecondition {
+                what,
+                state,
+                needed,
+                details,
+            } => {
+                let violation = tonic_types::pb::PreconditionFailure {
+                    violations: vec![tonic_types::pb::precondition_failure::Violation {
+                        r#type: "STATE".into(),
+                        subject: format!("session/{state}"),
+                        description: format!("{what}: {needed}"),
+                    }],
+                };
+                let mut all = vec![prost_types::Any {
+                    type_url: "type.googleapis.com/google.rpc.PreconditionFailure".into(),
+                    value: violation.encode_to_vec(),
+                }];
+                all.extend(details.iter().cloned());
+                let status = tonic_types::pb::Status {
+                    code: code as i32,
+                    message: message.clone(),
+                    details: all,
+                };
+                Status::with_details(code, message, status.encode_to_vec().into())
             }
             _ => Status::new(code, message),
         }
@@ -180,6 +208,24 @@ mod tests {
         assert_eq!(s.code(), Code::FailedPrecondition);
         assert!(s.message().contains("SESSION_PLANNED"));
         assert!(s.message().contains("SelectPath"));
+        assert!(s.get_error_details().precondition_failure().is_some());
+    }
+
+    #[test]
+    fn failed_precondition_carries_extra_details() {
+        let extra = prost_types::Any {
+            type_url: "type.googleapis.com/holoplan.v1.CalibrationReport".into(),
+            value: vec![1, 2, 3],
+        };
+        let s = status(ServiceError::precondition_with_details(
+            "Calibrate refused the fit",
+            "SESSION_CREATED",
+            "rms too high",
+            vec![extra.clone()],
+        ));
+        let decoded = tonic_types::pb::Status::decode(s.details()).unwrap();
+        assert_eq!(decoded.details.len(), 2);
+        assert_eq!(decoded.details[1], extra);
         assert!(s.get_error_details().precondition_failure().is_some());
     }
 

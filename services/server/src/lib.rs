@@ -12,8 +12,10 @@
 //! - [`service`]: the RPC handlers.
 #![forbid(unsafe_code)]
 
+mod calibration_rpc;
 pub mod config;
 pub mod error;
+pub mod frames;
 pub mod limits;
 pub mod service;
 pub mod session;

@@ -11,9 +11,11 @@ use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
 
 use crate::{
+    calibration_rpc,
     error::ServiceError,
-    state::ServerState,
+    session::Session,
     sessions_rpc,
+    state::ServerState,
 };
 
 /// A server-streaming response.
@@ -29,6 +31,22 @@ impl HoloPlanService {
     /// A service over `state`.
     pub fn new(state: Arc<ServerState>) -> Self {
         Self { state }
+    }
+}
+
+impl HoloPlanService {
+    /// Runs `handler` on session `id` with the request's sequence number in the session; requests
+    /// on one session are serialised by its lock.
+    async fn on_session<T>(
+        &self,
+        id: &str,
+        handler: impl FnOnce(&ServerState, &mut Session, u64) -> Result<T, ServiceError>,
+    ) -> Result<T, ServiceError> {
+        let handle = self.state.sessions.get(session_id(id)?)?;
+        let mut session = handle.lock().await;
+        let sequence = session.next_sequence();
+        session.last_used = tokio::time::Instant::now();
+        handler(&self.state, &mut session, sequence)
     }
 }
 
@@ -77,16 +95,34 @@ impl HoloPlan for HoloPlanService {
 
     async fn calibrate(
         &self,
-        _request: Request<pb::CalibrateRequest>,
+        request: Request<pb::CalibrateRequest>,
     ) -> Result<Response<pb::CalibrateResponse>, Status> {
-        not_yet("Calibrate", "headset-to-robot calibration")
+        let mut request = request.into_inner();
+        let id = request.session_id.clone();
+        answer(
+            self.on_session(&id, |state, session, sequence| {
+                calibration_rpc::calibrate(state, session, sequence, &mut request, &mut || {
+                    Err(ServiceError::Unimplemented {
+                        rpc: "Calibrate",
+                        capability: "use_measured_tool_position (execution through the Kortex gateway)",
+                    })
+                })
+            })
+            .await,
+        )
     }
 
     async fn report_accuracy(
         &self,
-        _request: Request<pb::ReportAccuracyRequest>,
+        request: Request<pb::ReportAccuracyRequest>,
     ) -> Result<Response<pb::ReportAccuracyResponse>, Status> {
-        not_yet("ReportAccuracy", "headset-to-robot calibration")
+        let request = request.into_inner();
+        answer(
+            self.on_session(&request.session_id, |state, session, _| {
+                calibration_rpc::report_accuracy(state, session, &request)
+            })
+            .await,
+        )
     }
 
     async fn update_scene(

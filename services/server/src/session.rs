@@ -46,13 +46,15 @@ impl FlowState {
     }
 }
 
-/// The client's world handedness.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ClientHandedness {
-    /// Right-handed, passed through.
-    RightHanded,
-    /// Unity: left-handed, y up, z forward.
-    UnityLeftHanded,
+pub use holoplan_planner::handedness::Handedness as ClientHandedness;
+
+/// A session's calibration: the fitted transform and its version.
+#[derive(Debug, Clone)]
+pub struct SessionCalibration {
+    /// 1, 2, ... (0 is "none" on the wire).
+    pub version: u32,
+    /// The world frame's pose in the base frame.
+    pub base_from_world: holoplan_planner::math::Pose,
 }
 
 /// What CreateSession asked for, validated.
@@ -83,6 +85,8 @@ pub struct Session {
     pub request_count: u64,
     /// Current calibration version (0 = none).
     pub calibration_version: u32,
+    /// The current calibration, if any.
+    pub calibration: Option<SessionCalibration>,
     /// Current scene version (0 = empty).
     pub scene_version: u32,
     /// When the session was last used (for idle expiry; never recorded).
@@ -100,6 +104,14 @@ impl Session {
     /// request's sequence number.
     pub fn request_seed(&self, given: Option<u64>, sequence: u64) -> u64 {
         given.unwrap_or_else(|| seeds::derive_request_seed(self.spec.seed, sequence))
+    }
+
+    /// Invalidates every stage after `state`: a new plan, scene or calibration makes the later
+    /// stages stale. Never moves a session forward.
+    pub fn invalidate_from(&mut self, state: FlowState) {
+        if self.state > state && self.state != FlowState::Executing {
+            self.state = state;
+        }
     }
 
     /// Refuses unless the session is in one of `allowed`, naming the current state and `needed`.
@@ -166,6 +178,7 @@ impl Sessions {
             state: FlowState::Created,
             request_count: 0,
             calibration_version: 0,
+            calibration: None,
             scene_version: 0,
             last_used: Instant::now(),
         }));
@@ -290,6 +303,7 @@ mod tests {
             state: FlowState::Created,
             request_count: 0,
             calibration_version: 0,
+            calibration: None,
             scene_version: 0,
             last_used: Instant::now(),
         };
@@ -307,6 +321,7 @@ mod tests {
             state: FlowState::Planned,
             request_count: 0,
             calibration_version: 0,
+            calibration: None,
             scene_version: 0,
             last_used: Instant::now(),
         };

@@ -1,0 +1,262 @@
+//! Calibrate and ReportAccuracy.
+//!
+//! Calibrate fits `base_from_world` (planner::calibration) from the request's pairs, refuses a
+//! fit whose RMS exceeds the limit with FAILED_PRECONDITION carrying the report in the Status
+//! details, and otherwise makes it the session's new calibration version. A new calibration
+//! invalidates the plan and everything after it.
+
+use holoplan_planner::{
+    accuracy::{self, AccuracyError, AccuracyPair},
+    calibration::{self, CalibrationError, CalibrationOptions, CalibrationReport, PairList, PointPair, PosePair},
+    math::{Point, Pose},
+};
+use holoplan_proto::{
+    convert::{self, FieldPath},
+    pb,
+};
+use prost::Message;
+
+use crate::{
+    error::ServiceError,
+    frames::SessionFrames,
+    session::{FlowState, Session, SessionCalibration},
+    state::ServerState,
+};
+
+/// Default outlier threshold of a Calibrate request, metres.
+pub(crate) const DEFAULT_OUTLIER_THRESHOLD_M: f64 = 0.02;
+/// Default RMS limit of a fit, metres.
+pub(crate) const DEFAULT_MAX_RMS_M: f64 = calibration::DEFAULT_MAX_RMS_M;
+
+/// Calibrate on `session`. `measured_tool_position` supplies the tool position of the robot's
+/// measured joints for pairs that ask for it.
+pub(crate) fn calibrate(
+    state: &ServerState,
+    session: &mut Session,
+    sequence: u64,
+    request: &mut pb::CalibrateRequest,
+    measured_tool_position: &mut dyn FnMut() -> Result<Point, ServiceError>,
+) -> Result<pb::CalibrateResponse, ServiceError> {
+    let root = FieldPath::root();
+    let total = request.point_pairs.len() + request.pose_pairs.len();
+    let limit = state.config.limits.max_calibration_pairs;
+    if total > limit {
+        return Err(root
+            .field("point_pairs")
+            .error(format!(
+                "at most {limit} pairs (point_pairs + pose_pairs) allowed, got {total}"
+            ))
+            .into());
+    }
+    let frames = SessionFrames::of(session);
+    let mut points = Vec::with_capacity(request.point_pairs.len());
+    for (i, pair) in request.point_pairs.iter_mut().enumerate() {
+        let path = root.field("point_pairs").index(i);
+        let world = convert::required_vector3(&path.field("world_m"), pair.world_m.as_ref())?;
+        if pair.use_measured_tool_position {
+            // The recorded (effective) request holds the position that was used.
+            let p = measured_tool_position()?;
+            pair.base_m = Some(convert::vector3_to_wire(&p.coords));
+            pair.use_measured_tool_position = false;
+        }
+        let base = convert::required_vector3(&path.field("base_m"), pair.base_m.as_ref())?;
+        let weight = match pair.weight {
+            None => 1.0,
+            Some(w) => convert::positive(&path.field("weight"), w)?,
+        };
+        points.push(PointPair {
+            world_m: frames.world_point_right_handed(Point::from(world)),
+            base_m: Point::from(base),
+            weight,
+        });
+    }
+    let mut poses = Vec::with_capacity(request.pose_pairs.len());
+    for (i, pair) in request.pose_pairs.iter().enumerate() {
+        let path = root.field("pose_pairs").index(i);
+        let world =
+            convert::required_pose(&path.field("world_pose"), pair.world_pose.as_ref())?;
+        let base = convert::required_pose(&path.field("base_pose"), pair.base_pose.as_ref())?;
+        let weight = match pair.weight {
+            None => 1.0,
+            Some(w) => convert::positive(&path.field("weight"), w)?,
+        };
+        poses.push(PosePair {
+            world_from_x: frames.world_pose_right_handed(&world.pose),
+            base_from_x: base.pose,
+            weight,
+        });
+    }
+    let mut options = CalibrationOptions::default();
+    if let Some(t) = request.outlier_threshold_m {
+        options.outlier_threshold_m = convert::positive(&root.field("outlier_threshold_m"), t)?;
+    } else {
+        options.outlier_threshold_m = DEFAULT_OUTLIER_THRESHOLD_M;
+    }
+    let max_rms_m = match request.max_rms_m {
+        Some(m) => convert::positive(&root.field("max_rms_m"), m)?,
+        None => DEFAULT_MAX_RMS_M,
+    };
+    let seed = session.request_seed(request.seed, sequence);
+    request.seed = Some(seed);
+    if request.outlier_threshold_m.is_none() {
+        request.outlier_threshold_m = Some(options.outlier_threshold_m);
+    }
+    request.max_rms_m = Some(max_rms_m);
+
+    let report = calibration::fit(&points, &poses, &options, seed)
+        .and_then(|r| calibration::check_rms(r, max_rms_m))
+        .map_err(|e| calibration_error(session, e))?;
+
+    session.calibration_version += 1;
+    session.calibration = Some(SessionCalibration {
+        version: session.calibration_version,
+        base_from_world: report.base_from_world,
+    });
+    // Poses already mapped through the old calibration are stale: back to the start of the flow.
+    session.invalidate_from(FlowState::Created);
+    Ok(pb::CalibrateResponse {
+        calibration_version: session.calibration_version,
+        report: Some(report_to_wire(&report)),
+        seed,
+    })
+}
+
+/// The wire form of a calibration report.
+pub(crate) fn report_to_wire(report: &CalibrationReport) -> pb::CalibrationReport {
+    pb::CalibrationReport {
+        base_from_world: Some(convert::pose_to_wire(&report.base_from_world, pb::Frame::Base)),
+        scale_diagnostic: report.scale_diagnostic,
+        residuals_m: report.residuals_m.clone(),
+        rms_m: report.rms_m,
+        max_m: report.max_m,
+        inliers: merged_indices(&report.inliers, &report.pose_inliers, report.residuals_m.len()),
+        outliers: merged_indices(
+            &report.outliers,
+            &report.pose_outliers,
+            report.residuals_m.len(),
+        ),
+        singular_values: report.singular_values_m2.to_vec(),
+    }
+}
+
+/// Point indices, then pose indices offset past the points (the wire numbers pairs that way).
+fn merged_indices(points: &[u32], poses: &[u32], point_count: usize) -> Vec<u32> {
+    let offset = u32::try_from(point_count).unwrap_or(u32::MAX);
+    points
+        .iter()
+        .copied()
+        .chain(poses.iter().map(|i| i.saturating_add(offset)))
+        .collect()
+}
+
+fn pair_list_path(list: PairList) -> &'static str {
+    match list {
+        PairList::Points => "point_pairs",
+        PairList::Poses => "pose_pairs",
+    }
+}
+
+/// The proto name of a pair's field as the planner names it.
+fn pair_field_path(field: &str) -> String {
+    field
+        .replace("world_from_x.translation", "world_pose.position_m")
+        .replace("base_from_x.translation", "base_pose.position_m")
+        .replace("world_from_x.rotation", "world_pose.orientation")
+        .replace("base_from_x.rotation", "base_pose.orientation")
+        .replace("world_from_x", "world_pose")
+        .replace("base_from_x", "base_pose")
+}
+
+fn calibration_error(session: &Session, error: CalibrationError) -> ServiceError {
+    let root = FieldPath::root();
+    match &error {
+        CalibrationError::NotEnoughPairs { points, poses } => root
+            .field("point_pairs")
+            .error(format!(
+                "need at least 3 point pairs or 1 pose pair, got {points} point pairs and {poses} pose pairs"
+            ))
+            .into(),
+        CalibrationError::InvalidPair {
+            list,
+            index,
+            field,
+            problem,
+        } => root
+            .field(pair_list_path(*list))
+            .index(*index)
+            .field(&pair_field_path(field))
+            .error(problem.to_string())
+            .into(),
+        CalibrationError::InvalidOption { field, problem } => {
+            root.field(field).error(problem.to_string()).into()
+        }
+        CalibrationError::Degenerate { .. } => root
+            .field("point_pairs")
+            .error(format!(
+                "{error}; spread the points out (not all at one place or on one line)"
+            ))
+            .into(),
+        CalibrationError::NoConsensus { .. } | CalibrationError::RmsTooHigh { .. } => {
+            let report = error.report().map(report_to_wire).unwrap_or_default();
+            ServiceError::precondition_with_details(
+                "Calibrate refused the fit",
+                session.state.wire_name(),
+                format!(
+                    "{error}; check the pairs (units, handedness, outliers: see the report in the details)"
+                ),
+                vec![prost_types::Any {
+                    type_url: "type.googleapis.com/holoplan.v1.CalibrationReport".into(),
+                    value: report.encode_to_vec(),
+                }],
+            )
+        }
+        CalibrationError::SvdFailed => ServiceError::Internal(error.to_string()),
+    }
+}
+
+/// ReportAccuracy on `session`.
+pub(crate) fn report_accuracy(
+    state: &ServerState,
+    session: &Session,
+    request: &pb::ReportAccuracyRequest,
+) -> Result<pb::ReportAccuracyResponse, ServiceError> {
+    let root = FieldPath::root();
+    convert::at_most(
+        &root.field("samples"),
+        request.samples.len(),
+        state.config.limits.max_calibration_pairs,
+    )?;
+    let frames = SessionFrames::of(session);
+    let mut pairs = Vec::with_capacity(request.samples.len());
+    for (i, sample) in request.samples.iter().enumerate() {
+        let path = root.field("samples").index(i);
+        let pose_at = |name: &str, p: Option<&pb::Pose>| -> Result<Pose, ServiceError> {
+            let path = path.field(name);
+            let framed = convert::required_pose(&path, p)?;
+            frames.to_base(&path, &framed)
+        };
+        pairs.push(AccuracyPair {
+            base_from_hologram_tool: pose_at("hologram_tool", sample.hologram_tool.as_ref())?,
+            base_from_robot_tool: pose_at("robot_tool", sample.robot_tool.as_ref())?,
+        });
+    }
+    let report = accuracy::accuracy(&pairs).map_err(|e| match e {
+        AccuracyError::NotEnoughPairs { got, need } => root
+            .field("samples")
+            .error(format!("need at least {need} samples, got {got}"))
+            .into(),
+        other => ServiceError::from(root.field("samples").error(other.to_string())),
+    })?;
+    let stats = |s: &accuracy::Stats| pb::ErrorStatistics {
+        mean_m: s.mean,
+        variance_m2: s.variance,
+        std_dev_m: s.std_dev,
+    };
+    Ok(pb::ReportAccuracyResponse {
+        count: report.n,
+        x: Some(stats(&report.x_m)),
+        y: Some(stats(&report.y_m)),
+        z: Some(stats(&report.z_m)),
+        norm: Some(stats(&report.norm_m)),
+    })
+}
