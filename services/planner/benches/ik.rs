@@ -6,8 +6,9 @@
 //! 2. Warm-started path IK: 100 random smooth tool paths of 200 samples: per-sample and
 //!    per-path time.
 //! 3. TIME_OPTIMAL (TOPP-RA) and cosine timing of a 100-waypoint joint path: compute time and
-//!    durations. With `HOLOPLAN_TOPPRA_JSON=<file>` the path, its parameter and the limits are
-//!    written to that file for a side-by-side run of PyPI `toppra`.
+//!    durations, on a joint path from the path-IK bench and on a long synthetic wave. With
+//!    `HOLOPLAN_TOPPRA_JSON=<prefix>` each path, its spline parameter, grid and limits are written
+//!    to `<prefix>.<case>.json` for a side-by-side run of PyPI `toppra`.
 //!
 //! Environment: `HOLOPLAN_BENCH_N` overrides the number of single-pose targets.
 // Timing is what a benchmark measures: the wall clock is fine here (it never reaches a result).
@@ -127,6 +128,7 @@ fn path_bench(model: &RobotModel) -> Vec<Vec<f64>> {
     let mut per_sample_us = Vec::new();
     let mut unreachable = 0usize;
     let mut flagged = 0usize;
+    let mut restarted = 0usize;
     let mut keep = Vec::new();
     for p in 0..100 {
         let qa = random_q(model, &mut rng);
@@ -145,6 +147,7 @@ fn path_bench(model: &RobotModel) -> Vec<Vec<f64>> {
         per_path_us.push(us);
         per_sample_us.push(us / 200.0);
         unreachable += r.unreachable.len();
+        restarted += r.restarted.len();
         flagged += usize::from(!r.limit_violations.is_empty());
         if keep.is_empty() && r.is_feasible() {
             // Every other sample: a 100-waypoint joint path for the timing bench.
@@ -154,7 +157,7 @@ fn path_bench(model: &RobotModel) -> Vec<Vec<f64>> {
     per_path_us.sort_by(f64::total_cmp);
     per_sample_us.sort_by(f64::total_cmp);
     println!(
-        "path IK (100 paths x 200 samples, warm-started)  per sample median {:.2} us  p99 {:.2} us  per path median {:.0} us  p99 {:.0} us  unreachable samples {unreachable}  paths with limit flags {flagged}",
+        "path IK (100 paths x 200 samples, warm-started)  per sample median {:.2} us  p99 {:.2} us  per path median {:.0} us  p99 {:.0} us  unreachable samples {unreachable}  restarted samples {restarted}  paths with limit flags {flagged}",
         percentile(&per_sample_us, 0.5),
         percentile(&per_sample_us, 0.99),
         percentile(&per_path_us, 0.5),
@@ -163,7 +166,7 @@ fn path_bench(model: &RobotModel) -> Vec<Vec<f64>> {
     keep
 }
 
-fn timing_bench(model: &RobotModel, waypoints: &[Vec<f64>]) {
+fn timing_bench(model: &RobotModel, label: &str, case: usize, waypoints: &[Vec<f64>]) {
     let v: Vec<f64> = model
         .joints()
         .iter()
@@ -191,7 +194,7 @@ fn timing_bench(model: &RobotModel, waypoints: &[Vec<f64>]) {
     let cosine = retime(waypoints, &v, &a, &RetimeOptions::default()).expect("valid path");
     let cosine_us = t0.elapsed().as_secs_f64() * 1e6;
     println!(
-        "TIME_OPTIMAL {} waypoints: compute median {:.0} us  p99 {:.0} us; duration {:.4} s vs cosine {:.4} s ({:.0} us) = {:.1}% of cosine",
+        "TIME_OPTIMAL {label}, {} waypoints: compute median {:.0} us  p99 {:.0} us; duration {:.4} s vs cosine {:.4} s ({:.0} us) = {:.1}% of cosine",
         waypoints.len(),
         percentile(&times_us, 0.5),
         percentile(&times_us, 0.99),
@@ -200,7 +203,8 @@ fn timing_bench(model: &RobotModel, waypoints: &[Vec<f64>]) {
         cosine_us,
         100.0 * duration / cosine.duration_s,
     );
-    if let Ok(path) = std::env::var("HOLOPLAN_TOPPRA_JSON") {
+    if let Ok(prefix) = std::env::var("HOLOPLAN_TOPPRA_JSON") {
+        let path = format!("{prefix}.{case}.json");
         // The same spline parameter as `JointSpline`: cumulative joint-space chord length.
         let mut ss = vec![0.0];
         for w in waypoints.windows(2) {
@@ -235,5 +239,15 @@ fn main() {
     single_pose(&with_gripper, "gen3 + 2F-85", n, false);
     single_pose(&no_gripper, "gen3 (no gripper)", n, true);
     let waypoints = path_bench(&with_gripper);
-    timing_bench(&with_gripper, &waypoints);
+    timing_bench(&with_gripper, "path-IK joint path", 0, &waypoints);
+    // A long synthetic motion: every joint swings through a sine of 1-2.2 rad amplitude.
+    let wave: Vec<Vec<f64>> = (0..100)
+        .map(|i| {
+            let t = i as f64 / 99.0;
+            (0..7)
+                .map(|j| (1.0 + 0.2 * j as f64) * (3.0 * t + j as f64).sin())
+                .collect()
+        })
+        .collect();
+    timing_bench(&with_gripper, "synthetic wave", 1, &wave);
 }

@@ -189,3 +189,42 @@ mod tests {
         }
     }
 }
+
+#[cfg(test)]
+mod proptests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// The Jacobian is the derivative of FK everywhere, and every link frame is a proper rigid
+        /// transform whose tool entry equals `tool_pose`.
+        #[test]
+        fn jacobian_is_the_fk_derivative(q in proptest::collection::vec(-3.2f64..3.2, 7)) {
+            let model = RobotModel::gen3_robotiq_2f85();
+            let mut jac = Matrix6xX::zeros(7);
+            model.jacobian_into(&q, &mut jac);
+            let h = 1e-6;
+            for i in 0..7 {
+                let (mut qp, mut qm) = (q.clone(), q.clone());
+                qp[i] += h;
+                qm[i] -= h;
+                let (tp, tm) = (model.tool_pose(&qp), model.tool_pose(&qm));
+                let v = (tp.translation.vector - tm.translation.vector) / (2.0 * h);
+                let w = (tp.rotation * tm.rotation.inverse()).scaled_axis() / (2.0 * h);
+                for k in 0..3 {
+                    prop_assert!((jac[(k, i)] - v[k]).abs() < 1e-7);
+                    prop_assert!((jac[(3 + k, i)] - w[k]).abs() < 1e-7);
+                }
+            }
+            let mut frames = vec![Pose::identity(); model.link_names().len()];
+            model.link_frames_into(&q, &mut frames);
+            for f in &frames {
+                prop_assert!((f.rotation.quaternion().norm() - 1.0).abs() < 1e-12);
+            }
+            let tool = model.tool_pose(&q);
+            prop_assert!((frames[9].translation.vector - tool.translation.vector).norm() < 1e-12);
+        }
+    }
+}

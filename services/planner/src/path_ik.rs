@@ -106,6 +106,9 @@ pub struct PathIkResult {
     pub worst_orientation_error_rad: f64,
     /// Indices of the samples IK could not reach within tolerance.
     pub unreachable: Vec<usize>,
+    /// Indices of the samples whose warm start failed and that needed the restart solve (their
+    /// solution may be far from the previous sample's: expect a limit flag there).
+    pub restarted: Vec<usize>,
     /// Samples over a velocity or acceleration limit, by sample then joint.
     pub limit_violations: Vec<LimitViolation>,
     /// The uniform time stretch (>= 1) that fixes every violation.
@@ -251,6 +254,7 @@ pub fn solve_path(
     let mut position_error_m = Vec::with_capacity(poses.len());
     let mut orientation_error_rad = Vec::with_capacity(poses.len());
     let mut unreachable = Vec::new();
+    let mut restarted = Vec::new();
     let mut iterations = 0u64;
     let mut anchor = start_rad.to_vec();
     let mut previous = start_rad.to_vec();
@@ -264,6 +268,7 @@ pub fn solve_path(
             iterations += u64::from(outcome.iterations);
             outcome = cold_outcome;
             from_cold = true;
+            restarted.push(index);
         }
         iterations += u64::from(outcome.iterations);
         let solved = if from_cold {
@@ -335,6 +340,7 @@ pub fn solve_path(
         position_error_m,
         orientation_error_rad,
         unreachable,
+        restarted,
         limit_violations,
         time_scale_factor,
         iterations,

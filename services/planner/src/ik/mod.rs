@@ -47,12 +47,16 @@ const MAX_STEP_RAD: f64 = 1.0;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum IkMethod {
     /// Damped least squares (Levenberg-Marquardt) with damping `mu * E + bias` and step
-    /// acceptance; the default, because it was both faster and more reliable in
-    /// `cargo bench --bench ik` (see the report figures in that file's header).
+    /// acceptance. The default: on 10,000 random reachable poses from home (`cargo bench
+    /// --bench ik`, Gen3 + 2F-85) both methods solved 100%, LM with a median of 5.4 us and 21
+    /// iterations, SQP/BFGS 25.7 us and 41 iterations (each LM iteration is one 6 x 6 Cholesky
+    /// and one FK; the quasi-Newton model needs more iterations to learn the curvature that
+    /// Gauss-Newton gets from the Jacobian directly).
     #[default]
     Lm,
     /// SQP with a BFGS Hessian (Gauss-Newton initial Hessian), active-set box constraints and a
-    /// projected Armijo line search.
+    /// projected Armijo line search: the seed paper's method, kept selectable (same success
+    /// rate, fewer restarts, about 4x slower per solve).
     SqpBfgs,
 }
 

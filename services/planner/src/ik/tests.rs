@@ -180,3 +180,47 @@ proptest! {
         prop_assert!(sol.iterations <= 4 * options.max_iterations);
     }
 }
+
+#[test]
+fn targets_at_joint_limits_are_solved_within_limits() {
+    let m = model();
+    for method in [IkMethod::Lm, IkMethod::SqpBfgs] {
+        let options = IkOptions {
+            method,
+            ..IkOptions::default()
+        };
+        for q in [
+            [0.3, 2.24, 0.5, -2.57, 0.2, 2.09, -1.0],
+            [-1.0, -2.24, 1.0, 2.57, -0.7, -2.09, 2.0],
+        ] {
+            let target = m.tool_pose(&q);
+            let sol = solve_ik(&m, &target, &options, 4).unwrap();
+            assert!(sol.converged, "{method:?} {q:?}");
+            for (v, j) in sol.joints_rad.iter().zip(m.joints()) {
+                let (lo, hi) = j.bounds_rad();
+                assert!(*v >= lo && *v <= hi, "{method:?}: {v} outside [{lo}, {hi}]");
+            }
+        }
+    }
+}
+
+#[test]
+fn joint_weights_hold_heavy_joints_back() {
+    // A small move solved with joint 1 made 1000x heavier moves joint 1 less.
+    let m = model();
+    let home = m.home_rad().to_vec();
+    let mut q = home.clone();
+    q[0] += 0.05;
+    q[2] += 0.05;
+    let target = m.tool_pose(&q);
+    let plain = solve_ik(&m, &target, &IkOptions::default(), 0).unwrap();
+    let mut weights = vec![1.0; 7];
+    weights[0] = 1000.0;
+    let heavy = IkOptions {
+        joint_weights: Some(weights),
+        ..IkOptions::default()
+    };
+    let held = solve_ik(&m, &target, &heavy, 0).unwrap();
+    assert!(plain.converged && held.converged);
+    assert!((held.joints_rad[0] - home[0]).abs() < (plain.joints_rad[0] - home[0]).abs());
+}
