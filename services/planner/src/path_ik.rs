@@ -532,9 +532,8 @@ mod tests {
             solve_path(&model, &poses, &QA, &o, 0),
             Err(PathIkError::InvalidPose {
                 index: 3,
-                error: IkError::InvalidOption {
+                error: IkError::ZeroRotation {
                     field: "base_from_tool.rotation",
-                    ..
                 }
             })
         ));

@@ -318,6 +318,25 @@ pub fn retime(
     })
 }
 
+/// The model's joint velocity and acceleration limits times the given fractions (for
+/// [`retime`]; execution runs at a configurable fraction of the limits).
+pub fn model_limits(
+    model: &crate::model::RobotModel,
+    velocity_scale: f64,
+    acceleration_scale: f64,
+) -> (Vec<f64>, Vec<f64>) {
+    model
+        .joints()
+        .iter()
+        .map(|j| {
+            (
+                velocity_scale * j.velocity_limit_rad_s,
+                acceleration_scale * j.acceleration_limit_rad_s2,
+            )
+        })
+        .unzip()
+}
+
 /// Path derivatives on the grid, row-major (grid point, joint).
 fn derivatives_on(spline: &JointSpline, grid: &[f64], n: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     let mut q = vec![0.0; grid.len() * n];
@@ -571,6 +590,13 @@ mod tests {
             }
         }
         (rv, ra)
+    }
+
+    #[test]
+    fn model_limits_are_scaled() {
+        let (v, a) = model_limits(&crate::model::RobotModel::gen3_robotiq_2f85(), 0.5, 1.0);
+        assert_eq!(v[0], 0.5 * 1.3963);
+        assert_eq!(a, A);
     }
 
     #[test]

@@ -117,6 +117,12 @@ pub enum IkError {
         /// The value.
         value: f64,
     },
+    /// A rotation is the zero quaternion.
+    #[error("{field}: must not be a zero quaternion")]
+    ZeroRotation {
+        /// Which rotation.
+        field: &'static str,
+    },
     /// An option is out of range.
     #[error("{field} = {value}: {reason}")]
     InvalidOption {
@@ -523,10 +529,8 @@ pub(crate) fn validate_target(base_from_tool: &Pose) -> Result<Pose, IkError> {
     let q = base_from_tool.rotation.quaternion();
     check_finite("base_from_tool.rotation", &[q.w, q.i, q.j, q.k])?;
     if q.norm() < 1e-12 {
-        return Err(IkError::InvalidOption {
+        return Err(IkError::ZeroRotation {
             field: "base_from_tool.rotation",
-            value: 0.0,
-            reason: "must not be zero",
         });
     }
     let mut target = *base_from_tool;
