@@ -49,8 +49,15 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[k]
 }
 
-/// `zero_start`: start from q = 0 (as the TRAC-IK anchor does) instead of home.
-fn single_pose(model: &RobotModel, label: &str, n: usize, zero_start: bool) {
+/// `zero_start`: start from q = 0 (as the TRAC-IK anchor does) instead of home;
+/// `orientation_tolerance_rad`: 1e-4 by default, 1e-5 to match TRAC-IK's eps.
+fn single_pose(
+    model: &RobotModel,
+    label: &str,
+    n: usize,
+    zero_start: bool,
+    orientation_tolerance_rad: f64,
+) {
     let mut rng = seeds::rng(1, 7);
     let targets: Vec<Pose> = (0..n)
         .map(|_| model.tool_pose(&random_q(model, &mut rng)))
@@ -60,6 +67,7 @@ fn single_pose(model: &RobotModel, label: &str, n: usize, zero_start: bool) {
         let options = IkOptions {
             method,
             seed_rad: zero_start.then(|| vec![0.0; model.dof()]),
+            orientation_tolerance_rad,
             ..IkOptions::default()
         };
         let mut solver = IkSolver::new(model, options).expect("valid options");
@@ -83,7 +91,7 @@ fn single_pose(model: &RobotModel, label: &str, n: usize, zero_start: bool) {
         }
         times_us.sort_by(f64::total_cmp);
         println!(
-            "single-pose {label:<18} {start} {method:<8?} success {ok}/{n} ({:.2}%)  median {:.1} us  mean {:.1} us  p99 {:.1} us  max {:.0} us  mean iters {:.1}  mean restarts {:.2}  worst err {:.1e} m {:.1e} rad",
+            "single-pose {label:<18} {start} tol 1e-5 m {orientation_tolerance_rad:.0e} rad {method:<8?} success {ok}/{n} ({:.2}%)  median {:.1} us  mean {:.1} us  p99 {:.1} us  max {:.0} us  mean iters {:.1}  mean restarts {:.2}  worst err {:.1e} m {:.1e} rad",
             100.0 * ok as f64 / n as f64,
             percentile(&times_us, 0.5),
             times_us.iter().sum::<f64>() / n as f64,
@@ -235,9 +243,10 @@ fn main() {
         .unwrap_or(10_000);
     let with_gripper = RobotModel::gen3_robotiq_2f85();
     let no_gripper = RobotModel::gen3_no_gripper();
-    single_pose(&no_gripper, "gen3 (no gripper)", n, false);
-    single_pose(&with_gripper, "gen3 + 2F-85", n, false);
-    single_pose(&no_gripper, "gen3 (no gripper)", n, true);
+    single_pose(&no_gripper, "gen3 (no gripper)", n, false, 1e-4);
+    single_pose(&with_gripper, "gen3 + 2F-85", n, false, 1e-4);
+    single_pose(&no_gripper, "gen3 (no gripper)", n, true, 1e-4);
+    single_pose(&no_gripper, "gen3 (no gripper)", n, true, 1e-5);
     let waypoints = path_bench(&with_gripper);
     timing_bench(&with_gripper, "path-IK joint path", 0, &waypoints);
     // A long synthetic motion: every joint swings through a sine of 1-2.2 rad amplitude.
