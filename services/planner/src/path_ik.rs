@@ -4,8 +4,9 @@
 //! Contract:
 //! - Each sample is warm-started from the previous solution (the start configuration for sample
 //!   0) with a short local solve, which lands on the solution nearest the previous configuration.
-//!   Only if that fails does the sample get random restarts (seed `splitmix64(seed + index)`,
-//!   stream `seeds::IK_RESTARTS`); a sample that still does not converge is reported in
+//!   Only if that fails does the sample get random restarts (up to 4 restart solves with seeds
+//!   derived from `splitmix64(seed + index)`, stream `seeds::IK_RESTARTS`, keeping the converged
+//!   solution nearest the previous configuration); a sample that still does not converge is reported in
 //!   `unreachable` (its best configuration is kept, and the next sample warm-starts from the last
 //!   converged one).
 //! - Continuous joints are unwrapped along the path: each value is the 2*pi representative
@@ -23,6 +24,9 @@ use crate::ik::{IkError, IkMethod, IkOptions, IkSolver, validate_target};
 use crate::math::Pose;
 use crate::model::RobotModel;
 use crate::seeds::splitmix64;
+
+/// Restart solves compared for a sample whose warm start failed.
+const RESTART_CANDIDATES: u64 = 4;
 
 /// One path sample: when the tool should be where.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -260,26 +264,49 @@ pub fn solve_path(
     let mut previous = start_rad.to_vec();
     for (index, target) in targets.iter().enumerate() {
         let sample_seed = splitmix64(seed.wrapping_add(index as u64));
-        let mut outcome = warm.solve_raw(target, &anchor, sample_seed, 0);
-        let mut from_cold = false;
-        if !outcome.converged {
-            let cold_outcome =
-                cold.solve_raw(target, &anchor, sample_seed, options.ik.max_restarts);
-            iterations += u64::from(outcome.iterations);
-            outcome = cold_outcome;
-            from_cold = true;
-            restarted.push(index);
-        }
-        iterations += u64::from(outcome.iterations);
-        let solved = if from_cold {
-            cold.last_rad()
-        } else {
-            warm.last_rad()
+        let unwrap = |solved: &[f64], previous: &[f64]| -> Vec<f64> {
+            let mut q = solved.to_vec();
+            for ((v, j), prev) in q.iter_mut().zip(model.joints()).zip(previous) {
+                if j.is_continuous() {
+                    *v += TAU * ((prev - *v) / TAU).round();
+                }
+            }
+            q
         };
-        let mut q = solved.to_vec();
-        for ((v, j), prev) in q.iter_mut().zip(model.joints()).zip(&previous) {
-            if j.is_continuous() {
-                *v += TAU * ((prev - *v) / TAU).round();
+        let mut outcome = warm.solve_raw(target, &anchor, sample_seed, 0);
+        iterations += u64::from(outcome.iterations);
+        let mut q = unwrap(warm.last_rad(), &previous);
+        if !outcome.converged {
+            restarted.push(index);
+            // Several restart solves (independent seeds); keep the converged one nearest the
+            // previous configuration. An attempt that converges without a restart is the local
+            // solution itself, and one that fails with the full budget will not do better.
+            let mut nearest = f64::INFINITY;
+            for k in 0..RESTART_CANDIDATES {
+                let candidate_seed = splitmix64(sample_seed ^ k);
+                let o = cold.solve_raw(target, &anchor, candidate_seed, options.ik.max_restarts);
+                iterations += u64::from(o.iterations);
+                let candidate = unwrap(cold.last_rad(), &previous);
+                if !o.converged {
+                    if k == 0 {
+                        outcome = o;
+                        q = candidate;
+                    }
+                    break;
+                }
+                let distance: f64 = candidate
+                    .iter()
+                    .zip(&previous)
+                    .map(|(a, b)| (a - b) * (a - b))
+                    .sum();
+                if distance < nearest {
+                    nearest = distance;
+                    outcome = o;
+                    q = candidate;
+                }
+                if o.restarts == 0 {
+                    break;
+                }
             }
         }
         if outcome.converged {
