@@ -111,7 +111,7 @@ pub enum TimingError {
 /// A natural cubic spline through the waypoints, parameterised by cumulative joint-space chord
 /// length `s` (rad).
 #[derive(Debug, Clone)]
-pub struct JointSpline {
+pub(crate) struct JointSpline {
     knots: Vec<f64>,
     /// Waypoints, row-major (knot, joint).
     values: Vec<f64>,
@@ -178,18 +178,18 @@ impl JointSpline {
     }
 
     /// Path length (the last knot).
-    pub fn length(&self) -> f64 {
+    pub(crate) fn length(&self) -> f64 {
         self.knots.last().copied().unwrap_or(0.0)
     }
 
     /// The knots (cumulative chord length of the kept waypoints).
-    pub fn knots(&self) -> &[f64] {
+    pub(crate) fn knots(&self) -> &[f64] {
         &self.knots
     }
 
     /// Position, first and second derivative with respect to `s` at `s` (clamped to the path),
     /// written into the three slices (dof each).
-    pub fn eval_into(&self, s: f64, q: &mut [f64], dq: &mut [f64], ddq: &mut [f64]) {
+    pub(crate) fn eval_into(&self, s: f64, q: &mut [f64], dq: &mut [f64], ddq: &mut [f64]) {
         let m = self.knots.len();
         let n = self.dof;
         if m < 2 {
