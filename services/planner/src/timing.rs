@@ -268,8 +268,9 @@ fn validate(
     Ok(n)
 }
 
-/// Times the joint path through `waypoints` (a natural cubic spline through them, see
-/// [`JointSpline`]) under the limits, with the chosen law. The path starts and ends at rest.
+/// Times the joint path through `waypoints` (a natural cubic spline through them, parameterised
+/// by cumulative joint-space chord length) under the limits, with the chosen law. The path starts
+/// and ends at rest.
 pub fn retime(
     waypoints: &[Vec<f64>],
     velocity_limits_rad_s: &[f64],
