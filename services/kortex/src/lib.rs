@@ -1,1 +1,28 @@
-//! placeholder
+//! holoplan's robot gateway.
+//!
+//! * [`RobotDriver`]: the one async interface the server drives a robot through (usable as
+//!   `Arc<dyn RobotDriver>`). Everything it reports is plain data (`Clone + PartialEq + Debug`),
+//!   so a recording can re-serve it.
+//! * [`SimArm`]: the default robot, an in-process simulated arm on `tokio::time`, whose progress
+//!   stream is a pure function of the trajectory and the progress period.
+//! * [`KortexDriver`]: the Kinova Kortex TCP client (port 10000).
+//! * [`serve_kortex_sim`] / [`KortexSim`]: a Kortex-protocol arm simulator over TCP, backed by a
+//!   [`SimArm`], with its own framing code (never shared with the client's).
+//! * [`ScriptedDriver`]: a fake answering from a queue of expected calls, for server tests.
+
+mod angles;
+mod driver;
+mod error;
+pub mod pb;
+mod sim;
+mod types;
+mod validate;
+
+pub use angles::{degrees_to_radians_signed, radians_to_kortex_degrees};
+pub use driver::RobotDriver;
+pub use error::{DriverError, TrajectoryIssue};
+pub use sim::{SimArm, SimArmConfig, progress_plan};
+pub use types::{
+    AbortReason, ArmState, ConnectionState, Fault, GripperState, JointLimits, JointState,
+    JointTrajectory, Progress, ProgressStatus, ProgressStream, RobotState, TrajectoryPoint,
+};

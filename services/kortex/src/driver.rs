@@ -1,0 +1,40 @@
+//! The `RobotDriver` trait: the one interface the server uses to drive a robot (simulated, real
+//! Kortex, scripted or replayed). Object safe: use it as `Arc<dyn RobotDriver>`.
+
+use async_trait::async_trait;
+use tokio::sync::watch;
+
+use crate::error::DriverError;
+use crate::types::{JointState, JointTrajectory, ProgressStream, RobotState};
+
+/// A robot arm with a gripper.
+///
+/// Contract:
+/// * `execute` validates the trajectory and starts it, returning at once with the progress
+///   stream; errors before motion (busy, faulted, invalid, disconnected) are `Err`. The stream
+///   ends with exactly one terminal event (`Done`, `Aborted`, `Faulted`) and then closes.
+/// * `stop` ends a running execution (its stream gets `Aborted { Stopped }`); with nothing
+///   running it is a no-op.
+/// * `emergency_stop` halts at once and latches a fault until `clear_faults`.
+/// * `watch_state` never fails: it reflects the connection too.
+#[async_trait]
+pub trait RobotDriver: Send + Sync + 'static {
+    /// Connects (or reconnects) to the robot; a no-op when already connected.
+    async fn connect(&self) -> Result<(), DriverError>;
+    /// Closes the session and the connection (Kortex: CloseSession).
+    async fn disconnect(&self) -> Result<(), DriverError>;
+    /// Measured joint positions (rad) and velocities (rad/s).
+    async fn joint_state(&self) -> Result<JointState, DriverError>;
+    /// Starts executing a joint trajectory; see the trait doc.
+    async fn execute(&self, trajectory: JointTrajectory) -> Result<ProgressStream, DriverError>;
+    /// Stops the running execution, if any.
+    async fn stop(&self) -> Result<(), DriverError>;
+    /// Applies the emergency stop.
+    async fn emergency_stop(&self) -> Result<(), DriverError>;
+    /// Clears faults (the emergency stop included).
+    async fn clear_faults(&self) -> Result<(), DriverError>;
+    /// Moves the gripper to `position` (0 open .. 1 closed).
+    async fn command_gripper(&self, position: f64) -> Result<(), DriverError>;
+    /// A watch of the robot state (connection, joints, faults, gripper, arm state).
+    fn watch_state(&self) -> watch::Receiver<RobotState>;
+}
