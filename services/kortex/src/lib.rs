@@ -11,6 +11,7 @@
 //! * [`ScriptedDriver`]: a fake answering from a queue of expected calls, for server tests.
 
 mod angles;
+mod client;
 mod driver;
 mod error;
 pub mod pb;
@@ -19,6 +20,7 @@ mod types;
 mod validate;
 
 pub use angles::{degrees_to_radians_signed, radians_to_kortex_degrees};
+pub use client::{KortexConfig, KortexDriver};
 pub use driver::RobotDriver;
 pub use error::{DriverError, TrajectoryIssue};
 pub use sim::{SimArm, SimArmConfig, progress_plan};

@@ -1,0 +1,369 @@
+//! One TCP connection to a Kortex robot: request/response matching, session id, keep-alive,
+//! loss detection and notification routing. An actor task owns the write half and the pending
+//! table; a reader task feeds it decoded frames.
+//!
+//! * Message ids start at 1 and wrap at 2^16; responses are matched by message id only.
+//! * The session id is copied from every response (0 until CreateSession answers).
+//! * Keep-alive: when no request went out for `keepalive_interval` (150 ms), a KeepAlive goes out.
+//! * Loss: a request outstanding while nothing at all was received for `loss_timeout` since it
+//!   (or since the last frame) means the link is dead: everything pending fails `Disconnected`.
+//!   With the 150 ms keep-alive and a 600 ms loss timeout a silent link is noticed in < 1 s;
+//!   an EOF or socket error is noticed at once.
+
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex};
+
+use prost::Message;
+use tokio::io::AsyncWriteExt;
+use tokio::net::TcpStream;
+use tokio::net::tcp::OwnedWriteHalf;
+use tokio::sync::{mpsc, oneshot, watch};
+use tokio::time::{Duration, Instant, MissedTickBehavior};
+
+use super::uid;
+use super::wire::{self, FRAME_NOTIFICATION, FRAME_RESPONSE, ReadError};
+use crate::error::DriverError;
+use crate::pb::kinova::api::base::ActionNotification;
+use crate::pb::kinova::api::{Error as KortexError, Frame};
+
+/// Timing knobs of a connection.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct LinkTiming {
+    pub(crate) keepalive_interval: Option<Duration>,
+    pub(crate) loss_timeout: Duration,
+    pub(crate) rpc_timeout: Duration,
+}
+
+struct Request {
+    function_uid: u32,
+    what: &'static str,
+    payload: Vec<u8>,
+    reply: Option<oneshot::Sender<Result<Vec<u8>, DriverError>>>,
+}
+
+struct Pending {
+    what: &'static str,
+    sent_at: Instant,
+    reply: Option<oneshot::Sender<Result<Vec<u8>, DriverError>>>,
+}
+
+/// Where Base action notifications go (the running execution, if any).
+pub(crate) type ActionSink = Arc<Mutex<Option<mpsc::UnboundedSender<ActionNotification>>>>;
+
+/// Handle to a live connection; cheap to clone.
+#[derive(Clone)]
+pub(crate) struct Link {
+    requests: mpsc::UnboundedSender<Request>,
+    close: Arc<tokio::sync::Notify>,
+    lost: watch::Receiver<Option<String>>,
+    rpc_timeout: Duration,
+}
+
+impl Link {
+    /// Starts the actor and the reader on `stream`.
+    pub(crate) fn start(stream: TcpStream, timing: LinkTiming, actions: ActionSink) -> Self {
+        // Small frames, latency matters more than throughput.
+        let _ = stream.set_nodelay(true);
+        let (read_half, write_half) = stream.into_split();
+        let (frames_tx, frames_rx) = mpsc::unbounded_channel();
+        tokio::spawn(async move {
+            let mut read_half = read_half;
+            loop {
+                let frame = wire::read_frame(&mut read_half).await;
+                let stop = frame.is_err();
+                if frames_tx.send(frame).is_err() || stop {
+                    return;
+                }
+            }
+        });
+        let (requests, requests_rx) = mpsc::unbounded_channel();
+        let (lost_tx, lost) = watch::channel(None);
+        let close = Arc::new(tokio::sync::Notify::new());
+        let actor = Actor {
+            write_half,
+            timing,
+            next_message_id: 0,
+            session_id: 0,
+            pending: BTreeMap::new(),
+            last_sent: Instant::now(),
+            last_received: Instant::now(),
+            actions,
+        };
+        tokio::spawn(actor.run(requests_rx, frames_rx, lost_tx, close.clone()));
+        Self {
+            requests,
+            close,
+            lost,
+            rpc_timeout: timing.rpc_timeout,
+        }
+    }
+
+    /// Sends CloseSession and closes the socket (other handles then see `Disconnected`).
+    pub(crate) fn close(&self) {
+        self.close.notify_one();
+    }
+
+    /// Why the link died, once it has.
+    pub(crate) fn lost_reason(&self) -> Option<String> {
+        self.lost.borrow().clone()
+    }
+
+    /// A receiver that changes when the link dies.
+    pub(crate) fn lost_watch(&self) -> watch::Receiver<Option<String>> {
+        self.lost.clone()
+    }
+
+    fn disconnected(&self) -> DriverError {
+        DriverError::Disconnected {
+            reason: self
+                .lost_reason()
+                .unwrap_or_else(|| "connection closed".to_owned()),
+        }
+    }
+
+    /// Sends a request and waits for its response payload.
+    pub(crate) async fn call(
+        &self,
+        function_uid: u32,
+        what: &'static str,
+        payload: Vec<u8>,
+    ) -> Result<Vec<u8>, DriverError> {
+        let (tx, rx) = oneshot::channel();
+        let request = Request {
+            function_uid,
+            what,
+            payload,
+            reply: Some(tx),
+        };
+        if self.requests.send(request).is_err() {
+            return Err(self.disconnected());
+        }
+        // The actor enforces rpc_timeout; this outer bound only guards against a stuck actor.
+        match tokio::time::timeout(self.rpc_timeout + Duration::from_secs(1), rx).await {
+            Ok(Ok(result)) => result,
+            Ok(Err(_)) => Err(self.disconnected()),
+            Err(_) => Err(DriverError::Timeout {
+                what,
+                timeout_ms: u64::try_from(self.rpc_timeout.as_millis()).unwrap_or(u64::MAX),
+            }),
+        }
+    }
+
+    /// Typed call: encodes `request`, decodes the response as `R`.
+    pub(crate) async fn rpc<R: Message + Default>(
+        &self,
+        function_uid: u32,
+        what: &'static str,
+        request: &impl Message,
+    ) -> Result<R, DriverError> {
+        let payload = self
+            .call(function_uid, what, request.encode_to_vec())
+            .await?;
+        R::decode(payload.as_slice()).map_err(|e| DriverError::Protocol {
+            detail: format!("{what} response: {e}"),
+        })
+    }
+}
+
+struct Actor {
+    write_half: OwnedWriteHalf,
+    timing: LinkTiming,
+    next_message_id: u16,
+    session_id: u16,
+    pending: BTreeMap<u16, Pending>,
+    last_sent: Instant,
+    last_received: Instant,
+    actions: ActionSink,
+}
+
+impl Actor {
+    async fn run(
+        mut self,
+        mut requests: mpsc::UnboundedReceiver<Request>,
+        mut frames: mpsc::UnboundedReceiver<Result<Frame, ReadError>>,
+        lost: watch::Sender<Option<String>>,
+        close: Arc<tokio::sync::Notify>,
+    ) {
+        let mut tick = tokio::time::interval(Duration::from_millis(25));
+        tick.set_missed_tick_behavior(MissedTickBehavior::Delay);
+        let reason = loop {
+            tokio::select! {
+                request = requests.recv() => match request {
+                    Some(request) => {
+                        if let Err(reason) = self.send(request).await {
+                            break reason;
+                        }
+                    }
+                    None => break self.close_session().await,
+                },
+                () = close.notified() => break self.close_session().await,
+                frame = frames.recv() => match frame {
+                    Some(Ok(frame)) => self.received(frame),
+                    Some(Err(e)) => break e.to_string(),
+                    None => break "reader stopped".to_owned(),
+                },
+                _ = tick.tick() => {
+                    if let Err(reason) = self.on_tick().await {
+                        break reason;
+                    }
+                }
+            }
+        };
+        tracing::debug!(%reason, "kortex link down");
+        let _ = lost.send(Some(reason.clone()));
+        for (_, pending) in std::mem::take(&mut self.pending) {
+            if let Some(reply) = pending.reply {
+                let _ = reply.send(Err(DriverError::Disconnected {
+                    reason: reason.clone(),
+                }));
+            }
+        }
+        // Dropping the sink ends the running execution's notification stream.
+        if let Ok(mut sink) = self.actions.lock() {
+            sink.take();
+        }
+    }
+
+    /// CloseSession (answer not awaited, as the official client), then the socket.
+    async fn close_session(&mut self) -> String {
+        let _ = self
+            .send(Request {
+                function_uid: uid::CLOSE_SESSION,
+                what: "CloseSession",
+                payload: Vec::new(),
+                reply: None,
+            })
+            .await;
+        let _ = self.write_half.shutdown().await;
+        "connection closed by the client".to_owned()
+    }
+
+    async fn send(&mut self, request: Request) -> Result<(), String> {
+        self.next_message_id = self.next_message_id.wrapping_add(1);
+        let message_id = self.next_message_id;
+        let bytes = wire::encode_request(
+            self.session_id,
+            message_id,
+            request.function_uid,
+            &request.payload,
+        );
+        let now = Instant::now();
+        self.pending.insert(
+            message_id,
+            Pending {
+                what: request.what,
+                sent_at: now,
+                reply: request.reply,
+            },
+        );
+        self.last_sent = now;
+        self.write_half
+            .write_all(&bytes)
+            .await
+            .map_err(|e| format!("send failed: {e}"))
+    }
+
+    fn received(&mut self, frame: Frame) {
+        self.last_received = Instant::now();
+        let Some(header) = frame.header.as_ref() else {
+            tracing::warn!("kortex frame without header");
+            return;
+        };
+        let fields = wire::parse_header(header);
+        match fields.frame_type {
+            FRAME_RESPONSE => {
+                self.session_id = fields.session_id;
+                let Some(pending) = self.pending.remove(&fields.message_id) else {
+                    tracing::warn!(
+                        message_id = fields.message_id,
+                        "unregistered kortex response"
+                    );
+                    return;
+                };
+                let result = if fields.error_code != 0 {
+                    Err(error_from_frame(&fields, &frame.payload))
+                } else {
+                    Ok(frame.payload)
+                };
+                if let Some(reply) = pending.reply {
+                    let _ = reply.send(result);
+                } else if let Err(e) = result {
+                    tracing::debug!(what = pending.what, error = %e, "fire-and-forget request failed");
+                }
+            }
+            FRAME_NOTIFICATION if fields.service_id() == uid::BASE_SERVICE_ID => {
+                match ActionNotification::decode(frame.payload.as_slice()) {
+                    Ok(notification) => {
+                        if let Ok(sink) = self.actions.lock()
+                            && let Some(sink) = sink.as_ref()
+                        {
+                            let _ = sink.send(notification);
+                        }
+                    }
+                    Err(e) => tracing::warn!(error = %e, "undecodable action notification"),
+                }
+            }
+            other => tracing::debug!(frame_type = other, "ignored kortex frame"),
+        }
+    }
+
+    async fn on_tick(&mut self) -> Result<(), String> {
+        let now = Instant::now();
+        if let Some(oldest) = self.pending.values().map(|p| p.sent_at).min() {
+            let quiet_since = oldest.max(self.last_received);
+            if now.saturating_duration_since(quiet_since) >= self.timing.loss_timeout {
+                return Err(format!(
+                    "no frame from the robot for {} ms with a request outstanding",
+                    self.timing.loss_timeout.as_millis()
+                ));
+            }
+        }
+        let rpc_timeout = self.timing.rpc_timeout;
+        let expired: Vec<u16> = self
+            .pending
+            .iter()
+            .filter(|(_, p)| now.saturating_duration_since(p.sent_at) >= rpc_timeout)
+            .map(|(id, _)| *id)
+            .collect();
+        for id in expired {
+            if let Some(p) = self.pending.remove(&id)
+                && let Some(reply) = p.reply
+            {
+                let _ = reply.send(Err(DriverError::Timeout {
+                    what: p.what,
+                    timeout_ms: u64::try_from(rpc_timeout.as_millis()).unwrap_or(u64::MAX),
+                }));
+            }
+        }
+        if let Some(interval) = self.timing.keepalive_interval
+            && now.saturating_duration_since(self.last_sent) >= interval
+        {
+            self.send(Request {
+                function_uid: uid::KEEP_ALIVE,
+                what: "KeepAlive",
+                payload: Vec::new(),
+                reply: None,
+            })
+            .await?;
+        }
+        Ok(())
+    }
+}
+
+/// Maps an error response to `Rejected`, preferring the payload's codes (the header's when the
+/// payload carries none, as the official client does).
+fn error_from_frame(fields: &wire::HeaderFields, payload: &[u8]) -> DriverError {
+    let decoded = KortexError::decode(payload).ok();
+    match decoded {
+        Some(e) if e.error_code != 0 => DriverError::Rejected {
+            kortex_code: u32::try_from(e.error_code).unwrap_or(0),
+            sub_code: e.error_sub_code,
+            reason: e.error_sub_string,
+        },
+        _ => DriverError::Rejected {
+            kortex_code: u32::from(fields.error_code),
+            sub_code: u32::from(fields.error_sub_code),
+            reason: "error details were not received from the robot".to_owned(),
+        },
+    }
+}
