@@ -16,6 +16,7 @@ mod driver;
 mod error;
 pub mod pb;
 mod sim;
+mod sim_server;
 mod types;
 mod validate;
 
@@ -24,6 +25,7 @@ pub use client::{KortexConfig, KortexDriver};
 pub use driver::RobotDriver;
 pub use error::{DriverError, TrajectoryIssue};
 pub use sim::{SimArm, SimArmConfig, progress_plan};
+pub use sim_server::{KortexSim, KortexSimConfig, SimServerError, serve_kortex_sim};
 pub use types::{
     AbortReason, ArmState, ConnectionState, Fault, GripperState, JointLimits, JointState,
     JointTrajectory, Progress, ProgressStatus, ProgressStream, RobotState, TrajectoryPoint,

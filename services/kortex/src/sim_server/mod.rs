@@ -1,0 +1,178 @@
+//! A Kortex-protocol arm simulator: speaks the Kortex TCP API (port 10000 on a real robot),
+//! backed by a [`SimArm`]. For tests and demos (`holoplan kortex-sim`).
+//!
+//! Served: Session (CreateSession, CloseSession, KeepAlive), Base (ValidateWaypointList,
+//! ExecuteWaypointTrajectory, OnNotificationActionTopic, Unsubscribe, Stop,
+//! ApplyEmergencyStop, ClearFaults, GetMeasuredJointAngles, SendGripperCommand,
+//! SetServoingMode, GetActuatorCount) and BaseCyclic.RefreshFeedback over TCP. Anything else
+//! answers UNSUPPORTED_METHOD.
+//!
+//! Behaviour choices (the real robot's are not all documented):
+//! * Session ids are assigned 1, 2, 3, ...; a request carrying another session id, or any
+//!   request before CreateSession, answers INVALID_SESSION.
+//! * Waypoint k is reached `duration_k` after waypoint k-1, waypoint 0 from the arm's position.
+//!   Continuous joints are unwrapped next to the previous waypoint; limited joints read in
+//!   (-180°, 180°].
+//! * Action notifications go to every subscribed connection: PREPROCESS_START, PREPROCESS_END,
+//!   START, FEEDBACK (WAYPOINT_REACHED) per waypoint, then END or ABORT (`abort_details`:
+//!   CONTROL_MANUAL_STOP on Stop, ROBOT_IN_EMERGENCY_STOP, ROBOT_IN_FAULT,
+//!   CONTROL_WAYPOINT_TRAJECTORY_ABORTED otherwise).
+//! * `connection_inactivity_timeout`: when nothing arrives for that long, motion this
+//!   connection started is stopped (once per quiet period). `session_inactivity_timeout`: the
+//!   session is closed and the socket dropped. 0 disables either.
+
+mod connection;
+mod wire;
+
+use std::future::Future;
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+use tokio::net::TcpListener;
+use tokio::sync::{broadcast, watch};
+
+use crate::error::DriverError;
+use crate::pb::kinova::api::base::ActionNotification;
+use crate::sim::{SimArm, SimArmConfig};
+
+/// Configuration of the simulator server.
+#[derive(Clone, Debug, PartialEq)]
+pub struct KortexSimConfig {
+    /// The simulated arm behind the protocol.
+    pub arm: SimArmConfig,
+    /// Accepted user name (default `admin`).
+    pub username: String,
+    /// Accepted password (default `admin`).
+    pub password: String,
+}
+
+impl Default for KortexSimConfig {
+    fn default() -> Self {
+        Self {
+            arm: SimArmConfig::default(),
+            username: "admin".to_owned(),
+            password: "admin".to_owned(),
+        }
+    }
+}
+
+/// Why the simulator server stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum SimServerError {
+    /// The arm configuration is invalid.
+    #[error(transparent)]
+    Config(#[from] DriverError),
+    /// Accepting connections failed.
+    #[error("accept failed: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// Test controls shared with every connection.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Control {
+    /// Bumped to drop every open connection.
+    pub(crate) generation: u64,
+    /// When false, requests are read but never answered (a hung robot).
+    pub(crate) responsive: bool,
+}
+
+pub(crate) struct Shared {
+    pub(crate) config: KortexSimConfig,
+    pub(crate) arm: SimArm,
+    pub(crate) control: watch::Sender<Control>,
+    pub(crate) notifications: broadcast::Sender<ActionNotification>,
+    pub(crate) next_session_id: AtomicU32,
+    pub(crate) next_handle: AtomicU32,
+    pub(crate) next_action: AtomicU32,
+    pub(crate) next_connection: AtomicU64,
+    /// Connection that started the running motion.
+    pub(crate) motion_owner: Mutex<Option<u64>>,
+}
+
+/// A Kortex-protocol simulator with handles for tests (drop connections, hang, reach the arm).
+#[derive(Clone)]
+pub struct KortexSim {
+    shared: Arc<Shared>,
+}
+
+impl std::fmt::Debug for KortexSim {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("KortexSim")
+            .field("config", &self.shared.config)
+            .finish_non_exhaustive()
+    }
+}
+
+impl KortexSim {
+    /// A simulator with a fresh arm from `config.arm`.
+    pub fn new(config: KortexSimConfig) -> Result<Self, DriverError> {
+        let arm = SimArm::new(config.arm.clone())?;
+        let (control, _) = watch::channel(Control {
+            generation: 0,
+            responsive: true,
+        });
+        let (notifications, _) = broadcast::channel(1024);
+        Ok(Self {
+            shared: Arc::new(Shared {
+                config,
+                arm,
+                control,
+                notifications,
+                next_session_id: AtomicU32::new(1),
+                next_handle: AtomicU32::new(1),
+                next_action: AtomicU32::new(1),
+                next_connection: AtomicU64::new(0),
+                motion_owner: Mutex::new(None),
+            }),
+        })
+    }
+
+    /// The arm behind the protocol (for fault injection and checks).
+    pub fn arm(&self) -> SimArm {
+        self.shared.arm.clone()
+    }
+
+    /// Drops every open connection at once (the sockets close without a goodbye).
+    pub fn drop_connections(&self) {
+        self.shared.control.send_modify(|c| c.generation += 1);
+    }
+
+    /// When `false`, the simulator keeps reading but answers nothing (a hung robot or a dead
+    /// link that TCP has not noticed).
+    pub fn set_responsive(&self, responsive: bool) {
+        self.shared
+            .control
+            .send_modify(|c| c.responsive = responsive);
+    }
+
+    /// Accepts connections on `listener` until `shutdown` completes, then drops them all.
+    pub async fn serve(
+        &self,
+        listener: TcpListener,
+        shutdown: impl Future<Output = ()>,
+    ) -> Result<(), SimServerError> {
+        tokio::pin!(shutdown);
+        loop {
+            tokio::select! {
+                () = &mut shutdown => break,
+                accepted = listener.accept() => {
+                    let (stream, peer) = accepted?;
+                    let id = self.shared.next_connection.fetch_add(1, Ordering::SeqCst);
+                    tracing::debug!(%peer, id, "kortex sim: connection");
+                    tokio::spawn(connection::serve(self.shared.clone(), stream, id));
+                }
+            }
+        }
+        self.drop_connections();
+        Ok(())
+    }
+}
+
+/// Serves the Kortex protocol on `listener`, backed by a fresh [`SimArm`], until `shutdown`.
+pub async fn serve_kortex_sim(
+    listener: TcpListener,
+    config: KortexSimConfig,
+    shutdown: impl Future<Output = ()>,
+) -> Result<(), SimServerError> {
+    KortexSim::new(config)?.serve(listener, shutdown).await
+}

@@ -1,0 +1,345 @@
+//! The Kortex client against the Kortex-protocol simulator over real TCP on 127.0.0.1, under
+//! tokio's paused clock (timeouts, keep-alives and loss detection run on virtual time, so the
+//! assertions about them are exact and independent of machine load).
+
+use std::net::SocketAddr;
+
+use holoplan_kortex::{
+    AbortReason, ArmState, ConnectionState, DriverError, Fault, JointTrajectory, KortexConfig,
+    KortexDriver, KortexSim, KortexSimConfig, Progress, ProgressStatus, ProgressStream,
+    RobotDriver, TrajectoryIssue, TrajectoryPoint,
+};
+use tokio::net::TcpListener;
+use tokio::sync::oneshot;
+use tokio::time::{Duration, Instant, timeout};
+
+/// Virtual-time bound on anything a test waits for (a hang fails instead of blocking).
+const BOUND: Duration = Duration::from_secs(60);
+
+struct Harness {
+    sim: KortexSim,
+    addr: SocketAddr,
+    _shutdown: oneshot::Sender<()>,
+}
+
+async fn start_sim(config: KortexSimConfig) -> Harness {
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let sim = KortexSim::new(config).unwrap();
+    let (tx, rx) = oneshot::channel::<()>();
+    let server = sim.clone();
+    tokio::spawn(async move {
+        server
+            .serve(listener, async {
+                let _ = rx.await;
+            })
+            .await
+            .unwrap();
+    });
+    Harness {
+        sim,
+        addr,
+        _shutdown: tx,
+    }
+}
+
+fn driver_config(addr: SocketAddr) -> KortexConfig {
+    KortexConfig {
+        address: addr.to_string(),
+        ..KortexConfig::default()
+    }
+}
+
+async fn connected(h: &Harness) -> KortexDriver {
+    let driver = KortexDriver::new(driver_config(h.addr));
+    timeout(BOUND, driver.connect()).await.unwrap().unwrap();
+    driver
+}
+
+/// From the measured position, joint 1 +0.2 rad over 1 s with a midpoint.
+async fn move_from_here(driver: &KortexDriver) -> JointTrajectory {
+    let here = driver.joint_state().await.unwrap().positions_rad;
+    let mut mid = here.clone();
+    mid[0] += 0.1;
+    let mut end = here.clone();
+    end[0] += 0.2;
+    let point = |t: f64, q: Vec<f64>| TrajectoryPoint {
+        time_from_start_s: t,
+        positions_rad: q,
+        velocities_rad_s: Vec::new(),
+    };
+    JointTrajectory {
+        points: vec![point(0.0, here), point(0.5, mid), point(1.0, end)],
+    }
+}
+
+async fn collect(mut rx: ProgressStream) -> Vec<Progress> {
+    let mut out = Vec::new();
+    while let Some(p) = timeout(BOUND, rx.recv()).await.unwrap() {
+        out.push(p);
+    }
+    out
+}
+
+async fn wait_for_state(
+    driver: &KortexDriver,
+    what: impl Fn(&holoplan_kortex::RobotState) -> bool,
+) {
+    let mut watch = driver.watch_state();
+    timeout(BOUND, watch.wait_for(|s| what(s)))
+        .await
+        .unwrap()
+        .unwrap();
+}
+
+#[tokio::test(start_paused = true)]
+async fn full_execution_reports_progress_to_done() {
+    let h = start_sim(KortexSimConfig::default()).await;
+    let driver = connected(&h).await;
+    let home = driver.joint_state().await.unwrap();
+    // Gen3 home joint 4 (-130°) reads back through 230° as -130°.
+    assert!((home.positions_rad[3] - (-2.2689280275926285)).abs() < 1e-5);
+    let trajectory = move_from_here(&driver).await;
+    let goal = trajectory.points[2].positions_rad.clone();
+    let events = collect(driver.execute(trajectory).await.unwrap()).await;
+    let statuses: Vec<_> = events
+        .iter()
+        .map(|e| &e.status)
+        .filter(|s| **s != ProgressStatus::Moving)
+        .cloned()
+        .collect();
+    assert_eq!(
+        statuses,
+        vec![
+            ProgressStatus::Started,
+            ProgressStatus::WaypointReached { index: 0 },
+            ProgressStatus::WaypointReached { index: 1 },
+            ProgressStatus::Done,
+        ]
+    );
+    // 1.5 s on the robot (0.5 s start waypoint + 1 s), Moving every 50 ms.
+    let moving = events
+        .iter()
+        .filter(|e| e.status == ProgressStatus::Moving)
+        .count();
+    assert!(moving >= 20, "{moving} Moving events");
+    for w in events.windows(2) {
+        assert!(w[0].fraction <= w[1].fraction);
+        assert_eq!(w[0].seq + 1, w[1].seq);
+    }
+    let done = events.last().unwrap();
+    assert_eq!(done.fraction, 1.0);
+    for (q, g) in done.joints.positions_rad.iter().zip(&goal) {
+        assert!((q - g).abs() < 1e-4, "{q} vs {g}");
+    }
+    wait_for_state(&driver, |s| s.arm == ArmState::Idle).await;
+    driver.disconnect().await.unwrap();
+    assert_eq!(
+        driver.watch_state().borrow().connection,
+        ConnectionState::Idle
+    );
+}
+
+#[tokio::test(start_paused = true)]
+async fn stop_mid_way_is_a_typed_abort() {
+    let h = start_sim(KortexSimConfig::default()).await;
+    let driver = connected(&h).await;
+    let trajectory = move_from_here(&driver).await;
+    let mut rx = driver.execute(trajectory.clone()).await.unwrap();
+    // A second trajectory while the first runs is refused.
+    assert_eq!(
+        driver.execute(trajectory).await.unwrap_err(),
+        DriverError::Busy
+    );
+    let mut seen = Vec::new();
+    while let Some(p) = timeout(BOUND, rx.recv()).await.unwrap() {
+        let waypoint = p.status == ProgressStatus::WaypointReached { index: 0 };
+        seen.push(p);
+        if waypoint {
+            break;
+        }
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    driver.stop().await.unwrap();
+    seen.extend(collect(rx).await);
+    let last = seen.last().unwrap();
+    assert_eq!(
+        last.status,
+        ProgressStatus::Aborted {
+            reason: AbortReason::Stopped
+        }
+    );
+    assert!(
+        last.fraction > 0.3 && last.fraction < 1.0,
+        "{}",
+        last.fraction
+    );
+    assert!(!h.sim.arm().is_executing());
+    // The arm stayed where it stopped; a new trajectory from there runs.
+    let again = move_from_here(&driver).await;
+    let events = collect(driver.execute(again).await.unwrap()).await;
+    assert_eq!(events.last().unwrap().status, ProgressStatus::Done);
+}
+
+#[tokio::test(start_paused = true)]
+async fn trajectory_over_a_joint_limit_is_rejected_by_validation() {
+    let h = start_sim(KortexSimConfig::default()).await;
+    let driver = connected(&h).await;
+    let mut trajectory = move_from_here(&driver).await;
+    trajectory.points[2].positions_rad[1] = 2.3; // joint 2 limit ±2.24 rad
+    match driver.execute(trajectory).await.unwrap_err() {
+        DriverError::InvalidTrajectory {
+            index: 2,
+            joint: Some(1),
+            issue:
+                TrajectoryIssue::RobotReport {
+                    error_type,
+                    value,
+                    max,
+                    ..
+                },
+        } => {
+            assert_eq!(
+                error_type, 11,
+                "TRAJECTORY_ERROR_TYPE_INVALID_JOINT_POSITION"
+            );
+            assert!((value - 2.3f64.to_degrees()).abs() < 1e-3);
+            assert!((max - 2.24f64.to_degrees()).abs() < 1e-3);
+        }
+        other => panic!("unexpected {other:?}"),
+    }
+    assert!(!h.sim.arm().is_executing());
+    // Not busy afterwards.
+    let ok = move_from_here(&driver).await;
+    assert!(driver.execute(ok).await.is_ok());
+}
+
+#[tokio::test(start_paused = true)]
+async fn dropped_socket_is_reported_disconnected_within_a_second() {
+    let h = start_sim(KortexSimConfig::default()).await;
+    let driver = connected(&h).await;
+    let trajectory = move_from_here(&driver).await;
+    let rx = driver.execute(trajectory).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let dropped_at = Instant::now();
+    h.sim.drop_connections();
+    wait_for_state(&driver, |s| {
+        matches!(s.connection, ConnectionState::Disconnected { .. })
+    })
+    .await;
+    assert!(Instant::now() - dropped_at < Duration::from_secs(1));
+    let events = collect(rx).await;
+    assert_eq!(
+        events.last().unwrap().status,
+        ProgressStatus::Aborted {
+            reason: AbortReason::Disconnected
+        }
+    );
+    assert!(matches!(
+        driver.joint_state().await,
+        Err(DriverError::Disconnected { .. })
+    ));
+    // Reconnecting works.
+    timeout(BOUND, driver.connect()).await.unwrap().unwrap();
+    assert!(driver.joint_state().await.is_ok());
+}
+
+#[tokio::test(start_paused = true)]
+async fn silent_robot_is_noticed_within_a_second() {
+    let h = start_sim(KortexSimConfig::default()).await;
+    // No polling: the keep-alive alone must notice the silence.
+    let driver = KortexDriver::new(KortexConfig {
+        state_poll_period: None,
+        ..driver_config(h.addr)
+    });
+    timeout(BOUND, driver.connect()).await.unwrap().unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert_eq!(
+        driver.watch_state().borrow().connection,
+        ConnectionState::Connected
+    );
+    let hung_at = Instant::now();
+    h.sim.set_responsive(false);
+    wait_for_state(&driver, |s| {
+        matches!(s.connection, ConnectionState::Disconnected { .. })
+    })
+    .await;
+    let noticed = Instant::now() - hung_at;
+    assert!(noticed < Duration::from_secs(1), "{noticed:?}");
+}
+
+#[tokio::test(start_paused = true)]
+async fn session_timeouts_stop_motion_then_close_the_session() {
+    let h = start_sim(KortexSimConfig::default()).await;
+    // A client that goes quiet: no keep-alive, no polling.
+    let driver = KortexDriver::new(KortexConfig {
+        keepalive_interval: None,
+        state_poll_period: None,
+        connection_inactivity_timeout_ms: 200,
+        session_inactivity_timeout_ms: 800,
+        ..driver_config(h.addr)
+    });
+    timeout(BOUND, driver.connect()).await.unwrap().unwrap();
+    let trajectory = move_from_here(&driver).await;
+    let started = Instant::now();
+    let events = collect(driver.execute(trajectory).await.unwrap()).await;
+    match &events.last().unwrap().status {
+        ProgressStatus::Aborted {
+            reason: AbortReason::Robot { sub_code, .. },
+        } => assert_eq!(*sub_code, 140, "CONTROL_WAYPOINT_TRAJECTORY_ABORTED"),
+        other => panic!("unexpected {other:?}"),
+    }
+    // Stopped by the inactivity timeout, long before the 1.5 s trajectory's end.
+    assert!(Instant::now() - started < Duration::from_millis(1000));
+    assert!(!h.sim.arm().is_executing());
+    wait_for_state(&driver, |s| {
+        matches!(s.connection, ConnectionState::Disconnected { .. })
+    })
+    .await;
+}
+
+#[tokio::test(start_paused = true)]
+async fn emergency_stop_gripper_and_credentials() {
+    let h = start_sim(KortexSimConfig::default()).await;
+    let driver = connected(&h).await;
+    driver.command_gripper(0.8).await.unwrap();
+    assert_eq!(
+        h.sim.arm().watch_state().borrow().gripper.position,
+        0.8f32 as f64
+    );
+    let trajectory = move_from_here(&driver).await;
+    let rx = driver.execute(trajectory).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(700)).await;
+    driver.emergency_stop().await.unwrap();
+    let events = collect(rx).await;
+    assert_eq!(
+        events.last().unwrap().status,
+        ProgressStatus::Aborted {
+            reason: AbortReason::EmergencyStop
+        }
+    );
+    wait_for_state(&driver, |s| s.arm == ArmState::Faulted).await;
+    let here = move_from_here(&driver).await;
+    assert_eq!(
+        driver.execute(here.clone()).await.unwrap_err(),
+        DriverError::Faulted {
+            fault: Fault::EmergencyStop
+        }
+    );
+    assert!(matches!(
+        driver.command_gripper(0.0).await.unwrap_err(),
+        DriverError::Faulted { .. }
+    ));
+    driver.clear_faults().await.unwrap();
+    let events = collect(driver.execute(here).await.unwrap()).await;
+    assert_eq!(events.last().unwrap().status, ProgressStatus::Done);
+
+    let wrong = KortexDriver::new(KortexConfig {
+        password: "nope".to_owned(),
+        ..driver_config(h.addr)
+    });
+    match timeout(BOUND, wrong.connect()).await.unwrap().unwrap_err() {
+        DriverError::Rejected { sub_code, .. } => assert_eq!(sub_code, 15, "INVALID_PASSWORD"),
+        other => panic!("unexpected {other:?}"),
+    }
+}
