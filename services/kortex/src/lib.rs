@@ -15,6 +15,7 @@ mod client;
 mod driver;
 mod error;
 pub mod pb;
+mod scripted;
 mod sim;
 mod sim_server;
 mod types;
@@ -24,9 +25,11 @@ pub use angles::{degrees_to_radians_signed, radians_to_kortex_degrees};
 pub use client::{KortexConfig, KortexDriver};
 pub use driver::RobotDriver;
 pub use error::{DriverError, TrajectoryIssue};
+pub use scripted::{ScriptedCall, ScriptedDriver, ScriptedReply};
 pub use sim::{SimArm, SimArmConfig, progress_plan};
 pub use sim_server::{KortexSim, KortexSimConfig, SimServerError, serve_kortex_sim};
 pub use types::{
     AbortReason, ArmState, ConnectionState, Fault, GripperState, JointLimits, JointState,
-    JointTrajectory, Progress, ProgressStatus, ProgressStream, RobotState, TrajectoryPoint,
+    JointTrajectory, Progress, ProgressStatus, ProgressStream, ProtectionZone, RobotState,
+    TrajectoryPoint, ZoneShape,
 };

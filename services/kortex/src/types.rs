@@ -228,3 +228,44 @@ pub struct RobotState {
     /// Arm state.
     pub arm: ArmState,
 }
+
+/// Shape of a robot-side protection zone (metres). The order in which Kortex reads
+/// `ZoneShape.dimensions` per shape is not confirmed by the protocol notes; this gateway sends
+/// cylinder `[radius, height]`, sphere `[radius]`, box `[x, y, z]` full lengths.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ZoneShape {
+    /// A cylinder along the zone's z axis.
+    Cylinder {
+        /// Radius (m).
+        radius_m: f64,
+        /// Height (m).
+        height_m: f64,
+    },
+    /// A sphere.
+    Sphere {
+        /// Radius (m).
+        radius_m: f64,
+    },
+    /// A rectangular prism.
+    Box {
+        /// Full lengths along the zone's x, y, z (m).
+        size_m: [f64; 3],
+    },
+}
+
+/// A protection zone the robot itself enforces (Kortex `Base.ProtectionZone`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ProtectionZone {
+    /// Name.
+    pub name: String,
+    /// Whether the robot enforces it.
+    pub enabled: bool,
+    /// Shape and size.
+    pub shape: ZoneShape,
+    /// Zone origin in the base frame (m).
+    pub base_from_zone_origin_m: [f64; 3],
+    /// Zone orientation in the base frame, rotation matrix rows.
+    pub base_from_zone_rotation: [[f64; 3]; 3],
+    /// Envelope thickness around the shape (m).
+    pub envelope_thickness_m: f64,
+}

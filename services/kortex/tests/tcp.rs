@@ -343,3 +343,41 @@ async fn emergency_stop_gripper_and_credentials() {
         other => panic!("unexpected {other:?}"),
     }
 }
+
+#[tokio::test(start_paused = true)]
+async fn protection_zones_and_measured_angles_round_trip() {
+    use holoplan_kortex::{ProtectionZone, ZoneShape};
+    let h = start_sim(KortexSimConfig::default()).await;
+    let driver = connected(&h).await;
+    let zone = ProtectionZone {
+        name: "table".to_owned(),
+        enabled: true,
+        shape: ZoneShape::Box {
+            size_m: [1.0, 0.5, 0.25],
+        },
+        base_from_zone_origin_m: [0.5, 0.0, -0.125],
+        base_from_zone_rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        envelope_thickness_m: 0.0,
+    };
+    let sphere = ProtectionZone {
+        name: "head".to_owned(),
+        shape: ZoneShape::Sphere { radius_m: 0.25 },
+        ..zone.clone()
+    };
+    let a = driver.create_protection_zone(&zone).await.unwrap();
+    let b = driver.create_protection_zone(&sphere).await.unwrap();
+    assert_ne!(a, b);
+    assert_eq!(
+        driver.protection_zones().await.unwrap(),
+        vec![(a, zone.clone()), (b, sphere)]
+    );
+    driver.delete_protection_zone(b).await.unwrap();
+    assert_eq!(driver.protection_zones().await.unwrap(), vec![(a, zone)]);
+    match driver.delete_protection_zone(b).await.unwrap_err() {
+        DriverError::Rejected { sub_code, .. } => assert_eq!(sub_code, 17, "ENTITY_NOT_FOUND"),
+        other => panic!("unexpected {other:?}"),
+    }
+    let measured = driver.measured_joint_angles_rad().await.unwrap();
+    let state = driver.joint_state().await.unwrap();
+    assert_eq!(measured, state.positions_rad);
+}

@@ -367,3 +367,151 @@ fn error_from_frame(fields: &wire::HeaderFields, payload: &[u8]) -> DriverError 
         },
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tokio::io::AsyncWriteExt;
+    use tokio::net::TcpListener;
+
+    fn hex(s: &str) -> Vec<u8> {
+        s.split_whitespace()
+            .map(|b| u8::from_str_radix(b, 16).unwrap())
+            .collect()
+    }
+
+    fn prefixed(frame: &[u8]) -> Vec<u8> {
+        let mut out = wire::MAGIC.to_vec();
+        out.extend_from_slice(&u32::try_from(frame.len()).unwrap().to_be_bytes());
+        out.extend_from_slice(frame);
+        out
+    }
+
+    fn timing() -> LinkTiming {
+        LinkTiming {
+            keepalive_interval: None,
+            loss_timeout: Duration::from_millis(600),
+            rpc_timeout: Duration::from_secs(3),
+        }
+    }
+
+    /// Message ids start at 1; the session id the robot assigns (the spec's success vector,
+    /// session 5) is carried by the next request; an error frame becomes `Rejected`.
+    #[tokio::test(start_paused = true)]
+    async fn ids_session_copy_and_error_frames() {
+        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let robot = tokio::spawn(async move {
+            let (mut socket, _) = listener.accept().await.unwrap();
+            let first = wire::read_frame(&mut socket).await.unwrap();
+            let h = wire::parse_header(&first.header.unwrap());
+            assert_eq!(
+                (h.session_id, h.message_id, h.function_uid),
+                (0, 1, 0x10001)
+            );
+            // Section 1.7's success response, verbatim: session 5, message 1.
+            let success = hex("0a 0f 0d 00 00 00 13 15 01 00 05 00 1d 01 00 01 10");
+            socket.write_all(&prefixed(&success)).await.unwrap();
+            let second = wire::read_frame(&mut socket).await.unwrap();
+            let h = wire::parse_header(&second.header.unwrap());
+            assert_eq!(
+                (h.session_id, h.message_id, h.function_uid),
+                (5, 2, 0x20070)
+            );
+            // Error response: ERROR_DEVICE (3) / ROBOT_NOT_MOVING (19) with an Error payload.
+            let error = KortexError {
+                error_code: 3,
+                error_sub_code: 19,
+                error_sub_string: "not moving".to_owned(),
+            }
+            .encode_to_vec();
+            let frame = Frame {
+                header: Some(crate::pb::kinova::api::Header {
+                    frame_info: (1 << 28) | (3 << 24) | (3 << 12) | 19,
+                    message_info: (5 << 16) | 2,
+                    service_info: (1 << 28) | 0x20070,
+                    payload_info: u32::try_from(error.len()).unwrap(),
+                }),
+                payload: error,
+            }
+            .encode_to_vec();
+            socket.write_all(&prefixed(&frame)).await.unwrap();
+            // Header-only error (no payload): codes from the header.
+            let third = wire::read_frame(&mut socket).await.unwrap();
+            let h = wire::parse_header(&third.header.unwrap());
+            let frame = Frame {
+                header: Some(crate::pb::kinova::api::Header {
+                    frame_info: (1 << 28) | (3 << 24) | (1 << 12) | 12,
+                    message_info: (5 << 16) | u32::from(h.message_id),
+                    service_info: 0,
+                    payload_info: 0,
+                }),
+                payload: Vec::new(),
+            }
+            .encode_to_vec();
+            socket.write_all(&prefixed(&frame)).await.unwrap();
+            socket
+        });
+        let stream = TcpStream::connect(addr).await.unwrap();
+        let link = Link::start(stream, timing(), Arc::new(Mutex::new(None)));
+        assert_eq!(
+            link.call(0x10001, "CreateSession", Vec::new()).await,
+            Ok(Vec::new())
+        );
+        assert_eq!(
+            link.call(0x20070, "Stop", Vec::new()).await,
+            Err(DriverError::Rejected {
+                kortex_code: 3,
+                sub_code: 19,
+                reason: "not moving".to_owned()
+            })
+        );
+        assert!(matches!(
+            link.call(0x2007E, "GetMeasuredJointAngles", Vec::new())
+                .await,
+            Err(DriverError::Rejected {
+                kortex_code: 1,
+                sub_code: 12,
+                ..
+            })
+        ));
+        let _socket = robot.await.unwrap();
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn message_ids_wrap_to_zero_after_65535() {
+        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let robot = tokio::spawn(async move {
+            let (mut socket, _) = listener.accept().await.unwrap();
+            let mut ids = Vec::new();
+            for _ in 0..65_537u32 {
+                let frame = wire::read_frame(&mut socket).await.unwrap();
+                let h = wire::parse_header(&frame.header.unwrap());
+                ids.push(h.message_id);
+                let reply = Frame {
+                    header: Some(crate::pb::kinova::api::Header {
+                        frame_info: (1 << 28) | (3 << 24),
+                        message_info: u32::from(h.message_id),
+                        service_info: 0,
+                        payload_info: 0,
+                    }),
+                    payload: Vec::new(),
+                }
+                .encode_to_vec();
+                socket.write_all(&prefixed(&reply)).await.unwrap();
+            }
+            ids
+        });
+        let stream = TcpStream::connect(addr).await.unwrap();
+        let link = Link::start(stream, timing(), Arc::new(Mutex::new(None)));
+        for _ in 0..65_537u32 {
+            link.call(0x10003, "KeepAlive", Vec::new()).await.unwrap();
+        }
+        let ids = robot.await.unwrap();
+        assert_eq!(ids[0], 1);
+        assert_eq!(ids[65_534], 65_535);
+        assert_eq!(ids[65_535], 0);
+        assert_eq!(ids[65_536], 1);
+    }
+}

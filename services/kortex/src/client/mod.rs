@@ -19,6 +19,7 @@
 mod conn;
 mod uid;
 pub(crate) mod wire;
+mod zones;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, Weak};
@@ -34,7 +35,7 @@ use crate::driver::RobotDriver;
 use crate::error::{DriverError, TrajectoryIssue};
 use crate::pb::kinova::api::base::{
     ActionEvent, ActionNotification, AngularWaypoint, Finger, Gripper, GripperCommand, GripperMode,
-    ServoingMode, ServoingModeInformation, TrajectoryInfoType, Waypoint, WaypointList,
+    JointAngles, ServoingMode, ServoingModeInformation, TrajectoryInfoType, Waypoint, WaypointList,
     WaypointValidationReport, waypoint::TypeOfWaypoint,
 };
 use crate::pb::kinova::api::base_cyclic::Feedback;
@@ -699,6 +700,30 @@ impl RobotDriver for KortexDriver {
 }
 
 impl KortexDriver {
+    /// Measured joint positions from `Base.GetMeasuredJointAngles` (rad in (-π, π], indexed
+    /// by `joint_identifier`); `joint_state` uses RefreshFeedback, which also has velocities.
+    pub async fn measured_joint_angles_rad(&self) -> Result<Vec<f64>, DriverError> {
+        let angles: JointAngles = self
+            .link()?
+            .rpc(
+                uid::GET_MEASURED_JOINT_ANGLES,
+                "GetMeasuredJointAngles",
+                &Empty {},
+            )
+            .await?;
+        let mut out = vec![0.0; angles.joint_angles.len()];
+        for angle in &angles.joint_angles {
+            let slot = usize::try_from(angle.joint_identifier)
+                .ok()
+                .and_then(|i| out.get_mut(i))
+                .ok_or_else(|| DriverError::Protocol {
+                    detail: format!("joint_identifier {} out of range", angle.joint_identifier),
+                })?;
+            *slot = degrees_to_radians_signed(f64::from(angle.value));
+        }
+        Ok(out)
+    }
+
     async fn start_execution(
         &self,
         link: &Link,

@@ -101,7 +101,7 @@ impl SimArmConfig {
         if !(self.speed_factor.is_finite() && self.speed_factor > 0.0) {
             return bad("speed_factor", format!("{} must be > 0", self.speed_factor));
         }
-        if !(self.start_tolerance_rad >= 0.0) {
+        if self.start_tolerance_rad.is_nan() || self.start_tolerance_rad < 0.0 {
             return bad(
                 "start_tolerance_rad",
                 format!("{} must be >= 0", self.start_tolerance_rad),

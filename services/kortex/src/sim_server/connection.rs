@@ -22,9 +22,9 @@ use crate::driver::RobotDriver;
 use crate::error::{DriverError, TrajectoryIssue};
 use crate::pb::kinova::api::base::{
     ActionEvent, ActionHandle, ActionNotification, ActionType, ActuatorInformation, GripperCommand,
-    GripperMode, JointAngle, JointAngles, TrajectoryErrorElement, TrajectoryErrorReport,
-    TrajectoryErrorType, TrajectoryInfo, TrajectoryInfoType, WaypointList,
-    WaypointValidationReport, waypoint::TypeOfWaypoint,
+    GripperMode, JointAngle, JointAngles, ProtectionZone, ProtectionZoneHandle, ProtectionZoneList,
+    TrajectoryErrorElement, TrajectoryErrorReport, TrajectoryErrorType, TrajectoryInfo,
+    TrajectoryInfoType, WaypointList, WaypointValidationReport, waypoint::TypeOfWaypoint,
 };
 use crate::pb::kinova::api::base_cyclic::{ActuatorFeedback, BaseFeedback, Feedback};
 use crate::pb::kinova::api::common::{ArmState as KortexArmState, NotificationHandle};
@@ -49,6 +49,9 @@ const SET_SERVOING_MODE: u32 = 0x0002_0098;
 const ACTUATOR_COUNT: u32 = 0x0002_00AB;
 const EXECUTE_WAYPOINTS: u32 = 0x0002_00E2;
 const VALIDATE_WAYPOINTS: u32 = 0x0002_00EB;
+const CREATE_ZONE: u32 = 0x0002_0014;
+const DELETE_ZONE: u32 = 0x0002_0017;
+const READ_ALL_ZONES: u32 = 0x0002_0018;
 const REFRESH_FEEDBACK: u32 = 0x0003_0003;
 
 /// An error answer: (ErrorCodes, SubErrorCodes, text).
@@ -384,12 +387,45 @@ impl Conn {
                 tokio::spawn(forward(self.shared.clone(), action, progress));
                 Ok(Vec::new())
             }
+            CREATE_ZONE => {
+                let mut zone = ProtectionZone::decode(payload).map_err(decode_refusal)?;
+                let identifier = self.shared.next_zone.fetch_add(1, Ordering::SeqCst);
+                let handle = ProtectionZoneHandle {
+                    identifier,
+                    permission: 0,
+                };
+                zone.handle = Some(handle);
+                self.zones().insert(identifier, zone);
+                Ok(handle.encode_to_vec())
+            }
+            DELETE_ZONE => {
+                let handle = ProtectionZoneHandle::decode(payload).map_err(decode_refusal)?;
+                match self.zones().remove(&handle.identifier) {
+                    Some(_) => Ok(Vec::new()),
+                    None => Err(Refusal(
+                        ErrorCodes::ErrorDevice,
+                        SubErrorCodes::EntityNotFound,
+                        format!("no protection zone {}", handle.identifier),
+                    )),
+                }
+            }
+            READ_ALL_ZONES => {
+                let protection_zones = self.zones().values().cloned().collect();
+                Ok(ProtectionZoneList { protection_zones }.encode_to_vec())
+            }
             other => Err(Refusal(
                 ErrorCodes::ErrorProtocolServer,
                 SubErrorCodes::UnsupportedMethod,
                 format!("function uid {other:#x} is not simulated"),
             )),
         }
+    }
+
+    fn zones(&self) -> std::sync::MutexGuard<'_, std::collections::BTreeMap<u32, ProtectionZone>> {
+        self.shared
+            .zones
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
     async fn feedback(&self) -> Answer {

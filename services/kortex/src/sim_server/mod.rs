@@ -4,7 +4,8 @@
 //! Served: Session (CreateSession, CloseSession, KeepAlive), Base (ValidateWaypointList,
 //! ExecuteWaypointTrajectory, OnNotificationActionTopic, Unsubscribe, Stop,
 //! ApplyEmergencyStop, ClearFaults, GetMeasuredJointAngles, SendGripperCommand,
-//! SetServoingMode, GetActuatorCount) and BaseCyclic.RefreshFeedback over TCP. Anything else
+//! SetServoingMode, GetActuatorCount, Create/Delete/ReadAll ProtectionZone(s): stored, not
+//! enforced) and BaseCyclic.RefreshFeedback over TCP. Anything else
 //! answers UNSUPPORTED_METHOD.
 //!
 //! Behaviour choices (the real robot's are not all documented):
@@ -24,6 +25,7 @@
 mod connection;
 mod wire;
 
+use std::collections::BTreeMap;
 use std::future::Future;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -32,7 +34,7 @@ use tokio::net::TcpListener;
 use tokio::sync::{broadcast, watch};
 
 use crate::error::DriverError;
-use crate::pb::kinova::api::base::ActionNotification;
+use crate::pb::kinova::api::base::{ActionNotification, ProtectionZone};
 use crate::sim::{SimArm, SimArmConfig};
 
 /// Configuration of the simulator server.
@@ -87,6 +89,10 @@ pub(crate) struct Shared {
     pub(crate) next_connection: AtomicU64,
     /// Connection that started the running motion.
     pub(crate) motion_owner: Mutex<Option<u64>>,
+    /// Protection zones by handle (stored and listed; not enforced on motion: the planner
+    /// validates trajectories against zones before they reach the robot).
+    pub(crate) zones: Mutex<BTreeMap<u32, ProtectionZone>>,
+    pub(crate) next_zone: AtomicU32,
 }
 
 /// A Kortex-protocol simulator with handles for tests (drop connections, hang, reach the arm).
@@ -123,6 +129,8 @@ impl KortexSim {
                 next_action: AtomicU32::new(1),
                 next_connection: AtomicU64::new(0),
                 motion_owner: Mutex::new(None),
+                zones: Mutex::new(BTreeMap::new()),
+                next_zone: AtomicU32::new(1),
             }),
         })
     }
