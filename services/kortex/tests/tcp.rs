@@ -381,3 +381,45 @@ async fn protection_zones_and_measured_angles_round_trip() {
     let state = driver.joint_state().await.unwrap();
     assert_eq!(measured, state.positions_rad);
 }
+
+#[tokio::test(start_paused = true)]
+async fn keepalive_keeps_a_quiet_client_in_control() {
+    let h = start_sim(KortexSimConfig::default()).await;
+    // No polling, short robot-side timeouts: only the 150 ms keep-alive holds the session.
+    let driver = KortexDriver::new(KortexConfig {
+        state_poll_period: None,
+        connection_inactivity_timeout_ms: 300,
+        session_inactivity_timeout_ms: 600,
+        ..driver_config(h.addr)
+    });
+    timeout(BOUND, driver.connect()).await.unwrap().unwrap();
+    let trajectory = move_from_here(&driver).await;
+    let events = collect(driver.execute(trajectory).await.unwrap()).await;
+    assert_eq!(events.last().unwrap().status, ProgressStatus::Done);
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    assert_eq!(
+        driver.watch_state().borrow().connection,
+        ConnectionState::Connected
+    );
+    assert!(driver.joint_state().await.is_ok());
+}
+
+#[tokio::test(start_paused = true)]
+async fn unanswered_request_times_out_when_loss_detection_is_slower() {
+    let h = start_sim(KortexSimConfig::default()).await;
+    let driver = KortexDriver::new(KortexConfig {
+        state_poll_period: None,
+        rpc_timeout: Duration::from_millis(300),
+        loss_timeout: Duration::from_secs(5),
+        ..driver_config(h.addr)
+    });
+    timeout(BOUND, driver.connect()).await.unwrap().unwrap();
+    h.sim.set_responsive(false);
+    assert!(matches!(
+        driver.joint_state().await.unwrap_err(),
+        DriverError::Timeout {
+            what: "RefreshFeedback",
+            timeout_ms: 300
+        }
+    ));
+}

@@ -14,7 +14,8 @@
 //! notifications (`ACTION_START` -> `Started`, `ACTION_FEEDBACK`/`WAYPOINT_REACHED` ->
 //! `WaypointReached`, `ACTION_END` -> `Done`, `ACTION_ABORT` -> `Aborted`/`Faulted`) plus a
 //! `Moving` event every `progress_period` carrying the last polled joints (wall-clock timed:
-//! recordings store these events, replays re-serve them).
+//! recordings store these events, replays re-serve them). Event times and fractions never
+//! decrease. The gripper state is the last commanded position (feedback does not carry it here).
 
 mod conn;
 mod uid;
@@ -426,6 +427,9 @@ struct Execution {
     times_s: Vec<f64>,
     tx: mpsc::UnboundedSender<Progress>,
     seq: u32,
+    /// Latest event time: wall-timed `Moving` events and table-timed waypoint events are
+    /// merged so that time and fraction never go backwards.
+    last_t_s: f64,
 }
 
 impl Execution {
@@ -434,6 +438,8 @@ impl Execution {
     }
 
     fn emit(&mut self, t_s: f64, status: ProgressStatus) {
+        let t_s = t_s.max(self.last_t_s);
+        self.last_t_s = t_s;
         let duration_s = self.duration_s();
         let fraction = if duration_s > 0.0 {
             (t_s / duration_s).clamp(0.0, 1.0)
@@ -754,6 +760,7 @@ impl KortexDriver {
             times_s,
             tx,
             seq: 0,
+            last_t_s: 0.0,
         };
         tokio::spawn(execution.run(notes_rx, link.lost_watch()));
         Ok(rx)

@@ -718,3 +718,29 @@ mod tests {
         ));
     }
 }
+
+/// On the real (jittery) clock: the stream's content still equals the plan exactly.
+#[cfg(test)]
+mod wall_clock_tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn content_is_independent_of_wall_clock_jitter() {
+        let config = SimArmConfig {
+            speed_factor: 10.0,
+            ..SimArmConfig::default()
+        };
+        let arm = SimArm::new(config).unwrap();
+        let trajectory = tests::home_move();
+        let mut rx = arm.execute(trajectory.clone()).await.unwrap();
+        let mut events = Vec::new();
+        while let Some(p) = rx.recv().await {
+            // Stall the consumer now and then: delivery timing changes, content must not.
+            if p.seq % 7 == 0 {
+                tokio::time::sleep(Duration::from_millis(3)).await;
+            }
+            events.push(p);
+        }
+        assert_eq!(events, progress_plan(&trajectory, 0.04));
+    }
+}
