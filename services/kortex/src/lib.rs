@@ -9,6 +9,28 @@
 //! * [`serve_kortex_sim`] / [`KortexSim`]: a Kortex-protocol arm simulator over TCP, backed by a
 //!   [`SimArm`], with its own framing code (never shared with the client's).
 //! * [`ScriptedDriver`]: a fake answering from a queue of expected calls, for server tests.
+//!
+//! ```
+//! use std::sync::Arc;
+//! use holoplan_kortex::{JointTrajectory, ProgressStatus, RobotDriver, SimArm, TrajectoryPoint};
+//!
+//! # #[tokio::main(flavor = "current_thread")]
+//! # async fn main() -> Result<(), holoplan_kortex::DriverError> {
+//! let robot: Arc<dyn RobotDriver> = Arc::new(SimArm::gen3());
+//! let here = robot.joint_state().await?.positions_rad;
+//! let mut there = here.clone();
+//! there[6] += 0.01;
+//! let point = |t, q| TrajectoryPoint { time_from_start_s: t, positions_rad: q, velocities_rad_s: vec![] };
+//! let trajectory = JointTrajectory { points: vec![point(0.0, here), point(0.05, there)] };
+//! let mut progress = robot.execute(trajectory).await?;
+//! let mut last = None;
+//! while let Some(event) = progress.recv().await {
+//!     last = Some(event.status);
+//! }
+//! assert_eq!(last, Some(ProgressStatus::Done));
+//! # Ok(())
+//! # }
+//! ```
 
 mod angles;
 mod client;

@@ -35,9 +35,9 @@ use crate::angles::{degrees_to_radians_signed, radians_to_kortex_degrees};
 use crate::driver::RobotDriver;
 use crate::error::{DriverError, TrajectoryIssue};
 use crate::pb::kinova::api::base::{
-    ActionEvent, ActionNotification, AngularWaypoint, Finger, Gripper, GripperCommand, GripperMode,
-    JointAngles, ServoingMode, ServoingModeInformation, TrajectoryInfoType, Waypoint, WaypointList,
-    WaypointValidationReport, waypoint::TypeOfWaypoint,
+    ActionEvent, ActionNotification, ActionType, AngularWaypoint, Finger, Gripper, GripperCommand,
+    GripperMode, JointAngles, ServoingMode, ServoingModeInformation, TrajectoryInfoType, Waypoint,
+    WaypointList, WaypointValidationReport, waypoint::TypeOfWaypoint,
 };
 use crate::pb::kinova::api::base_cyclic::Feedback;
 use crate::pb::kinova::api::common::{
@@ -480,6 +480,11 @@ impl Execution {
                         self.emit(elapsed(started_at), disconnected);
                         break;
                     };
+                    // Other actions' events (as Kinova's ROS driver, filter on the type when given).
+                    let action_type = note.handle.as_ref().map_or(0, |h| h.action_type);
+                    if action_type != 0 && action_type != ActionType::ExecuteWaypointList as i32 {
+                        continue;
+                    }
                     match note.action_event() {
                         ActionEvent::ActionStart if started_at.is_none() => {
                             started_at = Some(Instant::now());

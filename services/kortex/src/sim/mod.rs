@@ -162,9 +162,18 @@ impl std::fmt::Debug for SimArm {
 }
 
 impl SimArm {
-    /// A connected, idle arm at `config.start_positions_rad`.
+    /// The default arm: Gen3 limits, at home, real time, 25 Hz progress.
+    pub fn gen3() -> Self {
+        Self::build(SimArmConfig::default())
+    }
+
+    /// A connected, idle arm at `config.start_positions_rad`; the configuration is checked.
     pub fn new(config: SimArmConfig) -> Result<Self, DriverError> {
         config.check()?;
+        Ok(Self::build(config))
+    }
+
+    fn build(config: SimArmConfig) -> Self {
         let rest = JointState::at_rest(config.start_positions_rad.clone());
         let inner = Inner {
             connected: true,
@@ -175,13 +184,13 @@ impl SimArm {
             next_motion_id: 0,
         };
         let (state, _) = watch::channel(snapshot(&inner, inner.rest.clone()));
-        Ok(Self {
+        Self {
             shared: Arc::new(Shared {
                 config,
                 inner: Mutex::new(inner),
                 state,
             }),
-        })
+        }
     }
 
     /// The configuration.
@@ -701,6 +710,12 @@ mod tests {
         ));
         arm.connect().await.unwrap();
         assert!(arm.joint_state().await.is_ok());
+    }
+
+    #[test]
+    fn default_config_is_valid() {
+        assert_eq!(SimArmConfig::default().check(), Ok(()));
+        assert_eq!(SimArm::gen3().config(), &SimArmConfig::default());
     }
 
     #[test]
