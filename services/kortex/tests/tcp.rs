@@ -423,3 +423,45 @@ async fn unanswered_request_times_out_when_loss_detection_is_slower() {
         }
     ));
 }
+
+/// The same path on the real clock and a multi-threaded runtime (nothing may depend on the
+/// paused clock). The only wall-clock bound is the generous overall timeout.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn real_clock_execution_and_stop() {
+    let mut arm = holoplan_kortex::SimArmConfig::default();
+    arm.speed_factor = 4.0;
+    let h = start_sim(KortexSimConfig {
+        arm,
+        ..KortexSimConfig::default()
+    })
+    .await;
+    let run = async {
+        let driver = connected(&h).await;
+        let trajectory = move_from_here(&driver).await;
+        let goal = trajectory.points[2].positions_rad.clone();
+        let events = collect(driver.execute(trajectory).await.unwrap()).await;
+        assert_eq!(events.first().unwrap().status, ProgressStatus::Started);
+        assert_eq!(events.last().unwrap().status, ProgressStatus::Done);
+        for w in events.windows(2) {
+            assert!(w[0].fraction <= w[1].fraction);
+        }
+        let here = driver.joint_state().await.unwrap().positions_rad;
+        assert!((here[0] - goal[0]).abs() < 1e-4);
+        // Immediately again, then stop it.
+        let back = move_from_here(&driver).await;
+        let mut rx = driver.execute(back).await.unwrap();
+        assert_eq!(rx.recv().await.unwrap().status, ProgressStatus::Started);
+        driver.stop().await.unwrap();
+        let events = collect(rx).await;
+        assert!(matches!(
+            events.last().unwrap().status,
+            ProgressStatus::Aborted {
+                reason: AbortReason::Stopped
+            } | ProgressStatus::Done
+        ));
+        driver.disconnect().await.unwrap();
+    };
+    tokio::time::timeout(Duration::from_secs(60), run)
+        .await
+        .unwrap();
+}

@@ -473,12 +473,11 @@ impl Execution {
                 Instant::now().saturating_duration_since(s).as_secs_f64()
             })
         };
-        loop {
+        let (t_s, status) = loop {
             tokio::select! {
                 note = notes.recv() => {
                     let Some(note) = note else {
-                        self.emit(elapsed(started_at), disconnected);
-                        break;
+                        break (elapsed(started_at), disconnected);
                     };
                     // Other actions' events (as Kinova's ROS driver, filter on the type when given).
                     let action_type = note.handle.as_ref().map_or(0, |h| h.action_type);
@@ -503,14 +502,11 @@ impl Execution {
                         ActionEvent::ActionEnd => {
                             // Final joints: one fresh read; a failure keeps the last polled ones.
                             let _ = self.inner.refresh().await;
-                            let t_s = self.duration_s();
-                            self.emit(t_s, ProgressStatus::Done);
-                            break;
+                            break (self.duration_s(), ProgressStatus::Done);
                         }
                         ActionEvent::ActionAbort | ActionEvent::ActionPreprocessAbort => {
                             let _ = self.inner.refresh().await;
-                            self.emit(elapsed(started_at), abort_status(&note));
-                            break;
+                            break (elapsed(started_at), abort_status(&note));
                         }
                         _ => {}
                     }
@@ -521,17 +517,19 @@ impl Execution {
                 }
                 changed = lost.changed() => {
                     if changed.is_err() || lost.borrow().is_some() {
-                        self.emit(elapsed(started_at), disconnected);
-                        break;
+                        break (elapsed(started_at), disconnected);
                     }
                 }
             }
-        }
+        };
+        // Free the driver before the terminal event, so that a caller reacting to it can
+        // execute again at once.
         if let Ok(mut sink) = self.inner.actions.lock() {
             sink.take();
         }
         self.inner.executing.store(false, Ordering::SeqCst);
         self.inner.publish_flags();
+        self.emit(t_s, status);
     }
 }
 
