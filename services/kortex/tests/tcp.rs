@@ -428,8 +428,10 @@ async fn unanswered_request_times_out_when_loss_detection_is_slower() {
 /// paused clock). The only wall-clock bound is the generous overall timeout.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn real_clock_execution_and_stop() {
-    let mut arm = holoplan_kortex::SimArmConfig::default();
-    arm.speed_factor = 4.0;
+    let arm = holoplan_kortex::SimArmConfig {
+        speed_factor: 4.0,
+        ..holoplan_kortex::SimArmConfig::default()
+    };
     let h = start_sim(KortexSimConfig {
         arm,
         ..KortexSimConfig::default()
