@@ -20,6 +20,25 @@ pub fn degrees_to_radians_signed(angle_deg: f64) -> f64 {
     if rad <= -PI { rad + 2.0 * PI } else { rad }
 }
 
+/// Radians wrapped into (-π, π].
+pub(crate) fn wrap_pi(angle_rad: f64) -> f64 {
+    // In range already: return it bit for bit (the arithmetic below would round it).
+    if angle_rad > -PI && angle_rad <= PI {
+        return angle_rad;
+    }
+    let wrapped = (angle_rad + PI).rem_euclid(2.0 * PI) - PI;
+    if wrapped <= -PI {
+        wrapped + 2.0 * PI
+    } else {
+        wrapped
+    }
+}
+
+/// Absolute difference of two angles modulo 2π, in [0, π].
+pub(crate) fn angular_distance(a_rad: f64, b_rad: f64) -> f64 {
+    wrap_pi(a_rad - b_rad).abs()
+}
+
 /// Degrees to radians, choosing the representative (mod 2π) nearest to `near_rad`: used for
 /// continuous joints along a path so that a trajectory is unwrapped, not wrapped.
 pub(crate) fn degrees_to_radians_near(angle_deg: f64, near_rad: f64) -> f64 {
@@ -41,6 +60,15 @@ mod tests {
         assert!((degrees_to_radians_signed(180.0) - PI).abs() < 1e-12);
         assert!((radians_to_kortex_degrees(-PI) - 180.0).abs() < 1e-9);
         assert_eq!(radians_to_kortex_degrees(-1e-300), 0.0);
+    }
+
+    #[test]
+    fn wrap_and_distance() {
+        assert_eq!(wrap_pi(PI), PI);
+        assert_eq!(wrap_pi(0.2).to_bits(), 0.2f64.to_bits());
+        assert_eq!(wrap_pi(-PI), PI);
+        assert!((wrap_pi(3.5) - (3.5 - 2.0 * PI)).abs() < 1e-12);
+        assert!((angular_distance(3.1, -3.1) - (2.0 * PI - 6.2)).abs() < 1e-12);
     }
 
     #[test]

@@ -153,9 +153,11 @@ pub(crate) fn check_limits(
     Ok(())
 }
 
-/// Checks that the first point is within `tolerance_rad` (per joint) of `measured_rad`.
+/// Checks that the first point is within `tolerance_rad` (per joint) of `measured_rad`;
+/// continuous joints compare modulo 2π (a path may be unwrapped past ±π).
 pub(crate) fn check_start(
     trajectory: &JointTrajectory,
+    limits: &JointLimits,
     measured_rad: &[f64],
     tolerance_rad: f64,
 ) -> Result<(), DriverError> {
@@ -163,7 +165,11 @@ pub(crate) fn check_start(
         return Err(invalid(0, None, TrajectoryIssue::Empty));
     };
     for (joint, (&q, &m)) in first.positions_rad.iter().zip(measured_rad).enumerate() {
-        let distance_rad = (q - m).abs();
+        let distance_rad = if limits.is_continuous(joint) {
+            crate::angles::angular_distance(q, m)
+        } else {
+            (q - m).abs()
+        };
         if distance_rad > tolerance_rad {
             return Err(invalid(
                 0,
@@ -285,7 +291,14 @@ mod tests {
         let t = JointTrajectory {
             points: vec![point(0.0, vec![0.0, 0.02])],
         };
-        assert_eq!(check_start(&t, &[0.0, 0.015], 0.01), Ok(()));
-        assert!(check_start(&t, &[0.0, 0.0], 0.01).is_err());
+        assert_eq!(check_start(&t, &limits2(), &[0.0, 0.015], 0.01), Ok(()));
+        assert!(check_start(&t, &limits2(), &[0.0, 0.0], 0.01).is_err());
+        // Joint 0 is continuous: 2π away is the same place; joint 1 is not.
+        let two_pi = 2.0 * std::f64::consts::PI;
+        assert_eq!(check_start(&t, &limits2(), &[two_pi, 0.02], 0.01), Ok(()));
+        let t2 = JointTrajectory {
+            points: vec![point(0.0, vec![0.0, 0.02 + two_pi])],
+        };
+        assert!(check_start(&t2, &limits2(), &[0.0, 0.02], 0.01).is_err());
     }
 }

@@ -11,6 +11,9 @@
 //!   and the stream ends with `Aborted { Stopped }`. No deceleration ramp is simulated.
 //! * Emergency stop halts the same way, latches `Fault::EmergencyStop` and refuses motion and
 //!   gripper commands until `clear_faults`. [`SimArm::inject_fault`] does the same with any fault.
+//! * Measured joints (`joint_state`, the watch) report continuous joints in (-π, π], as the
+//!   real arm does through Kortex; progress events carry the trajectory's own (possibly
+//!   unwrapped) values. The start check compares continuous joints modulo 2π.
 //! * The gripper moves to the commanded position at once.
 //! * The sim starts connected; `disconnect` makes every call fail with `Disconnected` until
 //!   `connect`.
@@ -183,7 +186,13 @@ impl SimArm {
             gripper: config.gripper_start,
             next_motion_id: 0,
         };
-        let (state, _) = watch::channel(snapshot(&inner, inner.rest.clone()));
+        let mut rest = inner.rest.clone();
+        for (j, q) in rest.positions_rad.iter_mut().enumerate() {
+            if config.limits.is_continuous(j) {
+                *q = crate::angles::wrap_pi(*q);
+            }
+        }
+        let (state, _) = watch::channel(snapshot(&inner, rest));
         Self {
             shared: Arc::new(Shared {
                 config,
@@ -207,6 +216,7 @@ impl SimArm {
     }
 
     fn publish(&self, inner: &Inner, joints: JointState) {
+        let joints = self.measured(joints);
         self.shared.state.send_replace(snapshot(inner, joints));
     }
 
@@ -232,17 +242,35 @@ impl SimArm {
         let config = &self.shared.config;
         validate::check_structure(trajectory, config.limits.joint_count())?;
         validate::check_limits(trajectory, &config.limits)?;
-        validate::check_start(trajectory, measured_rad, config.start_tolerance_rad)
+        validate::check_start(
+            trajectory,
+            &config.limits,
+            measured_rad,
+            config.start_tolerance_rad,
+        )
     }
 
+    /// The measured state: continuous joints wrapped into (-π, π], as a real arm reports them
+    /// (the Kortex API speaks [0, 360)); a trajectory may still start from the unwrapped value.
     fn current_joints(&self, inner: &Inner) -> JointState {
-        match &inner.motion {
+        let joints = match &inner.motion {
             Some(motion) => sample(
                 &motion.trajectory,
                 self.trajectory_time_s(motion, Instant::now()),
             ),
             None => inner.rest.clone(),
+        };
+        self.measured(joints)
+    }
+
+    fn measured(&self, mut joints: JointState) -> JointState {
+        let limits = &self.shared.config.limits;
+        for (j, q) in joints.positions_rad.iter_mut().enumerate() {
+            if limits.is_continuous(j) {
+                *q = crate::angles::wrap_pi(*q);
+            }
         }
+        joints
     }
 
     /// Ends the running motion (if any) at once with `status` (a terminal status); returns
@@ -710,6 +738,41 @@ mod tests {
         ));
         arm.connect().await.unwrap();
         assert!(arm.joint_state().await.is_ok());
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn continuous_joints_are_measured_wrapped_and_start_modulo_two_pi() {
+        let arm = SimArm::new(SimArmConfig::default()).unwrap();
+        let home = GEN3_HOME_RAD.to_vec();
+        let mut past_pi = home.clone();
+        past_pi[2] = 3.4; // joint 3 (continuous) from π past π
+        let point = |t: f64, q: Vec<f64>| TrajectoryPoint {
+            time_from_start_s: t,
+            positions_rad: q,
+            velocities_rad_s: Vec::new(),
+        };
+        let out = JointTrajectory {
+            points: vec![point(0.0, home.clone()), point(1.0, past_pi.clone())],
+        };
+        let events = collect(arm.execute(out).await.unwrap()).await;
+        assert_eq!(events.last().unwrap().joints.positions_rad[2], 3.4);
+        let measured = arm.joint_state().await.unwrap().positions_rad;
+        assert!((measured[2] - (3.4 - 2.0 * std::f64::consts::PI)).abs() < 1e-12);
+        assert_eq!(arm.watch_state().borrow().joints.positions_rad, measured);
+        // Back from the unwrapped value, and from the wrapped one: both start where the arm is.
+        for unwrapped in [true, false] {
+            let mut start = arm.joint_state().await.unwrap().positions_rad;
+            if unwrapped {
+                start[2] += 2.0 * std::f64::consts::PI;
+            }
+            let mut end = start.clone();
+            end[2] -= 0.1;
+            let back = JointTrajectory {
+                points: vec![point(0.0, start), point(0.5, end)],
+            };
+            let events = collect(arm.execute(back).await.unwrap()).await;
+            assert_eq!(events.last().unwrap().status, ProgressStatus::Done);
+        }
     }
 
     #[test]
