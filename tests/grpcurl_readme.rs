@@ -84,10 +84,10 @@ async fn readme_walkthrough_works_with_real_grpcurl() {
             .unwrap_or_else(|| panic!("no README command with {needle}"))
     };
     let (_, ok, out, err) = find(" list");
-    assert!(ok && out.contains("holoplan.v1.HoloPlan"), "{out}{err}");
+    assert!(*ok && out.contains("holoplan.v1.HoloPlan"), "{out}{err}");
     assert!(out.contains("grpc.health.v1.Health"), "{out}");
     let (_, ok, out, err) = find("describe");
-    assert!(ok && out.contains("rpc PlanCandidates"), "{out}{err}");
+    assert!(*ok && out.contains("rpc PlanCandidates"), "{out}{err}");
     assert!(out.contains("stream .holoplan.v1.ExecuteProgress"), "{out}");
     let (_, ok, out, err) = find("\"label\": \"demo\"");
     assert!(ok, "{err}");
