@@ -48,7 +48,9 @@ fn shell_words(line: &str) -> Vec<String> {
 
 #[tokio::test]
 async fn readme_walkthrough_works_with_real_grpcurl() {
-    let venv = tokio::task::spawn_blocking(support::py_tools).await.unwrap();
+    let venv = tokio::task::spawn_blocking(support::py_tools)
+        .await
+        .unwrap();
     let grpcurl = venv.join("bin/grpcurl");
     let version = std::process::Command::new(&grpcurl)
         .arg("-version")

@@ -8,7 +8,9 @@ use http::{Method, Request, header};
 use hyper_util::{client::legacy::Client, rt::TokioExecutor};
 use support::TestServer;
 use tokio_stream::StreamExt;
-use tonic_health::pb::{HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient};
+use tonic_health::pb::{
+    HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
+};
 
 #[tokio::test]
 async fn grpc_web_unary_over_http1() {
@@ -49,10 +51,16 @@ async fn cors_preflight_allows_browser_grpc_web() {
         Client::builder(TokioExecutor::new()).build_http();
     let preflight = Request::builder()
         .method(Method::OPTIONS)
-        .uri(format!("{}/holoplan.v1.HoloPlan/CreateSession", server.url()))
+        .uri(format!(
+            "{}/holoplan.v1.HoloPlan/CreateSession",
+            server.url()
+        ))
         .header(header::ORIGIN, "https://headset.example")
         .header(header::ACCESS_CONTROL_REQUEST_METHOD, "POST")
-        .header(header::ACCESS_CONTROL_REQUEST_HEADERS, "content-type,x-grpc-web")
+        .header(
+            header::ACCESS_CONTROL_REQUEST_HEADERS,
+            "content-type,x-grpc-web",
+        )
         .body(http_body_util::Empty::new())
         .unwrap();
     let response = http1.request(preflight).await.unwrap();
@@ -88,8 +96,14 @@ async fn reflection_lists_the_service_in_both_versions() {
         panic!("unexpected reflection answer {response:?}");
     };
     let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
-    assert!(names.contains(&holoplan_proto::SERVICE_NAME.to_owned()), "{names:?}");
-    assert!(names.contains(&"grpc.health.v1.Health".to_owned()), "{names:?}");
+    assert!(
+        names.contains(&holoplan_proto::SERVICE_NAME.to_owned()),
+        "{names:?}"
+    );
+    assert!(
+        names.contains(&"grpc.health.v1.Health".to_owned()),
+        "{names:?}"
+    );
 
     // grpcurl 1.8.6 only speaks v1alpha.
     use tonic_reflection::pb::v1alpha::{

@@ -7,7 +7,10 @@
 
 use holoplan_planner::{
     accuracy::{self, AccuracyError, AccuracyPair},
-    calibration::{self, CalibrationError, CalibrationOptions, CalibrationReport, PairList, PointPair, PosePair},
+    calibration::{
+        self, CalibrationError, CalibrationOptions, CalibrationReport, PairList, PointPair,
+        PosePair,
+    },
     math::{Point, Pose},
 };
 use holoplan_proto::{
@@ -73,8 +76,7 @@ pub(crate) fn calibrate(
     let mut poses = Vec::with_capacity(request.pose_pairs.len());
     for (i, pair) in request.pose_pairs.iter().enumerate() {
         let path = root.field("pose_pairs").index(i);
-        let world =
-            convert::required_pose(&path.field("world_pose"), pair.world_pose.as_ref())?;
+        let world = convert::required_pose(&path.field("world_pose"), pair.world_pose.as_ref())?;
         let base = convert::required_pose(&path.field("base_pose"), pair.base_pose.as_ref())?;
         let weight = match pair.weight {
             None => 1.0,
@@ -124,12 +126,19 @@ pub(crate) fn calibrate(
 /// The wire form of a calibration report.
 pub(crate) fn report_to_wire(report: &CalibrationReport) -> pb::CalibrationReport {
     pb::CalibrationReport {
-        base_from_world: Some(convert::pose_to_wire(&report.base_from_world, pb::Frame::Base)),
+        base_from_world: Some(convert::pose_to_wire(
+            &report.base_from_world,
+            pb::Frame::Base,
+        )),
         scale_diagnostic: report.scale_diagnostic,
         residuals_m: report.residuals_m.clone(),
         rms_m: report.rms_m,
         max_m: report.max_m,
-        inliers: merged_indices(&report.inliers, &report.pose_inliers, report.residuals_m.len()),
+        inliers: merged_indices(
+            &report.inliers,
+            &report.pose_inliers,
+            report.residuals_m.len(),
+        ),
         outliers: merged_indices(
             &report.outliers,
             &report.pose_outliers,

@@ -11,11 +11,7 @@ use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
 
 use crate::{
-    calibration_rpc,
-    error::ServiceError,
-    session::Session,
-    sessions_rpc,
-    state::ServerState,
+    calibration_rpc, error::ServiceError, session::Session, sessions_rpc, state::ServerState,
 };
 
 /// A server-streaming response.
@@ -63,7 +59,10 @@ fn not_yet<T>(rpc: &'static str, capability: &'static str) -> Result<Response<T>
 /// A session id field that must be present.
 pub(crate) fn session_id(id: &str) -> Result<&str, ServiceError> {
     if id.is_empty() {
-        Err(FieldPath::root().field("session_id").error("is required").into())
+        Err(FieldPath::root()
+            .field("session_id")
+            .error("is required")
+            .into())
     } else {
         convert::short_string(&FieldPath::root().field("session_id"), id, 128)?;
         Ok(id)
@@ -76,7 +75,10 @@ impl HoloPlan for HoloPlanService {
         &self,
         request: Request<pb::CreateSessionRequest>,
     ) -> Result<Response<pb::CreateSessionResponse>, Status> {
-        answer(sessions_rpc::create_session(&self.state, request.into_inner()))
+        answer(sessions_rpc::create_session(
+            &self.state,
+            request.into_inner(),
+        ))
     }
 
     async fn get_session(
@@ -136,7 +138,10 @@ impl HoloPlan for HoloPlanService {
         &self,
         _request: Request<pb::PlanCandidatesRequest>,
     ) -> Result<Response<pb::PlanCandidatesResponse>, Status> {
-        not_yet("PlanCandidates", "the planning core (scene, RRT* candidates)")
+        not_yet(
+            "PlanCandidates",
+            "the planning core (scene, RRT* candidates)",
+        )
     }
 
     type StreamCandidatesStream = ResponseStream<pb::StreamCandidatesResponse>;
@@ -145,7 +150,10 @@ impl HoloPlan for HoloPlanService {
         &self,
         _request: Request<pb::PlanCandidatesRequest>,
     ) -> Result<Response<Self::StreamCandidatesStream>, Status> {
-        not_yet("StreamCandidates", "the planning core (scene, RRT* candidates)")
+        not_yet(
+            "StreamCandidates",
+            "the planning core (scene, RRT* candidates)",
+        )
     }
 
     async fn select_path(

@@ -277,7 +277,10 @@ mod tests {
         let sessions = Sessions::new(Limits::default());
         assert!(matches!(
             sessions.get("nope"),
-            Err(ServiceError::NotFound { kind: "session", .. })
+            Err(ServiceError::NotFound {
+                kind: "session",
+                ..
+            })
         ));
     }
 
@@ -326,7 +329,11 @@ mod tests {
             last_used: Instant::now(),
         };
         let e = s
-            .require_state("SolveIK", &[FlowState::Selected], "select a candidate first")
+            .require_state(
+                "SolveIK",
+                &[FlowState::Selected],
+                "select a candidate first",
+            )
             .unwrap_err();
         assert!(e.to_string().contains("SESSION_PLANNED"), "{e}");
     }
