@@ -6,7 +6,7 @@
 use crate::error::RecorderError;
 use prost::Message;
 use prost_reflect::{DescriptorPool, Kind, MessageDescriptor};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
 /// A call's final status, recorded on `/<service>/<Rpc>/status` as `<package>.RpcStatus`:
@@ -83,12 +83,57 @@ impl SessionSchemas {
     }
 }
 
+/// A descriptor set (source info dropped) that hands out per-message schema data: the message's
+/// file and its transitive imports, in the set's order (dependencies first, as protoc and protox
+/// emit them), so each schema record is self-contained but carries only what its type needs.
+#[derive(Debug, Clone)]
+pub(crate) struct DescriptorSource {
+    set: prost_types::FileDescriptorSet,
+    pool: DescriptorPool,
+}
+
+impl DescriptorSource {
+    pub(crate) fn new(bytes: &[u8]) -> Result<Self, RecorderError> {
+        let stripped = strip_source_info(bytes)?;
+        let pool = decode_pool(&stripped)?;
+        let set = prost_types::FileDescriptorSet::decode(stripped.as_slice()).map_err(|e| {
+            RecorderError::BadDescriptorSet {
+                reason: e.to_string(),
+            }
+        })?;
+        Ok(Self { set, pool })
+    }
+
+    pub(crate) fn pool(&self) -> &DescriptorPool {
+        &self.pool
+    }
+
+    pub(crate) fn schema_data(&self, message_type: &str) -> Result<Vec<u8>, RecorderError> {
+        let root = message(&self.pool, message_type)?.parent_file();
+        let mut needed = BTreeSet::new();
+        let mut stack = vec![root];
+        while let Some(file) = stack.pop() {
+            if needed.insert(file.name().to_owned()) {
+                stack.extend(file.dependencies());
+            }
+        }
+        let file = self
+            .set
+            .file
+            .iter()
+            .filter(|f| needed.contains(f.name()))
+            .cloned()
+            .collect();
+        Ok(prost_types::FileDescriptorSet { file }.encode_to_vec())
+    }
+}
+
 /// The resolved form the writer uses: per RPC its request and response type names, and the
-/// schema data (descriptor set without source info, shared by every channel of the API).
+/// API's descriptors.
 #[derive(Debug, Clone)]
 pub(crate) struct ResolvedSchemas {
     pub(crate) service: String,
-    pub(crate) schema_data: Arc<[u8]>,
+    pub(crate) api: Arc<DescriptorSource>,
     pub(crate) rpcs: BTreeMap<String, RpcTypes>,
     pub(crate) status_type: String,
     pub(crate) timing_type: String,
@@ -103,8 +148,8 @@ pub(crate) struct RpcTypes {
 
 impl ResolvedSchemas {
     pub(crate) fn resolve(schemas: &SessionSchemas) -> Result<Self, RecorderError> {
-        let schema_data = strip_source_info(&schemas.descriptor_set)?;
-        let pool = decode_pool(&schema_data)?;
+        let api = DescriptorSource::new(&schemas.descriptor_set)?;
+        let pool = api.pool();
         let service = pool.get_service_by_name(&schemas.service).ok_or_else(|| {
             RecorderError::UnknownMessageType {
                 name: schemas.service.clone(),
@@ -121,14 +166,14 @@ impl ResolvedSchemas {
             })
             .collect();
         check_fields(
-            &message(&pool, &schemas.status_type)?,
+            &message(pool, &schemas.status_type)?,
             &[
                 (1, "int32 code", Kind::Int32, false),
                 (2, "string message", Kind::String, false),
                 (3, "bytes details", Kind::Bytes, false),
             ],
         )?;
-        let timing = message(&pool, &schemas.timing_type)?;
+        let timing = message(pool, &schemas.timing_type)?;
         check_fields(
             &timing,
             &[
@@ -139,10 +184,10 @@ impl ResolvedSchemas {
             ],
         )?;
         check_phases(&timing)?;
-        message(&pool, &schemas.robot_feedback_type)?;
+        message(pool, &schemas.robot_feedback_type)?;
         Ok(Self {
             service: schemas.service.clone(),
-            schema_data: schema_data.into(),
+            api: Arc::new(api),
             rpcs,
             status_type: schemas.status_type.clone(),
             timing_type: schemas.timing_type.clone(),

@@ -10,7 +10,8 @@
 
 include!(concat!(env!("OUT_DIR"), "/foxglove.rs"));
 
-const DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/foxglove_descriptor.bin"));
+pub(crate) const DESCRIPTOR_SET: &[u8] =
+    include_bytes!(concat!(env!("OUT_DIR"), "/foxglove_descriptor.bin"));
 
 /// The Foxglove schemas' encoded FileDescriptorSet (google/protobuf timestamp and duration
 /// included), without source info.

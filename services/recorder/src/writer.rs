@@ -10,7 +10,9 @@
 //! flush. A killed process thus loses at most that interval, and what was flushed reads back
 //! with [`crate::read_session`] even without the summary section.
 
-use crate::contract::{CallTimingRecord, ResolvedSchemas, RpcStatusRecord, SessionSchemas};
+use crate::contract::{
+    CallTimingRecord, DescriptorSource, ResolvedSchemas, RpcStatusRecord, SessionSchemas,
+};
 use crate::error::RecorderError;
 use crate::foxglove;
 use crate::metadata::{FAULT_METADATA_NAME, FORMAT_VERSION, METADATA_NAME, SessionMetadata};
@@ -19,7 +21,6 @@ use mcap::records::{MessageHeader, Metadata};
 use prost::Message;
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::{Seek, Write};
-use std::sync::Arc;
 
 /// Chunk compression of a recording.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -87,18 +88,25 @@ impl WriterOptions {
     }
 }
 
-/// Where a record goes: its topic, schema name and which descriptor set describes it.
+/// Which descriptor set describes a record's type.
+#[derive(Clone, Copy)]
+enum Source {
+    Api,
+    Foxglove,
+}
+
+/// Where a record goes: its topic, schema name and the descriptor set describing it.
 struct Route<'a> {
     topic: &'a str,
     schema: &'a str,
-    data: &'a Arc<[u8]>,
+    source: Source,
 }
 
 /// The synchronous writer of one session's recording over any `Write + Seek`.
 pub struct SessionWriter<W: Write + Seek> {
     mcap: mcap::Writer<W>,
     schemas: ResolvedSchemas,
-    foxglove_data: Arc<[u8]>,
+    foxglove: DescriptorSource,
     schema_ids: BTreeMap<String, u16>,
     channel_ids: BTreeMap<String, u16>,
     foxglove_sequence: BTreeMap<&'static str, u32>,
@@ -126,7 +134,7 @@ impl<W: Write + Seek> SessionWriter<W> {
         Ok(Self {
             mcap,
             schemas,
-            foxglove_data: foxglove::descriptor_set().into(),
+            foxglove: DescriptorSource::new(foxglove::DESCRIPTOR_SET)?,
             schema_ids: BTreeMap::new(),
             channel_ids: BTreeMap::new(),
             foxglove_sequence: BTreeMap::new(),
@@ -178,12 +186,11 @@ impl<W: Write + Seek> SessionWriter<W> {
         timing: &CallTimingRecord,
     ) -> Result<(), RecorderError> {
         let bytes = timing.encode_to_vec();
-        let data = Arc::clone(&self.schemas.schema_data);
         let schema = self.schemas.timing_type.clone();
         let route = Route {
             topic: topics::TIMING,
             schema: &schema,
-            data: &data,
+            source: Source::Api,
         };
         self.write(&route, timing.call, log_time_ns, &bytes)
     }
@@ -195,12 +202,11 @@ impl<W: Write + Seek> SessionWriter<W> {
         sequence: u32,
         feedback: &[u8],
     ) -> Result<(), RecorderError> {
-        let data = Arc::clone(&self.schemas.schema_data);
         let schema = self.schemas.robot_feedback_type.clone();
         let route = Route {
             topic: topics::ROBOT_FEEDBACK,
             schema: &schema,
-            data: &data,
+            source: Source::Api,
         };
         self.write(&route, sequence, log_time_ns, feedback)
     }
@@ -316,11 +322,10 @@ impl<W: Write + Seek> SessionWriter<W> {
             CallRecordKind::Status => self.schemas.status_type.clone(),
         };
         let topic = topics::call_topic(&self.schemas.service, rpc, kind);
-        let data = Arc::clone(&self.schemas.schema_data);
         let route = Route {
             topic: &topic,
             schema: &schema,
-            data: &data,
+            source: Source::Api,
         };
         self.write(&route, call, log_time_ns, bytes)
     }
@@ -335,11 +340,10 @@ impl<W: Write + Seek> SessionWriter<W> {
         let sequence = self.foxglove_sequence.entry(topic).or_insert(0);
         let this = *sequence;
         *sequence = sequence.wrapping_add(1);
-        let data = Arc::clone(&self.foxglove_data);
         let route = Route {
             topic,
             schema,
-            data: &data,
+            source: Source::Foxglove,
         };
         self.write(&route, this, log_time_ns, bytes)
     }
@@ -375,8 +379,12 @@ impl<W: Write + Seek> SessionWriter<W> {
             Some(&id) => id,
             None => {
                 let id = next_id(self.schema_ids.len())?;
+                let data = match route.source {
+                    Source::Api => self.schemas.api.schema_data(route.schema)?,
+                    Source::Foxglove => self.foxglove.schema_data(route.schema)?,
+                };
                 self.mcap
-                    .add_schema_with_id(id, route.schema, "protobuf", route.data)?;
+                    .add_schema_with_id(id, route.schema, "protobuf", &data)?;
                 self.schema_ids.insert(route.schema.to_owned(), id);
                 id
             }
@@ -534,6 +542,18 @@ mod tests {
                 "{}",
                 schema.name
             );
+            if schema.name == "foxglove.FrameTransform" {
+                // Only the type's own file and its imports.
+                assert_eq!(
+                    names,
+                    [
+                        "foxglove/Quaternion.proto",
+                        "foxglove/Vector3.proto",
+                        "google/protobuf/timestamp.proto",
+                        "foxglove/FrameTransform.proto"
+                    ]
+                );
+            }
         }
     }
 
