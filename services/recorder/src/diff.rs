@@ -523,4 +523,33 @@ mod tests {
         let d = first_difference(&pool(), "no.Such", &forward, &backward).unwrap();
         assert_eq!(d.path, "(message)");
     }
+
+    proptest::proptest! {
+        /// Differing bytes always yield a difference, equal bytes never, and a changed float
+        /// is named by its path with both values printed so they parse back to the same bits.
+        #[test]
+        fn reports_a_difference_iff_the_bytes_differ(
+            index in 0usize..3,
+            e_bits in proptest::num::u64::ANY,
+            a_bits in proptest::num::u64::ANY,
+        ) {
+            let (mut e, mut a) = (plan_response(), plan_response());
+            e.candidates[index].length_m = f64::from_bits(e_bits);
+            a.candidates[index].length_m = f64::from_bits(a_bits);
+            let (eb, ab) = (e.encode_to_vec(), a.encode_to_vec());
+            let d = first_difference(&pool(), PLAN, &eb, &ab);
+            proptest::prop_assert_eq!(d.is_some(), eb != ab);
+            if let Some(d) = d {
+                proptest::prop_assert_eq!(d.path, format!("candidates[{index}].length_m"));
+                let (ev, av) = (f64::from_bits(e_bits), f64::from_bits(a_bits));
+                if !ev.is_nan() && !av.is_nan() {
+                    let parse = |s: &str| s.split(' ').next().unwrap().parse::<f64>().unwrap().to_bits();
+                    // prost omits 0.0 and -0.0 alike: an omitted side decodes as 0.0.
+                    let expect = |v: f64| if v == 0.0 { 0.0f64.to_bits() } else { v.to_bits() };
+                    proptest::prop_assert_eq!(parse(&d.expected), expect(ev));
+                    proptest::prop_assert_eq!(parse(&d.actual), expect(av));
+                }
+            }
+        }
+    }
 }

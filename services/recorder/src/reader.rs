@@ -10,8 +10,8 @@ use crate::contract::{CallTimingRecord, RpcStatusRecord, decode_pool};
 use crate::error::RecorderError;
 use crate::metadata::{FAULT_METADATA_NAME, METADATA_NAME, SessionMetadata};
 use crate::topics::{self, CallRecordKind};
-use mcap::read::{ChunkFlattener, Options};
 use mcap::records::Record;
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use prost::Message;
 use prost_reflect::DescriptorPool;
 use std::collections::BTreeMap;
@@ -119,27 +119,60 @@ struct CallParts {
     status: Option<RpcStatusRecord>,
 }
 
+/// The longest record the reader accepts, bytes. Lengths come from the file: a damaged one must
+/// not make the reader allocate without bound. Far above the server's 4 MiB message limit.
+pub(crate) const RECORD_LENGTH_LIMIT: usize = 64 << 20;
+
 /// Reads a session recording from its bytes.
 pub fn read_session(bytes: &[u8]) -> Result<Recording, RecorderError> {
+    // Chunk CRCs are checked before a chunk's records are parsed, which keeps damaged files away
+    // from mcap 0.26's inner-record arithmetic (an inner record longer than its chunk overflows
+    // a subtraction in its linear reader). A crafted file with CRCs zeroed can still reach it:
+    // contain that here, as an error, rather than let a file crash replay or inspect.
+    std::panic::catch_unwind(|| read_session_unguarded(bytes)).unwrap_or_else(|_| {
+        Err(RecorderError::Corrupt {
+            reason: "the MCAP parser failed on damaged input".to_owned(),
+        })
+    })
+}
+
+fn read_session_unguarded(bytes: &[u8]) -> Result<Recording, RecorderError> {
     if !bytes.starts_with(mcap::MAGIC) {
         return Err(RecorderError::NotMcap);
     }
     let has_end_magic = bytes.len() >= 2 * mcap::MAGIC.len() && bytes.ends_with(mcap::MAGIC);
-    let mut recording = Recording::default();
-    let mut schemas: BTreeMap<u16, (String, String)> = BTreeMap::new();
-    let mut channels: BTreeMap<u16, ChannelInfo> = BTreeMap::new();
-    let mut calls: BTreeMap<u32, CallParts> = BTreeMap::new();
-    let mut saw_data_end = false;
-
-    let records = ChunkFlattener::new_with_options(
-        bytes,
-        Options::IgnoreEndMagic | Options::ValidateChunkCrcs,
-    )?;
-    for record in records {
-        let record = match record {
-            Ok(record) => record,
+    let mut state = ReadState::default();
+    // Driven by hand (not mcap::read::ChunkFlattener) to bound record lengths inside chunks.
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_end_magic(true)
+            .with_validate_chunk_crcs(true)
+            .with_prevalidate_chunk_crcs(true)
+            .with_record_length_limit(RECORD_LENGTH_LIMIT),
+    );
+    let mut rest = bytes;
+    while let Some(event) = reader.next_event() {
+        let parsed = match event {
+            Ok(LinearReadEvent::ReadRequest(need)) => {
+                let len = need.min(rest.len());
+                reader.insert(len).copy_from_slice(&rest[..len]);
+                reader.notify_read(len);
+                rest = &rest[len..];
+                continue;
+            }
+            Ok(LinearReadEvent::Record { data, opcode }) => {
+                mcap::parse_record(opcode, data).map(Record::into_owned)
+            }
+            Err(e) => Err(e),
+        };
+        match parsed {
+            Ok(record) => {
+                if state.apply(record)? {
+                    break;
+                }
+            }
             Err(e) if !has_end_magic => {
-                recording.end_note = Some(e.to_string());
+                state.recording.end_note = Some(e.to_string());
                 break;
             }
             Err(e) => {
@@ -147,24 +180,58 @@ pub fn read_session(bytes: &[u8]) -> Result<Recording, RecorderError> {
                     reason: e.to_string(),
                 });
             }
-        };
+        }
+    }
+    let ReadState {
+        mut recording,
+        calls,
+        saw_data_end,
+        ..
+    } = state;
+    recording.complete = saw_data_end && has_end_magic;
+    if !recording.complete && recording.end_note.is_none() {
+        recording.end_note = Some("file ends before its data end record".to_owned());
+    }
+    recording.calls = group_calls(calls)?;
+    recording
+        .robot_feedback
+        .sort_by_key(|m| (m.log_time_ns, m.sequence));
+    recording.timings.sort_by_key(|t| t.call);
+    Ok(recording)
+}
+
+#[derive(Default)]
+struct ReadState {
+    recording: Recording,
+    schemas: BTreeMap<u16, (String, String)>,
+    channels: BTreeMap<u16, ChannelInfo>,
+    calls: BTreeMap<u32, CallParts>,
+    saw_data_end: bool,
+}
+
+impl ReadState {
+    /// Takes one record; returns true at the end of the data section.
+    fn apply(&mut self, record: Record<'static>) -> Result<bool, RecorderError> {
         match record {
-            Record::Header(header) => recording.library = header.library,
+            Record::Header(header) => self.recording.library = header.library,
             Record::Schema { header, data } => {
-                if header.encoding != "protobuf" {
-                    // Not ours to decode; a channel using it is refused below if it matters.
-                    schemas.insert(header.id, (header.name, header.encoding));
-                    continue;
+                if header.encoding == "protobuf" {
+                    self.recording
+                        .schemas
+                        .entry(header.name.clone())
+                        .or_insert_with(|| data.into_owned());
                 }
-                recording
-                    .schemas
-                    .entry(header.name.clone())
-                    .or_insert_with(|| data.into_owned());
-                schemas.insert(header.id, (header.name, header.encoding));
+                // Other encodings are not ours to decode; a session channel using one is
+                // refused below.
+                self.schemas
+                    .insert(header.id, (header.name, header.encoding));
             }
             Record::Channel(channel) => {
-                let (schema, encoding) =
-                    schemas.get(&channel.schema_id).cloned().unwrap_or_default();
+                let (schema, encoding) = self
+                    .schemas
+                    .get(&channel.schema_id)
+                    .cloned()
+                    .unwrap_or_default();
                 if is_session_topic(&channel.topic) {
                     if channel.message_encoding != "protobuf" {
                         return Err(RecorderError::UnsupportedEncoding {
@@ -181,7 +248,7 @@ pub fn read_session(bytes: &[u8]) -> Result<Recording, RecorderError> {
                         });
                     }
                 }
-                channels.insert(
+                self.channels.insert(
                     channel.id,
                     ChannelInfo {
                         topic: channel.topic,
@@ -191,7 +258,7 @@ pub fn read_session(bytes: &[u8]) -> Result<Recording, RecorderError> {
             }
             Record::Message { header, data } => {
                 let channel =
-                    channels
+                    self.channels
                         .get(&header.channel_id)
                         .ok_or(RecorderError::UnknownChannel {
                             channel_id: header.channel_id,
@@ -202,34 +269,26 @@ pub fn read_session(bytes: &[u8]) -> Result<Recording, RecorderError> {
                     message_type: channel.schema.clone(),
                     data: data.into_owned(),
                 };
-                route(&mut recording, &mut calls, &channel.topic, message)?;
+                let topic = channel.topic.clone();
+                route(&mut self.recording, &mut self.calls, &topic, message)?;
             }
             Record::Metadata(metadata) => {
-                if metadata.name == METADATA_NAME && recording.metadata.is_none() {
-                    recording.metadata = Some(SessionMetadata::from_map(&metadata.metadata)?);
+                if metadata.name == METADATA_NAME && self.recording.metadata.is_none() {
+                    self.recording.metadata = Some(SessionMetadata::from_map(&metadata.metadata)?);
                 } else {
-                    recording
+                    self.recording
                         .other_metadata
                         .push((metadata.name, metadata.metadata));
                 }
             }
             Record::DataEnd(_) => {
-                saw_data_end = true;
-                break;
+                self.saw_data_end = true;
+                return Ok(true);
             }
             _ => {}
         }
+        Ok(false)
     }
-    recording.complete = saw_data_end && has_end_magic;
-    if !recording.complete && recording.end_note.is_none() {
-        recording.end_note = Some("file ends before its data end record".to_owned());
-    }
-    recording.calls = group_calls(calls)?;
-    recording
-        .robot_feedback
-        .sort_by_key(|m| (m.log_time_ns, m.sequence));
-    recording.timings.sort_by_key(|t| t.call);
-    Ok(recording)
 }
 
 fn is_session_topic(topic: &str) -> bool {
@@ -729,5 +788,70 @@ mod tests {
         assert_eq!(rec.metadata, None);
         assert_eq!(rec.calls.len(), 1);
         assert_eq!(rec.calls[0].status, None);
+    }
+
+    #[test]
+    fn a_crafted_chunk_is_an_error_not_a_crash() {
+        // CRCs off (0 = unchecked), so the damage reaches the chunk's inner records.
+        let mut w = mcap::WriteOptions::new()
+            .compression(None)
+            .calculate_chunk_crcs(false)
+            .create(Cursor::new(Vec::new()))
+            .unwrap();
+        let schema = w
+            .add_schema(
+                "holoplan.v1.RobotFeedback",
+                "protobuf",
+                test_api::DESCRIPTOR_SET,
+            )
+            .unwrap();
+        let channel = w
+            .add_channel(schema, topics::ROBOT_FEEDBACK, "protobuf", &BTreeMap::new())
+            .unwrap();
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: 0,
+            log_time: 0,
+            publish_time: 0,
+        };
+        w.write_to_known_channel(&header, b"MARKER").unwrap();
+        w.flush().unwrap();
+        // A second chunk, so that the overlong record's bytes exist in the file.
+        w.write_to_known_channel(&header, &vec![0u8; 2 << 20])
+            .unwrap();
+        w.finish().unwrap();
+        let mut bytes = w.into_inner().into_inner();
+        let marker = bytes.windows(6).position(|win| win == b"MARKER").unwrap();
+        // The message record: opcode, u64 length, a 22-byte header, then the data.
+        let len_at = marker - 22 - 8;
+        bytes[len_at..len_at + 8].copy_from_slice(&(1u64 << 20).to_le_bytes());
+        assert!(matches!(
+            read_session(&bytes),
+            Err(RecorderError::Corrupt { .. })
+        ));
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(200))]
+        /// Damaged input is an error or a partial read, never a panic.
+        #[test]
+        fn damaged_files_never_panic(
+            flips in proptest::collection::vec((0usize..100_000, 1u8..=255), 1..8),
+            cut in 0usize..100_000,
+            lz4 in proptest::bool::ANY,
+        ) {
+            let opts = WriterOptions {
+                compression: if lz4 { ChunkCompression::Lz4 { level: 0 } } else { ChunkCompression::None },
+                chunk_size_bytes: 2048,
+                ..WriterOptions::default()
+            };
+            let mut bytes = scripted_bytes(opts);
+            for (at, mask) in flips {
+                let at = at % bytes.len();
+                bytes[at] ^= mask;
+            }
+            let _ = read_session(&bytes);
+            let _ = read_session(&bytes[..cut % bytes.len()]);
+        }
     }
 }

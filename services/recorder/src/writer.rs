@@ -131,6 +131,9 @@ impl<W: Write + Seek> SessionWriter<W> {
             name: METADATA_NAME.to_owned(),
             metadata: metadata.to_map(),
         })?;
+        // The header and metadata reach the file at once: a session killed before its first
+        // flush still leaves a file that says what it was.
+        mcap.flush()?;
         Ok(Self {
             mcap,
             schemas,
