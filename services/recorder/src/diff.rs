@@ -396,6 +396,14 @@ mod tests {
     }
 
     #[test]
+    fn walks_fields_by_number_not_declaration() {
+        let e = pb::Shuffled { late: 1, early: 1 }.encode_to_vec();
+        let a = pb::Shuffled { late: 2, early: 2 }.encode_to_vec();
+        let d = first_difference(&pool(), "holoplan.v1.Shuffled", &e, &a).unwrap();
+        assert_eq!(d.to_string(), "early: expected 1 got 2");
+    }
+
+    #[test]
     fn floats_show_bits_when_the_text_is_equal() {
         let (mut e, mut a) = (plan_response(), plan_response());
         e.candidates[0].length_m = f64::NAN;
