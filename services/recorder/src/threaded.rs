@@ -245,7 +245,8 @@ impl RecorderHandle {
         self.send(Command::Tick(now_ns))
     }
 
-    /// Ends the open chunk and flushes the file, waiting until the writer has done so.
+    /// Ends the open chunk and flushes the file, waiting until the writer has done so (it waits
+    /// for the queue to drain: for session end or shutdown, not for an RPC's path).
     pub fn flush(&self) -> Result<(), RecorderError> {
         let (ack_tx, ack_rx) = mpsc::sync_channel(1);
         self.send(Command::Flush(ack_tx))?;
