@@ -178,7 +178,6 @@ pub enum SceneError {
     },
 }
 
-
 fn check_positive(
     v: Real,
     list: ObjectList,
@@ -216,12 +215,22 @@ fn validate_object(o: &SceneObject, list: ObjectList, index: usize) -> Result<()
             return Err(err(name, Rule::Finite));
         }
     }
-    if !o.base_from_object.rotation.coords.iter().all(|c| c.is_finite()) {
+    if !o
+        .base_from_object
+        .rotation
+        .coords
+        .iter()
+        .all(|c| c.is_finite())
+    {
         return Err(err("pose.orientation", Rule::Finite));
     }
     match o.shape {
         ObjectShape::Box { half_extents_m } => {
-            const F: [&str; 3] = ["box.half_extents.x", "box.half_extents.y", "box.half_extents.z"];
+            const F: [&str; 3] = [
+                "box.half_extents.x",
+                "box.half_extents.y",
+                "box.half_extents.z",
+            ];
             for (i, f) in F.iter().enumerate() {
                 check_positive(half_extents_m[i], list, index, f)?;
             }
@@ -499,7 +508,9 @@ impl PreparedObject {
         if self.inflation_m > 0.0 {
             d < self.inflation_m
         } else {
-            self.shape.as_shape().contains_point(&self.base_from_shape, p)
+            self.shape
+                .as_shape()
+                .contains_point(&self.base_from_shape, p)
         }
     }
 
@@ -722,7 +733,10 @@ mod tests {
             0.05,
         );
         let e = s.validate(DEFAULT_MAX_OBJECTS).unwrap_err();
-        assert_eq!(e.to_string(), "obstacles[1].box.half_extents.y: must be > 0");
+        assert_eq!(
+            e.to_string(),
+            "obstacles[1].box.half_extents.y: must be > 0"
+        );
         let mut s2 = s.clone();
         s2.obstacles[1] = SceneObject {
             id: "b".into(),
