@@ -516,23 +516,31 @@ impl PreparedObject {
 
     /// Whether the segment `a -> b` touches the inflated object.
     pub fn segment_collides(&self, a: &Point, b: &Point) -> bool {
+        self.segment_collides_with_slack(a, b, 0.0)
+    }
+
+    /// Whether the segment comes closer than `inflation_m + slack_m` to the object. For an
+    /// uninflated box the slack is applied L-infinity (the box grown by the slack), which is
+    /// conservative.
+    pub fn segment_collides_with_slack(&self, a: &Point, b: &Point, slack_m: Real) -> bool {
         let la = self.to_local(a);
         let lb = self.to_local(b);
-        if !slab_hit(&la, &lb, &self.local_half_m) {
+        if !slab_hit(&la, &lb, &self.local_half_m.add_scalar(slack_m)) {
             return false;
         }
         if let PreparedShape::Cuboid(_) = self.shape
             && self.inflation_m == 0.0
         {
-            // The slab test against the box itself is exact.
+            // The slab test against the (grown) box itself is exact, or conservative.
             return true;
         }
+        let inflation_m = self.inflation_m + slack_m;
         let seg = Segment::new(Point::from(la), Point::from(lb));
         let local = Pose::identity();
         match query::distance(&local, &seg, &local, self.shape.as_shape()) {
             Ok(d) => {
-                if self.inflation_m > 0.0 {
-                    d < self.inflation_m
+                if inflation_m > 0.0 {
+                    d < inflation_m
                 } else {
                     d <= 0.0
                 }
@@ -645,6 +653,20 @@ impl PreparedScene {
     /// bounds are convex, so checking both ends suffices.
     pub fn segment_free(&self, a: &Point, b: &Point) -> bool {
         self.bounds.contains(a) && self.bounds.contains(b) && self.segment_hit(a, b).is_none()
+    }
+
+    /// [`Self::segment_free`] with every object grown by a further `slack_m` (used by
+    /// smoothing so that shortcuts do not graze the margin).
+    pub fn segment_free_with_slack(&self, a: &Point, b: &Point, slack_m: Real) -> bool {
+        if !(self.bounds.contains(a) && self.bounds.contains(b)) {
+            return false;
+        }
+        let grow = Vector3::repeat(slack_m);
+        let lo = a.inf(b) - grow;
+        let hi = a.sup(b) + grow;
+        !self.objects.iter().any(|o| {
+            aabb_overlap(&lo, &hi, &o.aabb_inflated) && o.segment_collides_with_slack(a, b, slack_m)
+        })
     }
 
     /// Distance from the segment to the nearest raw object, and that object's index; objects
