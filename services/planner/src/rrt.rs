@@ -8,8 +8,9 @@
 //!   bounds, or (once a solution exists and `informed` is set) uniform in the prolate spheroid of
 //!   points that could still shorten it, intersected with the bounds. It extends the nearest node
 //!   (k-d tree, [`kdtree`]) by at most `step_m`, picks the cheapest collision-free parent among
-//!   the nodes within the RRT* radius `min(step_m, gamma (ln n / n)^(1/3))` (Karaman and Frazzoli;
-//!   gamma as OMPL's RRTstar with its rewire factor 1.1) and rewires them through the new node.
+//!   its `k = 1.1 (e + e/3) ln n` nearest nodes (or, with `k_nearest` off, those within the RRT*
+//!   radius `min(step_m, gamma (ln n / n)^(1/3))`; Karaman and Frazzoli, constants as OMPL's
+//!   RRTstar with its rewire factor 1.1) and rewires them through the new node.
 //! - Segment validity is exact ([`PreparedScene::segment_free`]), never point sampling.
 //! - [`RrtStar::grow`] runs at most `iterations` iterations and checks the cooperative stop flag
 //!   every [`RrtConfig::stop_check_every`] iterations; it returns how many ran, so a replay that
@@ -32,8 +33,13 @@ pub struct RrtConfig {
     pub step_m: Real,
     /// Probability of sampling the goal, in [0, 1].
     pub goal_bias: Real,
-    /// Multiplier on the asymptotically optimal RRT* radius (OMPL's rewire factor).
+    /// Multiplier on the asymptotically optimal RRT* radius or neighbour count (OMPL's rewire
+    /// factor).
     pub rewire_factor: Real,
+    /// Use the `k`-nearest variant (`k = rewire_factor (e + e/3) ln n`, OMPL's default) rather
+    /// than the shrinking radius: the neighbour count stays logarithmic even where informed
+    /// sampling packs the nodes densely.
+    pub k_nearest: bool,
     /// Sample only the informed set once a solution exists (Gammell et al.).
     pub informed: bool,
     /// Take the straight segment when it is free (0 iterations, optimal); the raw-RRT*
@@ -46,13 +52,15 @@ pub struct RrtConfig {
 impl Default for RrtConfig {
     /// `step_m` 0.3 m (a third of the Gen3's reach: long enough to cross the workspace in a few
     /// extensions, short enough that the rewiring radius keeps pace with the tree), goal bias
-    /// 0.05 (OMPL's default), rewire factor 1.1 (OMPL's), informed sampling on, straight line
+    /// 0.05 (OMPL's default), rewire factor 1.1 (OMPL's), k-nearest neighbours (OMPL's
+    /// default), informed sampling on, straight line
     /// first, stop flag read every 64 iterations.
     fn default() -> Self {
         RrtConfig {
             step_m: 0.3,
             goal_bias: 0.05,
             rewire_factor: 1.1,
+            k_nearest: true,
             informed: true,
             try_direct: true,
             stop_check_every: 64,
@@ -97,10 +105,12 @@ pub struct RrtStar<'s> {
     first_child: Vec<u32>,
     next_sibling: Vec<u32>,
     kd: KdTree,
-    goal_nodes: Vec<u32>,
+    /// The tree node at the goal, once connected; its cost is the solution's.
+    goal_node: Option<u32>,
     // scratch
     near: Vec<u32>,
     near_cost: Vec<Real>,
+    near_d2: Vec<Real>,
     near_edge: Vec<Edge>,
     order: Vec<u32>,
     dfs: Vec<u32>,
@@ -120,7 +130,8 @@ impl<'s> RrtStar<'s> {
         cfg: RrtConfig,
         max_iterations: u32,
     ) -> Self {
-        let capacity = max_iterations as usize + 1;
+        // One node per iteration, the root, and the goal node.
+        let capacity = max_iterations as usize + 2;
         let b = scene.bounds();
         let extent = b.high_m - b.low_m;
         let volume = extent.x * extent.y * extent.z;
@@ -141,9 +152,10 @@ impl<'s> RrtStar<'s> {
             first_child: Vec::with_capacity(capacity),
             next_sibling: Vec::with_capacity(capacity),
             kd: KdTree::with_capacity(capacity),
-            goal_nodes: Vec::with_capacity(capacity),
+            goal_node: None,
             near: Vec::with_capacity(capacity),
             near_cost: Vec::with_capacity(capacity),
+            near_d2: Vec::with_capacity(capacity),
             near_edge: Vec::with_capacity(capacity),
             order: Vec::with_capacity(capacity),
             dfs: Vec::with_capacity(capacity),
@@ -154,7 +166,7 @@ impl<'s> RrtStar<'s> {
         };
         t.add_node(start, NONE, 0.0);
         if (goal - start).norm() == 0.0 {
-            t.goal_nodes.push(0);
+            t.goal_node = Some(0);
             t.first_solution_iteration = Some(0);
         } else if cfg.try_direct && scene.segment_free(&start, &goal) {
             t.direct = true;
@@ -225,14 +237,7 @@ impl<'s> RrtStar<'s> {
         if self.direct {
             return Some((0, (self.goal - self.start).norm()));
         }
-        let mut best: Option<(u32, Real)> = None;
-        for &g in &self.goal_nodes {
-            let c = self.cost[g as usize] + (self.goal - self.pos[g as usize]).norm();
-            if best.is_none_or(|(_, bc)| c < bc) {
-                best = Some((g, c));
-            }
-        }
-        best
+        self.goal_node.map(|g| (g, self.cost[g as usize]))
     }
 
     /// Length of the best path so far (m), if any.
@@ -318,6 +323,12 @@ impl<'s> RrtStar<'s> {
         (self.gamma * (n.ln() / n).powf(1.0 / 3.0)).min(self.cfg.step_m)
     }
 
+    fn k_neighbours(&self) -> usize {
+        let n = (self.pos.len() + 1) as Real;
+        let k_rrt = self.cfg.rewire_factor * (std::f64::consts::E + std::f64::consts::E / 3.0);
+        ((k_rrt * n.ln()).ceil() as usize).max(1)
+    }
+
     /// One iteration. Returns false when the tree is full (no node added).
     pub fn step(&mut self, rng: &mut ChaCha8Rng) -> bool {
         self.iterations += 1;
@@ -352,9 +363,14 @@ impl<'s> RrtStar<'s> {
                 return true;
             }
         }
-        let r = self.radius();
         let mut near = std::mem::take(&mut self.near);
-        self.kd.within(&x_new, r, &mut near);
+        if self.cfg.k_nearest {
+            let k = self.k_neighbours();
+            self.kd.k_nearest(&x_new, k, &mut near, &mut self.near_d2);
+        } else {
+            let r = self.radius();
+            self.kd.within(&x_new, r, &mut near);
+        }
         if !near.contains(&nearest) {
             near.push(nearest);
         }
@@ -433,11 +449,29 @@ impl<'s> RrtStar<'s> {
         self.near = near;
         // Goal connection.
         let to_goal = (self.goal - x_new).norm();
-        if to_goal <= self.cfg.step_m
-            && (to_goal == 0.0 || self.scene.segment_free(&x_new, &self.goal))
-        {
-            self.goal_nodes.push(new);
-            if self.first_solution_iteration.is_none() {
+        if to_goal <= self.cfg.step_m {
+            match self.goal_node {
+                None if to_goal == 0.0 => self.goal_node = Some(new),
+                None => {
+                    if self.pos.len() < self.capacity && self.scene.segment_free(&x_new, &self.goal)
+                    {
+                        self.goal_node = Some(self.add_node(self.goal, new, new_cost + to_goal));
+                    }
+                }
+                Some(g) if g != new => {
+                    let via_new = new_cost + to_goal;
+                    if via_new < self.cost[g as usize]
+                        && self.scene.segment_free(&x_new, &self.goal)
+                    {
+                        let delta = via_new - self.cost[g as usize];
+                        self.unlink(g);
+                        self.link(new, g);
+                        self.propagate(g, delta);
+                    }
+                }
+                Some(_) => {}
+            }
+            if self.goal_node.is_some() && self.first_solution_iteration.is_none() {
                 self.first_solution_iteration = Some(self.iterations);
             }
         }

@@ -8,7 +8,8 @@
 //!   Shortcuts must clear the obstacles by a further `slack_m`, so the shortened path does not
 //!   graze the margin and its spline can pass the exact check.
 //! - [`time_path`] fits a natural cubic spline (chord-length parameter) through the pruned
-//!   vertices and places `samples` waypoints uniformly in time, at arc-length progress
+//!   polyline, densified to knots every `knot_spacing_m` (so corners are rounded locally), and
+//!   places `samples` waypoints uniformly in time, at arc-length progress
 //!   `s = 0.5 - 0.5 cos(pi u)` ([`crate::timing::cosine_progress`]): velocity is zero at both
 //!   ends. The polyline through the output waypoints is checked exactly against the scene; if it
 //!   clips anything the pruned polyline is used instead, and then its interior corners are added
@@ -39,17 +40,24 @@ pub struct SmoothingConfig {
     pub spline: bool,
     /// Spacing of the dense spline evaluation used for arc length (m).
     pub spline_resolution_m: Real,
+    /// Spacing of the spline's knots along the pruned polyline (m).
+    pub knot_spacing_m: Real,
+    /// String-tightening sweeps after the random shortcuts.
+    pub tighten_sweeps: u32,
 }
 
 impl Default for SmoothingConfig {
     /// 100 shortcut tries (enough to pull a 20-node RRT* path taut in the benchmark scenes),
-    /// 5 mm slack, spline on, 5 mm spline resolution.
+    /// 5 mm slack, spline on, 5 mm spline resolution, knots every 5 cm (corners are rounded
+    /// over about one knot spacing), up to 40 tightening sweeps.
     fn default() -> Self {
         SmoothingConfig {
             shortcut_tries: 100,
             slack_m: 0.005,
             spline: true,
             spline_resolution_m: 0.005,
+            knot_spacing_m: 0.05,
+            tighten_sweeps: 40,
         }
     }
 }
@@ -147,6 +155,44 @@ fn cumulative(leg: &[Point], cum: &mut Vec<Real>) {
     }
 }
 
+/// String tightening: each interior vertex moves toward the midpoint of its neighbours as far
+/// as both of its segments stay free (bisection, `TIGHTEN_BISECTIONS` halvings), for
+/// `cfg.tighten_sweeps` sweeps. Moving a vertex toward that midpoint never lengthens the path
+/// (the triangle inequality), and it lets vertices slide along obstacles, which random shortcuts
+/// between fixed polyline points cannot do in a narrow window.
+fn tighten(scene: &PreparedScene, leg: &mut [Point], cfg: &SmoothingConfig) {
+    const TIGHTEN_BISECTIONS: u32 = 6;
+    if leg.len() < 3 {
+        return;
+    }
+    for _ in 0..cfg.tighten_sweeps {
+        let mut moved = false;
+        for k in 1..leg.len() - 1 {
+            let (prev, cur, next) = (leg[k - 1], leg[k], leg[k + 1]);
+            let target = Point::from((prev.coords + next.coords) * 0.5);
+            let mut t = 1.0;
+            for _ in 0..TIGHTEN_BISECTIONS {
+                let cand = cur + (target - cur) * t;
+                if scene.segment_free_with_slack(&prev, &cand, cfg.slack_m)
+                    && scene.segment_free_with_slack(&cand, &next, cfg.slack_m)
+                {
+                    let old = (cur - prev).norm() + (next - cur).norm();
+                    let new = (cand - prev).norm() + (next - cand).norm();
+                    if new < old - 1e-9 {
+                        leg[k] = cand;
+                        moved = true;
+                    }
+                    break;
+                }
+                t *= 0.5;
+            }
+        }
+        if !moved {
+            break;
+        }
+    }
+}
+
 /// Shortens `path` in place, leg by leg (`leg_ends[l]` is the index of the end of leg `l`;
 /// updated). Never lengthens a leg; keeps the start, vias and goal.
 pub fn shortcut(
@@ -203,6 +249,7 @@ pub fn shortcut(
             tmp.extend_from_slice(&leg[j + 1..]);
             std::mem::swap(&mut leg, &mut tmp);
         }
+        tighten(scene, &mut leg, cfg);
         prune_leg(scene, &leg.clone(), cfg.slack_m, &mut tmp);
         let skip = usize::from(!out.is_empty());
         out.extend(tmp.iter().skip(skip));
@@ -435,10 +482,31 @@ pub fn time_path(
     if cfg.spline && polyline.len() >= 3 {
         let mut dense = Vec::new();
         let mut knot_at = Vec::new();
-        spline_dense(polyline, cfg.spline_resolution_m, &mut dense, &mut knot_at);
+        // Densify: knots every `knot_spacing_m` along the polyline, so the spline rounds each
+        // corner locally instead of swinging wide between far-apart vertices.
+        let mut knots = Vec::with_capacity(polyline.len() * 4);
+        let mut vertex_knot = Vec::with_capacity(polyline.len());
+        for w in polyline.windows(2) {
+            vertex_knot.push(knots.len());
+            let pieces = ((w[1] - w[0]).norm() / cfg.knot_spacing_m.max(1e-3))
+                .ceil()
+                .max(1.0) as usize;
+            for k in 0..pieces {
+                knots.push(w[0] + (w[1] - w[0]) * (k as Real / pieces as Real));
+            }
+        }
+        vertex_knot.push(knots.len());
+        knots.push(polyline[polyline.len() - 1]);
+        spline_dense(&knots, cfg.spline_resolution_m, &mut dense, &mut knot_at);
         let via_at: Vec<usize> = via_knots
             .iter()
-            .map(|&k| knot_at.get(k).copied().unwrap_or(0))
+            .map(|&k| {
+                vertex_knot
+                    .get(k)
+                    .and_then(|&kk| knot_at.get(kk))
+                    .copied()
+                    .unwrap_or(0)
+            })
             .collect();
         let pins: Vec<usize> = via_at[1..via_at.len().saturating_sub(1).max(1)].to_vec();
         let (w, d) = sample_timed(
