@@ -21,7 +21,10 @@
 //! - Start, via or goal in collision or out of bounds, and no path within the budget, are
 //!   statuses of the candidates, not errors. Errors are for malformed requests.
 
+use crate::collision::ArmReachability;
 use crate::math::{Point, Pose, Real};
+use crate::model::RobotModel;
+use crate::path_ik::PathIkOptions;
 use crate::rrt::{LegsPlanner, RrtConfig};
 use crate::scene::{
     DEFAULT_MAX_OBJECTS, ObjectShape, PreparedScene, Scene, SceneError, SceneObject,
@@ -794,6 +797,58 @@ fn endpoint_status(
         }
     }
     None
+}
+
+/// Plans the request's candidates with reachability by `model` (IK along each path from
+/// `request.start_joints_rad`, or the model's home, then the whole-arm check), on up to
+/// `threads` threads, with the default [`PlanLimits`]. See [`plan_candidates_streaming`].
+pub fn plan_candidates(
+    model: &RobotModel,
+    request: &PlanRequest,
+    threads: usize,
+    stop: &AtomicBool,
+) -> Result<PlanOutcome, PlanError> {
+    plan_candidates_streaming(
+        model,
+        request,
+        &PlanLimits::default(),
+        threads,
+        stop,
+        &mut |_| {},
+    )
+}
+
+/// [`plan_candidates`] with explicit limits, calling `on_candidate` for each candidate in
+/// candidate order as soon as it is final (for a streaming RPC).
+pub fn plan_candidates_streaming(
+    model: &RobotModel,
+    request: &PlanRequest,
+    limits: &PlanLimits,
+    threads: usize,
+    stop: &AtomicBool,
+    on_candidate: &mut dyn FnMut(&Candidate),
+) -> Result<PlanOutcome, PlanError> {
+    let start_rad = match &request.start_joints_rad {
+        Some(q) => {
+            if q.len() != model.dof() {
+                return Err(PlanError::StartJoints {
+                    reason: format!(
+                        "has {} values, the model has {} joints",
+                        q.len(),
+                        model.dof()
+                    ),
+                });
+            }
+            q.clone()
+        }
+        None => model.home_rad().to_vec(),
+    };
+    let reach = ArmReachability {
+        model,
+        start_rad,
+        options: PathIkOptions::default(),
+    };
+    plan_candidates_with(request, limits, threads, stop, &reach, on_candidate)
 }
 
 /// Plans the request's candidates on up to `threads` threads (0 counts as 1), calling

@@ -1,1 +1,552 @@
-//! (being written)
+//! Whole-arm collision checking: the model's collision bodies (link capsules, gripper cuboid) at
+//! a configuration against a [`PreparedScene`] (obstacles inflated by the margin, protection
+//! zones not inflated) and against each other (the model's self-collision pairs), and along
+//! joint paths with a guarantee that nothing slips between two checked configurations.
+//!
+//! Contract:
+//! - [`ArmChecker::check`] reports the first contact at one configuration, in a fixed order
+//!   (bodies in model order, each against objects in scene order, then self pairs in model order).
+//! - [`ArmChecker::check_path`] treats the path as linear interpolation in joint space between
+//!   consecutive configurations and checks it by conservative advancement: at a checked
+//!   configuration each body keeps a clearance `c` beyond what it must keep (the obstacle's margin,
+//!   0 for zones and other bodies), and no point of a body can move farther than
+//!   `sum_j R[b][j] |dq_j|` for a joint change `dq`, where `R[b][j]` bounds the distance of any
+//!   point of body `b` from joint `j`'s axis (the chain's link lengths from that joint to the body
+//!   plus the body's own extent; valid at every configuration). The next configuration checked
+//!   is the farthest one whose motion bound stays below the smallest clearance (half of it for
+//!   self pairs, since both bodies move). So the whole continuous path is clear whenever it is
+//!   reported clear. A clearance below [`MIN_ADVANCE_CLEARANCE_M`] counts as contact (the
+//!   advancement would otherwise crawl).
+//! - Bodies no joint moves (the base link's) are not checked against the scene: a scene
+//!   usually holds the surface the robot stands on, and nothing a plan does can change them.
+//! - No allocation per check: frames, body poses and clearances live in the checker.
+//! - Distances come from parry (GJK, accurate to about 1e-8 m). Clearances above
+//!   [`CLEARANCE_REPORT_CAP_M`] are not computed exactly (far objects are skipped by their
+//!   bounding boxes), so reported minimum clearances are exact below that cap and "at least the
+//!   cap" otherwise.
+
+use crate::candidates::{Reachability, ReachabilityReport};
+use crate::math::{Pose, Real, Vec3, pose_from_parts};
+use crate::model::{BodyShape, RobotModel};
+use crate::path_ik::{PathIkOptions, TimedPose, solve_path};
+use crate::scene::PreparedScene;
+use crate::smoothing::TimedPath;
+use parry3d_f64::bounding_volume::Aabb;
+use parry3d_f64::query;
+use parry3d_f64::shape::{Capsule, Cuboid, Shape};
+
+/// A clearance below this (m) is treated as contact by the path check.
+pub const MIN_ADVANCE_CLEARANCE_M: Real = 1e-4;
+/// Clearances above this (m) are reported as this value.
+pub const CLEARANCE_REPORT_CAP_M: Real = 0.25;
+
+/// What a body touched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ContactWith {
+    /// An object of the scene (index into [`PreparedScene::objects`]).
+    Object(usize),
+    /// Another collision body of the robot (index into [`RobotModel::collision_bodies`]).
+    Body(usize),
+}
+
+/// A contact at one configuration.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Contact {
+    /// The body (index into [`RobotModel::collision_bodies`]).
+    pub body: usize,
+    /// What it touched.
+    pub with: ContactWith,
+}
+
+/// A contact along a path.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathContact {
+    /// The segment between configurations `sample` and `sample + 1` (or the single
+    /// configuration `sample` of a one-configuration path).
+    pub sample: usize,
+    /// Where along that segment, in [0, 1].
+    pub t: Real,
+    /// The contact.
+    pub contact: Contact,
+}
+
+/// The result of [`ArmChecker::check_path`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathCheck {
+    /// The first contact, if any.
+    pub first_contact: Option<PathContact>,
+    /// Minimum distance of any body to any raw object (m; capped, see the module doc) over the
+    /// configurations checked.
+    pub min_clearance_m: Real,
+    /// Configurations checked.
+    pub configurations_checked: usize,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum BodyGeom {
+    /// In the link frame.
+    Capsule(Capsule),
+    /// With its pose in the link frame.
+    Cuboid(Cuboid, Pose),
+}
+
+impl BodyGeom {
+    fn shape(&self) -> &dyn Shape {
+        match self {
+            BodyGeom::Capsule(c) => c,
+            BodyGeom::Cuboid(c, _) => c,
+        }
+    }
+}
+
+/// Reusable whole-arm checker for one model.
+#[derive(Debug, Clone)]
+pub struct ArmChecker<'m> {
+    model: &'m RobotModel,
+    geoms: Vec<BodyGeom>,
+    /// `reach[b * dof + j]`: bound on the distance of body `b`'s points from joint `j`'s axis.
+    reach: Vec<Real>,
+    /// Whether some joint moves body `b` (bodies fixed to the base are not checked against the
+    /// scene, which is expected to hold the robot's mounting surface).
+    moving: Vec<bool>,
+    frames: Vec<Pose>,
+    body_pose: Vec<Pose>,
+    body_aabb: Vec<Aabb>,
+    q: Vec<Real>,
+}
+
+fn aabb_distance(a: &Aabb, b: &Aabb) -> Real {
+    let mut s = 0.0;
+    for i in 0..3 {
+        let gap = (b.mins[i] - a.maxs[i]).max(a.mins[i] - b.maxs[i]).max(0.0);
+        s += gap * gap;
+    }
+    s.sqrt()
+}
+
+impl<'m> ArmChecker<'m> {
+    /// A checker for `model`.
+    pub fn new(model: &'m RobotModel) -> Self {
+        let dof = model.dof();
+        let bodies = model.collision_bodies();
+        let geoms: Vec<BodyGeom> = bodies
+            .iter()
+            .map(|b| match &b.shape {
+                BodyShape::Capsule { a_m, b_m, radius_m } => {
+                    BodyGeom::Capsule(Capsule::new(*a_m, *b_m, *radius_m))
+                }
+                BodyShape::Cuboid {
+                    link_from_box,
+                    half_extents_m,
+                } => BodyGeom::Cuboid(Cuboid::new(*half_extents_m), *link_from_box),
+            })
+            .collect();
+        // Chain geometry: link i+1 hangs off link i by steps[i]; joint j turns link (its step)+1.
+        let steps = &model.steps;
+        let mut joint_link = vec![usize::MAX; dof];
+        for (i, s) in steps.iter().enumerate() {
+            if let Some((j, _)) = s.actuated
+                && j < dof
+            {
+                joint_link[j] = i + 1;
+            }
+        }
+        let step_len: Vec<Real> = steps
+            .iter()
+            .map(|s| s.parent_from_joint.translation.vector.norm())
+            .collect();
+        let mut reach = vec![0.0; bodies.len() * dof];
+        for (b, body) in bodies.iter().enumerate() {
+            let extent = match &body.shape {
+                BodyShape::Capsule { a_m, b_m, radius_m } => {
+                    a_m.coords.norm().max(b_m.coords.norm()) + radius_m
+                }
+                BodyShape::Cuboid {
+                    link_from_box,
+                    half_extents_m,
+                } => link_from_box.translation.vector.norm() + half_extents_m.norm(),
+            };
+            for j in 0..dof {
+                let jl = joint_link[j];
+                if jl == usize::MAX || jl > body.link {
+                    continue;
+                }
+                // Joint j's axis passes through link jl's origin; the body's link origin is at
+                // most the sum of the steps between them away.
+                let chain: Real = step_len.get(jl..body.link).map_or(0.0, |s| s.iter().sum());
+                reach[b * dof + j] = chain + extent;
+            }
+        }
+        let moving = (0..bodies.len())
+            .map(|b| reach[b * dof..(b + 1) * dof].iter().any(|&r| r > 0.0))
+            .collect();
+        ArmChecker {
+            model,
+            geoms,
+            moving,
+            reach,
+            frames: vec![Pose::identity(); model.link_names().len()],
+            body_pose: vec![Pose::identity(); bodies.len()],
+            body_aabb: vec![Aabb::new_invalid(); bodies.len()],
+            q: vec![0.0; dof],
+        }
+    }
+
+    fn place(&mut self, q: &[Real]) {
+        self.model.link_frames_into(q, &mut self.frames);
+        for (b, body) in self.model.collision_bodies().iter().enumerate() {
+            let link = self
+                .frames
+                .get(body.link)
+                .copied()
+                .unwrap_or_else(Pose::identity);
+            let pose = match &self.geoms[b] {
+                BodyGeom::Capsule(_) => link,
+                BodyGeom::Cuboid(_, link_from_box) => link * link_from_box,
+            };
+            self.body_pose[b] = pose;
+            self.body_aabb[b] = self.geoms[b].shape().compute_aabb(&pose);
+        }
+    }
+
+    /// Smallest clearance beyond the required one, over bodies vs objects and self pairs (each
+    /// self pair's halved), with the first contact if one is at or below `floor`; objects whose
+    /// boxes are farther than `cap` are skipped. Also returns the smallest raw distance seen.
+    fn clearances(
+        &self,
+        scene: &PreparedScene,
+        cap: Real,
+        floor: Real,
+    ) -> (Real, Real, Option<Contact>) {
+        let mut slack = cap;
+        let mut raw_min = CLEARANCE_REPORT_CAP_M;
+        let objects = scene.objects();
+        for b in 0..self.geoms.len() {
+            if !self.moving[b] {
+                continue;
+            }
+            let shape = self.geoms[b].shape();
+            for (k, o) in objects.iter().enumerate() {
+                // The raw object's box (the inflated one shrunk back) bounds the raw distance
+                // from below.
+                let raw_box = Aabb::new(
+                    o.aabb_inflated.mins + Vec3::repeat(o.inflation_m),
+                    o.aabb_inflated.maxs - Vec3::repeat(o.inflation_m),
+                );
+                let lb = aabb_distance(&self.body_aabb[b], &raw_box);
+                if lb - o.inflation_m >= slack && lb >= raw_min {
+                    continue;
+                }
+                let d = query::distance(
+                    &self.body_pose[b],
+                    shape,
+                    &o.base_from_shape,
+                    o.shape.as_shape(),
+                )
+                .unwrap_or(0.0);
+                raw_min = raw_min.min(d);
+                let s = d - o.inflation_m;
+                if s <= floor {
+                    return (
+                        s,
+                        raw_min,
+                        Some(Contact {
+                            body: b,
+                            with: ContactWith::Object(k),
+                        }),
+                    );
+                }
+                slack = slack.min(s);
+            }
+        }
+        for &(i, j) in self.model.self_collision_pairs() {
+            let (Some(gi), Some(gj)) = (self.geoms.get(i), self.geoms.get(j)) else {
+                continue;
+            };
+            if aabb_distance(&self.body_aabb[i], &self.body_aabb[j]) >= 2.0 * slack {
+                continue;
+            }
+            let d = query::distance(
+                &self.body_pose[i],
+                gi.shape(),
+                &self.body_pose[j],
+                gj.shape(),
+            )
+            .unwrap_or(0.0);
+            if d <= floor {
+                return (
+                    d,
+                    raw_min,
+                    Some(Contact {
+                        body: i,
+                        with: ContactWith::Body(j),
+                    }),
+                );
+            }
+            slack = slack.min(0.5 * d);
+        }
+        (slack, raw_min, None)
+    }
+
+    /// The first contact at configuration `q` (obstacles within their margin, zones, self).
+    pub fn check(&mut self, scene: &PreparedScene, q: &[Real]) -> Option<Contact> {
+        self.place(q);
+        self.clearances(scene, 0.0, 0.0).2
+    }
+
+    /// Minimum distance of any body to any raw object at `q` (capped at
+    /// [`CLEARANCE_REPORT_CAP_M`]).
+    pub fn clearance(&mut self, scene: &PreparedScene, q: &[Real]) -> Real {
+        self.place(q);
+        self.clearances(scene, CLEARANCE_REPORT_CAP_M, Real::NEG_INFINITY)
+            .1
+    }
+
+    /// Bound on how far any body point moves for the joint change `dq`.
+    fn motion_bound(&self, dq: impl Fn(usize) -> Real) -> Real {
+        let dof = self.model.dof();
+        let mut worst: Real = 0.0;
+        for b in 0..self.geoms.len() {
+            let r = &self.reach[b * dof..(b + 1) * dof];
+            let m: Real = (0..dof).map(|j| r[j] * dq(j).abs()).sum();
+            worst = worst.max(m);
+        }
+        worst
+    }
+
+    /// Checks the joint path `path` (configurations of `dof` values each, linearly interpolated)
+    /// by conservative advancement (see the module contract).
+    pub fn check_path(&mut self, scene: &PreparedScene, path: &[Vec<Real>]) -> PathCheck {
+        let dof = self.model.dof();
+        let mut out = PathCheck {
+            first_contact: None,
+            min_clearance_m: CLEARANCE_REPORT_CAP_M,
+            configurations_checked: 0,
+        };
+        let Some(first) = path.first() else {
+            return out;
+        };
+        if path.len() == 1 {
+            self.place(first);
+            let (_, raw, c) =
+                self.clearances(scene, CLEARANCE_REPORT_CAP_M, MIN_ADVANCE_CLEARANCE_M);
+            out.configurations_checked = 1;
+            out.min_clearance_m = raw;
+            out.first_contact = c.map(|contact| PathContact {
+                sample: 0,
+                t: 0.0,
+                contact,
+            });
+            return out;
+        }
+        for (k, w) in path.windows(2).enumerate() {
+            let (a, b) = (&w[0], &w[1]);
+            let full = self.motion_bound(|j| {
+                b.get(j).copied().unwrap_or(0.0) - a.get(j).copied().unwrap_or(0.0)
+            });
+            let mut t: Real = 0.0;
+            loop {
+                for j in 0..dof {
+                    let (x, y) = (
+                        a.get(j).copied().unwrap_or(0.0),
+                        b.get(j).copied().unwrap_or(0.0),
+                    );
+                    self.q[j] = x + (y - x) * t;
+                }
+                let q = std::mem::take(&mut self.q);
+                self.place(&q);
+                self.q = q;
+                // Enough clearance to finish the segment in one step is all we need to know.
+                let remaining = full * (1.0 - t);
+                let (slack, raw, c) =
+                    self.clearances(scene, remaining.max(1e-9), MIN_ADVANCE_CLEARANCE_M);
+                out.configurations_checked += 1;
+                out.min_clearance_m = out.min_clearance_m.min(raw);
+                if let Some(contact) = c {
+                    out.first_contact = Some(PathContact {
+                        sample: k,
+                        t,
+                        contact,
+                    });
+                    return out;
+                }
+                if t >= 1.0 || full <= 0.0 {
+                    break;
+                }
+                // The motion bound is linear in t: advance while it stays below the slack.
+                t = (t + slack / full).min(1.0);
+            }
+        }
+        out
+    }
+}
+
+/// The model-backed [`Reachability`]: IK along the timed path
+/// ([`crate::path_ik::solve_path`]) from `start_rad`, then [`ArmChecker::check_path`] on the
+/// joint path.
+#[derive(Debug, Clone)]
+pub struct ArmReachability<'m> {
+    /// The robot.
+    pub model: &'m RobotModel,
+    /// Joint positions the arm starts from.
+    pub start_rad: Vec<Real>,
+    /// Path IK options.
+    pub options: PathIkOptions,
+}
+
+impl Reachability for ArmReachability<'_> {
+    fn assess(&self, scene: &PreparedScene, path: &TimedPath, seed: u64) -> ReachabilityReport {
+        let poses: Vec<TimedPose> = path
+            .waypoints
+            .iter()
+            .map(|w| TimedPose {
+                time_s: w.time_s,
+                base_from_tool: pose_from_parts(w.position_m.coords, w.orientation),
+            })
+            .collect();
+        let mut report = ReachabilityReport {
+            checked: true,
+            ..ReachabilityReport::default()
+        };
+        let solved = match solve_path(self.model, &poses, &self.start_rad, &self.options, seed) {
+            Ok(r) => r,
+            Err(_) => {
+                // Our own waypoints are finite and strictly timed; an error here means the
+                // start configuration is unusable, so nothing is reachable from it.
+                report.first_unreachable_sample = Some(0);
+                return report;
+            }
+        };
+        if let Some(&first) = solved.unreachable.iter().min() {
+            report.first_unreachable_sample = Some(first as u32);
+            return report;
+        }
+        let mut checker = ArmChecker::new(self.model);
+        let check = checker.check_path(scene, &solved.joints_rad);
+        report.arm_min_clearance_m = Some(check.min_clearance_m);
+        report.arm_clear = check.first_contact.is_none();
+        if let Some(c) = check.first_contact {
+            let bodies = self.model.collision_bodies();
+            let body = bodies
+                .get(c.contact.body)
+                .map_or_else(String::new, |b| b.name.clone());
+            let other = match c.contact.with {
+                ContactWith::Object(k) => scene.object_id(k).unwrap_or_default().to_owned(),
+                ContactWith::Body(j) => bodies.get(j).map_or_else(String::new, |b| b.name.clone()),
+            };
+            report.first_contact = Some((c.sample as u32, body, other));
+        }
+        report
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::Point;
+    use crate::scene::{Bounds, ObjectShape, Scene, SceneObject};
+
+    fn scene_with(obstacles: Vec<SceneObject>, margin_m: Real) -> PreparedScene {
+        Scene {
+            obstacles,
+            protection_zones: vec![],
+            bounds: Bounds {
+                low_m: Point::new(-2.0, -2.0, -1.0),
+                high_m: Point::new(2.0, 2.0, 2.0),
+            },
+            margin_m,
+        }
+        .prepare(64)
+        .unwrap()
+    }
+
+    fn ball(id: &str, p: Point, r: Real) -> SceneObject {
+        SceneObject {
+            id: id.into(),
+            base_from_object: Pose::translation(p.x, p.y, p.z),
+            shape: ObjectShape::Sphere { radius_m: r },
+        }
+    }
+
+    #[test]
+    fn home_is_clear_and_a_ball_at_the_tool_is_not() {
+        let model = RobotModel::gen3_robotiq_2f85();
+        let mut ck = ArmChecker::new(&model);
+        let home = model.home_rad().to_vec();
+        let empty = scene_with(vec![], 0.05);
+        assert_eq!(ck.check(&empty, &home), None);
+        let tool = model.tool_pose(&home).translation.vector;
+        let s = scene_with(vec![ball("x", Point::from(tool), 0.02)], 0.0);
+        let c = ck.check(&s, &home).expect("contact");
+        assert_eq!(c.with, ContactWith::Object(0));
+        // The body hit is on the gripper or the last links.
+        assert!(model.collision_bodies()[c.body].link >= model.link_names().len() / 2);
+    }
+
+    #[test]
+    fn margin_is_kept_from_obstacles() {
+        let model = RobotModel::gen3_robotiq_2f85();
+        let mut ck = ArmChecker::new(&model);
+        let home = model.home_rad().to_vec();
+        // A ball just outside the arm: clear without margin, in contact with a large margin.
+        let tool = model.tool_pose(&home).translation.vector;
+        let p = Point::from(tool + Vec3::new(0.0, 0.0, -0.3));
+        let s0 = scene_with(vec![ball("x", p, 0.01)], 0.0);
+        let d = ck.clearance(&s0, &home);
+        assert!(d > 0.0);
+        assert_eq!(ck.check(&s0, &home), None);
+        let s1 = scene_with(vec![ball("x", p, 0.01)], d + 0.01);
+        assert!(ck.check(&s1, &home).is_some());
+        assert!((ck.clearance(&s1, &home) - d).abs() < 1e-9);
+    }
+
+    #[test]
+    fn path_check_catches_a_thin_obstacle_between_far_samples() {
+        let model = RobotModel::gen3_robotiq_2f85();
+        let mut ck = ArmChecker::new(&model);
+        let home = model.home_rad().to_vec();
+        let mut swung = home.clone();
+        swung[0] += 1.5;
+        let mut mid = home.clone();
+        mid[0] += 0.75;
+        // A small ball where the tool passes at mid-swing, not touched at either end.
+        let at_mid = model.tool_pose(&mid).translation.vector;
+        let s = scene_with(vec![ball("thin", Point::from(at_mid), 0.01)], 0.0);
+        assert_eq!(ck.check(&s, &home), None);
+        assert_eq!(ck.check(&s, &swung), None);
+        let r = ck.check_path(&s, &[home.clone(), swung.clone()]);
+        let c = r.first_contact.expect("caught between samples");
+        assert_eq!(c.sample, 0);
+        assert!(c.t > 0.0 && c.t < 1.0);
+        assert!(r.configurations_checked > 2);
+        // Without the ball the same sweep is clear.
+        let clear = ck.check_path(&scene_with(vec![], 0.0), &[home, swung]);
+        assert!(clear.first_contact.is_none());
+    }
+
+    #[test]
+    fn motion_bound_dominates_actual_motion() {
+        let model = RobotModel::gen3_robotiq_2f85();
+        let ck = ArmChecker::new(&model);
+        let home = model.home_rad().to_vec();
+        let mut frames0 = vec![Pose::identity(); model.link_names().len()];
+        let mut frames1 = frames0.clone();
+        for k in 0..20 {
+            let dq: Vec<Real> = (0..model.dof())
+                .map(|j| 0.05 * ((k * 7 + j * 3) % 11) as Real - 0.25)
+                .collect();
+            let q1: Vec<Real> = home.iter().zip(&dq).map(|(a, d)| a + d).collect();
+            model.link_frames_into(&home, &mut frames0);
+            model.link_frames_into(&q1, &mut frames1);
+            let bound = ck.motion_bound(|j| dq[j]);
+            for body in model.collision_bodies() {
+                if let BodyShape::Capsule { a_m, b_m, .. } = &body.shape {
+                    for p in [a_m, b_m] {
+                        let m = (frames1[body.link] * p - frames0[body.link] * p).norm();
+                        assert!(m <= bound + 1e-12, "{m} > {bound}");
+                    }
+                }
+            }
+        }
+    }
+}

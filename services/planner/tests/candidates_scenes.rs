@@ -1,0 +1,193 @@
+//! Candidates on the benchmark scenes of `data/scenes.json`: real alternatives (at least three
+//! mutually distinct routes by the diversity metric), thread-count independence with the arm's
+//! reachability included, and valid paths.
+
+use holoplan_planner::candidates::{
+    self, CandidateStatus, DiversityConfig, NoReachability, PlanLimits, PlanOutcome, PlanRequest,
+};
+use holoplan_planner::math::{Point, Pose, Vec3};
+use holoplan_planner::model::RobotModel;
+use holoplan_planner::scene::{Bounds, ObjectShape, Scene, SceneObject};
+use holoplan_planner::smoothing::resample_uniform;
+use serde_json::Value;
+use std::sync::atomic::AtomicBool;
+
+fn p3(v: &Value) -> Point {
+    Point::new(
+        v[0].as_f64().unwrap(),
+        v[1].as_f64().unwrap(),
+        v[2].as_f64().unwrap(),
+    )
+}
+
+/// The named scene, boxes inflated L-infinity by the file's margin (its validity rule), tool
+/// margin 0.
+fn scene(name: &str) -> (Scene, Point, Point) {
+    let text = include_str!("../data/scenes.json");
+    let doc: Value = serde_json::from_str(text).unwrap();
+    let margin = doc["margin"].as_f64().unwrap();
+    let s = doc["scenes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == name)
+        .unwrap();
+    let obstacles = s["boxes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .enumerate()
+        .map(|(i, b)| {
+            let c = p3(&b["center"]);
+            let h = p3(&b["half_extents"]);
+            SceneObject {
+                id: format!("box{i}"),
+                base_from_object: Pose::translation(c.x, c.y, c.z),
+                shape: ObjectShape::Box {
+                    half_extents_m: Vec3::new(h.x + margin, h.y + margin, h.z + margin),
+                },
+            }
+        })
+        .collect();
+    let scene = Scene {
+        obstacles,
+        protection_zones: vec![],
+        bounds: Bounds {
+            low_m: p3(&doc["bounds"]["low"]),
+            high_m: p3(&doc["bounds"]["high"]),
+        },
+        margin_m: 0.0,
+    };
+    (scene, p3(&s["start"]), p3(&s["goal"]))
+}
+
+fn request(name: &str, seed: u64, candidates: u32) -> PlanRequest {
+    let (scene, start, goal) = scene(name);
+    let mut r = PlanRequest::new(
+        scene,
+        Pose::translation(start.x, start.y, start.z),
+        Pose::translation(goal.x, goal.y, goal.z),
+        seed,
+    );
+    r.candidates = candidates;
+    r
+}
+
+/// The largest set of candidates that are pairwise at least the threshold apart (greedy in
+/// candidate order, which is what the planner's own acceptance does).
+fn mutually_distinct(o: &PlanOutcome, threshold_m: f64) -> usize {
+    let m = DiversityConfig::default().resample_points;
+    let mut kept: Vec<Vec<Point>> = Vec::new();
+    for c in o
+        .candidates
+        .iter()
+        .filter(|c| c.status == CandidateStatus::Ok)
+    {
+        let pts: Vec<Point> = c.waypoints.iter().map(|w| w.position_m).collect();
+        let mut res = Vec::new();
+        resample_uniform(&pts, m, &mut res);
+        if kept
+            .iter()
+            .all(|k| candidates::discrete_frechet(k, &res) >= threshold_m)
+        {
+            kept.push(res);
+        }
+    }
+    kept.len()
+}
+
+fn assert_valid(o: &PlanOutcome, name: &str) {
+    let (scene, start, goal) = scene(name);
+    let prepared = scene.prepare(256).unwrap();
+    for c in o
+        .candidates
+        .iter()
+        .filter(|c| c.status == CandidateStatus::Ok)
+    {
+        let w = &c.waypoints;
+        assert_eq!(w[0].position_m, start);
+        assert!((w[w.len() - 1].position_m - goal).norm() < 1e-12);
+        for p in w.windows(2) {
+            assert!(p[1].time_s > p[0].time_s);
+            assert!(
+                prepared.segment_free(&p[0].position_m, &p[1].position_m),
+                "candidate {} clips an obstacle",
+                c.index
+            );
+        }
+        assert!(c.min_clearance_m >= 0.0);
+    }
+}
+
+#[test]
+fn wall_gap_and_cluttered20_give_three_distinct_routes() {
+    let stop = AtomicBool::new(false);
+    let threshold = DiversityConfig::default().threshold_m;
+    for name in ["wall_gap", "cluttered20"] {
+        let r = request(name, 7, 4);
+        let o = candidates::plan_candidates_with(
+            &r,
+            &PlanLimits::default(),
+            2,
+            &stop,
+            &NoReachability,
+            &mut |_| {},
+        )
+        .unwrap();
+        assert_valid(&o, name);
+        let n = mutually_distinct(&o, threshold);
+        assert!(n >= 3, "{name}: only {n} mutually distinct candidates");
+    }
+}
+
+#[test]
+fn reachability_included_results_do_not_depend_on_threads() {
+    let model = RobotModel::gen3_robotiq_2f85();
+    let stop = AtomicBool::new(false);
+    // A scene in the Gen3's reach: a box in front of the robot, tool pointing down.
+    let down = nalgebra::UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0);
+    let scene = Scene {
+        obstacles: vec![SceneObject {
+            id: "crate".into(),
+            base_from_object: Pose::translation(0.5, 0.0, 0.15),
+            shape: ObjectShape::Box {
+                half_extents_m: Vec3::new(0.08, 0.15, 0.15),
+            },
+        }],
+        protection_zones: vec![],
+        bounds: Bounds {
+            low_m: Point::new(-0.9, -0.9, 0.02),
+            high_m: Point::new(0.9, 0.9, 1.0),
+        },
+        margin_m: 0.03,
+    };
+    let pose =
+        |x: f64, y: f64, z: f64| holoplan_planner::math::pose_from_parts(Vec3::new(x, y, z), down);
+    let mut r = PlanRequest::new(scene, pose(0.45, -0.3, 0.3), pose(0.45, 0.3, 0.3), 3);
+    r.candidates = 3;
+    r.iterations = vec![1500];
+    r.samples_per_path = 30;
+    let a = candidates::plan_candidates(&model, &r, 1, &stop).unwrap();
+    let b = candidates::plan_candidates(&model, &r, 3, &stop).unwrap();
+    assert_eq!(a.candidates.len(), 3);
+    for (x, y) in a.candidates.iter().zip(&b.candidates) {
+        assert_eq!(x.status, y.status);
+        assert_eq!(x.reachability, y.reachability);
+        assert_eq!(x.waypoints.len(), y.waypoints.len());
+        for (p, q) in x.waypoints.iter().zip(&y.waypoints) {
+            assert_eq!(p.time_s.to_bits(), q.time_s.to_bits());
+            for i in 0..3 {
+                assert_eq!(p.position_m[i].to_bits(), q.position_m[i].to_bits());
+            }
+        }
+    }
+    let ok: Vec<_> = a
+        .candidates
+        .iter()
+        .filter(|c| c.status == CandidateStatus::Ok)
+        .collect();
+    assert!(!ok.is_empty());
+    for c in ok {
+        assert!(c.reachability.checked);
+    }
+}
