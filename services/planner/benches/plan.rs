@@ -13,6 +13,7 @@
 
 use holoplan_planner::candidates::{self, NoReachability, PlanLimits, PlanRequest};
 use holoplan_planner::math::{Point, Pose, Real, Vec3};
+use holoplan_planner::model::RobotModel;
 use holoplan_planner::rrt::{RrtConfig, RrtStar};
 use holoplan_planner::scene::{Bounds, ObjectShape, Scene, SceneObject};
 use holoplan_planner::seeds;
@@ -147,7 +148,8 @@ fn raw_rrt(s: &BenchScene, seeds_n: u64) {
     );
 }
 
-fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool) {
+fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool, reach: bool) {
+    let model = RobotModel::gen3_robotiq_2f85();
     let stop = AtomicBool::new(false);
     let limits = PlanLimits::default();
     let (mut wall_ms, mut best_ratio) = (vec![], vec![]);
@@ -162,14 +164,25 @@ fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool) {
         );
         req.candidates = 8;
         let t0 = Instant::now();
-        let out = candidates::plan_candidates_with(
-            &req,
-            &limits,
-            threads,
-            &stop,
-            &NoReachability,
-            &mut |_| {},
-        )
+        let out = if reach {
+            candidates::plan_candidates_streaming(
+                &model,
+                &req,
+                &limits,
+                threads,
+                &stop,
+                &mut |_| {},
+            )
+        } else {
+            candidates::plan_candidates_with(
+                &req,
+                &limits,
+                threads,
+                &stop,
+                &NoReachability,
+                &mut |_| {},
+            )
+        }
         .expect("plan");
         wall_ms.push(t0.elapsed().as_secs_f64() * 1e3);
         let ratios: Vec<f64> = out
@@ -198,14 +211,16 @@ fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool) {
                 .iter()
                 .map(|c| {
                     format!(
-                        "#{} {:?} {:.4} it {} tries {} sim {:?} spline {}",
+                        "#{} {:?} {:.4} it {} tries {} sim {:?} spline {} reach {:?}/{}",
                         c.index,
                         c.status,
                         c.length_m / s.reference,
                         c.iterations_run,
                         c.replacement_tries_run,
                         c.similar_to,
-                        c.used_spline
+                        c.used_spline,
+                        c.reachability.first_unreachable_sample,
+                        c.reachability.arm_clear
                     )
                 })
                 .collect();
@@ -213,7 +228,7 @@ fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool) {
         }
     }
     println!(
-        "product {:12} 8 candidates x 4000 it, {threads} threads, {seeds_n} seeds: wall median {:.2} ms (p90 {:.2}, max {:.2}); \
+        "product {:12} 8 candidates x 4000 it, {threads} threads, reachability {reach}, {seeds_n} seeds: wall median {:.2} ms (p90 {:.2}, max {:.2}); \
          candidate success {ok}/{total}, plans with all 8 ok {plans_all_ok}/{seeds_n}; best ratio median {:.4} (max {:.4}); distinct (not flagged) median {:.0}",
         s.name,
         median(&mut wall_ms.clone()),
@@ -264,11 +279,12 @@ fn main() {
     if only.is_empty() || only == "product" {
         for s in &scenes {
             if s.name == "cluttered20" || s.name == "wall_gap" {
-                product(s, product_seeds, 2, true);
+                product(s, product_seeds, 2, true, true);
             }
         }
         if let Some(s) = scenes.iter().find(|s| s.name == "cluttered20") {
-            product(s, product_seeds.min(5), 1, false);
+            product(s, product_seeds, 2, false, false);
+            product(s, product_seeds.min(5), 1, false, true);
         }
     }
 }

@@ -14,6 +14,8 @@
 //!   spherical keep-out placed on the detour apex of each earlier path it resembled, so the rerun
 //!   is pushed into a different route; the rerun's path is still checked against the real scene
 //!   only. After the allowed tries the best-separated path is kept and flagged (`similar_to`).
+//! - A candidate whose primary run found no path within its full budget is rerun on the same
+//!   replacement streams (same try counter), before any diversity tries.
 //! - Budgets: the stop flag ends primary runs early (the candidate reports the iterations it ran)
 //!   and prevents further replacement tries (each reports how many ran). Replacement runs use the
 //!   iteration count their primary actually ran. Replaying with the reported `iterations` and
@@ -690,11 +692,29 @@ impl Shared<'_> {
         let primary_stopped = route.as_ref().is_some_and(|r| r.stopped);
         let mut kept = (route, timed, resampled, None::<u32>);
         let mut tries_run = 0;
+        let mut k = 0;
+        let never = AtomicBool::new(false);
+        // A primary that found nothing within a full budget is rerun on its replacement
+        // streams (one stream per try, shared with the diversity tries below).
+        if kept.1.is_none() && !primary_stopped {
+            while k < self.resolved.tries[i as usize] && !self.stop.load(Ordering::Relaxed) {
+                tries_run += 1;
+                let stream = seeds::CANDIDATE_REPLACEMENT_BASE + i as u64 * 1024 + k as u64;
+                k += 1;
+                let route =
+                    self.run_route(self.scene, primary_iters.max(1), stream, stream, &never);
+                let timed = self.time(&route);
+                if timed.is_some() {
+                    let res = self.resample(&timed);
+                    kept = (Some(route), timed, res, Some(k - 1));
+                    break;
+                }
+            }
+        }
         if kept.1.is_some() {
             let mut similar = closest(&kept.2);
             let mut keep_out: Vec<SceneObject> = Vec::new();
             let mut best_sep = min_sep(&kept.2);
-            let mut k = 0;
             while let Some((j, _)) = similar {
                 if k >= self.resolved.tries[i as usize] || self.stop.load(Ordering::Relaxed) {
                     break;
@@ -719,7 +739,6 @@ impl Shared<'_> {
                 if !endpoints_clear {
                     break;
                 }
-                let never = AtomicBool::new(false);
                 let route = self.run_route(&biased, primary_iters.max(1), stream, stream, &never);
                 if route.polyline.is_empty() {
                     continue;

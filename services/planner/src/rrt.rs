@@ -422,11 +422,10 @@ impl<'s> RrtStar<'s> {
         let new_cost = self.cost[parent_node as usize] + self.near_cost[pk];
         let new = self.add_node(x_new, parent_node, new_cost);
         // Rewire.
-        for k in 0..near.len() {
+        for (k, &n) in near.iter().enumerate() {
             if k == pk {
                 continue;
             }
-            let n = near[k];
             let via_new = new_cost + self.near_cost[k];
             if via_new >= self.cost[n as usize] {
                 continue;
@@ -705,8 +704,10 @@ mod tests {
         let scene = wall_scene(0.05);
         let start = Point::new(-0.6, -0.3, 0.4);
         let goal = Point::new(0.6, -0.3, 0.4);
-        let mut cfg = RrtConfig::default();
-        cfg.stop_check_every = 16;
+        let cfg = RrtConfig {
+            stop_check_every: 16,
+            ..RrtConfig::default()
+        };
         let mut a = RrtStar::new(&scene, start, goal, cfg, 4000);
         let mut ra = seeds::rng(9, 2);
         let stop = AtomicBool::new(false);

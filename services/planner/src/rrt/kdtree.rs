@@ -15,14 +15,21 @@ use crate::math::{Point, Real};
 
 const NONE: u32 = u32::MAX;
 
+/// One point and its children, packed for cache locality during queries.
+#[derive(Debug, Clone, Copy)]
+struct Node {
+    p: [Real; 3],
+    left: u32,
+    right: u32,
+    axis: u8,
+}
+
 /// The tree. Point `i` is the `i`-th inserted point.
 #[derive(Debug, Clone)]
 pub struct KdTree {
-    points: Vec<[Real; 3]>,
-    left: Vec<u32>,
-    right: Vec<u32>,
-    axis: Vec<u8>,
+    nodes: Vec<Node>,
     stack: Vec<(u32, Real)>,
+    heap: Vec<(Real, u32)>,
     root: u32,
     size: Vec<u32>,
     path: Vec<u32>,
@@ -37,11 +44,9 @@ impl KdTree {
     /// An empty tree with room for `capacity` points.
     pub fn with_capacity(capacity: usize) -> Self {
         KdTree {
-            points: Vec::with_capacity(capacity),
-            left: Vec::with_capacity(capacity),
-            right: Vec::with_capacity(capacity),
-            axis: Vec::with_capacity(capacity),
+            nodes: Vec::with_capacity(capacity),
             stack: Vec::with_capacity(256),
+            heap: Vec::with_capacity(64),
             root: NONE,
             size: Vec::with_capacity(capacity),
             path: Vec::with_capacity(256),
@@ -51,27 +56,24 @@ impl KdTree {
 
     /// Number of points.
     pub fn len(&self) -> usize {
-        self.points.len()
+        self.nodes.len()
     }
 
     /// Whether the tree is empty.
     pub fn is_empty(&self) -> bool {
-        self.points.is_empty()
+        self.nodes.is_empty()
     }
 
     /// Removes every point, keeping the storage.
     pub fn clear(&mut self) {
-        self.points.clear();
-        self.left.clear();
-        self.right.clear();
-        self.axis.clear();
+        self.nodes.clear();
         self.root = NONE;
         self.size.clear();
     }
 
     /// Inserts `p`; its index is the previous [`Self::len`].
     pub fn insert(&mut self, p: &Point) -> u32 {
-        let idx = self.points.len() as u32;
+        let idx = self.nodes.len() as u32;
         let q = [p.x, p.y, p.z];
         let mut depth_axis = 0u8;
         self.path.clear();
@@ -82,14 +84,18 @@ impl KdTree {
             loop {
                 self.path.push(node);
                 let n = node as usize;
-                let a = self.axis[n] as usize;
-                let go_left = q[a] < self.points[n][a];
-                let child = if go_left { self.left[n] } else { self.right[n] };
+                let a = self.nodes[n].axis as usize;
+                let go_left = q[a] < self.nodes[n].p[a];
+                let child = if go_left {
+                    self.nodes[n].left
+                } else {
+                    self.nodes[n].right
+                };
                 if child == NONE {
                     if go_left {
-                        self.left[n] = idx;
+                        self.nodes[n].left = idx;
                     } else {
-                        self.right[n] = idx;
+                        self.nodes[n].right = idx;
                     }
                     depth_axis = ((a + 1) % 3) as u8;
                     break;
@@ -97,15 +103,17 @@ impl KdTree {
                 node = child;
             }
         }
-        self.points.push(q);
-        self.left.push(NONE);
-        self.right.push(NONE);
-        self.axis.push(depth_axis);
+        self.nodes.push(Node {
+            p: q,
+            left: NONE,
+            right: NONE,
+            axis: depth_axis,
+        });
         self.size.push(1);
         for &n in &self.path {
             self.size[n as usize] += 1;
         }
-        let n = self.points.len();
+        let n = self.nodes.len();
         // Scapegoat rule: too deep means some ancestor is alpha-unbalanced; rebuild the lowest
         // such subtree.
         let limit = 2 * (usize::BITS - n.leading_zeros()) as usize + 2;
@@ -132,7 +140,7 @@ impl KdTree {
         self.stack.push((top, 0.0));
         while let Some((n, _)) = self.stack.pop() {
             perm.push(n);
-            let (l, r) = (self.left[n as usize], self.right[n as usize]);
+            let (l, r) = (self.nodes[n as usize].left, self.nodes[n as usize].right);
             if l != NONE {
                 self.stack.push((l, 0.0));
             }
@@ -140,17 +148,17 @@ impl KdTree {
                 self.stack.push((r, 0.0));
             }
         }
-        let axis = self.axis[top as usize] as usize;
+        let axis = self.nodes[top as usize].axis as usize;
         let new_top = self.build(&mut perm, axis);
         self.perm = perm;
         if i == 0 {
             self.root = new_top;
         } else {
             let parent = self.path[i - 1] as usize;
-            if self.left[parent] == top {
-                self.left[parent] = new_top;
+            if self.nodes[parent].left == top {
+                self.nodes[parent].left = new_top;
             } else {
-                self.right[parent] = new_top;
+                self.nodes[parent].right = new_top;
             }
         }
     }
@@ -161,10 +169,10 @@ impl KdTree {
         }
         let mid = ids.len() / 2;
         {
-            let pts = &self.points;
+            let pts = &self.nodes;
             ids.select_nth_unstable_by(mid, |&a, &b| {
-                pts[a as usize][axis]
-                    .total_cmp(&pts[b as usize][axis])
+                pts[a as usize].p[axis]
+                    .total_cmp(&pts[b as usize].p[axis])
                     .then(a.cmp(&b))
             });
         }
@@ -175,15 +183,15 @@ impl KdTree {
         let left = self.build(lo, next);
         let right = self.build(hi, next);
         let n = node as usize;
-        self.axis[n] = axis as u8;
-        self.left[n] = left;
-        self.right[n] = right;
+        self.nodes[n].axis = axis as u8;
+        self.nodes[n].left = left;
+        self.nodes[n].right = right;
         self.size[n] = ids.len() as u32;
         node
     }
 
     fn dist2(&self, i: usize, q: &[Real; 3]) -> Real {
-        let p = &self.points[i];
+        let p = &self.nodes[i].p;
         let dx = p[0] - q[0];
         let dy = p[1] - q[1];
         let dz = p[2] - q[2];
@@ -193,7 +201,7 @@ impl KdTree {
     /// The index of the point nearest to `p` and its squared distance (lower index on ties),
     /// or `None` for an empty tree.
     pub fn nearest(&mut self, p: &Point) -> Option<(u32, Real)> {
-        if self.points.is_empty() {
+        if self.nodes.is_empty() {
             return None;
         }
         let q = [p.x, p.y, p.z];
@@ -209,15 +217,15 @@ impl KdTree {
             if d2 < best.1 || (d2 == best.1 && node < best.0) {
                 best = (node, d2);
             }
-            let a = self.axis[n] as usize;
-            let diff = q[a] - self.points[n][a];
+            let a = self.nodes[n].axis as usize;
+            let diff = q[a] - self.nodes[n].p[a];
             let (near, far) = if diff < 0.0 {
-                (self.left[n], self.right[n])
+                (self.nodes[n].left, self.nodes[n].right)
             } else {
-                (self.right[n], self.left[n])
+                (self.nodes[n].right, self.nodes[n].left)
             };
             if far != NONE {
-                self.stack.push((far, diff * diff));
+                self.stack.push((far, bound.max(diff * diff)));
             }
             if near != NONE {
                 self.stack.push((near, bound));
@@ -231,55 +239,85 @@ impl KdTree {
     pub fn k_nearest(&mut self, p: &Point, k: usize, out: &mut Vec<u32>, dist2: &mut Vec<Real>) {
         out.clear();
         dist2.clear();
-        if self.points.is_empty() || k == 0 {
+        if self.nodes.is_empty() || k == 0 {
             return;
         }
         let q = [p.x, p.y, p.z];
+        // A max-heap of the best k so far, ordered by (d2, index).
+        let mut heap = std::mem::take(&mut self.heap);
+        heap.clear();
+        let worse = |a: (Real, u32), b: (Real, u32)| a.0 > b.0 || (a.0 == b.0 && a.1 > b.1);
         self.stack.clear();
         self.stack.push((self.root, 0.0));
         while let Some((node, bound)) = self.stack.pop() {
-            let full = out.len() == k;
-            if full && bound > dist2[k - 1] {
+            let full = heap.len() == k;
+            if full && bound > heap[0].0 {
                 continue;
             }
             let n = node as usize;
-            let d2 = self.dist2(n, &q);
-            if !full || d2 < dist2[k - 1] || (d2 == dist2[k - 1] && node < out[k - 1]) {
-                // Insertion into the sorted (d2, index) list.
-                let mut pos = out.len();
-                while pos > 0
-                    && (dist2[pos - 1] > d2 || (dist2[pos - 1] == d2 && out[pos - 1] > node))
-                {
-                    pos -= 1;
+            let nd = self.nodes[n];
+            let dx = nd.p[0] - q[0];
+            let dy = nd.p[1] - q[1];
+            let dz = nd.p[2] - q[2];
+            let d2 = dx * dx + dy * dy + dz * dz;
+            let item = (d2, node);
+            if !full {
+                heap.push(item);
+                let mut i = heap.len() - 1;
+                while i > 0 {
+                    let parent = (i - 1) / 2;
+                    if worse(heap[i], heap[parent]) {
+                        heap.swap(i, parent);
+                        i = parent;
+                    } else {
+                        break;
+                    }
                 }
-                if full {
-                    out.pop();
-                    dist2.pop();
+            } else if worse(heap[0], item) {
+                heap[0] = item;
+                let len = heap.len();
+                let mut i = 0;
+                loop {
+                    let (l, r) = (2 * i + 1, 2 * i + 2);
+                    let mut top = i;
+                    if l < len && worse(heap[l], heap[top]) {
+                        top = l;
+                    }
+                    if r < len && worse(heap[r], heap[top]) {
+                        top = r;
+                    }
+                    if top == i {
+                        break;
+                    }
+                    heap.swap(i, top);
+                    i = top;
                 }
-                out.insert(pos, node);
-                dist2.insert(pos, d2);
             }
-            let a = self.axis[n] as usize;
-            let diff = q[a] - self.points[n][a];
+            let a = nd.axis as usize;
+            let diff = q[a] - nd.p[a];
             let (near, far) = if diff < 0.0 {
-                (self.left[n], self.right[n])
+                (nd.left, nd.right)
             } else {
-                (self.right[n], self.left[n])
+                (nd.right, nd.left)
             };
             if far != NONE {
-                self.stack.push((far, diff * diff));
+                self.stack.push((far, bound.max(diff * diff)));
             }
             if near != NONE {
                 self.stack.push((near, bound));
             }
         }
+        heap.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        out.extend(heap.iter().map(|h| h.1));
+        dist2.extend(heap.iter().map(|h| h.0));
+        self.heap = heap;
     }
 
     /// Appends to `out` the indices of all points within `radius` of `p` (inclusive), in
     /// ascending index order. `out` is cleared first.
     pub fn within(&mut self, p: &Point, radius: Real, out: &mut Vec<u32>) {
         out.clear();
-        if self.points.is_empty() {
+        if self.nodes.is_empty() {
             return;
         }
         let q = [p.x, p.y, p.z];
@@ -291,12 +329,12 @@ impl KdTree {
             if self.dist2(n, &q) <= r2 {
                 out.push(node);
             }
-            let a = self.axis[n] as usize;
-            let diff = q[a] - self.points[n][a];
+            let a = self.nodes[n].axis as usize;
+            let diff = q[a] - self.nodes[n].p[a];
             let (near, far) = if diff < 0.0 {
-                (self.left[n], self.right[n])
+                (self.nodes[n].left, self.nodes[n].right)
             } else {
-                (self.right[n], self.left[n])
+                (self.nodes[n].right, self.nodes[n].left)
             };
             if far != NONE && diff * diff <= r2 {
                 self.stack.push((far, 0.0));
@@ -364,8 +402,8 @@ mod tests {
                 continue;
             }
             best = best.max(d);
-            stack.push((t.left[n as usize], d + 1));
-            stack.push((t.right[n as usize], d + 1));
+            stack.push((t.nodes[n as usize].left, d + 1));
+            stack.push((t.nodes[n as usize].right, d + 1));
         }
         best
     }
