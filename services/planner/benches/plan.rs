@@ -6,7 +6,8 @@
 //! For comparability with the file's validity rule (boxes inflated L-infinity by its margin),
 //! the boxes' half extents are grown by the margin and the tool margin is 0.
 //!
-//! Run: `cargo bench -p holoplan-planner --bench plan [-- [scenes.json] [--seeds N] [--product-seeds N]]`.
+//! Run: `cargo bench -p holoplan-planner --bench plan [-- [scenes.json] [--seeds N]
+//! [--product-seeds N] [--product-iters 4000,1000,500] [--only raw|product]]`.
 // Benchmarks measure wall time: Instant is the point here (the results are figures, not outputs).
 #![allow(clippy::disallowed_types, clippy::disallowed_methods)]
 #![allow(missing_docs)]
@@ -148,7 +149,7 @@ fn raw_rrt(s: &BenchScene, seeds_n: u64) {
     );
 }
 
-fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool, reach: bool) {
+fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool, reach: bool, iters: u32) {
     let model = RobotModel::gen3_robotiq_2f85();
     let stop = AtomicBool::new(false);
     let limits = PlanLimits::default();
@@ -163,6 +164,7 @@ fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool, reach:
             seed,
         );
         req.candidates = 8;
+        req.iterations = vec![iters];
         let t0 = Instant::now();
         let out = if reach {
             candidates::plan_candidates_streaming(
@@ -192,6 +194,16 @@ fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool, reach:
             .map(|c| c.length_m / s.reference)
             .collect();
         ok += ratios.len();
+        for c in out
+            .candidates
+            .iter()
+            .filter(|c| c.status != candidates::CandidateStatus::Ok)
+        {
+            println!(
+                "  failed: {} seed {seed} candidate {} {:?} iterations {} tries {}",
+                s.name, c.index, c.status, c.iterations_run, c.replacement_tries_run
+            );
+        }
         total += out.candidates.len();
         if ratios.len() == out.candidates.len() {
             plans_all_ok += 1;
@@ -228,7 +240,7 @@ fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool, reach:
         }
     }
     println!(
-        "product {:12} 8 candidates x 4000 it, {threads} threads, reachability {reach}, {seeds_n} seeds: wall median {:.2} ms (p90 {:.2}, max {:.2}); \
+        "product {:12} 8 candidates x {iters} it, {threads} threads, reachability {reach}, {seeds_n} seeds: wall median {:.2} ms (p90 {:.2}, max {:.2}); \
          candidate success {ok}/{total}, plans with all 8 ok {plans_all_ok}/{seeds_n}; best ratio median {:.4} (max {:.4}); distinct (not flagged) median {:.0}",
         s.name,
         median(&mut wall_ms.clone()),
@@ -245,6 +257,7 @@ fn main() {
     let mut seeds_n = 100;
     let mut product_seeds = 20;
     let mut only = String::new();
+    let mut product_iters: Vec<u32> = vec![candidates::DEFAULT_ITERATIONS, 1000, 500];
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
     while i < args.len() {
@@ -259,6 +272,12 @@ fn main() {
                     .get(i)
                     .and_then(|v| v.parse().ok())
                     .unwrap_or(product_seeds);
+            }
+            "--product-iters" => {
+                i += 1;
+                if let Some(v) = args.get(i) {
+                    product_iters = v.split(',').filter_map(|x| x.parse().ok()).collect();
+                }
             }
             "--only" => {
                 i += 1;
@@ -277,14 +296,16 @@ fn main() {
         }
     }
     if only.is_empty() || only == "product" {
-        for s in &scenes {
-            if s.name == "cluttered20" || s.name == "wall_gap" {
-                product(s, product_seeds, 2, true, true);
+        for &iters in &product_iters {
+            for s in &scenes {
+                if s.name == "cluttered20" || s.name == "wall_gap" {
+                    product(s, product_seeds, 2, true, true, iters);
+                }
             }
-        }
-        if let Some(s) = scenes.iter().find(|s| s.name == "cluttered20") {
-            product(s, product_seeds, 2, false, false);
-            product(s, product_seeds.min(5), 1, false, true);
+            if let Some(s) = scenes.iter().find(|s| s.name == "cluttered20") {
+                product(s, product_seeds, 2, false, false, iters);
+                product(s, product_seeds.min(5), 1, false, true, iters);
+            }
         }
     }
 }

@@ -37,6 +37,8 @@ use parry3d_f64::shape::{Capsule, Cuboid, Shape};
 
 /// A clearance below this (m) is treated as contact by the path check.
 pub const MIN_ADVANCE_CLEARANCE_M: Real = 1e-4;
+/// Samples of the path-IK prefix probe in [`ArmReachability`].
+pub const REACH_PROBE_SAMPLES: usize = 8;
 /// Clearances above this (m) are reported as this value.
 pub const CLEARANCE_REPORT_CAP_M: Real = 0.25;
 
@@ -408,6 +410,24 @@ impl Reachability for ArmReachability<'_> {
             checked: true,
             ..ReachabilityReport::default()
         };
+        // Path IK warm-starts sample by sample, so a prefix solves exactly as in the full run:
+        // probe the first sample, then a short prefix, which settles paths that start out of
+        // reach cheaply.
+        for probe in [1, REACH_PROBE_SAMPLES] {
+            if probe < poses.len()
+                && let Ok(r) = solve_path(
+                    self.model,
+                    &poses[..probe],
+                    &self.start_rad,
+                    &self.options,
+                    seed,
+                )
+                && let Some(&first) = r.unreachable.iter().min()
+            {
+                report.first_unreachable_sample = Some(first as u32);
+                return report;
+            }
+        }
         let solved = match solve_path(self.model, &poses, &self.start_rad, &self.options, seed) {
             Ok(r) => r,
             Err(_) => {
