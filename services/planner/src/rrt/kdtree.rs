@@ -208,27 +208,27 @@ impl KdTree {
         let mut best = (NONE, Real::INFINITY);
         self.stack.clear();
         self.stack.push((self.root, 0.0));
-        while let Some((node, bound)) = self.stack.pop() {
-            if bound > best.1 {
-                continue;
-            }
-            let n = node as usize;
-            let d2 = self.dist2(n, &q);
-            if d2 < best.1 || (d2 == best.1 && node < best.0) {
-                best = (node, d2);
-            }
-            let a = self.nodes[n].axis as usize;
-            let diff = q[a] - self.nodes[n].p[a];
-            let (near, far) = if diff < 0.0 {
-                (self.nodes[n].left, self.nodes[n].right)
-            } else {
-                (self.nodes[n].right, self.nodes[n].left)
-            };
-            if far != NONE {
-                self.stack.push((far, bound.max(diff * diff)));
-            }
-            if near != NONE {
-                self.stack.push((near, bound));
+        // Depth first, near side first: walk down the near children without the stack, push
+        // only the far ones (same visiting order as pushing both).
+        while let Some((mut node, bound)) = self.stack.pop() {
+            while node != NONE && bound <= best.1 {
+                let n = node as usize;
+                let d2 = self.dist2(n, &q);
+                if d2 < best.1 || (d2 == best.1 && node < best.0) {
+                    best = (node, d2);
+                }
+                let nd = &self.nodes[n];
+                let a = nd.axis as usize;
+                let diff = q[a] - nd.p[a];
+                let (near, far) = if diff < 0.0 {
+                    (nd.left, nd.right)
+                } else {
+                    (nd.right, nd.left)
+                };
+                if far != NONE {
+                    self.stack.push((far, bound.max(diff * diff)));
+                }
+                node = near;
             }
         }
         Some(best)
@@ -249,62 +249,62 @@ impl KdTree {
         let worse = |a: (Real, u32), b: (Real, u32)| a.0 > b.0 || (a.0 == b.0 && a.1 > b.1);
         self.stack.clear();
         self.stack.push((self.root, 0.0));
-        while let Some((node, bound)) = self.stack.pop() {
-            let full = heap.len() == k;
-            if full && bound > heap[0].0 {
-                continue;
-            }
-            let n = node as usize;
-            let nd = self.nodes[n];
-            let dx = nd.p[0] - q[0];
-            let dy = nd.p[1] - q[1];
-            let dz = nd.p[2] - q[2];
-            let d2 = dx * dx + dy * dy + dz * dz;
-            let item = (d2, node);
-            if !full {
-                heap.push(item);
-                let mut i = heap.len() - 1;
-                while i > 0 {
-                    let parent = (i - 1) / 2;
-                    if worse(heap[i], heap[parent]) {
-                        heap.swap(i, parent);
-                        i = parent;
-                    } else {
-                        break;
+        while let Some((mut node, bound)) = self.stack.pop() {
+            while node != NONE {
+                let full = heap.len() == k;
+                if full && bound > heap[0].0 {
+                    break;
+                }
+                let n = node as usize;
+                let nd = self.nodes[n];
+                let dx = nd.p[0] - q[0];
+                let dy = nd.p[1] - q[1];
+                let dz = nd.p[2] - q[2];
+                let d2 = dx * dx + dy * dy + dz * dz;
+                let item = (d2, node);
+                if !full {
+                    heap.push(item);
+                    let mut i = heap.len() - 1;
+                    while i > 0 {
+                        let parent = (i - 1) / 2;
+                        if worse(heap[i], heap[parent]) {
+                            heap.swap(i, parent);
+                            i = parent;
+                        } else {
+                            break;
+                        }
+                    }
+                } else if worse(heap[0], item) {
+                    heap[0] = item;
+                    let len = heap.len();
+                    let mut i = 0;
+                    loop {
+                        let (l, r) = (2 * i + 1, 2 * i + 2);
+                        let mut top = i;
+                        if l < len && worse(heap[l], heap[top]) {
+                            top = l;
+                        }
+                        if r < len && worse(heap[r], heap[top]) {
+                            top = r;
+                        }
+                        if top == i {
+                            break;
+                        }
+                        heap.swap(i, top);
+                        i = top;
                     }
                 }
-            } else if worse(heap[0], item) {
-                heap[0] = item;
-                let len = heap.len();
-                let mut i = 0;
-                loop {
-                    let (l, r) = (2 * i + 1, 2 * i + 2);
-                    let mut top = i;
-                    if l < len && worse(heap[l], heap[top]) {
-                        top = l;
-                    }
-                    if r < len && worse(heap[r], heap[top]) {
-                        top = r;
-                    }
-                    if top == i {
-                        break;
-                    }
-                    heap.swap(i, top);
-                    i = top;
+                let a = nd.axis as usize;
+                let diff = q[a] - nd.p[a];
+                let (near, far) = if diff < 0.0 {
+                    (nd.left, nd.right)
+                } else {
+                    (nd.right, nd.left)
+                };
+                if far != NONE {
+                    self.stack.push((far, bound.max(diff * diff)));
                 }
-            }
-            let a = nd.axis as usize;
-            let diff = q[a] - nd.p[a];
-            let (near, far) = if diff < 0.0 {
-                (nd.left, nd.right)
-            } else {
-                (nd.right, nd.left)
-            };
-            if far != NONE {
-                self.stack.push((far, bound.max(diff * diff)));
-            }
-            if near != NONE {
-                self.stack.push((near, bound));
+                node = near;
             }
         }
         heap.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
