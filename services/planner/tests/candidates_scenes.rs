@@ -188,6 +188,24 @@ fn reachability_included_results_do_not_depend_on_threads() {
         .collect();
     assert!(!ok.is_empty());
     for c in ok {
-        assert!(c.reachability.checked);
+        let r = &c.reachability;
+        assert!(r.checked);
+        // In reach, but the tool point's 3 cm margin is not enough for the gripper's box,
+        // which the whole-arm check catches on the crate.
+        assert_eq!(r.first_unreachable_sample, None);
+        let (_, body, other) = r.first_contact.clone().expect("gripper touches the crate");
+        assert_eq!(other, "crate");
+        assert!(body.contains("robotiq"), "{body}");
+    }
+    // Well above the crate the same motion is reachable and the whole arm stays clear.
+    let mut high = r.clone();
+    high.start = pose(0.45, -0.3, 0.42);
+    high.goal = pose(0.45, 0.3, 0.42);
+    let h = candidates::plan_candidates(&model, &high, 2, &stop).unwrap();
+    for c in &h.candidates {
+        assert_eq!(c.status, CandidateStatus::Ok);
+        assert_eq!(c.reachability.first_unreachable_sample, None);
+        assert!(c.reachability.arm_clear, "{:?}", c.reachability);
+        assert!(c.reachability.arm_min_clearance_m.unwrap() > 0.03);
     }
 }
