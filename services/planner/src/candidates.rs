@@ -1051,6 +1051,35 @@ mod tests {
     }
 
     #[test]
+    fn degenerate_requests_do_not_panic() {
+        let stop = AtomicBool::new(false);
+        // Start == goal, a via equal to the start, and a pure rotation.
+        let mut r = request(2);
+        r.candidates = 2;
+        r.goal = Pose::from_parts(
+            r.start.translation,
+            nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, 1.0),
+        );
+        r.vias = vec![r.start];
+        let o = plan_candidates_with(
+            &r,
+            &PlanLimits::default(),
+            2,
+            &stop,
+            &NoReachability,
+            &mut |_| {},
+        )
+        .unwrap();
+        for c in &o.candidates {
+            assert_eq!(c.status, CandidateStatus::Ok);
+            assert_eq!(c.length_m, 0.0);
+            assert!(c.duration_s > 0.0);
+            let last = c.waypoints.last().unwrap();
+            assert!(last.orientation.angle_to(&r.goal.rotation) < 1e-9);
+        }
+    }
+
+    #[test]
     fn frechet_basics() {
         let a = [Point::new(0.0, 0.0, 0.0), Point::new(1.0, 0.0, 0.0)];
         let b = [Point::new(0.0, 0.1, 0.0), Point::new(1.0, 0.3, 0.0)];
