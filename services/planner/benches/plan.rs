@@ -165,6 +165,15 @@ fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool, reach:
         );
         req.candidates = 8;
         req.iterations = vec![iters];
+        if let Some(step) = step_override() {
+            req.step_m = step;
+        }
+        if let Some(t) = std::env::var("HOLOPLAN_BENCH_TRIES")
+            .ok()
+            .and_then(|v| v.parse().ok())
+        {
+            req.replacement_tries = vec![t];
+        }
         let t0 = Instant::now();
         let out = if reach {
             candidates::plan_candidates_streaming(
@@ -250,6 +259,14 @@ fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool, reach:
         pct(&mut best_ratio, 1.0),
         median(&mut distinct),
     );
+}
+
+/// `HOLOPLAN_BENCH_STEP_M` overrides the product runs' RRT* step, `HOLOPLAN_BENCH_TRIES` their
+/// replacement tries (for tuning).
+fn step_override() -> Option<f64> {
+    std::env::var("HOLOPLAN_BENCH_STEP_M")
+        .ok()
+        .and_then(|v| v.parse().ok())
 }
 
 fn main() {

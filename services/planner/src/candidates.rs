@@ -126,7 +126,8 @@ pub struct PlanRequest {
     /// Iterations per candidate: empty = [`DEFAULT_ITERATIONS`] for all, one value = that for
     /// all, `candidates` values = one each (replay passes the counts that actually ran).
     pub iterations: Vec<u32>,
-    /// Replacement tries allowed per candidate, same shape rules as `iterations` (empty = 3).
+    /// Replacement tries allowed per candidate, same shape rules as `iterations` (empty =
+    /// [`DEFAULT_REPLACEMENT_TRIES`]).
     pub replacement_tries: Vec<u32>,
     /// RRT* step (m).
     pub step_m: Real,
@@ -144,8 +145,10 @@ pub struct PlanRequest {
     pub tuning: PlanTuning,
 }
 
-/// Default replacement tries per candidate.
-pub const DEFAULT_REPLACEMENT_TRIES: u32 = 3;
+/// Default replacement tries per candidate (shared by no-path reruns and diversity reruns).
+/// Six: with 500 iterations a wall_gap primary fails about one time in five, and six reruns made
+/// all 160 candidates of the benchmark's 20 seeds succeed where three left 3 without a path.
+pub const DEFAULT_REPLACEMENT_TRIES: u32 = 6;
 
 impl PlanRequest {
     /// A request with the documented defaults for everything but the geometry and the seed.
