@@ -126,7 +126,8 @@ pub struct PlanRequest {
     /// Iterations per candidate: empty = [`DEFAULT_ITERATIONS`] for all, one value = that for
     /// all, `candidates` values = one each (replay passes the counts that actually ran).
     pub iterations: Vec<u32>,
-    /// Replacement tries allowed per candidate, same shape rules as `iterations` (empty = 3).
+    /// Replacement tries allowed per candidate, same shape rules as `iterations` (empty =
+    /// [`DEFAULT_REPLACEMENT_TRIES`]).
     pub replacement_tries: Vec<u32>,
     /// RRT* step (m).
     pub step_m: Real,
@@ -144,8 +145,10 @@ pub struct PlanRequest {
     pub tuning: PlanTuning,
 }
 
-/// Default replacement tries per candidate.
-pub const DEFAULT_REPLACEMENT_TRIES: u32 = 3;
+/// Default replacement tries per candidate (shared by no-path reruns and diversity reruns).
+/// Six: with 500 iterations a wall_gap primary fails about one time in five, and six reruns made
+/// all 160 candidates of the benchmark's 20 seeds succeed where three left 3 without a path.
+pub const DEFAULT_REPLACEMENT_TRIES: u32 = 6;
 
 impl PlanRequest {
     /// A request with the documented defaults for everything but the geometry and the seed.
@@ -1048,6 +1051,35 @@ mod tests {
             }
         }
         v
+    }
+
+    #[test]
+    fn degenerate_requests_do_not_panic() {
+        let stop = AtomicBool::new(false);
+        // Start == goal, a via equal to the start, and a pure rotation.
+        let mut r = request(2);
+        r.candidates = 2;
+        r.goal = Pose::from_parts(
+            r.start.translation,
+            nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, 1.0),
+        );
+        r.vias = vec![r.start];
+        let o = plan_candidates_with(
+            &r,
+            &PlanLimits::default(),
+            2,
+            &stop,
+            &NoReachability,
+            &mut |_| {},
+        )
+        .unwrap();
+        for c in &o.candidates {
+            assert_eq!(c.status, CandidateStatus::Ok);
+            assert_eq!(c.length_m, 0.0);
+            assert!(c.duration_s > 0.0);
+            let last = c.waypoints.last().unwrap();
+            assert!(last.orientation.angle_to(&r.goal.rotation) < 1e-9);
+        }
     }
 
     #[test]
