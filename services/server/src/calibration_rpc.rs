@@ -33,13 +33,32 @@ pub(crate) const DEFAULT_MAX_RMS_M: f64 = calibration::DEFAULT_MAX_RMS_M;
 
 /// Calibrate on `session`. `measured_tool_position` supplies the tool position of the robot's
 /// measured joints for pairs that ask for it.
-pub(crate) fn calibrate(
+pub(crate) async fn calibrate(
     state: &ServerState,
     session: &mut Session,
     sequence: u64,
     request: &mut pb::CalibrateRequest,
-    measured_tool_position: &mut dyn FnMut() -> Result<Point, ServiceError>,
 ) -> Result<pb::CalibrateResponse, ServiceError> {
+    // The robot is read once, before anything else, if any pair asks for its tool position.
+    let measured = if request
+        .point_pairs
+        .iter()
+        .any(|p| p.use_measured_tool_position)
+    {
+        let joints = state.robot_joints().await?;
+        session
+            .spec
+            .model
+            .check_joints("robot joints", &joints)
+            .map_err(|e| {
+                ServiceError::Internal(format!("the robot reported unusable joints: {e}"))
+            })?;
+        Some(Point::from(
+            session.spec.model.tool_pose(&joints).translation.vector,
+        ))
+    } else {
+        None
+    };
     let root = FieldPath::root();
     let total = request.point_pairs.len() + request.pose_pairs.len();
     let limit = state.config.limits.max_calibration_pairs;
@@ -56,9 +75,8 @@ pub(crate) fn calibrate(
     for (i, pair) in request.point_pairs.iter_mut().enumerate() {
         let path = root.field("point_pairs").index(i);
         let world = convert::required_vector3(&path.field("world_m"), pair.world_m.as_ref())?;
-        if pair.use_measured_tool_position {
+        if let (true, Some(p)) = (pair.use_measured_tool_position, measured) {
             // The recorded (effective) request holds the position that was used.
-            let p = measured_tool_position()?;
             pair.base_m = Some(convert::vector3_to_wire(&p.coords));
             pair.use_measured_tool_position = false;
         }

@@ -86,12 +86,19 @@ pub struct RawConfig {
 /// The validated configuration.
 #[derive(Debug, Clone, Serialize)]
 pub struct Config {
-    /// Where to listen (used by the binary to bind; `run` takes a bound listener).
+    /// Where to listen (used by the binary to bind; `run` takes a bound listener). Not recorded:
+    /// it does not change any response.
+    #[serde(skip)]
     pub listen: SocketAddr,
-    /// Where session recordings go (never the golden `recordings/`).
+    /// Where session recordings go (never the golden `recordings/`). Not recorded.
+    #[serde(skip)]
     pub sessions_dir: PathBuf,
     /// Whether sessions are recorded.
     pub record_sessions: bool,
+    /// Where recordings' log times come from.
+    pub record_clock: crate::recording::RecordClock,
+    /// Threads for planning candidates in parallel (results never depend on it).
+    pub planning_threads: usize,
     /// The robot.
     pub robot: RobotSpec,
     /// Request limits.
@@ -121,6 +128,8 @@ impl Config {
             listen,
             sessions_dir,
             record_sessions: true,
+            record_clock: crate::recording::RecordClock::Wall,
+            planning_threads: std::thread::available_parallelism().map_or(2, |n| n.get()),
             robot: RobotSpec::Sim,
             limits: Limits::default(),
             session_idle_timeout: Duration::from_secs(30 * 60),

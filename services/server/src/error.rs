@@ -158,6 +158,32 @@ impl From<ServiceError> for Status {
     }
 }
 
+impl From<holoplan_kortex::DriverError> for ServiceError {
+    /// The robot's errors in the table: unreachable is UNAVAILABLE, busy is ABORTED, a faulted
+    /// or refusing robot is FAILED_PRECONDITION, a driver bug is INTERNAL.
+    fn from(error: holoplan_kortex::DriverError) -> Self {
+        use holoplan_kortex::DriverError as D;
+        let text = error.to_string();
+        match error {
+            D::Disconnected { .. } | D::Timeout { .. } => Self::Unavailable(text),
+            D::Busy => Self::Aborted(text),
+            D::Faulted { .. } => Self::precondition(
+                "robot command",
+                "robot faulted",
+                format!("{text}; clear the fault first (ClearFaults)"),
+            ),
+            D::Rejected { .. } | D::InvalidTrajectory { .. } => {
+                Self::precondition("robot command", "robot refused", text)
+            }
+            D::InvalidGripperPosition { .. } => Self::InvalidArgument(FieldError {
+                path: "command.position".into(),
+                rule: "must be in [0, 1]".into(),
+            }),
+            D::InvalidConfig { .. } | D::Protocol { .. } => Self::Internal(text),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -275,6 +301,29 @@ mod tests {
     fn internal_row_never_unknown() {
         let s = status(ServiceError::Internal("bug".into()));
         assert_eq!(s.code(), Code::Internal);
+    }
+
+    #[test]
+    fn robot_errors_map_into_the_table() {
+        use holoplan_kortex::DriverError as D;
+        let code = |e: D| Status::from(ServiceError::from(e)).code();
+        assert_eq!(
+            code(D::Disconnected {
+                reason: "eof".into()
+            }),
+            Code::Unavailable
+        );
+        assert_eq!(code(D::Busy), Code::Aborted);
+        assert_eq!(
+            code(D::Protocol {
+                detail: "bad frame".into()
+            }),
+            Code::Internal
+        );
+        assert_eq!(
+            code(D::InvalidGripperPosition { value: 2.0 }),
+            Code::InvalidArgument
+        );
     }
 
     #[test]

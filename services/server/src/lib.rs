@@ -17,6 +17,7 @@ pub mod config;
 pub mod error;
 pub mod frames;
 pub mod limits;
+pub mod recording;
 pub mod service;
 pub mod session;
 mod sessions_rpc;

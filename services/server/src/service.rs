@@ -7,7 +7,9 @@ use holoplan_proto::{
     convert::{self, FieldPath},
     pb::{self, holo_plan_server::HoloPlan},
 };
-use tokio_stream::Stream;
+use prost::Message;
+use tokio::sync::OwnedMutexGuard;
+use tokio_stream::{Stream, StreamExt};
 use tonic::{Request, Response, Status};
 
 use crate::{
@@ -30,25 +32,115 @@ impl HoloPlanService {
     }
 }
 
-impl HoloPlanService {
-    /// Runs `handler` on session `id` with the request's sequence number in the session; requests
-    /// on one session are serialised by its lock.
-    async fn on_session<T>(
-        &self,
-        id: &str,
-        handler: impl FnOnce(&ServerState, &mut Session, u64) -> Result<T, ServiceError>,
-    ) -> Result<T, ServiceError> {
-        let handle = self.state.sessions.get(session_id(id)?)?;
-        let mut session = handle.lock().await;
-        let sequence = session.next_sequence();
-        session.last_used = tokio::time::Instant::now();
-        handler(&self.state, &mut session, sequence)
-    }
+/// A call in progress on a session: the session (locked: calls on one session are
+/// serialised) and the call's sequence number in it.
+pub(crate) struct SessionCall {
+    /// The locked session.
+    pub(crate) session: OwnedMutexGuard<Session>,
+    /// The call's sequence number in the session (1-based).
+    pub(crate) sequence: u64,
 }
 
-/// Answers a unary call from a handler's result.
-fn answer<T>(result: Result<T, ServiceError>) -> Result<Response<T>, Status> {
-    result.map(Response::new).map_err(Status::from)
+impl HoloPlanService {
+    /// Starts a call on session `id`: NOT_FOUND for an unknown (or another session's) id.
+    pub(crate) async fn begin(&self, id: &str) -> Result<SessionCall, Status> {
+        let handle = self
+            .state
+            .sessions
+            .get(session_id(id)?)
+            .map_err(Status::from)?;
+        let mut session = handle.lock_owned().await;
+        let sequence = session.next_sequence();
+        session.last_used = tokio::time::Instant::now();
+        Ok(SessionCall { session, sequence })
+    }
+
+    /// Ends a unary call: records its effective request, its response or status, and answers.
+    pub(crate) fn finish<Req: Message, Resp: Message>(
+        call: SessionCall,
+        rpc: &'static str,
+        request: &Req,
+        result: Result<Resp, ServiceError>,
+    ) -> Result<Response<Resp>, Status> {
+        let result = result.map_err(Status::from);
+        if let Some(recording) = &call.session.recording {
+            let recorder = recording.call(call.sequence, rpc);
+            recorder.request(request);
+            match &result {
+                Ok(response) => {
+                    recorder.response(response);
+                    recorder.status(None);
+                }
+                Err(status) => recorder.status(Some(status)),
+            }
+        }
+        result.map(Response::new)
+    }
+
+    /// Ends the setup of a server-streaming call: records its effective request now, then each
+    /// item as it is sent and the final status when the stream ends (CANCELLED if the client
+    /// went away), and answers with the stream.
+    pub(crate) fn finish_stream<Req, T, S>(
+        call: SessionCall,
+        rpc: &'static str,
+        request: &Req,
+        result: Result<S, ServiceError>,
+    ) -> Result<Response<ResponseStream<T>>, Status>
+    where
+        Req: Message,
+        T: Message + Send + 'static,
+        S: Stream<Item = Result<T, ServiceError>> + Send + 'static,
+    {
+        let recorder = call
+            .session
+            .recording
+            .as_ref()
+            .map(|r| r.call(call.sequence, rpc));
+        if let Some(recorder) = &recorder {
+            recorder.request(request);
+        }
+        let stream = match result {
+            Ok(stream) => stream,
+            Err(error) => {
+                let status = Status::from(error);
+                if let Some(recorder) = &recorder {
+                    recorder.status(Some(&status));
+                }
+                return Err(status);
+            }
+        };
+        drop(call);
+        let (tx, rx) = tokio::sync::mpsc::channel(16);
+        tokio::spawn(async move {
+            let mut stream = std::pin::pin!(stream);
+            let mut end: Option<Status> = None;
+            while let Some(item) = stream.next().await {
+                match item {
+                    Ok(message) => {
+                        if let Some(recorder) = &recorder {
+                            recorder.response(&message);
+                        }
+                        if tx.send(Ok(message)).await.is_err() {
+                            end = Some(Status::cancelled("the client went away"));
+                            break;
+                        }
+                    }
+                    Err(error) => {
+                        let status = Status::from(error);
+                        end = Some(status.clone());
+                        let _ = tx.send(Err(status)).await;
+                        break;
+                    }
+                }
+            }
+            if let Some(recorder) = &recorder {
+                recorder.status(end.as_ref());
+            }
+        });
+        Ok(Response::new(Box::pin(
+            tokio_stream::wrappers::ReceiverStream::new(rx),
+        )))
+    }
 }
 
 /// The answer of an RPC whose capability is not built yet.
@@ -75,24 +167,54 @@ impl HoloPlan for HoloPlanService {
         &self,
         request: Request<pb::CreateSessionRequest>,
     ) -> Result<Response<pb::CreateSessionResponse>, Status> {
-        answer(sessions_rpc::create_session(
-            &self.state,
-            request.into_inner(),
-        ))
+        let mut request = request.into_inner();
+        // Refusals before a session exists have no session to be recorded in.
+        let handle =
+            sessions_rpc::create_session(&self.state, &mut request).map_err(Status::from)?;
+        let mut session = handle.lock_owned().await;
+        let sequence = session.next_sequence();
+        let result = Ok(pb::CreateSessionResponse {
+            session: Some(sessions_rpc::session_info(&session)),
+        });
+        Self::finish(
+            SessionCall { session, sequence },
+            "CreateSession",
+            &request,
+            result,
+        )
     }
 
     async fn get_session(
         &self,
         request: Request<pb::GetSessionRequest>,
     ) -> Result<Response<pb::GetSessionResponse>, Status> {
-        answer(sessions_rpc::get_session(&self.state, request.into_inner()).await)
+        let request = request.into_inner();
+        let call = self.begin(&request.session_id).await?;
+        let result = Ok(pb::GetSessionResponse {
+            session: Some(sessions_rpc::session_info(&call.session)),
+        });
+        Self::finish(call, "GetSession", &request, result)
     }
 
     async fn close_session(
         &self,
         request: Request<pb::CloseSessionRequest>,
     ) -> Result<Response<pb::CloseSessionResponse>, Status> {
-        answer(sessions_rpc::close_session(&self.state, request.into_inner()).await)
+        let request = request.into_inner();
+        let call = self.begin(&request.session_id).await?;
+        self.state
+            .sessions
+            .remove(&request.session_id)
+            .map_err(Status::from)?;
+        let result = Ok(pb::CloseSessionResponse {
+            session: Some(sessions_rpc::session_info(&call.session)),
+        });
+        let recording = call.session.recording.as_ref().map(|r| r.finish_handle());
+        let answer = Self::finish(call, "CloseSession", &request, result);
+        if let Some(finish) = recording {
+            finish.finish().map_err(Status::from)?;
+        }
+        answer
     }
 
     async fn calibrate(
@@ -100,18 +222,11 @@ impl HoloPlan for HoloPlanService {
         request: Request<pb::CalibrateRequest>,
     ) -> Result<Response<pb::CalibrateResponse>, Status> {
         let mut request = request.into_inner();
-        let id = request.session_id.clone();
-        answer(
-            self.on_session(&id, |state, session, sequence| {
-                calibration_rpc::calibrate(state, session, sequence, &mut request, &mut || {
-                    Err(ServiceError::Unimplemented {
-                        rpc: "Calibrate",
-                        capability: "use_measured_tool_position (execution through the Kortex gateway)",
-                    })
-                })
-            })
-            .await,
-        )
+        let mut call = self.begin(&request.session_id).await?;
+        let result =
+            calibration_rpc::calibrate(&self.state, &mut call.session, call.sequence, &mut request)
+                .await;
+        Self::finish(call, "Calibrate", &request, result)
     }
 
     async fn report_accuracy(
@@ -119,12 +234,9 @@ impl HoloPlan for HoloPlanService {
         request: Request<pb::ReportAccuracyRequest>,
     ) -> Result<Response<pb::ReportAccuracyResponse>, Status> {
         let request = request.into_inner();
-        answer(
-            self.on_session(&request.session_id, |state, session, _| {
-                calibration_rpc::report_accuracy(state, session, &request)
-            })
-            .await,
-        )
+        let call = self.begin(&request.session_id).await?;
+        let result = calibration_rpc::report_accuracy(&self.state, &call.session, &request);
+        Self::finish(call, "ReportAccuracy", &request, result)
     }
 
     async fn update_scene(

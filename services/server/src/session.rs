@@ -72,6 +72,60 @@ pub struct SessionSpec {
     pub motion_threshold_m: f64,
 }
 
+/// A candidate of the session's current plan.
+#[derive(Debug, Clone)]
+pub struct StoredCandidate {
+    /// Its id (`<plan id>.c<index>`).
+    pub id: String,
+    /// What the client was sent.
+    pub wire: holoplan_proto::pb::Candidate,
+    /// The timed tool path in the base frame (empty unless the status is OK).
+    pub path: Vec<holoplan_planner::path_ik::TimedPose>,
+}
+
+/// The session's current plan.
+#[derive(Debug, Clone)]
+pub struct StoredPlan {
+    /// Its id (`plan-<n>`).
+    pub id: String,
+    /// The calibration version it was planned under.
+    pub calibration_version: u32,
+    /// The scene version it was planned in.
+    pub scene_version: u32,
+    /// The candidates, in index order.
+    pub candidates: Vec<StoredCandidate>,
+}
+
+impl StoredPlan {
+    /// The candidate `id`, or NOT_FOUND (another session's or an older plan's ids are unknown
+    /// here).
+    pub fn candidate(&self, id: &str) -> Result<&StoredCandidate, ServiceError> {
+        self.candidates
+            .iter()
+            .find(|c| c.id == id)
+            .ok_or_else(|| ServiceError::not_found("candidate", id))
+    }
+}
+
+/// A joint trajectory solved by SolveIK.
+#[derive(Debug, Clone)]
+pub struct StoredTrajectory {
+    /// Its id (`traj-<n>`).
+    pub id: String,
+    /// The plan and candidate it was solved from (None for explicit poses).
+    pub source: Option<(String, String)>,
+    /// The calibration version in force when it was solved.
+    pub calibration_version: u32,
+    /// The scene version in force when it was solved.
+    pub scene_version: u32,
+    /// What the client was sent.
+    pub wire: holoplan_proto::pb::JointTrajectory,
+    /// Whether it passed validation (limits, reachability, whole-arm collision).
+    pub valid: bool,
+    /// Why not, when not valid.
+    pub validation_errors: Vec<String>,
+}
+
 /// One open session.
 #[derive(Debug)]
 pub struct Session {
@@ -89,6 +143,20 @@ pub struct Session {
     pub calibration: Option<SessionCalibration>,
     /// Current scene version (0 = empty).
     pub scene_version: u32,
+    /// The current scene, in the base frame.
+    pub scene: holoplan_planner::scene::Scene,
+    /// The current plan, if any.
+    pub plan: Option<StoredPlan>,
+    /// Plans made so far (for plan ids).
+    pub plans_made: u32,
+    /// The current selection, if any.
+    pub selection: Option<holoplan_proto::pb::Selection>,
+    /// Trajectories solved in this session, by id.
+    pub trajectories: BTreeMap<String, StoredTrajectory>,
+    /// Trajectories solved so far (for trajectory ids).
+    pub trajectories_made: u32,
+    /// The session's recording, if recording is on.
+    pub recording: Option<crate::recording::SessionRecording>,
     /// When the session was last used (for idle expiry; never recorded).
     pub last_used: Instant,
 }
@@ -107,11 +175,28 @@ impl Session {
     }
 
     /// Invalidates every stage after `state`: a new plan, scene or calibration makes the later
-    /// stages stale. Never moves a session forward.
+    /// stages stale (the plan, the selection and the trajectories go with them). Never moves a
+    /// session forward.
     pub fn invalidate_from(&mut self, state: FlowState) {
+        if state < FlowState::Planned {
+            self.plan = None;
+        }
+        if state < FlowState::Selected {
+            self.selection = None;
+        }
+        if state < FlowState::Solved {
+            self.trajectories.clear();
+        }
         if self.state > state && self.state != FlowState::Executing {
             self.state = state;
         }
+    }
+
+    /// The current plan, or FAILED_PRECONDITION naming the state.
+    pub fn current_plan(&self, what: &str) -> Result<&StoredPlan, ServiceError> {
+        self.plan.as_ref().ok_or_else(|| {
+            ServiceError::precondition(what, self.state.wire_name(), "plan first (PlanCandidates)")
+        })
     }
 
     /// Refuses unless the session is in one of `allowed`, naming the current state and `needed`.
@@ -130,6 +215,27 @@ impl Session {
                 needed,
             ))
         }
+    }
+}
+
+/// Default workspace bounds of the tool point (m, base frame): the Gen3's reach box.
+pub const DEFAULT_BOUNDS_LOW_M: [f64; 3] = [-1.0, -1.0, 0.0];
+/// See [`DEFAULT_BOUNDS_LOW_M`].
+pub const DEFAULT_BOUNDS_HIGH_M: [f64; 3] = [1.0, 1.0, 1.2];
+/// Default safety margin around obstacles (m).
+pub const DEFAULT_MARGIN_M: f64 = 0.05;
+
+/// The scene of a new session: no obstacles, the default bounds and margin.
+pub fn default_scene() -> holoplan_planner::scene::Scene {
+    use holoplan_planner::{math::Point, scene};
+    scene::Scene {
+        obstacles: Vec::new(),
+        protection_zones: Vec::new(),
+        bounds: scene::Bounds {
+            low_m: Point::from(DEFAULT_BOUNDS_LOW_M),
+            high_m: Point::from(DEFAULT_BOUNDS_HIGH_M),
+        },
+        margin_m: DEFAULT_MARGIN_M,
     }
 }
 
@@ -180,6 +286,13 @@ impl Sessions {
             calibration_version: 0,
             calibration: None,
             scene_version: 0,
+            scene: default_scene(),
+            plan: None,
+            plans_made: 0,
+            selection: None,
+            trajectories: BTreeMap::new(),
+            trajectories_made: 0,
+            recording: None,
             last_used: Instant::now(),
         }));
         open.insert(id, handle.clone());
@@ -308,6 +421,13 @@ mod tests {
             calibration_version: 0,
             calibration: None,
             scene_version: 0,
+            scene: default_scene(),
+            plan: None,
+            plans_made: 0,
+            selection: None,
+            trajectories: BTreeMap::new(),
+            trajectories_made: 0,
+            recording: None,
             last_used: Instant::now(),
         };
         let n = s.next_sequence();
@@ -326,6 +446,13 @@ mod tests {
             calibration_version: 0,
             calibration: None,
             scene_version: 0,
+            scene: default_scene(),
+            plan: None,
+            plans_made: 0,
+            selection: None,
+            trajectories: BTreeMap::new(),
+            trajectories_made: 0,
+            recording: None,
             last_used: Instant::now(),
         };
         let e = s

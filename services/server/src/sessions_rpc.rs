@@ -10,8 +10,8 @@ use holoplan_proto::{
 
 use crate::{
     error::ServiceError,
-    service::session_id,
-    session::{self, ClientHandedness, FlowState, Session, SessionSpec},
+    recording::SessionRecording,
+    session::{self, ClientHandedness, FlowState, Session, SessionHandle, SessionSpec},
     state::{self, ServerState},
 };
 
@@ -151,46 +151,28 @@ pub(crate) fn wire_state(state: FlowState) -> pb::SessionState {
     }
 }
 
-/// CreateSession.
+/// CreateSession: validates, opens the session and starts its recording. The request becomes
+/// the effective one (the drawn seed filled in).
 pub(crate) fn create_session(
     state: &ServerState,
-    request: pb::CreateSessionRequest,
-) -> Result<pb::CreateSessionResponse, ServiceError> {
-    let spec = session_spec(state, &request)?;
+    request: &mut pb::CreateSessionRequest,
+) -> Result<SessionHandle, ServiceError> {
+    let spec = session_spec(state, request)?;
+    request.seed = Some(spec.seed);
     let id = session::random_session_id()?;
+    let recording = if state.config.record_sessions {
+        Some(SessionRecording::start(
+            &state.config,
+            &id,
+            spec.seed,
+            spec.model.digest_hex(),
+        )?)
+    } else {
+        None
+    };
     let handle = state.sessions.open(id, spec)?;
-    let mut session = handle
-        .try_lock()
-        .map_err(|_| ServiceError::Internal("new session locked".into()))?;
-    session.next_sequence();
-    Ok(pb::CreateSessionResponse {
-        session: Some(session_info(&session)),
-    })
-}
-
-/// GetSession.
-pub(crate) async fn get_session(
-    state: &ServerState,
-    request: pb::GetSessionRequest,
-) -> Result<pb::GetSessionResponse, ServiceError> {
-    let handle = state.sessions.get(session_id(&request.session_id)?)?;
-    let mut session = handle.lock().await;
-    session.next_sequence();
-    session.last_used = tokio::time::Instant::now();
-    Ok(pb::GetSessionResponse {
-        session: Some(session_info(&session)),
-    })
-}
-
-/// CloseSession.
-pub(crate) async fn close_session(
-    state: &ServerState,
-    request: pb::CloseSessionRequest,
-) -> Result<pb::CloseSessionResponse, ServiceError> {
-    let handle = state.sessions.remove(session_id(&request.session_id)?)?;
-    let mut session = handle.lock().await;
-    session.next_sequence();
-    Ok(pb::CloseSessionResponse {
-        session: Some(session_info(&session)),
-    })
+    if let Ok(mut session) = handle.try_lock() {
+        session.recording = recording;
+    }
+    Ok(handle)
 }

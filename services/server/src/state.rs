@@ -4,24 +4,58 @@ use std::sync::{Arc, OnceLock};
 
 use holoplan_planner::model::RobotModel;
 
-use crate::{config::Config, session::Sessions};
+use holoplan_kortex::{KortexConfig, KortexDriver, RobotDriver, SimArm};
+
+use crate::{
+    config::{Config, RobotSpec},
+    error::ServiceError,
+    session::Sessions,
+};
 
 /// Everything a call may need, shared behind an `Arc`.
-#[derive(Debug)]
 pub struct ServerState {
     /// The validated configuration.
     pub config: Config,
     /// The open sessions.
     pub sessions: Sessions,
+    /// The robot (one per server: every session drives the same arm).
+    pub robot: Arc<dyn RobotDriver>,
+}
+
+impl std::fmt::Debug for ServerState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ServerState")
+            .field("config", &self.config)
+            .field("sessions", &self.sessions)
+            .finish_non_exhaustive()
+    }
 }
 
 impl ServerState {
-    /// State for `config`.
+    /// State for `config`, with the robot it names (not yet connected).
     pub fn new(config: Config) -> Self {
+        let robot: Arc<dyn RobotDriver> = match &config.robot {
+            RobotSpec::Sim => Arc::new(SimArm::gen3()),
+            RobotSpec::Kortex { host, port } => Arc::new(KortexDriver::new(KortexConfig {
+                address: format!("{host}:{port}"),
+                ..KortexConfig::default()
+            })),
+        };
+        Self::with_robot(config, robot)
+    }
+
+    /// State for `config` driving `robot` (tests inject a scripted or simulated arm).
+    pub fn with_robot(config: Config, robot: Arc<dyn RobotDriver>) -> Self {
         Self {
             sessions: Sessions::new(config.limits.clone()),
             config,
+            robot,
         }
+    }
+
+    /// The robot's measured joint positions, rad.
+    pub async fn robot_joints(&self) -> Result<Vec<f64>, ServiceError> {
+        Ok(self.robot.joint_state().await?.positions_rad)
     }
 }
 

@@ -1,0 +1,280 @@
+//! Recording a session to MCAP (DESIGN.md, "Recording and replay").
+//!
+//! Each session owns a [`SessionRecording`]: a threaded recorder writing
+//! `<sessions dir>/session_<id>.mcap`. Every call records its *effective* request (server-filled
+//! seeds and budgets included) when it is answered, then its responses, then exactly one status
+//! record (code 0 for success), all under the call's sequence number in the session. Recording
+//! never blocks a call: records go to the recorder thread through a bounded queue, and a full
+//! queue or a write error is kept as a fault that the session reports, never ignored.
+
+use std::{
+    fmt,
+    path::PathBuf,
+    sync::{
+        Arc, Mutex,
+        atomic::{AtomicU64, Ordering},
+    },
+};
+
+use holoplan_proto::pb;
+use holoplan_recorder::{
+    Recorder, RecorderHandle, RecorderOptions, RpcStatusRecord, SessionMetadata, SessionSchemas,
+    WriterOptions,
+};
+use prost::Message;
+use tonic::Status;
+
+use crate::{config::Config, error::ServiceError};
+
+/// The recording format version written into the metadata.
+pub const FORMAT_VERSION: u32 = holoplan_recorder::FORMAT_VERSION;
+
+/// Where log times come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum RecordClock {
+    /// The wall clock (ns since the Unix epoch): what a live server uses.
+    Wall,
+    /// A logical clock: 1 ms per record from 0, so the same scripted session writes the same
+    /// bytes (tests, golden recordings).
+    Logical,
+}
+
+/// A session's recording.
+pub struct SessionRecording {
+    handle: RecorderHandle,
+    recorder: Arc<Mutex<Option<Recorder>>>,
+    path: PathBuf,
+    clock: RecordClock,
+    logical_ns: Arc<AtomicU64>,
+}
+
+impl fmt::Debug for SessionRecording {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("SessionRecording")
+            .field("path", &self.path)
+            .field("clock", &self.clock)
+            .finish_non_exhaustive()
+    }
+}
+
+/// The recorder's identification of this server build.
+pub fn server_version() -> String {
+    format!("holoplan {}", env!("CARGO_PKG_VERSION"))
+}
+
+/// The git commit this server was built from (`unknown` outside a checkout).
+pub fn git_commit() -> &'static str {
+    env!("HOLOPLAN_GIT_COMMIT")
+}
+
+impl SessionRecording {
+    /// Starts recording session `session_id` into the configured sessions directory.
+    pub fn start(
+        config: &Config,
+        session_id: &str,
+        session_seed: u64,
+        robot_model_digest: &str,
+    ) -> Result<Self, ServiceError> {
+        let internal = |e: &dyn fmt::Display| {
+            ServiceError::Internal(format!("cannot start the session recording: {e}"))
+        };
+        std::fs::create_dir_all(&config.sessions_dir).map_err(|e| internal(&e))?;
+        let metadata = SessionMetadata {
+            server_version: server_version(),
+            git_commit: git_commit().to_owned(),
+            effective_config: serde_json::to_string(config).map_err(|e| internal(&e))?,
+            session_seed,
+            robot_model_digest: robot_model_digest.to_owned(),
+            session_id: session_id.to_owned(),
+            format_version: FORMAT_VERSION,
+        };
+        let options = RecorderOptions {
+            writer: if config.record_clock == RecordClock::Logical {
+                WriterOptions::golden()
+            } else {
+                WriterOptions::default()
+            },
+            idle_flush: match config.record_clock {
+                RecordClock::Wall => RecorderOptions::default().idle_flush,
+                // Timing-dependent chunk boundaries would break byte-identical files.
+                RecordClock::Logical => None,
+            },
+            ..RecorderOptions::default()
+        };
+        let schemas = SessionSchemas::holoplan_v1(pb::FILE_DESCRIPTOR_SET);
+        let (recorder, path) =
+            Recorder::create_in_dir(&config.sessions_dir, &schemas, &metadata, options)
+                .map_err(|e| internal(&e))?;
+        Ok(Self {
+            handle: recorder.handle(),
+            recorder: Arc::new(Mutex::new(Some(recorder))),
+            path,
+            clock: config.record_clock,
+            logical_ns: Arc::new(AtomicU64::new(0)),
+        })
+    }
+
+    /// The file being written.
+    pub fn path(&self) -> &PathBuf {
+        &self.path
+    }
+
+    /// A handle that streams can keep after the session lock is released.
+    pub fn call(&self, call: u64, rpc: &'static str) -> CallRecorder {
+        CallRecorder {
+            handle: self.handle.clone(),
+            clock: self.clock,
+            logical_ns: self.logical_ns.clone(),
+            call: u32::try_from(call).unwrap_or(u32::MAX),
+            rpc,
+        }
+    }
+
+    /// A fault of the recording (queue full, disk full), if any.
+    pub fn fault(&self) -> Option<String> {
+        self.handle.fault().map(|f| f.to_string())
+    }
+
+    /// Finishes the file (idempotent).
+    pub fn finish(&self) -> Result<(), ServiceError> {
+        self.finish_handle().finish()
+    }
+
+    /// Something that finishes the file after the session is released.
+    pub fn finish_handle(&self) -> RecordingFinisher {
+        RecordingFinisher {
+            recorder: self.recorder.clone(),
+            path: self.path.clone(),
+        }
+    }
+}
+
+impl Drop for SessionRecording {
+    fn drop(&mut self) {
+        if let Err(e) = self.finish() {
+            tracing::error!("{e}");
+        }
+    }
+}
+
+/// Finishes a session's recording file.
+#[derive(Clone)]
+pub struct RecordingFinisher {
+    recorder: Arc<Mutex<Option<Recorder>>>,
+    path: PathBuf,
+}
+
+impl fmt::Debug for RecordingFinisher {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("RecordingFinisher")
+            .field("path", &self.path)
+            .finish_non_exhaustive()
+    }
+}
+
+impl RecordingFinisher {
+    /// Finishes the file (idempotent): every queued record is written, then the summary.
+    pub fn finish(&self) -> Result<(), ServiceError> {
+        let recorder = self
+            .recorder
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .take();
+        match recorder {
+            Some(r) => r.finish().map(|_| ()).map_err(|e| {
+                ServiceError::Internal(format!("session recording {}: {e}", self.path.display()))
+            }),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Records one call: its request, its responses, its status.
+#[derive(Debug, Clone)]
+pub struct CallRecorder {
+    handle: RecorderHandle,
+    clock: RecordClock,
+    logical_ns: Arc<AtomicU64>,
+    call: u32,
+    rpc: &'static str,
+}
+
+impl CallRecorder {
+    fn now_ns(&self) -> u64 {
+        match self.clock {
+            RecordClock::Logical => self.logical_ns.fetch_add(1_000_000, Ordering::Relaxed),
+            RecordClock::Wall => wall_clock_ns(),
+        }
+    }
+
+    fn report(&self, result: Result<(), holoplan_recorder::RecorderError>) {
+        if let Err(e) = result {
+            tracing::error!(call = self.call, rpc = self.rpc, "recording: {e}");
+        }
+    }
+
+    /// Records the effective request.
+    pub fn request(&self, request: &impl Message) {
+        let t = self.now_ns();
+        self.report(self.handle.record_call_request(
+            t,
+            self.call,
+            self.rpc,
+            request.encode_to_vec(),
+        ));
+    }
+
+    /// Records one response.
+    pub fn response(&self, response: &impl Message) {
+        let t = self.now_ns();
+        self.report(self.handle.record_call_response(
+            t,
+            self.call,
+            self.rpc,
+            response.encode_to_vec(),
+        ));
+    }
+
+    /// Records the final status (OK when `status` is None).
+    pub fn status(&self, status: Option<&Status>) {
+        let record = match status {
+            None => RpcStatusRecord::ok(),
+            Some(s) => RpcStatusRecord {
+                code: s.code() as i32,
+                message: s.message().to_owned(),
+                details: s.details().to_vec(),
+            },
+        };
+        let t = self.now_ns();
+        self.report(
+            self.handle
+                .record_call_status(t, self.call, self.rpc, record),
+        );
+    }
+
+    /// Records robot feedback read for this call.
+    pub fn robot_feedback(&self, state: &pb::RobotState) {
+        let feedback = pb::RobotFeedback {
+            call: self.call,
+            state: Some(state.clone()),
+        };
+        let t = self.now_ns();
+        self.report(
+            self.handle
+                .record_robot_feedback(t, self.call, feedback.encode_to_vec()),
+        );
+    }
+}
+
+/// The wall clock, for log times of a live session and for the timing channel.
+#[expect(
+    clippy::disallowed_methods,
+    clippy::disallowed_types,
+    reason = "the one wall-clock adapter: log times of live recordings; never reaches a response"
+)]
+fn wall_clock_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+        .unwrap_or(0)
+}
