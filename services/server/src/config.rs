@@ -99,6 +99,9 @@ pub struct Config {
     pub record_clock: crate::recording::RecordClock,
     /// Threads for planning candidates in parallel (results never depend on it).
     pub planning_threads: usize,
+    /// Fraction of the joint velocity and acceleration limits a solved trajectory may use when
+    /// the request does not say, in (0, 1].
+    pub speed_fraction: f64,
     /// The robot.
     pub robot: RobotSpec,
     /// Request limits.
@@ -130,6 +133,7 @@ impl Config {
             record_sessions: true,
             record_clock: crate::recording::RecordClock::Wall,
             planning_threads: std::thread::available_parallelism().map_or(2, |n| n.get()),
+            speed_fraction: 0.8,
             robot: RobotSpec::Sim,
             limits: Limits::default(),
             session_idle_timeout: Duration::from_secs(30 * 60),

@@ -13,7 +13,8 @@ use tokio_stream::{Stream, StreamExt};
 use tonic::{Request, Response, Status};
 
 use crate::{
-    calibration_rpc, error::ServiceError, session::Session, sessions_rpc, state::ServerState,
+    calibration_rpc, error::ServiceError, kinematics_rpc, planning_rpc, session::Session,
+    sessions_rpc, state::ServerState,
 };
 
 /// A server-streaming response.
@@ -241,31 +242,129 @@ impl HoloPlan for HoloPlanService {
 
     async fn update_scene(
         &self,
-        _request: Request<pb::UpdateSceneRequest>,
+        request: Request<pb::UpdateSceneRequest>,
     ) -> Result<Response<pb::UpdateSceneResponse>, Status> {
-        not_yet("UpdateScene", "the planning core (scene, RRT* candidates)")
+        let request = request.into_inner();
+        let mut call = self.begin(&request.session_id).await?;
+        let result = planning_rpc::update_scene(&self.state, &mut call.session, &request);
+        Self::finish(call, "UpdateScene", &request, result)
     }
 
     async fn plan_candidates(
         &self,
-        _request: Request<pb::PlanCandidatesRequest>,
+        request: Request<pb::PlanCandidatesRequest>,
     ) -> Result<Response<pb::PlanCandidatesResponse>, Status> {
-        not_yet(
-            "PlanCandidates",
-            "the planning core (scene, RRT* candidates)",
-        )
+        let deadline = planning_rpc::grpc_timeout(request.metadata());
+        let mut request = request.into_inner();
+        let mut call = self.begin(&request.session_id).await?;
+        let result = async {
+            let prepared = planning_rpc::prepare_plan(
+                &self.state,
+                &mut call.session,
+                call.sequence,
+                &mut request,
+                false,
+            )?;
+            let guard = planning_rpc::StopGuard::new(deadline);
+            let outcome = planning_rpc::run_plan(&prepared, guard.flag(), |_| {}).await?;
+            Ok(planning_rpc::store_plan(
+                &mut call.session,
+                &prepared,
+                &outcome,
+                &mut request,
+            ))
+        }
+        .await;
+        Self::finish(call, "PlanCandidates", &request, result)
     }
 
     type StreamCandidatesStream = ResponseStream<pb::StreamCandidatesResponse>;
 
     async fn stream_candidates(
         &self,
-        _request: Request<pb::PlanCandidatesRequest>,
+        request: Request<pb::PlanCandidatesRequest>,
     ) -> Result<Response<Self::StreamCandidatesStream>, Status> {
-        not_yet(
-            "StreamCandidates",
-            "the planning core (scene, RRT* candidates)",
-        )
+        const RPC: &str = "StreamCandidates";
+        let deadline = planning_rpc::grpc_timeout(request.metadata());
+        let mut request = request.into_inner();
+        let mut call = self.begin(&request.session_id).await?;
+        let recorder = call
+            .session
+            .recording
+            .as_ref()
+            .map(|r| r.call(call.sequence, RPC));
+        let prepared = match planning_rpc::prepare_plan(
+            &self.state,
+            &mut call.session,
+            call.sequence,
+            &mut request,
+            true,
+        ) {
+            Ok(p) => p,
+            Err(e) => {
+                let status = Status::from(e);
+                if let Some(r) = &recorder {
+                    r.request(&request);
+                    r.status(Some(&status));
+                }
+                return Err(status);
+            }
+        };
+        let (tx, rx) = tokio::sync::mpsc::channel(32);
+        // The session stays locked until the plan is stored: calls on one session are serialised.
+        tokio::spawn(async move {
+            let guard = planning_rpc::StopGuard::new(deadline);
+            let stop = guard.flag();
+            let (found_tx, mut found_rx) = tokio::sync::mpsc::unbounded_channel();
+            let run = planning_rpc::run_plan(&prepared, guard.flag(), move |c| {
+                let _ = found_tx.send(c.clone());
+            });
+            let plan_id = planning_rpc::plan_id(&prepared);
+            let total = planning_rpc::candidate_count(&prepared);
+            let number = planning_rpc::plan_number(&prepared);
+            let seed = request.seed.unwrap_or_default();
+            let forward = async {
+                let mut client_gone = false;
+                while let Some(c) = found_rx.recv().await {
+                    let message = pb::StreamCandidatesResponse {
+                        plan_id: plan_id.clone(),
+                        seed,
+                        total,
+                        candidate: Some(planning_rpc::candidate_to_wire(number, &c)),
+                    };
+                    if let Some(r) = &recorder {
+                        r.response(&message);
+                    }
+                    if !client_gone && tx.send(Ok(message)).await.is_err() {
+                        client_gone = true;
+                        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+                    }
+                }
+                client_gone
+            };
+            let (outcome, client_gone) = tokio::join!(run, forward);
+            let status = match outcome {
+                Ok(outcome) => {
+                    planning_rpc::store_plan(&mut call.session, &prepared, &outcome, &mut request);
+                    client_gone.then(|| Status::cancelled("the client went away"))
+                }
+                Err(e) => {
+                    let status = Status::from(e);
+                    let _ = tx.send(Err(status.clone())).await;
+                    Some(status)
+                }
+            };
+            if let Some(r) = &recorder {
+                // The effective request (with the iterations each candidate ran) is only known
+                // now; the reader groups a call's records by call number, in any order.
+                r.request(&request);
+                r.status(status.as_ref());
+            }
+            drop(call);
+        });
+        Ok(Response::new(Box::pin(
+            tokio_stream::wrappers::ReceiverStream::new(rx),
+        )))
     }
 
     async fn select_path(
@@ -293,9 +392,14 @@ impl HoloPlan for HoloPlanService {
 
     async fn solve_ik(
         &self,
-        _request: Request<pb::SolveIkRequest>,
+        request: Request<pb::SolveIkRequest>,
     ) -> Result<Response<pb::SolveIkResponse>, Status> {
-        not_yet("SolveIK", "Gen3 inverse kinematics")
+        let mut request = request.into_inner();
+        let mut call = self.begin(&request.session_id).await?;
+        let result =
+            kinematics_rpc::solve_ik(&self.state, &mut call.session, call.sequence, &mut request)
+                .await;
+        Self::finish(call, "SolveIK", &request, result)
     }
 
     async fn preview(

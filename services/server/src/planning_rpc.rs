@@ -1,0 +1,659 @@
+//! UpdateScene, PlanCandidates and StreamCandidates.
+//!
+//! Requests are validated into planner types here, every field named by its proto path; WORLD
+//! poses go through the session's handedness and calibration ([`SessionFrames`]). Planning runs
+//! on the blocking pool (it is CPU work of milliseconds), in parallel over candidates; results do
+//! not depend on the thread count. A cooperative stop flag is raised when the call's deadline
+//! (grpc-timeout) is near or the client goes away; the candidates then say how many iterations
+//! they ran, and the recorded (effective) request carries those counts so a replay runs exactly
+//! them.
+
+use std::{
+    sync::{
+        Arc,
+        atomic::{AtomicBool, Ordering},
+    },
+    time::Duration,
+};
+
+use holoplan_planner::{
+    candidates::{self, CandidateStatus, PlanLimits, PlanOutcome, PlanRequest},
+    math::{Point, Pose},
+    path_ik::TimedPose,
+    scene::{self, ObjectShape, Scene, SceneObject},
+};
+use holoplan_proto::{
+    convert::{self, FieldPath},
+    pb,
+};
+
+use crate::{
+    error::ServiceError,
+    frames::SessionFrames,
+    session::{self, FlowState, Session, StoredCandidate, StoredPlan},
+    state::ServerState,
+};
+
+/// Default tool speed limit that sets a path's duration, m/s.
+pub(crate) const DEFAULT_MAX_TOOL_SPEED_M_S: f64 = 0.25;
+/// Waypoints (candidates x samples per path) one PlanCandidates answer may carry: a waypoint
+/// encodes to about 85 bytes, so this keeps the answer under the 4 MiB message limit.
+/// StreamCandidates sends one candidate per message and is not bound by it.
+pub(crate) const MAX_WAYPOINTS_PER_ANSWER: u64 = 40_000;
+/// Longest accepted RRT* step, metres.
+const MAX_STEP_M: f64 = 1.0;
+
+fn object_shape(
+    path: &FieldPath,
+    shape: Option<&pb::obstacle::Shape>,
+) -> Result<ObjectShape, ServiceError> {
+    use pb::obstacle::Shape;
+    let Some(shape) = shape else {
+        return Err(path
+            .field("shape")
+            .error("is required: one of box, sphere, cylinder, capsule")
+            .into());
+    };
+    Ok(match shape {
+        Shape::Box(b) => {
+            let p = path.field("box").field("half_extents");
+            let h = convert::required_vector3(&p, b.half_extents.as_ref())?;
+            for (axis, v) in ["x", "y", "z"].iter().zip(h.iter()) {
+                convert::positive(&p.field(axis), *v)?;
+            }
+            ObjectShape::Box { half_extents_m: h }
+        }
+        Shape::Sphere(s) => ObjectShape::Sphere {
+            radius_m: convert::positive(&path.field("sphere").field("radius_m"), s.radius_m)?,
+        },
+        Shape::Cylinder(c) => ObjectShape::Cylinder {
+            radius_m: convert::positive(&path.field("cylinder").field("radius_m"), c.radius_m)?,
+            half_height_m: convert::positive(
+                &path.field("cylinder").field("half_height_m"),
+                c.half_height_m,
+            )?,
+        },
+        Shape::Capsule(c) => ObjectShape::Capsule {
+            radius_m: convert::positive(&path.field("capsule").field("radius_m"), c.radius_m)?,
+            half_height_m: convert::non_negative(
+                &path.field("capsule").field("half_height_m"),
+                c.half_height_m,
+            )?,
+        },
+    })
+}
+
+/// The protection-zone shape oneof has the same cases as the obstacle's.
+fn zone_shape(shape: &pb::protection_zone::Shape) -> pb::obstacle::Shape {
+    use pb::{obstacle::Shape as O, protection_zone::Shape as Z};
+    match shape {
+        Z::Box(b) => O::Box(b.clone()),
+        Z::Sphere(s) => O::Sphere(*s),
+        Z::Cylinder(c) => O::Cylinder(*c),
+        Z::Capsule(c) => O::Capsule(*c),
+    }
+}
+
+fn scene_object(
+    frames: &SessionFrames,
+    path: &FieldPath,
+    id: &str,
+    pose: Option<&pb::Pose>,
+    shape: Option<&pb::obstacle::Shape>,
+    max_id_bytes: usize,
+) -> Result<SceneObject, ServiceError> {
+    if id.is_empty() {
+        return Err(path.field("id").error("is required").into());
+    }
+    convert::short_string(&path.field("id"), id, max_id_bytes)?;
+    let pose_path = path.field("pose");
+    let framed = convert::required_pose(&pose_path, pose)?;
+    Ok(SceneObject {
+        id: id.to_owned(),
+        base_from_object: frames.to_base(&pose_path, &framed)?,
+        shape: object_shape(path, shape)?,
+    })
+}
+
+/// Converts a wire scene at `path` into the base frame, validated against the limits.
+pub(crate) fn scene_from_wire(
+    state: &ServerState,
+    frames: &SessionFrames,
+    path: &FieldPath,
+    wire: &pb::Scene,
+) -> Result<Scene, ServiceError> {
+    let limits = &state.config.limits;
+    let count = wire.obstacles.len() + wire.protection_zones.len();
+    if count > limits.max_scene_objects {
+        return Err(path
+            .field("obstacles")
+            .error(format!(
+                "at most {} obstacles + protection zones allowed, got {count}",
+                limits.max_scene_objects
+            ))
+            .into());
+    }
+    let mut obstacles = Vec::with_capacity(wire.obstacles.len());
+    for (i, o) in wire.obstacles.iter().enumerate() {
+        let p = path.field("obstacles").index(i);
+        obstacles.push(scene_object(
+            frames,
+            &p,
+            &o.id,
+            o.pose.as_ref(),
+            o.shape.as_ref(),
+            128,
+        )?);
+    }
+    let mut protection_zones = Vec::with_capacity(wire.protection_zones.len());
+    for (i, z) in wire.protection_zones.iter().enumerate() {
+        let p = path.field("protection_zones").index(i);
+        let shape = z.shape.as_ref().map(zone_shape);
+        protection_zones.push(scene_object(
+            frames,
+            &p,
+            &z.id,
+            z.pose.as_ref(),
+            shape.as_ref(),
+            128,
+        )?);
+    }
+    let bounds = match &wire.bounds {
+        None => session::default_scene().bounds,
+        Some(b) => {
+            let bp = path.field("bounds");
+            let low = convert::required_vector3(&bp.field("low_m"), b.low_m.as_ref())?;
+            let high = convert::required_vector3(&bp.field("high_m"), b.high_m.as_ref())?;
+            for (axis, (l, h)) in ["x", "y", "z"].iter().zip(low.iter().zip(high.iter())) {
+                if l >= h {
+                    return Err(bp
+                        .field("high_m")
+                        .field(axis)
+                        .error(format!("must be > low_m.{axis} ({l})"))
+                        .into());
+                }
+            }
+            scene::Bounds {
+                low_m: Point::from(low),
+                high_m: Point::from(high),
+            }
+        }
+    };
+    let margin_m = match wire.margin_m {
+        None => session::DEFAULT_MARGIN_M,
+        Some(m) => convert::in_range(&path.field("margin_m"), m, 0.0, 0.5)?,
+    };
+    let scene = Scene {
+        obstacles,
+        protection_zones,
+        bounds,
+        margin_m,
+    };
+    // What the conversion does not check itself (unique ids) the planner does.
+    scene
+        .validate(limits.max_scene_objects)
+        .map_err(|e| planner_field_error(&format!("{}.{e}", path)))?;
+    Ok(scene)
+}
+
+/// A planner message `path: rule` as a field error.
+fn planner_field_error(message: &str) -> ServiceError {
+    match message.split_once(": ") {
+        Some((path, rule)) => convert::FieldError {
+            path: path.trim_start_matches('.').to_owned(),
+            rule: rule.to_owned(),
+        }
+        .into(),
+        None => ServiceError::Internal(format!("planner refused the request: {message}")),
+    }
+}
+
+/// UpdateScene.
+pub(crate) fn update_scene(
+    state: &ServerState,
+    session: &mut Session,
+    request: &pb::UpdateSceneRequest,
+) -> Result<pb::UpdateSceneResponse, ServiceError> {
+    let root = FieldPath::root();
+    let wire = convert::required(&root.field("scene"), request.scene.as_ref())?;
+    let frames = SessionFrames::of(session);
+    let scene = scene_from_wire(state, &frames, &root.field("scene"), wire)?;
+    session.require_state(
+        "UpdateScene",
+        &[
+            FlowState::Created,
+            FlowState::Planned,
+            FlowState::Selected,
+            FlowState::Solved,
+            FlowState::Done,
+            FlowState::Aborted,
+        ],
+        "wait for the execution to end (or Stop it)",
+    )?;
+    set_scene(session, scene);
+    Ok(pb::UpdateSceneResponse {
+        scene_version: session.scene_version,
+        obstacle_count: u32::try_from(session.scene.obstacles.len()).unwrap_or(u32::MAX),
+        protection_zone_count: u32::try_from(session.scene.protection_zones.len())
+            .unwrap_or(u32::MAX),
+    })
+}
+
+fn set_scene(session: &mut Session, scene: Scene) {
+    session.scene = scene;
+    session.scene_version += 1;
+    session.invalidate_from(FlowState::Created);
+}
+
+/// A validated PlanCandidates request, ready to run off the session lock.
+pub(crate) struct PreparedPlan {
+    request: PlanRequest,
+    model: Arc<holoplan_planner::model::RobotModel>,
+    threads: usize,
+    calibration_version: u32,
+    scene_version: u32,
+    plan_number: u32,
+}
+
+/// Validates a PlanCandidates request against the session, filling in the effective values
+/// (seed, candidates, budgets). An inline scene becomes the session's scene.
+pub(crate) fn prepare_plan(
+    state: &ServerState,
+    session: &mut Session,
+    sequence: u64,
+    request: &mut pb::PlanCandidatesRequest,
+    streamed: bool,
+) -> Result<PreparedPlan, ServiceError> {
+    let root = FieldPath::root();
+    let limits = &state.config.limits;
+    session.require_state(
+        "PlanCandidates",
+        &[
+            FlowState::Created,
+            FlowState::Planned,
+            FlowState::Selected,
+            FlowState::Solved,
+            FlowState::Done,
+            FlowState::Aborted,
+        ],
+        "wait for the execution to end (or Stop it)",
+    )?;
+    let frames = SessionFrames::of(session);
+    let start_path = root.field("start");
+    let start = frames.to_base(
+        &start_path,
+        &convert::required_pose(&start_path, request.start.as_ref())?,
+    )?;
+    let goal_path = root.field("goal");
+    let goal = frames.to_base(
+        &goal_path,
+        &convert::required_pose(&goal_path, request.goal.as_ref())?,
+    )?;
+    convert::at_most(&root.field("vias"), request.vias.len(), limits.max_vias)?;
+    let vias = request
+        .vias
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            let p = root.field("vias").index(i);
+            frames.to_base(&p, &convert::pose(&p, v)?)
+        })
+        .collect::<Result<Vec<Pose>, ServiceError>>()?;
+
+    let candidates = match request.candidates {
+        0 => limits.default_candidates,
+        n if n > limits.max_candidates => {
+            return Err(root
+                .field("candidates")
+                .error(format!(
+                    "at most {} allowed, got {n}",
+                    limits.max_candidates
+                ))
+                .into());
+        }
+        n => n,
+    };
+    let iterations = match request.iterations {
+        0 => limits.default_iterations,
+        n if n > limits.max_iterations => {
+            return Err(root
+                .field("iterations")
+                .error(format!(
+                    "at most {} allowed, got {n}",
+                    limits.max_iterations
+                ))
+                .into());
+        }
+        n => n,
+    };
+    let per_candidate = |name: &str, list: &[u32], max: u32| -> Result<(), ServiceError> {
+        let p = root.field(name);
+        if !list.is_empty() && list.len() != candidates as usize {
+            return Err(p
+                .error(format!(
+                    "must be empty or have one entry per candidate ({candidates}), got {}",
+                    list.len()
+                ))
+                .into());
+        }
+        for (i, v) in list.iter().enumerate() {
+            if *v > max {
+                return Err(p
+                    .index(i)
+                    .error(format!("at most {max} allowed, got {v}"))
+                    .into());
+            }
+        }
+        Ok(())
+    };
+    per_candidate(
+        "iterations_per_candidate",
+        &request.iterations_per_candidate,
+        limits.max_iterations,
+    )?;
+    per_candidate(
+        "replacement_tries_per_candidate",
+        &request.replacement_tries_per_candidate,
+        PlanLimits::default().max_replacement_tries,
+    )?;
+    let samples_per_path = match request.samples_per_path {
+        0 => candidates::DEFAULT_SAMPLES_PER_PATH,
+        1 => {
+            return Err(root
+                .field("samples_per_path")
+                .error("must be at least 2")
+                .into());
+        }
+        n if n as usize > limits.max_samples => {
+            return Err(root
+                .field("samples_per_path")
+                .error(format!("at most {} allowed, got {n}", limits.max_samples))
+                .into());
+        }
+        n => n,
+    };
+    let waypoints = u64::from(candidates) * u64::from(samples_per_path);
+    if !streamed && waypoints > MAX_WAYPOINTS_PER_ANSWER {
+        return Err(root
+            .field("samples_per_path")
+            .error(format!(
+                "candidates x samples_per_path must be at most {MAX_WAYPOINTS_PER_ANSWER} in one answer \
+                 (the message size limit), got {candidates} x {samples_per_path}; use StreamCandidates"
+            ))
+            .into());
+    }
+    let duration_s = match request.duration_s {
+        0.0 => None,
+        d => Some(convert::positive(&root.field("duration_s"), d)?),
+    };
+    let mut plan = PlanRequest::new(
+        session.scene.clone(),
+        start,
+        goal,
+        session.request_seed(request.seed, sequence),
+    );
+    if let Some(wire_scene) = &request.scene {
+        plan.scene = scene_from_wire(state, &frames, &root.field("scene"), wire_scene)?;
+    }
+    if request.step_m != 0.0 {
+        plan.step_m = convert::in_range(&root.field("step_m"), request.step_m, 1e-3, MAX_STEP_M)?;
+    }
+    if let Some(bias) = request.goal_bias {
+        let p = root.field("goal_bias");
+        let b = convert::in_range(&p, bias, 0.0, 1.0)?;
+        if b >= 1.0 {
+            return Err(p.error("must be < 1").into());
+        }
+        plan.goal_bias = b;
+    }
+    plan.tuning.tool_limits.max_speed_m_s = match request.max_tool_speed_m_s {
+        0.0 => DEFAULT_MAX_TOOL_SPEED_M_S,
+        v => convert::positive(&root.field("max_tool_speed_m_s"), v)?,
+    };
+    plan.vias = vias;
+    plan.candidates = candidates;
+    plan.iterations = if request.iterations_per_candidate.is_empty() {
+        vec![iterations]
+    } else {
+        request.iterations_per_candidate.clone()
+    };
+    plan.replacement_tries = request.replacement_tries_per_candidate.clone();
+    plan.samples_per_path = samples_per_path;
+    plan.duration_s = duration_s;
+
+    // Everything is valid: now the inline scene becomes the session's.
+    if request.scene.is_some() {
+        set_scene(session, plan.scene.clone());
+    }
+    request.seed = Some(plan.seed);
+    request.candidates = candidates;
+    request.iterations = iterations;
+    request.samples_per_path = samples_per_path;
+    request.step_m = plan.step_m;
+    request.goal_bias = Some(plan.goal_bias);
+    request.max_tool_speed_m_s = plan.tuning.tool_limits.max_speed_m_s;
+    session.plans_made += 1;
+    Ok(PreparedPlan {
+        request: plan,
+        model: session.spec.model.clone(),
+        threads: state.config.planning_threads,
+        calibration_version: session.calibration_version,
+        scene_version: session.scene_version,
+        plan_number: session.plans_made,
+    })
+}
+
+/// Raises `stop` when dropped (the call was cancelled) or when `deadline` is near.
+pub(crate) struct StopGuard {
+    stop: Arc<AtomicBool>,
+    timer: Option<tokio::task::JoinHandle<()>>,
+}
+
+impl StopGuard {
+    /// A guard raising `stop` at 80% of `deadline`, if any (the rest is left for smoothing,
+    /// reachability and the answer).
+    pub(crate) fn new(deadline: Option<Duration>) -> Self {
+        let stop = Arc::new(AtomicBool::new(false));
+        let timer = deadline.map(|d| {
+            let stop = stop.clone();
+            tokio::spawn(async move {
+                tokio::time::sleep(d.mul_f64(0.8)).await;
+                stop.store(true, Ordering::Relaxed);
+            })
+        });
+        Self { stop, timer }
+    }
+
+    /// The flag the planner polls.
+    pub(crate) fn flag(&self) -> Arc<AtomicBool> {
+        self.stop.clone()
+    }
+}
+
+impl Drop for StopGuard {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.timer.take() {
+            t.abort();
+        }
+    }
+}
+
+/// The call's deadline from its `grpc-timeout` header (e.g. `100m`), if any.
+pub(crate) fn grpc_timeout(metadata: &tonic::metadata::MetadataMap) -> Option<Duration> {
+    let text = metadata.get("grpc-timeout")?.to_str().ok()?;
+    let (value, unit) = text.split_at(text.len().checked_sub(1)?);
+    let value: u64 = value.parse().ok()?;
+    Some(match unit {
+        "H" => Duration::from_secs(value.saturating_mul(3600)),
+        "M" => Duration::from_secs(value.saturating_mul(60)),
+        "S" => Duration::from_secs(value),
+        "m" => Duration::from_millis(value),
+        "u" => Duration::from_micros(value),
+        "n" => Duration::from_nanos(value),
+        _ => return None,
+    })
+}
+
+/// Runs a prepared plan on the blocking pool, calling `on_candidate` (from that thread) with
+/// each candidate in order as it is final.
+pub(crate) async fn run_plan(
+    prepared: &PreparedPlan,
+    stop: Arc<AtomicBool>,
+    mut on_candidate: impl FnMut(&candidates::Candidate) + Send + 'static,
+) -> Result<PlanOutcome, ServiceError> {
+    let model = prepared.model.clone();
+    let request = prepared.request.clone();
+    let threads = prepared.threads;
+    tokio::task::spawn_blocking(move || {
+        candidates::plan_candidates_streaming(
+            &model,
+            &request,
+            &PlanLimits::default(),
+            threads,
+            &stop,
+            &mut on_candidate,
+        )
+    })
+    .await
+    .map_err(|e| ServiceError::Internal(format!("planning task failed: {e}")))?
+    .map_err(|e| planner_field_error(&e.to_string()))
+}
+
+/// The id of candidate `index` of plan `plan_number`.
+fn candidate_id(plan_number: u32, index: u32) -> String {
+    format!("plan-{plan_number}.c{index}")
+}
+
+/// The wire form of a planner candidate.
+pub(crate) fn candidate_to_wire(plan_number: u32, c: &candidates::Candidate) -> pb::Candidate {
+    let status = match c.status {
+        CandidateStatus::Ok => pb::CandidateStatus::Ok,
+        CandidateStatus::NoPath => pb::CandidateStatus::NoPath,
+        CandidateStatus::StartInCollision => pb::CandidateStatus::StartInCollision,
+        CandidateStatus::GoalInCollision => pb::CandidateStatus::GoalInCollision,
+        CandidateStatus::ViaInCollision => pb::CandidateStatus::ViaInCollision,
+        CandidateStatus::OutOfBounds => pb::CandidateStatus::OutOfBounds,
+    };
+    let r = &c.reachability;
+    pb::Candidate {
+        candidate_id: candidate_id(plan_number, c.index),
+        index: c.index,
+        status: status as i32,
+        waypoints: c
+            .waypoints
+            .iter()
+            .map(|w| pb::TimedPose {
+                time_s: w.time_s,
+                pose: Some(convert::pose_to_wire(
+                    &holoplan_planner::math::pose_from_parts(w.position_m.coords, w.orientation),
+                    pb::Frame::Base,
+                )),
+            })
+            .collect(),
+        length_m: c.length_m,
+        min_clearance_m: finite_or_max(c.min_clearance_m),
+        duration_s: c.duration_s,
+        iterations_run: c.iterations_run,
+        tree_size: c.tree_size,
+        reachability: Some(pb::Reachability {
+            ik_reachable: r.checked && r.first_unreachable_sample.is_none(),
+            first_unreachable_sample: r.first_unreachable_sample,
+            arm_clear: r.checked && r.arm_clear,
+            first_colliding_sample: r.first_contact.as_ref().map(|(s, _, _)| *s),
+            first_contact: r
+                .first_contact
+                .as_ref()
+                .map(|(_, body, other)| format!("{body} ~ {other}"))
+                .unwrap_or_default(),
+            checked: r.checked,
+            arm_min_clearance_m: r.arm_min_clearance_m.map(finite_or_max),
+        }),
+        similar_to: c.similar_to,
+        replacements: c.replacement_tries_run,
+        blocked_by: c.blocked_by.clone().unwrap_or_default(),
+    }
+}
+
+/// JSON has no infinity: an empty scene's clearance is reported as f64::MAX.
+fn finite_or_max(v: f64) -> f64 {
+    if v.is_finite() { v } else { f64::MAX }
+}
+
+/// Stores a finished plan in the session and fills the effective request's per-candidate
+/// counts (what actually ran, so a replay runs exactly that).
+pub(crate) fn store_plan(
+    session: &mut Session,
+    prepared: &PreparedPlan,
+    outcome: &PlanOutcome,
+    request: &mut pb::PlanCandidatesRequest,
+) -> pb::PlanCandidatesResponse {
+    request.iterations_per_candidate = outcome
+        .candidates
+        .iter()
+        .map(|c| c.iterations_run)
+        .collect();
+    request.replacement_tries_per_candidate = outcome
+        .candidates
+        .iter()
+        .map(|c| c.replacement_tries_run)
+        .collect();
+    let plan_id = format!("plan-{}", prepared.plan_number);
+    let wire: Vec<pb::Candidate> = outcome
+        .candidates
+        .iter()
+        .map(|c| candidate_to_wire(prepared.plan_number, c))
+        .collect();
+    let stored = outcome
+        .candidates
+        .iter()
+        .zip(&wire)
+        .map(|(c, w)| StoredCandidate {
+            id: w.candidate_id.clone(),
+            wire: w.clone(),
+            path: c
+                .waypoints
+                .iter()
+                .map(|p| TimedPose {
+                    time_s: p.time_s,
+                    base_from_tool: holoplan_planner::math::pose_from_parts(
+                        p.position_m.coords,
+                        p.orientation,
+                    ),
+                })
+                .collect(),
+        })
+        .collect();
+    session.invalidate_from(FlowState::Created);
+    session.plan = Some(StoredPlan {
+        id: plan_id.clone(),
+        calibration_version: prepared.calibration_version,
+        scene_version: prepared.scene_version,
+        candidates: stored,
+    });
+    session.state = FlowState::Planned;
+    pb::PlanCandidatesResponse {
+        plan_id,
+        seed: prepared.request.seed,
+        candidates: wire,
+        calibration_version: prepared.calibration_version,
+        scene_version: prepared.scene_version,
+        iterations: request.iterations,
+        diversity_threshold_m: prepared.request.tuning.diversity.threshold_m,
+    }
+}
+
+/// The plan id a prepared plan will have.
+pub(crate) fn plan_id(prepared: &PreparedPlan) -> String {
+    format!("plan-{}", prepared.plan_number)
+}
+
+/// Candidates a prepared plan will produce.
+pub(crate) fn candidate_count(prepared: &PreparedPlan) -> u32 {
+    prepared.request.candidates
+}
+
+/// The prepared plan's number (for candidate ids).
+pub(crate) fn plan_number(prepared: &PreparedPlan) -> u32 {
+    prepared.plan_number
+}

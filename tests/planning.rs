@@ -1,0 +1,442 @@
+//! UpdateScene, PlanCandidates, StreamCandidates and SolveIK over real gRPC.
+
+mod support;
+
+use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
+use support::TestServer;
+use tokio_stream::StreamExt;
+use tonic::{Code, transport::Channel};
+
+/// The Gen3's home tool orientation (w, x, y, z): the gripper points along base x.
+const TOOL_DOWN_X: [f64; 4] = [0.5, 0.5, 0.5, 0.5];
+
+fn pose(x: f64, y: f64, z: f64) -> pb::Pose {
+    pb::Pose {
+        position_m: Some(pb::Vector3 { x, y, z }),
+        orientation: Some(pb::Quaternion {
+            w: TOOL_DOWN_X[0],
+            x: TOOL_DOWN_X[1],
+            y: TOOL_DOWN_X[2],
+            z: TOOL_DOWN_X[3],
+        }),
+        frame: pb::Frame::Base as i32,
+    }
+}
+
+fn crate_box(id: &str, x: f64, y: f64, z: f64) -> pb::Obstacle {
+    pb::Obstacle {
+        id: id.into(),
+        pose: Some(pb::Pose {
+            position_m: Some(pb::Vector3 { x, y, z }),
+            ..Default::default()
+        }),
+        shape: Some(pb::obstacle::Shape::Box(pb::Box {
+            half_extents: Some(pb::Vector3 {
+                x: 0.03,
+                y: 0.03,
+                z: 0.08,
+            }),
+        })),
+    }
+}
+
+async fn session(client: &mut HoloPlanClient<Channel>, seed: u64) -> String {
+    client
+        .create_session(pb::CreateSessionRequest {
+            seed: Some(seed),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .session
+        .unwrap()
+        .session_id
+}
+
+fn plan_request(session_id: &str) -> pb::PlanCandidatesRequest {
+    pb::PlanCandidatesRequest {
+        session_id: session_id.into(),
+        start: Some(pose(0.5, -0.2, 0.35)),
+        goal: Some(pose(0.5, 0.2, 0.35)),
+        scene: Some(pb::Scene {
+            obstacles: vec![crate_box("camera", 0.5, 0.0, 0.35)],
+            ..Default::default()
+        }),
+        iterations: 1500,
+        ..Default::default()
+    }
+}
+
+#[tokio::test]
+async fn plan_candidates_default_four_deterministic_and_streamed_alike() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    let a = session(&mut client, 7).await;
+    let plan = client
+        .plan_candidates(plan_request(&a))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(plan.candidates.len(), 4);
+    assert_eq!(plan.plan_id, "plan-1");
+    let ok: Vec<_> = plan
+        .candidates
+        .iter()
+        .filter(|c| c.status == pb::CandidateStatus::Ok as i32)
+        .collect();
+    assert!(
+        ok.len() >= 3,
+        "{:?}",
+        plan.candidates.iter().map(|c| c.status).collect::<Vec<_>>()
+    );
+    for c in &ok {
+        assert_eq!(c.waypoints.len(), 100, "default samples per path");
+        assert!(c.length_m > 0.4, "must go around the box: {}", c.length_m);
+        assert!(
+            c.min_clearance_m >= 0.05 - 1e-9,
+            "margin kept: {}",
+            c.min_clearance_m
+        );
+        assert!(c.reachability.as_ref().unwrap().checked);
+    }
+
+    // Same session seed, same request sequence: the same bytes.
+    let b = session(&mut client, 7).await;
+    let again = client
+        .plan_candidates(plan_request(&b))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(
+        prost::Message::encode_to_vec(&again),
+        prost::Message::encode_to_vec(&plan)
+    );
+
+    // Streamed: the same candidates, one message each, in candidate order.
+    let c = session(&mut client, 7).await;
+    let mut stream = client
+        .stream_candidates(plan_request(&c))
+        .await
+        .unwrap()
+        .into_inner();
+    let mut streamed = Vec::new();
+    while let Some(m) = stream.next().await {
+        let m = m.unwrap();
+        assert_eq!(m.total, 4);
+        assert_eq!(m.seed, plan.seed);
+        streamed.push(m.candidate.unwrap());
+    }
+    assert_eq!(streamed, plan.candidates);
+}
+
+#[tokio::test]
+async fn plan_limits_at_and_one_past() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    let id = session(&mut client, 1).await;
+    let base = || pb::PlanCandidatesRequest {
+        session_id: id.clone(),
+        start: Some(pose(0.5, -0.2, 0.35)),
+        goal: Some(pose(0.5, 0.2, 0.35)),
+        ..Default::default()
+    };
+    let cases: Vec<(pb::PlanCandidatesRequest, &str)> = vec![
+        (
+            pb::PlanCandidatesRequest {
+                candidates: 33,
+                ..base()
+            },
+            "candidates: at most 32 allowed, got 33",
+        ),
+        (
+            pb::PlanCandidatesRequest {
+                iterations: 100_001,
+                ..base()
+            },
+            "iterations: at most 100000 allowed, got 100001",
+        ),
+        (
+            pb::PlanCandidatesRequest {
+                vias: vec![pose(0.5, 0.0, 0.4); 17],
+                ..base()
+            },
+            "vias: at most 16 allowed, got 17",
+        ),
+        (
+            pb::PlanCandidatesRequest {
+                samples_per_path: 5_001,
+                ..base()
+            },
+            "samples_per_path: at most 5000 allowed, got 5001",
+        ),
+        (
+            pb::PlanCandidatesRequest {
+                goal: None,
+                ..base()
+            },
+            "goal: is required",
+        ),
+    ];
+    for (request, message) in cases {
+        let status = client.plan_candidates(request).await.unwrap_err();
+        assert_eq!(status.code(), Code::InvalidArgument, "{message}");
+        assert_eq!(status.message(), message);
+    }
+    // At the limits (an obstacle-free straight line needs no iterations, so this is quick).
+    let at = client
+        .plan_candidates(pb::PlanCandidatesRequest {
+            candidates: 32,
+            iterations: 100,
+            vias: vec![pose(0.5, 0.0, 0.4); 16],
+            samples_per_path: 1_250,
+            ..base()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(at.candidates.len(), 32);
+    let one_long = client
+        .plan_candidates(pb::PlanCandidatesRequest {
+            candidates: 1,
+            samples_per_path: 5_000,
+            ..base()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(one_long.candidates[0].waypoints.len() >= 5_000);
+    // One answer must fit the message limit: past it, the request is refused up front...
+    let too_big = client
+        .plan_candidates(pb::PlanCandidatesRequest {
+            candidates: 32,
+            samples_per_path: 5_000,
+            ..base()
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(too_big.code(), Code::InvalidArgument);
+    assert!(
+        too_big.message().contains("StreamCandidates"),
+        "{}",
+        too_big.message()
+    );
+    // ...while the stream, one candidate per message, takes the full limits.
+    let mut stream = client
+        .stream_candidates(pb::PlanCandidatesRequest {
+            candidates: 32,
+            samples_per_path: 5_000,
+            ..base()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let mut n = 0;
+    while let Some(m) = stream.next().await {
+        assert!(m.unwrap().candidate.unwrap().waypoints.len() >= 5_000);
+        n += 1;
+    }
+    assert_eq!(n, 32);
+}
+
+#[tokio::test]
+async fn scene_errors_name_the_field_and_limits_hold() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    let id = session(&mut client, 1).await;
+    let mut bad = crate_box("b", 0.5, 0.0, 0.3);
+    bad.shape = Some(pb::obstacle::Shape::Box(pb::Box {
+        half_extents: Some(pb::Vector3 {
+            x: 0.0,
+            y: 0.1,
+            z: 0.1,
+        }),
+    }));
+    let scene = |obstacles: Vec<pb::Obstacle>| pb::UpdateSceneRequest {
+        session_id: id.clone(),
+        scene: Some(pb::Scene {
+            obstacles,
+            ..Default::default()
+        }),
+    };
+    let status = client
+        .update_scene(scene(vec![crate_box("a", 0.5, 0.0, 0.3), bad]))
+        .await
+        .unwrap_err();
+    assert_eq!(status.code(), Code::InvalidArgument);
+    assert_eq!(
+        status.message(),
+        "scene.obstacles[1].box.half_extents.x: must be > 0"
+    );
+    let dup = client
+        .update_scene(scene(vec![
+            crate_box("a", 0.5, 0.0, 0.3),
+            crate_box("a", -0.5, 0.0, 0.3),
+        ]))
+        .await
+        .unwrap_err();
+    assert_eq!(dup.code(), Code::InvalidArgument);
+    assert!(
+        dup.message().starts_with("scene.obstacles[1].id"),
+        "{}",
+        dup.message()
+    );
+
+    let many = |n: usize| {
+        (0..n)
+            .map(|i| crate_box(&format!("o{i}"), -0.9 + 0.005 * i as f64, -0.9, 1.0))
+            .collect::<Vec<_>>()
+    };
+    let ok = client
+        .update_scene(scene(many(256)))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(ok.obstacle_count, 256);
+    assert_eq!(ok.scene_version, 1);
+    let over = client.update_scene(scene(many(257))).await.unwrap_err();
+    assert_eq!(over.code(), Code::InvalidArgument);
+    assert!(over.message().contains("at most 256"), "{}", over.message());
+
+    // WORLD poses need a calibration.
+    let mut world = crate_box("w", 0.5, 0.0, 0.3);
+    world.pose.as_mut().unwrap().frame = pb::Frame::World as i32;
+    let status = client.update_scene(scene(vec![world])).await.unwrap_err();
+    assert_eq!(status.code(), Code::FailedPrecondition);
+    assert!(
+        status.message().contains("scene.obstacles[0].pose"),
+        "{}",
+        status.message()
+    );
+    assert!(
+        status.message().contains("Calibrate"),
+        "{}",
+        status.message()
+    );
+}
+
+#[tokio::test]
+async fn solve_ik_for_explicit_poses_and_before_a_selection() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    let id = session(&mut client, 3).await;
+    // Nothing selected yet: SolveIK of the selection is refused, naming the state.
+    let status = client
+        .solve_ik(pb::SolveIkRequest {
+            session_id: id.clone(),
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(status.code(), Code::FailedPrecondition);
+    assert!(
+        status.message().contains("SESSION_CREATED"),
+        "{}",
+        status.message()
+    );
+
+    // A 2 s straight line from near the home tool pose, 120 samples, cosine-timed.
+    let n = 120;
+    let poses: Vec<pb::TimedPose> = (0..n)
+        .map(|i| {
+            let s = i as f64 / (n - 1) as f64;
+            let u = 0.5 - 0.5 * (std::f64::consts::PI * s).cos();
+            pb::TimedPose {
+                time_s: 2.0 * s,
+                pose: Some(pose(0.55, -0.05 + 0.1 * u, 0.40)),
+            }
+        })
+        .collect();
+    let solved = client
+        .solve_ik(pb::SolveIkRequest {
+            session_id: id.clone(),
+            poses: poses.clone(),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(solved.unreachable_samples.is_empty());
+    assert!(!solved.trajectory_id.is_empty());
+    let trajectory = solved.trajectory.unwrap();
+    assert_eq!(trajectory.points.len(), n);
+    assert_eq!(trajectory.joint_names.len(), 7);
+    assert!(solved.worst_position_error_m <= 1e-5);
+    let first = &trajectory.points[0];
+    assert!(first.velocities_rad_s.iter().all(|v| *v == 0.0));
+    // Neighbouring samples move little: no flips.
+    for w in trajectory.points.windows(2) {
+        for (a, b) in w[0].positions_rad.iter().zip(&w[1].positions_rad) {
+            assert!((a - b).abs() < 0.1, "joint jump {a} -> {b}");
+        }
+    }
+    assert!(solved.valid, "{:?}", solved.validation_errors);
+
+    // Time-optimal retiming is shorter than the cosine law's 2 s.
+    let fast = client
+        .solve_ik(pb::SolveIkRequest {
+            session_id: id.clone(),
+            poses,
+            time_law: pb::TimeLaw::TimeOptimal as i32,
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(fast.duration_s < 2.0, "{}", fast.duration_s);
+
+    // A pose far outside the workspace: an OK answer naming the sample.
+    let far = client
+        .solve_ik(pb::SolveIkRequest {
+            session_id: id.clone(),
+            poses: vec![
+                pb::TimedPose {
+                    time_s: 0.0,
+                    pose: Some(pose(0.55, 0.0, 0.40)),
+                },
+                pb::TimedPose {
+                    time_s: 1.0,
+                    pose: Some(pose(3.0, 0.0, 0.40)),
+                },
+            ],
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(far.unreachable_samples, vec![1]);
+    assert!(far.trajectory_id.is_empty());
+    assert!(!far.valid);
+
+    // Bad input names the field.
+    let nan = client
+        .solve_ik(pb::SolveIkRequest {
+            session_id: id.clone(),
+            poses: vec![pb::TimedPose {
+                time_s: f64::NAN,
+                pose: Some(pose(0.55, 0.0, 0.40)),
+            }],
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(nan.code(), Code::InvalidArgument);
+    assert_eq!(nan.message(), "poses[0].time_s: must be finite");
+    let zero_q = client
+        .solve_ik(pb::SolveIkRequest {
+            session_id: id,
+            poses: vec![pb::TimedPose {
+                time_s: 0.0,
+                pose: Some(pb::Pose {
+                    position_m: Some(pb::Vector3::default()),
+                    orientation: Some(pb::Quaternion::default()),
+                    frame: 0,
+                }),
+            }],
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(zero_q.code(), Code::InvalidArgument);
+    assert!(zero_q.message().starts_with("poses[0].pose.orientation:"));
+}
