@@ -87,7 +87,7 @@ fn object_shape(
 fn zone_shape(shape: &pb::protection_zone::Shape) -> pb::obstacle::Shape {
     use pb::{obstacle::Shape as O, protection_zone::Shape as Z};
     match shape {
-        Z::Box(b) => O::Box(b.clone()),
+        Z::Box(b) => O::Box(*b),
         Z::Sphere(s) => O::Sphere(*s),
         Z::Cylinder(c) => O::Cylinder(*c),
         Z::Capsule(c) => O::Capsule(*c),
