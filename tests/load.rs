@@ -1,0 +1,158 @@
+//! Load: 32 sessions planning at once. Each session's answers are byte-identical to the same
+//! session run alone, every session's recording is complete, and health stays SERVING.
+
+mod support;
+
+use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
+use prost::Message;
+use support::TestServer;
+use tonic::transport::Channel;
+use tonic_health::pb::{HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient};
+
+const SESSIONS: u64 = 32;
+
+fn pose(x: f64, y: f64, z: f64) -> pb::Pose {
+    pb::Pose {
+        position_m: Some(pb::Vector3 { x, y, z }),
+        orientation: Some(pb::Quaternion {
+            w: 0.5,
+            x: 0.5,
+            y: 0.5,
+            z: 0.5,
+        }),
+        frame: 0,
+    }
+}
+
+/// One scripted session: create (seeded), plan around a box, solve the first candidate's path
+/// as explicit poses, close. Returns the encoded answers (without the random session id).
+async fn scripted(mut client: HoloPlanClient<Channel>, seed: u64) -> Vec<Vec<u8>> {
+    let session = client
+        .create_session(pb::CreateSessionRequest {
+            seed: Some(seed),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .session
+        .unwrap();
+    let id = session.session_id;
+    let plan = client
+        .plan_candidates(pb::PlanCandidatesRequest {
+            session_id: id.clone(),
+            start: Some(pose(0.5, -0.2, 0.35)),
+            goal: Some(pose(0.5, 0.2, 0.35)),
+            scene: Some(pb::Scene {
+                obstacles: vec![pb::Obstacle {
+                    id: "box".into(),
+                    pose: Some(pb::Pose {
+                        position_m: Some(pb::Vector3 {
+                            x: 0.5,
+                            y: 0.0,
+                            z: 0.35,
+                        }),
+                        ..Default::default()
+                    }),
+                    shape: Some(pb::obstacle::Shape::Box(pb::Box {
+                        half_extents: Some(pb::Vector3 {
+                            x: 0.03,
+                            y: 0.03,
+                            z: 0.08,
+                        }),
+                    })),
+                }],
+                ..Default::default()
+            }),
+            candidates: 2,
+            iterations: 800,
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let mut answers = vec![plan.encode_to_vec()];
+    let path = plan
+        .candidates
+        .iter()
+        .find(|c| c.status == pb::CandidateStatus::Ok as i32)
+        .map(|c| c.waypoints.clone())
+        .unwrap_or_default();
+    if !path.is_empty() {
+        let solved = client
+            .solve_ik(pb::SolveIkRequest {
+                session_id: id.clone(),
+                poses: path,
+                start_joints_rad: vec![
+                    0.0,
+                    0.2617993877991494,
+                    3.141592653589793,
+                    -2.2689280275926285,
+                    0.0,
+                    0.9599310885968813,
+                    1.5707963267948966,
+                ],
+                ..Default::default()
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        answers.push(solved.encode_to_vec());
+    }
+    client
+        .close_session(pb::CloseSessionRequest { session_id: id })
+        .await
+        .unwrap();
+    answers
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn concurrent_sessions_answer_as_if_alone() {
+    let server = TestServer::start().await;
+    let channel = server.channel().await;
+    let mut health = HealthClient::new(channel.clone());
+
+    let concurrent: Vec<_> = (0..SESSIONS)
+        .map(|seed| tokio::spawn(scripted(HoloPlanClient::new(channel.clone()), seed)))
+        .collect();
+    let status = health
+        .check(HealthCheckRequest::default())
+        .await
+        .unwrap()
+        .into_inner()
+        .status;
+    assert_eq!(status, ServingStatus::Serving as i32, "health under load");
+    let mut together = Vec::new();
+    for task in concurrent {
+        together.push(task.await.unwrap());
+    }
+
+    for seed in 0..SESSIONS {
+        let alone = scripted(HoloPlanClient::new(channel.clone()), seed).await;
+        assert_eq!(
+            alone, together[seed as usize],
+            "session with seed {seed} answered differently under load"
+        );
+    }
+
+    // Every session (32 under load, 32 alone) left a complete, readable recording.
+    let files: Vec<_> = std::fs::read_dir(server.sessions_dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(files.len(), 2 * SESSIONS as usize);
+    for file in files {
+        let bytes = std::fs::read(&file).unwrap();
+        let recording = holoplan_recorder::read_session(&bytes).unwrap();
+        assert!(recording.complete, "{} is not finished", file.display());
+        assert!(recording.calls.len() >= 3, "{}", file.display());
+        assert!(recording.calls.iter().all(|c| c.status.is_some()));
+    }
+    let status = health
+        .check(HealthCheckRequest::default())
+        .await
+        .unwrap()
+        .into_inner()
+        .status;
+    assert_eq!(status, ServingStatus::Serving as i32);
+}
