@@ -26,6 +26,12 @@ enum Command {
         /// The robot: `sim` (embedded simulated arm) or `kortex://HOST[:PORT]`.
         #[arg(long, env = "HOLOPLAN_ROBOT", default_value = "sim")]
         robot: String,
+        /// A file whose first line is the operator token (or set HOLOPLAN_TOKEN).
+        #[arg(long, env = "HOLOPLAN_TOKEN_FILE")]
+        token_file: Option<String>,
+        /// Serve on a non-loopback address without an operator token.
+        #[arg(long)]
+        insecure: bool,
     },
 }
 
@@ -43,10 +49,16 @@ fn main() -> ExitCode {
             listen,
             sessions_dir,
             robot,
+            token_file,
+            insecure,
         } => serve(RawConfig {
             listen,
             sessions_dir,
             robot,
+            // Read here, not in a flag, so the token never shows in `ps`.
+            token: std::env::var("HOLOPLAN_TOKEN").ok(),
+            token_file,
+            insecure,
         }),
     }
 }

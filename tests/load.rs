@@ -7,7 +7,9 @@ use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
 use prost::Message;
 use support::TestServer;
 use tonic::transport::Channel;
-use tonic_health::pb::{HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient};
+use tonic_health::pb::{
+    HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
+};
 
 const SESSIONS: u64 = 32;
 

@@ -81,6 +81,12 @@ pub struct RawConfig {
     pub sessions_dir: String,
     /// `--robot` / `HOLOPLAN_ROBOT`.
     pub robot: String,
+    /// `HOLOPLAN_TOKEN`: the operator token (robot-moving RPCs need it when set).
+    pub token: Option<String>,
+    /// `--token-file`: a file holding the operator token (first line).
+    pub token_file: Option<String>,
+    /// `--insecure`: allow a non-loopback address without a token.
+    pub insecure: bool,
 }
 
 /// The validated configuration.
@@ -106,6 +112,9 @@ pub struct Config {
     pub robot: RobotSpec,
     /// Request limits.
     pub limits: Limits,
+    /// The operator token robot-moving RPCs need, if any. Never recorded.
+    #[serde(skip)]
+    pub operator_token: Option<String>,
     /// A session unused for this long is closed (its recording finished).
     #[serde(with = "duration_s")]
     pub session_idle_timeout: Duration,
@@ -136,6 +145,7 @@ impl Config {
             speed_fraction: 0.8,
             robot: RobotSpec::Sim,
             limits: Limits::default(),
+            operator_token: None,
             session_idle_timeout: Duration::from_secs(30 * 60),
             idle_sweep_period: Duration::from_secs(10),
         }
@@ -164,10 +174,38 @@ impl Config {
             ));
         }
         let robot = parse_robot(&raw.robot).map_err(|e| errors.push(e)).ok();
+        let token = match (&raw.token, &raw.token_file) {
+            (Some(_), Some(_)) => {
+                errors.push("token: give HOLOPLAN_TOKEN or --token-file, not both".to_owned());
+                None
+            }
+            (Some(t), None) => Some(t.trim().to_owned()),
+            (None, Some(path)) => match std::fs::read_to_string(path) {
+                Ok(text) => Some(text.lines().next().unwrap_or("").trim().to_owned()),
+                Err(e) => {
+                    errors.push(format!("token-file {path:?}: {e}"));
+                    None
+                }
+            },
+            (None, None) => None,
+        };
+        if token.as_deref() == Some("") {
+            errors.push("token: must not be empty".to_owned());
+        }
+        if let Some(addr) = listen {
+            // Anyone who can reach a non-loopback port could move the arm.
+            if !addr.ip().is_loopback() && token.is_none() && !raw.insecure {
+                errors.push(format!(
+                    "listen {addr}: serving beyond this machine needs an operator token \
+                     (HOLOPLAN_TOKEN or --token-file); pass --insecure to serve without one"
+                ));
+            }
+        }
         match (listen, robot) {
             (Some(listen), Some(robot)) if errors.is_empty() => {
                 let mut config = Self::new(listen, sessions_dir);
                 config.robot = robot;
+                config.operator_token = token;
                 Ok(config)
             }
             _ => Err(ConfigErrors(errors)),
@@ -189,7 +227,33 @@ mod tests {
             listen: listen.into(),
             sessions_dir: dir.into(),
             robot: robot.into(),
+            ..RawConfig::default()
         }
+    }
+
+    #[test]
+    fn non_loopback_needs_a_token_or_insecure() {
+        let e = Config::from_raw(&raw("0.0.0.0:50051", "s", "sim")).unwrap_err();
+        assert!(e.to_string().contains("--insecure"), "{e}");
+        let insecure = RawConfig {
+            insecure: true,
+            ..raw("0.0.0.0:50051", "s", "sim")
+        };
+        assert!(Config::from_raw(&insecure).is_ok());
+        let token = RawConfig {
+            token: Some("t0k".into()),
+            ..raw("0.0.0.0:50051", "s", "sim")
+        };
+        assert_eq!(
+            Config::from_raw(&token).unwrap().operator_token.as_deref(),
+            Some("t0k")
+        );
+        let both = RawConfig {
+            token: Some("a".into()),
+            token_file: Some("/nonexistent".into()),
+            ..raw("127.0.0.1:1", "s", "sim")
+        };
+        assert!(Config::from_raw(&both).is_err());
     }
 
     #[test]

@@ -12,6 +12,7 @@
 //! - [`service`]: the RPC handlers.
 #![forbid(unsafe_code)]
 
+pub mod auth;
 mod calibration_rpc;
 pub mod config;
 pub mod error;

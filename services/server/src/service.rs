@@ -81,7 +81,10 @@ impl HoloPlanService {
     /// Ends the setup of a server-streaming call: records its effective request now, then each
     /// item as it is sent and the final status when the stream ends (CANCELLED if the client
     /// went away), and answers with the stream.
-    #[allow(dead_code, reason = "WatchSelection and Execute use it; they are being wired")]
+    #[allow(
+        dead_code,
+        reason = "WatchSelection and Execute use it; they are being wired"
+    )]
     pub(crate) fn finish_stream<Req, T, S>(
         call: SessionCall,
         rpc: &'static str,
