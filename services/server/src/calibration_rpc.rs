@@ -45,7 +45,8 @@ pub(crate) async fn calibrate(
         .iter()
         .any(|p| p.use_measured_tool_position)
     {
-        let joints = state.robot_joints().await?;
+        let joints =
+            crate::robot_rpc::measured_joints(state, session, sequence, "Calibrate").await?;
         session
             .spec
             .model

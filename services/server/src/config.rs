@@ -112,6 +112,10 @@ pub struct Config {
     /// How often idle sessions are looked for.
     #[serde(with = "duration_s")]
     pub idle_sweep_period: Duration,
+    /// How long an Execute may keep the arm moving after its client went away (stream dropped
+    /// or no longer read) before the robot is stopped.
+    #[serde(with = "duration_s")]
+    pub execution_watchdog: Duration,
 }
 
 mod duration_s {
@@ -138,6 +142,7 @@ impl Config {
             limits: Limits::default(),
             session_idle_timeout: Duration::from_secs(30 * 60),
             idle_sweep_period: Duration::from_secs(10),
+            execution_watchdog: Duration::from_secs(1),
         }
     }
 

@@ -10,6 +10,7 @@
 //! - [`error`]: the one error -> `tonic::Status` table.
 //! - [`session`]: sessions, their state machine and the session table.
 //! - [`service`]: the RPC handlers.
+//! - `robot_rpc`: the robot RPCs (Execute with its checks and watchdog, Stop, state).
 #![forbid(unsafe_code)]
 
 mod calibration_rpc;
@@ -20,6 +21,7 @@ mod kinematics_rpc;
 pub mod limits;
 mod planning_rpc;
 pub mod recording;
+mod robot_rpc;
 pub mod service;
 pub mod session;
 mod sessions_rpc;
@@ -54,10 +56,27 @@ pub async fn run(
     config: Config,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), ServeError> {
-    let max_message_bytes = config.limits.max_message_bytes;
-    let idle_timeout = config.session_idle_timeout;
-    let sweep_period = config.idle_sweep_period;
-    let state = Arc::new(ServerState::new(config));
+    run_with_state(listener, Arc::new(ServerState::new(config)), shutdown).await
+}
+
+/// Serves holoplan over `state` (its robot injected by the caller: tests pass a simulated arm
+/// with their own speed) on `listener` until `shutdown` resolves.
+///
+/// The robot is connected in the background: a robot that cannot be reached does not stop the
+/// server; it is reported DISCONNECTED, robot RPCs answer UNAVAILABLE, and connecting is retried
+/// every [`ROBOT_RECONNECT_PERIOD`]. At the end the robot is disconnected (Kortex: CloseSession).
+pub async fn run_with_state(
+    listener: TcpListener,
+    state: Arc<ServerState>,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), ServeError> {
+    let max_message_bytes = state.config.limits.max_message_bytes;
+    let idle_timeout = state.config.session_idle_timeout;
+    let sweep_period = state.config.idle_sweep_period;
+    let robot_link = tokio::spawn(keep_robot_connected(
+        state.robot.clone(),
+        state.config.robot.to_uri(),
+    ));
 
     let (health_reporter, health_service) = tonic_health::server::health_reporter();
     health_reporter
@@ -108,8 +127,50 @@ pub async fn run(
         .serve_with_incoming_shutdown(TcpListenerStream::new(listener), shutdown)
         .await;
     sweeper.abort();
+    robot_link.abort();
+    if let Err(e) = state.robot.disconnect().await {
+        tracing::warn!("disconnecting the robot: {e}");
+    }
     health_reporter
         .set_not_serving::<HoloPlanServer<HoloPlanService>>()
         .await;
     result.map_err(ServeError::from)
+}
+
+/// How often connecting to an unreachable robot is retried.
+pub const ROBOT_RECONNECT_PERIOD: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// Connects the robot, and reconnects it whenever its connection is lost, until aborted.
+async fn keep_robot_connected(robot: Arc<dyn holoplan_kortex::RobotDriver>, uri: String) {
+    use holoplan_kortex::ConnectionState;
+    let mut watch = robot.watch_state();
+    let mut failures = 0u64;
+    loop {
+        let connection = watch.borrow_and_update().connection.clone();
+        if matches!(
+            connection,
+            ConnectionState::Connected | ConnectionState::Connecting
+        ) {
+            if watch.changed().await.is_err() {
+                return;
+            }
+            continue;
+        }
+        match robot.connect().await {
+            Ok(()) => {
+                tracing::info!(robot = %uri, "robot connected");
+                failures = 0;
+            }
+            Err(e) => {
+                // The first failure of a streak is worth a warning; the retries are not.
+                if failures == 0 {
+                    tracing::warn!(robot = %uri, "robot unreachable, retrying every {ROBOT_RECONNECT_PERIOD:?}: {e}");
+                } else {
+                    tracing::debug!(robot = %uri, failures, "robot still unreachable: {e}");
+                }
+                failures += 1;
+                tokio::time::sleep(ROBOT_RECONNECT_PERIOD).await;
+            }
+        }
+    }
 }

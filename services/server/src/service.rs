@@ -13,8 +13,8 @@ use tokio_stream::{Stream, StreamExt};
 use tonic::{Request, Response, Status};
 
 use crate::{
-    calibration_rpc, error::ServiceError, kinematics_rpc, planning_rpc, session::Session,
-    sessions_rpc, state::ServerState,
+    calibration_rpc, error::ServiceError, kinematics_rpc, planning_rpc, robot_rpc,
+    session::Session, sessions_rpc, state::ServerState,
 };
 
 /// A server-streaming response.
@@ -81,7 +81,10 @@ impl HoloPlanService {
     /// Ends the setup of a server-streaming call: records its effective request now, then each
     /// item as it is sent and the final status when the stream ends (CANCELLED if the client
     /// went away), and answers with the stream.
-    #[allow(dead_code, reason = "WatchSelection and Execute use it; they are being wired")]
+    #[allow(
+        dead_code,
+        reason = "WatchSelection and Execute use it; they are being wired"
+    )]
     pub(crate) fn finish_stream<Req, T, S>(
         call: SessionCall,
         rpc: &'static str,
@@ -414,52 +417,52 @@ impl HoloPlan for HoloPlanService {
 
     async fn execute(
         &self,
-        _request: Request<pb::ExecuteRequest>,
+        request: Request<pb::ExecuteRequest>,
     ) -> Result<Response<Self::ExecuteStream>, Status> {
-        not_yet("Execute", "execution through the Kortex gateway")
+        robot_rpc::execute(self, &self.state, request).await
     }
 
     async fn stop(
         &self,
-        _request: Request<pb::StopRequest>,
+        request: Request<pb::StopRequest>,
     ) -> Result<Response<pb::StopResponse>, Status> {
-        not_yet("Stop", "execution through the Kortex gateway")
+        robot_rpc::stop(&self.state, request).await
     }
 
     async fn emergency_stop(
         &self,
-        _request: Request<pb::EmergencyStopRequest>,
+        request: Request<pb::EmergencyStopRequest>,
     ) -> Result<Response<pb::EmergencyStopResponse>, Status> {
-        not_yet("EmergencyStop", "execution through the Kortex gateway")
+        robot_rpc::emergency_stop(&self.state, request).await
     }
 
     async fn clear_faults(
         &self,
-        _request: Request<pb::ClearFaultsRequest>,
+        request: Request<pb::ClearFaultsRequest>,
     ) -> Result<Response<pb::ClearFaultsResponse>, Status> {
-        not_yet("ClearFaults", "execution through the Kortex gateway")
+        robot_rpc::clear_faults(self, &self.state, request).await
     }
 
     async fn command_gripper(
         &self,
-        _request: Request<pb::CommandGripperRequest>,
+        request: Request<pb::CommandGripperRequest>,
     ) -> Result<Response<pb::CommandGripperResponse>, Status> {
-        not_yet("CommandGripper", "execution through the Kortex gateway")
+        robot_rpc::command_gripper(self, &self.state, request).await
     }
 
     async fn get_robot_state(
         &self,
-        _request: Request<pb::GetRobotStateRequest>,
+        request: Request<pb::GetRobotStateRequest>,
     ) -> Result<Response<pb::GetRobotStateResponse>, Status> {
-        not_yet("GetRobotState", "execution through the Kortex gateway")
+        robot_rpc::get_robot_state(self, &self.state, request).await
     }
 
     type WatchRobotStream = ResponseStream<pb::RobotState>;
 
     async fn watch_robot(
         &self,
-        _request: Request<pb::WatchRobotRequest>,
+        request: Request<pb::WatchRobotRequest>,
     ) -> Result<Response<Self::WatchRobotStream>, Status> {
-        not_yet("WatchRobot", "execution through the Kortex gateway")
+        robot_rpc::watch_robot(self, &self.state, request).await
     }
 }

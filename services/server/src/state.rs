@@ -1,6 +1,6 @@
 //! State shared by every call: the configuration, the open sessions, the robot models.
 
-use std::sync::{Arc, OnceLock};
+use std::sync::{Arc, OnceLock, atomic::AtomicU64};
 
 use holoplan_planner::model::RobotModel;
 
@@ -20,6 +20,9 @@ pub struct ServerState {
     pub sessions: Sessions,
     /// The robot (one per server: every session drives the same arm).
     pub robot: Arc<dyn RobotDriver>,
+    /// Bumped by every Stop and EmergencyStop, so that an execution of several motions (an
+    /// approach, a program) sees a stop that arrived between two of them.
+    pub stop_epoch: AtomicU64,
 }
 
 impl std::fmt::Debug for ServerState {
@@ -50,6 +53,7 @@ impl ServerState {
             sessions: Sessions::new(config.limits.clone()),
             config,
             robot,
+            stop_epoch: AtomicU64::new(0),
         }
     }
 

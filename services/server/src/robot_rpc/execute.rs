@@ -1,0 +1,821 @@
+//! Execute: a confirmed trajectory of this session (or an automatic program of them) on the
+//! robot, with its progress streamed back.
+//!
+//! Contract:
+//! - Under the session lock, before anything moves: the request is checked (INVALID_ARGUMENT),
+//!   its trajectories looked up in this session (NOT_FOUND), `confirm` required, and each
+//!   trajectory must be valid, of the current calibration and scene, from the selected
+//!   candidate when it came from one, within the joint limits and collision-free
+//!   ([`super::checks`]); all FAILED_PRECONDITION otherwise. A program's motions must chain (each
+//!   starts where the previous ends, the last where the first starts when it cycles). The
+//!   robot's measured joints must be within 0.01 rad of the first point (the stale-plan guard),
+//!   or, with `approach`, an approach move there is checked the same way and run first. The
+//!   first motion is started on the robot, so a busy robot (ABORTED), a faulted or refusing one
+//!   (FAILED_PRECONDITION) or an unreachable one (UNAVAILABLE) is the call's status.
+//! - Then the session is SESSION_EXECUTING and its lock is released: the motion streams from a
+//!   task, so every other call (Stop, GetSession, ...) keeps working. Progress comes at the
+//!   robot's rate (the sim's 25 Hz). At the end the session is SESSION_DONE, or SESSION_ABORTED
+//!   after a stop, fault or lost connection; then the stream sends an EXECUTION_ABORTED
+//!   message with the reason and ends ABORTED (stopped or faulted mid-way) or UNAVAILABLE
+//!   (connection lost).
+//! - Watchdog: when the client is gone (the stream dropped) or stops reading (its buffer full)
+//!   for `Config::execution_watchdog`, the robot is stopped; no new motion of the execution
+//!   starts once the client is gone.
+//! - A Stop or EmergencyStop between two motions (the approach and the trajectory, two program
+//!   steps) ends the execution too: the server's stop epoch moved.
+
+use std::sync::{Arc, atomic::Ordering};
+
+use holoplan_kortex::{AbortReason, ArmState, Fault, Progress, ProgressStatus, ProgressStream};
+use holoplan_planner::model::RobotModel;
+use holoplan_proto::{
+    convert::{self, FieldPath},
+    pb,
+};
+use prost::Message;
+use tokio::{
+    sync::{OwnedMutexGuard, mpsc},
+    time::{Duration, Instant},
+};
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::{Request, Response, Status, metadata::MetadataMap};
+
+use super::checks::{self, Problem};
+use crate::{
+    error::ServiceError,
+    recording::CallRecorder,
+    service::{HoloPlanService, ResponseStream},
+    session::{FlowState, Session, SessionHandle, StoredTrajectory},
+    state::ServerState,
+};
+
+/// The most cycles an automatic program may run.
+pub(crate) const MAX_CYCLES: u32 = 10_000;
+/// The most steps of an automatic program.
+pub(crate) const MAX_PROGRAM_STEPS: usize = 256;
+/// Progress messages buffered for a slow client before it counts as not reading (~2.5 s at
+/// the sim's 25 Hz).
+const PROGRESS_BUFFER: usize = 64;
+
+/// A step, checked.
+#[derive(Debug, Clone)]
+enum Step {
+    /// Run a trajectory.
+    Motion {
+        /// Its id.
+        id: String,
+        /// What is sent.
+        trajectory: Arc<holoplan_kortex::JointTrajectory>,
+    },
+    /// Move the gripper.
+    Gripper {
+        /// 0 open .. 1 closed.
+        position: f64,
+    },
+}
+
+impl Step {
+    fn first_point(&self) -> Option<&[f64]> {
+        match self {
+            Self::Motion { trajectory, .. } => {
+                trajectory.points.first().map(|p| &p.positions_rad[..])
+            }
+            Self::Gripper { .. } => None,
+        }
+    }
+
+    fn last_point(&self) -> Option<&[f64]> {
+        match self {
+            Self::Motion { trajectory, .. } => {
+                trajectory.points.last().map(|p| &p.positions_rad[..])
+            }
+            Self::Gripper { .. } => None,
+        }
+    }
+}
+
+/// What an Execute runs.
+#[derive(Debug, Clone)]
+struct Program {
+    steps: Vec<Step>,
+    cycles: u32,
+    /// A program (progress per step) rather than one trajectory.
+    automatic: bool,
+}
+
+/// Execute.
+pub(crate) async fn execute(
+    service: &HoloPlanService,
+    state: &Arc<ServerState>,
+    request: Request<pb::ExecuteRequest>,
+) -> Result<Response<ResponseStream<pb::ExecuteProgress>>, Status> {
+    let metadata = request.metadata().clone();
+    let request = request.into_inner();
+    let mut call = service.begin(&request.session_id).await?;
+    let sequence = call.sequence;
+    let result = start(state, &mut call.session, sequence, &metadata, &request).await;
+    HoloPlanService::finish_stream(call, "Execute", &request, result)
+}
+
+/// The checks and the start of the first motion, under the session lock; then the stream.
+async fn start(
+    state: &Arc<ServerState>,
+    session: &mut OwnedMutexGuard<Session>,
+    sequence: u64,
+    metadata: &MetadataMap,
+    request: &pb::ExecuteRequest,
+) -> Result<ReceiverStream<Result<pb::ExecuteProgress, ServiceError>>, ServiceError> {
+    super::require_operator(metadata)?;
+    let stored = lookup(session, request)?;
+    if !request.confirm {
+        return Err(ServiceError::precondition(
+            "Execute without confirmation",
+            session.state.wire_name(),
+            "set confirm: true, the operator's confirmation after watching the Preview",
+        ));
+    }
+    let model = session.spec.model.clone();
+    let prepared = session
+        .scene
+        .prepare(state.config.limits.max_scene_objects)
+        .map_err(|e| ServiceError::Internal(format!("the session's scene: {e}")))?;
+    let mut checked: Vec<&str> = Vec::new();
+    for trajectory in stored.iter().filter_map(|s| s.as_ref()) {
+        if !checked.contains(&trajectory.id.as_str()) {
+            check_trajectory(session, &model, &prepared, trajectory)?;
+            checked.push(&trajectory.id);
+        }
+    }
+    let program = program(request, &stored)?;
+    check_chain(session, &model, &program)?;
+
+    let first_motion = program.steps.iter().find_map(Step::first_point);
+    let mut approach = None;
+    if let Some(first) = first_motion {
+        let measured = super::measured_joints(state, session, sequence, "Execute").await?;
+        if let Some((joint, distance)) = checks::start_offset(&model, &measured, first)
+            .filter(|(_, d)| *d > checks::START_TOLERANCE_RAD)
+        {
+            let name = joint_name(&model, joint);
+            let off = format!(
+                "the robot is {distance:.4} rad from the trajectory's first point on joint \
+                 {joint} ({name}), more than {} rad",
+                checks::START_TOLERANCE_RAD
+            );
+            if !request.approach {
+                return Err(ServiceError::precondition(
+                    "Execute of a stale plan",
+                    session.state.wire_name(),
+                    format!(
+                        "{off}; solve again from the measured joints (SolveIK), or ask for an \
+                         approach move (approach: true)"
+                    ),
+                ));
+            }
+            if distance > checks::MAX_APPROACH_RAD {
+                return Err(ServiceError::precondition(
+                    "Execute with an approach move",
+                    session.state.wire_name(),
+                    format!(
+                        "{off}, and an approach moves at most {} rad; solve again from the \
+                         measured joints (SolveIK)",
+                        checks::MAX_APPROACH_RAD
+                    ),
+                ));
+            }
+            let move_there = checks::approach(&model, &measured, first);
+            checks::check_limits(&model, &move_there)
+                .and_then(|()| {
+                    checks::check_collision(&model, &prepared, &checks::joint_path(&move_there))
+                })
+                .map_err(|p| refusal(session, &model, "the approach move", &p))?;
+            approach = Some(checks::to_kortex(&move_there));
+        }
+    }
+    if starts_with_gripper(&program, approach.is_some())
+        && state.robot.watch_state().borrow().arm == ArmState::Executing
+    {
+        return Err(ServiceError::Aborted(
+            "the robot is busy executing another trajectory".to_owned(),
+        ));
+    }
+
+    // The first motion starts under the lock, so that its refusal is this call's status.
+    let epoch = state.stop_epoch.load(Ordering::SeqCst);
+    let first_stream = match (&approach, program.steps.first()) {
+        (Some(approach), _) => Some(state.robot.execute(approach.clone()).await?),
+        (None, Some(Step::Motion { trajectory, .. })) => {
+            Some(state.robot.execute((**trajectory).clone()).await?)
+        }
+        (None, _) => None,
+    };
+    if state.stop_epoch.load(Ordering::SeqCst) != epoch {
+        // A Stop raced the start: it may have found nothing to stop yet.
+        state.robot.stop().await?;
+    }
+    session.state = FlowState::Executing;
+
+    let (tx, rx) = mpsc::channel(PROGRESS_BUFFER);
+    let names: Vec<String> = model.joints().iter().map(|j| j.name.clone()).collect();
+    let executor = Executor {
+        state: state.clone(),
+        session: OwnedMutexGuard::mutex(session).clone(),
+        recorder: session
+            .recording
+            .as_ref()
+            .map(|r| r.call(sequence, "Execute")),
+        model,
+        names,
+        tx,
+        watchdog: state.config.execution_watchdog,
+        epoch,
+        client_lost_at: None,
+        client_closed: false,
+        started_sent: false,
+        watchdog_fired: false,
+        last: pb::ExecuteProgress::default(),
+    };
+    tokio::spawn(executor.run(program, first_stream, approach.is_some()));
+    Ok(ReceiverStream::new(rx))
+}
+
+fn starts_with_gripper(program: &Program, approach: bool) -> bool {
+    !approach && matches!(program.steps.first(), Some(Step::Gripper { .. }))
+}
+
+fn joint_name(model: &RobotModel, joint: usize) -> String {
+    model
+        .joints()
+        .get(joint)
+        .map_or_else(|| format!("#{joint}"), |j| j.name.clone())
+}
+
+/// The trajectories the request names, in step order (`None` for gripper steps), looked up in
+/// this session; the request's shape checked on the way.
+fn lookup<'s>(
+    session: &'s Session,
+    request: &pb::ExecuteRequest,
+) -> Result<Vec<Option<&'s StoredTrajectory>>, ServiceError> {
+    let root = FieldPath::root();
+    let find = |id: &str| {
+        session
+            .trajectories
+            .get(id)
+            .ok_or_else(|| ServiceError::not_found("trajectory", id))
+    };
+    if request.program.is_empty() {
+        if request.trajectory_id.is_empty() {
+            return Err(root
+                .field("trajectory_id")
+                .error("is required (or give a program)")
+                .into());
+        }
+        if request.cycles > 1 {
+            return Err(root
+                .field("cycles")
+                .error("applies to a program only; give the trajectory as a program step")
+                .into());
+        }
+        return Ok(vec![Some(find(&request.trajectory_id)?)]);
+    }
+    if !request.trajectory_id.is_empty() {
+        return Err(root
+            .field("trajectory_id")
+            .error("must be empty when a program is given")
+            .into());
+    }
+    convert::at_most(
+        &root.field("program"),
+        request.program.len(),
+        MAX_PROGRAM_STEPS,
+    )?;
+    convert::at_most(
+        &root.field("cycles"),
+        usize::try_from(request.cycles).unwrap_or(usize::MAX),
+        MAX_CYCLES as usize,
+    )?;
+    request
+        .program
+        .iter()
+        .enumerate()
+        .map(|(i, step)| {
+            let path = root.field("program").index(i);
+            match &step.step {
+                None => Err(path.field("step").error("is required").into()),
+                Some(pb::program_step::Step::TrajectoryId(id)) => find(id).map(Some),
+                Some(pb::program_step::Step::Gripper(command)) => {
+                    super::gripper_position(&path.field("gripper"), Some(command.clone()))?;
+                    Ok(None)
+                }
+            }
+        })
+        .collect()
+}
+
+/// The program, from the request and its looked-up trajectories.
+fn program(
+    request: &pb::ExecuteRequest,
+    stored: &[Option<&StoredTrajectory>],
+) -> Result<Program, ServiceError> {
+    let motion = |t: &StoredTrajectory| Step::Motion {
+        id: t.id.clone(),
+        trajectory: Arc::new(checks::to_kortex(&t.wire)),
+    };
+    if request.program.is_empty() {
+        let steps = stored.iter().flatten().map(|t| motion(t)).collect();
+        return Ok(Program {
+            steps,
+            cycles: 1,
+            automatic: false,
+        });
+    }
+    let steps = request
+        .program
+        .iter()
+        .zip(stored)
+        .map(|(step, found)| match (&step.step, found) {
+            (_, Some(t)) => Ok(motion(t)),
+            (Some(pb::program_step::Step::Gripper(command)), None) => Ok(Step::Gripper {
+                position: command.position,
+            }),
+            _ => Err(ServiceError::Internal("a program step went missing".into())),
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(Program {
+        steps,
+        cycles: request.cycles.max(1),
+        automatic: true,
+    })
+}
+
+/// FAILED_PRECONDITION for a trajectory `what` with `problem`, listing limit violations in the
+/// Status details.
+fn refusal(session: &Session, model: &RobotModel, what: &str, problem: &Problem) -> ServiceError {
+    let details = match problem {
+        Problem::Limits(violations) => violations
+            .iter()
+            .map(|v| prost_types::Any {
+                type_url: "type.googleapis.com/holoplan.v1.LimitViolation".into(),
+                value: v.to_wire().encode_to_vec(),
+            })
+            .collect(),
+        _ => Vec::new(),
+    };
+    ServiceError::precondition_with_details(
+        format!("Execute refused {what}"),
+        session.state.wire_name(),
+        format!(
+            "{}; solve again (SolveIK) with a new scene or a slower speed_fraction",
+            problem.describe(model)
+        ),
+        details,
+    )
+}
+
+/// A stored trajectory's own checks: valid, current, from the selection, limits, collision.
+fn check_trajectory(
+    session: &Session,
+    model: &RobotModel,
+    prepared: &holoplan_planner::scene::PreparedScene,
+    trajectory: &StoredTrajectory,
+) -> Result<(), ServiceError> {
+    let what = format!("Execute of trajectory {:?}", trajectory.id);
+    let state = session.state.wire_name();
+    if !trajectory.valid {
+        return Err(ServiceError::precondition(
+            what,
+            state,
+            format!(
+                "it did not pass validation ({}); solve a valid one (SolveIK)",
+                trajectory.validation_errors.join("; ")
+            ),
+        ));
+    }
+    if trajectory.calibration_version != session.calibration_version
+        || trajectory.scene_version != session.scene_version
+    {
+        return Err(ServiceError::precondition(
+            what,
+            state,
+            format!(
+                "it is stale: solved under calibration {} and scene {}, now {} and {}; solve \
+                 again (SolveIK)",
+                trajectory.calibration_version,
+                trajectory.scene_version,
+                session.calibration_version,
+                session.scene_version
+            ),
+        ));
+    }
+    if let Some((plan, candidate)) = &trajectory.source {
+        let selected = session
+            .selection
+            .as_ref()
+            .is_some_and(|s| &s.plan_id == plan && &s.candidate_id == candidate);
+        if !selected {
+            return Err(ServiceError::precondition(
+                what,
+                state,
+                format!(
+                    "it was solved from candidate {candidate:?} of plan {plan:?}, which is not \
+                     the current selection; solve the selected candidate (SolveIK)"
+                ),
+            ));
+        }
+    }
+    let label = format!("trajectory {:?}", trajectory.id);
+    checks::check_limits(model, &trajectory.wire)
+        .and_then(|()| {
+            checks::check_collision(model, prepared, &checks::joint_path(&trajectory.wire))
+        })
+        .map_err(|p| refusal(session, model, &label, &p))
+}
+
+/// A program's motions must chain: each starts where the previous one ends (gripper steps do
+/// not move the arm), and when it cycles the first starts where the last ends.
+fn check_chain(
+    session: &Session,
+    model: &RobotModel,
+    program: &Program,
+) -> Result<(), ServiceError> {
+    let motions: Vec<(usize, &Step)> = program
+        .steps
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| matches!(s, Step::Motion { .. }))
+        .collect();
+    let mut pairs: Vec<(&(usize, &Step), &(usize, &Step))> =
+        motions.iter().zip(motions.iter().skip(1)).collect();
+    if program.cycles > 1 {
+        if let (Some(last), Some(first)) = (motions.last(), motions.first()) {
+            pairs.push((last, first));
+        }
+    }
+    for ((i, before), (k, after)) in pairs {
+        let (Some(end), Some(start)) = (before.last_point(), after.first_point()) else {
+            continue;
+        };
+        if let Some((joint, d)) = checks::start_offset(model, end, start)
+            .filter(|(_, d)| *d > checks::START_TOLERANCE_RAD)
+        {
+            return Err(ServiceError::precondition(
+                format!("Execute of a program: step {k}"),
+                session.state.wire_name(),
+                format!(
+                    "step {k} starts {d:.4} rad (joint {joint}, {}) from where step {i} ends; \
+                     each trajectory must start where the arm is",
+                    joint_name(model, joint)
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Where in the execution a motion is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    Approach,
+    Step { cycle: u32, step: u32 },
+}
+
+/// Runs an execution after its first motion started, and streams its progress.
+struct Executor {
+    state: Arc<ServerState>,
+    session: SessionHandle,
+    recorder: Option<CallRecorder>,
+    model: Arc<RobotModel>,
+    names: Vec<String>,
+    tx: mpsc::Sender<Result<pb::ExecuteProgress, ServiceError>>,
+    watchdog: Duration,
+    /// The stop epoch the execution started in.
+    epoch: u64,
+    /// Since when the client has been gone or not reading.
+    client_lost_at: Option<Instant>,
+    /// The client dropped the stream.
+    client_closed: bool,
+    started_sent: bool,
+    watchdog_fired: bool,
+    /// The last progress, the base of the final message.
+    last: pb::ExecuteProgress,
+}
+
+impl Executor {
+    async fn run(mut self, program: Program, first: Option<ProgressStream>, approach: bool) {
+        let outcome = self.run_program(&program, first, approach).await;
+        {
+            let mut session = self.session.lock().await;
+            session.state = if outcome.is_ok() {
+                FlowState::Done
+            } else {
+                FlowState::Aborted
+            };
+        }
+        let mut last = std::mem::take(&mut self.last);
+        match outcome {
+            Ok(()) => {
+                last.status = pb::ExecutionStatus::ExecutionDone as i32;
+                last.fraction = 1.0;
+                last.message = "done".to_owned();
+                self.deliver_final(Ok(last)).await;
+            }
+            Err(error) => {
+                tracing::info!("execution ended: {error}");
+                last.status = pb::ExecutionStatus::ExecutionAborted as i32;
+                last.message = error.to_string();
+                self.deliver_final(Ok(last)).await;
+                self.deliver_final(Err(error)).await;
+            }
+        }
+    }
+
+    async fn run_program(
+        &mut self,
+        program: &Program,
+        mut first: Option<ProgressStream>,
+        approach: bool,
+    ) -> Result<(), ServiceError> {
+        if approach {
+            let stream = first
+                .take()
+                .ok_or_else(|| ServiceError::Internal("the approach did not start".into()))?;
+            self.follow(stream, Phase::Approach).await?;
+        }
+        for cycle in 0..program.cycles {
+            for (index, step) in program.steps.iter().enumerate() {
+                let phase = Phase::Step {
+                    cycle,
+                    step: u32::try_from(index).unwrap_or(u32::MAX),
+                };
+                self.may_start(phase)?;
+                match step {
+                    Step::Motion { id, trajectory } => {
+                        let stream = match first.take() {
+                            Some(stream) => stream,
+                            None => self.start_motion(id, trajectory, phase).await?,
+                        };
+                        self.follow(stream, phase).await?;
+                    }
+                    Step::Gripper { position } => self.gripper(*position, phase).await?,
+                }
+                if program.automatic {
+                    let mut done = self.last.clone();
+                    done.status = pb::ExecutionStatus::ExecutionStepDone as i32;
+                    done.message = format!("cycle {cycle} step {index} done");
+                    self.deliver(done);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn client_gone(&self) -> bool {
+        self.client_closed || self.tx.is_closed()
+    }
+
+    /// Refuses to start the next motion after a Stop, or without a client.
+    fn may_start(&mut self, phase: Phase) -> Result<(), ServiceError> {
+        if self.state.stop_epoch.load(Ordering::SeqCst) != self.epoch {
+            return Err(ServiceError::Aborted(format!(
+                "execution stopped (Stop or EmergencyStop) before {}",
+                describe(phase)
+            )));
+        }
+        if self.client_gone() {
+            return Err(ServiceError::Aborted(format!(
+                "the client went away: {} was not started",
+                describe(phase)
+            )));
+        }
+        // A long program keeps its session from expiring as idle.
+        if let Ok(mut session) = self.session.try_lock() {
+            session.last_used = Instant::now();
+        }
+        Ok(())
+    }
+
+    /// Starts a later motion: the stale-plan guard again (the measured joints recorded), then
+    /// the robot.
+    async fn start_motion(
+        &mut self,
+        id: &str,
+        trajectory: &holoplan_kortex::JointTrajectory,
+        phase: Phase,
+    ) -> Result<ProgressStream, ServiceError> {
+        let joints = self.state.robot.joint_state().await.map_err(mid_way)?;
+        if let Some(recorder) = &self.recorder {
+            let mut snapshot = self.state.robot.watch_state().borrow().clone();
+            snapshot.joints = joints.clone();
+            recorder.robot_feedback(&super::robot_state_to_wire(
+                &snapshot,
+                &self.names,
+                &self.state.config.robot.to_uri(),
+            ));
+        }
+        let first = trajectory
+            .points
+            .first()
+            .map(|p| &p.positions_rad[..])
+            .unwrap_or_default();
+        if let Some((joint, d)) = checks::start_offset(&self.model, &joints.positions_rad, first)
+            .filter(|(_, d)| *d > checks::START_TOLERANCE_RAD)
+        {
+            return Err(ServiceError::Aborted(format!(
+                "{} (trajectory {id:?}) starts {d:.4} rad from the measured joint {joint} ({})",
+                describe(phase),
+                joint_name(&self.model, joint)
+            )));
+        }
+        let stream = self
+            .state
+            .robot
+            .execute(trajectory.clone())
+            .await
+            .map_err(mid_way)?;
+        if self.state.stop_epoch.load(Ordering::SeqCst) != self.epoch {
+            self.state.robot.stop().await.map_err(mid_way)?;
+        }
+        Ok(stream)
+    }
+
+    async fn gripper(&mut self, position: f64, phase: Phase) -> Result<(), ServiceError> {
+        if self.state.robot.watch_state().borrow().arm == ArmState::Executing {
+            return Err(ServiceError::Aborted(format!(
+                "{}: the robot is busy executing another trajectory",
+                describe(phase)
+            )));
+        }
+        self.state
+            .robot
+            .command_gripper(position)
+            .await
+            .map_err(mid_way)?;
+        if let Phase::Step { cycle, step } = phase {
+            self.last.cycle = cycle;
+            self.last.step = step;
+        }
+        Ok(())
+    }
+
+    /// Streams one motion's progress until its end, minding the watchdog.
+    async fn follow(
+        &mut self,
+        mut stream: ProgressStream,
+        phase: Phase,
+    ) -> Result<(), ServiceError> {
+        let client = self.tx.clone();
+        loop {
+            let deadline = self
+                .client_lost_at
+                .map(|t| t + self.watchdog)
+                .filter(|_| !self.watchdog_fired);
+            tokio::select! {
+                biased;
+                event = stream.recv() => {
+                    let Some(event) = event else {
+                        return Err(ServiceError::Unavailable(format!(
+                            "the robot's progress ended without a result during {}",
+                            describe(phase)
+                        )));
+                    };
+                    self.last = self.to_wire(&event, phase);
+                    match &event.status {
+                        ProgressStatus::Done => return Ok(()),
+                        ProgressStatus::Aborted { reason } => {
+                            return Err(self.abort_error(reason, &event, phase));
+                        }
+                        ProgressStatus::Faulted { fault } => {
+                            return Err(ServiceError::Aborted(format!(
+                                "the robot faulted ({}) at t = {:.3} s of {}; ClearFaults \
+                                 before moving again",
+                                fault_text(fault),
+                                event.time_from_start_s,
+                                describe(phase)
+                            )));
+                        }
+                        _ => {
+                            let message = self.last.clone();
+                            self.deliver(message);
+                        }
+                    }
+                }
+                () = client.closed(), if !self.client_closed => {
+                    self.client_closed = true;
+                    self.client_lost_at.get_or_insert_with(Instant::now);
+                }
+                () = tokio::time::sleep_until(deadline.unwrap_or_else(Instant::now)),
+                    if deadline.is_some() =>
+                {
+                    self.watchdog_fired = true;
+                    tracing::warn!(
+                        watchdog = ?self.watchdog,
+                        "the Execute client is gone: stopping the robot"
+                    );
+                    if let Err(e) = self.state.robot.stop().await {
+                        tracing::error!("the watchdog could not stop the robot: {e}");
+                    }
+                }
+            }
+        }
+    }
+
+    fn to_wire(&mut self, event: &Progress, phase: Phase) -> pb::ExecuteProgress {
+        let status = match event.status {
+            ProgressStatus::Started if !self.started_sent => {
+                self.started_sent = true;
+                pb::ExecutionStatus::ExecutionStarted
+            }
+            _ => pb::ExecutionStatus::ExecutionMoving,
+        };
+        let (cycle, step, message) = match phase {
+            Phase::Approach => (0, 0, "approach move to the trajectory's first point"),
+            Phase::Step { cycle, step } => (cycle, step, ""),
+        };
+        pb::ExecuteProgress {
+            status: status as i32,
+            fraction: event.fraction,
+            joint_state: Some(super::joint_state_to_wire(&event.joints, &self.names)),
+            cycle,
+            step,
+            time_s: event.time_from_start_s,
+            message: message.to_owned(),
+        }
+    }
+
+    fn abort_error(&self, reason: &AbortReason, event: &Progress, phase: Phase) -> ServiceError {
+        let at = format!(
+            "at t = {:.3} s of {}",
+            event.time_from_start_s,
+            describe(phase)
+        );
+        match reason {
+            AbortReason::Stopped if self.watchdog_fired => ServiceError::Aborted(format!(
+                "the client was gone for the {:?} watchdog: the robot was stopped {at}",
+                self.watchdog
+            )),
+            AbortReason::Stopped => ServiceError::Aborted(format!("execution stopped {at}")),
+            AbortReason::EmergencyStop => ServiceError::Aborted(format!(
+                "emergency stop {at}; ClearFaults before moving again"
+            )),
+            AbortReason::ConnectionInactivity => ServiceError::Aborted(format!(
+                "the robot stopped the motion {at}: its connection went quiet"
+            )),
+            AbortReason::Disconnected => {
+                ServiceError::Unavailable(format!("the connection to the robot was lost {at}"))
+            }
+            AbortReason::Robot {
+                sub_code,
+                description,
+            } => ServiceError::Aborted(format!(
+                "the robot aborted the motion {at}: {description} (sub-code {sub_code})"
+            )),
+        }
+    }
+
+    /// Sends a progress message without waiting: a client whose buffer is full is not reading
+    /// (the watchdog starts counting) and misses the message.
+    fn deliver(&mut self, message: pb::ExecuteProgress) {
+        match self.tx.try_send(Ok(message)) {
+            Ok(()) => {
+                if !self.client_closed {
+                    self.client_lost_at = None;
+                }
+            }
+            Err(mpsc::error::TrySendError::Full(_)) => {
+                self.client_lost_at.get_or_insert_with(Instant::now);
+            }
+            Err(mpsc::error::TrySendError::Closed(_)) => {
+                self.client_closed = true;
+                self.client_lost_at.get_or_insert_with(Instant::now);
+            }
+        }
+    }
+
+    /// Sends a final item, waiting at most the watchdog for a slow client.
+    async fn deliver_final(&self, item: Result<pb::ExecuteProgress, ServiceError>) {
+        if self.client_gone() {
+            return;
+        }
+        let _ = tokio::time::timeout(self.watchdog, self.tx.send(item)).await;
+    }
+}
+
+fn describe(phase: Phase) -> String {
+    match phase {
+        Phase::Approach => "the approach move".to_owned(),
+        Phase::Step { cycle, step } => format!("step {step} of cycle {cycle}"),
+    }
+}
+
+fn fault_text(fault: &Fault) -> String {
+    super::fault_text(fault)
+}
+
+/// A robot error after the stream started: a lost connection stays UNAVAILABLE; anything else
+/// stopped the execution mid-way (ABORTED).
+fn mid_way(error: holoplan_kortex::DriverError) -> ServiceError {
+    match ServiceError::from(error) {
+        e @ ServiceError::Unavailable(_) => e,
+        other => ServiceError::Aborted(format!("the execution stopped mid-way: {other}")),
+    }
+}

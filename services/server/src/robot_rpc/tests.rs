@@ -1,0 +1,963 @@
+//! The robot RPCs through the service on a simulated arm, under paused time: Execute's checks,
+//! its progress, stops, the watchdog, automatic mode, and the state RPCs.
+
+use std::{net::SocketAddr, sync::Arc, time::Duration};
+
+use holoplan_kortex::{RobotDriver, SimArm, SimArmConfig};
+use holoplan_planner::model::RobotModel;
+use holoplan_proto::pb::{self, holo_plan_server::HoloPlan};
+use tokio_stream::StreamExt;
+use tonic::{Code, Request, Status};
+
+use super::checks::{self, cosine_trajectory};
+use crate::{
+    config::Config,
+    service::HoloPlanService,
+    session::{FlowState, StoredTrajectory},
+    state::ServerState,
+};
+
+struct Rig {
+    service: HoloPlanService,
+    state: Arc<ServerState>,
+    arm: SimArm,
+    model: Arc<RobotModel>,
+}
+
+fn rig_with(arm: SimArmConfig, adjust: impl FnOnce(&mut Config)) -> Rig {
+    let addr: SocketAddr = "127.0.0.1:0".parse().unwrap();
+    let mut config = Config::new(addr, std::env::temp_dir().join("holoplan-unit-unused"));
+    config.record_sessions = false;
+    config.execution_watchdog = Duration::from_millis(200);
+    adjust(&mut config);
+    let arm = SimArm::new(arm).unwrap();
+    let state = Arc::new(ServerState::with_robot(config, Arc::new(arm.clone())));
+    Rig {
+        service: HoloPlanService::new(state.clone()),
+        state,
+        arm,
+        model: crate::state::gen3_robotiq_2f85(),
+    }
+}
+
+fn rig() -> Rig {
+    rig_with(SimArmConfig::default(), |_| {})
+}
+
+fn home() -> Vec<f64> {
+    RobotModel::gen3_robotiq_2f85().home_rad().to_vec()
+}
+
+/// `home` with joint `joint` moved by `delta_rad`.
+fn moved(from: &[f64], joint: usize, delta_rad: f64) -> Vec<f64> {
+    let mut q = from.to_vec();
+    q[joint] += delta_rad;
+    q
+}
+
+impl Rig {
+    async fn session(&self) -> String {
+        self.service
+            .create_session(Request::new(pb::CreateSessionRequest::default()))
+            .await
+            .unwrap()
+            .into_inner()
+            .session
+            .unwrap()
+            .session_id
+    }
+
+    /// Stores a valid trajectory from `from` to `to` over `duration_s` in session `id`.
+    async fn store(&self, id: &str, from: &[f64], to: &[f64], duration_s: f64) -> String {
+        let wire = cosine_trajectory(&self.model, from, to, duration_s, 25);
+        self.store_wire(id, wire, |_| {}).await
+    }
+
+    async fn store_wire(
+        &self,
+        id: &str,
+        wire: pb::JointTrajectory,
+        adjust: impl FnOnce(&mut StoredTrajectory),
+    ) -> String {
+        let handle = self.state.sessions.get(id).unwrap();
+        let mut session = handle.lock().await;
+        session.trajectories_made += 1;
+        let mut stored = StoredTrajectory {
+            id: format!("traj-{}", session.trajectories_made),
+            source: None,
+            calibration_version: session.calibration_version,
+            scene_version: session.scene_version,
+            wire,
+            valid: true,
+            validation_errors: Vec::new(),
+        };
+        adjust(&mut stored);
+        let traj = stored.id.clone();
+        session.trajectories.insert(traj.clone(), stored);
+        session.state = FlowState::Solved;
+        traj
+    }
+
+    async fn execute(
+        &self,
+        request: pb::ExecuteRequest,
+    ) -> Result<crate::service::ResponseStream<pb::ExecuteProgress>, Status> {
+        self.service
+            .execute(Request::new(request))
+            .await
+            .map(|r| r.into_inner())
+    }
+
+    async fn flow_state(&self, id: &str) -> FlowState {
+        self.state.sessions.get(id).unwrap().lock().await.state
+    }
+
+    async fn stop(&self) -> pb::StopResponse {
+        self.service
+            .stop(Request::new(pb::StopRequest::default()))
+            .await
+            .unwrap()
+            .into_inner()
+    }
+}
+
+fn run(session: &str, trajectory: &str) -> pb::ExecuteRequest {
+    pb::ExecuteRequest {
+        session_id: session.to_owned(),
+        trajectory_id: trajectory.to_owned(),
+        confirm: true,
+        ..Default::default()
+    }
+}
+
+/// Everything a stream sends: the messages, then its error if it ended with one.
+async fn drain(
+    mut stream: crate::service::ResponseStream<pb::ExecuteProgress>,
+) -> (Vec<pb::ExecuteProgress>, Option<Status>) {
+    let mut messages = Vec::new();
+    while let Some(item) = stream.next().await {
+        match item {
+            Ok(m) => messages.push(m),
+            Err(status) => return (messages, Some(status)),
+        }
+    }
+    (messages, None)
+}
+
+fn status_of(m: &pb::ExecuteProgress) -> pb::ExecutionStatus {
+    pb::ExecutionStatus::try_from(m.status).unwrap()
+}
+
+#[tokio::test(start_paused = true)]
+async fn execute_streams_progress_to_done() {
+    let rig = rig();
+    let id = rig.session().await;
+    let end = moved(&home(), 6, 0.1);
+    let traj = rig.store(&id, &home(), &end, 0.5).await;
+    let stream = rig.execute(run(&id, &traj)).await.unwrap();
+    assert_eq!(rig.flow_state(&id).await, FlowState::Executing);
+    let (messages, error) = drain(stream).await;
+    assert!(error.is_none(), "{error:?}");
+    assert_eq!(
+        status_of(&messages[0]),
+        pb::ExecutionStatus::ExecutionStarted
+    );
+    let last = messages.last().unwrap();
+    assert_eq!(status_of(last), pb::ExecutionStatus::ExecutionDone);
+    assert_eq!(last.fraction, 1.0);
+    assert_eq!(last.joint_state.as_ref().unwrap().positions_rad, end);
+    assert_eq!(last.joint_state.as_ref().unwrap().names[0], "joint_1");
+    // 20 Hz or more: no gap over 50 ms of trajectory time, fractions never go back.
+    for w in messages.windows(2) {
+        assert!(w[1].time_s - w[0].time_s <= 0.05 + 1e-9, "{w:?}");
+        assert!(w[1].fraction >= w[0].fraction);
+    }
+    assert!(
+        messages[1..messages.len() - 1]
+            .iter()
+            .all(|m| status_of(m) == pb::ExecutionStatus::ExecutionMoving)
+    );
+    assert_eq!(rig.flow_state(&id).await, FlowState::Done);
+    assert_eq!(rig.arm.joint_state().await.unwrap().positions_rad, end);
+}
+
+#[tokio::test(start_paused = true)]
+async fn execute_needs_confirm_and_this_sessions_trajectory() {
+    let rig = rig();
+    let a = rig.session().await;
+    let b = rig.session().await;
+    let traj = rig.store(&a, &home(), &moved(&home(), 6, 0.1), 0.5).await;
+    let unconfirmed = pb::ExecuteRequest {
+        confirm: false,
+        ..run(&a, &traj)
+    };
+    let e = rig.execute(unconfirmed).await.err().unwrap();
+    assert_eq!(e.code(), Code::FailedPrecondition);
+    assert!(e.message().contains("SESSION_SOLVED"), "{}", e.message());
+    assert!(e.message().contains("confirm: true"), "{}", e.message());
+    assert!(e.message().contains("Preview"), "{}", e.message());
+    // Session b has no trajectory of that id: another session's ids are unknown.
+    let e = rig.execute(run(&b, &traj)).await.err().unwrap();
+    assert_eq!(e.code(), Code::NotFound);
+    let e = rig.execute(run(&a, "traj-99")).await.err().unwrap();
+    assert_eq!(e.code(), Code::NotFound);
+    let e = rig.execute(run(&a, "")).await.err().unwrap();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(e.message().starts_with("trajectory_id:"), "{}", e.message());
+    let e = rig
+        .execute(pb::ExecuteRequest {
+            cycles: 2,
+            ..run(&a, &traj)
+        })
+        .await
+        .err()
+        .unwrap();
+    assert!(e.message().starts_with("cycles:"), "{}", e.message());
+    // Nothing moved, nothing changed.
+    assert!(!rig.arm.is_executing());
+    assert_eq!(rig.flow_state(&a).await, FlowState::Solved);
+}
+
+#[tokio::test(start_paused = true)]
+async fn invalid_stale_or_unselected_trajectories_are_refused() {
+    let rig = rig();
+    let id = rig.session().await;
+    let wire = cosine_trajectory(&rig.model, &home(), &moved(&home(), 6, 0.1), 0.5, 10);
+    let invalid = rig
+        .store_wire(&id, wire.clone(), |t| {
+            t.valid = false;
+            t.validation_errors = vec!["sample 3 unreachable".into()];
+        })
+        .await;
+    let e = rig.execute(run(&id, &invalid)).await.err().unwrap();
+    assert_eq!(e.code(), Code::FailedPrecondition);
+    assert!(
+        e.message().contains("sample 3 unreachable"),
+        "{}",
+        e.message()
+    );
+
+    let stale = rig
+        .store_wire(&id, wire.clone(), |t| t.scene_version += 1)
+        .await;
+    let e = rig.execute(run(&id, &stale)).await.err().unwrap();
+    assert_eq!(e.code(), Code::FailedPrecondition);
+    assert!(e.message().contains("stale"), "{}", e.message());
+
+    let unselected = rig
+        .store_wire(&id, wire, |t| {
+            t.source = Some(("plan-1".into(), "plan-1.c0".into()))
+        })
+        .await;
+    let e = rig.execute(run(&id, &unselected)).await.err().unwrap();
+    assert_eq!(e.code(), Code::FailedPrecondition);
+    assert!(e.message().contains("plan-1.c0"), "{}", e.message());
+    // Selected, it passes.
+    {
+        let handle = rig.state.sessions.get(&id).unwrap();
+        handle.lock().await.selection = Some(pb::Selection {
+            plan_id: "plan-1".into(),
+            candidate_id: "plan-1.c0".into(),
+            ..Default::default()
+        });
+    }
+    let (messages, error) = drain(rig.execute(run(&id, &unselected)).await.unwrap()).await;
+    assert!(error.is_none());
+    assert_eq!(
+        status_of(messages.last().unwrap()),
+        pb::ExecutionStatus::ExecutionDone
+    );
+}
+
+#[tokio::test(start_paused = true)]
+async fn limits_are_checked_again_naming_sample_and_joint() {
+    let rig = rig();
+    let id = rig.session().await;
+    // Joint 5 by 1 rad in 0.5 s: 3.1 rad/s at the peak, over 1.2218.
+    let fast = rig.store(&id, &home(), &moved(&home(), 4, 1.0), 0.5).await;
+    let e = rig.execute(run(&id, &fast)).await.err().unwrap();
+    assert_eq!(e.code(), Code::FailedPrecondition);
+    assert!(e.message().contains("joint 4 (joint_5)"), "{}", e.message());
+    assert!(e.message().contains("sample "), "{}", e.message());
+    let details = tonic_types::pb::Status::decode(e.details()).unwrap();
+    let violations: Vec<pb::LimitViolation> = details
+        .details
+        .iter()
+        .filter(|d| d.type_url.ends_with("holoplan.v1.LimitViolation"))
+        .map(|d| pb::LimitViolation::decode(&d.value[..]).unwrap())
+        .collect();
+    assert!(!violations.is_empty());
+    assert!(violations.iter().all(|v| v.joint == 4));
+    assert!(!rig.arm.is_executing());
+}
+
+use prost::Message;
+
+#[tokio::test(start_paused = true)]
+async fn a_path_through_an_obstacle_is_refused() {
+    use holoplan_planner::{
+        math::{Pose, Vec3},
+        scene::{ObjectShape, SceneObject},
+    };
+    let rig = rig();
+    let id = rig.session().await;
+    let end = moved(&home(), 0, 0.4);
+    let traj = rig.store(&id, &home(), &end, 2.0).await;
+    {
+        let handle = rig.state.sessions.get(&id).unwrap();
+        let mut session = handle.lock().await;
+        let mid = cosine_trajectory(&rig.model, &home(), &end, 1.0, 2).points[1]
+            .positions_rad
+            .clone();
+        let tool = rig.model.tool_pose(&mid).translation.vector;
+        session.scene.obstacles.push(SceneObject {
+            id: "crate".into(),
+            base_from_object: Pose::translation(tool.x, tool.y, tool.z),
+            shape: ObjectShape::Box {
+                half_extents_m: Vec3::new(0.03, 0.03, 0.03),
+            },
+        });
+    }
+    let e = rig.execute(run(&id, &traj)).await.err().unwrap();
+    assert_eq!(e.code(), Code::FailedPrecondition);
+    assert!(e.message().contains("\"crate\""), "{}", e.message());
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_stale_start_is_refused_or_approached() {
+    let start = moved(&home(), 1, 0.05);
+    let rig = rig_with(
+        SimArmConfig {
+            start_positions_rad: start.clone(),
+            ..SimArmConfig::default()
+        },
+        |_| {},
+    );
+    let id = rig.session().await;
+    let traj = rig.store(&id, &home(), &moved(&home(), 6, 0.1), 0.5).await;
+    let e = rig.execute(run(&id, &traj)).await.err().unwrap();
+    assert_eq!(e.code(), Code::FailedPrecondition);
+    assert!(e.message().contains("joint 1 (joint_2)"), "{}", e.message());
+    assert!(e.message().contains("0.0500 rad"), "{}", e.message());
+    assert!(e.message().contains("approach: true"), "{}", e.message());
+    assert!(!rig.arm.is_executing());
+
+    let (messages, error) = drain(
+        rig.execute(pb::ExecuteRequest {
+            approach: true,
+            ..run(&id, &traj)
+        })
+        .await
+        .unwrap(),
+    )
+    .await;
+    assert!(error.is_none(), "{error:?}");
+    assert_eq!(
+        status_of(&messages[0]),
+        pb::ExecutionStatus::ExecutionStarted
+    );
+    assert!(messages[0].message.contains("approach"));
+    // The trajectory itself ran after the approach, to its end.
+    assert!(
+        messages
+            .iter()
+            .any(|m| m.message.is_empty() && m.time_s > 0.0)
+    );
+    let last = messages.last().unwrap();
+    assert_eq!(status_of(last), pb::ExecutionStatus::ExecutionDone);
+    assert_eq!(
+        last.joint_state.as_ref().unwrap().positions_rad,
+        moved(&home(), 6, 0.1)
+    );
+
+    // Too far for an approach.
+    let far = rig_with(
+        SimArmConfig {
+            start_positions_rad: moved(&home(), 0, 0.8),
+            ..SimArmConfig::default()
+        },
+        |_| {},
+    );
+    let id = far.session().await;
+    let traj = far.store(&id, &home(), &moved(&home(), 6, 0.1), 0.5).await;
+    let e = far
+        .execute(pb::ExecuteRequest {
+            approach: true,
+            ..run(&id, &traj)
+        })
+        .await
+        .err()
+        .unwrap();
+    assert_eq!(e.code(), Code::FailedPrecondition);
+    assert!(e.message().contains("at most 0.5 rad"), "{}", e.message());
+}
+
+#[tokio::test(start_paused = true)]
+async fn stop_mid_way_aborts_then_the_session_goes_on() {
+    let rig = rig();
+    let id = rig.session().await;
+    let traj = rig.store(&id, &home(), &moved(&home(), 6, 0.2), 1.0).await;
+    let mut stream = rig.execute(run(&id, &traj)).await.unwrap();
+    let first = stream.next().await.unwrap().unwrap();
+    assert_eq!(status_of(&first), pb::ExecutionStatus::ExecutionStarted);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert!(rig.stop().await.was_moving);
+    let (messages, error) = drain(stream).await;
+    let error = error.expect("the stream ends with an error");
+    assert_eq!(error.code(), Code::Aborted);
+    assert!(error.message().contains("stopped"), "{}", error.message());
+    let aborted = messages.last().unwrap();
+    assert_eq!(status_of(aborted), pb::ExecutionStatus::ExecutionAborted);
+    assert!(aborted.fraction > 0.0 && aborted.fraction < 1.0);
+    assert_eq!(aborted.message, error.message());
+    assert_eq!(rig.flow_state(&id).await, FlowState::Aborted);
+    assert!(!rig.stop().await.was_moving, "stop when idle is a no-op");
+
+    // The session goes on: back to the start with an approach, then the same trajectory.
+    let cleared = rig
+        .service
+        .clear_faults(Request::new(pb::ClearFaultsRequest {
+            session_id: id.clone(),
+        }))
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(!cleared.state.unwrap().faulted);
+    let (messages, error) = drain(
+        rig.execute(pb::ExecuteRequest {
+            approach: true,
+            ..run(&id, &traj)
+        })
+        .await
+        .unwrap(),
+    )
+    .await;
+    assert!(error.is_none(), "{error:?}");
+    assert_eq!(
+        status_of(messages.last().unwrap()),
+        pb::ExecutionStatus::ExecutionDone
+    );
+    assert_eq!(rig.flow_state(&id).await, FlowState::Done);
+}
+
+#[tokio::test(start_paused = true)]
+async fn one_trajectory_per_robot_a_second_execute_is_aborted() {
+    let rig = rig();
+    let a = rig.session().await;
+    let b = rig.session().await;
+    let ta = rig.store(&a, &home(), &moved(&home(), 6, 0.1), 0.5).await;
+    let tb = rig.store(&b, &home(), &moved(&home(), 6, 0.1), 0.5).await;
+    let stream = rig.execute(run(&a, &ta)).await.unwrap();
+    let e = rig.execute(run(&b, &tb)).await.err().unwrap();
+    assert_eq!(e.code(), Code::Aborted);
+    assert!(e.message().contains("busy"), "{}", e.message());
+    assert_eq!(rig.flow_state(&b).await, FlowState::Solved);
+    // Session a's own second Execute too.
+    let e = rig.execute(run(&a, &ta)).await.err().unwrap();
+    assert_eq!(e.code(), Code::Aborted);
+    let (_, error) = drain(stream).await;
+    assert!(error.is_none());
+    assert_eq!(rig.flow_state(&a).await, FlowState::Done);
+}
+
+#[tokio::test(start_paused = true)]
+async fn the_watchdog_stops_the_arm_when_the_client_vanishes() {
+    let rig = rig();
+    let id = rig.session().await;
+    let end = moved(&home(), 6, 0.3);
+    let traj = rig.store(&id, &home(), &end, 1.0).await;
+    let mut stream = rig.execute(run(&id, &traj)).await.unwrap();
+    stream.next().await.unwrap().unwrap();
+    let vanished = tokio::time::Instant::now();
+    drop(stream);
+    // The arm keeps moving for the watchdog, then stops well before the end.
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    assert!(
+        rig.arm.is_executing(),
+        "within the watchdog the motion goes on"
+    );
+    while rig.arm.is_executing() {
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    let stopped_after = tokio::time::Instant::now() - vanished;
+    // Paused clock: the stop comes at the watchdog, give or take one progress period.
+    assert!(
+        stopped_after >= Duration::from_millis(200),
+        "{stopped_after:?}"
+    );
+    assert!(
+        stopped_after <= Duration::from_millis(200 + 80),
+        "{stopped_after:?}"
+    );
+    let joints = rig.arm.joint_state().await.unwrap().positions_rad;
+    assert!(
+        joints[6] < end[6] - 0.05,
+        "stopped short of the end: {joints:?}"
+    );
+    while rig.flow_state(&id).await != FlowState::Aborted {
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn emergency_stop_aborts_and_latches_until_clear_faults() {
+    let rig = rig();
+    let id = rig.session().await;
+    let traj = rig.store(&id, &home(), &moved(&home(), 6, 0.2), 1.0).await;
+    let stream = rig.execute(run(&id, &traj)).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    rig.service
+        .emergency_stop(Request::new(pb::EmergencyStopRequest::default()))
+        .await
+        .unwrap();
+    let (_, error) = drain(stream).await;
+    let error = error.unwrap();
+    assert_eq!(error.code(), Code::Aborted);
+    assert!(
+        error.message().contains("emergency stop"),
+        "{}",
+        error.message()
+    );
+    let state = rig
+        .service
+        .get_robot_state(Request::new(pb::GetRobotStateRequest::default()))
+        .await
+        .unwrap()
+        .into_inner()
+        .state
+        .unwrap();
+    assert!(state.faulted);
+    assert!(state.fault.contains("emergency stop"), "{}", state.fault);
+    let e = rig
+        .execute(pb::ExecuteRequest {
+            approach: true,
+            ..run(&id, &traj)
+        })
+        .await
+        .err()
+        .unwrap();
+    assert_eq!(e.code(), Code::FailedPrecondition, "{}", e.message());
+    assert!(e.message().contains("ClearFaults"), "{}", e.message());
+    let cleared = rig
+        .service
+        .clear_faults(Request::new(pb::ClearFaultsRequest::default()))
+        .await
+        .unwrap()
+        .into_inner()
+        .state
+        .unwrap();
+    assert!(!cleared.faulted);
+    let (_, error) = drain(
+        rig.execute(pb::ExecuteRequest {
+            approach: true,
+            ..run(&id, &traj)
+        })
+        .await
+        .unwrap(),
+    )
+    .await;
+    assert!(error.is_none(), "{error:?}");
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_lost_connection_ends_the_stream_unavailable() {
+    let rig = rig();
+    let id = rig.session().await;
+    let traj = rig.store(&id, &home(), &moved(&home(), 6, 0.2), 1.0).await;
+    let stream = rig.execute(run(&id, &traj)).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    rig.arm.disconnect().await.unwrap();
+    let (messages, error) = drain(stream).await;
+    let error = error.unwrap();
+    assert_eq!(error.code(), Code::Unavailable, "{}", error.message());
+    assert_eq!(
+        status_of(messages.last().unwrap()),
+        pb::ExecutionStatus::ExecutionAborted
+    );
+    assert_eq!(rig.flow_state(&id).await, FlowState::Aborted);
+    let state = rig
+        .service
+        .get_robot_state(Request::new(pb::GetRobotStateRequest::default()))
+        .await
+        .unwrap()
+        .into_inner()
+        .state
+        .unwrap();
+    assert_eq!(state.connection, pb::ConnectionState::Disconnected as i32);
+    let e = rig.stop_status().await;
+    assert_eq!(e.code(), Code::Unavailable);
+}
+
+impl Rig {
+    async fn stop_status(&self) -> Status {
+        self.service
+            .stop(Request::new(pb::StopRequest::default()))
+            .await
+            .err()
+            .unwrap()
+    }
+}
+
+fn motion_step(id: &str) -> pb::ProgramStep {
+    pb::ProgramStep {
+        step: Some(pb::program_step::Step::TrajectoryId(id.to_owned())),
+    }
+}
+
+fn gripper_step(position: f64) -> pb::ProgramStep {
+    pb::ProgramStep {
+        step: Some(pb::program_step::Step::Gripper(pb::GripperCommand {
+            position,
+        })),
+    }
+}
+
+fn program(session: &str, steps: Vec<pb::ProgramStep>, cycles: u32) -> pb::ExecuteRequest {
+    pb::ExecuteRequest {
+        session_id: session.to_owned(),
+        confirm: true,
+        program: steps,
+        cycles,
+        ..Default::default()
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn automatic_mode_runs_the_program_cycles_with_progress_per_step() {
+    let rig = rig();
+    let id = rig.session().await;
+    let pick = moved(&home(), 6, 0.1);
+    let there = rig.store(&id, &home(), &pick, 0.3).await;
+    let back = rig.store(&id, &pick, &home(), 0.3).await;
+    let steps = vec![
+        motion_step(&there),
+        gripper_step(1.0),
+        motion_step(&back),
+        gripper_step(0.0),
+    ];
+    let (messages, error) = drain(rig.execute(program(&id, steps, 3)).await.unwrap()).await;
+    assert!(error.is_none(), "{error:?}");
+    let done: Vec<(u32, u32)> = messages
+        .iter()
+        .filter(|m| status_of(m) == pb::ExecutionStatus::ExecutionStepDone)
+        .map(|m| (m.cycle, m.step))
+        .collect();
+    let expected: Vec<(u32, u32)> = (0..3).flat_map(|c| (0..4).map(move |s| (c, s))).collect();
+    assert_eq!(done, expected);
+    assert_eq!(
+        messages
+            .iter()
+            .filter(|m| status_of(m) == pb::ExecutionStatus::ExecutionStarted)
+            .count(),
+        1
+    );
+    assert_eq!(
+        status_of(messages.last().unwrap()),
+        pb::ExecutionStatus::ExecutionDone
+    );
+    assert_eq!(rig.arm.watch_state().borrow().gripper.position, 0.0);
+    assert_eq!(rig.flow_state(&id).await, FlowState::Done);
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_stop_ends_a_program_between_steps_too() {
+    let rig = rig();
+    let id = rig.session().await;
+    let pick = moved(&home(), 6, 0.1);
+    let there = rig.store(&id, &home(), &pick, 0.3).await;
+    let back = rig.store(&id, &pick, &home(), 0.3).await;
+    let steps = vec![motion_step(&there), motion_step(&back)];
+    let mut stream = rig.execute(program(&id, steps, 100)).await.unwrap();
+    // Let a few cycles run, then stop.
+    let mut seen = 0;
+    while seen < 3 {
+        let m = stream.next().await.unwrap().unwrap();
+        if status_of(&m) == pb::ExecutionStatus::ExecutionStepDone {
+            seen += 1;
+        }
+    }
+    rig.stop().await;
+    let (messages, error) = drain(stream).await;
+    assert_eq!(error.unwrap().code(), Code::Aborted);
+    assert!(
+        messages
+            .iter()
+            .filter(|m| status_of(m) == pb::ExecutionStatus::ExecutionStepDone)
+            .count()
+            <= 1
+    );
+    assert!(!rig.arm.is_executing());
+    assert_eq!(rig.flow_state(&id).await, FlowState::Aborted);
+}
+
+#[tokio::test(start_paused = true)]
+async fn programs_are_checked_before_anything_moves() {
+    let rig = rig();
+    let id = rig.session().await;
+    let pick = moved(&home(), 6, 0.1);
+    let there = rig.store(&id, &home(), &pick, 0.3).await;
+    let elsewhere = rig.store(&id, &moved(&home(), 6, 0.3), &home(), 1.0).await;
+    let code_and_message = |e: Status| (e.code(), e.message().to_owned());
+
+    let e = rig
+        .execute(program(
+            &id,
+            vec![motion_step(&there), motion_step(&elsewhere)],
+            1,
+        ))
+        .await
+        .err()
+        .unwrap();
+    let (code, message) = code_and_message(e);
+    assert_eq!(code, Code::FailedPrecondition);
+    assert!(message.contains("step 1 starts"), "{message}");
+    // One motion that does not come back cannot cycle.
+    let e = rig
+        .execute(program(&id, vec![motion_step(&there)], 2))
+        .await
+        .err()
+        .unwrap();
+    assert_eq!(e.code(), Code::FailedPrecondition);
+    let e = rig
+        .execute(program(&id, vec![gripper_step(0.5)], 10_001))
+        .await
+        .err()
+        .unwrap();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(e.message().starts_with("cycles:"), "{}", e.message());
+    let e = rig
+        .execute(program(
+            &id,
+            vec![motion_step(&there), gripper_step(1.5)],
+            1,
+        ))
+        .await
+        .err()
+        .unwrap();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(
+        e.message().starts_with("program[1].gripper.position:"),
+        "{}",
+        e.message()
+    );
+    let e = rig
+        .execute(program(&id, vec![pb::ProgramStep { step: None }], 1))
+        .await
+        .err()
+        .unwrap();
+    assert!(
+        e.message().starts_with("program[0].step:"),
+        "{}",
+        e.message()
+    );
+    let e = rig
+        .execute(program(&id, vec![motion_step("traj-77")], 1))
+        .await
+        .err()
+        .unwrap();
+    assert_eq!(e.code(), Code::NotFound);
+    let too_many = vec![gripper_step(0.5); super::execute::MAX_PROGRAM_STEPS + 1];
+    let e = rig.execute(program(&id, too_many, 1)).await.err().unwrap();
+    assert!(e.message().starts_with("program:"), "{}", e.message());
+    assert!(!rig.arm.is_executing());
+    // At the limits: 10,000 cycles and the most steps are accepted (then stopped).
+    let at_limit = vec![gripper_step(0.5); super::execute::MAX_PROGRAM_STEPS];
+    let stream = rig.execute(program(&id, at_limit, 10_000)).await.unwrap();
+    drop(stream);
+}
+
+#[tokio::test(start_paused = true)]
+async fn robot_state_names_joints_by_session_model() {
+    let rig = rig();
+    let get = |session_id: String| {
+        let service = rig.service.clone();
+        async move {
+            service
+                .get_robot_state(Request::new(pb::GetRobotStateRequest { session_id }))
+                .await
+        }
+    };
+    let state = get(String::new())
+        .await
+        .unwrap()
+        .into_inner()
+        .state
+        .unwrap();
+    assert_eq!(state.connection, pb::ConnectionState::Connected as i32);
+    assert_eq!(state.robot, "sim");
+    assert!(!state.faulted && !state.executing);
+    let joints = state.joints.unwrap();
+    assert_eq!(joints.positions_rad, home());
+    assert_eq!(
+        joints.names,
+        (1..=7).map(|i| format!("joint_{i}")).collect::<Vec<_>>()
+    );
+    let id = rig.session().await;
+    let state = get(id).await.unwrap().into_inner().state.unwrap();
+    let names: Vec<String> = rig.model.joints().iter().map(|j| j.name.clone()).collect();
+    assert_eq!(state.joints.unwrap().names, names);
+    assert_eq!(get("nope".into()).await.unwrap_err().code(), Code::NotFound);
+}
+
+#[tokio::test(start_paused = true)]
+async fn command_gripper_checks_the_position() {
+    let rig = rig();
+    let call = |command: Option<pb::GripperCommand>| {
+        let service = rig.service.clone();
+        async move {
+            service
+                .command_gripper(Request::new(pb::CommandGripperRequest {
+                    session_id: String::new(),
+                    command,
+                }))
+                .await
+        }
+    };
+    let ok = call(Some(pb::GripperCommand { position: 0.6 }))
+        .await
+        .unwrap();
+    assert_eq!(ok.into_inner().position, 0.6);
+    for bad in [-0.01, 1.01, f64::NAN] {
+        let e = call(Some(pb::GripperCommand { position: bad }))
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), Code::InvalidArgument);
+        assert!(
+            e.message().starts_with("command.position:"),
+            "{}",
+            e.message()
+        );
+    }
+    let e = call(None).await.unwrap_err();
+    assert_eq!(e.message(), "command: is required");
+    for edge in [0.0, 1.0] {
+        call(Some(pb::GripperCommand { position: edge }))
+            .await
+            .unwrap();
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn watch_robot_is_rate_limited_and_checks_the_rate() {
+    let rig = rig();
+    let watch = |max_rate_hz: u32| {
+        let service = rig.service.clone();
+        async move {
+            service
+                .watch_robot(Request::new(pb::WatchRobotRequest {
+                    session_id: String::new(),
+                    max_rate_hz,
+                }))
+                .await
+        }
+    };
+    let e = watch(super::MAX_WATCH_RATE_HZ + 1).await.err().unwrap();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(e.message().starts_with("max_rate_hz:"), "{}", e.message());
+    watch(super::MAX_WATCH_RATE_HZ).await.unwrap();
+
+    let mut states = watch(10).await.unwrap().into_inner();
+    let first = states.next().await.unwrap().unwrap();
+    assert!(!first.executing);
+    // A 1 s motion publishes at 25 Hz; the watch passes at most 10 a second.
+    let id = rig.session().await;
+    let traj = rig.store(&id, &home(), &moved(&home(), 6, 0.2), 1.0).await;
+    let run_stream = rig.execute(run(&id, &traj)).await.unwrap();
+    let started = tokio::time::Instant::now();
+    let mut count = 0;
+    let mut saw_executing = false;
+    while tokio::time::Instant::now() - started < Duration::from_millis(900) {
+        let s = states.next().await.unwrap().unwrap();
+        saw_executing |= s.executing;
+        count += 1;
+    }
+    assert!(saw_executing);
+    assert!(
+        (8..=11).contains(&count),
+        "{count} states in 0.9 s at 10 Hz"
+    );
+    drain(run_stream).await;
+}
+
+#[tokio::test(start_paused = true)]
+async fn stop_needs_no_session_and_records_in_a_known_one() {
+    let rig = rig();
+    assert!(!rig.stop().await.was_moving);
+    // An unknown or malformed session id does not keep Stop from working.
+    for session_id in ["nope".to_owned(), "x".repeat(1000)] {
+        rig.service
+            .stop(Request::new(pb::StopRequest { session_id }))
+            .await
+            .unwrap();
+    }
+    let id = rig.session().await;
+    let before = rig
+        .state
+        .sessions
+        .get(&id)
+        .unwrap()
+        .lock()
+        .await
+        .request_count;
+    rig.service
+        .stop(Request::new(pb::StopRequest {
+            session_id: id.clone(),
+        }))
+        .await
+        .unwrap();
+    let after = rig
+        .state
+        .sessions
+        .get(&id)
+        .unwrap()
+        .lock()
+        .await
+        .request_count;
+    assert_eq!(after, before + 1);
+    // With the session busy in another call, Stop answers at once and counts later.
+    let handle = rig.state.sessions.get(&id).unwrap();
+    let held = handle.lock().await;
+    let traj_arm = rig.arm.clone();
+    let mut q = traj_arm.joint_state().await.unwrap().positions_rad;
+    let from = q.clone();
+    q[0] += 0.1;
+    let moving = traj_arm
+        .execute(checks::to_kortex(&cosine_trajectory(
+            &rig.model, &from, &q, 1.0, 10,
+        )))
+        .await
+        .unwrap();
+    let answer = rig
+        .service
+        .stop(Request::new(pb::StopRequest {
+            session_id: id.clone(),
+        }))
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(answer.was_moving);
+    assert!(!rig.arm.is_executing());
+    drop(moving);
+    drop(held);
+    tokio::task::yield_now().await;
+    let mut counted = rig
+        .state
+        .sessions
+        .get(&id)
+        .unwrap()
+        .lock()
+        .await
+        .request_count;
+    while counted < after + 1 {
+        tokio::task::yield_now().await;
+        counted = rig
+            .state
+            .sessions
+            .get(&id)
+            .unwrap()
+            .lock()
+            .await
+            .request_count;
+    }
+    assert_eq!(counted, after + 1);
+}
