@@ -10,6 +10,7 @@
 //! - [`error`]: the one error -> `tonic::Status` table.
 //! - [`session`]: sessions, their state machine and the session table.
 //! - [`service`]: the RPC handlers.
+//! - [`selection_rpc`]: SelectPath, hologram-motion selection, selection events.
 #![forbid(unsafe_code)]
 
 mod calibration_rpc;
@@ -17,7 +18,9 @@ pub mod config;
 pub mod error;
 pub mod frames;
 pub mod limits;
+mod preview_rpc;
 pub mod recording;
+pub mod selection_rpc;
 pub mod service;
 pub mod session;
 mod sessions_rpc;

@@ -13,7 +13,8 @@ use tokio_stream::{Stream, StreamExt};
 use tonic::{Request, Response, Status};
 
 use crate::{
-    calibration_rpc, error::ServiceError, session::Session, sessions_rpc, state::ServerState,
+    calibration_rpc, error::ServiceError, preview_rpc, selection_rpc, session::Session,
+    sessions_rpc, state::ServerState,
 };
 
 /// A server-streaming response.
@@ -270,25 +271,37 @@ impl HoloPlan for HoloPlanService {
 
     async fn select_path(
         &self,
-        _request: Request<pb::SelectPathRequest>,
+        request: Request<pb::SelectPathRequest>,
     ) -> Result<Response<pb::SelectPathResponse>, Status> {
-        not_yet("SelectPath", "path selection")
+        let request = request.into_inner();
+        let mut call = self.begin(&request.session_id).await?;
+        let result = selection_rpc::select_path(&mut call.session, &request);
+        Self::finish(call, "SelectPath", &request, result)
     }
 
     async fn report_hologram_motion(
         &self,
-        _request: Request<pb::ReportHologramMotionRequest>,
+        request: Request<pb::ReportHologramMotionRequest>,
     ) -> Result<Response<pb::ReportHologramMotionResponse>, Status> {
-        not_yet("ReportHologramMotion", "path selection")
+        let request = request.into_inner();
+        let mut call = self.begin(&request.session_id).await?;
+        let result =
+            selection_rpc::report_hologram_motion(&self.state, &mut call.session, &request);
+        Self::finish(call, "ReportHologramMotion", &request, result)
     }
 
     type WatchSelectionStream = ResponseStream<pb::SelectionEvent>;
 
     async fn watch_selection(
         &self,
-        _request: Request<pb::WatchSelectionRequest>,
+        request: Request<pb::WatchSelectionRequest>,
     ) -> Result<Response<Self::WatchSelectionStream>, Status> {
-        not_yet("WatchSelection", "path selection")
+        let request = request.into_inner();
+        let call = self.begin(&request.session_id).await?;
+        // Subscribed under the session lock, so no event after this call is missed;
+        // finish_stream releases the lock before streaming.
+        let stream = Ok(selection_rpc::watch_selection(&call.session));
+        Self::finish_stream(call, "WatchSelection", &request, stream)
     }
 
     async fn solve_ik(
@@ -300,9 +313,13 @@ impl HoloPlan for HoloPlanService {
 
     async fn preview(
         &self,
-        _request: Request<pb::PreviewRequest>,
+        request: Request<pb::PreviewRequest>,
     ) -> Result<Response<pb::PreviewResponse>, Status> {
-        not_yet("Preview", "path selection and preview")
+        let request = request.into_inner();
+        let call = self.begin(&request.session_id).await?;
+        let result =
+            preview_rpc::preview(&self.state, &call.session, call.sequence, &request).await;
+        Self::finish(call, "Preview", &request, result)
     }
 
     type ExecuteStream = ResponseStream<pb::ExecuteProgress>;

@@ -159,6 +159,8 @@ pub struct Session {
     pub recording: Option<crate::recording::SessionRecording>,
     /// When the session was last used (for idle expiry; never recorded).
     pub last_used: Instant,
+    /// Hologram-motion state and selection-event broadcaster (SelectPath, WatchSelection).
+    pub selection_tracker: crate::selection_rpc::SelectionTracker,
 }
 
 impl Session {
@@ -294,6 +296,7 @@ impl Sessions {
             trajectories_made: 0,
             recording: None,
             last_used: Instant::now(),
+            selection_tracker: crate::selection_rpc::SelectionTracker::new(),
         }));
         open.insert(id, handle.clone());
         Ok(handle)
@@ -429,6 +432,7 @@ mod tests {
             trajectories_made: 0,
             recording: None,
             last_used: Instant::now(),
+            selection_tracker: crate::selection_rpc::SelectionTracker::new(),
         };
         let n = s.next_sequence();
         assert_eq!(n, 1);
@@ -454,6 +458,7 @@ mod tests {
             trajectories_made: 0,
             recording: None,
             last_used: Instant::now(),
+            selection_tracker: crate::selection_rpc::SelectionTracker::new(),
         };
         let e = s
             .require_state(
