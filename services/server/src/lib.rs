@@ -13,11 +13,14 @@
 //! - [`selection_rpc`]: SelectPath, hologram-motion selection, selection events.
 #![forbid(unsafe_code)]
 
+pub mod auth;
 mod calibration_rpc;
 pub mod config;
 pub mod error;
 pub mod frames;
+mod kinematics_rpc;
 pub mod limits;
+mod planning_rpc;
 mod preview_rpc;
 pub mod recording;
 pub mod selection_rpc;
