@@ -55,14 +55,6 @@ pub enum ServiceError {
     /// The call's deadline passed.
     #[error("deadline exceeded: {0}")]
     DeadlineExceeded(String),
-    /// A capability that is not built yet.
-    #[error("{rpc} is not available yet: {capability}")]
-    Unimplemented {
-        /// The RPC.
-        rpc: &'static str,
-        /// The capability it needs.
-        capability: &'static str,
-    },
     /// A bug.
     #[error("internal error: {0}")]
     Internal(String),
@@ -112,7 +104,6 @@ impl ServiceError {
             Self::ResourceExhausted { .. } => Code::ResourceExhausted,
             Self::Unauthenticated(_) => Code::Unauthenticated,
             Self::DeadlineExceeded(_) => Code::DeadlineExceeded,
-            Self::Unimplemented { .. } => Code::Unimplemented,
             Self::Internal(_) => Code::Internal,
         }
     }
@@ -324,15 +315,5 @@ mod tests {
             code(D::InvalidGripperPosition { value: 2.0 }),
             Code::InvalidArgument
         );
-    }
-
-    #[test]
-    fn unimplemented_names_the_capability() {
-        let s = status(ServiceError::Unimplemented {
-            rpc: "Execute",
-            capability: "robot execution (issue: Kortex gateway)",
-        });
-        assert_eq!(s.code(), Code::Unimplemented);
-        assert!(s.message().contains("Execute"));
     }
 }

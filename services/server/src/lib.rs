@@ -11,6 +11,7 @@
 //! - [`session`]: sessions, their state machine and the session table.
 //! - [`service`]: the RPC handlers.
 //! - `robot_rpc`: the robot RPCs (Execute with its checks and watchdog, Stop, state).
+//! - [`selection_rpc`]: SelectPath, hologram-motion selection, selection events.
 #![forbid(unsafe_code)]
 
 pub mod auth;
@@ -21,8 +22,10 @@ pub mod frames;
 mod kinematics_rpc;
 pub mod limits;
 mod planning_rpc;
+mod preview_rpc;
 pub mod recording;
 mod robot_rpc;
+pub mod selection_rpc;
 pub mod service;
 pub mod session;
 mod sessions_rpc;

@@ -125,7 +125,7 @@ async fn start(
     metadata: &MetadataMap,
     request: &pb::ExecuteRequest,
 ) -> Result<ReceiverStream<Result<pb::ExecuteProgress, ServiceError>>, ServiceError> {
-    super::require_operator(metadata)?;
+    super::require_operator(state, metadata, "Execute")?;
     let stored = lookup(session, request)?;
     if !request.confirm {
         return Err(ServiceError::precondition(

@@ -42,10 +42,14 @@ pub(crate) const DEFAULT_WATCH_RATE_HZ: u32 = 20;
 /// WatchRobot's highest rate, messages per second.
 pub(crate) const MAX_WATCH_RATE_HZ: u32 = 100;
 
-/// The operator check of the robot-moving RPCs (Execute, CommandGripper, ClearFaults). Every
-/// caller is allowed for now; the operator token check goes here.
-pub(crate) fn require_operator(_metadata: &MetadataMap) -> Result<(), ServiceError> {
-    Ok(())
+/// The operator check of the robot-moving RPCs (Execute, CommandGripper, ClearFaults): the
+/// configured operator token, if any ([`crate::auth`]).
+pub(crate) fn require_operator(
+    state: &ServerState,
+    metadata: &MetadataMap,
+    rpc: &str,
+) -> Result<(), ServiceError> {
+    crate::auth::require_operator(state.config.operator_token.as_deref(), metadata, rpc)
 }
 
 /// The joint names reported with robot joints: the session model's, or `joint_1 ..` when there
@@ -363,7 +367,7 @@ pub(crate) async fn clear_faults(
     let request = request.into_inner();
     let call = begin_optional(service, &request.session_id).await?;
     let result = async {
-        require_operator(&metadata)?;
+        require_operator(state, &metadata, "ClearFaults")?;
         state.robot.clear_faults().await?;
         let snapshot = read_robot_state(state).await;
         let session = call.as_ref().map(|c| &*c.session);
@@ -388,7 +392,7 @@ pub(crate) async fn command_gripper(
     let request = request.into_inner();
     let call = begin_optional(service, &request.session_id).await?;
     let result = async {
-        require_operator(&metadata)?;
+        require_operator(state, &metadata, "CommandGripper")?;
         let position = gripper_position(&FieldPath::root().field("command"), request.command)?;
         state.robot.command_gripper(position).await?;
         Ok(pb::CommandGripperResponse {
