@@ -1,7 +1,18 @@
-//! holoctl: the operator's command line for a holoplan server (being built: issue "Clients and
-//! operations").
+//! holoctl's entry point: parse, run, report (see the library for everything else).
 
-fn main() {
-    eprintln!("holoctl: not available yet; use grpcurl (see README.md)");
-    std::process::exit(2);
+use std::process::ExitCode;
+
+use clap::Parser as _;
+
+#[tokio::main(flavor = "current_thread")]
+async fn main() -> ExitCode {
+    let cli = holoctl::cli::Cli::parse();
+    let json = cli.json;
+    match holoctl::commands::run(cli).await {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(error) => {
+            holoctl::report(&error, json);
+            ExitCode::FAILURE
+        }
+    }
 }

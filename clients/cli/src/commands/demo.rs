@@ -1,0 +1,390 @@
+//! `demo`: the paper's pick-and-place flow against a running server, in one command.
+//!
+//! 1. CreateSession (a fixed seed, so the demo is reproducible).
+//! 2. Calibrate from five synthetic point pairs: world points mapped through a known
+//!    `base_from_world` (a quarter turn about z and an offset), as if the operator had aligned
+//!    holograms with the tool.
+//! 3. PlanCandidates from a pick pose to a place pose, both given as holograms (WORLD frame), around
+//!    a camera-sized obstacle: a 0.10 x 0.10 x 0.15 m box standing between them.
+//! 4. SelectPath: the shortest candidate that is OK and reachable.
+//! 5. SolveIK from the robot's measured joints, cosine time law.
+//! 6. Execute with `confirm` (and `approach`, since the arm starts away from the pick pose),
+//!    with a progress bar; then GetSession and CloseSession.
+//!
+//! Any step failing stops the demo with that step's gRPC code and message.
+
+use anyhow::Context as _;
+use holoplan_proto::pb;
+use serde::Serialize;
+
+use crate::{
+    cli::DemoArgs,
+    rpc::{Client, failed},
+    view::{
+        CalibrationView, ExecutionView, PlanView, Render, SelectionView, SessionView, SolveView,
+        best_candidate, emit,
+    },
+};
+
+/// A quaternion `[w, x, y, z]`.
+type Quat = [f64; 4];
+
+fn quat_mul(a: Quat, b: Quat) -> Quat {
+    let [aw, ax, ay, az] = a;
+    let [bw, bx, by, bz] = b;
+    [
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ]
+}
+
+fn quat_conj([w, x, y, z]: Quat) -> Quat {
+    [w, -x, -y, -z]
+}
+
+fn rotate(q: Quat, [x, y, z]: [f64; 3]) -> [f64; 3] {
+    let [_, rx, ry, rz] = quat_mul(quat_mul(q, [0.0, x, y, z]), quat_conj(q));
+    [rx, ry, rz]
+}
+
+/// The synthetic calibration: `base = rotation * world + translation_m`.
+#[derive(Debug, Clone, Copy)]
+struct Rigid {
+    rotation: Quat,
+    translation_m: [f64; 3],
+}
+
+impl Rigid {
+    /// A quarter turn about z and an offset: the headset's world origin sits off the robot.
+    fn demo() -> Self {
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        Self {
+            rotation: [h, 0.0, 0.0, h],
+            translation_m: [0.30, -0.40, 0.05],
+        }
+    }
+
+    fn base_from_world_point(&self, world: [f64; 3]) -> [f64; 3] {
+        let r = rotate(self.rotation, world);
+        [
+            r[0] + self.translation_m[0],
+            r[1] + self.translation_m[1],
+            r[2] + self.translation_m[2],
+        ]
+    }
+
+    fn world_from_base_point(&self, base: [f64; 3]) -> [f64; 3] {
+        let t = self.translation_m;
+        rotate(
+            quat_conj(self.rotation),
+            [base[0] - t[0], base[1] - t[1], base[2] - t[2]],
+        )
+    }
+
+    fn world_from_base_rotation(&self, base: Quat) -> Quat {
+        quat_mul(quat_conj(self.rotation), base)
+    }
+}
+
+/// World points of the calibration targets (not coplanar, so the fit is well posed).
+const CALIBRATION_WORLD_M: [[f64; 3]; 5] = [
+    [0.0, 0.0, 0.0],
+    [0.4, 0.0, 0.1],
+    [0.0, 0.5, 0.2],
+    [0.3, 0.3, 0.6],
+    [-0.2, 0.4, 0.4],
+];
+
+/// Tool pointing down (180 degrees about the base x axis), for picking from above.
+const TOOL_DOWN: Quat = [0.0, 1.0, 0.0, 0.0];
+/// Where the part is picked, BASE frame, metres.
+const PICK_M: [f64; 3] = [0.45, -0.25, 0.12];
+/// Where it is placed, BASE frame, metres.
+const PLACE_M: [f64; 3] = [0.45, 0.25, 0.12];
+/// The camera's centre, BASE frame: a box standing on the table between pick and place.
+const CAMERA_CENTRE_M: [f64; 3] = [0.45, 0.0, 0.075];
+/// The camera's half extents: a 0.10 x 0.10 x 0.15 m box.
+const CAMERA_HALF_EXTENTS_M: [f64; 3] = [0.05, 0.05, 0.075];
+
+fn vector([x, y, z]: [f64; 3]) -> pb::Vector3 {
+    pb::Vector3 { x, y, z }
+}
+
+fn world_pose(position_m: [f64; 3], [w, x, y, z]: Quat) -> pb::Pose {
+    pb::Pose {
+        position_m: Some(vector(position_m)),
+        orientation: Some(pb::Quaternion { w, x, y, z }),
+        frame: pb::Frame::World as i32,
+    }
+}
+
+/// The demo's Calibrate request.
+fn calibrate_request(session_id: &str, calibration: &Rigid) -> pb::CalibrateRequest {
+    pb::CalibrateRequest {
+        session_id: session_id.to_owned(),
+        point_pairs: CALIBRATION_WORLD_M
+            .iter()
+            .map(|&w| pb::CalibrationPointPair {
+                world_m: Some(vector(w)),
+                base_m: Some(vector(calibration.base_from_world_point(w))),
+                use_measured_tool_position: false,
+                weight: None,
+            })
+            .collect(),
+        ..Default::default()
+    }
+}
+
+/// The demo's PlanCandidates request: every pose a hologram in the WORLD frame.
+fn plan_request(
+    session_id: &str,
+    calibration: &Rigid,
+    args: &DemoArgs,
+) -> pb::PlanCandidatesRequest {
+    let to_world = |p: [f64; 3], q: Quat| {
+        world_pose(
+            calibration.world_from_base_point(p),
+            calibration.world_from_base_rotation(q),
+        )
+    };
+    let camera = pb::Obstacle {
+        id: "camera".to_owned(),
+        // An axis-aligned box in the base frame is turned in the world frame.
+        pose: Some(to_world(CAMERA_CENTRE_M, [1.0, 0.0, 0.0, 0.0])),
+        shape: Some(pb::obstacle::Shape::Box(pb::Box {
+            half_extents: Some(vector(CAMERA_HALF_EXTENTS_M)),
+        })),
+    };
+    pb::PlanCandidatesRequest {
+        session_id: session_id.to_owned(),
+        start: Some(to_world(PICK_M, TOOL_DOWN)),
+        goal: Some(to_world(PLACE_M, TOOL_DOWN)),
+        scene: Some(pb::Scene {
+            obstacles: vec![camera],
+            ..Default::default()
+        }),
+        candidates: args.candidates,
+        iterations: args.iterations,
+        ..Default::default()
+    }
+}
+
+/// Everything the demo did, for `--json`.
+#[derive(Debug, Serialize)]
+#[serde(rename_all = "camelCase")]
+struct DemoView {
+    session: SessionView,
+    calibration: CalibrationView,
+    plan: PlanView,
+    selection: SelectionView,
+    solve: SolveView,
+    execution: ExecutionView,
+    closed: bool,
+}
+
+impl Render for DemoView {
+    fn text(&self) -> String {
+        format!(
+            "demo done: session {} is {}; executed {} ({}) to {:.0}%{}\n",
+            self.session.session_id,
+            self.session.state,
+            self.selection.candidate_id,
+            self.execution.status,
+            self.execution.fraction * 100.0,
+            if self.closed { "; session closed" } else { "" }
+        )
+    }
+}
+
+/// Prints a step's view as text (the JSON run prints one summary at the end).
+fn step(title: &str, view: &impl Render, json: bool) {
+    if !json {
+        println!("== {title}");
+        print!("{}", view.text());
+    }
+}
+
+/// Runs the demo.
+pub(crate) async fn run(client: &mut Client, args: DemoArgs, json: bool) -> anyhow::Result<()> {
+    let created = client
+        .create_session(pb::CreateSessionRequest {
+            label: "holoctl demo: pick and place".to_owned(),
+            seed: Some(args.seed),
+            ..Default::default()
+        })
+        .await
+        .with_context(failed("CreateSession"))?
+        .into_inner();
+    let session = SessionView::new(created.session.as_ref());
+    step("session", &session, json);
+    let id = session.session_id.clone();
+
+    let calibration = Rigid::demo();
+    let calibrated = client
+        .calibrate(calibrate_request(&id, &calibration))
+        .await
+        .with_context(failed("Calibrate"))?
+        .into_inner();
+    let calibration_view = CalibrationView::new(&calibrated);
+    step(
+        "calibrate (5 synthetic point pairs)",
+        &calibration_view,
+        json,
+    );
+
+    let planned = client
+        .plan_candidates(plan_request(&id, &calibration, &args))
+        .await
+        .with_context(failed("PlanCandidates"))?
+        .into_inner();
+    let plan = PlanView::new(&planned);
+    step(
+        "plan around the camera (0.10 x 0.10 x 0.15 m box)",
+        &plan,
+        json,
+    );
+    let best = best_candidate(&plan.candidates)
+        .context("no candidate is OK and reachable: nothing to execute")?
+        .candidate_id
+        .clone();
+
+    let selected = client
+        .select_path(pb::SelectPathRequest {
+            session_id: id.clone(),
+            candidate_id: best,
+        })
+        .await
+        .with_context(failed("SelectPath"))?
+        .into_inner();
+    let selection = SelectionView::new(selected.selection.as_ref());
+    step("select", &selection, json);
+
+    let solved = client
+        .solve_ik(pb::SolveIkRequest {
+            session_id: id.clone(),
+            ..Default::default()
+        })
+        .await
+        .with_context(failed("SolveIK"))?
+        .into_inner();
+    let solve = SolveView::new(&solved);
+    step("solve", &solve, json);
+    anyhow::ensure!(
+        solve.valid && !solve.trajectory_id.is_empty(),
+        "the selected candidate's trajectory is not executable: {}",
+        solve.validation_errors.join("; ")
+    );
+
+    if !json {
+        println!("== execute (confirmed)");
+    }
+    let execution = super::execute::run_execution(
+        client,
+        pb::ExecuteRequest {
+            session_id: id.clone(),
+            trajectory_id: solve.trajectory_id.clone(),
+            confirm: true,
+            approach: true,
+            ..Default::default()
+        },
+        json,
+    )
+    .await?;
+    if !json {
+        print!("{}", execution.text());
+    }
+
+    let info = client
+        .get_session(pb::GetSessionRequest {
+            session_id: id.clone(),
+        })
+        .await
+        .with_context(failed("GetSession"))?
+        .into_inner();
+    let session = SessionView::new(info.session.as_ref());
+    if !args.keep_session {
+        client
+            .close_session(pb::CloseSessionRequest { session_id: id })
+            .await
+            .with_context(failed("CloseSession"))?;
+    }
+    let summary = DemoView {
+        session,
+        calibration: calibration_view,
+        plan,
+        selection,
+        solve,
+        execution,
+        closed: !args.keep_session,
+    };
+    emit(&summary, json);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn close(a: &[f64], b: &[f64]) -> bool {
+        a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-12)
+    }
+
+    #[test]
+    fn the_synthetic_calibration_is_a_quarter_turn_about_z() {
+        let c = Rigid::demo();
+        // x turns to y: world (1, 0, 0) lands at t + (0, 1, 0).
+        assert!(close(
+            &c.base_from_world_point([1.0, 0.0, 0.0]),
+            &[0.30, 0.60, 0.05]
+        ));
+        for p in [PICK_M, PLACE_M, CAMERA_CENTRE_M] {
+            assert!(close(
+                &c.base_from_world_point(c.world_from_base_point(p)),
+                &p
+            ));
+        }
+    }
+
+    #[test]
+    fn world_rotations_map_back_to_the_tool_down_pose() {
+        let c = Rigid::demo();
+        let world = c.world_from_base_rotation(TOOL_DOWN);
+        let back = quat_mul(c.rotation, world);
+        assert!(close(&back, &TOOL_DOWN));
+        let norm: f64 = world.iter().map(|v| v * v).sum::<f64>().sqrt();
+        assert!((norm - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_camera_blocks_the_straight_line_from_pick_to_place() {
+        // The straight segment passes through the box's footprint below its top.
+        let mid = [
+            0.5 * (PICK_M[0] + PLACE_M[0]),
+            0.5 * (PICK_M[1] + PLACE_M[1]),
+            0.5 * (PICK_M[2] + PLACE_M[2]),
+        ];
+        for i in 0..3 {
+            assert!((mid[i] - CAMERA_CENTRE_M[i]).abs() < CAMERA_HALF_EXTENTS_M[i]);
+        }
+        let full: Vec<f64> = CAMERA_HALF_EXTENTS_M.iter().map(|h| 2.0 * h).collect();
+        assert!(close(&full, &[0.10, 0.10, 0.15]));
+    }
+
+    #[test]
+    fn requests_are_in_the_world_frame_with_five_pairs() {
+        let c = Rigid::demo();
+        let args = DemoArgs {
+            seed: 7,
+            candidates: 4,
+            iterations: 0,
+            keep_session: false,
+        };
+        let plan = plan_request("s", &c, &args);
+        assert_eq!(plan.start.unwrap().frame, pb::Frame::World as i32);
+        assert_eq!(plan.scene.unwrap().obstacles.len(), 1);
+        let cal = calibrate_request("s", &c);
+        assert_eq!(cal.point_pairs.len(), 5);
+    }
+}

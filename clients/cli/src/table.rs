@@ -1,0 +1,131 @@
+//! The candidate table: one row per candidate, columns aligned, numbers with fixed decimals so
+//! that candidates compare at a glance.
+
+use std::fmt::Write as _;
+
+use crate::view::CandidateView;
+
+const HEADERS: [&str; 7] = [
+    "index",
+    "id",
+    "status",
+    "length m",
+    "clearance m",
+    "duration s",
+    "reachable",
+];
+
+/// The cells of one row, in header order.
+fn cells(c: &CandidateView) -> [String; 7] {
+    let has_path = c.waypoints > 0;
+    let number = |v: f64, decimals: usize| {
+        if has_path {
+            format!("{v:.decimals$}")
+        } else {
+            "-".to_owned()
+        }
+    };
+    let reachable = match (c.reachable, &c.unreachable_reason) {
+        (None, _) => "-".to_owned(),
+        (Some(true), _) => "yes".to_owned(),
+        (Some(false), Some(why)) => format!("no ({why})"),
+        (Some(false), None) => "no".to_owned(),
+    };
+    [
+        c.index.to_string(),
+        c.candidate_id.clone(),
+        c.status.clone(),
+        number(c.length_m, 3),
+        number(c.min_clearance_m, 3),
+        number(c.duration_s, 2),
+        reachable,
+    ]
+}
+
+/// The table of `candidates`, header first; numeric columns right-aligned, the last column
+/// unpadded (so no line ends in spaces).
+pub fn candidates(candidates: &[CandidateView]) -> String {
+    let rows: Vec<[String; 7]> = candidates.iter().map(cells).collect();
+    let mut widths = HEADERS.map(str::len);
+    for row in &rows {
+        for (w, cell) in widths.iter_mut().zip(row) {
+            *w = (*w).max(cell.chars().count());
+        }
+    }
+    let right_aligned = [true, false, false, true, true, true, false];
+    let mut out = String::new();
+    let mut line = |cells: [&str; 7]| {
+        let last = cells.len() - 1;
+        for (i, cell) in cells.iter().enumerate() {
+            if i > 0 {
+                out.push_str("  ");
+            }
+            let w = widths[i];
+            if i == last {
+                out.push_str(cell);
+            } else if right_aligned[i] {
+                let _ = write!(out, "{cell:>w$}");
+            } else {
+                let _ = write!(out, "{cell:<w$}");
+            }
+        }
+        out.push('\n');
+    };
+    line(HEADERS);
+    for row in &rows {
+        line(row.each_ref().map(String::as_str));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn view(
+        index: u32,
+        id: &str,
+        status: &str,
+        length_m: f64,
+        reachable: Option<bool>,
+    ) -> CandidateView {
+        CandidateView {
+            index,
+            candidate_id: id.to_owned(),
+            status: status.to_owned(),
+            length_m,
+            min_clearance_m: 0.0512,
+            duration_s: 3.25,
+            reachable,
+            unreachable_reason: (reachable == Some(false))
+                .then(|| "IK fails at sample 12".to_owned()),
+            waypoints: if status == "OK" { 100 } else { 0 },
+            iterations_run: 4000,
+            diversity_m: 0.0,
+        }
+    }
+
+    #[test]
+    fn rows_are_aligned_under_the_header() {
+        let table = candidates(&[
+            view(0, "p1-c0", "OK", 0.81234, Some(true)),
+            view(1, "p1-c1", "OK", 12.5, Some(false)),
+            view(2, "p1-c2", "NO_PATH", 0.0, None),
+        ]);
+        let expected = "\
+index  id     status   length m  clearance m  duration s  reachable
+    0  p1-c0  OK          0.812        0.051        3.25  yes
+    1  p1-c1  OK         12.500        0.051        3.25  no (IK fails at sample 12)
+    2  p1-c2  NO_PATH         -            -           -  -
+";
+        assert_eq!(table, expected);
+    }
+
+    #[test]
+    fn empty_plan_is_just_the_header() {
+        let table = candidates(&[]);
+        assert_eq!(table.lines().count(), 1);
+        assert!(table.starts_with("index  id  status"));
+        assert!(table.lines().all(|l| !l.ends_with(' ')));
+    }
+}
