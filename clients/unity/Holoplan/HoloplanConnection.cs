@@ -1,0 +1,94 @@
+// A gRPC-Web connection to a holoplan server, and the frame conversions a Unity client needs.
+//
+// HoloLens apps cannot speak HTTP/2 gRPC, so the channel uses gRPC-Web over HTTP/1.1
+// (Grpc.Net.Client.Web); the server answers gRPC-Web on its normal port. Every RPC the sample
+// uses is unary, which gRPC-Web supports.
+//
+// Frames: a UNITY_LEFT_HANDED session sends Unity coordinates as they are (the server converts
+// them on entry). What comes back in the BASE frame (candidate waypoints) is mapped to Unity
+// world coordinates here, through the session's calibration: Calibrate answers base_from_world
+// in the server's right-handed version of the world frame, so
+//   unity = ToUnity(R^-1 * (base - t)),  with right-handed (a, b, c) -> Unity (-b, c, a).
+// This file has no UnityEngine dependency, so it builds in HoloplanUnity.csproj.
+
+using System;
+using System.Net.Http;
+using Grpc.Net.Client;
+using Grpc.Net.Client.Web;
+using Holoplan.V1;
+
+namespace Holoplan.Unity
+{
+    /// <summary>A channel and client for one holoplan server, over gRPC-Web.</summary>
+    public sealed class HoloplanConnection : IDisposable
+    {
+        private readonly GrpcChannel channel;
+
+        /// <summary>The generated client (Holoplan.V1.HoloPlan.HoloPlanClient).</summary>
+        public HoloPlan.HoloPlanClient Client { get; }
+
+        /// <summary>Connects to <paramref name="serverUrl"/>, e.g. http://192.168.1.20:50051.</summary>
+        public HoloplanConnection(string serverUrl)
+        {
+            // GrpcWeb (binary), not GrpcWebText: the server accepts both, binary is smaller.
+            var handler = new GrpcWebHandler(GrpcWebMode.GrpcWeb, new HttpClientHandler());
+            channel = GrpcChannel.ForAddress(serverUrl, new GrpcChannelOptions
+            {
+                HttpHandler = handler,
+                MaxReceiveMessageSize = 4 * 1024 * 1024, // the server's message limit
+            });
+            Client = new HoloPlan.HoloPlanClient(channel);
+        }
+
+        /// <inheritdoc/>
+        public void Dispose() => channel.Dispose();
+
+        /// <summary>A WORLD-frame pose from Unity coordinates (left-handed, y up).</summary>
+        public static Pose WorldPose(double x, double y, double z, double qw, double qx, double qy, double qz)
+        {
+            return new Pose
+            {
+                PositionM = new Vector3 { X = x, Y = y, Z = z },
+                Orientation = new Quaternion { W = qw, X = qx, Y = qy, Z = qz },
+                Frame = Frame.World,
+            };
+        }
+    }
+
+    /// <summary>
+    /// world_from_base for drawing BASE-frame results in Unity: the inverse of a Calibrate
+    /// answer's base_from_world, composed with the right-handed -> Unity conversion.
+    /// </summary>
+    public readonly struct BaseToUnity
+    {
+        // base_from_world rotation (w, x, y, z) and translation, right-handed.
+        private readonly double w, x, y, z, tx, ty, tz;
+
+        /// <summary>From a Calibrate answer's report.</summary>
+        public BaseToUnity(CalibrationReport report)
+        {
+            var p = report.BaseFromWorld.PositionM ?? new Vector3();
+            var q = report.BaseFromWorld.Orientation ?? new Quaternion { W = 1 };
+            double n = Math.Sqrt(q.W * q.W + q.X * q.X + q.Y * q.Y + q.Z * q.Z);
+            w = q.W / n; x = q.X / n; y = q.Y / n; z = q.Z / n;
+            tx = p.X; ty = p.Y; tz = p.Z;
+        }
+
+        /// <summary>A BASE-frame point, metres, in Unity world coordinates.</summary>
+        public (float X, float Y, float Z) Point(Vector3 baseM)
+        {
+            // world_rh = R^T (base - t): rotate by the conjugate quaternion.
+            double px = baseM.X - tx, py = baseM.Y - ty, pz = baseM.Z - tz;
+            // v' = v + 2 q_v x (q_v x v + w' v), with q' = (w, -x, -y, -z).
+            double qx = -x, qy = -y, qz = -z;
+            double cx = qy * pz - qz * py + w * px;
+            double cy = qz * px - qx * pz + w * py;
+            double cz = qx * py - qy * px + w * pz;
+            double a = px + 2 * (qy * cz - qz * cy);
+            double b = py + 2 * (qz * cx - qx * cz);
+            double c = pz + 2 * (qx * cy - qy * cx);
+            // Right-handed (a, b, c) -> Unity (-b, c, a), the inverse of (x, y, z) -> (z, -x, y).
+            return ((float)-b, (float)c, (float)a);
+        }
+    }
+}
