@@ -12,11 +12,15 @@
 //! - [`service`]: the RPC handlers.
 #![forbid(unsafe_code)]
 
+pub mod auth;
 mod calibration_rpc;
 pub mod config;
 pub mod error;
 pub mod frames;
+mod kinematics_rpc;
 pub mod limits;
+mod planning_rpc;
+pub mod recording;
 pub mod service;
 pub mod session;
 mod sessions_rpc;
