@@ -20,6 +20,11 @@ pub struct Cli {
         default_value = "http://127.0.0.1:50051"
     )]
     pub server: String,
+    /// A file whose first line is the operator token (or set HOLOPLAN_TOKEN; kept out of the
+    /// command line so that it never shows in `ps`). Robot-moving RPCs need it when the server
+    /// has one.
+    #[arg(long, global = true)]
+    pub token_file: Option<PathBuf>,
     /// Print answers as JSON (proto3 JSON conventions) for scripts.
     #[arg(long, global = true)]
     pub json: bool,

@@ -392,6 +392,7 @@ impl SceneFile {
             step_m: p.step_m.unwrap_or(0.0),
             goal_bias: p.goal_bias,
             max_tool_speed_m_s: p.max_tool_speed_m_s.unwrap_or(0.0),
+            replacement_tries_per_candidate: Vec::new(),
         })
     }
 }

@@ -19,10 +19,13 @@ const HEADERS: [&str; 7] = [
 fn cells(c: &CandidateView) -> [String; 7] {
     let has_path = c.waypoints > 0;
     let number = |v: f64, decimals: usize| {
-        if has_path {
-            format!("{v:.decimals$}")
-        } else {
+        if !has_path {
             "-".to_owned()
+        } else if v >= f64::MAX {
+            // The server's "no obstacle at all" clearance (JSON has no infinity).
+            "inf".to_owned()
+        } else {
+            format!("{v:.decimals$}")
         }
     };
     let reachable = match (c.reachable, &c.unreachable_reason) {
@@ -34,7 +37,11 @@ fn cells(c: &CandidateView) -> [String; 7] {
     [
         c.index.to_string(),
         c.candidate_id.clone(),
-        c.status.clone(),
+        if c.blocked_by.is_empty() {
+            c.status.clone()
+        } else {
+            format!("{} ({})", c.status, c.blocked_by)
+        },
         number(c.length_m, 3),
         number(c.min_clearance_m, 3),
         number(c.duration_s, 2),
@@ -101,7 +108,12 @@ mod tests {
                 .then(|| "IK fails at sample 12".to_owned()),
             waypoints: if status == "OK" { 100 } else { 0 },
             iterations_run: 4000,
-            diversity_m: 0.0,
+            blocked_by: if status == "START_IN_COLLISION" {
+                "camera".to_owned()
+            } else {
+                String::new()
+            },
+            arm_min_clearance_m: None,
         }
     }
 
@@ -111,14 +123,24 @@ mod tests {
             view(0, "p1-c0", "OK", 0.81234, Some(true)),
             view(1, "p1-c1", "OK", 12.5, Some(false)),
             view(2, "p1-c2", "NO_PATH", 0.0, None),
+            view(3, "p1-c3", "START_IN_COLLISION", 0.0, None),
         ]);
         let expected = "\
-index  id     status   length m  clearance m  duration s  reachable
-    0  p1-c0  OK          0.812        0.051        3.25  yes
-    1  p1-c1  OK         12.500        0.051        3.25  no (IK fails at sample 12)
-    2  p1-c2  NO_PATH         -            -           -  -
+index  id     status                       length m  clearance m  duration s  reachable
+    0  p1-c0  OK                              0.812        0.051        3.25  yes
+    1  p1-c1  OK                             12.500        0.051        3.25  no (IK fails at sample 12)
+    2  p1-c2  NO_PATH                             -            -           -  -
+    3  p1-c3  START_IN_COLLISION (camera)         -            -           -  -
 ";
         assert_eq!(table, expected);
+    }
+
+    #[test]
+    fn an_empty_scene_has_infinite_clearance() {
+        let mut v = view(0, "c", "OK", 1.0, Some(true));
+        v.min_clearance_m = f64::MAX;
+        let table = candidates(&[v]);
+        assert!(table.lines().nth(1).unwrap().contains("  inf  "), "{table}");
     }
 
     #[test]

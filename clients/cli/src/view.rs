@@ -225,15 +225,19 @@ pub struct CandidateView {
     pub waypoints: usize,
     /// RRT* iterations run.
     pub iterations_run: u32,
-    /// Diversity distance to the earlier candidates, metres.
-    pub diversity_m: f64,
+    /// For a collision status: the obstacle or zone in the way.
+    pub blocked_by: String,
+    /// Smallest whole-arm clearance along the path, metres, when computed.
+    pub arm_min_clearance_m: Option<f64>,
 }
 
 impl CandidateView {
     /// The view of `c`.
     pub fn new(c: &pb::Candidate) -> Self {
         let (reachable, unreachable_reason) = match &c.reachability {
+            // Not assessed (a candidate without a path): unknown, not "unreachable".
             None => (None, None),
+            Some(r) if !r.checked => (None, None),
             Some(r) => {
                 let mut why = Vec::new();
                 if !r.ik_reachable {
@@ -243,10 +247,14 @@ impl CandidateView {
                     });
                 }
                 if !r.arm_clear {
-                    why.push(match r.first_colliding_sample {
+                    let mut text = match r.first_colliding_sample {
                         Some(i) => format!("arm collides at sample {i}"),
                         None => "arm collides".to_owned(),
-                    });
+                    };
+                    if !r.first_contact.is_empty() {
+                        text.push_str(&format!(": {}", r.first_contact));
+                    }
+                    why.push(text);
                 }
                 let ok = r.ik_reachable && r.arm_clear;
                 (Some(ok), (!ok).then(|| why.join(", ")))
@@ -263,7 +271,8 @@ impl CandidateView {
             unreachable_reason,
             waypoints: c.waypoints.len(),
             iterations_run: c.iterations_run,
-            diversity_m: c.diversity_m,
+            blocked_by: c.blocked_by.clone(),
+            arm_min_clearance_m: c.reachability.as_ref().and_then(|r| r.arm_min_clearance_m),
         }
     }
 
@@ -634,6 +643,7 @@ mod tests {
                 ik_reachable: reachable,
                 first_unreachable_sample: (!reachable).then_some(7),
                 arm_clear: true,
+                checked: true,
                 ..Default::default()
             }),
             ..Default::default()
@@ -671,6 +681,28 @@ mod tests {
         let v = CandidateView::new(&c);
         assert_eq!(v.reachable, None);
         assert!(!v.usable());
+        // Present but not assessed is unknown too.
+        let mut c = candidate(0, pb::CandidateStatus::Ok, 1.0, true);
+        if let Some(r) = c.reachability.as_mut() {
+            r.checked = false;
+        }
+        assert_eq!(CandidateView::new(&c).reachable, None);
+    }
+
+    #[test]
+    fn arm_contacts_are_explained() {
+        let mut c = candidate(0, pb::CandidateStatus::Ok, 1.0, true);
+        if let Some(r) = c.reachability.as_mut() {
+            r.arm_clear = false;
+            r.first_colliding_sample = Some(4);
+            r.first_contact = "forearm_link ~ camera".to_owned();
+        }
+        let v = CandidateView::new(&c);
+        assert_eq!(v.reachable, Some(false));
+        assert_eq!(
+            v.unreachable_reason.as_deref(),
+            Some("arm collides at sample 4: forearm_link ~ camera")
+        );
     }
 
     #[test]

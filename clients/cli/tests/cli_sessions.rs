@@ -183,3 +183,107 @@ fn an_unreachable_server_is_reported() {
         "{run:?}"
     );
 }
+
+/// The example scene file, planned twice with one seed: the same candidates; shown as a table.
+#[test]
+fn plan_the_example_scene() {
+    let server = TestServer::start();
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/pick_place.toml");
+    let mut plans = Vec::new();
+    for _ in 0..2 {
+        let id = server
+            .holoctl(&["--json", "session", "create", "--seed", "11"])
+            .json()["sessionId"]
+            .as_str()
+            .unwrap()
+            .to_owned();
+        let plan = server
+            .holoctl(&["--json", "plan", "--session", &id, scene, "--seed", "3"])
+            .json();
+        assert_eq!(plan["seed"], "3");
+        assert_eq!(
+            plan["sceneVersion"], 1,
+            "the file's scene became the session's"
+        );
+        assert_eq!(plan["iterations"], 1500, "from the file's [plan]");
+        let candidates = plan["candidates"].as_array().unwrap();
+        assert_eq!(candidates.len(), 4);
+        for (i, c) in candidates.iter().enumerate() {
+            assert_eq!(c["index"], i);
+            assert!(
+                c["candidateId"].as_str().unwrap().starts_with("plan-"),
+                "{c}"
+            );
+        }
+        // The straight line crosses the camera: an OK path must go around it.
+        let ok = candidates
+            .iter()
+            .find(|c| c["status"] == "OK")
+            .expect("a path");
+        assert!(ok["lengthM"].as_f64().unwrap() > 0.5, "{ok}");
+        assert!(ok["waypoints"].as_u64().unwrap() > 2, "{ok}");
+        // Lifting over the camera through the file's vias, the arm can follow.
+        assert!(
+            candidates.iter().any(|c| c["reachable"] == true),
+            "{candidates:?}"
+        );
+        plans.push(plan["candidates"].clone());
+
+        let text = server.holoctl(&["plan", "--session", &id, scene, "--candidates", "2"]);
+        assert_eq!(text.code, Some(0), "{text:?}");
+        // Shown with --nocapture, for a look at the table.
+        println!("{}", text.stdout);
+        let mut lines = text.stdout.lines();
+        assert!(lines.next().unwrap().starts_with("plan "), "{text:?}");
+        assert!(lines.next().unwrap().starts_with("index  id  "), "{text:?}");
+        let rows = text
+            .stdout
+            .lines()
+            .filter(|l| l.trim_start().starts_with(|c: char| c.is_ascii_digit()))
+            .count();
+        assert_eq!(rows, 2, "--candidates overrides the file: {text:?}");
+    }
+    assert_eq!(plans[0], plans[1], "same seeds, same candidates");
+}
+
+#[test]
+fn a_bad_scene_is_refused_naming_the_field() {
+    let server = TestServer::start();
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("bad.json");
+    std::fs::write(
+        &scene,
+        r#"{"start": {"position_m": [0.45, -0.25, 0.3]}, "goal": {"position_m": [0.45, 0.25, 0.3]},
+            "obstacles": [{"id": "a", "sphere": {"radius_m": 0.05}},
+                          {"id": "b", "box": {"half_extents": [0.1, -0.1, 0.1]}}]}"#,
+    )
+    .unwrap();
+    let id = server.holoctl(&["--json", "session", "create"]).json()["sessionId"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let run = server.holoctl(&["plan", "--session", &id, scene.to_str().unwrap()]);
+    let stderr = run.failure();
+    assert!(
+        stderr.contains("PlanCandidates failed: INVALID_ARGUMENT"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("obstacles[1].box.half_extents.y"),
+        "{stderr}"
+    );
+
+    // A shape-less obstacle is caught before any call, naming the entry.
+    std::fs::write(
+        &scene,
+        r#"{"start": {"position_m": [0, 0, 0]}, "goal": {"position_m": [0, 0, 0]},
+        "obstacles": [{"id": "a"}]}"#,
+    )
+    .unwrap();
+    let run = server.holoctl(&["plan", "--session", &id, scene.to_str().unwrap()]);
+    assert!(
+        run.failure()
+            .contains("obstacles[0]: exactly one of box, sphere, cylinder, capsule"),
+        "{run:?}"
+    );
+}

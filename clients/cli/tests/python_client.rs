@@ -66,5 +66,5 @@ fn python_client_tests_pass_against_the_server() {
         })
         .unwrap_or_else(|| panic!("no summary line: {stdout}"));
     assert_eq!(failed, 0, "{stdout}\n{stderr}");
-    assert!(passed >= 6, "{stdout}");
+    assert!(passed >= 7, "{stdout}");
 }

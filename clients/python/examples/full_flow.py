@@ -41,7 +41,9 @@ def run(client: HoloplanClient, session_id: str) -> None:
     scene = client.update_scene(session_id, [box_obstacle("camera", (0.45, 0.0, 0.075), (0.05, 0.05, 0.075))])
     print(f"scene v{scene.scene_version}: {scene.obstacle_count} obstacle")
 
-    plan = client.plan(session_id, pose(PICK_M, TOOL_DOWN), pose(PLACE_M, TOOL_DOWN), candidates=4)
+    # Lift straight up from the pick and lower straight onto the place (the paper's middle states).
+    vias = [pose((PICK_M[0], PICK_M[1], 0.32), TOOL_DOWN), pose((PLACE_M[0], PLACE_M[1], 0.32), TOOL_DOWN)]
+    plan = client.plan(session_id, pose(PICK_M, TOOL_DOWN), pose(PLACE_M, TOOL_DOWN), vias=vias, candidates=4)
     for c in plan.candidates:
         print(f"  candidate {c.index} {c.candidate_id}: {pb.CandidateStatus.Name(c.status)}, "
               f"{c.length_m:.3f} m, ik {c.reachability.ik_reachable}, arm clear {c.reachability.arm_clear}")

@@ -15,7 +15,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from holoplan_client import HoloplanClient, HoloplanError, pose  # noqa: E402
+from holoplan_client import HoloplanClient, HoloplanError, box_obstacle, pose  # noqa: E402
 from holoplan_client.client import pb  # noqa: E402
 
 SERVER = os.environ.get("HOLOPLAN_SERVER", "http://127.0.0.1:50051")
@@ -106,6 +106,25 @@ def calibrate_refuses_bad_pairs(client: HoloplanClient) -> None:
     e = expect_error("INVALID_ARGUMENT", client.calibrate, s.session_id, pairs)
     assert "point_pairs[2].world_m.y" in e.message, e.message
     expect_error("NOT_FOUND", client.calibrate, "no-such-session", pairs)
+
+
+@test
+def scene_and_plan_around_the_camera(client: HoloplanClient) -> None:
+    s = client.create_session(seed=3)
+    scene = client.update_scene(s.session_id, [box_obstacle("camera", (0.45, 0.0, 0.075), (0.05, 0.05, 0.075))])
+    assert scene.scene_version == 1 and scene.obstacle_count == 1, scene
+    down = (0.0, 1.0, 0.0, 0.0)
+    vias = [pose((0.45, -0.25, 0.32), down), pose((0.45, 0.25, 0.32), down)]
+    plan = client.plan(s.session_id, pose((0.45, -0.25, 0.12), down), pose((0.45, 0.25, 0.12), down),
+                       vias=vias, candidates=2, iterations=1500, seed=5)
+    assert plan.seed == 5 and plan.scene_version == 1, plan.plan_id
+    assert [c.index for c in plan.candidates] == [0, 1]
+    ok = [c for c in plan.candidates if c.status == pb.OK]
+    assert ok and all(len(c.waypoints) > 2 and c.length_m > 0.5 for c in ok), plan
+    # A bad obstacle names its field.
+    e = expect_error("INVALID_ARGUMENT", client.update_scene, s.session_id,
+                     [box_obstacle("flat", (0.0, 0.0, 0.5), (0.1, 0.0, 0.1))])
+    assert "obstacles[0].box.half_extents.y" in e.message, e.message
 
 
 @test

@@ -4,8 +4,9 @@
 //! 2. Calibrate from five synthetic point pairs: world points mapped through a known
 //!    `base_from_world` (a quarter turn about z and an offset), as if the operator had aligned
 //!    holograms with the tool.
-//! 3. PlanCandidates from a pick pose to a place pose, both given as holograms (WORLD frame), around
-//!    a camera-sized obstacle: a 0.10 x 0.10 x 0.15 m box standing between them.
+//! 3. PlanCandidates from a pick pose to a place pose, via the poses above them, all given as
+//!    holograms (WORLD frame), around a camera-sized obstacle: a 0.10 x 0.10 x 0.15 m box
+//!    standing between them (the scene of `examples/pick_place.toml`).
 //! 4. SelectPath: the shortest candidate that is OK and reachable.
 //! 5. SolveIK from the robot's measured joints, cosine time law.
 //! 6. Execute with `confirm` (and `approach`, since the arm starts away from the pick pose),
@@ -103,6 +104,10 @@ const TOOL_DOWN: Quat = [0.0, 1.0, 0.0, 0.0];
 const PICK_M: [f64; 3] = [0.45, -0.25, 0.12];
 /// Where it is placed, BASE frame, metres.
 const PLACE_M: [f64; 3] = [0.45, 0.25, 0.12];
+/// Height the part is carried at, BASE frame, metres: the demo lifts straight up from the pick
+/// pose and lowers straight down onto the place pose (the paper's middle states), since beside
+/// the camera the gripper's body above the tool point would come within the margin.
+const CARRY_Z_M: f64 = 0.32;
 /// The camera's centre, BASE frame: a box standing on the table between pick and place.
 const CAMERA_CENTRE_M: [f64; 3] = [0.45, 0.0, 0.075];
 /// The camera's half extents: a 0.10 x 0.10 x 0.15 m box.
@@ -161,6 +166,10 @@ fn plan_request(
         session_id: session_id.to_owned(),
         start: Some(to_world(PICK_M, TOOL_DOWN)),
         goal: Some(to_world(PLACE_M, TOOL_DOWN)),
+        vias: vec![
+            to_world([PICK_M[0], PICK_M[1], CARRY_Z_M], TOOL_DOWN),
+            to_world([PLACE_M[0], PLACE_M[1], CARRY_Z_M], TOOL_DOWN),
+        ],
         scene: Some(pb::Scene {
             obstacles: vec![camera],
             ..Default::default()
@@ -383,6 +392,11 @@ mod tests {
         };
         let plan = plan_request("s", &c, &args);
         assert_eq!(plan.start.unwrap().frame, pb::Frame::World as i32);
+        assert_eq!(plan.vias.len(), 2);
+        // The first via is straight above the pick pose.
+        let via = plan.vias[0].position_m.unwrap();
+        let base = c.base_from_world_point([via.x, via.y, via.z]);
+        assert!(close(&base, &[PICK_M[0], PICK_M[1], CARRY_Z_M]));
         assert_eq!(plan.scene.unwrap().obstacles.len(), 1);
         let cal = calibrate_request("s", &c);
         assert_eq!(cal.point_pairs.len(), 5);

@@ -12,7 +12,11 @@ use crate::cli::{Cli, Command};
 /// Runs the parsed command line.
 pub async fn run(cli: Cli) -> anyhow::Result<()> {
     let json = cli.json;
-    let mut client = crate::rpc::connect(&cli.server).await?;
+    let token = crate::rpc::OperatorToken::from_env_or_file(
+        std::env::var("HOLOPLAN_TOKEN").ok(),
+        cli.token_file.as_deref(),
+    )?;
+    let mut client = crate::rpc::connect(&cli.server, token).await?;
     match cli.command {
         Command::Session(cmd) => session::run(&mut client, cmd, json).await,
         Command::Calibrate(args) => calibrate::run(&mut client, args, json).await,

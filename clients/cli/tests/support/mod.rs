@@ -109,6 +109,7 @@ pub fn holoctl_at(url: &str, args: &[&str]) -> Run {
         .arg(url)
         .args(args)
         .env_remove("HOLOPLAN_SERVER")
+        .env_remove("HOLOPLAN_TOKEN")
         .output()
         .expect("holoctl runs");
     Run {
