@@ -27,6 +27,13 @@ enum Command {
         #[arg(long, env = "HOLOPLAN_ROBOT", default_value = "sim")]
         robot: String,
     },
+    /// Serve a simulated Kinova arm over the Kortex TCP protocol, to rehearse without a robot
+    /// (`holoplan serve --robot kortex://127.0.0.1:10000`).
+    KortexSim {
+        /// Address to listen on (a real robot's Kortex port is 10000).
+        #[arg(long, default_value = "127.0.0.1:10000")]
+        listen: String,
+    },
 }
 
 fn main() -> ExitCode {
@@ -48,7 +55,42 @@ fn main() -> ExitCode {
             sessions_dir,
             robot,
         }),
+        Command::KortexSim { listen } => kortex_sim(&listen),
     }
+}
+
+fn kortex_sim(listen: &str) -> ExitCode {
+    let Ok(addr) = listen.parse::<std::net::SocketAddr>() else {
+        eprintln!(
+            "holoplan kortex-sim: listen {listen:?}: expected an address like 127.0.0.1:10000"
+        );
+        return ExitCode::from(2);
+    };
+    let runtime = match tokio::runtime::Runtime::new() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("holoplan kortex-sim: cannot start the runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    runtime.block_on(async move {
+        let listener = match tokio::net::TcpListener::bind(addr).await {
+            Ok(l) => l,
+            Err(e) => {
+                eprintln!("holoplan kortex-sim: cannot listen on {addr}: {e}");
+                return ExitCode::FAILURE;
+            }
+        };
+        tracing::info!(%addr, "kortex simulator serving");
+        let config = holoplan_kortex::KortexSimConfig::default();
+        match holoplan_kortex::serve_kortex_sim(listener, config, shutdown_signal()).await {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("holoplan kortex-sim: {e}");
+                ExitCode::FAILURE
+            }
+        }
+    })
 }
 
 fn serve(raw: RawConfig) -> ExitCode {

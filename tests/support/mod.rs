@@ -97,3 +97,33 @@ pub fn py_tools() -> std::path::PathBuf {
     assert!(status.success(), ".ci/py-tools failed: {status}");
     venv
 }
+
+impl TestServer {
+    /// Starts a server driving `robot` (a simulated arm with its own speed, say) after letting
+    /// `adjust` change the configuration.
+    pub async fn start_with_robot(
+        adjust: impl FnOnce(&mut Config),
+        robot: std::sync::Arc<dyn holoplan_kortex::RobotDriver>,
+    ) -> Self {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let sessions_dir = tempfile::tempdir().unwrap();
+        let mut config = Config::new(addr, sessions_dir.path().to_path_buf());
+        adjust(&mut config);
+        let state = std::sync::Arc::new(holoplan_server::ServerState::with_robot(config, robot));
+        let (stop, stopped) = oneshot::channel::<()>();
+        let task = tokio::spawn(holoplan_server::run_with_state(
+            listener,
+            state,
+            async move {
+                let _ = stopped.await;
+            },
+        ));
+        Self {
+            addr,
+            sessions_dir,
+            stop: Some(stop),
+            task: Some(task),
+        }
+    }
+}

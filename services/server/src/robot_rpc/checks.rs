@@ -482,11 +482,7 @@ pub(crate) fn approach(model: &RobotModel, measured: &[f64], first: &[f64]) -> p
         }
     }
     let segments = (duration_s / APPROACH_SAMPLE_PERIOD_S).ceil().max(1.0);
-    #[expect(
-        clippy::cast_possible_truncation,
-        clippy::cast_sign_loss,
-        reason = "segments is a small positive whole number: the approach lasts seconds"
-    )]
+    // A small positive whole number: approaches last seconds.
     let n = segments as usize;
     let points = (0..=n)
         .map(|k| {

@@ -1,0 +1,175 @@
+//! The robot RPCs over gRPC: GetRobotState, WatchRobot, Stop, CommandGripper on the embedded
+//! simulated arm, and the same through the Kortex protocol against an in-process Kortex
+//! simulator (`holoplan kortex-sim`), including a robot that is unreachable at start.
+
+mod support;
+
+use std::time::Duration;
+
+use holoplan_kortex::{KortexSim, KortexSimConfig};
+use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
+use holoplan_server::RobotSpec;
+use support::TestServer;
+use tokio_stream::StreamExt;
+use tonic::{Code, transport::Channel};
+
+type Client = HoloPlanClient<Channel>;
+
+async fn robot_state(client: &mut Client) -> pb::RobotState {
+    client
+        .get_robot_state(pb::GetRobotStateRequest::default())
+        .await
+        .unwrap()
+        .into_inner()
+        .state
+        .unwrap()
+}
+
+#[tokio::test]
+async fn robot_rpcs_work_without_a_session_on_the_sim() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    let state = robot_state(&mut client).await;
+    assert_eq!(state.connection, pb::ConnectionState::Connected as i32);
+    assert_eq!(state.robot, "sim");
+    assert_eq!(state.joints.as_ref().unwrap().positions_rad.len(), 7);
+    assert_eq!(state.joints.as_ref().unwrap().names[6], "joint_7");
+
+    let stopped = client.stop(pb::StopRequest::default()).await.unwrap();
+    assert!(!stopped.into_inner().was_moving);
+
+    let e = client
+        .command_gripper(pb::CommandGripperRequest {
+            session_id: String::new(),
+            command: Some(pb::GripperCommand { position: 1.5 }),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(
+        e.message().starts_with("command.position:"),
+        "{}",
+        e.message()
+    );
+    let closed = client
+        .command_gripper(pb::CommandGripperRequest {
+            session_id: String::new(),
+            command: Some(pb::GripperCommand { position: 1.0 }),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(closed.position, 1.0);
+
+    let mut watch = client
+        .watch_robot(pb::WatchRobotRequest::default())
+        .await
+        .unwrap()
+        .into_inner();
+    let first = watch.next().await.unwrap().unwrap();
+    assert_eq!(first.gripper_position, 1.0);
+    drop(watch);
+
+    client
+        .emergency_stop(pb::EmergencyStopRequest::default())
+        .await
+        .unwrap();
+    assert!(robot_state(&mut client).await.faulted);
+    let cleared = client
+        .clear_faults(pb::ClearFaultsRequest::default())
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(!cleared.state.unwrap().faulted);
+    let e = client
+        .get_robot_state(pb::GetRobotStateRequest {
+            session_id: "unknown".into(),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+    server.shutdown().await;
+}
+
+/// Polls GetRobotState until the robot is connected (one generous bound: the machine is shared).
+async fn until_connected(client: &mut Client) -> pb::RobotState {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    loop {
+        let state = robot_state(client).await;
+        if state.connection == pb::ConnectionState::Connected as i32 {
+            return state;
+        }
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "the robot never connected: {state:?}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+#[tokio::test]
+async fn the_server_drives_a_kortex_simulator_over_tcp() {
+    let sim_listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let port = sim_listener.local_addr().unwrap().port();
+    let (sim_stop, sim_stopped) = tokio::sync::oneshot::channel::<()>();
+    let sim = tokio::spawn(holoplan_kortex::serve_kortex_sim(
+        sim_listener,
+        KortexSimConfig::default(),
+        async move {
+            let _ = sim_stopped.await;
+        },
+    ));
+    let server = TestServer::start_with(|c| {
+        c.robot = RobotSpec::Kortex {
+            host: "127.0.0.1".into(),
+            port,
+        }
+    })
+    .await;
+    let mut client = server.client().await;
+    let state = until_connected(&mut client).await;
+    assert_eq!(state.robot, format!("kortex://127.0.0.1:{port}"));
+    assert_eq!(state.joints.unwrap().positions_rad.len(), 7);
+    assert!(!state.faulted);
+    let stopped = client.stop(pb::StopRequest::default()).await.unwrap();
+    assert!(!stopped.into_inner().was_moving);
+    server.shutdown().await;
+    let _ = sim_stop.send(());
+    sim.await.unwrap().unwrap();
+}
+
+#[tokio::test]
+async fn an_unreachable_kortex_robot_does_not_stop_the_server() {
+    // A listener that accepts nothing yet: connecting times out until the simulator serves it.
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let server = TestServer::start_with(|c| {
+        c.robot = RobotSpec::Kortex {
+            host: "127.0.0.1".into(),
+            port,
+        }
+    })
+    .await;
+    let mut client = server.client().await;
+    let state = robot_state(&mut client).await;
+    assert_ne!(state.connection, pb::ConnectionState::Connected as i32);
+    let e = client.stop(pb::StopRequest::default()).await.unwrap_err();
+    assert_eq!(e.code(), Code::Unavailable, "{}", e.message());
+    // The robot comes up: the server connects in the background.
+    let sim = KortexSim::new(KortexSimConfig::default()).unwrap();
+    let (sim_stop, sim_stopped) = tokio::sync::oneshot::channel::<()>();
+    let serving = tokio::spawn({
+        let sim = sim.clone();
+        async move {
+            sim.serve(listener, async move {
+                let _ = sim_stopped.await;
+            })
+            .await
+        }
+    });
+    until_connected(&mut client).await;
+    client.stop(pb::StopRequest::default()).await.unwrap();
+    server.shutdown().await;
+    let _ = sim_stop.send(());
+    serving.await.unwrap().unwrap();
+}
