@@ -97,3 +97,55 @@ pub fn py_tools() -> std::path::PathBuf {
     assert!(status.success(), ".ci/py-tools failed: {status}");
     venv
 }
+
+/// A BASE-frame pose with the Gen3 home tool orientation (w, x, y, z) = (0.5, 0.5, 0.5, 0.5).
+pub fn home_oriented_pose(x: f64, y: f64, z: f64) -> holoplan_proto::pb::Pose {
+    use holoplan_proto::pb;
+    pb::Pose {
+        position_m: Some(pb::Vector3 { x, y, z }),
+        orientation: Some(pb::Quaternion {
+            w: 0.5,
+            x: 0.5,
+            y: 0.5,
+            z: 0.5,
+        }),
+        frame: pb::Frame::Base as i32,
+    }
+}
+
+/// Creates a session with `seed` and returns its id.
+pub async fn create_session(client: &mut HoloPlanClient<Channel>, seed: u64) -> String {
+    client
+        .create_session(holoplan_proto::pb::CreateSessionRequest {
+            seed: Some(seed),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .session
+        .unwrap()
+        .session_id
+}
+
+/// Plans `candidates` candidates in the empty scene from (0.45, -0.2, 0.35) to (0.45, 0.2, 0.35)
+/// (BASE, home tool orientation), seed 1.
+pub async fn plan_simple(
+    client: &mut HoloPlanClient<Channel>,
+    session_id: &str,
+    candidates: u32,
+) -> holoplan_proto::pb::PlanCandidatesResponse {
+    client
+        .plan_candidates(holoplan_proto::pb::PlanCandidatesRequest {
+            session_id: session_id.to_owned(),
+            start: Some(home_oriented_pose(0.45, -0.2, 0.35)),
+            goal: Some(home_oriented_pose(0.45, 0.2, 0.35)),
+            candidates,
+            iterations: 1500,
+            seed: Some(1),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner()
+}

@@ -1,0 +1,560 @@
+//! Selection end to end over gRPC: SelectPath by id, selection by dragging a path's holograms
+//! (the paper's rule), ambiguity, jitter, WatchSelection, Preview, limits, and the state
+//! machine's refusals.
+
+mod support;
+
+use holoplan_proto::pb::{self, preview_request::Source};
+use support::{TestServer, create_session, plan_simple};
+use tokio_stream::StreamExt;
+use tonic::{Code, transport::Channel};
+
+type Client = pb::holo_plan_client::HoloPlanClient<Channel>;
+
+/// Holograms drawn per path: waypoints spread along it.
+const HOLOGRAMS: usize = 8;
+
+/// Each OK candidate's holograms: `HOLOGRAMS` of its waypoints, evenly spread.
+fn holograms_of(plan: &pb::PlanCandidatesResponse) -> Vec<(String, Vec<[f64; 3]>)> {
+    plan.candidates
+        .iter()
+        .filter(|c| c.status == pb::CandidateStatus::Ok as i32)
+        .map(|c| {
+            let n = c.waypoints.len();
+            let points = (0..HOLOGRAMS)
+                .map(|h| {
+                    let p = c.waypoints[h * (n - 1) / (HOLOGRAMS - 1)]
+                        .pose
+                        .as_ref()
+                        .unwrap()
+                        .position_m
+                        .unwrap();
+                    [p.x, p.y, p.z]
+                })
+                .collect();
+            (c.candidate_id.clone(), points)
+        })
+        .collect()
+}
+
+/// Frames `first..first + count` at 60 Hz: every path at rest plus, per path, `offset(path,
+/// frame)` added to each of its holograms.
+fn frames(
+    paths: &[(String, Vec<[f64; 3]>)],
+    first: usize,
+    count: usize,
+    offset: impl Fn(usize, usize, usize) -> [f64; 3],
+) -> Vec<pb::HologramFrame> {
+    (first..first + count)
+        .map(|f| pb::HologramFrame {
+            time_s: f as f64 / 60.0,
+            paths: paths
+                .iter()
+                .enumerate()
+                .map(|(c, (id, points))| pb::PathHolograms {
+                    candidate_id: id.clone(),
+                    positions_m: points
+                        .iter()
+                        .enumerate()
+                        .map(|(h, p)| {
+                            let d = offset(c, h, f);
+                            pb::Vector3 {
+                                x: p[0] + d[0],
+                                y: p[1] + d[1],
+                                z: p[2] + d[2],
+                            }
+                        })
+                        .collect(),
+                })
+                .collect(),
+        })
+        .collect()
+}
+
+async fn report(
+    client: &mut Client,
+    session_id: &str,
+    frames: Vec<pb::HologramFrame>,
+) -> Result<pb::ReportHologramMotionResponse, tonic::Status> {
+    client
+        .report_hologram_motion(pb::ReportHologramMotionRequest {
+            session_id: session_id.to_owned(),
+            frames,
+        })
+        .await
+        .map(tonic::Response::into_inner)
+}
+
+async fn session_state(client: &mut Client, session_id: &str) -> i32 {
+    client
+        .get_session(pb::GetSessionRequest {
+            session_id: session_id.to_owned(),
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .session
+        .unwrap()
+        .state
+}
+
+/// A session with a plan of three candidates, and their holograms (at least two OK paths).
+async fn planned(
+    client: &mut Client,
+) -> (
+    String,
+    pb::PlanCandidatesResponse,
+    Vec<(String, Vec<[f64; 3]>)>,
+) {
+    let id = create_session(client, 11).await;
+    let plan = plan_simple(client, &id, 3).await;
+    let holograms = holograms_of(&plan);
+    assert!(
+        holograms.len() >= 2,
+        "the simple plan has OK candidates: {plan:?}"
+    );
+    (id, plan, holograms)
+}
+
+#[tokio::test]
+async fn a_scripted_drag_selects_that_path_at_the_expected_frame() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    let (id, _, paths) = planned(&mut client).await;
+    let dragged = 1;
+    // From frame 25 on, path 1's holograms move 1 mm per frame in y: 8 holograms x 1 mm = 8 mm
+    // per frame > 5 mm. Sent in two batches (20 + 40 frames): frame indices are session-wide.
+    let drag = move |c: usize, _h: usize, f: usize| {
+        let step = if c == dragged && f >= 25 {
+            0.001 * (f - 24) as f64
+        } else {
+            0.0
+        };
+        [0.0, step, 0.0]
+    };
+    let first = report(&mut client, &id, frames(&paths, 0, 20, drag))
+        .await
+        .unwrap();
+    assert!(first.events.is_empty());
+    assert!(first.selection.is_none());
+    assert_eq!(first.frames_total, 20);
+    let second = report(&mut client, &id, frames(&paths, 20, 40, drag))
+        .await
+        .unwrap();
+    assert_eq!(second.frames_total, 60);
+    assert_eq!(
+        second.events.len(),
+        1,
+        "holding the drag is one selection: {:?}",
+        second.events
+    );
+    let event = &second.events[0];
+    assert_eq!(event.kind, pb::SelectionEventKind::Selected as i32);
+    assert_eq!(event.frame_index, Some(25));
+    assert_eq!(event.moved_candidate_ids, vec![paths[dragged].0.clone()]);
+    assert!((event.displacements_m[0] - 0.008).abs() < 1e-9);
+    let selection = second.selection.unwrap();
+    assert_eq!(selection.candidate_id, paths[dragged].0);
+    assert_eq!(selection.source, pb::SelectionSource::HologramMotion as i32);
+    assert_eq!(selection.frame_index, Some(25));
+    assert_eq!(
+        session_state(&mut client, &id).await,
+        pb::SessionState::SessionSelected as i32
+    );
+
+    // The same frames in another session with the same plan select the same path at the same
+    // frame.
+    let (other, _, other_paths) = planned(&mut client).await;
+    assert_eq!(other_paths, paths, "same seed, same plan");
+    let replayed = report(&mut client, &other, frames(&paths, 0, 60, drag))
+        .await
+        .unwrap();
+    assert_eq!(replayed.events, second.events);
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn jitter_under_the_threshold_selects_nothing() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    let (id, _, paths) = planned(&mut client).await;
+    // Every hologram of every path trembles within +-0.15 mm per axis: between two frames a
+    // hologram moves at most 2 x 0.15 x sqrt(3) mm, a path of 8 at most 4.2 mm < 5 mm.
+    let jitter = |c: usize, h: usize, f: usize| {
+        let phase = (c * 31 + h * 7 + f * 13) as f64;
+        let a = 0.000_15;
+        [
+            a * phase.sin(),
+            a * (1.3 * phase).cos(),
+            a * (0.7 * phase).sin(),
+        ]
+    };
+    let r = report(&mut client, &id, frames(&paths, 0, 240, jitter))
+        .await
+        .unwrap();
+    assert!(r.events.is_empty(), "{:?}", r.events);
+    assert!(r.selection.is_none());
+    assert_eq!(r.frames_total, 240);
+    assert_eq!(
+        session_state(&mut client, &id).await,
+        pb::SessionState::SessionPlanned as i32
+    );
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn two_paths_moving_is_ambiguous_and_selects_nothing() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    let (id, _, paths) = planned(&mut client).await;
+    let mut watch = client
+        .watch_selection(pb::WatchSelectionRequest {
+            session_id: id.clone(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let both = |c: usize, _h: usize, f: usize| {
+        let step = if c < 2 && f >= 3 {
+            0.002 * (f - 2) as f64
+        } else {
+            0.0
+        };
+        [step, 0.0, 0.0]
+    };
+    let r = report(&mut client, &id, frames(&paths, 0, 5, both))
+        .await
+        .unwrap();
+    assert!(r.selection.is_none());
+    assert_eq!(r.events.len(), 2, "frames 3 and 4");
+    for (event, frame) in r.events.iter().zip([3, 4]) {
+        assert_eq!(event.kind, pb::SelectionEventKind::Ambiguous as i32);
+        assert_eq!(event.frame_index, Some(frame));
+        assert_eq!(
+            event.moved_candidate_ids,
+            vec![paths[0].0.clone(), paths[1].0.clone()]
+        );
+        assert_eq!(event.displacements_m.len(), 2);
+        assert!(
+            event.message.contains("nothing selected"),
+            "{}",
+            event.message
+        );
+    }
+    let streamed = watch.next().await.unwrap().unwrap();
+    assert_eq!(streamed, r.events[0]);
+    assert_eq!(
+        session_state(&mut client, &id).await,
+        pb::SessionState::SessionPlanned as i32
+    );
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn select_by_id_is_watched_and_the_stream_ends_with_the_session() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    let (id, plan, paths) = planned(&mut client).await;
+    let mut watch = client
+        .watch_selection(pb::WatchSelectionRequest {
+            session_id: id.clone(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let chosen = paths[0].0.clone();
+    let selected = client
+        .select_path(pb::SelectPathRequest {
+            session_id: id.clone(),
+            candidate_id: chosen.clone(),
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .selection
+        .unwrap();
+    assert_eq!(selected.candidate_id, chosen);
+    assert_eq!(selected.plan_id, plan.plan_id);
+    assert_eq!(selected.source, pb::SelectionSource::Menu as i32);
+    let event = watch.next().await.unwrap().unwrap();
+    assert_eq!(event.kind, pb::SelectionEventKind::Selected as i32);
+    assert_eq!(event.selection, Some(selected));
+    assert_eq!(
+        session_state(&mut client, &id).await,
+        pb::SessionState::SessionSelected as i32
+    );
+
+    // Closing the session ends the stream.
+    client
+        .close_session(pb::CloseSessionRequest {
+            session_id: id.clone(),
+        })
+        .await
+        .unwrap();
+    let mut rest = Vec::new();
+    while let Some(item) = watch.next().await {
+        rest.push(item.unwrap());
+    }
+    assert!(
+        rest.iter()
+            .all(|e| e.kind == pb::SelectionEventKind::Cleared as i32),
+        "{rest:?}"
+    );
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn preview_of_a_candidate_gives_k_frames_of_every_link() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    let (id, _, paths) = planned(&mut client).await;
+    let r = client
+        .preview(pb::PreviewRequest {
+            session_id: id.clone(),
+            source: Some(Source::CandidateId(paths[0].0.clone())),
+            samples: 12,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(r.frames.len(), 12);
+    assert!(r.link_names.len() >= 9, "{:?}", r.link_names);
+    assert!(r.link_names.iter().any(|n| n == "tool_frame"));
+    let mut last_time = -1.0;
+    for frame in &r.frames {
+        assert_eq!(frame.link_poses.len(), r.link_names.len());
+        assert_eq!(frame.joints_rad.len(), 7);
+        assert!(frame.time_s > last_time);
+        last_time = frame.time_s;
+        assert!(
+            frame
+                .link_poses
+                .iter()
+                .all(|p| p.frame == pb::Frame::Base as i32)
+        );
+    }
+    // The tool link follows the candidate: its last sample is at the goal.
+    let tool = r.link_names.iter().position(|n| n == "tool_frame").unwrap();
+    let end = r.frames.last().unwrap();
+    if end.reachable {
+        let p = end.link_poses[tool].position_m.unwrap();
+        let goal = paths[0].1.last().unwrap();
+        let d =
+            ((p.x - goal[0]).powi(2) + (p.y - goal[1]).powi(2) + (p.z - goal[2]).powi(2)).sqrt();
+        assert!(d < 1e-3, "tool {p:?} vs goal {goal:?}");
+    }
+    // Default K is 30.
+    let default = client
+        .preview(pb::PreviewRequest {
+            session_id: id.clone(),
+            source: Some(Source::CandidateId(paths[0].0.clone())),
+            samples: 0,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(default.frames.len(), 30);
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn batch_and_hologram_limits_at_and_past() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    let (id, _, paths) = planned(&mut client).await;
+    let still = |_: usize, _: usize, _: usize| [0.0; 3];
+    let at = frames(&paths[..1], 0, 600, still);
+    assert_eq!(
+        report(&mut client, &id, at).await.unwrap().frames_total,
+        600
+    );
+    let past = frames(&paths[..1], 600, 601, still);
+    let e = report(&mut client, &id, past).await.unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(e.message().starts_with("frames:"), "{}", e.message());
+
+    let one = |n: usize, t: f64| pb::HologramFrame {
+        time_s: t,
+        paths: vec![pb::PathHolograms {
+            candidate_id: paths[1].0.clone(),
+            positions_m: vec![pb::Vector3::default(); n],
+        }],
+    };
+    report(&mut client, &id, vec![one(64, 100.0)])
+        .await
+        .unwrap();
+    let e = report(&mut client, &id, vec![one(65, 101.0)])
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(
+        e.message().starts_with("frames[0].paths[0].positions_m:"),
+        "{}",
+        e.message()
+    );
+    // A changed hologram count for a path names the field.
+    let e = report(&mut client, &id, vec![one(3, 102.0)])
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(e.message().contains("had 64 holograms"), "{}", e.message());
+    server.shutdown().await;
+}
+
+/// Asserts a FAILED_PRECONDITION naming `state`.
+fn assert_precondition(result: Result<impl std::fmt::Debug, tonic::Status>, state: &str) {
+    let e = result.unwrap_err();
+    assert_eq!(e.code(), Code::FailedPrecondition, "{e:?}");
+    assert!(e.message().contains(state), "{}", e.message());
+}
+
+#[tokio::test]
+async fn illegal_transitions_are_refused_naming_the_state() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    let id = create_session(&mut client, 5).await;
+
+    // Before a plan.
+    assert_precondition(
+        client
+            .select_path(pb::SelectPathRequest {
+                session_id: id.clone(),
+                candidate_id: "plan-1.c0".into(),
+            })
+            .await,
+        "SESSION_CREATED",
+    );
+    assert_precondition(
+        report(&mut client, &id, Vec::new()).await,
+        "SESSION_CREATED",
+    );
+    assert_precondition(
+        client
+            .preview(pb::PreviewRequest {
+                session_id: id.clone(),
+                source: Some(Source::CandidateId("plan-1.c0".into())),
+                samples: 0,
+            })
+            .await,
+        "SESSION_CREATED",
+    );
+
+    // SolveIK of the selection before a plan, and before a selection.
+    let solve = |session_id: &str| pb::SolveIkRequest {
+        session_id: session_id.to_owned(),
+        ..Default::default()
+    };
+    assert_precondition(client.solve_ik(solve(&id)).await, "SESSION_CREATED");
+
+    // With a plan: unknown ids, and another session's, are NOT_FOUND.
+    plan_simple(&mut client, &id, 2).await;
+    assert_precondition(client.solve_ik(solve(&id)).await, "SESSION_PLANNED");
+    let other = create_session(&mut client, 6).await;
+    plan_simple(&mut client, &other, 2).await;
+    let other_plan = plan_simple(&mut client, &other, 2).await;
+    for candidate in ["plan-1.c9", "nope"] {
+        let e = client
+            .select_path(pb::SelectPathRequest {
+                session_id: id.clone(),
+                candidate_id: candidate.into(),
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), Code::NotFound, "{e:?}");
+        let e = client
+            .preview(pb::PreviewRequest {
+                session_id: id.clone(),
+                source: Some(Source::CandidateId(candidate.into())),
+                samples: 0,
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), Code::NotFound, "{e:?}");
+    }
+    let e = client
+        .preview(pb::PreviewRequest {
+            session_id: id.clone(),
+            source: Some(Source::TrajectoryId("traj-1".into())),
+            samples: 0,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound, "{e:?}");
+    // The other session's second plan has ids this session never handed out.
+    let foreign = &other_plan.candidates[0].candidate_id;
+    assert!(foreign.starts_with(&other_plan.plan_id));
+    let e = client
+        .select_path(pb::SelectPathRequest {
+            session_id: id.clone(),
+            candidate_id: foreign.clone(),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound, "{e:?}");
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn a_solved_selection_previews_and_a_new_selection_drops_it() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    let (id, _, paths) = planned(&mut client).await;
+    client
+        .select_path(pb::SelectPathRequest {
+            session_id: id.clone(),
+            candidate_id: paths[0].0.clone(),
+        })
+        .await
+        .unwrap();
+    let solved = client
+        .solve_ik(pb::SolveIkRequest {
+            session_id: id.clone(),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(solved.candidate_id, paths[0].0);
+    if solved.trajectory_id.is_empty() {
+        // Nothing stored to preview (unreachable samples): the flow below needs a trajectory.
+        panic!("the simple plan's first candidate solves: {solved:?}");
+    }
+    let preview = |trajectory: &str| pb::PreviewRequest {
+        session_id: id.clone(),
+        source: Some(Source::TrajectoryId(trajectory.to_owned())),
+        samples: 10,
+    };
+    let r = client
+        .preview(preview(&solved.trajectory_id))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(r.frames.len(), 10);
+    let duration_s = solved.duration_s;
+    assert!((r.frames.last().unwrap().time_s - duration_s).abs() < 1e-9);
+    assert!(r.frames.iter().all(|f| f.reachable));
+    // The trajectory's first point is where it starts.
+    let first = &solved.trajectory.as_ref().unwrap().points[0];
+    for (a, b) in r.frames[0].joints_rad.iter().zip(&first.positions_rad) {
+        assert_eq!(a.to_bits(), b.to_bits());
+    }
+
+    // Selecting another candidate drops the solved trajectory.
+    client
+        .select_path(pb::SelectPathRequest {
+            session_id: id.clone(),
+            candidate_id: paths[1].0.clone(),
+        })
+        .await
+        .unwrap();
+    let e = client
+        .preview(preview(&solved.trajectory_id))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound, "{e:?}");
+    assert_eq!(
+        session_state(&mut client, &id).await,
+        pb::SessionState::SessionSelected as i32
+    );
+    server.shutdown().await;
+}
