@@ -17,7 +17,11 @@ async fn robot_moving_rpcs_need_the_token_stop_never_does() {
     };
     let refused = client.command_gripper(gripper()).await.unwrap_err();
     assert_eq!(refused.code(), Code::Unauthenticated);
-    assert!(refused.message().contains("Bearer"), "{}", refused.message());
+    assert!(
+        refused.message().contains("Bearer"),
+        "{}",
+        refused.message()
+    );
 
     let mut wrong = Request::new(gripper());
     wrong

@@ -128,7 +128,14 @@ pub async fn run_with_state(
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
         .add_service(service)
-        .serve_with_incoming_shutdown(TcpListenerStream::new(listener), shutdown)
+        .serve_with_incoming_shutdown(TcpListenerStream::new(listener), {
+            // Server streams end first, so graceful shutdown does not wait on them forever.
+            let stopping = state.stopping.clone();
+            async move {
+                shutdown.await;
+                let _ = stopping.send(true);
+            }
+        })
         .await;
     sweeper.abort();
     robot_link.abort();

@@ -40,6 +40,8 @@ pub(crate) struct SessionCall {
     pub(crate) session: OwnedMutexGuard<Session>,
     /// The call's sequence number in the session (1-based).
     pub(crate) sequence: u64,
+    /// Turns true when the server shuts down (streams end then); None for unary-only calls.
+    pub(crate) stopping: Option<tokio::sync::watch::Receiver<bool>>,
 }
 
 impl HoloPlanService {
@@ -53,7 +55,11 @@ impl HoloPlanService {
         let mut session = handle.lock_owned().await;
         let sequence = session.next_sequence();
         session.last_used = tokio::time::Instant::now();
-        Ok(SessionCall { session, sequence })
+        Ok(SessionCall {
+            session,
+            sequence,
+            stopping: Some(self.state.stopping.subscribe()),
+        })
     }
 
     /// Ends a unary call: records its effective request, its response or status, and answers.
@@ -114,12 +120,31 @@ impl HoloPlanService {
                 return Err(status);
             }
         };
+        let mut stopping = call.stopping.clone();
         drop(call);
         let (tx, rx) = tokio::sync::mpsc::channel(16);
         tokio::spawn(async move {
             let mut stream = std::pin::pin!(stream);
             let mut end: Option<Status> = None;
-            while let Some(item) = stream.next().await {
+            loop {
+                let shutting_down = async {
+                    match stopping.as_mut() {
+                        Some(s) => {
+                            let _ = s.wait_for(|stop| *stop).await;
+                        }
+                        None => std::future::pending::<()>().await,
+                    }
+                };
+                let item = tokio::select! {
+                    item = stream.next() => item,
+                    () = shutting_down => {
+                        let status = Status::unavailable("the server is shutting down");
+                        end = Some(status.clone());
+                        let _ = tx.send(Err(status)).await;
+                        break;
+                    }
+                };
+                let Some(item) = item else { break };
                 match item {
                     Ok(message) => {
                         if let Some(recorder) = &recorder {
@@ -177,7 +202,11 @@ impl HoloPlan for HoloPlanService {
             session: Some(sessions_rpc::session_info(&session)),
         });
         Self::finish(
-            SessionCall { session, sequence },
+            SessionCall {
+                session,
+                sequence,
+                stopping: None,
+            },
             "CreateSession",
             &request,
             result,

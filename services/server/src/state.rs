@@ -20,6 +20,9 @@ pub struct ServerState {
     pub sessions: Sessions,
     /// The robot (one per server: every session drives the same arm).
     pub robot: Arc<dyn RobotDriver>,
+    /// Turns true when the server shuts down, so server streams (which would otherwise keep
+    /// graceful shutdown waiting forever) end.
+    pub stopping: tokio::sync::watch::Sender<bool>,
     /// Bumped by every Stop and EmergencyStop, so that an execution of several motions (an
     /// approach, a program) sees a stop that arrived between two of them.
     pub stop_epoch: AtomicU64,
@@ -50,6 +53,7 @@ impl ServerState {
     /// State for `config` driving `robot` (tests inject a scripted or simulated arm).
     pub fn with_robot(config: Config, robot: Arc<dyn RobotDriver>) -> Self {
         Self {
+            stopping: tokio::sync::watch::Sender::new(false),
             sessions: Sessions::new(config.limits.clone()),
             config,
             robot,

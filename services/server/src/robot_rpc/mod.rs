@@ -223,7 +223,11 @@ fn known_session(state: &ServerState, id: &str) -> Option<SessionHandle> {
 fn session_call(mut session: tokio::sync::OwnedMutexGuard<Session>) -> SessionCall {
     let sequence = session.next_sequence();
     session.last_used = tokio::time::Instant::now();
-    SessionCall { session, sequence }
+    SessionCall {
+        session,
+        sequence,
+        stopping: None,
+    }
 }
 
 /// GetRobotState.
@@ -292,6 +296,7 @@ fn watch_stream(
     let mut watch = state.robot.watch_state();
     let robot = state.config.robot.to_uri();
     let period = Duration::from_secs(1) / rate_hz.max(1);
+    let mut stopping = state.stopping.subscribe();
     tokio::spawn(async move {
         loop {
             let snapshot = watch.borrow_and_update().clone();
@@ -308,10 +313,12 @@ fn watch_stream(
             tokio::select! {
                 () = tokio::time::sleep_until(next) => {}
                 () = tx.closed() => return,
+                _ = stopping.wait_for(|stop| *stop) => return,
             }
             tokio::select! {
                 changed = watch.changed() => if changed.is_err() { return },
                 () = tx.closed() => return,
+                _ = stopping.wait_for(|stop| *stop) => return,
             }
         }
     });
