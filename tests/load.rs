@@ -88,11 +88,11 @@ async fn scripted(mut client: HoloPlanClient<Channel>, seed: u64) -> Vec<Vec<u8>
                 start_joints_rad: vec![
                     0.0,
                     0.2617993877991494,
-                    3.141592653589793,
+                    std::f64::consts::PI,
                     -2.2689280275926285,
                     0.0,
                     0.9599310885968813,
-                    1.5707963267948966,
+                    std::f64::consts::FRAC_PI_2,
                 ],
                 ..Default::default()
             })

@@ -336,10 +336,10 @@ pub(crate) fn check_limits(
                 .and_then(|k| points.get(k))
                 .map(|a| segment_velocity(a, p, j));
             // One velocity violation per sample and joint: the given value, else the segment's.
-            if !given.is_some_and(&mut velocity) {
-                if let Some(v) = segment {
-                    velocity(v);
-                }
+            if !given.is_some_and(&mut velocity)
+                && let Some(v) = segment
+            {
+                velocity(v);
             }
             let acceleration = if has_accelerations {
                 p.accelerations_rad_s2.get(j).copied()

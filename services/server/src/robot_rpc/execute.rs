@@ -304,7 +304,7 @@ fn lookup<'s>(
                 None => Err(path.field("step").error("is required").into()),
                 Some(pb::program_step::Step::TrajectoryId(id)) => find(id).map(Some),
                 Some(pb::program_step::Step::Gripper(command)) => {
-                    super::gripper_position(&path.field("gripper"), Some(command.clone()))?;
+                    super::gripper_position(&path.field("gripper"), Some(*command))?;
                     Ok(None)
                 }
             }
@@ -444,12 +444,13 @@ fn check_chain(
         .enumerate()
         .filter(|(_, s)| matches!(s, Step::Motion { .. }))
         .collect();
-    let mut pairs: Vec<(&(usize, &Step), &(usize, &Step))> =
+    type Indexed<'a> = &'a (usize, &'a Step);
+    let mut pairs: Vec<(Indexed<'_>, Indexed<'_>)> =
         motions.iter().zip(motions.iter().skip(1)).collect();
-    if program.cycles > 1 {
-        if let (Some(last), Some(first)) = (motions.last(), motions.first()) {
-            pairs.push((last, first));
-        }
+    if program.cycles > 1
+        && let (Some(last), Some(first)) = (motions.last(), motions.first())
+    {
+        pairs.push((last, first));
     }
     for ((i, before), (k, after)) in pairs {
         let (Some(end), Some(start)) = (before.last_point(), after.first_point()) else {
@@ -678,7 +679,7 @@ impl Executor {
                             describe(phase)
                         )));
                     };
-                    self.last = self.to_wire(&event, phase);
+                    self.last = self.progress_message(&event, phase);
                     match &event.status {
                         ProgressStatus::Done => return Ok(()),
                         ProgressStatus::Aborted { reason } => {
@@ -719,7 +720,7 @@ impl Executor {
         }
     }
 
-    fn to_wire(&mut self, event: &Progress, phase: Phase) -> pb::ExecuteProgress {
+    fn progress_message(&mut self, event: &Progress, phase: Phase) -> pb::ExecuteProgress {
         let status = match event.status {
             ProgressStatus::Started if !self.started_sent => {
                 self.started_sent = true;

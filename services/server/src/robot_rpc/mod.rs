@@ -121,10 +121,10 @@ pub(crate) fn robot_state_to_wire(
 /// watch may lag a motion by one progress period).
 pub(crate) async fn read_robot_state(state: &ServerState) -> RobotState {
     let mut snapshot = state.robot.watch_state().borrow().clone();
-    if snapshot.connection == ConnectionState::Connected {
-        if let Ok(joints) = state.robot.joint_state().await {
-            snapshot.joints = joints;
-        }
+    if snapshot.connection == ConnectionState::Connected
+        && let Ok(joints) = state.robot.joint_state().await
+    {
+        snapshot.joints = joints;
     }
     snapshot
 }
