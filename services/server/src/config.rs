@@ -3,12 +3,12 @@
 
 use std::{net::SocketAddr, path::PathBuf, time::Duration};
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::limits::Limits;
 
 /// Which robot the server drives.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub enum RobotSpec {
     /// The embedded simulated arm (the default; no robot needed).
     Sim,
@@ -83,16 +83,21 @@ pub struct RawConfig {
     pub robot: String,
 }
 
-/// The validated configuration.
-#[derive(Debug, Clone, Serialize)]
+/// The validated configuration. It serializes into each recording's metadata (fields that do
+/// not change any response are skipped) and deserializes back from it for a replay.
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Config {
     /// Where to listen (used by the binary to bind; `run` takes a bound listener). Not recorded:
     /// it does not change any response.
-    #[serde(skip)]
+    #[serde(skip, default = "unspecified_listen")]
     pub listen: SocketAddr,
     /// Where session recordings go (never the golden `recordings/`). Not recorded.
     #[serde(skip)]
     pub sessions_dir: PathBuf,
+    /// The id the next CreateSession gets instead of a random one: a replay re-creates the
+    /// recorded session under its recorded id. Never set by flags; not recorded.
+    #[serde(skip)]
+    pub forced_session_id: Option<String>,
     /// Whether sessions are recorded.
     pub record_sessions: bool,
     /// Where recordings' log times come from.
@@ -111,12 +116,21 @@ pub struct Config {
     pub idle_sweep_period: Duration,
 }
 
+fn unspecified_listen() -> SocketAddr {
+    SocketAddr::from(([127, 0, 0, 1], 0))
+}
+
 mod duration_s {
-    use serde::Serializer;
+    use serde::{Deserialize, Deserializer, Serializer};
     use std::time::Duration;
 
     pub(super) fn serialize<S: Serializer>(d: &Duration, s: S) -> Result<S::Ok, S::Error> {
         s.serialize_f64(d.as_secs_f64())
+    }
+
+    pub(super) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Duration, D::Error> {
+        let seconds = f64::deserialize(d)?;
+        Duration::try_from_secs_f64(seconds).map_err(serde::de::Error::custom)
     }
 }
 
@@ -127,6 +141,7 @@ impl Config {
         Self {
             listen,
             sessions_dir,
+            forced_session_id: None,
             record_sessions: true,
             record_clock: crate::recording::RecordClock::Wall,
             planning_threads: std::thread::available_parallelism().map_or(2, |n| n.get()),
@@ -215,6 +230,19 @@ mod tests {
         assert!(parse_robot("kortex://h:0").is_err());
         assert!(parse_robot("kortex://h:99999").is_err());
         assert!(parse_robot("ros://x").is_err());
+    }
+
+    #[test]
+    fn the_recorded_config_reads_back() {
+        let mut c = Config::from_raw(&raw("127.0.0.1:50051", "./s", "kortex://arm:10001")).unwrap();
+        c.limits.max_candidates = 7;
+        c.session_idle_timeout = Duration::from_millis(1500);
+        let json = serde_json::to_string(&c).unwrap();
+        let back: Config = serde_json::from_str(&json).unwrap();
+        assert_eq!(serde_json::to_string(&back).unwrap(), json);
+        assert_eq!(back.limits.max_candidates, 7);
+        assert_eq!(back.session_idle_timeout, Duration::from_millis(1500));
+        assert_eq!(back.forced_session_id, None);
     }
 
     #[test]

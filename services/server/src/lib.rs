@@ -10,6 +10,7 @@
 //! - [`error`]: the one error -> `tonic::Status` table.
 //! - [`session`]: sessions, their state machine and the session table.
 //! - [`service`]: the RPC handlers.
+//! - [`recording`] / [`replay`]: session recordings and their bit-for-bit replay.
 #![forbid(unsafe_code)]
 
 mod calibration_rpc;
@@ -18,6 +19,7 @@ pub mod error;
 pub mod frames;
 pub mod limits;
 pub mod recording;
+pub mod replay;
 pub mod service;
 pub mod session;
 mod sessions_rpc;

@@ -26,11 +26,13 @@ use tonic::Status;
 
 use crate::{config::Config, error::ServiceError};
 
+pub mod foxglove;
+
 /// The recording format version written into the metadata.
 pub const FORMAT_VERSION: u32 = holoplan_recorder::FORMAT_VERSION;
 
 /// Where log times come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum RecordClock {
     /// The wall clock (ns since the Unix epoch): what a live server uses.
     Wall,
@@ -127,6 +129,38 @@ impl SessionRecording {
             logical_ns: self.logical_ns.clone(),
             call: u32::try_from(call).unwrap_or(u32::MAX),
             rpc,
+        }
+    }
+
+    fn now_ns(&self) -> u64 {
+        match self.clock {
+            RecordClock::Logical => self.logical_ns.fetch_add(1_000_000, Ordering::Relaxed),
+            RecordClock::Wall => wall_clock_ns(),
+        }
+    }
+
+    /// Records the Foxglove picture of the session's planning state on `/foxglove/scene`: the
+    /// scene, the plan's candidate paths and the selected one (see [`foxglove::scene_update`]).
+    /// Call it after UpdateScene, PlanCandidates and SelectPath.
+    pub fn foxglove_scene(
+        &self,
+        scene: &holoplan_planner::scene::Scene,
+        candidates: &[crate::session::StoredCandidate],
+        selected: Option<&str>,
+    ) {
+        let t = self.now_ns();
+        let update = foxglove::scene_update(t, scene, candidates, selected);
+        if let Err(e) = self.handle.record_foxglove_scene(t, update) {
+            tracing::error!("recording the Foxglove scene: {e}");
+        }
+    }
+
+    /// Records a calibration as the transform `world -> base_link` on `/foxglove/tf`.
+    pub fn foxglove_calibration(&self, base_from_world: &holoplan_planner::math::Pose) {
+        let t = self.now_ns();
+        let transform = foxglove::calibration_transform(t, base_from_world);
+        if let Err(e) = self.handle.record_foxglove_tf(t, transform) {
+            tracing::error!("recording the Foxglove transform: {e}");
         }
     }
 
@@ -237,14 +271,7 @@ impl CallRecorder {
 
     /// Records the final status (OK when `status` is None).
     pub fn status(&self, status: Option<&Status>) {
-        let record = match status {
-            None => RpcStatusRecord::ok(),
-            Some(s) => RpcStatusRecord {
-                code: s.code() as i32,
-                message: s.message().to_owned(),
-                details: s.details().to_vec(),
-            },
-        };
+        let record = status_record(status);
         let t = self.now_ns();
         self.report(
             self.handle
@@ -263,6 +290,18 @@ impl CallRecorder {
             self.handle
                 .record_robot_feedback(t, self.call, feedback.encode_to_vec()),
         );
+    }
+}
+
+/// The recorded form of a final status (OK when `status` is None).
+pub(crate) fn status_record(status: Option<&Status>) -> RpcStatusRecord {
+    match status {
+        None => RpcStatusRecord::ok(),
+        Some(s) => RpcStatusRecord {
+            code: s.code() as i32,
+            message: s.message().to_owned(),
+            details: s.details().to_vec(),
+        },
     }
 }
 

@@ -226,6 +226,12 @@ impl HoloPlan for HoloPlanService {
         let result =
             calibration_rpc::calibrate(&self.state, &mut call.session, call.sequence, &mut request)
                 .await;
+        if result.is_ok()
+            && let (Some(recording), Some(calibration)) =
+                (&call.session.recording, &call.session.calibration)
+        {
+            recording.foxglove_calibration(&calibration.base_from_world);
+        }
         Self::finish(call, "Calibrate", &request, result)
     }
 

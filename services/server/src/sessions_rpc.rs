@@ -159,7 +159,10 @@ pub(crate) fn create_session(
 ) -> Result<SessionHandle, ServiceError> {
     let spec = session_spec(state, request)?;
     request.seed = Some(spec.seed);
-    let id = session::random_session_id()?;
+    let id = match &state.config.forced_session_id {
+        Some(id) => id.clone(),
+        None => session::random_session_id()?,
+    };
     let recording = if state.config.record_sessions {
         Some(SessionRecording::start(
             &state.config,

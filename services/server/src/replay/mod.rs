@@ -1,0 +1,548 @@
+//! Replay (DESIGN.md, "Recording and replay"): a recorded session's requests fed, in order, to
+//! a fresh in-process service configured from the recording's metadata, each response and final
+//! status compared with the recorded bytes ([`holoplan_recorder::compare_calls`]).
+//!
+//! Contract:
+//! * The service gets the recorded effective config (limits, budgets, clock), the recorded
+//!   session id (forced, so requests naming it find it) and a [`RecordedRobot`]: joint reads come
+//!   from the recorded robot feedback, motion from a simulated arm on a paused clock.
+//! * Streaming calls stay open while later calls run, as they did when recorded: before each
+//!   call, every open stream is read up to the responses recorded before that call's request
+//!   (by log time). A stream the client cancelled is cancelled after the same responses.
+//! * The first difference ends the replay: later calls would only repeat its consequences.
+//! * A recording that lost records (`holoplan.fault`) is refused; one cut short by a crash
+//!   replays what it holds.
+//! * [`rerecord_bytes`] runs the same requests against a recording server instead (the recorded
+//!   config, clock and id): what `holoplan replay --update` writes over a golden file.
+
+mod calls;
+pub mod golden;
+mod robot;
+
+use std::{
+    collections::BTreeMap,
+    fmt,
+    path::{Path, PathBuf},
+    sync::Arc,
+    time::Duration,
+};
+
+use holoplan_kortex::DriverError;
+use holoplan_proto::pb;
+use holoplan_recorder::{
+    Mismatch, RecordedCall, RecorderError, Recording, RpcStatusRecord, SessionMetadata,
+    compare_calls, read_session,
+};
+use prost::Message;
+use prost_reflect::DescriptorPool;
+use tokio_stream::StreamExt;
+
+pub use robot::RecordedRobot;
+
+use crate::{config::Config, service::HoloPlanService, state::ServerState};
+use calls::{ByteStream, Started, status_record};
+
+/// How long (on the replay's paused clock) a stream may stay silent before the replay gives up
+/// on it: only a stream that diverged from its recording waits that long.
+const STREAM_STALL: Duration = Duration::from_secs(3600);
+
+/// Why a recording could not be replayed (a difference is not an error: see [`ReplayReport`]).
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// The file could not be read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What failed.
+        source: std::io::Error,
+    },
+    /// The recording does not read.
+    #[error("reading the recording: {0}")]
+    Read(#[from] RecorderError),
+    /// No `holoplan` metadata record: nothing to configure the service from.
+    #[error("the recording has no `holoplan` metadata record")]
+    NoMetadata,
+    /// Records were lost while recording.
+    #[error("the recording lost {dropped} records while recording: not replayable")]
+    Lossy {
+        /// How many.
+        dropped: u64,
+    },
+    /// The recorded effective config does not describe this server's config.
+    #[error("the recorded config does not apply: {reason}")]
+    Config {
+        /// Why.
+        reason: String,
+    },
+    /// A recorded request does not decode as its RPC's request type.
+    #[error("call {call} {rpc}: the recorded request does not decode: {reason}")]
+    BadRequest {
+        /// Call number.
+        call: u32,
+        /// Method.
+        rpc: String,
+        /// The decode error.
+        reason: String,
+    },
+    /// A call of a method this server does not have.
+    #[error("call {call}: unknown method {rpc:?}")]
+    UnknownRpc {
+        /// Call number.
+        call: u32,
+        /// Method.
+        rpc: String,
+    },
+    /// A robot feedback record does not decode.
+    #[error("robot feedback {index}: {reason}")]
+    BadFeedback {
+        /// Index among the feedback records.
+        index: usize,
+        /// The decode error.
+        reason: String,
+    },
+    /// The replay's simulated arm refused its configuration.
+    #[error("the replay robot: {0}")]
+    Robot(#[from] DriverError),
+    /// The replay's runtime did not start.
+    #[error("cannot start the replay runtime: {0}")]
+    Runtime(std::io::Error),
+    /// Re-recording (`--update`) failed.
+    #[error("re-recording: {reason}")]
+    Rerecord {
+        /// Why.
+        reason: String,
+    },
+}
+
+/// The outcome of a replay.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ReplayReport {
+    /// The recorded session id.
+    pub session_id: String,
+    /// Calls replayed and compared.
+    pub calls: usize,
+    /// Responses compared.
+    pub responses: usize,
+    /// Robot feedback records served.
+    pub robot_feedback: usize,
+    /// The first difference, if any.
+    pub mismatch: Option<Mismatch>,
+}
+
+impl ReplayReport {
+    /// Whether every call reproduced its recording.
+    pub fn is_ok(&self) -> bool {
+        self.mismatch.is_none()
+    }
+}
+
+impl fmt::Display for ReplayReport {
+    /// `N calls, M responses` or the mismatch (`call 7 PlanCandidates response[0]: ...`).
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match &self.mismatch {
+            None => write!(f, "{} calls, {} responses", self.calls, self.responses),
+            Some(m) => write!(
+                f,
+                "call {} {} {}: {}",
+                m.call, m.rpc, m.message_index, m.difference
+            ),
+        }
+    }
+}
+
+/// Replays the recording in `path`.
+pub fn replay_file(path: &Path) -> Result<ReplayReport, ReplayError> {
+    let bytes = std::fs::read(path).map_err(|source| ReplayError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    replay_bytes(&bytes)
+}
+
+/// Replays a recording from its bytes, on a runtime of its own with a paused clock (do not call
+/// it from inside a runtime; use [`replay_recording`] there).
+pub fn replay_bytes(bytes: &[u8]) -> Result<ReplayReport, ReplayError> {
+    let recording = read_session(bytes)?;
+    paused_runtime()?.block_on(replay_recording(&recording))
+}
+
+/// Replays `recording` on the current runtime, which should have its clock paused
+/// (`tokio::time::pause`) so simulated motion takes no real time and stays reproducible.
+pub async fn replay_recording(recording: &Recording) -> Result<ReplayReport, ReplayError> {
+    run(recording, None).await
+}
+
+/// Runs the recording's requests against a server recording with the recorded config, clock
+/// and session id, and returns the new recording's bytes with the comparison of its responses
+/// to the old ones.
+pub fn rerecord_bytes(bytes: &[u8]) -> Result<(ReplayReport, Vec<u8>), ReplayError> {
+    let recording = read_session(bytes)?;
+    let dir = scratch_dir()?;
+    let result = paused_runtime()?.block_on(run(&recording, Some(&dir.path)));
+    let report = result?;
+    let file = holoplan_recorder::session_file_path(&dir.path, &report.session_id)?;
+    let new = std::fs::read(&file).map_err(|source| ReplayError::Io { path: file, source })?;
+    Ok((report, new))
+}
+
+/// Rewrites the recording in `path` with what this server answers now (`--update`).
+pub fn update_file(path: &Path) -> Result<ReplayReport, ReplayError> {
+    let io = |source| ReplayError::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let bytes = std::fs::read(path).map_err(io)?;
+    let (report, new) = rerecord_bytes(&bytes)?;
+    std::fs::write(path, new).map_err(io)?;
+    Ok(report)
+}
+
+/// What `holoplan inspect` prints about the recording in `path`.
+pub fn inspect_file(path: &Path) -> Result<holoplan_recorder::Summary, ReplayError> {
+    let bytes = std::fs::read(path).map_err(|source| ReplayError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    Ok(holoplan_recorder::summarize(&read_session(&bytes)?))
+}
+
+/// A current-thread runtime whose clock starts paused.
+pub fn paused_runtime() -> Result<tokio::runtime::Runtime, ReplayError> {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .start_paused(true)
+        .build()
+        .map_err(ReplayError::Runtime)
+}
+
+/// A directory removed on drop (the server has no tempfile dependency).
+struct ScratchDir {
+    path: PathBuf,
+}
+
+impl Drop for ScratchDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.path);
+    }
+}
+
+fn scratch_dir() -> Result<ScratchDir, ReplayError> {
+    let mut name = [0u8; 8];
+    getrandom::fill(&mut name).map_err(|e| ReplayError::Rerecord {
+        reason: format!("OS entropy unavailable: {e}"),
+    })?;
+    let name: String = name.iter().map(|b| format!("{b:02x}")).collect();
+    let path = std::env::temp_dir().join(format!("holoplan-replay-{name}"));
+    std::fs::create_dir_all(&path).map_err(|source| ReplayError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    Ok(ScratchDir { path })
+}
+
+/// The service's config from the recorded effective config: every recorded field over this
+/// server's defaults (a field the recording predates keeps its default).
+pub fn recorded_config(metadata: &SessionMetadata) -> Result<Config, ReplayError> {
+    let bad = |e: &dyn fmt::Display| ReplayError::Config {
+        reason: e.to_string(),
+    };
+    let recorded = metadata.effective_config_json()?;
+    let serde_json::Value::Object(recorded) = recorded else {
+        return Err(bad(&"the effective config is not a JSON object"));
+    };
+    let defaults = Config::new(
+        std::net::SocketAddr::from(([127, 0, 0, 1], 0)),
+        PathBuf::new(),
+    );
+    let mut merged = serde_json::to_value(&defaults).map_err(|e| bad(&e))?;
+    if let serde_json::Value::Object(fields) = &mut merged {
+        fields.extend(recorded);
+    }
+    serde_json::from_value(merged).map_err(|e| bad(&e))
+}
+
+fn feedback(recording: &Recording) -> Result<Vec<pb::RobotFeedback>, ReplayError> {
+    recording
+        .robot_feedback
+        .iter()
+        .enumerate()
+        .map(|(index, m)| {
+            pb::RobotFeedback::decode(m.data.as_slice()).map_err(|e| ReplayError::BadFeedback {
+                index,
+                reason: e.to_string(),
+            })
+        })
+        .collect()
+}
+
+/// A streaming call being read.
+struct OpenStream<'a> {
+    expected: &'a RecordedCall,
+    stream: Option<ByteStream>,
+    got: Vec<Vec<u8>>,
+    status: Option<RpcStatusRecord>,
+}
+
+impl OpenStream<'_> {
+    /// Reads one item (or the end); a stall on the paused clock ends the stream.
+    async fn next(&mut self) {
+        let Some(stream) = &mut self.stream else {
+            return;
+        };
+        match tokio::time::timeout(STREAM_STALL, stream.next()).await {
+            Ok(Some(Ok(item))) => self.got.push(item),
+            Ok(Some(Err(status))) => self.status = Some(status_record(Some(&status))),
+            Ok(None) => self.status = Some(RpcStatusRecord::ok()),
+            Err(_) => {
+                self.status = Some(RpcStatusRecord {
+                    code: tonic::Code::DeadlineExceeded as i32,
+                    message: format!(
+                        "replay: the stream sent nothing for {} s",
+                        STREAM_STALL.as_secs()
+                    ),
+                    details: Vec::new(),
+                })
+            }
+        }
+        if self.status.is_some() {
+            self.stream = None;
+        }
+    }
+
+    /// The end of the stream if it is already there, without letting the paused clock move
+    /// (simulated motion would advance with it).
+    async fn try_end(&mut self) {
+        for _ in 0..8 {
+            tokio::task::yield_now().await;
+            let Some(stream) = &mut self.stream else {
+                return;
+            };
+            let polled =
+                std::future::poll_fn(|cx| std::task::Poll::Ready(stream.as_mut().poll_next(cx)))
+                    .await;
+            match polled {
+                std::task::Poll::Pending => continue,
+                std::task::Poll::Ready(Some(Ok(item))) => self.got.push(item),
+                std::task::Poll::Ready(Some(Err(status))) => {
+                    self.status = Some(status_record(Some(&status)));
+                }
+                std::task::Poll::Ready(None) => self.status = Some(RpcStatusRecord::ok()),
+            }
+            if self.status.is_some() {
+                self.stream = None;
+            }
+            return;
+        }
+    }
+
+    /// Reads the responses recorded before `until_ns` (all of them and the end when None).
+    async fn advance(&mut self, until_ns: Option<u64>) {
+        let target = match until_ns {
+            Some(t) => self
+                .expected
+                .responses
+                .iter()
+                .filter(|r| r.log_time_ns < t)
+                .count(),
+            None => self.expected.responses.len(),
+        };
+        while self.status.is_none() && self.got.len() < target {
+            self.next().await;
+        }
+        if self.status.is_some() || self.got.len() < self.expected.responses.len() {
+            return;
+        }
+        let cancelled = tonic::Code::Cancelled as i32;
+        match &self.expected.status {
+            // The client went away after these responses: its cancel is an input, replayed.
+            Some(s) if s.code == cancelled => {
+                self.stream = None;
+                self.status = Some(s.clone());
+            }
+            _ if until_ns.is_some() => self.try_end().await,
+            // Cut short by a crash: compare what was recorded (compare_calls ignores the status).
+            None => {
+                self.stream = None;
+                self.status = Some(RpcStatusRecord::ok());
+            }
+            Some(_) => {
+                self.next().await;
+                if self.status.is_none() {
+                    // One response more than recorded: the count comparison reports it.
+                    self.stream = None;
+                    self.status = self.expected.status.clone();
+                }
+            }
+        }
+    }
+}
+
+/// Counts what matched; holds the descriptor pools of the response types (each schema record
+/// carries only its own type's files).
+struct Tally<'a> {
+    recording: &'a Recording,
+    pools: BTreeMap<String, DescriptorPool>,
+    calls: usize,
+    responses: usize,
+}
+
+impl Tally<'_> {
+    fn compare(
+        &mut self,
+        expected: &RecordedCall,
+        responses: &[Vec<u8>],
+        status: &RpcStatusRecord,
+    ) -> Result<Result<(), Mismatch>, ReplayError> {
+        let message_type = expected
+            .responses
+            .first()
+            .map_or(expected.request.message_type.as_str(), |r| {
+                r.message_type.as_str()
+            });
+        if !self.pools.contains_key(message_type) {
+            let pool = self.recording.pool_for(message_type)?;
+            self.pools.insert(message_type.to_owned(), pool);
+        }
+        let Some(pool) = self.pools.get(message_type) else {
+            return Ok(Ok(()));
+        };
+        if let Err(m) = compare_calls(pool, expected, responses, status) {
+            return Ok(Err(m));
+        }
+        self.calls += 1;
+        self.responses += expected.responses.len();
+        Ok(Ok(()))
+    }
+}
+
+async fn run(
+    recording: &Recording,
+    record_into: Option<&Path>,
+) -> Result<ReplayReport, ReplayError> {
+    let metadata = recording.metadata.as_ref().ok_or(ReplayError::NoMetadata)?;
+    let dropped = recording.dropped_records();
+    if dropped > 0 {
+        return Err(ReplayError::Lossy { dropped });
+    }
+    let mut config = recorded_config(metadata)?;
+    config.forced_session_id = Some(metadata.session_id.clone());
+    match record_into {
+        Some(dir) => {
+            config.record_sessions = true;
+            config.sessions_dir = dir.to_owned();
+        }
+        None => config.record_sessions = false,
+    }
+    let robot = Arc::new(RecordedRobot::new(&feedback(recording)?)?);
+    let state = Arc::new(ServerState::with_robot(config, robot.clone()));
+    let service = HoloPlanService::new(state.clone());
+    let mut report = ReplayReport {
+        session_id: metadata.session_id.clone(),
+        calls: 0,
+        responses: 0,
+        robot_feedback: recording.robot_feedback.len(),
+        mismatch: None,
+    };
+    if recording.calls.is_empty() {
+        return Ok(report);
+    }
+    let mut tally = Tally {
+        recording,
+        pools: BTreeMap::new(),
+        calls: 0,
+        responses: 0,
+    };
+    let outcome = feed(recording, &service, &robot, &mut tally).await;
+    report.calls = tally.calls;
+    report.responses = tally.responses;
+    // The session's recording (when re-recording) is finished whatever the outcome.
+    if let Ok(handle) = state.sessions.remove(&metadata.session_id) {
+        let session = handle.lock().await;
+        if let Some(recording) = &session.recording {
+            recording.finish().map_err(|e| ReplayError::Rerecord {
+                reason: e.to_string(),
+            })?;
+        }
+    }
+    match outcome? {
+        Ok(()) => {}
+        Err(m) => report.mismatch = Some(m),
+    }
+    Ok(report)
+}
+
+async fn feed(
+    recording: &Recording,
+    service: &HoloPlanService,
+    robot: &RecordedRobot,
+    tally: &mut Tally<'_>,
+) -> Result<Result<(), Mismatch>, ReplayError> {
+    let mut open: Vec<OpenStream<'_>> = Vec::new();
+    let calls = &recording.calls;
+    for (i, expected) in calls.iter().enumerate() {
+        let next_request_ns = calls.get(i + 1).map(|c| c.request.log_time_ns);
+        for stream in &mut open {
+            stream.advance(Some(expected.request.log_time_ns)).await;
+        }
+        if let Err(m) = close_finished(&mut open, tally)? {
+            return Ok(Err(m));
+        }
+        robot.set_call(expected.call);
+        let started = calls::start(
+            service,
+            expected.call,
+            &expected.rpc,
+            &expected.request.data,
+        )
+        .await?;
+        let (responses, status) = match started {
+            Started::Unary(Ok(response)) => (vec![response], RpcStatusRecord::ok()),
+            Started::Unary(Err(status)) | Started::Stream(Err(status)) => {
+                (Vec::new(), status_record(Some(&status)))
+            }
+            Started::Stream(Ok(stream)) => {
+                let mut stream = OpenStream {
+                    expected,
+                    stream: Some(stream),
+                    got: Vec::new(),
+                    status: None,
+                };
+                stream.advance(next_request_ns).await;
+                open.push(stream);
+                if let Err(m) = close_finished(&mut open, tally)? {
+                    return Ok(Err(m));
+                }
+                continue;
+            }
+        };
+        if let Err(m) = tally.compare(expected, &responses, &status)? {
+            return Ok(Err(m));
+        }
+    }
+    for stream in &mut open {
+        stream.advance(None).await;
+    }
+    close_finished(&mut open, tally)
+}
+
+/// Compares and drops the streams that ended (the first mismatch wins).
+fn close_finished(
+    open: &mut Vec<OpenStream<'_>>,
+    tally: &mut Tally<'_>,
+) -> Result<Result<(), Mismatch>, ReplayError> {
+    let mut i = 0;
+    while i < open.len() {
+        let stream = &open[i];
+        let Some(status) = &stream.status else {
+            i += 1;
+            continue;
+        };
+        let outcome = tally.compare(stream.expected, &stream.got, status)?;
+        open.remove(i);
+        if outcome.is_err() {
+            return Ok(outcome);
+        }
+    }
+    Ok(Ok(()))
+}
