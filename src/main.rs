@@ -1,6 +1,6 @@
 //! `holoplan`: the product binary. It only parses the command line and calls the libraries.
 
-use std::process::ExitCode;
+use std::{path::PathBuf, process::ExitCode};
 
 use clap::{Parser, Subcommand};
 use holoplan_server::{Config, RawConfig};
@@ -27,6 +27,27 @@ enum Command {
         #[arg(long, env = "HOLOPLAN_ROBOT", default_value = "sim")]
         robot: String,
     },
+    /// Replay recorded sessions bit for bit: prints `OK` or the first `MISMATCH` per file and
+    /// exits 1 on any mismatch.
+    Replay {
+        /// Session recordings (.mcap).
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// Rewrite each file with what this server answers now (regenerates a golden file on
+        /// purpose).
+        #[arg(long)]
+        update: bool,
+    },
+    /// Summarize a recording: RPCs, timings, candidates, the selection, the outcome.
+    Inspect {
+        /// A session recording (.mcap).
+        file: PathBuf,
+    },
+    /// Write the golden recordings (the scripted sessions of `replay::golden`) into DIR.
+    RecordGolden {
+        /// Where to write them (the repository's recordings/).
+        dir: PathBuf,
+    },
 }
 
 fn main() -> ExitCode {
@@ -48,6 +69,63 @@ fn main() -> ExitCode {
             sessions_dir,
             robot,
         }),
+        Command::Replay { files, update } => replay(&files, update),
+        Command::Inspect { file } => inspect(&file),
+        Command::RecordGolden { dir } => record_golden(&dir),
+    }
+}
+
+fn replay(files: &[PathBuf], update: bool) -> ExitCode {
+    use holoplan_server::replay;
+    let mut code = ExitCode::SUCCESS;
+    for file in files {
+        let shown = file.display();
+        let result = if update {
+            replay::update_file(file)
+        } else {
+            replay::replay_file(file)
+        };
+        match result {
+            Ok(report) if update => println!("UPDATED {shown}: {} calls", report.calls),
+            Ok(report) if report.is_ok() => println!("OK {shown}: {} calls", report.calls),
+            Ok(report) => {
+                println!("MISMATCH {shown}: {report}");
+                code = ExitCode::FAILURE;
+            }
+            Err(e) => {
+                println!("ERROR {shown}: {e}");
+                code = ExitCode::FAILURE;
+            }
+        }
+    }
+    code
+}
+
+fn inspect(file: &std::path::Path) -> ExitCode {
+    match holoplan_server::replay::inspect_file(file) {
+        Ok(summary) => {
+            print!("{summary}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("holoplan inspect {}: {e}", file.display());
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn record_golden(dir: &std::path::Path) -> ExitCode {
+    match holoplan_server::replay::golden::write_all(dir) {
+        Ok(files) => {
+            for f in files {
+                println!("wrote {}", f.display());
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("holoplan record-golden: {e}");
+            ExitCode::FAILURE
+        }
     }
 }
 
