@@ -12,6 +12,7 @@
 //! - [`service`]: the RPC handlers.
 //! - `robot_rpc`: the robot RPCs (Execute with its checks and watchdog, Stop, state).
 //! - [`selection_rpc`]: SelectPath, hologram-motion selection, selection events.
+//! - [`recording`] / [`replay`]: session recordings and their bit-for-bit replay.
 #![forbid(unsafe_code)]
 
 pub mod auth;
@@ -24,6 +25,7 @@ pub mod limits;
 mod planning_rpc;
 mod preview_rpc;
 pub mod recording;
+pub mod replay;
 mod robot_rpc;
 pub mod selection_rpc;
 pub mod service;
