@@ -80,15 +80,13 @@ fn draw(entity: &mut SceneEntity, object: &SceneObject, color: Color) {
                 wxyz(pose),
                 radius_m,
                 2.0 * half_height_m,
-                color.clone(),
+                color,
             ));
             for sign in [-1.0, 1.0] {
                 let end = pose * holoplan_planner::math::Point::new(0.0, 0.0, sign * half_height_m);
-                entity.spheres.push(foxglove::sphere(
-                    [end.x, end.y, end.z],
-                    radius_m,
-                    color.clone(),
-                ));
+                entity
+                    .spheres
+                    .push(foxglove::sphere([end.x, end.y, end.z], radius_m, color));
             }
         }
     }
