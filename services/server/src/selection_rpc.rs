@@ -293,15 +293,14 @@ pub(crate) fn watch_selection(
 
 #[cfg(test)]
 pub(crate) mod tests {
-    use std::{collections::BTreeMap, sync::Arc};
+    use std::sync::Arc;
 
     use holoplan_planner::{math::Pose, model::RobotModel, path_ik::TimedPose};
-    use tokio::time::Instant;
 
     use super::*;
     use crate::{
         config::Config,
-        session::{ClientHandedness, SessionSpec, StoredTrajectory, default_scene},
+        session::{ClientHandedness, SessionSpec, StoredTrajectory},
     };
 
     /// A plan `plan-1` of `n` OK candidates (`plan-1.c<i>`) with a two-sample path each.
@@ -336,30 +335,20 @@ pub(crate) mod tests {
 
     /// A session in `state` with `plan`.
     pub(crate) fn session_with(state: FlowState, plan: Option<StoredPlan>) -> Session {
-        Session {
-            id: "s".into(),
-            spec: SessionSpec {
+        let mut session = Session::new(
+            "s".into(),
+            SessionSpec {
                 label: String::new(),
                 seed: 7,
                 handedness: ClientHandedness::RightHanded,
                 model: Arc::new(RobotModel::gen3_robotiq_2f85()),
                 motion_threshold_m: 0.005,
             },
-            state,
-            request_count: 0,
-            calibration_version: 0,
-            calibration: None,
-            scene_version: 0,
-            scene: default_scene(),
-            plan,
-            plans_made: 1,
-            selection: None,
-            trajectories: BTreeMap::new(),
-            trajectories_made: 0,
-            recording: None,
-            last_used: Instant::now(),
-            selection_tracker: SelectionTracker::new(),
-        }
+        );
+        session.state = state;
+        session.plan = plan;
+        session.plans_made = 1;
+        session
     }
 
     pub(crate) fn server_state() -> ServerState {

@@ -164,6 +164,28 @@ pub struct Session {
 }
 
 impl Session {
+    /// A new session `id`: nothing planned, no calibration, the default scene.
+    pub fn new(id: String, spec: SessionSpec) -> Self {
+        Self {
+            id,
+            spec,
+            state: FlowState::Created,
+            request_count: 0,
+            calibration_version: 0,
+            calibration: None,
+            scene_version: 0,
+            scene: default_scene(),
+            plan: None,
+            plans_made: 0,
+            selection: None,
+            trajectories: BTreeMap::new(),
+            trajectories_made: 0,
+            recording: None,
+            last_used: Instant::now(),
+            selection_tracker: crate::selection_rpc::SelectionTracker::new(),
+        }
+    }
+
     /// Counts a request and returns its sequence number in the session (1-based).
     pub fn next_sequence(&mut self) -> u64 {
         self.request_count += 1;
@@ -280,24 +302,7 @@ impl Sessions {
                 "session id {id:?} already in use"
             )));
         }
-        let handle = Arc::new(Mutex::new(Session {
-            id: id.clone(),
-            spec,
-            state: FlowState::Created,
-            request_count: 0,
-            calibration_version: 0,
-            calibration: None,
-            scene_version: 0,
-            scene: default_scene(),
-            plan: None,
-            plans_made: 0,
-            selection: None,
-            trajectories: BTreeMap::new(),
-            trajectories_made: 0,
-            recording: None,
-            last_used: Instant::now(),
-            selection_tracker: crate::selection_rpc::SelectionTracker::new(),
-        }));
+        let handle = Arc::new(Mutex::new(Session::new(id.clone(), spec)));
         open.insert(id, handle.clone());
         Ok(handle)
     }
@@ -416,24 +421,7 @@ mod tests {
 
     #[test]
     fn request_seeds_derive_from_session_seed_and_sequence() {
-        let mut s = Session {
-            id: "x".into(),
-            spec: spec(),
-            state: FlowState::Created,
-            request_count: 0,
-            calibration_version: 0,
-            calibration: None,
-            scene_version: 0,
-            scene: default_scene(),
-            plan: None,
-            plans_made: 0,
-            selection: None,
-            trajectories: BTreeMap::new(),
-            trajectories_made: 0,
-            recording: None,
-            last_used: Instant::now(),
-            selection_tracker: crate::selection_rpc::SelectionTracker::new(),
-        };
+        let mut s = Session::new("x".into(), spec());
         let n = s.next_sequence();
         assert_eq!(n, 1);
         assert_eq!(s.request_seed(Some(0), n), 0, "0 is a valid seed");
@@ -442,24 +430,8 @@ mod tests {
 
     #[test]
     fn state_errors_name_the_state() {
-        let s = Session {
-            id: "x".into(),
-            spec: spec(),
-            state: FlowState::Planned,
-            request_count: 0,
-            calibration_version: 0,
-            calibration: None,
-            scene_version: 0,
-            scene: default_scene(),
-            plan: None,
-            plans_made: 0,
-            selection: None,
-            trajectories: BTreeMap::new(),
-            trajectories_made: 0,
-            recording: None,
-            last_used: Instant::now(),
-            selection_tracker: crate::selection_rpc::SelectionTracker::new(),
-        };
+        let mut s = Session::new("x".into(), spec());
+        s.state = FlowState::Planned;
         let e = s
             .require_state(
                 "SolveIK",
