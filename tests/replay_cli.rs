@@ -15,7 +15,6 @@ fn stdout(out: &std::process::Output) -> String {
 }
 
 #[test]
-#[ignore = "--update re-records without the robot-feedback record Calibrate now writes, so bytes differ (issue 8 note)"]
 fn record_golden_then_replay_inspect_and_update() {
     let dir = tempfile::tempdir().unwrap();
     let out = holoplan(&["record-golden".as_ref(), dir.path().as_os_str()]);

@@ -15,7 +15,6 @@ fn the_same_script_records_identical_bytes() {
 }
 
 #[test]
-#[ignore = "re-recording through replay omits the robot-feedback record Calibrate now writes, so bytes differ (issue 8 note)"]
 fn rerecording_through_replay_reproduces_the_file() {
     for script in Script::ALL {
         let original = replay::golden::record_blocking(script).unwrap();

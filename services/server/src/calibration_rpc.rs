@@ -77,9 +77,10 @@ pub(crate) async fn calibrate(
         let path = root.field("point_pairs").index(i);
         let world = convert::required_vector3(&path.field("world_m"), pair.world_m.as_ref())?;
         if let (true, Some(p)) = (pair.use_measured_tool_position, measured) {
-            // The recorded (effective) request holds the position that was used.
+            // The recorded (effective) request holds the position that was used, and keeps the
+            // flag: a replay then reads the robot again (served from the recorded feedback), so
+            // the re-recording has the same feedback record and the same request bytes.
             pair.base_m = Some(convert::vector3_to_wire(&p.coords));
-            pair.use_measured_tool_position = false;
         }
         let base = convert::required_vector3(&path.field("base_m"), pair.base_m.as_ref())?;
         let weight = match pair.weight {
