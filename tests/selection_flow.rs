@@ -278,10 +278,56 @@ async fn select_by_id_is_watched_and_the_stream_ends_with_the_session() {
     assert_eq!(selected.source, pb::SelectionSource::Menu as i32);
     let event = watch.next().await.unwrap().unwrap();
     assert_eq!(event.kind, pb::SelectionEventKind::Selected as i32);
-    assert_eq!(event.selection, Some(selected));
+    assert_eq!(event.selection, Some(selected.clone()));
     assert_eq!(
         session_state(&mut client, &id).await,
         pb::SessionState::SessionSelected as i32
+    );
+
+    // A scene change drops the selection, and the watchers hear it.
+    client
+        .update_scene(pb::UpdateSceneRequest {
+            session_id: id.clone(),
+            scene: Some(pb::Scene::default()),
+        })
+        .await
+        .unwrap();
+    let cleared = watch.next().await.unwrap().unwrap();
+    assert_eq!(cleared.kind, pb::SelectionEventKind::Cleared as i32);
+    assert_eq!(cleared.selection, Some(selected));
+    assert!(
+        cleared.message.contains("scene changed"),
+        "{}",
+        cleared.message
+    );
+    assert_eq!(
+        session_state(&mut client, &id).await,
+        pb::SessionState::SessionCreated as i32
+    );
+
+    // So does a new plan over a selection.
+    let replanned = plan_simple(&mut client, &id, 3).await;
+    let again = replanned.candidates[0].candidate_id.clone();
+    client
+        .select_path(pb::SelectPathRequest {
+            session_id: id.clone(),
+            candidate_id: again.clone(),
+        })
+        .await
+        .unwrap();
+    let event = watch.next().await.unwrap().unwrap();
+    assert_eq!(event.kind, pb::SelectionEventKind::Selected as i32);
+    plan_simple(&mut client, &id, 3).await;
+    let cleared = watch.next().await.unwrap().unwrap();
+    assert_eq!(cleared.kind, pb::SelectionEventKind::Cleared as i32);
+    assert_eq!(
+        cleared.selection.map(|s| s.candidate_id),
+        Some(again.clone())
+    );
+    assert!(
+        cleared.message.contains("a new plan"),
+        "{}",
+        cleared.message
     );
 
     // Closing the session ends the stream.
@@ -495,7 +541,6 @@ async fn illegal_transitions_are_refused_naming_the_state() {
 }
 
 #[tokio::test]
-#[ignore = "plan_simple's scene has no IK-reachable candidate; needs a reachable scene (issue 6 note)"]
 async fn a_solved_selection_previews_and_a_new_selection_drops_it() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
@@ -528,9 +573,25 @@ async fn a_solved_selection_previews_and_a_new_selection_drops_it() {
         .unwrap()
         .into_inner();
     assert_eq!(solved.candidate_id, paths[0].0);
-    if solved.trajectory_id.is_empty() {
-        // Nothing stored to preview (unreachable samples): the flow below needs a trajectory.
-        panic!("the simple plan's first candidate solves: {solved:?}");
+    // SolveIK on the selected candidate: every waypoint solved within the default tolerances,
+    // a stored, valid trajectory, no joint jumps between neighbours.
+    assert!(!solved.trajectory_id.is_empty(), "{solved:?}");
+    assert!(solved.valid, "{:?}", solved.validation_errors);
+    assert!(solved.unreachable_samples.is_empty());
+    assert!(solved.worst_position_error_m <= 1e-5, "{solved:?}");
+    assert!(solved.worst_orientation_error_rad <= 1e-4, "{solved:?}");
+    let selected_waypoints = plan
+        .candidates
+        .iter()
+        .find(|c| c.candidate_id == paths[0].0)
+        .map(|c| c.waypoints.len())
+        .unwrap();
+    let points = &solved.trajectory.as_ref().unwrap().points;
+    assert_eq!(points.len(), selected_waypoints);
+    for pair in points.windows(2) {
+        for (a, b) in pair[0].positions_rad.iter().zip(&pair[1].positions_rad) {
+            assert!((a - b).abs() < 0.1, "joint jump {a} -> {b}");
+        }
     }
     let preview = |trajectory: &str| pb::PreviewRequest {
         session_id: id.clone(),

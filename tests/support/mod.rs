@@ -158,8 +158,8 @@ pub async fn create_session(client: &mut HoloPlanClient<Channel>, seed: u64) -> 
         .session_id
 }
 
-/// Plans `candidates` candidates in the empty scene from (0.45, -0.2, 0.35) to (0.45, 0.2, 0.35)
-/// (BASE, home tool orientation), seed 1.
+/// Plans `candidates` candidates in the empty scene from (0.6, -0.2, 0.35) to (0.6, 0.2, 0.35)
+/// (BASE, home tool orientation, within the arm's reach), seed 1.
 pub async fn plan_simple(
     client: &mut HoloPlanClient<Channel>,
     session_id: &str,
@@ -168,8 +168,8 @@ pub async fn plan_simple(
     client
         .plan_candidates(holoplan_proto::pb::PlanCandidatesRequest {
             session_id: session_id.to_owned(),
-            start: Some(home_oriented_pose(0.45, -0.2, 0.35)),
-            goal: Some(home_oriented_pose(0.45, 0.2, 0.35)),
+            start: Some(home_oriented_pose(0.6, -0.2, 0.35)),
+            goal: Some(home_oriented_pose(0.6, 0.2, 0.35)),
             candidates,
             iterations: 1500,
             seed: Some(1),

@@ -135,7 +135,7 @@ pub(crate) async fn calibrate(
         base_from_world: report.base_from_world,
     });
     // Poses already mapped through the old calibration are stale: back to the start of the flow.
-    session.invalidate_from(FlowState::Created);
+    session.invalidate_and_notify(FlowState::Created, "a new calibration");
     Ok(pb::CalibrateResponse {
         calibration_version: session.calibration_version,
         report: Some(report_to_wire(&report)),

@@ -242,7 +242,7 @@ pub(crate) fn update_scene(
 fn set_scene(session: &mut Session, scene: Scene) {
     session.scene = scene;
     session.scene_version += 1;
-    session.invalidate_from(FlowState::Created);
+    session.invalidate_and_notify(FlowState::Created, "the scene changed");
 }
 
 /// A validated PlanCandidates request, ready to run off the session lock.
@@ -624,7 +624,7 @@ pub(crate) fn store_plan(
                 .collect(),
         })
         .collect();
-    session.invalidate_from(FlowState::Created);
+    session.invalidate_and_notify(FlowState::Created, "a new plan");
     session.plan = Some(StoredPlan {
         id: plan_id.clone(),
         calibration_version: prepared.calibration_version,
