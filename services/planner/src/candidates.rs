@@ -141,6 +141,13 @@ pub struct PlanRequest {
     pub seed: u64,
     /// Joint positions the arm starts from (for reachability), or `None` for the model's home.
     pub start_joints_rad: Option<Vec<Real>>,
+    /// Distance the tool point keeps from obstacles beyond the scene's margin (m, >= 0), so that
+    /// the tool's own body (a gripper around the tool point,
+    /// [`crate::model::RobotModel::tool_body_reach_m`]) clears them too: a path that hugs the
+    /// margin with the bare tool point would put the gripper inside it. Applied only when the
+    /// start, vias and goal are clear with it (a pick next to an obstacle still plans, with the
+    /// margin alone); the whole-arm reachability check always uses the plain margin.
+    pub tool_clearance_m: Real,
     /// Everything else.
     pub tuning: PlanTuning,
 }
@@ -168,6 +175,7 @@ impl PlanRequest {
             duration_s: None,
             seed,
             start_joints_rad: None,
+            tool_clearance_m: 0.0,
             tuning: PlanTuning::default(),
         }
     }
@@ -197,8 +205,8 @@ pub enum PlanError {
         /// The number of candidates.
         candidates: u32,
     },
-    /// An iteration budget is 0 or over the limit.
-    #[error("iterations[{index}]: {value} must be in 1..={limit}")]
+    /// An iteration budget is over the limit.
+    #[error("iterations[{index}]: {value} must be in 0..={limit}")]
     Iterations {
         /// Entry index.
         index: usize,
@@ -397,8 +405,10 @@ fn validate(request: &PlanRequest, limits: &PlanLimits) -> Result<Resolved, Plan
         });
     }
     let iterations = per_candidate(&request.iterations, n, DEFAULT_ITERATIONS, "iterations")?;
+    // 0 is a budget too: only the straight segment is tried. A candidate whose straight
+    // segment was free ran 0 iterations, and its replay passes that count back.
     for (index, &value) in iterations.iter().enumerate() {
-        if value == 0 || value > limits.max_iterations {
+        if value > limits.max_iterations {
             return Err(PlanError::Iterations {
                 index,
                 value,
@@ -431,6 +441,13 @@ fn validate(request: &PlanRequest, limits: &PlanLimits) -> Result<Resolved, Plan
         return Err(PlanError::Samples {
             value: request.samples_per_path,
             limit: limits.max_samples,
+        });
+    }
+    if !(request.tool_clearance_m.is_finite() && request.tool_clearance_m >= 0.0) {
+        return Err(PlanError::Parameter {
+            field: "tool_clearance_m",
+            value: request.tool_clearance_m,
+            rule: "must be finite and >= 0",
         });
     }
     if !(request.step_m.is_finite() && request.step_m > 0.0) {
@@ -544,7 +561,10 @@ fn apex(path: &[Point]) -> Option<Point> {
 
 struct Shared<'a> {
     request: &'a PlanRequest,
+    /// Where the tool point plans: obstacles inflated by the margin and the tool clearance.
     scene: &'a PreparedScene,
+    /// The scene with its plain margin, for the whole-arm reachability check.
+    arm_scene: &'a PreparedScene,
     waypoints: Vec<Point>,
     orientations: Vec<UnitQuaternion<Real>>,
     resolved: Resolved,
@@ -785,7 +805,7 @@ impl Shared<'_> {
             reachability: ReachabilityReport::default(),
         };
         if let Some((t, clearance)) = timed {
-            c.reachability = self.reach.assess(self.scene, &t, self.request.seed);
+            c.reachability = self.reach.assess(self.arm_scene, &t, self.request.seed);
             c.status = CandidateStatus::Ok;
             c.length_m = t.length_m;
             c.min_clearance_m = clearance;
@@ -925,6 +945,15 @@ pub fn plan_candidates_with(
             seed: request.seed,
         });
     }
+    // The tool point plans with the tool clearance when its endpoints allow it.
+    let inflated = (request.tool_clearance_m > 0.0)
+        .then(|| {
+            PreparedScene::new_unchecked(&Scene {
+                margin_m: request.scene.margin_m + request.tool_clearance_m,
+                ..request.scene.clone()
+            })
+        })
+        .filter(|tool_scene| endpoint_status(tool_scene, &waypoints).is_none());
     let cfg = RrtConfig {
         step_m: request.step_m,
         goal_bias: request.goal_bias,
@@ -932,7 +961,8 @@ pub fn plan_candidates_with(
     };
     let shared = Shared {
         request,
-        scene: &scene,
+        scene: inflated.as_ref().unwrap_or(&scene),
+        arm_scene: &scene,
         waypoints,
         orientations,
         resolved,

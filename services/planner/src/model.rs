@@ -650,6 +650,60 @@ impl RobotModel {
         self.link_names.iter().position(|n| n == name)
     }
 
+    /// How far the tool's own collision bodies reach from the tool point (m): the largest
+    /// distance from the tool frame's origin to a point of a body on a link fixed past the last
+    /// actuated joint's link (a gripper on the flange; the wrist link the last joint turns is
+    /// arm, not tool). A tool point kept this much farther from obstacles than the margin keeps
+    /// the whole tool outside the margin. 0 without such bodies.
+    pub fn tool_body_reach_m(&self) -> f64 {
+        let mut frames = vec![Pose::identity(); self.link_names().len()];
+        self.link_frames_into(self.home_rad(), &mut frames);
+        let Some(tool_link) = frames.len().checked_sub(1) else {
+            return 0.0;
+        };
+        let tool_from_base = frames[tool_link].inverse();
+        // steps[i] leads to link i + 1: the links after the last actuated one's are the tool.
+        let Some(first_tool_link) = self
+            .steps
+            .iter()
+            .rposition(|step| step.actuated.is_some())
+            .map(|i| i + 2)
+        else {
+            return 0.0;
+        };
+        let reach = |p_link: Point, base_from_link: &Pose| -> f64 {
+            (tool_from_base * (base_from_link * p_link)).coords.norm()
+        };
+        let mut max_m = 0.0f64;
+        for body in self.collision_bodies() {
+            if body.link < first_tool_link {
+                continue;
+            }
+            let Some(base_from_link) = frames.get(body.link) else {
+                continue;
+            };
+            match &body.shape {
+                BodyShape::Capsule { a_m, b_m, radius_m } => {
+                    // The distance is convex along the axis: the farthest point is off a cap.
+                    for c in [a_m, b_m] {
+                        max_m = max_m.max(reach(*c, base_from_link) + radius_m);
+                    }
+                }
+                BodyShape::Cuboid {
+                    link_from_box,
+                    half_extents_m: h,
+                } => {
+                    for corner in 0..8u8 {
+                        let sign = |bit: u8| if corner & bit == 0 { -1.0 } else { 1.0 };
+                        let local = Point::new(sign(1) * h.x, sign(2) * h.y, sign(4) * h.z);
+                        max_m = max_m.max(reach(link_from_box * local, base_from_link));
+                    }
+                }
+            }
+        }
+        max_m
+    }
+
     /// Collision bodies, each in the frame of its link.
     pub fn collision_bodies(&self) -> &[CollisionBody] {
         &self.collision_bodies
@@ -733,6 +787,18 @@ fn collect_collision_bodies(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn tool_body_reach_covers_the_gripper_box_around_the_tool_point() {
+        // No gripper: nothing is fixed past the bracelet (the last joint's link).
+        assert_eq!(RobotModel::gen3_no_gripper().tool_body_reach_m(), 0.0);
+        // 2F-85 box: 0.14845 x 0.075 x 0.165745 m centred 0.0801325 m past the flange; the tool
+        // point is 0.120 m past it, so the box's far corners (towards the wrist) are
+        // 0.120 - 0.0801325 + 0.0828725 = 0.12274 m behind it and 0.074225 m, 0.0375 m aside.
+        let expected = (0.074_225f64.powi(2) + 0.0375f64.powi(2) + 0.122_74f64.powi(2)).sqrt();
+        let got = RobotModel::gen3_robotiq_2f85().tool_body_reach_m();
+        assert!((got - expected).abs() < 1e-9, "{got} vs {expected}");
+    }
 
     #[test]
     fn gen3_models_load() {

@@ -102,7 +102,19 @@ fn status_difference(e: &RpcStatusRecord, a: &RpcStatusRecord) -> Option<FieldDi
         })
     };
     if e.code != a.code {
-        return diff("code", e.code.to_string(), a.code.to_string());
+        // The message says why the code changed (which field a replayed request failed on).
+        let with_message = |code: i32, message: &str| {
+            if message.is_empty() {
+                code.to_string()
+            } else {
+                format!("{code} ({message:?})")
+            }
+        };
+        return diff(
+            "code",
+            with_message(e.code, &e.message),
+            with_message(a.code, &a.message),
+        );
     }
     if e.message != a.message {
         return diff(

@@ -5,7 +5,7 @@
 
 use crate::diff::render_message_brief;
 use crate::reader::{RecordedCall, Recording};
-use prost_reflect::{DescriptorPool, DynamicMessage, Kind, ReflectMessage, Value};
+use prost_reflect::{DynamicMessage, Kind, ReflectMessage, Value};
 use std::collections::BTreeMap;
 use std::fmt;
 
@@ -72,7 +72,6 @@ pub struct Summary {
 
 /// Summarizes a recording.
 pub fn summarize(recording: &Recording) -> Summary {
-    let pool = recording.api_pool().ok();
     let mut summary = Summary {
         session_id: recording.metadata.as_ref().map(|m| m.session_id.clone()),
         session_seed: recording.metadata.as_ref().map(|m| m.session_seed),
@@ -96,14 +95,31 @@ pub fn summarize(recording: &Recording) -> Summary {
             Some(_) => stats.failed += 1,
             None => stats.unfinished += 1,
         }
-        let Some(pool) = &pool else { continue };
         match call.rpc.as_str() {
-            "PlanCandidates" => summary.plans.extend(plan_summary(pool, call)),
+            "PlanCandidates" => summary.plans.extend(plan_summary(recording, call)),
             "SelectPath" => {
-                if let Some(m) = decode(pool, &call.request.message_type, &call.request.data) {
+                if let Some(m) = decode(recording, &call.request.message_type, &call.request.data) {
                     summary
                         .selections
                         .push((call.call, render_message_brief(&m)));
+                }
+            }
+            // A selection by hologram motion: the response's `selection`, once it is set.
+            "ReportHologramMotion" => {
+                let selected = call
+                    .responses
+                    .iter()
+                    .rev()
+                    .filter_map(|r| decode(recording, &r.message_type, &r.data))
+                    .find_map(|m| {
+                        let field = m.descriptor().get_field_by_name("selection")?;
+                        m.has_field(&field).then(|| match &*m.get_field(&field) {
+                            Value::Message(selection) => render_message_brief(selection),
+                            other => format!("{other:?}"),
+                        })
+                    });
+                if let Some(text) = selected {
+                    summary.selections.push((call.call, text));
                 }
             }
             _ => {}
@@ -120,18 +136,20 @@ pub fn summarize(recording: &Recording) -> Summary {
         .iter()
         .rev()
         .find(|c| c.rpc == "Execute")
-        .map(|c| outcome(pool.as_ref(), c));
+        .map(|c| outcome(recording, c));
     summary
 }
 
-fn decode(pool: &DescriptorPool, message_type: &str, data: &[u8]) -> Option<DynamicMessage> {
+/// Decodes with the message's own schema record (each carries only its type's files).
+fn decode(recording: &Recording, message_type: &str, data: &[u8]) -> Option<DynamicMessage> {
+    let pool = recording.pool_for(message_type).ok()?;
     DynamicMessage::decode(pool.get_message_by_name(message_type)?, data).ok()
 }
 
-fn plan_summary(pool: &DescriptorPool, call: &RecordedCall) -> Vec<PlanSummary> {
+fn plan_summary(recording: &Recording, call: &RecordedCall) -> Vec<PlanSummary> {
     call.responses
         .iter()
-        .filter_map(|r| decode(pool, &r.message_type, &r.data))
+        .filter_map(|r| decode(recording, &r.message_type, &r.data))
         .filter_map(|m| {
             let field = m.descriptor().get_field_by_name("candidates")?;
             let value = m.get_field(&field);
@@ -164,7 +182,7 @@ fn plan_summary(pool: &DescriptorPool, call: &RecordedCall) -> Vec<PlanSummary> 
         .collect()
 }
 
-fn outcome(pool: Option<&DescriptorPool>, call: &RecordedCall) -> String {
+fn outcome(recording: &Recording, call: &RecordedCall) -> String {
     let status = match &call.status {
         Some(s) if s.code == 0 => "OK".to_owned(),
         Some(s) => format!("code {} {:?}", s.code, s.message),
@@ -173,8 +191,7 @@ fn outcome(pool: Option<&DescriptorPool>, call: &RecordedCall) -> String {
     let last = call
         .responses
         .last()
-        .zip(pool)
-        .and_then(|(r, pool)| decode(pool, &r.message_type, &r.data))
+        .and_then(|r| decode(recording, &r.message_type, &r.data))
         .map(|m| format!(", last {}", render_message_brief(&m)))
         .unwrap_or_default();
     format!(
