@@ -439,7 +439,7 @@ pub(crate) async fn solve_ik(
     let duration_s = solved.times_s.last().copied().unwrap_or(0.0);
     let trajectory_id = if r.unreachable.is_empty() {
         session.trajectories_made += 1;
-        let id = format!("traj-{}", session.trajectories_made);
+        let id = session.scoped_id("traj", session.trajectories_made);
         session.trajectories.insert(
             id.clone(),
             StoredTrajectory {

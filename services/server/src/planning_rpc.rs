@@ -252,7 +252,7 @@ pub(crate) struct PreparedPlan {
     threads: usize,
     calibration_version: u32,
     scene_version: u32,
-    plan_number: u32,
+    plan_id: String,
 }
 
 /// Validates a PlanCandidates request against the session, filling in the effective values
@@ -392,6 +392,8 @@ pub(crate) fn prepare_plan(
         goal,
         session.request_seed(request.seed, sequence),
     );
+    // Tool paths keep the gripper clear too, not only the tool point (see the planner's doc).
+    plan.tool_clearance_m = session.spec.model.tool_body_reach_m();
     if let Some(wire_scene) = &request.scene {
         plan.scene = scene_from_wire(state, &frames, &root.field("scene"), wire_scene)?;
     }
@@ -439,7 +441,7 @@ pub(crate) fn prepare_plan(
         threads: state.config.planning_threads,
         calibration_version: session.calibration_version,
         scene_version: session.scene_version,
-        plan_number: session.plans_made,
+        plan_id: session.scoped_id("plan", session.plans_made),
     })
 }
 
@@ -520,13 +522,13 @@ pub(crate) async fn run_plan(
     .map_err(|e| planner_field_error(&e.to_string()))
 }
 
-/// The id of candidate `index` of plan `plan_number`.
-fn candidate_id(plan_number: u32, index: u32) -> String {
-    format!("plan-{plan_number}.c{index}")
+/// The id of candidate `index` of plan `plan_id`.
+fn candidate_id(plan_id: &str, index: u32) -> String {
+    format!("{plan_id}.c{index}")
 }
 
-/// The wire form of a planner candidate.
-pub(crate) fn candidate_to_wire(plan_number: u32, c: &candidates::Candidate) -> pb::Candidate {
+/// The wire form of a candidate of plan `plan_id`.
+pub(crate) fn candidate_to_wire(plan_id: &str, c: &candidates::Candidate) -> pb::Candidate {
     let status = match c.status {
         CandidateStatus::Ok => pb::CandidateStatus::Ok,
         CandidateStatus::NoPath => pb::CandidateStatus::NoPath,
@@ -537,7 +539,7 @@ pub(crate) fn candidate_to_wire(plan_number: u32, c: &candidates::Candidate) -> 
     };
     let r = &c.reachability;
     pb::Candidate {
-        candidate_id: candidate_id(plan_number, c.index),
+        candidate_id: candidate_id(plan_id, c.index),
         index: c.index,
         status: status as i32,
         waypoints: c
@@ -598,11 +600,11 @@ pub(crate) fn store_plan(
         .iter()
         .map(|c| c.replacement_tries_run)
         .collect();
-    let plan_id = format!("plan-{}", prepared.plan_number);
+    let plan_id = prepared.plan_id.clone();
     let wire: Vec<pb::Candidate> = outcome
         .candidates
         .iter()
-        .map(|c| candidate_to_wire(prepared.plan_number, c))
+        .map(|c| candidate_to_wire(&plan_id, c))
         .collect();
     let stored = outcome
         .candidates
@@ -645,15 +647,10 @@ pub(crate) fn store_plan(
 
 /// The plan id a prepared plan will have.
 pub(crate) fn plan_id(prepared: &PreparedPlan) -> String {
-    format!("plan-{}", prepared.plan_number)
+    prepared.plan_id.clone()
 }
 
 /// Candidates a prepared plan will produce.
 pub(crate) fn candidate_count(prepared: &PreparedPlan) -> u32 {
     prepared.request.candidates
-}
-
-/// The prepared plan's number (for candidate ids).
-pub(crate) fn plan_number(prepared: &PreparedPlan) -> u32 {
-    prepared.plan_number
 }

@@ -164,6 +164,28 @@ impl SessionRecording {
         }
     }
 
+    /// Records the tool's motion along a solved trajectory on `/foxglove/tf`: one transform
+    /// `base_link -> tool_frame` per point (FK of its joints), stamped now plus its time from
+    /// start, so Foxglove plays the planned motion.
+    pub fn foxglove_tool_path(
+        &self,
+        model: &holoplan_planner::model::RobotModel,
+        trajectory: &pb::JointTrajectory,
+    ) {
+        let t = self.now_ns();
+        for point in &trajectory.points {
+            let offset_ns = (point.time_from_start_s.max(0.0) * 1e9) as u64;
+            let transform = foxglove::tool_transform(
+                t.saturating_add(offset_ns),
+                &model.tool_pose(&point.positions_rad),
+            );
+            if let Err(e) = self.handle.record_foxglove_tf(t, transform) {
+                tracing::error!("recording the Foxglove transform: {e}");
+                return;
+            }
+        }
+    }
+
     /// A fault of the recording (queue full, disk full), if any.
     pub fn fault(&self) -> Option<String> {
         self.handle.fault().map(|f| f.to_string())

@@ -260,6 +260,7 @@ impl HoloPlan for HoloPlanService {
                 (&call.session.recording, &call.session.calibration)
         {
             recording.foxglove_calibration(&calibration.base_from_world);
+            record_foxglove_scene(&call.session);
         }
         Self::finish(call, "Calibrate", &request, result)
     }
@@ -281,6 +282,9 @@ impl HoloPlan for HoloPlanService {
         let request = request.into_inner();
         let mut call = self.begin(&request.session_id).await?;
         let result = planning_rpc::update_scene(&self.state, &mut call.session, &request);
+        if result.is_ok() {
+            record_foxglove_scene(&call.session);
+        }
         Self::finish(call, "UpdateScene", &request, result)
     }
 
@@ -309,6 +313,9 @@ impl HoloPlan for HoloPlanService {
             ))
         }
         .await;
+        if result.is_ok() {
+            record_foxglove_scene(&call.session);
+        }
         Self::finish(call, "PlanCandidates", &request, result)
     }
 
@@ -355,7 +362,6 @@ impl HoloPlan for HoloPlanService {
             });
             let plan_id = planning_rpc::plan_id(&prepared);
             let total = planning_rpc::candidate_count(&prepared);
-            let number = planning_rpc::plan_number(&prepared);
             let seed = request.seed.unwrap_or_default();
             let forward = async {
                 let mut client_gone = false;
@@ -364,7 +370,7 @@ impl HoloPlan for HoloPlanService {
                         plan_id: plan_id.clone(),
                         seed,
                         total,
-                        candidate: Some(planning_rpc::candidate_to_wire(number, &c)),
+                        candidate: Some(planning_rpc::candidate_to_wire(&plan_id, &c)),
                     };
                     if let Some(r) = &recorder {
                         r.response(&message);
@@ -380,6 +386,7 @@ impl HoloPlan for HoloPlanService {
             let status = match outcome {
                 Ok(outcome) => {
                     planning_rpc::store_plan(&mut call.session, &prepared, &outcome, &mut request);
+                    record_foxglove_scene(&call.session);
                     client_gone.then(|| Status::cancelled("the client went away"))
                 }
                 Err(e) => {
@@ -408,6 +415,9 @@ impl HoloPlan for HoloPlanService {
         let request = request.into_inner();
         let mut call = self.begin(&request.session_id).await?;
         let result = selection_rpc::select_path(&mut call.session, &request);
+        if result.is_ok() {
+            record_foxglove_scene(&call.session);
+        }
         Self::finish(call, "SelectPath", &request, result)
     }
 
@@ -419,6 +429,13 @@ impl HoloPlan for HoloPlanService {
         let mut call = self.begin(&request.session_id).await?;
         let result =
             selection_rpc::report_hologram_motion(&self.state, &mut call.session, &request);
+        if let Ok(r) = &result
+            && r.events
+                .iter()
+                .any(|e| e.kind == pb::SelectionEventKind::Selected as i32)
+        {
+            record_foxglove_scene(&call.session);
+        }
         Self::finish(call, "ReportHologramMotion", &request, result)
     }
 
@@ -445,6 +462,12 @@ impl HoloPlan for HoloPlanService {
         let result =
             kinematics_rpc::solve_ik(&self.state, &mut call.session, call.sequence, &mut request)
                 .await;
+        if let (Ok(r), Some(recording)) = (&result, &call.session.recording)
+            && let Some(trajectory) = &r.trajectory
+            && !r.trajectory_id.is_empty()
+        {
+            recording.foxglove_tool_path(&call.session.spec.model, trajectory);
+        }
         Self::finish(call, "SolveIK", &request, result)
     }
 
@@ -510,5 +533,15 @@ impl HoloPlan for HoloPlanService {
         request: Request<pb::WatchRobotRequest>,
     ) -> Result<Response<Self::WatchRobotStream>, Status> {
         robot_rpc::watch_robot(self, &self.state, request).await
+    }
+}
+
+/// Records the session's Foxglove picture (its scene, the plan's candidates, the selected one)
+/// after any of them changed.
+fn record_foxglove_scene(session: &crate::session::Session) {
+    if let Some(recording) = &session.recording {
+        let candidates = session.plan.as_ref().map_or(&[][..], |p| &p.candidates[..]);
+        let selected = session.selection.as_ref().map(|s| s.candidate_id.as_str());
+        recording.foxglove_scene(&session.scene, candidates, selected);
     }
 }

@@ -2,8 +2,10 @@
 //! selection, trajectories) and the table of open sessions with its limit and idle expiry.
 //!
 //! Ids handed out inside a session (plans, candidates, trajectories) are counters of that
-//! session, so a replay of the same requests hands out the same ids; the session id itself is
-//! random (from OS entropy) unless a replay forces the recorded one.
+//! session tagged with a hash of the session id (`plan-2-1a2b3c4d`, see [`Session::scoped_id`]):
+//! a replay of the same requests in the same session hands out the same ids, and another
+//! session's id is unknown here (NOT_FOUND) even when its counter matches. The session id itself
+//! is random (from OS entropy) unless a replay forces the recorded one.
 
 use std::{collections::BTreeMap, sync::Arc};
 
@@ -110,7 +112,7 @@ impl StoredPlan {
 /// A joint trajectory solved by SolveIK.
 #[derive(Debug, Clone)]
 pub struct StoredTrajectory {
-    /// Its id (`traj-<n>`).
+    /// Its id (`traj-<n>-<tag>`, [`Session::scoped_id`]).
     pub id: String,
     /// The plan and candidate it was solved from (None for explicit poses).
     pub source: Option<(String, String)>,
@@ -196,6 +198,16 @@ impl Session {
     /// request's sequence number.
     pub fn request_seed(&self, given: Option<u64>, sequence: u64) -> u64 {
         given.unwrap_or_else(|| seeds::derive_request_seed(self.spec.seed, sequence))
+    }
+
+    /// The `n`-th id of `kind` in this session: `<kind>-<n>-<tag>`, the tag being the 32-bit
+    /// FNV-1a hash of the session id in hex (deterministic, unlike a server-wide counter, so
+    /// concurrent sessions and replays agree).
+    pub fn scoped_id(&self, kind: &str, n: u32) -> String {
+        let tag = self.id.bytes().fold(0x811c_9dc5u32, |h, b| {
+            (h ^ u32::from(b)).wrapping_mul(0x0100_0193)
+        });
+        format!("{kind}-{n}-{tag:08x}")
     }
 
     /// Invalidates every stage after `state`: a new plan, scene or calibration makes the later

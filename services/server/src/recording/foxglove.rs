@@ -15,6 +15,8 @@ use crate::session::StoredCandidate;
 pub const BASE_FRAME: &str = "base_link";
 /// The headset's world frame.
 pub const WORLD_FRAME: &str = "world";
+/// The tool frame's name (the URDF's tip frame).
+pub const TOOL_FRAME: &str = "tool_frame";
 
 fn obstacle_color() -> Color {
     foxglove::color(0.55, 0.55, 0.6, 0.9)
@@ -140,6 +142,17 @@ pub fn calibration_transform(time_ns: u64, base_from_world: &Pose) -> foxglove::
     )
 }
 
+/// The transform `base_link -> tool_frame` of a tool pose (`base_from_tool`) at `time_ns`.
+pub fn tool_transform(time_ns: u64, base_from_tool: &Pose) -> foxglove::FrameTransform {
+    foxglove::frame_transform(
+        BASE_FRAME,
+        TOOL_FRAME,
+        xyz(base_from_tool),
+        wxyz(base_from_tool),
+        time_ns,
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -208,6 +221,22 @@ mod tests {
                 .is_some_and(|c| c.r > 0.8 && c.a < 0.5)
         );
         assert_eq!(update.entities.len(), 2, "no candidates, no paths");
+    }
+
+    #[test]
+    fn the_tool_transform_is_the_tool_pose_in_base() {
+        let base_from_tool = Isometry3::from_parts(
+            Translation3::new(0.5, -0.1, 0.3),
+            UnitQuaternion::from_euler_angles(0.0, 1.0, 0.0),
+        );
+        let t = tool_transform(42, &base_from_tool);
+        assert_eq!(t.parent_frame_id, BASE_FRAME);
+        assert_eq!(t.child_frame_id, TOOL_FRAME);
+        let v = t.translation.unwrap();
+        assert_eq!([v.x, v.y, v.z], [0.5, -0.1, 0.3]);
+        let q = t.rotation.unwrap();
+        let r = base_from_tool.rotation.quaternion();
+        assert_eq!([q.w, q.x, q.y, q.z], [r.w, r.i, r.j, r.k]);
     }
 
     #[test]

@@ -13,6 +13,7 @@ use std::{
 
 use holoplan_kortex::{RobotDriver, SimArm};
 use holoplan_proto::pb::{self, holo_plan_server::HoloPlan};
+use tokio_stream::StreamExt;
 use tonic::{Code, Request, Status};
 
 use crate::{
@@ -31,17 +32,38 @@ pub enum Script {
     /// Create, a Calibrate refused as INVALID_ARGUMENT (a pair with a negative weight), a
     /// Calibrate with too few pairs, get, close.
     InvalidRequest,
+    /// The paper's whole flow: create, calibrate, a camera-sized obstacle, PlanCandidates (4
+    /// candidates, default budgets) from the arm's tool pose, a selection by hologram motion
+    /// (one path dragged), SolveIK of the selected path (100 samples), a complete Execute on the
+    /// simulated arm, get, close.
+    Full,
+    /// Create, UpdateScene (wide bounds), PlanCandidates to a goal out of the arm's reach (OK paths that the reachability
+    /// report marks unreachable), SelectPath, a SolveIK answering which samples are unreachable
+    /// (no trajectory), an Execute of a trajectory that does not exist (NOT_FOUND), get, close.
+    UnreachableGoal,
+    /// Create, plan, SelectPath, SolveIK, Execute stopped by Stop after a few progress
+    /// messages, get, close.
+    StoppedExecution,
 }
 
 impl Script {
     /// Every script.
-    pub const ALL: [Script; 2] = [Script::Calibrate, Script::InvalidRequest];
+    pub const ALL: [Script; 5] = [
+        Script::Calibrate,
+        Script::InvalidRequest,
+        Script::Full,
+        Script::UnreachableGoal,
+        Script::StoppedExecution,
+    ];
 
     /// Its file name in `recordings/`.
     pub fn file_name(self) -> &'static str {
         match self {
             Self::Calibrate => "calibrate.mcap",
             Self::InvalidRequest => "invalid_request.mcap",
+            Self::Full => "full.mcap",
+            Self::UnreachableGoal => "unreachable_goal.mcap",
+            Self::StoppedExecution => "stopped_execution.mcap",
         }
     }
 
@@ -50,6 +72,9 @@ impl Script {
         match self {
             Self::Calibrate => "golden-calibrate",
             Self::InvalidRequest => "golden-invalid-request",
+            Self::Full => "golden-full",
+            Self::UnreachableGoal => "golden-unreachable-goal",
+            Self::StoppedExecution => "golden-stopped-execution",
         }
     }
 
@@ -58,6 +83,9 @@ impl Script {
         match self {
             Self::Calibrate => 20_261_213,
             Self::InvalidRequest => 8,
+            Self::Full => 1_2024,
+            Self::UnreachableGoal => 404,
+            Self::StoppedExecution => 77,
         }
     }
 }
@@ -167,39 +195,288 @@ impl Player {
         Ok(())
     }
 
+    /// The arm's tool pose now (BASE frame), from its measured joints.
+    async fn tool_pose(&self, step: &'static str) -> Result<pb::Pose, GoldenError> {
+        let joints = self
+            .robot
+            .joint_state()
+            .await
+            .map_err(|e| self.step_error(step, e.to_string()))?;
+        let tool = state::gen3_robotiq_2f85().tool_pose(&joints.positions_rad);
+        let t = tool.translation.vector;
+        let q = tool.rotation.quaternion();
+        Ok(pb::Pose {
+            position_m: Some(vector([t.x, t.y, t.z])),
+            orientation: Some(pb::Quaternion {
+                w: q.w,
+                x: q.i,
+                y: q.j,
+                z: q.k,
+            }),
+            frame: pb::Frame::Base as i32,
+        })
+    }
+
+    /// Calibrate from the scripted pairs plus the measured tool position.
+    async fn calibrate(&self, id: &str) -> Result<(), GoldenError> {
+        let tool = self.tool_pose("Calibrate").await?;
+        let tool_m = tool.position_m.map_or([0.0; 3], |v| [v.x, v.y, v.z]);
+        let mut pairs: Vec<_> = CALIBRATION_WORLD_M
+            .iter()
+            .map(|&w| point_pair(w, base_from_world(w)))
+            .collect();
+        // The operator touches the tool: the recorded request holds where it was.
+        let mut touched = point_pair(world_from_base(tool_m), [0.0; 3]);
+        touched.base_m = None;
+        touched.use_measured_tool_position = true;
+        pairs.push(touched);
+        self.ok(
+            "Calibrate",
+            self.service
+                .calibrate(Request::new(pb::CalibrateRequest {
+                    session_id: id.to_owned(),
+                    point_pairs: pairs,
+                    ..Default::default()
+                }))
+                .await,
+        )?;
+        Ok(())
+    }
+
+    /// PlanCandidates from the arm's tool pose to `goal_m` (home tool orientation) with the
+    /// default budgets, in the session's scene.
+    async fn plan(
+        &self,
+        id: &str,
+        goal_m: [f64; 3],
+        candidates: u32,
+    ) -> Result<pb::PlanCandidatesResponse, GoldenError> {
+        let start = self.tool_pose("PlanCandidates").await?;
+        let goal = pb::Pose {
+            position_m: Some(vector(goal_m)),
+            ..start
+        };
+        self.ok(
+            "PlanCandidates",
+            self.service
+                .plan_candidates(Request::new(pb::PlanCandidatesRequest {
+                    session_id: id.to_owned(),
+                    start: Some(start),
+                    goal: Some(goal),
+                    candidates,
+                    ..Default::default()
+                }))
+                .await,
+        )
+    }
+
+    async fn select(&self, id: &str, candidate_id: &str) -> Result<(), GoldenError> {
+        self.ok(
+            "SelectPath",
+            self.service
+                .select_path(Request::new(pb::SelectPathRequest {
+                    session_id: id.to_owned(),
+                    candidate_id: candidate_id.to_owned(),
+                }))
+                .await,
+        )?;
+        Ok(())
+    }
+
+    /// SolveIK of the selected candidate from the robot's measured joints, retimed within the
+    /// joint limits (the planner times the tool path by tool speed only).
+    async fn solve(&self, id: &str) -> Result<pb::SolveIkResponse, GoldenError> {
+        self.ok(
+            "SolveIK",
+            self.service
+                .solve_ik(Request::new(pb::SolveIkRequest {
+                    session_id: id.to_owned(),
+                    time_law: pb::TimeLaw::TimeOptimal as i32,
+                    ..Default::default()
+                }))
+                .await,
+        )
+    }
+
+    /// Starts Execute of `trajectory_id`, confirmed.
+    async fn execute(
+        &self,
+        id: &str,
+        trajectory_id: &str,
+    ) -> Result<crate::service::ResponseStream<pb::ExecuteProgress>, Status> {
+        self.service
+            .execute(Request::new(pb::ExecuteRequest {
+                session_id: id.to_owned(),
+                trajectory_id: trajectory_id.to_owned(),
+                confirm: true,
+                ..Default::default()
+            }))
+            .await
+            .map(tonic::Response::into_inner)
+    }
+
+    async fn full(&self, id: &str) -> Result<(), GoldenError> {
+        self.calibrate(id).await?;
+        self.ok(
+            "UpdateScene",
+            self.service
+                .update_scene(Request::new(pb::UpdateSceneRequest {
+                    session_id: id.to_owned(),
+                    scene: Some(full_scene()),
+                }))
+                .await,
+        )?;
+        let plan = self.plan(id, FULL_GOAL_M, 4).await?;
+        let holograms = holograms_of(&plan);
+        let Some(dragged) = holograms.get(1).map(|(c, _)| c.clone()) else {
+            return Err(self.step_error("PlanCandidates", "fewer than 2 OK candidates".into()));
+        };
+        // 10 frames at rest, then path 1's holograms dragged 2 mm per frame along z.
+        let frames = (0..20u32)
+            .map(|f| pb::HologramFrame {
+                time_s: f64::from(f) / 60.0,
+                paths: holograms
+                    .iter()
+                    .map(|(candidate_id, points)| {
+                        let dz_m = if *candidate_id == dragged && f >= 10 {
+                            0.002 * f64::from(f - 9)
+                        } else {
+                            0.0
+                        };
+                        pb::PathHolograms {
+                            candidate_id: candidate_id.clone(),
+                            positions_m: points
+                                .iter()
+                                .map(|&[x, y, z]| vector([x, y, z + dz_m]))
+                                .collect(),
+                        }
+                    })
+                    .collect(),
+            })
+            .collect();
+        let moved = self.ok(
+            "ReportHologramMotion",
+            self.service
+                .report_hologram_motion(Request::new(pb::ReportHologramMotionRequest {
+                    session_id: id.to_owned(),
+                    frames,
+                }))
+                .await,
+        )?;
+        if moved.selection.map(|s| s.candidate_id) != Some(dragged) {
+            return Err(self.step_error(
+                "ReportHologramMotion",
+                "the dragged path was not selected".into(),
+            ));
+        }
+        let solved = self.solve(id).await?;
+        if !solved.valid || solved.trajectory_id.is_empty() {
+            return Err(self.step_error(
+                "SolveIK",
+                format!("not a valid trajectory: {:?}", solved.validation_errors),
+            ));
+        }
+        let mut progress = self
+            .execute(id, &solved.trajectory_id)
+            .await
+            .map_err(|s| self.step_error("Execute", s.message().to_owned()))?;
+        let mut last = None;
+        while let Some(item) = progress.next().await {
+            let item = item.map_err(|s| self.step_error("Execute", s.message().to_owned()))?;
+            last = Some(item.status);
+        }
+        if last != Some(pb::ExecutionStatus::ExecutionDone as i32) {
+            return Err(self.step_error("Execute", format!("ended with {last:?}")));
+        }
+        Ok(())
+    }
+
+    async fn unreachable_goal(&self, id: &str) -> Result<(), GoldenError> {
+        // Bounds larger than the default 1 m, so the far goal is in bounds.
+        self.ok(
+            "UpdateScene",
+            self.service
+                .update_scene(Request::new(pb::UpdateSceneRequest {
+                    session_id: id.to_owned(),
+                    scene: Some(pb::Scene {
+                        bounds: Some(pb::Bounds {
+                            low_m: Some(vector([-1.6, -1.6, 0.0])),
+                            high_m: Some(vector([1.6, 1.6, 1.2])),
+                        }),
+                        ..Default::default()
+                    }),
+                }))
+                .await,
+        )?;
+        let plan = self.plan(id, UNREACHABLE_GOAL_M, 2).await?;
+        let Some(first) = plan
+            .candidates
+            .iter()
+            .find(|c| c.status == pb::CandidateStatus::Ok as i32)
+        else {
+            return Err(self.step_error("PlanCandidates", "no OK candidate".into()));
+        };
+        if first.reachability.as_ref().is_none_or(|r| r.ik_reachable) {
+            return Err(self.step_error(
+                "PlanCandidates",
+                "the out-of-reach path is reported reachable".into(),
+            ));
+        }
+        self.select(id, &first.candidate_id).await?;
+        let solved = self.solve(id).await?;
+        if solved.unreachable_samples.is_empty() || !solved.trajectory_id.is_empty() {
+            return Err(self.step_error("SolveIK", "expected unreachable samples".into()));
+        }
+        self.refused(
+            "Execute",
+            Code::NotFound,
+            self.execute(id, "traj-1").await.map(tonic::Response::new),
+        )
+    }
+
+    async fn stopped_execution(&self, id: &str) -> Result<(), GoldenError> {
+        let plan = self.plan(id, STOPPED_GOAL_M, 2).await?;
+        let Some(first) = plan.candidates.first() else {
+            return Err(self.step_error("PlanCandidates", "no candidate".into()));
+        };
+        self.select(id, &first.candidate_id.clone()).await?;
+        let solved = self.solve(id).await?;
+        if !solved.valid {
+            return Err(self.step_error("SolveIK", format!("{:?}", solved.validation_errors)));
+        }
+        let mut progress = self
+            .execute(id, &solved.trajectory_id)
+            .await
+            .map_err(|s| self.step_error("Execute", s.message().to_owned()))?;
+        for _ in 0..4 {
+            if progress.next().await.is_none() {
+                return Err(self.step_error("Execute", "ended before the Stop".into()));
+            }
+        }
+        self.ok(
+            "Stop",
+            self.service
+                .stop(Request::new(pb::StopRequest {
+                    session_id: id.to_owned(),
+                }))
+                .await,
+        )?;
+        let mut last = None;
+        while let Some(item) = progress.next().await {
+            last = Some(item.map(|p| p.status).map_err(|s| s.code()));
+        }
+        match last {
+            Some(Ok(s)) if s == pb::ExecutionStatus::ExecutionAborted as i32 => Ok(()),
+            Some(Err(Code::Aborted)) => Ok(()),
+            other => Err(self.step_error("Execute", format!("after Stop: {other:?}"))),
+        }
+    }
+
     async fn play(&self) -> Result<(), GoldenError> {
         let id = self.create().await?;
         match self.script {
             Script::Calibrate => {
-                let joints = self
-                    .robot
-                    .joint_state()
-                    .await
-                    .map_err(|e| self.step_error("Calibrate", e.to_string()))?;
-                let tool_m = state::gen3_robotiq_2f85()
-                    .tool_pose(&joints.positions_rad)
-                    .translation
-                    .vector;
-                let tool_m = [tool_m.x, tool_m.y, tool_m.z];
-                let mut pairs: Vec<_> = CALIBRATION_WORLD_M
-                    .iter()
-                    .map(|&w| point_pair(w, base_from_world(w)))
-                    .collect();
-                // The operator touches the tool: the recorded request holds where it was.
-                let mut touched = point_pair(world_from_base(tool_m), [0.0; 3]);
-                touched.base_m = None;
-                touched.use_measured_tool_position = true;
-                pairs.push(touched);
-                self.ok(
-                    "Calibrate",
-                    self.service
-                        .calibrate(Request::new(pb::CalibrateRequest {
-                            session_id: id.clone(),
-                            point_pairs: pairs,
-                            ..Default::default()
-                        }))
-                        .await,
-                )?;
+                self.calibrate(&id).await?;
                 let samples = CALIBRATION_WORLD_M
                     .iter()
                     .enumerate()
@@ -223,6 +500,9 @@ impl Player {
                         .await,
                 )?;
             }
+            Script::Full => self.full(&id).await?,
+            Script::UnreachableGoal => self.unreachable_goal(&id).await?,
+            Script::StoppedExecution => self.stopped_execution(&id).await?,
             Script::InvalidRequest => {
                 let mut pairs: Vec<_> = CALIBRATION_WORLD_M
                     .iter()
@@ -259,6 +539,59 @@ impl Player {
         }
         self.get_and_close(&id).await
     }
+}
+
+/// Where the full session's arm goes: 0.5 m left of its home tool point, lower (m, BASE).
+const FULL_GOAL_M: [f64; 3] = [0.6, 0.5, 0.3];
+
+/// A goal 1.5 m out: inside the script's bounds, beyond the Gen3's reach (m, BASE).
+const UNREACHABLE_GOAL_M: [f64; 3] = [1.5, 0.0, 0.4];
+
+/// The stopped session's goal: right of the home tool point (m, BASE).
+const STOPPED_GOAL_M: [f64; 3] = [0.6, -0.35, 0.35];
+
+/// The full session's scene: a camera-sized box (0.10 x 0.10 x 0.15 m) across the straight way
+/// to the goal, and bounds that keep the tool in front of the robot.
+fn full_scene() -> pb::Scene {
+    let base = |p: [f64; 3]| pb::Pose {
+        position_m: Some(vector(p)),
+        orientation: None,
+        frame: pb::Frame::Base as i32,
+    };
+    pb::Scene {
+        obstacles: vec![pb::Obstacle {
+            id: "camera".into(),
+            pose: Some(base([0.62, 0.25, 0.3])),
+            shape: Some(pb::obstacle::Shape::Box(pb::Box {
+                half_extents: Some(vector([0.05, 0.05, 0.075])),
+            })),
+        }],
+        bounds: Some(pb::Bounds {
+            low_m: Some(vector([0.5, -0.55, 0.1])),
+            high_m: Some(vector([0.9, 0.7, 0.65])),
+        }),
+        ..Default::default()
+    }
+}
+
+/// Eight holograms per OK candidate, evenly along its waypoints.
+fn holograms_of(plan: &pb::PlanCandidatesResponse) -> Vec<(String, Vec<[f64; 3]>)> {
+    const HOLOGRAMS: usize = 8;
+    plan.candidates
+        .iter()
+        .filter(|c| c.status == pb::CandidateStatus::Ok as i32 && c.waypoints.len() > 1)
+        .map(|c| {
+            let n = c.waypoints.len();
+            let points = (0..HOLOGRAMS)
+                .filter_map(|h| {
+                    let p = c.waypoints.get(h * (n - 1) / (HOLOGRAMS - 1))?;
+                    let v = p.pose.as_ref()?.position_m?;
+                    Some([v.x, v.y, v.z])
+                })
+                .collect();
+            (c.candidate_id.clone(), points)
+        })
+        .collect()
 }
 
 /// Hologram points of the calibration scripts, world frame (m): spread out, not coplanar.
