@@ -7,7 +7,11 @@
 //! the boxes' half extents are grown by the margin and the tool margin is 0.
 //!
 //! Run: `cargo bench -p holoplan-planner --bench plan [-- [scenes.json] [--seeds N]
-//! [--product-seeds N] [--product-iters 4000,1000,500] [--only raw|product]]`.
+//! [--product-seeds N] [--product-iters 4000,1000,500] [--only raw|product|digest|phases] [--scene NAME]]`.
+//!
+//! `--only digest` prints a SHA-256 over every product outcome (the `to_bits` of every
+//! waypoint and metric) per scene and budget, so that an optimization meant to leave the
+//! results unchanged can be checked against the digest printed before it.
 // Benchmarks measure wall time: Instant is the point here (the results are figures, not outputs).
 #![allow(clippy::disallowed_types, clippy::disallowed_methods)]
 #![allow(missing_docs)]
@@ -19,6 +23,7 @@ use holoplan_planner::rrt::{RrtConfig, RrtStar};
 use holoplan_planner::scene::{Bounds, ObjectShape, Scene, SceneObject};
 use holoplan_planner::seeds;
 use serde_json::Value;
+use sha2::{Digest, Sha256};
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
@@ -261,6 +266,200 @@ fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool, reach:
     );
 }
 
+/// Feeds every bit of an outcome that reaches a response into `h`.
+fn digest_outcome(h: &mut Sha256, out: &candidates::PlanOutcome) {
+    for c in &out.candidates {
+        for w in &c.waypoints {
+            h.update(w.time_s.to_bits().to_le_bytes());
+            for v in w.position_m.iter().chain(w.orientation.coords.iter()) {
+                h.update(v.to_bits().to_le_bytes());
+            }
+        }
+        for v in [c.length_m, c.min_clearance_m, c.duration_s] {
+            h.update(v.to_bits().to_le_bytes());
+        }
+        // Debug prints f64s in round-trip form: the rest (status, counts, reachability) is
+        // compared exactly too.
+        let rest = candidates::Candidate {
+            waypoints: Vec::new(),
+            ..c.clone()
+        };
+        h.update(format!("{rest:?}").as_bytes());
+    }
+}
+
+/// One digest per (scene, budget) over `seeds_n` seeds, with reachability, 2 threads.
+fn digest(scenes: &[BenchScene], seeds_n: u64, iters: &[u32]) {
+    let model = RobotModel::gen3_robotiq_2f85();
+    let stop = AtomicBool::new(false);
+    let limits = PlanLimits::default();
+    for &it in iters {
+        for s in scenes {
+            let mut h = Sha256::new();
+            for seed in 0..seeds_n {
+                let mut req = PlanRequest::new(
+                    s.scene.clone(),
+                    Pose::translation(s.start.x, s.start.y, s.start.z),
+                    Pose::translation(s.goal.x, s.goal.y, s.goal.z),
+                    seed,
+                );
+                req.candidates = 8;
+                req.iterations = vec![it];
+                let out = candidates::plan_candidates_streaming(
+                    &model,
+                    &req,
+                    &limits,
+                    2,
+                    &stop,
+                    &mut |_| {},
+                )
+                .expect("plan");
+                digest_outcome(&mut h, &out);
+            }
+            let d = h.finalize();
+            let hex: String = d.iter().map(|b| format!("{b:02x}")).collect();
+            println!("digest {:12} {it:>6} it {seeds_n} seeds: {hex}", s.name);
+        }
+    }
+    // Raw RRT* (no straight line, no smoothing): the tree's own best path and size.
+    for s in scenes {
+        let prepared = s.scene.prepare(256).expect("scene");
+        let cfg = RrtConfig {
+            try_direct: false,
+            ..RrtConfig::default()
+        };
+        let mut h = Sha256::new();
+        for seed in 0..seeds_n {
+            let mut rng = seeds::rng(seed, seeds::RRT_CANDIDATE_BASE);
+            let mut tree = RrtStar::new(&prepared, s.start, s.goal, cfg, 3000);
+            tree.grow(&mut rng, 3000, &stop);
+            let mut path = Vec::new();
+            tree.path_into(&mut path);
+            for p in &path {
+                for v in p.iter() {
+                    h.update(v.to_bits().to_le_bytes());
+                }
+            }
+            h.update((tree.tree_size() as u64).to_le_bytes());
+        }
+        let d = h.finalize();
+        let hex: String = d.iter().map(|b| format!("{b:02x}")).collect();
+        println!("digest raw {:12} 3000 it {seeds_n} seeds: {hex}", s.name);
+    }
+}
+
+/// Per-phase CPU time of one candidate's primary run, on one thread, as `plan_candidates` does
+/// it (RRT* grow, shortcut, spline and timing, clearance, resampling, reachability), summed
+/// over the 8 candidates and reported as the median over seeds. Replacement tries and the
+/// Frechet comparisons are not included here; the product figures include them.
+fn phases(s: &BenchScene, seeds_n: u64, iters: u32) {
+    use holoplan_planner::candidates::Reachability;
+    use holoplan_planner::collision::ArmReachability;
+    use holoplan_planner::path_ik::PathIkOptions;
+    use holoplan_planner::rrt::LegsPlanner;
+    use holoplan_planner::smoothing::{self, PathTiming};
+    let model = RobotModel::gen3_robotiq_2f85();
+    let reach = ArmReachability {
+        model: &model,
+        start_rad: model.home_rad().to_vec(),
+        options: PathIkOptions::default(),
+    };
+    let prepared = s.scene.prepare(256).expect("scene");
+    let stop = AtomicBool::new(false);
+    let names = [
+        "grow",
+        "shortcut",
+        "time_path",
+        "clearance",
+        "resample",
+        "reach",
+    ];
+    let mut per: Vec<Vec<f64>> = vec![vec![]; names.len()];
+    for seed in 0..seeds_n {
+        let req = PlanRequest::new(
+            s.scene.clone(),
+            Pose::translation(s.start.x, s.start.y, s.start.z),
+            Pose::translation(s.goal.x, s.goal.y, s.goal.z),
+            seed,
+        );
+        let cfg = req.tuning.rrt;
+        let waypoints = [s.start, s.goal];
+        let orientations = [req.start.rotation, req.goal.rotation];
+        let mut acc = [0.0f64; 6];
+        for i in 0..8u64 {
+            let t = Instant::now();
+            let mut planner = LegsPlanner::new(&prepared, &waypoints, cfg, iters);
+            let mut rng = seeds::rng(seed, seeds::RRT_CANDIDATE_BASE + i);
+            planner.grow(&mut rng, iters, &stop);
+            let (mut poly, mut ends, mut scratch) = (Vec::new(), Vec::new(), Vec::new());
+            let found = planner.path_into(&mut poly, &mut ends, &mut scratch);
+            acc[0] += t.elapsed().as_secs_f64();
+            if !found {
+                continue;
+            }
+            let t = Instant::now();
+            let mut srng = seeds::rng(seed, seeds::SHORTCUT_BASE + i);
+            smoothing::shortcut(
+                &prepared,
+                &mut poly,
+                &mut ends,
+                &req.tuning.smoothing,
+                &mut srng,
+            );
+            acc[1] += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let timing = PathTiming {
+                samples: req.samples_per_path as usize,
+                duration_s: None,
+                limits: req.tuning.tool_limits,
+            };
+            let timed = smoothing::time_path(
+                &prepared,
+                &poly,
+                &ends,
+                &orientations,
+                &timing,
+                &req.tuning.smoothing,
+            );
+            acc[2] += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let c = timed
+                .waypoints
+                .windows(2)
+                .map(|w| {
+                    prepared
+                        .segment_clearance(&w[0].position_m, &w[1].position_m)
+                        .0
+                })
+                .fold(f64::INFINITY, f64::min);
+            std::hint::black_box(c);
+            acc[3] += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let pts: Vec<Point> = timed.waypoints.iter().map(|w| w.position_m).collect();
+            let mut res = Vec::new();
+            smoothing::resample_uniform(&pts, 32, &mut res);
+            std::hint::black_box(&res);
+            acc[4] += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            std::hint::black_box(reach.assess(&prepared, &timed, seed));
+            acc[5] += t.elapsed().as_secs_f64();
+        }
+        for (k, a) in acc.iter().enumerate() {
+            per[k].push(a * 1e3);
+        }
+    }
+    let parts: Vec<String> = names
+        .iter()
+        .zip(per.iter_mut())
+        .map(|(n, v)| format!("{n} {:.3}", median(v)))
+        .collect();
+    println!(
+        "phases {:12} 8 primaries x {iters} it, 1 thread, ms summed over candidates (median of {seeds_n} seeds): {}",
+        s.name,
+        parts.join(", ")
+    );
+}
+
 /// `HOLOPLAN_BENCH_STEP_M` overrides the product runs' RRT* step, `HOLOPLAN_BENCH_TRIES` their
 /// replacement tries (for tuning).
 fn step_override() -> Option<f64> {
@@ -274,6 +473,7 @@ fn main() {
     let mut seeds_n = 100;
     let mut product_seeds = 20;
     let mut only = String::new();
+    let mut scene_filter = String::new();
     let mut product_iters: Vec<u32> = vec![candidates::DEFAULT_ITERATIONS, 1000, 500];
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
@@ -296,6 +496,10 @@ fn main() {
                     product_iters = v.split(',').filter_map(|x| x.parse().ok()).collect();
                 }
             }
+            "--scene" => {
+                i += 1;
+                scene_filter = args.get(i).cloned().unwrap_or_default();
+            }
             "--only" => {
                 i += 1;
                 only = args.get(i).cloned().unwrap_or_default();
@@ -305,12 +509,27 @@ fn main() {
         }
         i += 1;
     }
-    let scenes = load(&path);
+    let mut scenes = load(&path);
+    if !scene_filter.is_empty() {
+        scenes.retain(|s| s.name == scene_filter);
+    }
     println!("scenes from {path}");
     if only.is_empty() || only == "raw" {
         for s in &scenes {
             raw_rrt(s, seeds_n);
         }
+    }
+    if only == "phases" {
+        for &iters in &product_iters {
+            for s in &scenes {
+                phases(s, product_seeds, iters);
+            }
+        }
+        return;
+    }
+    if only == "digest" {
+        digest(&scenes, product_seeds, &product_iters);
+        return;
     }
     if only.is_empty() || only == "product" {
         for &iters in &product_iters {

@@ -112,7 +112,7 @@ pub struct RrtStar<'s> {
     near_cost: Vec<Real>,
     near_d2: Vec<Real>,
     near_edge: Vec<Edge>,
-    order: Vec<u32>,
+    near_total: Vec<Real>,
     dfs: Vec<u32>,
     gamma: Real,
     iterations: u32,
@@ -157,7 +157,7 @@ impl<'s> RrtStar<'s> {
             near_cost: Vec::with_capacity(capacity),
             near_d2: Vec::with_capacity(capacity),
             near_edge: Vec::with_capacity(capacity),
-            order: Vec::with_capacity(capacity),
+            near_total: Vec::with_capacity(capacity),
             dfs: Vec::with_capacity(capacity),
             gamma,
             iterations: 0,
@@ -376,31 +376,35 @@ impl<'s> RrtStar<'s> {
         }
         self.near_cost.clear();
         self.near_edge.clear();
-        self.order.clear();
-        for (k, &n) in near.iter().enumerate() {
+        self.near_total.clear();
+        for &n in near.iter() {
             let dn = (self.pos[n as usize] - x_new).norm();
             self.near_cost.push(dn);
+            self.near_total.push(self.cost[n as usize] + dn);
             self.near_edge.push(if n == nearest {
                 Edge::Free
             } else {
                 Edge::Unknown
             });
-            self.order.push(k as u32);
         }
-        // Choose parent: cheapest first, lazily collision-checked.
-        {
-            let cost = &self.cost;
-            let near_cost = &self.near_cost;
-            let near_ref = &near;
-            self.order.sort_unstable_by(|&a, &b| {
-                let ca = cost[near_ref[a as usize] as usize] + near_cost[a as usize];
-                let cb = cost[near_ref[b as usize] as usize] + near_cost[b as usize];
-                ca.total_cmp(&cb).then(a.cmp(&b))
-            });
-        }
+        // Choose parent: cheapest (then lowest position in `near`) first, lazily
+        // collision-checked. Only blocked edges are passed over, so picking the cheapest
+        // not-blocked one each time visits them in sorted order without sorting: usually the
+        // first pick is free.
         let mut parent = None;
-        for oi in 0..self.order.len() {
-            let k = self.order[oi] as usize;
+        loop {
+            let mut pick: Option<usize> = None;
+            for (k, &t) in self.near_total.iter().enumerate() {
+                if self.near_edge[k] == Edge::Blocked {
+                    continue;
+                }
+                if pick.is_none_or(|p| t.total_cmp(&self.near_total[p]).is_lt()) {
+                    pick = Some(k);
+                }
+            }
+            let Some(k) = pick else {
+                break;
+            };
             let n = near[k];
             if self.near_edge[k] == Edge::Unknown {
                 self.near_edge[k] = if self.scene.segment_free(&self.pos[n as usize], &x_new) {

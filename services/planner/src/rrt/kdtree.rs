@@ -1,237 +1,470 @@
-//! An incremental 3-D k-d tree over points, for RRT*'s nearest-neighbour and radius queries.
+//! An incremental, bucketed 3-D k-d tree over points, for RRT*'s nearest-neighbour, k-nearest
+//! and radius queries.
 //!
-//! Points are inserted one by one (never removed). RRT* grows outwards from its root, so the
-//! insertion order is spatially coherent and a plain insert-only tree degenerates into chains
-//! (like a binary search tree fed sorted keys). So the tree is kept balanced the scapegoat way
-//! (Galperin and Rivest): when an insertion lands deeper than `2 log2(n) + 2`, the lowest
-//! ancestor whose child holds more than 70% of its subtree is rebuilt with median splits
-//! (deterministic `(coordinate, index)` order): amortised O(log^2 n) per insertion, depth
-//! O(log n). All storage is reserved up front for the given capacity and queries
-//! use a reusable stack, so neither inserting, rebuilding nor querying allocates while the tree
-//! stays within its capacity. Ties are broken by the lower index, so every answer is a function
-//! of the inserted points only.
+//! Contract:
+//! - Points are inserted one by one (never removed); point `i` is the `i`-th inserted.
+//! - Every answer is exact and a function of the inserted points only, never of the tree's
+//!   shape: `nearest` returns the lowest index among the closest points, `k_nearest` the `k`
+//!   smallest `(squared distance, index)` pairs in that order, `within` every point at most
+//!   `radius` away in ascending index order. Squared distances are computed as
+//!   `dx*dx + dy*dy + dz*dz` with `d = point - query`, so they are bit for bit those of a linear
+//!   scan with that formula.
+//! - Leaves hold up to [`BUCKET`] points in structure-of-arrays form (one pass computes a whole
+//!   leaf's distances). A full leaf splits at the median of its widest axis. Inner nodes keep
+//!   `left <= split <= right`, so the distance from the query to a far side is a true lower
+//!   bound; it is tracked per axis (Arya and Mount's incremental distance), summed in the same
+//!   order as a point's, so that pruning never drops a point that floating point would rank
+//!   among the answers.
+//! - RRT* grows outwards from its root: the insertion order is spatially coherent and a plain
+//!   insert-only tree would degenerate into chains. So an insertion that lands deeper than
+//!   `log_{1/alpha}(n)` (alpha = 2/3) rebuilds, balanced, the lowest ancestor whose child holds
+//!   more than alpha of its points (scapegoat rule, Galperin and Rivest): depth stays O(log n).
+//! - All storage is reserved in [`KdTree::with_capacity`] and freed nodes are reused, so neither
+//!   inserting, splitting, rebuilding nor querying allocates while the tree stays within its
+//!   capacity (and `k` within 64).
 
 use crate::math::{Point, Real};
 
+/// Points per leaf.
+pub const BUCKET: usize = 16;
 const NONE: u32 = u32::MAX;
+/// Marks a node reference as a leaf index.
+const LEAF: u32 = 1 << 31;
+/// Scapegoat weight balance.
+const ALPHA: Real = 2.0 / 3.0;
+/// `k` up to which `k_nearest` does not allocate.
+const K_RESERVED: usize = 64;
 
-/// One point and its children, packed for cache locality during queries.
 #[derive(Debug, Clone, Copy)]
-struct Node {
-    p: [Real; 3],
+struct Inner {
+    split: Real,
     left: u32,
     right: u32,
+    /// Points in the subtree.
+    size: u32,
     axis: u8,
 }
 
-/// The tree. Point `i` is the `i`-th inserted point.
 #[derive(Debug, Clone)]
-pub struct KdTree {
-    nodes: Vec<Node>,
-    stack: Vec<(u32, Real)>,
-    heap: Vec<(Real, u32)>,
-    root: u32,
-    size: Vec<u32>,
-    path: Vec<u32>,
-    perm: Vec<u32>,
+struct Leaf {
+    x: [Real; BUCKET],
+    y: [Real; BUCKET],
+    z: [Real; BUCKET],
+    id: [u32; BUCKET],
+    len: u32,
 }
 
-/// Weight balance of the scapegoat rule: a child may hold at most this share of its parent's
-/// subtree before an over-deep insertion rebuilds it.
-const ALPHA: Real = 0.7;
+impl Leaf {
+    const EMPTY: Leaf = Leaf {
+        x: [0.0; BUCKET],
+        y: [0.0; BUCKET],
+        z: [0.0; BUCKET],
+        id: [NONE; BUCKET],
+        len: 0,
+    };
+
+    fn push(&mut self, id: u32, p: &[Real; 3]) {
+        let i = self.len as usize;
+        self.x[i] = p[0];
+        self.y[i] = p[1];
+        self.z[i] = p[2];
+        self.id[i] = id;
+        self.len += 1;
+    }
+
+    /// Squared distances from `q` to every slot (slots past `len` hold garbage).
+    #[inline]
+    fn dist2(&self, q: &[Real; 3]) -> [Real; BUCKET] {
+        let mut d2 = [0.0; BUCKET];
+        for (i, d) in d2.iter_mut().enumerate() {
+            let dx = self.x[i] - q[0];
+            let dy = self.y[i] - q[1];
+            let dz = self.z[i] - q[2];
+            *d = dx * dx + dy * dy + dz * dz;
+        }
+        d2
+    }
+}
+
+/// The tree.
+#[derive(Debug, Clone)]
+pub struct KdTree {
+    pts: Vec<[Real; 3]>,
+    inner: Vec<Inner>,
+    leaves: Vec<Leaf>,
+    free_inner: Vec<u32>,
+    free_leaves: Vec<u32>,
+    /// A node reference (`LEAF | leaf` or an inner index), `NONE` when empty.
+    root: u32,
+    /// Inner nodes on the last insertion's path.
+    path: Vec<u32>,
+    /// Scratch: point ids of a split or rebuild; node references to free.
+    perm: Vec<u32>,
+    stack: Vec<u32>,
+    /// Scratch: k-nearest candidates.
+    best: Vec<u128>,
+}
+
+/// The k-nearest search's best so far: a max-heap during the search, sorted at the end. Keys
+/// are `(bits of the squared distance) << 32 | index`: for non-negative floats the bit order is
+/// the numeric order, so one integer comparison orders by distance, then index.
+struct Candidates {
+    buf: Vec<u128>,
+    /// The `k`-th squared distance once `k` are held, else infinity.
+    tau: Real,
+}
+
+impl Candidates {
+    /// Offers a point; kept if among the `k` best so far. `buf` is a max-heap while
+    /// searching (O(log k) per kept point; most offers are refused by the `tau` test first).
+    #[inline]
+    fn offer(&mut self, k: usize, d2: Real, id: u32) {
+        let key = ((d2.to_bits() as u128) << 32) | id as u128;
+        let heap = &mut self.buf;
+        if heap.len() < k {
+            heap.push(key);
+            let mut i = heap.len() - 1;
+            while i > 0 {
+                let parent = (i - 1) / 2;
+                if heap[parent] >= key {
+                    break;
+                }
+                heap[i] = heap[parent];
+                i = parent;
+            }
+            heap[i] = key;
+            if heap.len() == k {
+                self.tau = Real::from_bits((heap[0] >> 32) as u64);
+            }
+            return;
+        }
+        if key >= heap[0] {
+            return;
+        }
+        // Replace the root and sift down.
+        let len = heap.len();
+        let mut i = 0;
+        loop {
+            let l = 2 * i + 1;
+            if l >= len {
+                break;
+            }
+            let r = l + 1;
+            let c = if r < len && heap[r] > heap[l] { r } else { l };
+            if heap[c] <= key {
+                break;
+            }
+            heap[i] = heap[c];
+            i = c;
+        }
+        heap[i] = key;
+        self.tau = Real::from_bits((heap[0] >> 32) as u64);
+    }
+}
+
+fn is_leaf(r: u32) -> bool {
+    r & LEAF != 0
+}
 
 impl KdTree {
     /// An empty tree with room for `capacity` points.
     pub fn with_capacity(capacity: usize) -> Self {
+        // Every leaf but a lone root holds at least BUCKET / 2 points (splits halve full
+        // leaves, rebuilds halve sets larger than BUCKET), and there is one inner node fewer.
+        let nodes = 2 * capacity / BUCKET + 2;
         KdTree {
-            nodes: Vec::with_capacity(capacity),
-            stack: Vec::with_capacity(256),
-            heap: Vec::with_capacity(64),
+            pts: Vec::with_capacity(capacity),
+            inner: Vec::with_capacity(nodes),
+            leaves: Vec::with_capacity(nodes),
+            free_inner: Vec::with_capacity(nodes),
+            free_leaves: Vec::with_capacity(nodes),
             root: NONE,
-            size: Vec::with_capacity(capacity),
-            path: Vec::with_capacity(256),
-            perm: Vec::with_capacity(capacity),
+            path: Vec::with_capacity(64),
+            perm: Vec::with_capacity(capacity.max(BUCKET + 1)),
+            stack: Vec::with_capacity(nodes),
+            best: Vec::with_capacity(K_RESERVED),
         }
     }
 
     /// Number of points.
     pub fn len(&self) -> usize {
-        self.nodes.len()
+        self.pts.len()
     }
 
     /// Whether the tree is empty.
     pub fn is_empty(&self) -> bool {
-        self.nodes.is_empty()
+        self.pts.is_empty()
     }
 
     /// Removes every point, keeping the storage.
     pub fn clear(&mut self) {
-        self.nodes.clear();
+        self.pts.clear();
+        self.inner.clear();
+        self.leaves.clear();
+        self.free_inner.clear();
+        self.free_leaves.clear();
         self.root = NONE;
-        self.size.clear();
+    }
+
+    fn alloc_leaf(&mut self) -> u32 {
+        if let Some(l) = self.free_leaves.pop() {
+            self.leaves[l as usize].len = 0;
+            l
+        } else {
+            self.leaves.push(Leaf::EMPTY);
+            (self.leaves.len() - 1) as u32
+        }
+    }
+
+    fn alloc_inner(&mut self, node: Inner) -> u32 {
+        if let Some(i) = self.free_inner.pop() {
+            self.inner[i as usize] = node;
+            i
+        } else {
+            self.inner.push(node);
+            (self.inner.len() - 1) as u32
+        }
+    }
+
+    fn size_of(&self, r: u32) -> u32 {
+        if is_leaf(r) {
+            self.leaves[(r & !LEAF) as usize].len
+        } else {
+            self.inner[r as usize].size
+        }
+    }
+
+    /// Makes `parent` (an inner node, or the root when `None`) point to `new` instead of `old`.
+    fn replace_child(&mut self, parent: Option<u32>, old: u32, new: u32) {
+        match parent {
+            None => self.root = new,
+            Some(p) => {
+                let n = &mut self.inner[p as usize];
+                if n.left == old {
+                    n.left = new;
+                } else {
+                    n.right = new;
+                }
+            }
+        }
+    }
+
+    /// The axis along which the points `ids` spread most (lowest axis on ties).
+    fn widest_axis(&self, ids: &[u32]) -> usize {
+        let mut lo = [Real::INFINITY; 3];
+        let mut hi = [Real::NEG_INFINITY; 3];
+        for &i in ids {
+            let p = &self.pts[i as usize];
+            for a in 0..3 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        }
+        let spread = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
+        let mut axis = 0;
+        for a in 1..3 {
+            if spread[a] > spread[axis] {
+                axis = a;
+            }
+        }
+        axis
     }
 
     /// Inserts `p`; its index is the previous [`Self::len`].
     pub fn insert(&mut self, p: &Point) -> u32 {
-        let idx = self.nodes.len() as u32;
+        let idx = self.pts.len() as u32;
         let q = [p.x, p.y, p.z];
-        let mut depth_axis = 0u8;
-        self.path.clear();
+        self.pts.push(q);
         if self.root == NONE {
-            self.root = idx;
+            let l = self.alloc_leaf();
+            self.leaves[l as usize].push(idx, &q);
+            self.root = l | LEAF;
+            return idx;
+        }
+        self.path.clear();
+        let mut r = self.root;
+        while !is_leaf(r) {
+            self.path.push(r);
+            let n = &mut self.inner[r as usize];
+            n.size += 1;
+            r = if q[n.axis as usize] < n.split {
+                n.left
+            } else {
+                n.right
+            };
+        }
+        let l = (r & !LEAF) as usize;
+        if (self.leaves[l].len as usize) < BUCKET {
+            self.leaves[l].push(idx, &q);
         } else {
-            let mut node = self.root;
-            loop {
-                self.path.push(node);
-                let n = node as usize;
-                let a = self.nodes[n].axis as usize;
-                let go_left = q[a] < self.nodes[n].p[a];
-                let child = if go_left {
-                    self.nodes[n].left
-                } else {
-                    self.nodes[n].right
-                };
-                if child == NONE {
-                    if go_left {
-                        self.nodes[n].left = idx;
-                    } else {
-                        self.nodes[n].right = idx;
-                    }
-                    depth_axis = ((a + 1) % 3) as u8;
-                    break;
-                }
-                node = child;
-            }
+            self.split_leaf(r, idx);
         }
-        self.nodes.push(Node {
-            p: q,
-            left: NONE,
-            right: NONE,
-            axis: depth_axis,
-        });
-        self.size.push(1);
-        for &n in &self.path {
-            self.size[n as usize] += 1;
-        }
-        let n = self.nodes.len();
-        // Scapegoat rule: too deep means some ancestor is alpha-unbalanced; rebuild the lowest
-        // such subtree.
-        let limit = 2 * (usize::BITS - n.leading_zeros()) as usize + 2;
+        let n = self.pts.len() as Real;
+        let limit = (n.ln() / (1.0 / ALPHA).ln()).floor() as usize;
         if self.path.len() > limit {
-            let mut child = idx;
-            for i in (0..self.path.len()).rev() {
-                let node = self.path[i];
-                if self.size[child as usize] as Real > ALPHA * self.size[node as usize] as Real {
-                    self.rebuild_subtree(i);
-                    break;
-                }
-                child = node;
-            }
+            self.rebalance(idx);
         }
         idx
     }
 
-    /// Rebuilds, balanced, the subtree rooted at `self.path[i]` (indices unchanged).
-    fn rebuild_subtree(&mut self, i: usize) {
-        let top = self.path[i];
+    /// Splits the full leaf `r` with the new point `idx` into two leaves under a new inner
+    /// node, which is appended to `path`.
+    fn split_leaf(&mut self, r: u32, idx: u32) {
+        let l = (r & !LEAF) as usize;
         let mut perm = std::mem::take(&mut self.perm);
         perm.clear();
-        self.stack.clear();
-        self.stack.push((top, 0.0));
-        while let Some((n, _)) = self.stack.pop() {
-            perm.push(n);
-            let (l, r) = (self.nodes[n as usize].left, self.nodes[n as usize].right);
-            if l != NONE {
-                self.stack.push((l, 0.0));
-            }
-            if r != NONE {
-                self.stack.push((r, 0.0));
-            }
-        }
-        let axis = self.nodes[top as usize].axis as usize;
-        let new_top = self.build(&mut perm, axis);
-        self.perm = perm;
-        if i == 0 {
-            self.root = new_top;
-        } else {
-            let parent = self.path[i - 1] as usize;
-            if self.nodes[parent].left == top {
-                self.nodes[parent].left = new_top;
-            } else {
-                self.nodes[parent].right = new_top;
-            }
-        }
-    }
-
-    fn build(&mut self, ids: &mut [u32], axis: usize) -> u32 {
-        if ids.is_empty() {
-            return NONE;
-        }
-        let mid = ids.len() / 2;
+        perm.extend_from_slice(&self.leaves[l].id[..BUCKET]);
+        perm.push(idx);
+        let axis = self.widest_axis(&perm);
         {
-            let pts = &self.nodes;
-            ids.select_nth_unstable_by(mid, |&a, &b| {
-                pts[a as usize].p[axis]
-                    .total_cmp(&pts[b as usize].p[axis])
+            let pts = &self.pts;
+            perm.sort_unstable_by(|&a, &b| {
+                pts[a as usize][axis]
+                    .total_cmp(&pts[b as usize][axis])
                     .then(a.cmp(&b))
             });
         }
-        let node = ids[mid];
-        let next = (axis + 1) % 3;
-        let (lo, rest) = ids.split_at_mut(mid);
-        let hi = &mut rest[1..];
-        let left = self.build(lo, next);
-        let right = self.build(hi, next);
-        let n = node as usize;
-        self.nodes[n].axis = axis as u8;
-        self.nodes[n].left = left;
-        self.nodes[n].right = right;
-        self.size[n] = ids.len() as u32;
-        node
+        let mid = perm.len() / 2;
+        let split = self.pts[perm[mid] as usize][axis];
+        self.leaves[l].len = 0;
+        for &i in &perm[..mid] {
+            let pt = self.pts[i as usize];
+            self.leaves[l].push(i, &pt);
+        }
+        let right = self.alloc_leaf();
+        for &i in &perm[mid..] {
+            let pt = self.pts[i as usize];
+            self.leaves[right as usize].push(i, &pt);
+        }
+        self.perm = perm;
+        let node = self.alloc_inner(Inner {
+            split,
+            left: r,
+            right: right | LEAF,
+            size: (BUCKET + 1) as u32,
+            axis: axis as u8,
+        });
+        self.replace_child(self.path.last().copied(), r, node);
+        self.path.push(node);
     }
 
-    fn dist2(&self, i: usize, q: &[Real; 3]) -> Real {
-        let p = &self.nodes[i].p;
-        let dx = p[0] - q[0];
-        let dy = p[1] - q[1];
-        let dz = p[2] - q[2];
-        dx * dx + dy * dy + dz * dz
+    /// After an over-deep insertion of `idx`: rebuilds the lowest ancestor on `path` whose
+    /// child towards `idx` holds more than `ALPHA` of its points.
+    fn rebalance(&mut self, idx: u32) {
+        let q = self.pts[idx as usize];
+        for i in (0..self.path.len()).rev() {
+            let node = self.inner[self.path[i] as usize];
+            let child = if q[node.axis as usize] < node.split {
+                node.left
+            } else {
+                node.right
+            };
+            if self.size_of(child) as Real > ALPHA * node.size as Real {
+                let parent = if i == 0 { None } else { Some(self.path[i - 1]) };
+                self.rebuild(parent, self.path[i]);
+                return;
+            }
+        }
+    }
+
+    /// Rebuilds the subtree `top` (child of `parent`, or the root) balanced.
+    fn rebuild(&mut self, parent: Option<u32>, top: u32) {
+        let mut perm = std::mem::take(&mut self.perm);
+        perm.clear();
+        self.stack.clear();
+        self.stack.push(top);
+        while let Some(r) = self.stack.pop() {
+            if is_leaf(r) {
+                let l = r & !LEAF;
+                let leaf = &self.leaves[l as usize];
+                perm.extend_from_slice(&leaf.id[..leaf.len as usize]);
+                self.free_leaves.push(l);
+            } else {
+                let n = self.inner[r as usize];
+                self.stack.push(n.right);
+                self.stack.push(n.left);
+                self.free_inner.push(r);
+            }
+        }
+        let new_top = self.build(&mut perm);
+        self.perm = perm;
+        self.replace_child(parent, top, new_top);
+    }
+
+    fn build(&mut self, ids: &mut [u32]) -> u32 {
+        if ids.len() <= BUCKET {
+            let l = self.alloc_leaf();
+            for &i in ids.iter() {
+                let pt = self.pts[i as usize];
+                self.leaves[l as usize].push(i, &pt);
+            }
+            return l | LEAF;
+        }
+        let axis = self.widest_axis(ids);
+        let mid = ids.len() / 2;
+        {
+            let pts = &self.pts;
+            ids.select_nth_unstable_by(mid, |&a, &b| {
+                pts[a as usize][axis]
+                    .total_cmp(&pts[b as usize][axis])
+                    .then(a.cmp(&b))
+            });
+        }
+        let split = self.pts[ids[mid] as usize][axis];
+        let size = ids.len() as u32;
+        let (lo, hi) = ids.split_at_mut(mid);
+        let left = self.build(lo);
+        let right = self.build(hi);
+        self.alloc_inner(Inner {
+            split,
+            left,
+            right,
+            size,
+            axis: axis as u8,
+        })
     }
 
     /// The index of the point nearest to `p` and its squared distance (lower index on ties),
     /// or `None` for an empty tree.
     pub fn nearest(&mut self, p: &Point) -> Option<(u32, Real)> {
-        if self.nodes.is_empty() {
+        if self.root == NONE {
             return None;
         }
         let q = [p.x, p.y, p.z];
         let mut best = (NONE, Real::INFINITY);
-        self.stack.clear();
-        self.stack.push((self.root, 0.0));
-        // Depth first, near side first: walk down the near children without the stack, push
-        // only the far ones (same visiting order as pushing both).
-        while let Some((mut node, bound)) = self.stack.pop() {
-            while node != NONE && bound <= best.1 {
-                let n = node as usize;
-                let d2 = self.dist2(n, &q);
-                if d2 < best.1 || (d2 == best.1 && node < best.0) {
-                    best = (node, d2);
-                }
-                let nd = &self.nodes[n];
-                let a = nd.axis as usize;
-                let diff = q[a] - nd.p[a];
-                let (near, far) = if diff < 0.0 {
-                    (nd.left, nd.right)
-                } else {
-                    (nd.right, nd.left)
-                };
-                if far != NONE {
-                    self.stack.push((far, bound.max(diff * diff)));
-                }
-                node = near;
-            }
-        }
+        let mut off = [0.0; 3];
+        self.nearest_in(self.root, &q, &mut off, &mut best);
         Some(best)
+    }
+
+    fn nearest_in(&self, r: u32, q: &[Real; 3], off: &mut [Real; 3], best: &mut (u32, Real)) {
+        if is_leaf(r) {
+            let leaf = &self.leaves[(r & !LEAF) as usize];
+            let d2 = leaf.dist2(q);
+            for (i, &d) in d2.iter().enumerate().take(leaf.len as usize) {
+                let id = leaf.id[i];
+                if d < best.1 || (d == best.1 && id < best.0) {
+                    *best = (id, d);
+                }
+            }
+            return;
+        }
+        let n = self.inner[r as usize];
+        let a = n.axis as usize;
+        let diff = q[a] - n.split;
+        let (near, far) = if diff < 0.0 {
+            (n.left, n.right)
+        } else {
+            (n.right, n.left)
+        };
+        self.nearest_in(near, q, off, best);
+        let old = off[a];
+        off[a] = diff * diff;
+        // Same summation order as a point's squared distance: never above it.
+        if off[0] + off[1] + off[2] <= best.1 {
+            self.nearest_in(far, q, off, best);
+        }
+        off[a] = old;
     }
 
     /// Writes to `out` the indices of the `k` points nearest to `p`, nearest first (lower index
@@ -239,113 +472,99 @@ impl KdTree {
     pub fn k_nearest(&mut self, p: &Point, k: usize, out: &mut Vec<u32>, dist2: &mut Vec<Real>) {
         out.clear();
         dist2.clear();
-        if self.nodes.is_empty() || k == 0 {
+        if self.root == NONE || k == 0 {
             return;
         }
         let q = [p.x, p.y, p.z];
-        // A max-heap of the best k so far, ordered by (d2, index).
-        let mut heap = std::mem::take(&mut self.heap);
-        heap.clear();
-        let worse = |a: (Real, u32), b: (Real, u32)| a.0 > b.0 || (a.0 == b.0 && a.1 > b.1);
-        self.stack.clear();
-        self.stack.push((self.root, 0.0));
-        while let Some((mut node, bound)) = self.stack.pop() {
-            while node != NONE {
-                let full = heap.len() == k;
-                if full && bound > heap[0].0 {
-                    break;
+        let mut cand = Candidates {
+            buf: std::mem::take(&mut self.best),
+            tau: Real::INFINITY,
+        };
+        cand.buf.clear();
+        let mut off = [0.0; 3];
+        self.k_nearest_in(self.root, &q, &mut off, k, &mut cand);
+        cand.buf.sort_unstable();
+        out.extend(cand.buf.iter().map(|&b| b as u32));
+        dist2.extend(cand.buf.iter().map(|&b| Real::from_bits((b >> 32) as u64)));
+        self.best = cand.buf;
+    }
+
+    fn k_nearest_in(
+        &self,
+        r: u32,
+        q: &[Real; 3],
+        off: &mut [Real; 3],
+        k: usize,
+        cand: &mut Candidates,
+    ) {
+        if is_leaf(r) {
+            let leaf = &self.leaves[(r & !LEAF) as usize];
+            let d2 = leaf.dist2(q);
+            for (i, &d) in d2.iter().enumerate().take(leaf.len as usize) {
+                if d <= cand.tau {
+                    cand.offer(k, d, leaf.id[i]);
                 }
-                let n = node as usize;
-                let nd = self.nodes[n];
-                let dx = nd.p[0] - q[0];
-                let dy = nd.p[1] - q[1];
-                let dz = nd.p[2] - q[2];
-                let d2 = dx * dx + dy * dy + dz * dz;
-                let item = (d2, node);
-                if !full {
-                    heap.push(item);
-                    let mut i = heap.len() - 1;
-                    while i > 0 {
-                        let parent = (i - 1) / 2;
-                        if worse(heap[i], heap[parent]) {
-                            heap.swap(i, parent);
-                            i = parent;
-                        } else {
-                            break;
-                        }
-                    }
-                } else if worse(heap[0], item) {
-                    heap[0] = item;
-                    let len = heap.len();
-                    let mut i = 0;
-                    loop {
-                        let (l, r) = (2 * i + 1, 2 * i + 2);
-                        let mut top = i;
-                        if l < len && worse(heap[l], heap[top]) {
-                            top = l;
-                        }
-                        if r < len && worse(heap[r], heap[top]) {
-                            top = r;
-                        }
-                        if top == i {
-                            break;
-                        }
-                        heap.swap(i, top);
-                        i = top;
-                    }
-                }
-                let a = nd.axis as usize;
-                let diff = q[a] - nd.p[a];
-                let (near, far) = if diff < 0.0 {
-                    (nd.left, nd.right)
-                } else {
-                    (nd.right, nd.left)
-                };
-                if far != NONE {
-                    self.stack.push((far, bound.max(diff * diff)));
-                }
-                node = near;
             }
+            return;
         }
-        heap.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        out.extend(heap.iter().map(|h| h.1));
-        dist2.extend(heap.iter().map(|h| h.0));
-        self.heap = heap;
+        let n = self.inner[r as usize];
+        let a = n.axis as usize;
+        let diff = q[a] - n.split;
+        let (near, far) = if diff < 0.0 {
+            (n.left, n.right)
+        } else {
+            (n.right, n.left)
+        };
+        self.k_nearest_in(near, q, off, k, cand);
+        let old = off[a];
+        off[a] = diff * diff;
+        if off[0] + off[1] + off[2] <= cand.tau {
+            self.k_nearest_in(far, q, off, k, cand);
+        }
+        off[a] = old;
     }
 
     /// Appends to `out` the indices of all points within `radius` of `p` (inclusive), in
     /// ascending index order. `out` is cleared first.
     pub fn within(&mut self, p: &Point, radius: Real, out: &mut Vec<u32>) {
         out.clear();
-        if self.nodes.is_empty() {
+        if self.root == NONE {
             return;
         }
         let q = [p.x, p.y, p.z];
-        let r2 = radius * radius;
-        self.stack.clear();
-        self.stack.push((self.root, 0.0));
-        while let Some((node, _)) = self.stack.pop() {
-            let n = node as usize;
-            if self.dist2(n, &q) <= r2 {
-                out.push(node);
-            }
-            let a = self.nodes[n].axis as usize;
-            let diff = q[a] - self.nodes[n].p[a];
-            let (near, far) = if diff < 0.0 {
-                (self.nodes[n].left, self.nodes[n].right)
-            } else {
-                (self.nodes[n].right, self.nodes[n].left)
-            };
-            if far != NONE && diff * diff <= r2 {
-                self.stack.push((far, 0.0));
-            }
-            if near != NONE {
-                self.stack.push((near, 0.0));
-            }
-        }
-        // Traversal order depends on the tree shape only, but sort so callers see a canonical
-        // order (sort_unstable does not allocate).
+        let mut off = [0.0; 3];
+        self.within_in(self.root, &q, &mut off, radius * radius, out);
+        // Traversal order depends on the tree's shape: sort so callers see a canonical order
+        // (sort_unstable does not allocate).
         out.sort_unstable();
+    }
+
+    fn within_in(&self, r: u32, q: &[Real; 3], off: &mut [Real; 3], r2: Real, out: &mut Vec<u32>) {
+        if is_leaf(r) {
+            let leaf = &self.leaves[(r & !LEAF) as usize];
+            let d2 = leaf.dist2(q);
+            for (i, &d) in d2.iter().enumerate().take(leaf.len as usize) {
+                if d <= r2 {
+                    out.push(leaf.id[i]);
+                }
+            }
+            return;
+        }
+        let n = self.inner[r as usize];
+        let a = n.axis as usize;
+        let diff = q[a] - n.split;
+        let (near, far) = if diff < 0.0 {
+            (n.left, n.right)
+        } else {
+            (n.right, n.left)
+        };
+        self.within_in(near, q, off, r2, out);
+        let old = off[a];
+        off[a] = diff * diff;
+        if off[0] + off[1] + off[2] <= r2 {
+            self.within_in(far, q, off, r2, out);
+        }
+        off[a] = old;
     }
 }
 
@@ -354,76 +573,148 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    fn d2(p: &Point, q: &Point) -> Real {
+        let dx = p.x - q.x;
+        let dy = p.y - q.y;
+        let dz = p.z - q.z;
+        dx * dx + dy * dy + dz * dz
+    }
+
+    fn check_against_scan(pts: &[Point], t: &mut KdTree, q: &Point, r: Real, k: usize) {
+        let (i, nd2) = t.nearest(q).unwrap();
+        let (bi, bd2) = pts
+            .iter()
+            .enumerate()
+            .map(|(k, p)| (k as u32, d2(p, q)))
+            .fold(
+                (u32::MAX, f64::INFINITY),
+                |b, c| if c.1 < b.1 { c } else { b },
+            );
+        assert_eq!(i, bi);
+        assert_eq!(nd2.to_bits(), bd2.to_bits());
+        let mut out = Vec::new();
+        t.within(q, r, &mut out);
+        let lin: Vec<u32> = pts
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| d2(p, q) <= r * r)
+            .map(|(k, _)| k as u32)
+            .collect();
+        assert_eq!(out, lin);
+        let (mut kn, mut kd2) = (Vec::new(), Vec::new());
+        t.k_nearest(q, k, &mut kn, &mut kd2);
+        let mut all: Vec<(f64, u32)> = pts
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (d2(p, q), i as u32))
+            .collect();
+        all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let want: Vec<u32> = all.iter().take(k).map(|x| x.1).collect();
+        let want_d2: Vec<u64> = all.iter().take(k).map(|x| x.0.to_bits()).collect();
+        assert_eq!(kn, want);
+        assert_eq!(kd2.iter().map(|d| d.to_bits()).collect::<Vec<_>>(), want_d2);
+    }
+
     proptest! {
         #[test]
         fn matches_linear_scan(
-            pts in proptest::collection::vec((-1.0f64..1.0, -1.0f64..1.0, 0.0f64..1.2), 1..400),
+            pts in proptest::collection::vec((-1.0f64..1.0, -1.0f64..1.0, 0.0f64..1.2), 1..700),
             q in (-1.2f64..1.2, -1.2f64..1.2, -0.2f64..1.4),
             r in 0.0f64..0.8,
-            sorted in proptest::bool::ANY,
+            k in 0usize..60,
+            order in 0u8..3,
         ) {
-            let mut t = KdTree::with_capacity(pts.len());
             let mut pts: Vec<Point> = pts.iter().map(|&(x, y, z)| Point::new(x, y, z)).collect();
-            if sorted {
-                // Coherent insertion order, as RRT* growth: forces chains and rebuilds.
-                pts.sort_by(|a, b| (a.x + a.y).total_cmp(&(b.x + b.y)));
+            match order {
+                // Coherent insertion, as RRT* growth: forces chains and rebuilds.
+                1 => pts.sort_by(|a, b| (a.x + a.y).total_cmp(&(b.x + b.y))),
+                // Coarse lattice: many equal coordinates and equal distances (ties).
+                2 => for p in &mut pts {
+                    *p = Point::new((p.x * 4.0).round() / 4.0, (p.y * 4.0).round() / 4.0, 0.5);
+                },
+                _ => {}
             }
+            let mut t = KdTree::with_capacity(pts.len());
             for p in &pts { t.insert(p); }
             let q = Point::new(q.0, q.1, q.2);
-            let (i, d2) = t.nearest(&q).unwrap();
-            let (bi, bd2) = pts.iter().enumerate()
-                .map(|(k, p)| (k as u32, (p - q).norm_squared()))
-                .fold((u32::MAX, f64::INFINITY), |b, c| if c.1 < b.1 { c } else { b });
-            prop_assert_eq!(i, bi);
-            prop_assert_eq!(d2.to_bits(), bd2.to_bits());
-            let mut out = Vec::new();
-            t.within(&q, r, &mut out);
-            let lin: Vec<u32> = pts.iter().enumerate()
-                .filter(|(_, p)| (*p - q).norm_squared() <= r * r)
-                .map(|(k, _)| k as u32).collect();
-            prop_assert_eq!(out, lin);
-            let k = (r * 20.0) as usize;
-            let mut kn = Vec::new();
-            let mut kd2 = Vec::new();
-            t.k_nearest(&q, k, &mut kn, &mut kd2);
-            let mut all: Vec<(f64, u32)> = pts.iter().enumerate()
-                .map(|(i, p)| ((p - q).norm_squared(), i as u32)).collect();
-            all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            let want: Vec<u32> = all.iter().take(k).map(|x| x.1).collect();
-            prop_assert_eq!(kn, want);
+            check_against_scan(&pts, &mut t, &q, r, k);
+            // A query on a stored point: a zero distance and its ties.
+            check_against_scan(&pts, &mut t, &pts[pts.len() / 2], r, k);
         }
     }
 
     fn max_depth(t: &KdTree) -> usize {
         let mut best = 0;
-        let mut stack = vec![(t.root, 1usize)];
-        while let Some((n, d)) = stack.pop() {
-            if n == NONE {
-                continue;
+        let mut stack = vec![(t.root, 0usize)];
+        while let Some((r, d)) = stack.pop() {
+            if is_leaf(r) {
+                best = best.max(d);
+            } else {
+                let n = t.inner[r as usize];
+                stack.push((n.left, d + 1));
+                stack.push((n.right, d + 1));
             }
-            best = best.max(d);
-            stack.push((t.nodes[n as usize].left, d + 1));
-            stack.push((t.nodes[n as usize].right, d + 1));
         }
         best
     }
 
-    #[test]
-    fn coherent_insertion_stays_shallow() {
-        // A spiral walked outwards, like a tree growing from its root.
-        let n = 5000;
-        let mut t = KdTree::with_capacity(n);
-        for i in 0..n {
-            let a = i as f64 * 0.01;
-            t.insert(&Point::new(
-                a.cos() * a * 0.01,
-                a.sin() * a * 0.01,
-                a * 0.001,
-            ));
+    fn count_points(t: &KdTree) -> usize {
+        let mut total = 0;
+        let mut stack = vec![t.root];
+        while let Some(r) = stack.pop() {
+            if is_leaf(r) {
+                total += t.leaves[(r & !LEAF) as usize].len as usize;
+            } else {
+                let n = t.inner[r as usize];
+                assert_eq!(
+                    n.size,
+                    t.size_of(n.left) + t.size_of(n.right),
+                    "subtree sizes"
+                );
+                stack.push(n.left);
+                stack.push(n.right);
+            }
         }
-        let bound = 2 * (usize::BITS - n.leading_zeros()) as usize + 3;
-        assert!(max_depth(&t) <= bound, "{} > {bound}", max_depth(&t));
-        assert_eq!(t.size[t.root as usize] as usize, n);
+        total
+    }
+
+    #[test]
+    fn coherent_insertion_stays_shallow_and_within_capacity() {
+        let n = 5000;
+        // A spiral walked outwards, like a tree growing from its root, and a straight line
+        // (sorted keys: the worst case for an unbalanced tree).
+        let spiral = (0..n).map(|i| {
+            let a = i as f64 * 0.01;
+            Point::new(a.cos() * a * 0.01, a.sin() * a * 0.01, a * 0.001)
+        });
+        let line = (0..n).map(|i| Point::new(i as f64 * 1e-3, 0.0, 0.0));
+        for pts in [spiral.collect::<Vec<_>>(), line.collect()] {
+            let mut t = KdTree::with_capacity(n);
+            let caps = (t.inner.capacity(), t.leaves.capacity(), t.perm.capacity());
+            for p in &pts {
+                t.insert(p);
+            }
+            let bound = ((n as f64).ln() / (1.0 / ALPHA).ln()).floor() as usize + 1;
+            assert!(max_depth(&t) <= bound, "{} > {bound}", max_depth(&t));
+            assert_eq!(count_points(&t), n);
+            // No storage grew: the loop never allocated.
+            assert_eq!(
+                (t.inner.capacity(), t.leaves.capacity(), t.perm.capacity()),
+                caps
+            );
+        }
+    }
+
+    #[test]
+    fn identical_points_split_and_answer() {
+        let pts = vec![Point::new(0.1, 0.2, 0.3); 100];
+        let mut t = KdTree::with_capacity(pts.len());
+        for p in &pts {
+            t.insert(p);
+        }
+        assert_eq!(count_points(&t), 100);
+        check_against_scan(&pts, &mut t, &Point::new(0.1, 0.2, 0.3), 0.0, 40);
+        check_against_scan(&pts, &mut t, &Point::new(0.0, 0.0, 0.0), 0.5, 7);
     }
 
     #[test]
@@ -433,5 +724,8 @@ mod tests {
         let mut out = vec![7];
         t.within(&Point::origin(), 1.0, &mut out);
         assert!(out.is_empty());
+        let (mut kn, mut kd) = (vec![1], vec![1.0]);
+        t.k_nearest(&Point::origin(), 3, &mut kn, &mut kd);
+        assert!(kn.is_empty() && kd.is_empty());
     }
 }
