@@ -113,6 +113,8 @@ pub struct RrtStar<'s> {
     near_d2: Vec<Real>,
     near_edge: Vec<Edge>,
     near_total: Vec<Real>,
+    near_rank: Vec<u128>,
+    rewire: Vec<u32>,
     dfs: Vec<u32>,
     gamma: Real,
     iterations: u32,
@@ -158,6 +160,8 @@ impl<'s> RrtStar<'s> {
             near_d2: Vec::with_capacity(capacity),
             near_edge: Vec::with_capacity(capacity),
             near_total: Vec::with_capacity(capacity),
+            near_rank: Vec::with_capacity(capacity),
+            rewire: Vec::with_capacity(capacity),
             dfs: Vec::with_capacity(capacity),
             gamma,
             iterations: 0,
@@ -364,21 +368,40 @@ impl<'s> RrtStar<'s> {
             }
         }
         let mut near = std::mem::take(&mut self.near);
+        // `near_rank` orders the neighbours as a sorted neighbour list would (k-nearest: by
+        // distance, then index; radius: by index; the nearest node, when added, last), so
+        // that ties and the rewiring order do not depend on the order the index returns them.
+        self.near_rank.clear();
         if self.cfg.k_nearest {
             let k = self.k_neighbours();
-            self.kd.k_nearest(&x_new, k, &mut near, &mut self.near_d2);
+            self.kd
+                .k_nearest_unsorted(&x_new, k, &mut near, &mut self.near_d2);
+            for (&n, &d2) in near.iter().zip(&self.near_d2) {
+                self.near_rank
+                    .push(((d2.to_bits() as u128) << 32) | n as u128);
+            }
         } else {
             let r = self.radius();
             self.kd.within(&x_new, r, &mut near);
+            self.near_rank.extend(near.iter().map(|&n| n as u128));
         }
         if !near.contains(&nearest) {
             near.push(nearest);
+            self.near_rank.push(u128::MAX);
         }
         self.near_cost.clear();
         self.near_edge.clear();
         self.near_total.clear();
-        for &n in near.iter() {
-            let dn = (self.pos[n as usize] - x_new).norm();
+        if !self.cfg.k_nearest {
+            self.near_d2.clear();
+        }
+        for (k, &n) in near.iter().enumerate() {
+            // The index's squared distance is the one `norm` would square-root (same
+            // differences, same summation order).
+            let dn = match self.near_d2.get(k) {
+                Some(d2) => d2.sqrt(),
+                None => (self.pos[n as usize] - x_new).norm(),
+            };
             self.near_cost.push(dn);
             self.near_total.push(self.cost[n as usize] + dn);
             self.near_edge.push(if n == nearest {
@@ -398,7 +421,15 @@ impl<'s> RrtStar<'s> {
                 if self.near_edge[k] == Edge::Blocked {
                     continue;
                 }
-                if pick.is_none_or(|p| t.total_cmp(&self.near_total[p]).is_lt()) {
+                // Costs are finite and non-negative: `<` orders them as `total_cmp` would.
+                let better = match pick {
+                    None => true,
+                    Some(p) => {
+                        let tp = self.near_total[p];
+                        t < tp || (t == tp && self.near_rank[k] < self.near_rank[p])
+                    }
+                };
+                if better {
                     pick = Some(k);
                 }
             }
@@ -425,11 +456,23 @@ impl<'s> RrtStar<'s> {
         let parent_node = near[pk];
         let new_cost = self.cost[parent_node as usize] + self.near_cost[pk];
         let new = self.add_node(x_new, parent_node, new_cost);
-        // Rewire.
+        // Rewire, in rank order. Rewiring only lowers costs, so a neighbour that cannot be
+        // improved now cannot be later in the loop either: filter first, then order the few
+        // that remain.
+        self.rewire.clear();
         for (k, &n) in near.iter().enumerate() {
-            if k == pk {
-                continue;
+            if k != pk && new_cost + self.near_cost[k] < self.cost[n as usize] {
+                self.rewire.push(k as u32);
             }
+        }
+        {
+            let rank = &self.near_rank;
+            self.rewire
+                .sort_unstable_by(|&a, &b| rank[a as usize].cmp(&rank[b as usize]));
+        }
+        for ri in 0..self.rewire.len() {
+            let k = self.rewire[ri] as usize;
+            let n = near[k];
             let via_new = new_cost + self.near_cost[k];
             if via_new >= self.cost[n as usize] {
                 continue;

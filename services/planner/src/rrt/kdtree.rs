@@ -52,6 +52,9 @@ struct Leaf {
     z: [Real; BUCKET],
     id: [u32; BUCKET],
     len: u32,
+    /// Bounding box of the points held (empty: +inf / -inf).
+    lo: [Real; 3],
+    hi: [Real; 3],
 }
 
 impl Leaf {
@@ -61,7 +64,15 @@ impl Leaf {
         z: [0.0; BUCKET],
         id: [NONE; BUCKET],
         len: 0,
+        lo: [Real::INFINITY; 3],
+        hi: [Real::NEG_INFINITY; 3],
     };
+
+    fn reset(&mut self) {
+        self.len = 0;
+        self.lo = [Real::INFINITY; 3];
+        self.hi = [Real::NEG_INFINITY; 3];
+    }
 
     fn push(&mut self, id: u32, p: &[Real; 3]) {
         let i = self.len as usize;
@@ -70,6 +81,26 @@ impl Leaf {
         self.z[i] = p[2];
         self.id[i] = id;
         self.len += 1;
+        for (a, &c) in p.iter().enumerate() {
+            self.lo[a] = self.lo[a].min(c);
+            self.hi[a] = self.hi[a].max(c);
+        }
+    }
+
+    /// A lower bound on the squared distance from `q` to any point held, never above the
+    /// value [`Self::dist2`] computes for one (per-axis gaps are rounded no larger than the
+    /// differences, and summed in the same order).
+    #[inline]
+    fn box_dist2(&self, q: &[Real; 3]) -> Real {
+        let mut g = [0.0; 3];
+        for a in 0..3 {
+            if q[a] < self.lo[a] {
+                g[a] = self.lo[a] - q[a];
+            } else if q[a] > self.hi[a] {
+                g[a] = q[a] - self.hi[a];
+            }
+        }
+        g[0] * g[0] + g[1] * g[1] + g[2] * g[2]
     }
 
     /// Squared distances from `q` to every slot (slots past `len` hold garbage).
@@ -208,7 +239,7 @@ impl KdTree {
 
     fn alloc_leaf(&mut self) -> u32 {
         if let Some(l) = self.free_leaves.pop() {
-            self.leaves[l as usize].len = 0;
+            self.leaves[l as usize].reset();
             l
         } else {
             self.leaves.push(Leaf::EMPTY);
@@ -326,7 +357,7 @@ impl KdTree {
         }
         let mid = perm.len() / 2;
         let split = self.pts[perm[mid] as usize][axis];
-        self.leaves[l].len = 0;
+        self.leaves[l].reset();
         for &i in &perm[..mid] {
             let pt = self.pts[i as usize];
             self.leaves[l].push(i, &pt);
@@ -440,6 +471,9 @@ impl KdTree {
     fn nearest_in(&self, r: u32, q: &[Real; 3], off: &mut [Real; 3], best: &mut (u32, Real)) {
         if is_leaf(r) {
             let leaf = &self.leaves[(r & !LEAF) as usize];
+            if leaf.box_dist2(q) > best.1 {
+                return;
+            }
             let d2 = leaf.dist2(q);
             for (i, &d) in d2.iter().enumerate().take(leaf.len as usize) {
                 let id = leaf.id[i];
@@ -470,8 +504,34 @@ impl KdTree {
     /// Writes to `out` the indices of the `k` points nearest to `p`, nearest first (lower index
     /// on ties). `out` is cleared first; `dist2` receives the squared distances.
     pub fn k_nearest(&mut self, p: &Point, k: usize, out: &mut Vec<u32>, dist2: &mut Vec<Real>) {
+        self.k_nearest_search(p, k);
+        self.best.sort_unstable();
+        self.emit(out, dist2);
+    }
+
+    /// The same set as [`Self::k_nearest`] without its final sort: in an order that is a
+    /// function of the inserted points and `p` only (deterministic), but not by distance.
+    pub fn k_nearest_unsorted(
+        &mut self,
+        p: &Point,
+        k: usize,
+        out: &mut Vec<u32>,
+        dist2: &mut Vec<Real>,
+    ) {
+        self.k_nearest_search(p, k);
+        self.emit(out, dist2);
+    }
+
+    fn emit(&self, out: &mut Vec<u32>, dist2: &mut Vec<Real>) {
         out.clear();
         dist2.clear();
+        out.extend(self.best.iter().map(|&b| b as u32));
+        dist2.extend(self.best.iter().map(|&b| Real::from_bits((b >> 32) as u64)));
+    }
+
+    /// Leaves the `k` best keys in `self.best` (heap order).
+    fn k_nearest_search(&mut self, p: &Point, k: usize) {
+        self.best.clear();
         if self.root == NONE || k == 0 {
             return;
         }
@@ -480,12 +540,8 @@ impl KdTree {
             buf: std::mem::take(&mut self.best),
             tau: Real::INFINITY,
         };
-        cand.buf.clear();
         let mut off = [0.0; 3];
         self.k_nearest_in(self.root, &q, &mut off, k, &mut cand);
-        cand.buf.sort_unstable();
-        out.extend(cand.buf.iter().map(|&b| b as u32));
-        dist2.extend(cand.buf.iter().map(|&b| Real::from_bits((b >> 32) as u64)));
         self.best = cand.buf;
     }
 
@@ -499,6 +555,9 @@ impl KdTree {
     ) {
         if is_leaf(r) {
             let leaf = &self.leaves[(r & !LEAF) as usize];
+            if leaf.box_dist2(q) > cand.tau {
+                return;
+            }
             let d2 = leaf.dist2(q);
             for (i, &d) in d2.iter().enumerate().take(leaf.len as usize) {
                 if d <= cand.tau {
@@ -542,6 +601,9 @@ impl KdTree {
     fn within_in(&self, r: u32, q: &[Real; 3], off: &mut [Real; 3], r2: Real, out: &mut Vec<u32>) {
         if is_leaf(r) {
             let leaf = &self.leaves[(r & !LEAF) as usize];
+            if leaf.box_dist2(q) > r2 {
+                return;
+            }
             let d2 = leaf.dist2(q);
             for (i, &d) in d2.iter().enumerate().take(leaf.len as usize) {
                 if d <= r2 {
@@ -613,6 +675,13 @@ mod tests {
         let want_d2: Vec<u64> = all.iter().take(k).map(|x| x.0.to_bits()).collect();
         assert_eq!(kn, want);
         assert_eq!(kd2.iter().map(|d| d.to_bits()).collect::<Vec<_>>(), want_d2);
+        // The unsorted variant: the same (index, distance) pairs in some order.
+        let (mut un, mut ud2) = (Vec::new(), Vec::new());
+        t.k_nearest_unsorted(q, k, &mut un, &mut ud2);
+        let mut pairs: Vec<(u64, u32)> = ud2.iter().map(|d| d.to_bits()).zip(un).collect();
+        pairs.sort_unstable();
+        let want_pairs: Vec<(u64, u32)> = want_d2.iter().copied().zip(want).collect();
+        assert_eq!(pairs, want_pairs);
     }
 
     proptest! {
