@@ -132,6 +132,8 @@ pub struct KdTree {
     /// Scratch: point ids of a split or rebuild; node references to free.
     perm: Vec<u32>,
     stack: Vec<u32>,
+    /// Scratch: the far sides still to visit in a query.
+    qstack: Vec<(u32, [Real; 3], Real)>,
     /// Scratch: k-nearest candidates.
     best: Vec<u128>,
 }
@@ -213,6 +215,7 @@ impl KdTree {
             path: Vec::with_capacity(64),
             perm: Vec::with_capacity(capacity.max(BUCKET + 1)),
             stack: Vec::with_capacity(nodes),
+            qstack: Vec::with_capacity(64),
             best: Vec::with_capacity(K_RESERVED),
         }
     }
@@ -540,47 +543,63 @@ impl KdTree {
             buf: std::mem::take(&mut self.best),
             tau: Real::INFINITY,
         };
-        let mut off = [0.0; 3];
-        self.k_nearest_in(self.root, &q, &mut off, k, &mut cand);
+        let mut stack = std::mem::take(&mut self.qstack);
+        self.k_nearest_in(&q, k, &mut cand, &mut stack);
+        self.qstack = stack;
         self.best = cand.buf;
     }
 
+    /// Depth first, near side first, far sides kept on an explicit stack with their per-axis
+    /// offsets (re-tested when popped, since `tau` only shrinks).
     fn k_nearest_in(
         &self,
-        r: u32,
         q: &[Real; 3],
-        off: &mut [Real; 3],
         k: usize,
         cand: &mut Candidates,
+        stack: &mut Vec<(u32, [Real; 3], Real)>,
     ) {
-        if is_leaf(r) {
-            let leaf = &self.leaves[(r & !LEAF) as usize];
-            if leaf.box_dist2(q) > cand.tau {
-                return;
+        stack.clear();
+        let mut node = self.root;
+        let mut off = [0.0; 3];
+        loop {
+            while !is_leaf(node) {
+                let n = &self.inner[node as usize];
+                let a = n.axis as usize;
+                let diff = q[a] - n.split;
+                let (near, far) = if diff < 0.0 {
+                    (n.left, n.right)
+                } else {
+                    (n.right, n.left)
+                };
+                let mut far_off = off;
+                far_off[a] = diff * diff;
+                // Same summation order as a point's squared distance: never above it.
+                let bound = far_off[0] + far_off[1] + far_off[2];
+                if bound <= cand.tau {
+                    stack.push((far, far_off, bound));
+                }
+                node = near;
             }
-            let d2 = leaf.dist2(q);
-            for (i, &d) in d2.iter().enumerate().take(leaf.len as usize) {
-                if d <= cand.tau {
-                    cand.offer(k, d, leaf.id[i]);
+            let leaf = &self.leaves[(node & !LEAF) as usize];
+            if leaf.box_dist2(q) <= cand.tau {
+                let d2 = leaf.dist2(q);
+                for (i, &d) in d2.iter().enumerate().take(leaf.len as usize) {
+                    if d <= cand.tau {
+                        cand.offer(k, d, leaf.id[i]);
+                    }
                 }
             }
-            return;
+            loop {
+                let Some((f, f_off, bound)) = stack.pop() else {
+                    return;
+                };
+                if bound <= cand.tau {
+                    node = f;
+                    off = f_off;
+                    break;
+                }
+            }
         }
-        let n = self.inner[r as usize];
-        let a = n.axis as usize;
-        let diff = q[a] - n.split;
-        let (near, far) = if diff < 0.0 {
-            (n.left, n.right)
-        } else {
-            (n.right, n.left)
-        };
-        self.k_nearest_in(near, q, off, k, cand);
-        let old = off[a];
-        off[a] = diff * diff;
-        if off[0] + off[1] + off[2] <= cand.tau {
-            self.k_nearest_in(far, q, off, k, cand);
-        }
-        off[a] = old;
     }
 
     /// Appends to `out` the indices of all points within `radius` of `p` (inclusive), in
