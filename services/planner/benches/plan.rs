@@ -159,7 +159,7 @@ fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool, reach:
     let stop = AtomicBool::new(false);
     let limits = PlanLimits::default();
     let (mut wall_ms, mut best_ratio) = (vec![], vec![]);
-    let (mut ok, mut total, mut plans_all_ok) = (0, 0, 0);
+    let (mut ok, mut total, mut plans_all_ok, mut tries) = (0, 0, 0, 0);
     let mut distinct = vec![];
     for seed in 0..seeds_n {
         let mut req = PlanRequest::new(
@@ -208,6 +208,11 @@ fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool, reach:
             .map(|c| c.length_m / s.reference)
             .collect();
         ok += ratios.len();
+        tries += out
+            .candidates
+            .iter()
+            .map(|c| c.replacement_tries_run as usize)
+            .sum::<usize>();
         for c in out
             .candidates
             .iter()
@@ -254,15 +259,17 @@ fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool, reach:
         }
     }
     println!(
-        "product {:12} 8 candidates x {iters} it, {threads} threads, reachability {reach}, {seeds_n} seeds: wall median {:.2} ms (p90 {:.2}, max {:.2}); \
-         candidate success {ok}/{total}, plans with all 8 ok {plans_all_ok}/{seeds_n}; best ratio median {:.4} (max {:.4}); distinct (not flagged) median {:.0}",
+        "product {:12} 8 candidates x {iters} it, {threads} threads, reachability {reach}, {seeds_n} seeds: wall median {:.2} ms (p90 {:.2}, p99 {:.2}, max {:.2}); \
+         candidate success {ok}/{total}, plans with all 8 ok {plans_all_ok}/{seeds_n}; best ratio median {:.4} (max {:.4}); distinct (not flagged) median {:.0}; replacement tries {:.2} per plan",
         s.name,
         median(&mut wall_ms.clone()),
         pct(&mut wall_ms.clone(), 0.9),
+        pct(&mut wall_ms.clone(), 0.99),
         pct(&mut wall_ms, 1.0),
         median(&mut best_ratio.clone()),
         pct(&mut best_ratio, 1.0),
         median(&mut distinct),
+        tries as f64 / seeds_n as f64,
     );
 }
 

@@ -557,6 +557,9 @@ struct Primary {
     route: Option<Route>,
     timed: Option<(TimedPath, Real)>,
     resampled: Vec<Point>,
+    /// The primary path's reachability, assessed on the worker (it is a pure function of
+    /// the path, so finalizing uses it when the primary is kept and discards it otherwise).
+    reach: Option<ReachabilityReport>,
 }
 
 impl Shared<'_> {
@@ -655,10 +658,14 @@ impl Shared<'_> {
         let timed = self.time(&route);
         let route = Some(route);
         let resampled = self.resample(&timed);
+        let reach = timed
+            .as_ref()
+            .map(|(t, _)| self.reach.assess(self.scene, t, self.request.seed));
         Primary {
             route,
             timed,
             resampled,
+            reach,
         }
     }
 
@@ -690,6 +697,7 @@ impl Shared<'_> {
             route,
             timed,
             resampled,
+            reach: primary_reach,
         } = primary;
         let primary_iters = route.as_ref().map_or(0, |r| r.iterations_run);
         let primary_stopped = route.as_ref().is_some_and(|r| r.stopped);
@@ -785,7 +793,10 @@ impl Shared<'_> {
             reachability: ReachabilityReport::default(),
         };
         if let Some((t, clearance)) = timed {
-            c.reachability = self.reach.assess(self.scene, &t, self.request.seed);
+            c.reachability = match (replaced_by_try, primary_reach) {
+                (None, Some(r)) => r,
+                _ => self.reach.assess(self.scene, &t, self.request.seed),
+            };
             c.status = CandidateStatus::Ok;
             c.length_m = t.length_m;
             c.min_clearance_m = clearance;
