@@ -91,6 +91,40 @@ enum Edge {
     Blocked,
 }
 
+/// The start-goal frame of the informed set (fixed per tree).
+#[derive(Debug, Clone, Copy)]
+struct Informed {
+    /// Start-goal distance.
+    c_min: Real,
+    /// Unit start-goal axis, then two unit vectors completing an orthonormal frame.
+    e1: Vec3,
+    e2: Vec3,
+    e3: Vec3,
+    centre: Point,
+}
+
+impl Informed {
+    fn new(start: &Point, goal: &Point) -> Self {
+        let axis = goal - start;
+        let c_min = axis.norm();
+        let e1 = axis / c_min;
+        let helper = if e1.x.abs() < 0.9 {
+            Vec3::x()
+        } else {
+            Vec3::y()
+        };
+        let e2 = e1.cross(&helper).normalize();
+        let e3 = e1.cross(&e2);
+        Informed {
+            c_min,
+            e1,
+            e2,
+            e3,
+            centre: start + 0.5 * axis,
+        }
+    }
+}
+
 /// One RRT* tree from `start` to `goal`.
 #[derive(Debug, Clone)]
 pub struct RrtStar<'s> {
@@ -117,6 +151,7 @@ pub struct RrtStar<'s> {
     rewire: Vec<u32>,
     dfs: Vec<u32>,
     gamma: Real,
+    informed: Informed,
     iterations: u32,
     first_solution_iteration: Option<u32>,
     direct: bool,
@@ -164,6 +199,7 @@ impl<'s> RrtStar<'s> {
             rewire: Vec::with_capacity(capacity),
             dfs: Vec::with_capacity(capacity),
             gamma,
+            informed: Informed::new(&start, &goal),
             iterations: 0,
             first_solution_iteration: None,
             direct: false,
@@ -285,21 +321,16 @@ impl<'s> RrtStar<'s> {
             )
         };
         if let (true, Some(c_best)) = (self.cfg.informed, best_cost) {
-            let axis = self.goal - self.start;
-            let c_min = axis.norm();
+            let Informed {
+                c_min,
+                e1,
+                e2,
+                e3,
+                centre,
+            } = self.informed;
             if c_min > 0.0 && c_best > c_min {
-                let e1 = axis / c_min;
-                // An orthonormal frame with e1 first.
-                let helper = if e1.x.abs() < 0.9 {
-                    Vec3::x()
-                } else {
-                    Vec3::y()
-                };
-                let e2 = e1.cross(&helper).normalize();
-                let e3 = e1.cross(&e2);
                 let r1 = 0.5 * c_best;
                 let r2 = 0.5 * (c_best * c_best - c_min * c_min).sqrt();
-                let centre = self.start + 0.5 * axis;
                 for _ in 0..8 {
                     // Uniform in the unit ball by rejection from the cube.
                     let v = loop {
