@@ -161,6 +161,7 @@ fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool, reach:
     let (mut wall_ms, mut best_ratio) = (vec![], vec![]);
     let (mut ok, mut total, mut plans_all_ok, mut tries) = (0, 0, 0, 0);
     let mut distinct = vec![];
+    let cpu0 = process_cpu_ms();
     for seed in 0..seeds_n {
         let mut req = PlanRequest::new(
             s.scene.clone(),
@@ -258,9 +259,10 @@ fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool, reach:
             println!("  seed 0 candidates on {}: {}", s.name, all.join("; "));
         }
     }
+    let cpu_per_plan = (process_cpu_ms() - cpu0) / seeds_n as f64;
     println!(
         "product {:12} 8 candidates x {iters} it, {threads} threads, reachability {reach}, {seeds_n} seeds: wall median {:.2} ms (p90 {:.2}, p99 {:.2}, max {:.2}); \
-         candidate success {ok}/{total}, plans with all 8 ok {plans_all_ok}/{seeds_n}; best ratio median {:.4} (max {:.4}); distinct (not flagged) median {:.0}; replacement tries {:.2} per plan",
+         candidate success {ok}/{total}, plans with all 8 ok {plans_all_ok}/{seeds_n}; best ratio median {:.4} (max {:.4}); distinct (not flagged) median {:.0}; replacement tries {:.2} per plan; process CPU {:.1} ms per plan",
         s.name,
         median(&mut wall_ms.clone()),
         pct(&mut wall_ms.clone(), 0.9),
@@ -270,7 +272,27 @@ fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool, reach:
         pct(&mut best_ratio, 1.0),
         median(&mut distinct),
         tries as f64 / seeds_n as f64,
+        cpu_per_plan,
     );
+}
+
+/// User + system CPU time of this process (ms), from `/proc/self/stat` (Linux; NaN
+/// elsewhere). Clock ticks are 10 ms, so only sums over many plans mean anything. On a shared
+/// machine it is steadier than wall time: waiting for a core is not counted.
+fn process_cpu_ms() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return f64::NAN;
+    };
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = stat.rsplit(')').next().unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = |i: usize| {
+        f.get(i)
+            .and_then(|v| v.parse::<f64>().ok())
+            .unwrap_or(f64::NAN)
+    };
+    // Fields are numbered from 3 after the name; USER_HZ is 100 on Linux.
+    (ticks(14 - 3) + ticks(15 - 3)) * 10.0
 }
 
 /// Feeds every bit of an outcome that reaches a response into `h`.
