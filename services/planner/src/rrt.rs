@@ -11,6 +11,9 @@
 //!   its `k = 1.1 (e + e/3) ln n` nearest nodes (or, with `k_nearest` off, those within the RRT*
 //!   radius `min(step_m, gamma (ln n / n)^(1/3))`; Karaman and Frazzoli, constants as OMPL's
 //!   RRTstar with its rewire factor 1.1) and rewires them through the new node.
+//! - Neighbours are ranked by (distance, index) (radius variant: by index): equal-cost parents
+//!   and the rewiring order follow that rank, never the order the index happens to return
+//!   them in. Parents are collision-checked lazily, cheapest first, until one is free.
 //! - Segment validity is exact ([`PreparedScene::segment_free`]), never point sampling.
 //! - [`RrtStar::grow`] runs at most `iterations` iterations and checks the cooperative stop flag
 //!   every [`RrtConfig::stop_check_every`] iterations; it returns how many ran, so a replay that

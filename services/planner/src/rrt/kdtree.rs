@@ -5,7 +5,8 @@
 //! - Points are inserted one by one (never removed); point `i` is the `i`-th inserted.
 //! - Every answer is exact and a function of the inserted points only, never of the tree's
 //!   shape: `nearest` returns the lowest index among the closest points, `k_nearest` the `k`
-//!   smallest `(squared distance, index)` pairs in that order, `within` every point at most
+//!   smallest `(squared distance, index)` pairs in that order (`k_nearest_unsorted` the same
+//!   pairs in an order fixed by the inserted points), `within` every point at most
 //!   `radius` away in ascending index order. Squared distances are computed as
 //!   `dx*dx + dy*dy + dz*dz` with `d = point - query`, so they are bit for bit those of a linear
 //!   scan with that formula.
@@ -14,7 +15,11 @@
 //!   `left <= split <= right`, so the distance from the query to a far side is a true lower
 //!   bound; it is tracked per axis (Arya and Mount's incremental distance), summed in the same
 //!   order as a point's, so that pruning never drops a point that floating point would rank
-//!   among the answers.
+//!   among the answers. Each leaf also keeps its points' bounding box, tested the same way
+//!   before its points are.
+//! - k-nearest keeps a bounded max-heap of `(distance bits << 32 | index)` keys: for
+//!   non-negative floats the bit order is the numeric order, so one integer comparison ranks
+//!   by distance, then index.
 //! - RRT* grows outwards from its root: the insertion order is spatially coherent and a plain
 //!   insert-only tree would degenerate into chains. So an insertion that lands deeper than
 //!   `log_{1/alpha}(n)` (alpha = 2/3) rebuilds, balanced, the lowest ancestor whose child holds
