@@ -179,23 +179,26 @@ impl Candidates {
         if key >= heap[0] {
             return;
         }
-        // Replace the root and sift down.
-        let len = heap.len();
+        // Replace the root and sift down (each child read once).
+        let h = heap.as_mut_slice();
+        let len = h.len();
         let mut i = 0;
         loop {
             let l = 2 * i + 1;
             if l >= len {
                 break;
             }
-            let r = l + 1;
-            let c = if r < len && heap[r] > heap[l] { r } else { l };
-            if heap[c] <= key {
+            let (cv, c) = match h.get(l + 1) {
+                Some(&rv) if rv > h[l] => (rv, l + 1),
+                _ => (h[l], l),
+            };
+            if cv <= key {
                 break;
             }
-            heap[i] = heap[c];
+            h[i] = cv;
             i = c;
         }
-        heap[i] = key;
+        h[i] = key;
         self.tau = Real::from_bits((heap[0] >> 32) as u64);
     }
 }
