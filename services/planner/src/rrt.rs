@@ -11,6 +11,9 @@
 //!   its `k = 1.1 (e + e/3) ln n` nearest nodes (or, with `k_nearest` off, those within the RRT*
 //!   radius `min(step_m, gamma (ln n / n)^(1/3))`; Karaman and Frazzoli, constants as OMPL's
 //!   RRTstar with its rewire factor 1.1) and rewires them through the new node.
+//! - Neighbours are ranked by (distance, index) (radius variant: by index): equal-cost parents
+//!   and the rewiring order follow that rank, never the order the index happens to return
+//!   them in. Parents are collision-checked lazily, cheapest first, until one is free.
 //! - Segment validity is exact ([`PreparedScene::segment_free`]), never point sampling.
 //! - [`RrtStar::grow`] runs at most `iterations` iterations and checks the cooperative stop flag
 //!   every [`RrtConfig::stop_check_every`] iterations; it returns how many ran, so a replay that
@@ -91,6 +94,40 @@ enum Edge {
     Blocked,
 }
 
+/// The start-goal frame of the informed set (fixed per tree).
+#[derive(Debug, Clone, Copy)]
+struct Informed {
+    /// Start-goal distance.
+    c_min: Real,
+    /// Unit start-goal axis, then two unit vectors completing an orthonormal frame.
+    e1: Vec3,
+    e2: Vec3,
+    e3: Vec3,
+    centre: Point,
+}
+
+impl Informed {
+    fn new(start: &Point, goal: &Point) -> Self {
+        let axis = goal - start;
+        let c_min = axis.norm();
+        let e1 = axis / c_min;
+        let helper = if e1.x.abs() < 0.9 {
+            Vec3::x()
+        } else {
+            Vec3::y()
+        };
+        let e2 = e1.cross(&helper).normalize();
+        let e3 = e1.cross(&e2);
+        Informed {
+            c_min,
+            e1,
+            e2,
+            e3,
+            centre: start + 0.5 * axis,
+        }
+    }
+}
+
 /// One RRT* tree from `start` to `goal`.
 #[derive(Debug, Clone)]
 pub struct RrtStar<'s> {
@@ -112,9 +149,12 @@ pub struct RrtStar<'s> {
     near_cost: Vec<Real>,
     near_d2: Vec<Real>,
     near_edge: Vec<Edge>,
-    order: Vec<u32>,
+    near_total: Vec<Real>,
+    near_rank: Vec<u128>,
+    rewire: Vec<u32>,
     dfs: Vec<u32>,
     gamma: Real,
+    informed: Informed,
     iterations: u32,
     first_solution_iteration: Option<u32>,
     direct: bool,
@@ -157,9 +197,12 @@ impl<'s> RrtStar<'s> {
             near_cost: Vec::with_capacity(capacity),
             near_d2: Vec::with_capacity(capacity),
             near_edge: Vec::with_capacity(capacity),
-            order: Vec::with_capacity(capacity),
+            near_total: Vec::with_capacity(capacity),
+            near_rank: Vec::with_capacity(capacity),
+            rewire: Vec::with_capacity(capacity),
             dfs: Vec::with_capacity(capacity),
             gamma,
+            informed: Informed::new(&start, &goal),
             iterations: 0,
             first_solution_iteration: None,
             direct: false,
@@ -281,21 +324,16 @@ impl<'s> RrtStar<'s> {
             )
         };
         if let (true, Some(c_best)) = (self.cfg.informed, best_cost) {
-            let axis = self.goal - self.start;
-            let c_min = axis.norm();
+            let Informed {
+                c_min,
+                e1,
+                e2,
+                e3,
+                centre,
+            } = self.informed;
             if c_min > 0.0 && c_best > c_min {
-                let e1 = axis / c_min;
-                // An orthonormal frame with e1 first.
-                let helper = if e1.x.abs() < 0.9 {
-                    Vec3::x()
-                } else {
-                    Vec3::y()
-                };
-                let e2 = e1.cross(&helper).normalize();
-                let e3 = e1.cross(&e2);
                 let r1 = 0.5 * c_best;
                 let r2 = 0.5 * (c_best * c_best - c_min * c_min).sqrt();
-                let centre = self.start + 0.5 * axis;
                 for _ in 0..8 {
                     // Uniform in the unit ball by rejection from the cube.
                     let v = loop {
@@ -364,43 +402,74 @@ impl<'s> RrtStar<'s> {
             }
         }
         let mut near = std::mem::take(&mut self.near);
+        // `near_rank` orders the neighbours as a sorted neighbour list would (k-nearest: by
+        // distance, then index; radius: by index; the nearest node, when added, last), so
+        // that ties and the rewiring order do not depend on the order the index returns them.
+        self.near_rank.clear();
         if self.cfg.k_nearest {
             let k = self.k_neighbours();
-            self.kd.k_nearest(&x_new, k, &mut near, &mut self.near_d2);
+            self.kd
+                .k_nearest_unsorted(&x_new, k, &mut near, &mut self.near_d2);
+            for (&n, &d2) in near.iter().zip(&self.near_d2) {
+                self.near_rank
+                    .push(((d2.to_bits() as u128) << 32) | n as u128);
+            }
         } else {
             let r = self.radius();
             self.kd.within(&x_new, r, &mut near);
+            self.near_rank.extend(near.iter().map(|&n| n as u128));
         }
         if !near.contains(&nearest) {
             near.push(nearest);
+            self.near_rank.push(u128::MAX);
         }
         self.near_cost.clear();
         self.near_edge.clear();
-        self.order.clear();
+        self.near_total.clear();
+        if !self.cfg.k_nearest {
+            self.near_d2.clear();
+        }
         for (k, &n) in near.iter().enumerate() {
-            let dn = (self.pos[n as usize] - x_new).norm();
+            // The index's squared distance is the one `norm` would square-root (same
+            // differences, same summation order).
+            let dn = match self.near_d2.get(k) {
+                Some(d2) => d2.sqrt(),
+                None => (self.pos[n as usize] - x_new).norm(),
+            };
             self.near_cost.push(dn);
+            self.near_total.push(self.cost[n as usize] + dn);
             self.near_edge.push(if n == nearest {
                 Edge::Free
             } else {
                 Edge::Unknown
             });
-            self.order.push(k as u32);
         }
-        // Choose parent: cheapest first, lazily collision-checked.
-        {
-            let cost = &self.cost;
-            let near_cost = &self.near_cost;
-            let near_ref = &near;
-            self.order.sort_unstable_by(|&a, &b| {
-                let ca = cost[near_ref[a as usize] as usize] + near_cost[a as usize];
-                let cb = cost[near_ref[b as usize] as usize] + near_cost[b as usize];
-                ca.total_cmp(&cb).then(a.cmp(&b))
-            });
-        }
+        // Choose parent: cheapest (then lowest position in `near`) first, lazily
+        // collision-checked. Only blocked edges are passed over, so picking the cheapest
+        // not-blocked one each time visits them in sorted order without sorting: usually the
+        // first pick is free.
         let mut parent = None;
-        for oi in 0..self.order.len() {
-            let k = self.order[oi] as usize;
+        loop {
+            let mut pick: Option<usize> = None;
+            for (k, &t) in self.near_total.iter().enumerate() {
+                if self.near_edge[k] == Edge::Blocked {
+                    continue;
+                }
+                // Costs are finite and non-negative: `<` orders them as `total_cmp` would.
+                let better = match pick {
+                    None => true,
+                    Some(p) => {
+                        let tp = self.near_total[p];
+                        t < tp || (t == tp && self.near_rank[k] < self.near_rank[p])
+                    }
+                };
+                if better {
+                    pick = Some(k);
+                }
+            }
+            let Some(k) = pick else {
+                break;
+            };
             let n = near[k];
             if self.near_edge[k] == Edge::Unknown {
                 self.near_edge[k] = if self.scene.segment_free(&self.pos[n as usize], &x_new) {
@@ -421,11 +490,23 @@ impl<'s> RrtStar<'s> {
         let parent_node = near[pk];
         let new_cost = self.cost[parent_node as usize] + self.near_cost[pk];
         let new = self.add_node(x_new, parent_node, new_cost);
-        // Rewire.
+        // Rewire, in rank order. Rewiring only lowers costs, so a neighbour that cannot be
+        // improved now cannot be later in the loop either: filter first, then order the few
+        // that remain.
+        self.rewire.clear();
         for (k, &n) in near.iter().enumerate() {
-            if k == pk {
-                continue;
+            if k != pk && new_cost + self.near_cost[k] < self.cost[n as usize] {
+                self.rewire.push(k as u32);
             }
+        }
+        {
+            let rank = &self.near_rank;
+            self.rewire
+                .sort_unstable_by(|&a, &b| rank[a as usize].cmp(&rank[b as usize]));
+        }
+        for ri in 0..self.rewire.len() {
+            let k = self.rewire[ri] as usize;
+            let n = near[k];
             let via_new = new_cost + self.near_cost[k];
             if via_new >= self.cost[n as usize] {
                 continue;
