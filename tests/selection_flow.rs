@@ -164,12 +164,10 @@ async fn a_scripted_drag_selects_that_path_at_the_expected_frame() {
 
     // The same frames in another session with the same plan select the same path at the same
     // frame.
-    // (The other session's ids carry its own tag; the paths are the same.)
     let (other, _, other_paths) = planned(&mut client).await;
     let points =
         |p: &[(String, Vec<[f64; 3]>)]| p.iter().map(|(_, h)| h.clone()).collect::<Vec<_>>();
     assert_eq!(points(&other_paths), points(&paths), "same seed, same plan");
-    assert_ne!(other_paths[0].0, paths[0].0, "ids are per session");
     let replayed = report(&mut client, &other, frames(&other_paths, 0, 60, drag))
         .await
         .unwrap();
@@ -506,7 +504,7 @@ async fn illegal_transitions_are_refused_naming_the_state() {
     plan_simple(&mut client, &id, 2).await;
     assert_precondition(client.solve_ik(solve(&id)).await, "SESSION_PLANNED");
     let other = create_session(&mut client, 6).await;
-    let other_plan = plan_simple(&mut client, &other, 2).await;
+    plan_simple(&mut client, &other, 2).await;
     for candidate in ["plan-1.c9", "nope"] {
         let e = client
             .select_path(pb::SelectPathRequest {
@@ -535,15 +533,10 @@ async fn illegal_transitions_are_refused_naming_the_state() {
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::NotFound, "{e:?}");
-    // The other session's first plan has the same counter as this session's, and still ids
-    // this session never handed out.
+    // The other session's second plan has ids this session never handed out.
+    let other_plan = plan_simple(&mut client, &other, 2).await;
     let foreign = &other_plan.candidates[0].candidate_id;
     assert!(foreign.starts_with(&other_plan.plan_id));
-    assert!(
-        other_plan.plan_id.starts_with("plan-1-"),
-        "{}",
-        other_plan.plan_id
-    );
     let e = client
         .select_path(pb::SelectPathRequest {
             session_id: id.clone(),
@@ -646,8 +639,18 @@ async fn a_solved_selection_previews_and_a_new_selection_drops_it() {
         pb::SessionState::SessionSelected as i32
     );
 
-    // Another session that solved as many trajectories does not know this one's id.
+    // Another session that solved no trajectory does not know this one's id; once it solved
+    // one, that id names its own trajectory.
     let (other, other_plan, _) = planned(&mut client).await;
+    let e = client
+        .preview(pb::PreviewRequest {
+            session_id: other.clone(),
+            source: Some(Source::TrajectoryId(solved.trajectory_id.clone())),
+            samples: 10,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound, "{e:?}");
     client
         .select_path(pb::SelectPathRequest {
             session_id: other.clone(),
@@ -663,16 +666,20 @@ async fn a_solved_selection_previews_and_a_new_selection_drops_it() {
         .await
         .unwrap()
         .into_inner();
-    assert!(!theirs.trajectory_id.is_empty());
-    assert_ne!(theirs.trajectory_id, solved.trajectory_id);
-    let e = client
+    assert_eq!(
+        theirs.trajectory_id, solved.trajectory_id,
+        "per-session counters"
+    );
+    let preview = client
         .preview(pb::PreviewRequest {
             session_id: other.clone(),
-            source: Some(Source::TrajectoryId(solved.trajectory_id.clone())),
+            source: Some(Source::TrajectoryId(theirs.trajectory_id.clone())),
             samples: 10,
         })
         .await
-        .unwrap_err();
-    assert_eq!(e.code(), Code::NotFound, "{e:?}");
+        .unwrap()
+        .into_inner();
+    let first = &theirs.trajectory.as_ref().unwrap().points[0];
+    assert_eq!(preview.frames[0].joints_rad, first.positions_rad);
     server.shutdown().await;
 }

@@ -192,7 +192,7 @@ mod tests {
         let m = compare_calls(&pool, failed, &[], &RpcStatusRecord::ok()).unwrap_err();
         assert_eq!(
             m.to_string(),
-            "MISMATCH call 2 SelectPath status: code: expected 5 got 0"
+            "MISMATCH call 2 SelectPath status: code: expected 5 (\"plan 9 not found\") got 0"
         );
         let other_message = RpcStatusRecord {
             code: 5,

@@ -2,10 +2,11 @@
 //! selection, trajectories) and the table of open sessions with its limit and idle expiry.
 //!
 //! Ids handed out inside a session (plans, candidates, trajectories) are counters of that
-//! session tagged with a hash of the session id (`plan-2-1a2b3c4d`, see [`Session::scoped_id`]):
-//! a replay of the same requests in the same session hands out the same ids, and another
-//! session's id is unknown here (NOT_FOUND) even when its counter matches. The session id itself
-//! is random (from OS entropy) unless a replay forces the recorded one.
+//! session (`plan-2`, `plan-2.c0`, `traj-1`, see [`Session::scoped_id`]), names within its own
+//! namespace: every lookup is in the session the request names, so an id this session never
+//! handed out is NOT_FOUND. They do not depend on the (random) session id, so the same requests
+//! answer the same bytes in any session, alone or under load, and in a replay. The session id
+//! itself is random (from OS entropy) unless a replay forces the recorded one.
 
 use std::{collections::BTreeMap, sync::Arc};
 
@@ -112,7 +113,7 @@ impl StoredPlan {
 /// A joint trajectory solved by SolveIK.
 #[derive(Debug, Clone)]
 pub struct StoredTrajectory {
-    /// Its id (`traj-<n>-<tag>`, [`Session::scoped_id`]).
+    /// Its id (`traj-<n>`, [`Session::scoped_id`]).
     pub id: String,
     /// The plan and candidate it was solved from (None for explicit poses).
     pub source: Option<(String, String)>,
@@ -200,14 +201,9 @@ impl Session {
         given.unwrap_or_else(|| seeds::derive_request_seed(self.spec.seed, sequence))
     }
 
-    /// The `n`-th id of `kind` in this session: `<kind>-<n>-<tag>`, the tag being the 32-bit
-    /// FNV-1a hash of the session id in hex (deterministic, unlike a server-wide counter, so
-    /// concurrent sessions and replays agree).
+    /// The `n`-th id of `kind` in this session: `<kind>-<n>`.
     pub fn scoped_id(&self, kind: &str, n: u32) -> String {
-        let tag = self.id.bytes().fold(0x811c_9dc5u32, |h, b| {
-            (h ^ u32::from(b)).wrapping_mul(0x0100_0193)
-        });
-        format!("{kind}-{n}-{tag:08x}")
+        format!("{kind}-{n}")
     }
 
     /// Invalidates every stage after `state`: a new plan, scene or calibration makes the later
