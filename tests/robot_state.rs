@@ -139,6 +139,125 @@ async fn the_server_drives_a_kortex_simulator_over_tcp() {
 }
 
 #[tokio::test]
+async fn execute_on_a_kortex_robot_installs_the_sessions_protection_zones() {
+    let sim_listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = sim_listener.local_addr().unwrap();
+    let (sim_stop, sim_stopped) = tokio::sync::oneshot::channel::<()>();
+    let sim = tokio::spawn(holoplan_kortex::serve_kortex_sim(
+        sim_listener,
+        KortexSimConfig::default(),
+        async move {
+            let _ = sim_stopped.await;
+        },
+    ));
+    let server = TestServer::start_with(|c| {
+        c.robot = RobotSpec::Kortex {
+            host: "127.0.0.1".into(),
+            port: addr.port(),
+        }
+    })
+    .await;
+    let mut client = server.client().await;
+    let state = until_connected(&mut client).await;
+    let id = support::create_session(&mut client, 3).await;
+    let v = |x, y, z| Some(pb::Vector3 { x, y, z });
+    client
+        .update_scene(pb::UpdateSceneRequest {
+            session_id: id.clone(),
+            scene: Some(pb::Scene {
+                protection_zones: vec![pb::ProtectionZone {
+                    id: "cart".into(),
+                    pose: Some(pb::Pose {
+                        position_m: v(0.0, -0.625, 0.25),
+                        orientation: None,
+                        frame: pb::Frame::Base as i32,
+                    }),
+                    shape: Some(pb::protection_zone::Shape::Sphere(pb::Sphere {
+                        radius_m: 0.125,
+                    })),
+                }],
+                ..Default::default()
+            }),
+        })
+        .await
+        .unwrap();
+    // A 2 cm rise of the tool from where the arm is, solved from its measured joints.
+    let model = holoplan_server::state::gen3_robotiq_2f85();
+    let tool = model.tool_pose(&state.joints.unwrap().positions_rad);
+    let (p, q) = (tool.translation.vector, tool.rotation.into_inner());
+    let poses = (0..=10)
+        .map(|k| {
+            let s = f64::from(k) / 10.0;
+            pb::TimedPose {
+                time_s: s,
+                pose: Some(pb::Pose {
+                    position_m: v(p.x, p.y, p.z + 0.02 * s),
+                    orientation: Some(pb::Quaternion {
+                        w: q.w,
+                        x: q.i,
+                        y: q.j,
+                        z: q.k,
+                    }),
+                    frame: pb::Frame::Base as i32,
+                }),
+            }
+        })
+        .collect();
+    let solved = client
+        .solve_ik(pb::SolveIkRequest {
+            session_id: id.clone(),
+            poses,
+            time_law: pb::TimeLaw::TimeOptimal as i32,
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(solved.valid, "{:?}", solved.validation_errors);
+    let mut progress = client
+        .execute(pb::ExecuteRequest {
+            session_id: id.clone(),
+            trajectory_id: solved.trajectory_id.clone(),
+            confirm: true,
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let mut last = None;
+    while let Some(item) = progress.next().await {
+        last = Some(item.unwrap().status);
+    }
+    assert_eq!(last, Some(pb::ExecutionStatus::ExecutionDone as i32));
+
+    // The robot now enforces the session's zone itself, under the gateway's name (the sizes
+    // are exact in f32, the wire's float).
+    let inspector = holoplan_kortex::KortexDriver::new(holoplan_kortex::KortexConfig {
+        address: addr.to_string(),
+        ..holoplan_kortex::KortexConfig::default()
+    });
+    holoplan_kortex::RobotDriver::connect(&inspector)
+        .await
+        .unwrap();
+    let zones = inspector.protection_zones().await.unwrap();
+    assert_eq!(zones.len(), 1, "{zones:?}");
+    let zone = &zones[0].1;
+    assert_eq!(
+        zone.name,
+        format!("{}cart", holoplan_kortex::GATEWAY_ZONE_PREFIX)
+    );
+    assert_eq!(
+        zone.shape,
+        holoplan_kortex::ZoneShape::Sphere { radius_m: 0.125 }
+    );
+    assert_eq!(zone.base_from_zone_origin_m, [0.0, -0.625, 0.25]);
+    let _ = holoplan_kortex::RobotDriver::disconnect(&inspector).await;
+    server.shutdown().await;
+    let _ = sim_stop.send(());
+    sim.await.unwrap().unwrap();
+}
+
+#[tokio::test]
 async fn an_unreachable_kortex_robot_does_not_stop_the_server() {
     // A listener that accepts nothing yet: connecting times out until the simulator serves it.
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();

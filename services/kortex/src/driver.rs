@@ -5,7 +5,7 @@ use async_trait::async_trait;
 use tokio::sync::watch;
 
 use crate::error::DriverError;
-use crate::types::{JointState, JointTrajectory, ProgressStream, RobotState};
+use crate::types::{JointState, JointTrajectory, ProgressStream, ProtectionZone, RobotState};
 
 /// A robot arm with a gripper.
 ///
@@ -37,4 +37,13 @@ pub trait RobotDriver: Send + Sync + 'static {
     async fn command_gripper(&self, position: f64) -> Result<(), DriverError>;
     /// A watch of the robot state (connection, joints, faults, gripper, arm state).
     fn watch_state(&self) -> watch::Receiver<RobotState>;
+    /// Makes the robot itself enforce `zones` while it moves: the zones this gateway installed
+    /// before (named with [`crate::GATEWAY_ZONE_PREFIX`]) are replaced, the robot's other zones
+    /// are left alone. The default is for robots without zones of their own (the simulated
+    /// arm): nothing to do, since the server checks every trajectory against the zones before
+    /// it sends it.
+    async fn sync_protection_zones(&self, zones: &[ProtectionZone]) -> Result<(), DriverError> {
+        let _ = zones;
+        Ok(())
+    }
 }

@@ -253,6 +253,10 @@ pub enum ZoneShape {
     },
 }
 
+/// The name prefix of the protection zones this gateway installs on a robot
+/// ([`crate::RobotDriver::sync_protection_zones`] replaces exactly those).
+pub const GATEWAY_ZONE_PREFIX: &str = "holoplan:";
+
 /// A protection zone the robot itself enforces (Kortex `Base.ProtectionZone`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ProtectionZone {

@@ -383,6 +383,59 @@ async fn protection_zones_and_measured_angles_round_trip() {
 }
 
 #[tokio::test(start_paused = true)]
+async fn syncing_zones_replaces_the_gateways_own_and_keeps_the_rest() {
+    use holoplan_kortex::{GATEWAY_ZONE_PREFIX, ProtectionZone, ZoneShape};
+    let h = start_sim(KortexSimConfig::default()).await;
+    let driver = connected(&h).await;
+    let zone = |name: &str, radius_m: f64| ProtectionZone {
+        name: name.to_owned(),
+        enabled: true,
+        shape: ZoneShape::Sphere { radius_m },
+        base_from_zone_origin_m: [0.5, 0.0, 0.25],
+        base_from_zone_rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        envelope_thickness_m: 0.0,
+    };
+    // A zone someone set up on the robot by hand stays.
+    let theirs = zone("operator wall", 0.5);
+    driver.create_protection_zone(&theirs).await.unwrap();
+    driver
+        .sync_protection_zones(&[zone("head", 0.25), zone("cart", 0.375)])
+        .await
+        .unwrap();
+    let names = |zones: Vec<(u32, ProtectionZone)>| -> Vec<String> {
+        zones.into_iter().map(|(_, z)| z.name).collect()
+    };
+    assert_eq!(
+        names(driver.protection_zones().await.unwrap()),
+        [
+            "operator wall".to_owned(),
+            format!("{GATEWAY_ZONE_PREFIX}head"),
+            format!("{GATEWAY_ZONE_PREFIX}cart"),
+        ]
+    );
+    // The next sync replaces the gateway's zones, whatever they were.
+    // (Sizes exact in f32, the wire's float.)
+    driver
+        .sync_protection_zones(&[zone("cart", 0.125)])
+        .await
+        .unwrap();
+    let zones = driver.protection_zones().await.unwrap();
+    assert_eq!(
+        names(zones.clone()),
+        [
+            "operator wall".to_owned(),
+            format!("{GATEWAY_ZONE_PREFIX}cart")
+        ]
+    );
+    assert_eq!(zones[1].1.shape, ZoneShape::Sphere { radius_m: 0.125 });
+    driver.sync_protection_zones(&[]).await.unwrap();
+    assert_eq!(
+        names(driver.protection_zones().await.unwrap()),
+        ["operator wall"]
+    );
+}
+
+#[tokio::test(start_paused = true)]
 async fn keepalive_keeps_a_quiet_client_in_control() {
     let h = start_sim(KortexSimConfig::default()).await;
     // No polling, short robot-side timeouts: only the 150 ms keep-alive holds the session.

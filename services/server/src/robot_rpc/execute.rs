@@ -200,6 +200,12 @@ async fn start(
         ));
     }
 
+    // The robot enforces the session's zones itself too (a no-op on the simulated arm).
+    state
+        .robot
+        .sync_protection_zones(&super::zones::robot_zones(&session.scene))
+        .await?;
+
     // The first motion starts under the lock, so that its refusal is this call's status.
     let epoch = state.stop_epoch.load(Ordering::SeqCst);
     let first_stream = match (&approach, program.steps.first()) {

@@ -1,5 +1,6 @@
 //! The robot RPCs: GetRobotState, WatchRobot, Stop, EmergencyStop, ClearFaults, CommandGripper
-//! (here) and Execute ([`execute`], with its pre-send checks in [`checks`]).
+//! (here) and Execute ([`execute`], with its pre-send checks in [`checks`] and the zones it has the
+//! robot enforce in [`zones`]).
 //!
 //! Contract:
 //! - Every robot RPC works in any session state, and `session_id` may be empty. A given session
@@ -15,6 +16,7 @@
 
 mod checks;
 mod execute;
+mod zones;
 
 use std::{sync::Arc, time::Duration};
 
