@@ -29,9 +29,15 @@ enum Command {
         /// A file whose first line is the operator token (or set HOLOPLAN_TOKEN).
         #[arg(long, env = "HOLOPLAN_TOKEN_FILE")]
         token_file: Option<String>,
-        /// Serve on a non-loopback address without an operator token.
+        /// Serve on a non-loopback address without an operator token or TLS.
         #[arg(long)]
         insecure: bool,
+        /// Serve TLS (rustls) with this PEM certificate chain (needs --tls-key).
+        #[arg(long, env = "HOLOPLAN_TLS_CERT")]
+        tls_cert: Option<String>,
+        /// The PEM private key of --tls-cert.
+        #[arg(long, env = "HOLOPLAN_TLS_KEY")]
+        tls_key: Option<String>,
     },
     /// Serve a simulated Kinova arm over the Kortex TCP protocol, to rehearse without a robot
     /// (`holoplan serve --robot kortex://127.0.0.1:10000`).
@@ -79,6 +85,8 @@ fn main() -> ExitCode {
             robot,
             token_file,
             insecure,
+            tls_cert,
+            tls_key,
         } => serve(RawConfig {
             listen,
             sessions_dir,
@@ -87,6 +95,8 @@ fn main() -> ExitCode {
             token: std::env::var("HOLOPLAN_TOKEN").ok(),
             token_file,
             insecure,
+            tls_cert,
+            tls_key,
         }),
         Command::KortexSim { listen } => kortex_sim(&listen),
         Command::Replay { files, update } => replay(&files, update),

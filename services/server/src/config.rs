@@ -5,7 +5,7 @@ use std::{net::SocketAddr, path::PathBuf, time::Duration};
 
 use serde::{Deserialize, Serialize};
 
-use crate::limits::Limits;
+use crate::limits::{CallLimits, Limits};
 
 /// Which robot the server drives.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -85,8 +85,41 @@ pub struct RawConfig {
     pub token: Option<String>,
     /// `--token-file`: a file holding the operator token (first line).
     pub token_file: Option<String>,
-    /// `--insecure`: allow a non-loopback address without a token.
+    /// `--insecure`: allow a non-loopback address without a token or TLS.
     pub insecure: bool,
+    /// `--tls-cert` / `HOLOPLAN_TLS_CERT`: the server's PEM certificate chain.
+    pub tls_cert: Option<String>,
+    /// `--tls-key` / `HOLOPLAN_TLS_KEY`: the PEM private key of that certificate.
+    pub tls_key: Option<String>,
+}
+
+/// The server's TLS identity, read from `--tls-cert` and `--tls-key` at start-up so a missing or
+/// unreadable file refuses to start instead of failing on the first connection.
+#[derive(Clone)]
+pub struct TlsIdentity {
+    /// The PEM certificate chain.
+    pub cert_pem: Vec<u8>,
+    /// The PEM private key.
+    pub key_pem: Vec<u8>,
+}
+
+impl TlsIdentity {
+    /// tonic's (rustls) server configuration for this identity.
+    pub fn server_config(&self) -> tonic::transport::ServerTlsConfig {
+        tonic::transport::ServerTlsConfig::new().identity(tonic::transport::Identity::from_pem(
+            &self.cert_pem,
+            &self.key_pem,
+        ))
+    }
+}
+
+impl std::fmt::Debug for TlsIdentity {
+    // The key never reaches a log.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TlsIdentity")
+            .field("cert_pem_bytes", &self.cert_pem.len())
+            .finish_non_exhaustive()
+    }
 }
 
 /// The validated configuration. It serializes into each recording's metadata (fields that do
@@ -120,6 +153,13 @@ pub struct Config {
     /// The operator token robot-moving RPCs need, if any. Never recorded.
     #[serde(skip)]
     pub operator_token: Option<String>,
+    /// TLS (rustls) for every connection, if configured. Never recorded.
+    #[serde(skip)]
+    pub tls: Option<TlsIdentity>,
+    /// Limits on calls in flight and their duration (the tower stack). Not recorded: they shape
+    /// load, and a deadline that cut a plan short is recorded as its iteration counts.
+    #[serde(skip)]
+    pub calls: CallLimits,
     /// A session unused for this long is closed (its recording finished).
     #[serde(with = "duration_s")]
     pub session_idle_timeout: Duration,
@@ -165,6 +205,8 @@ impl Config {
             robot: RobotSpec::Sim,
             limits: Limits::default(),
             operator_token: None,
+            tls: None,
+            calls: CallLimits::default(),
             session_idle_timeout: Duration::from_secs(30 * 60),
             idle_sweep_period: Duration::from_secs(10),
             execution_watchdog: Duration::from_secs(1),
@@ -212,12 +254,15 @@ impl Config {
         if token.as_deref() == Some("") {
             errors.push("token: must not be empty".to_owned());
         }
+        let tls = read_tls(raw, &mut errors);
         if let Some(addr) = listen {
-            // Anyone who can reach a non-loopback port could move the arm.
-            if !addr.ip().is_loopback() && token.is_none() && !raw.insecure {
+            // Anyone who can reach a non-loopback port could move the arm, or read the token
+            // off the wire: either one is enough to turn this away (`--insecure` overrides).
+            if !addr.ip().is_loopback() && token.is_none() && tls.is_none() && !raw.insecure {
                 errors.push(format!(
                     "listen {addr}: serving beyond this machine needs an operator token \
-                     (HOLOPLAN_TOKEN or --token-file); pass --insecure to serve without one"
+                     (HOLOPLAN_TOKEN or --token-file) or TLS (--tls-cert and --tls-key); \
+                     pass --insecure to serve without either"
                 ));
             }
         }
@@ -226,9 +271,50 @@ impl Config {
                 let mut config = Self::new(listen, sessions_dir);
                 config.robot = robot;
                 config.operator_token = token;
+                config.tls = tls;
                 Ok(config)
             }
             _ => Err(ConfigErrors(errors)),
+        }
+    }
+}
+
+/// Reads `--tls-cert` and `--tls-key` (both or neither) and checks that rustls accepts them.
+fn read_tls(raw: &RawConfig, errors: &mut Vec<String>) -> Option<TlsIdentity> {
+    let (cert_path, key_path) = match (&raw.tls_cert, &raw.tls_key) {
+        (None, None) => return None,
+        (Some(cert), Some(key)) => (cert, key),
+        (Some(_), None) => {
+            errors.push("tls-key: missing; --tls-cert needs --tls-key".to_owned());
+            return None;
+        }
+        (None, Some(_)) => {
+            errors.push("tls-cert: missing; --tls-key needs --tls-cert".to_owned());
+            return None;
+        }
+    };
+    let mut read = |flag: &str, path: &str| {
+        std::fs::read(path)
+            .map_err(|e| errors.push(format!("{flag} {path:?}: {e}")))
+            .ok()
+    };
+    let cert_pem = read("tls-cert", cert_path);
+    let key_pem = read("tls-key", key_path);
+    let identity = TlsIdentity {
+        cert_pem: cert_pem?,
+        key_pem: key_pem?,
+    };
+    // rustls parses both now, so a key that does not fit or a file that is not PEM refuses to
+    // start rather than failing every handshake later.
+    match tonic::transport::Server::builder().tls_config(identity.server_config()) {
+        Ok(_) => Some(identity),
+        Err(e) => {
+            let cause =
+                std::error::Error::source(&e).map_or_else(|| e.to_string(), ToString::to_string);
+            errors.push(format!(
+                "tls-cert {cert_path:?} / tls-key {key_path:?}: not a usable certificate and key: {cause}"
+            ));
+            None
         }
     }
 }
@@ -274,6 +360,77 @@ mod tests {
             ..raw("127.0.0.1:1", "s", "sim")
         };
         assert!(Config::from_raw(&both).is_err());
+    }
+
+    /// A self-signed certificate for localhost and its key, written into `dir`.
+    fn write_identity(dir: &std::path::Path) -> (String, String) {
+        let made = rcgen::generate_simple_self_signed(vec!["localhost".to_owned()]).unwrap();
+        let cert = dir.join("cert.pem");
+        let key = dir.join("key.pem");
+        std::fs::write(&cert, made.cert.pem()).unwrap();
+        std::fs::write(&key, made.key_pair.serialize_pem()).unwrap();
+        (cert.display().to_string(), key.display().to_string())
+    }
+
+    #[test]
+    fn tls_needs_both_files_and_names_the_missing_flag() {
+        let only_cert = RawConfig {
+            tls_cert: Some("c.pem".into()),
+            ..raw("127.0.0.1:1", "s", "sim")
+        };
+        let e = Config::from_raw(&only_cert).unwrap_err();
+        assert!(e.0.iter().any(|m| m.starts_with("tls-key: missing")), "{e}");
+        let only_key = RawConfig {
+            tls_key: Some("k.pem".into()),
+            ..raw("127.0.0.1:1", "s", "sim")
+        };
+        let e = Config::from_raw(&only_key).unwrap_err();
+        assert!(
+            e.0.iter().any(|m| m.starts_with("tls-cert: missing")),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn unreadable_or_unusable_tls_files_are_refused_each_by_its_flag() {
+        let dir = tempfile::tempdir().unwrap();
+        let missing = RawConfig {
+            tls_cert: Some(dir.path().join("nope.pem").display().to_string()),
+            tls_key: Some(dir.path().join("nokey.pem").display().to_string()),
+            ..raw("127.0.0.1:1", "s", "sim")
+        };
+        let e = Config::from_raw(&missing).unwrap_err();
+        assert_eq!(e.0.len(), 2, "{e}");
+        assert!(e.0[0].starts_with("tls-cert"), "{e}");
+        assert!(e.0[1].starts_with("tls-key"), "{e}");
+
+        let garbage = dir.path().join("garbage.pem");
+        std::fs::write(&garbage, "not a certificate").unwrap();
+        let (_, key) = write_identity(dir.path());
+        let unusable = RawConfig {
+            tls_cert: Some(garbage.display().to_string()),
+            tls_key: Some(key),
+            ..raw("127.0.0.1:1", "s", "sim")
+        };
+        let e = Config::from_raw(&unusable).unwrap_err();
+        assert!(e.to_string().contains("not a usable certificate"), "{e}");
+    }
+
+    #[test]
+    fn tls_counts_as_secure_beyond_loopback() {
+        let dir = tempfile::tempdir().unwrap();
+        let (cert, key) = write_identity(dir.path());
+        let tls = RawConfig {
+            tls_cert: Some(cert),
+            tls_key: Some(key),
+            ..raw("0.0.0.0:50051", "s", "sim")
+        };
+        let config = Config::from_raw(&tls).unwrap();
+        let identity = config.tls.expect("tls configured");
+        assert!(!identity.cert_pem.is_empty());
+        // The key never shows in a debug print of the configuration.
+        let shown = format!("{identity:?}");
+        assert!(!shown.contains("PRIVATE"), "{shown}");
     }
 
     #[test]

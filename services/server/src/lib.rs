@@ -7,6 +7,7 @@
 //! # Layout
 //! - [`config`]: flags and environment, validated with every error at once.
 //! - [`limits`]: the request limits table.
+//! - [`stack`]: the tower stack around every HoloPlan call (load shedding, deadlines, spans).
 //! - [`error`]: the one error -> `tonic::Status` table.
 //! - [`session`]: sessions, their state machine and the session table.
 //! - [`service`]: the RPC handlers.
@@ -31,6 +32,7 @@ pub mod selection_rpc;
 pub mod service;
 pub mod session;
 mod sessions_rpc;
+pub mod stack;
 pub mod state;
 
 use std::{future::Future, sync::Arc};
@@ -101,6 +103,7 @@ pub async fn run_with_state(
     let service = HoloPlanServer::new(HoloPlanService::new(state.clone()))
         .max_decoding_message_size(max_message_bytes)
         .max_encoding_message_size(max_message_bytes);
+    let service = stack::CallStack::new(service, state.config.calls.clone());
 
     // Idle sessions are closed in the background; the task ends with the server.
     let sweeper = tokio::spawn({
@@ -120,8 +123,16 @@ pub async fn run_with_state(
         }
     });
 
-    tracing::info!(addr = ?listener.local_addr().ok(), "holoplan serving");
-    let result = Server::builder()
+    let mut server = Server::builder();
+    if let Some(tls) = &state.config.tls {
+        server = server.tls_config(tls.server_config())?;
+    }
+    tracing::info!(
+        addr = ?listener.local_addr().ok(),
+        tls = state.config.tls.is_some(),
+        "holoplan serving"
+    );
+    let result = server
         // gRPC-Web arrives over HTTP/1.1; tonic-web translates it, CORS lets browsers call.
         .accept_http1(true)
         .layer(CorsLayer::permissive())

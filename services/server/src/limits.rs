@@ -4,6 +4,8 @@
 //! and tested at the limit and one past it. The defaults are the table's; a deployment may change
 //! them through [`crate::Config`].
 
+use std::time::Duration;
+
 use serde::{Deserialize, Serialize};
 
 /// Limits on what clients may ask for.
@@ -57,6 +59,32 @@ impl Default for Limits {
             max_message_bytes: 4 * 1024 * 1024,
             max_label_bytes: 256,
             max_urdf_bytes: 1024 * 1024,
+        }
+    }
+}
+
+/// Limits on calls rather than on what they ask: enforced by the tower stack
+/// ([`crate::stack`]) around every `holoplan.v1.HoloPlan` call (health and reflection are not
+/// limited, so health stays answerable under overload).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CallLimits {
+    /// HoloPlan calls being handled at once, server-wide; one more is shed at once with
+    /// RESOURCE_EXHAUSTED instead of queueing. A server-streaming call counts until its stream
+    /// is returned (its items are then sent without holding a slot).
+    pub max_concurrent_calls: usize,
+    /// The longest a call may take to answer when its client set no shorter `grpc-timeout`;
+    /// past it the call answers DEADLINE_EXCEEDED. The effective deadline is passed on to the
+    /// handler, so planning stops early and answers with what it has (its iteration counts).
+    pub request_timeout: Duration,
+}
+
+impl Default for CallLimits {
+    fn default() -> Self {
+        Self {
+            // Twice the open-session limit: each session may have a call and a stream being set up.
+            max_concurrent_calls: 128,
+            // Long enough for a plan at the iteration limit on a small machine.
+            request_timeout: Duration::from_secs(120),
         }
     }
 }

@@ -47,6 +47,7 @@ pub(crate) struct SessionCall {
 impl HoloPlanService {
     /// Starts a call on session `id`: NOT_FOUND for an unknown (or another session's) id.
     pub(crate) async fn begin(&self, id: &str) -> Result<SessionCall, Status> {
+        crate::stack::record_session(id);
         let handle = self
             .state
             .sessions
@@ -197,6 +198,7 @@ impl HoloPlan for HoloPlanService {
         let handle =
             sessions_rpc::create_session(&self.state, &mut request).map_err(Status::from)?;
         let mut session = handle.lock_owned().await;
+        crate::stack::record_session(&session.id);
         let sequence = session.next_sequence();
         let result = Ok(pb::CreateSessionResponse {
             session: Some(sessions_rpc::session_info(&session)),

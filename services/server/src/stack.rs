@@ -1,0 +1,274 @@
+//! The tower stack around every `holoplan.v1.HoloPlan` call, composed once in [`CallStack`].
+//!
+//! In order, for each call:
+//! 1. a `rpc` tracing span with the call's `path`; the handler fills in its `session` once it
+//!    has read the id from the message ([`record_session`]);
+//! 2. a server-wide concurrency limit with load shedding: past
+//!    [`CallLimits::max_concurrent_calls`] a call is answered RESOURCE_EXHAUSTED at once
+//!    (tonic's own limit is per connection and queues; a headset retrying on one connection
+//!    would never see it);
+//! 3. the deadline: the shorter of the client's `grpc-timeout` and
+//!    [`CallLimits::request_timeout`] is written back into `grpc-timeout`, so the handler sees
+//!    the effective deadline (planning stops early and answers with its iteration counts), and a
+//!    call that has not answered by then is answered DEADLINE_EXCEEDED (DESIGN.md's errors
+//!    table; tonic's own timeout would say CANCELLED).
+//!
+//! Refusals are proper gRPC trailers-only responses (HTTP 200, `grpc-status` in the headers,
+//! no body) through [`crate::error`]'s table, never an HTTP error. Message size limits are set
+//! on the generated service itself (`max_decoding_message_size`). Health and reflection are
+//! outside the stack: they stay answerable under overload.
+
+use std::{
+    future::Future,
+    pin::Pin,
+    sync::Arc,
+    task::{Context, Poll},
+    time::Duration,
+};
+
+use tokio::sync::Semaphore;
+use tonic::{Status, server::NamedService};
+use tower::Service;
+use tracing::Instrument;
+
+use crate::{error::ServiceError, limits::CallLimits};
+
+/// The `grpc-timeout` request header.
+const GRPC_TIMEOUT: &str = "grpc-timeout";
+
+/// `inner` behind the call stack (see the module doc).
+#[derive(Debug, Clone)]
+pub struct CallStack<S> {
+    inner: S,
+    permits: Arc<Semaphore>,
+    limits: CallLimits,
+}
+
+impl<S> CallStack<S> {
+    /// Wraps `inner` with `limits`.
+    pub fn new(inner: S, limits: CallLimits) -> Self {
+        Self {
+            inner,
+            permits: Arc::new(Semaphore::new(limits.max_concurrent_calls)),
+            limits,
+        }
+    }
+}
+
+impl<S: NamedService> NamedService for CallStack<S> {
+    const NAME: &'static str = S::NAME;
+}
+
+impl<S, ReqBody, ResBody> Service<http::Request<ReqBody>> for CallStack<S>
+where
+    S: Service<http::Request<ReqBody>, Response = http::Response<ResBody>> + Clone + Send + 'static,
+    S::Future: Send + 'static,
+    S::Error: Send + 'static,
+    ReqBody: Send + 'static,
+    ResBody: Default + Send + 'static,
+{
+    type Response = http::Response<ResBody>;
+    type Error = S::Error;
+    type Future = Pin<Box<dyn Future<Output = Result<Self::Response, Self::Error>> + Send>>;
+
+    fn poll_ready(&mut self, cx: &mut Context<'_>) -> Poll<Result<(), Self::Error>> {
+        self.inner.poll_ready(cx)
+    }
+
+    fn call(&mut self, mut request: http::Request<ReqBody>) -> Self::Future {
+        let span = tracing::info_span!(
+            "rpc",
+            path = %request.uri().path(),
+            session = tracing::field::Empty,
+        );
+        let Ok(permit) = self.permits.clone().try_acquire_owned() else {
+            let refusal = ServiceError::ResourceExhausted {
+                what: "concurrent calls",
+                limit: self.limits.max_concurrent_calls,
+            };
+            tracing::warn!(parent: &span, "load shed: {refusal}");
+            return Box::pin(std::future::ready(Ok(trailers_only(refusal.into()))));
+        };
+
+        let client_timeout = parse_grpc_timeout(request.headers());
+        let timeout = client_timeout.map_or(self.limits.request_timeout, |t| {
+            t.min(self.limits.request_timeout)
+        });
+        if let Ok(value) = http::HeaderValue::from_str(&encode_grpc_timeout(timeout)) {
+            request.headers_mut().insert(GRPC_TIMEOUT, value);
+        }
+        // Created now, before tonic's own timer (outside this service) on the same header, and
+        // a little early, so DEADLINE_EXCEEDED reaches the client before its own timer fires
+        // and says CANCELLED.
+        let answer_by = tokio::time::sleep(timeout.saturating_sub(answer_margin(timeout)));
+
+        // The clone that was polled ready is the one that must be called.
+        let clone = self.inner.clone();
+        let mut inner = std::mem::replace(&mut self.inner, clone);
+        let response = {
+            let _entered = span.enter();
+            inner.call(request)
+        };
+        Box::pin(
+            async move {
+                let _permit = permit;
+                tokio::select! {
+                    biased;
+                    response = response => response,
+                    () = answer_by => {
+                        let expired = ServiceError::DeadlineExceeded(format!(
+                            "no answer within {timeout:?} ({})",
+                            if client_timeout.is_some_and(|t| t <= timeout) {
+                                "the call's grpc-timeout"
+                            } else {
+                                "the server's request timeout"
+                            }
+                        ));
+                        tracing::info!("{expired}");
+                        Ok(trailers_only(expired.into()))
+                    }
+                }
+            }
+            .instrument(span),
+        )
+    }
+}
+
+/// Fills in the current call span's session id (called by handlers once they have read it).
+pub fn record_session(session_id: &str) {
+    tracing::Span::current().record("session", session_id);
+}
+
+/// A trailers-only gRPC response carrying `status`.
+fn trailers_only<B: Default>(status: Status) -> http::Response<B> {
+    status.into_http()
+}
+
+/// How much earlier than its deadline a call is answered: a twentieth, at most 20 ms.
+fn answer_margin(timeout: Duration) -> Duration {
+    (timeout / 20).min(Duration::from_millis(20))
+}
+
+/// The call's `grpc-timeout` (e.g. `100m`); absent or malformed means none.
+pub fn parse_grpc_timeout(headers: &http::HeaderMap) -> Option<Duration> {
+    let text = headers.get(GRPC_TIMEOUT)?.to_str().ok()?;
+    let unit_at = text.len().checked_sub(1)?;
+    let (digits, unit) = (text.get(..unit_at)?, text.get(unit_at..)?);
+    // The gRPC spec allows at most 8 digits.
+    if digits.is_empty() || digits.len() > 8 || !digits.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    let value: u64 = digits.parse().ok()?;
+    Some(match unit {
+        "H" => Duration::from_secs(value * 3600),
+        "M" => Duration::from_secs(value * 60),
+        "S" => Duration::from_secs(value),
+        "m" => Duration::from_millis(value),
+        "u" => Duration::from_micros(value),
+        "n" => Duration::from_nanos(value),
+        _ => return None,
+    })
+}
+
+/// `timeout` as a `grpc-timeout` value: the finest unit that fits in 8 digits, rounded down.
+pub fn encode_grpc_timeout(timeout: Duration) -> String {
+    const MAX: u128 = 99_999_999;
+    let micros = timeout.as_micros();
+    if micros <= MAX {
+        return format!("{micros}u");
+    }
+    let millis = timeout.as_millis();
+    if millis <= MAX {
+        return format!("{millis}m");
+    }
+    let secs = u128::from(timeout.as_secs());
+    if secs <= MAX {
+        return format!("{secs}S");
+    }
+    format!("{}H", (secs / 3600).min(MAX))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn headers(value: &str) -> http::HeaderMap {
+        let mut h = http::HeaderMap::new();
+        h.insert(GRPC_TIMEOUT, value.parse().unwrap());
+        h
+    }
+
+    #[test]
+    fn grpc_timeout_parses_every_unit() {
+        for (text, expected) in [
+            ("2H", Duration::from_secs(7200)),
+            ("3M", Duration::from_secs(180)),
+            ("4S", Duration::from_secs(4)),
+            ("250m", Duration::from_millis(250)),
+            ("7u", Duration::from_micros(7)),
+            ("99999999n", Duration::from_nanos(99_999_999)),
+        ] {
+            assert_eq!(parse_grpc_timeout(&headers(text)), Some(expected), "{text}");
+        }
+        for bad in ["", "m", "100", "100x", "123456789m", "-1m", "1.5S", "+1m"] {
+            let h = if bad.is_empty() {
+                http::HeaderMap::new()
+            } else {
+                headers(bad)
+            };
+            assert_eq!(parse_grpc_timeout(&h), None, "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn encoded_timeouts_read_back_within_their_unit() {
+        for timeout in [
+            Duration::ZERO,
+            Duration::from_micros(1),
+            Duration::from_millis(250),
+            Duration::from_secs(99),
+            Duration::from_secs(101),
+            Duration::from_secs(120_000),
+            Duration::from_secs(u64::MAX / 4),
+        ] {
+            let text = encode_grpc_timeout(timeout);
+            assert!(text.len() <= 9, "{text}");
+            let back = parse_grpc_timeout(&headers(&text)).unwrap();
+            assert!(back <= timeout, "{timeout:?} -> {text} -> {back:?}");
+        }
+        assert_eq!(encode_grpc_timeout(Duration::from_millis(250)), "250000u");
+        assert_eq!(encode_grpc_timeout(Duration::from_secs(120)), "120000m");
+    }
+
+    #[test]
+    fn refusals_are_trailers_only_grpc_responses() {
+        let response: http::Response<tonic::body::Body> = trailers_only(
+            ServiceError::ResourceExhausted {
+                what: "concurrent calls",
+                limit: 3,
+            }
+            .into(),
+        );
+        assert_eq!(response.status(), http::StatusCode::OK);
+        assert_eq!(response.headers()["content-type"], "application/grpc");
+        assert_eq!(
+            response.headers()["grpc-status"],
+            (tonic::Code::ResourceExhausted as i32).to_string().as_str()
+        );
+        let status = Status::from_header_map(response.headers()).unwrap();
+        assert!(status.message().contains("concurrent calls"), "{status:?}");
+    }
+
+    #[test]
+    fn the_margin_is_small_and_never_the_whole_deadline() {
+        assert_eq!(
+            answer_margin(Duration::from_millis(100)),
+            Duration::from_millis(5)
+        );
+        assert_eq!(
+            answer_margin(Duration::from_secs(60)),
+            Duration::from_millis(20)
+        );
+        assert_eq!(answer_margin(Duration::ZERO), Duration::ZERO);
+    }
+}

@@ -1,0 +1,163 @@
+//! The tower stack end to end: load shedding answers RESOURCE_EXHAUSTED while health stays
+//! SERVING; a call past its deadline answers DEADLINE_EXCEEDED (not CANCELLED); the server's
+//! request timeout reaches the planner, which stops early and answers with what it has.
+
+mod support;
+
+use std::time::Duration;
+
+use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
+use support::{TestServer, home_oriented_pose};
+use tonic::{Code, transport::Channel};
+use tonic_health::pb::{
+    HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
+};
+
+/// One generous bound per test, so a hang fails instead of blocking CI.
+const BOUND: Duration = Duration::from_secs(120);
+
+const CANDIDATES: u32 = 32;
+const ITERATIONS: u32 = 100_000;
+
+/// A plan at the candidate and iteration limits: far longer than any deadline below.
+fn long_plan(session_id: &str) -> pb::PlanCandidatesRequest {
+    pb::PlanCandidatesRequest {
+        session_id: session_id.to_owned(),
+        start: Some(home_oriented_pose(0.45, -0.2, 0.35)),
+        goal: Some(home_oriented_pose(0.45, 0.2, 0.35)),
+        candidates: CANDIDATES,
+        iterations: ITERATIONS,
+        seed: Some(3),
+        ..Default::default()
+    }
+}
+
+async fn serving(channel: Channel) -> i32 {
+    HealthClient::new(channel)
+        .check(HealthCheckRequest::default())
+        .await
+        .unwrap()
+        .into_inner()
+        .status
+}
+
+fn get(session_id: &str) -> pb::GetSessionRequest {
+    pb::GetSessionRequest {
+        session_id: session_id.to_owned(),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn over_the_concurrency_limit_calls_are_shed_and_health_serves() {
+    tokio::time::timeout(BOUND, async {
+        let server = TestServer::start_with(|c| {
+            c.calls.max_concurrent_calls = 1;
+            c.record_sessions = false;
+        })
+        .await;
+        let channel = server.channel().await;
+        let mut client = HoloPlanClient::new(channel.clone());
+        let busy = support::create_session(&mut client, 1).await;
+        let other = support::create_session(&mut client, 2).await;
+
+        // The one slot is taken by a long plan...
+        let long = tokio::spawn({
+            let mut client = HoloPlanClient::new(channel.clone());
+            async move { client.plan_candidates(long_plan(&busy)).await }
+        });
+        // ...so once it is in, any other call is shed at once (until then they pass).
+        let shed = loop {
+            match client.get_session(get(&other)).await {
+                Ok(_) => tokio::time::sleep(Duration::from_millis(10)).await,
+                Err(status) => break status,
+            }
+        };
+        // A gRPC status, not an HTTP 503 (tonic would read that as UNAVAILABLE).
+        assert_eq!(shed.code(), Code::ResourceExhausted, "{shed:?}");
+        assert!(shed.message().contains("concurrent calls"), "{shed:?}");
+        assert_eq!(
+            serving(channel.clone()).await,
+            ServingStatus::Serving as i32
+        );
+
+        // The long call's client goes away; its slot comes back and calls pass again.
+        long.abort();
+        let _ = long.await;
+        while let Err(status) = client.get_session(get(&other)).await {
+            assert_eq!(status.code(), Code::ResourceExhausted, "{status:?}");
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        assert_eq!(serving(channel).await, ServingStatus::Serving as i32);
+    })
+    .await
+    .expect("the shedding test finished within its bound");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_call_past_its_deadline_answers_deadline_exceeded() {
+    tokio::time::timeout(BOUND, async {
+        let server = TestServer::start().await;
+        let channel = server.channel().await;
+        let mut client = HoloPlanClient::new(channel.clone());
+        let id = support::create_session(&mut client, 5).await;
+
+        // Calls on one session are serialised: while the long plan holds the session, a call
+        // on it waits, and its deadline passes.
+        let long = tokio::spawn({
+            let mut client = HoloPlanClient::new(channel.clone());
+            let id = id.clone();
+            async move { client.plan_candidates(long_plan(&id)).await }
+        });
+        let expired = loop {
+            let mut request = tonic::Request::new(get(&id));
+            request.set_timeout(Duration::from_millis(400));
+            match client.get_session(request).await {
+                Ok(_) => tokio::time::sleep(Duration::from_millis(10)).await,
+                Err(status) => break status,
+            }
+        };
+        assert_eq!(expired.code(), Code::DeadlineExceeded, "{expired:?}");
+        assert!(expired.message().contains("grpc-timeout"), "{expired:?}");
+        assert_eq!(
+            serving(channel.clone()).await,
+            ServingStatus::Serving as i32
+        );
+        long.abort();
+        let _ = long.await;
+        server.shutdown().await;
+    })
+    .await
+    .expect("the deadline test finished within its bound");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_request_timeout_reaches_the_planner_which_answers_early() {
+    tokio::time::timeout(BOUND, async {
+        let server =
+            TestServer::start_with(|c| c.calls.request_timeout = Duration::from_secs(3)).await;
+        let mut client = server.client().await;
+        let id = support::create_session(&mut client, 9).await;
+
+        // No client deadline: the server's request timeout is the call's deadline, passed on
+        // to the planner, which stops early and says how far each candidate got (DESIGN.md:
+        // "a deadline may stop a run early; the response then says how many iterations").
+        let plan = client
+            .plan_candidates(long_plan(&id))
+            .await
+            .expect("the planner answers before the request timeout")
+            .into_inner();
+        assert_eq!(plan.candidates.len(), CANDIDATES as usize);
+        let run: u64 = plan
+            .candidates
+            .iter()
+            .map(|c| u64::from(c.iterations_run))
+            .sum();
+        assert!(
+            run < u64::from(CANDIDATES) * u64::from(ITERATIONS),
+            "every candidate ran its whole budget: the deadline did not reach the planner"
+        );
+        server.shutdown().await;
+    })
+    .await
+    .expect("the request-timeout test finished within its bound");
+}
