@@ -9,10 +9,16 @@
 // world coordinates here, through the session's calibration: Calibrate answers base_from_world
 // in the server's right-handed version of the world frame, so
 //   unity = ToUnity(R^-1 * (base - t)),  with right-handed (a, b, c) -> Unity (-b, c, a).
+// Robot-moving RPCs (Execute, CommandGripper, ClearFaults) need the operator token when the server
+// has one: pass OperatorHeaders as the call's headers, e.g.
+//   connection.Client.Execute(request, headers: connection.OperatorHeaders);
+// Stop and EmergencyStop never need it. Serve TLS (--tls-cert/--tls-key) and use an https URL
+// whenever a token travels beyond a lab network.
 // This file has no UnityEngine dependency, so it builds in HoloplanUnity.csproj.
 
 using System;
 using System.Net.Http;
+using Grpc.Core;
 using Grpc.Net.Client;
 using Grpc.Net.Client.Web;
 using Holoplan.V1;
@@ -27,9 +33,23 @@ namespace Holoplan.Unity
         /// <summary>The generated client (Holoplan.V1.HoloPlan.HoloPlanClient).</summary>
         public HoloPlan.HoloPlanClient Client { get; }
 
-        /// <summary>Connects to <paramref name="serverUrl"/>, e.g. http://192.168.1.20:50051.</summary>
-        public HoloplanConnection(string serverUrl)
+        /// <summary>
+        /// `authorization: Bearer TOKEN` for robot-moving calls; empty when no token was given
+        /// (a server without a token needs none).
+        /// </summary>
+        public Metadata OperatorHeaders { get; }
+
+        /// <summary>
+        /// Connects to <paramref name="serverUrl"/>, e.g. http://192.168.1.20:50051, with the
+        /// server's operator token if it has one (HOLOPLAN_TOKEN on the server).
+        /// </summary>
+        public HoloplanConnection(string serverUrl, string operatorToken = null)
         {
+            OperatorHeaders = new Metadata();
+            if (!string.IsNullOrEmpty(operatorToken))
+            {
+                OperatorHeaders.Add("authorization", "Bearer " + operatorToken);
+            }
             // GrpcWeb (binary), not GrpcWebText: the server accepts both, binary is smaller.
             var handler = new GrpcWebHandler(GrpcWebMode.GrpcWeb, new HttpClientHandler());
             channel = GrpcChannel.ForAddress(serverUrl, new GrpcChannelOptions

@@ -86,8 +86,8 @@ impl HoloPlanService {
     }
 
     /// Ends the setup of a server-streaming call: records its effective request now, then each
-    /// item as it is sent and the final status when the stream ends (CANCELLED if the client
-    /// went away), and answers with the stream.
+    /// item as it is sent and the final status when the stream ends (CANCELLED as soon as the
+    /// client went away, even between items), and answers with the stream.
     #[allow(
         dead_code,
         reason = "WatchSelection and Execute use it; they are being wired"
@@ -138,6 +138,12 @@ impl HoloPlanService {
                 };
                 let item = tokio::select! {
                     item = stream.next() => item,
+                    // A client gone from a quiet stream (no item to fail sending) still ends
+                    // the call, so its recording gets its status.
+                    () = tx.closed() => {
+                        end = Some(Status::cancelled("the client went away"));
+                        break;
+                    }
                     () = shutting_down => {
                         let status = Status::unavailable("the server is shutting down");
                         end = Some(status.clone());

@@ -13,6 +13,11 @@
 //!    call that has not answered by then is answered DEADLINE_EXCEEDED (DESIGN.md's errors
 //!    table; tonic's own timeout would say CANCELLED).
 //!
+//! 4. wire refusals: a request tonic could not decode (not protobuf, truncated, over the message
+//!    size limit) is answered INVALID_ARGUMENT naming `request` (or the field prost names), as
+//!    DESIGN.md's table says for malformed input, instead of tonic's INTERNAL / OUT_OF_RANGE
+//!    (INTERNAL is kept for bugs).
+//!
 //! Refusals are proper gRPC trailers-only responses (HTTP 200, `grpc-status` in the headers,
 //! no body) through [`crate::error`]'s table, never an HTTP error. Message size limits are set
 //! on the generated service itself (`max_decoding_message_size`). Health and reflection are
@@ -26,8 +31,9 @@ use std::{
     time::Duration,
 };
 
+use holoplan_proto::convert::FieldError;
 use tokio::sync::Semaphore;
-use tonic::{Status, server::NamedService};
+use tonic::{Code, Status, server::NamedService};
 use tower::Service;
 use tracing::Instrument;
 
@@ -114,7 +120,7 @@ where
                 let _permit = permit;
                 tokio::select! {
                     biased;
-                    response = response => response,
+                    response = response => response.map(refine_wire_refusal),
                     () = answer_by => {
                         let expired = ServiceError::DeadlineExceeded(format!(
                             "no answer within {timeout:?} ({})",
@@ -132,6 +138,69 @@ where
             .instrument(span),
         )
     }
+}
+
+/// Rewrites tonic's own refusal of an undecodable request (a trailers-only response carrying
+/// its `Status`) into INVALID_ARGUMENT; any other response passes unchanged.
+fn refine_wire_refusal<B: Default>(response: http::Response<B>) -> http::Response<B> {
+    match response.extensions().get::<Status>().and_then(wire_refusal) {
+        Some(field) => {
+            tracing::info!("malformed request: {field}");
+            trailers_only(ServiceError::InvalidArgument(field).into())
+        }
+        None => response,
+    }
+}
+
+/// The field error for a status tonic's codec produced while decoding the request, if it is one.
+/// Handlers never answer OUT_OF_RANGE, and their INTERNAL messages start `internal error:`.
+pub fn wire_refusal(status: &Status) -> Option<FieldError> {
+    const UNDECODABLE: &str = "failed to decode Protobuf message: ";
+    let message = status.message();
+    match status.code() {
+        Code::OutOfRange if message.starts_with("Error, decoded message length too large") => {
+            Some(FieldError {
+                path: "request".to_owned(),
+                rule: format!("must fit the message size limit ({message})"),
+            })
+        }
+        Code::Internal => {
+            if let Some(detail) = message.strip_prefix(UNDECODABLE) {
+                Some(FieldError {
+                    path: prost_field_path(detail).unwrap_or_else(|| "request".to_owned()),
+                    rule: format!("must be a valid protobuf message ({detail})"),
+                })
+            } else if message.starts_with("Unexpected EOF decoding stream")
+                || message.starts_with("protocol error: received message with invalid compression")
+            {
+                Some(FieldError {
+                    path: "request".to_owned(),
+                    rule: format!("must be one complete gRPC message ({message})"),
+                })
+            } else {
+                None
+            }
+        }
+        _ => None,
+    }
+}
+
+/// The proto path of the field prost names in a decode error, if it names one: prost lists the
+/// fields innermost first (`Vector3.x: Pose.position_m: PlanCandidatesRequest.start: reason`),
+/// the path reads outermost first (`start.position_m.x`).
+fn prost_field_path(detail: &str) -> Option<String> {
+    let mut fields: Vec<&str> = detail
+        .split(": ")
+        .map_while(|part| {
+            let (message, field) = part.split_once('.')?;
+            let ident = |s: &str| {
+                !s.is_empty() && s.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_')
+            };
+            (ident(message) && ident(field)).then_some(field)
+        })
+        .collect();
+    fields.reverse();
+    (!fields.is_empty()).then(|| fields.join("."))
 }
 
 /// Fills in the current call span's session id (called by handlers once they have read it).
@@ -259,6 +328,113 @@ mod tests {
         assert!(status.message().contains("concurrent calls"), "{status:?}");
     }
 
+    /// A service answering with the `grpc-timeout` it was given, after `delay`.
+    fn echo_deadline(
+        delay: Duration,
+    ) -> impl Service<
+        http::Request<()>,
+        Response = http::Response<String>,
+        Error = std::convert::Infallible,
+        Future = impl Send,
+    > + Clone
+    + Send
+    + 'static {
+        tower::service_fn(move |request: http::Request<()>| async move {
+            tokio::time::sleep(delay).await;
+            let seen = request
+                .headers()
+                .get(GRPC_TIMEOUT)
+                .map(|v| v.to_str().unwrap().to_owned())
+                .unwrap_or_default();
+            Ok(http::Response::new(seen))
+        })
+    }
+
+    fn limits(calls: usize, timeout: Duration) -> CallLimits {
+        CallLimits {
+            max_concurrent_calls: calls,
+            request_timeout: timeout,
+        }
+    }
+
+    fn call_with(timeout: Option<&str>) -> http::Request<()> {
+        let mut request = http::Request::new(());
+        if let Some(t) = timeout {
+            request
+                .headers_mut()
+                .insert(GRPC_TIMEOUT, t.parse().unwrap());
+        }
+        request
+    }
+
+    fn code_of<B>(response: &http::Response<B>) -> Option<Code> {
+        Status::from_header_map(response.headers()).map(|s| s.code())
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn the_effective_deadline_is_passed_on_to_the_handler() {
+        use tower::ServiceExt;
+        let stack = CallStack::new(
+            echo_deadline(Duration::ZERO),
+            limits(4, Duration::from_secs(120)),
+        );
+        // The client's, when shorter than the server's.
+        let seen = stack
+            .clone()
+            .oneshot(call_with(Some("250m")))
+            .await
+            .unwrap();
+        assert_eq!(seen.body(), "250000u");
+        // The server's, when the client gave none or a longer one.
+        let seen = stack.clone().oneshot(call_with(None)).await.unwrap();
+        assert_eq!(seen.body(), "120000m");
+        let seen = stack.oneshot(call_with(Some("5H"))).await.unwrap();
+        assert_eq!(seen.body(), "120000m");
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_late_answer_is_deadline_exceeded_before_the_deadline() {
+        use tower::ServiceExt;
+        let slow = CallStack::new(
+            echo_deadline(Duration::from_secs(10)),
+            limits(4, Duration::from_secs(2)),
+        );
+        let started = tokio::time::Instant::now();
+        let response = slow.clone().oneshot(call_with(Some("1S"))).await.unwrap();
+        assert_eq!(code_of(&response), Some(Code::DeadlineExceeded));
+        // On the paused clock: exactly the deadline less the margin.
+        assert_eq!(started.elapsed(), Duration::from_millis(980));
+        let response = slow.oneshot(call_with(None)).await.unwrap();
+        let status = Status::from_header_map(response.headers()).unwrap();
+        assert_eq!(status.code(), Code::DeadlineExceeded);
+        assert!(status.message().contains("request timeout"), "{status:?}");
+        // In time: the handler's own answer passes.
+        let quick = CallStack::new(
+            echo_deadline(Duration::from_millis(10)),
+            limits(4, Duration::from_secs(2)),
+        );
+        let response = quick.oneshot(call_with(Some("1S"))).await.unwrap();
+        assert_eq!(code_of(&response), None);
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn past_the_limit_calls_are_shed_at_once_and_slots_come_back() {
+        use tower::ServiceExt;
+        let stack = CallStack::new(
+            echo_deadline(Duration::from_secs(5)),
+            limits(2, Duration::from_secs(60)),
+        );
+        let first = tokio::spawn(stack.clone().oneshot(call_with(None)));
+        let second = tokio::spawn(stack.clone().oneshot(call_with(None)));
+        tokio::task::yield_now().await;
+        let shed = stack.clone().oneshot(call_with(None)).await.unwrap();
+        assert_eq!(code_of(&shed), Some(Code::ResourceExhausted));
+        assert_eq!(code_of(&first.await.unwrap().unwrap()), None);
+        assert_eq!(code_of(&second.await.unwrap().unwrap()), None);
+        let again = stack.oneshot(call_with(None)).await.unwrap();
+        assert_eq!(code_of(&again), None);
+    }
+
     #[test]
     fn the_margin_is_small_and_never_the_whole_deadline() {
         assert_eq!(
@@ -270,5 +446,53 @@ mod tests {
             Duration::from_millis(20)
         );
         assert_eq!(answer_margin(Duration::ZERO), Duration::ZERO);
+    }
+}
+
+#[cfg(test)]
+mod wire_tests {
+    use super::*;
+    use holoplan_proto::pb;
+    use prost::Message;
+
+    /// tonic's status for `bytes` decoded as a PlanCandidatesRequest.
+    fn undecodable(bytes: &[u8]) -> Status {
+        let error = pb::PlanCandidatesRequest::decode(bytes).unwrap_err();
+        Status::internal(error.to_string())
+    }
+
+    #[test]
+    fn a_nested_decode_error_names_the_field_path() {
+        // start { position_m { x: <length-delimited instead of a double> } }
+        let status = undecodable(&[0x12, 0x04, 0x0a, 0x02, 0x0a, 0x00]);
+        let field = wire_refusal(&status).unwrap();
+        assert_eq!(field.path, "start.position_m.x", "{status:?}");
+        assert!(field.rule.contains("invalid wire type"), "{field}");
+    }
+
+    #[test]
+    fn undecodable_and_oversized_requests_are_invalid_arguments_and_bugs_stay_internal() {
+        let field = wire_refusal(&undecodable(&[0xff, 0xff, 0xff])).unwrap();
+        assert_eq!(field.path, "request");
+        let truncated = wire_refusal(&Status::internal("Unexpected EOF decoding stream.")).unwrap();
+        assert_eq!(truncated.path, "request");
+        let oversized = Status::out_of_range(
+            "Error, decoded message length too large: found 5000000 bytes, the limit is: 4194304 bytes",
+        );
+        let field = wire_refusal(&oversized).unwrap();
+        assert!(field.rule.contains("4194304"), "{field}");
+        // A handler's own INTERNAL (a bug) is not rewritten.
+        let bug: Status =
+            ServiceError::Internal("failed to decode Protobuf message: x".into()).into();
+        assert_eq!(wire_refusal(&bug), None);
+        assert_eq!(wire_refusal(&Status::not_found("session")), None);
+
+        // The rewrite keeps the response a trailers-only gRPC response.
+        let refused = refine_wire_refusal::<tonic::body::Body>(oversized.into_http());
+        let status = Status::from_header_map(refused.headers()).unwrap();
+        assert_eq!(status.code(), Code::InvalidArgument);
+        assert!(status.message().starts_with("request: "), "{status:?}");
+        let passed = refine_wire_refusal::<tonic::body::Body>(Status::not_found("x").into_http());
+        assert_eq!(passed.headers()["grpc-status"], "5");
     }
 }

@@ -1,0 +1,345 @@
+//! Faults end to end: clients that vanish mid-stream (StreamCandidates, WatchSelection,
+//! WatchRobot, Execute) leave a server that keeps serving, health SERVING, the arm stopped by
+//! the watchdog, and the session's recording complete with every call's status; and a
+//! server-streaming RPC over gRPC-Web, framed by hand over HTTP/1.1, with its trailers.
+
+mod support;
+
+use std::{sync::Arc, time::Duration};
+
+use bytes::{Buf, BufMut, Bytes, BytesMut};
+use holoplan_kortex::{SimArm, SimArmConfig};
+use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
+use http_body_util::{BodyExt, Full};
+use hyper_util::{client::legacy::Client, rt::TokioExecutor};
+use prost::Message;
+use support::{TestServer, home_oriented_pose};
+use tokio_stream::StreamExt;
+use tonic::transport::Channel;
+use tonic_health::pb::{
+    HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
+};
+
+/// One generous bound per test, so a hang fails instead of blocking CI.
+const BOUND: Duration = Duration::from_secs(120);
+
+async fn serving(channel: Channel) -> i32 {
+    HealthClient::new(channel)
+        .check(HealthCheckRequest::default())
+        .await
+        .unwrap()
+        .into_inner()
+        .status
+}
+
+fn plan_request(session_id: &str, candidates: u32) -> pb::PlanCandidatesRequest {
+    pb::PlanCandidatesRequest {
+        session_id: session_id.to_owned(),
+        start: Some(home_oriented_pose(0.45, -0.2, 0.35)),
+        goal: Some(home_oriented_pose(0.45, 0.2, 0.35)),
+        candidates,
+        iterations: 1500,
+        seed: Some(1),
+        ..Default::default()
+    }
+}
+
+/// A short straight tool path from the home pose, 5 cm up.
+fn poses_from_home() -> Vec<pb::TimedPose> {
+    let model = holoplan_server::state::gen3_robotiq_2f85();
+    let start = model.tool_pose(model.home_rad());
+    let p = start.translation.vector;
+    let q = start.rotation.into_inner();
+    (0..=10)
+        .map(|k| {
+            let s = f64::from(k) / 10.0;
+            pb::TimedPose {
+                time_s: 0.5 * s,
+                pose: Some(pb::Pose {
+                    position_m: Some(pb::Vector3 {
+                        x: p.x,
+                        y: p.y,
+                        z: p.z + 0.05 * s,
+                    }),
+                    orientation: Some(pb::Quaternion {
+                        w: q.w,
+                        x: q.i,
+                        y: q.j,
+                        z: q.k,
+                    }),
+                    frame: pb::Frame::Base as i32,
+                }),
+            }
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn clients_vanishing_mid_stream_leave_the_server_serving_and_recording() {
+    tokio::time::timeout(BOUND, async {
+        // A slow arm (a twentieth of real time), so Execute is mid-way when its client goes;
+        // the watchdog then stops it.
+        let arm = SimArm::new(SimArmConfig {
+            speed_factor: 0.05,
+            ..SimArmConfig::default()
+        })
+        .unwrap();
+        let server = TestServer::start_with_robot(
+            |c| c.execution_watchdog = Duration::from_millis(200),
+            Arc::new(arm),
+        )
+        .await;
+        let channel = server.channel().await;
+        let mut client = HoloPlanClient::new(channel.clone());
+        let id = support::create_session(&mut client, 21).await;
+
+        // StreamCandidates: one candidate read, then the client is gone.
+        {
+            let mut vanishing = server.client().await;
+            let mut stream = vanishing
+                .stream_candidates(plan_request(&id, 4))
+                .await
+                .unwrap()
+                .into_inner();
+            let first = stream.next().await.unwrap().unwrap();
+            assert_eq!(first.total, 4);
+        }
+        // WatchSelection: opened, then dropped before any event.
+        {
+            let mut vanishing = server.client().await;
+            let stream = vanishing
+                .watch_selection(pb::WatchSelectionRequest {
+                    session_id: id.clone(),
+                })
+                .await
+                .unwrap()
+                .into_inner();
+            drop(stream);
+        }
+        // WatchRobot: the current state read (more come only as it changes), then dropped.
+        {
+            let mut vanishing = server.client().await;
+            let mut stream = vanishing
+                .watch_robot(pb::WatchRobotRequest {
+                    session_id: id.clone(),
+                    max_rate_hz: 50,
+                })
+                .await
+                .unwrap()
+                .into_inner();
+            stream.next().await.unwrap().unwrap();
+        }
+        // Execute: the first progress read, then the client is gone with the arm moving.
+        let solved = client
+            .solve_ik(pb::SolveIkRequest {
+                session_id: id.clone(),
+                poses: poses_from_home(),
+                time_law: pb::TimeLaw::TimeOptimal as i32,
+                ..Default::default()
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert!(solved.valid, "{:?}", solved.validation_errors);
+        {
+            let mut vanishing = server.client().await;
+            let mut stream = vanishing
+                .execute(pb::ExecuteRequest {
+                    session_id: id.clone(),
+                    trajectory_id: solved.trajectory_id.clone(),
+                    confirm: true,
+                    ..Default::default()
+                })
+                .await
+                .unwrap()
+                .into_inner();
+            stream.next().await.unwrap().unwrap();
+        }
+
+        // The server keeps serving: health, the same session, a new session's plan.
+        assert_eq!(
+            serving(channel.clone()).await,
+            ServingStatus::Serving as i32
+        );
+        let other = support::create_session(&mut client, 22).await;
+        let plan = support::plan_simple(&mut client, &other, 2).await;
+        assert_eq!(plan.candidates.len(), 2);
+        // The watchdog stops the arm its client left moving (the session turns aborted).
+        loop {
+            let state = client
+                .get_session(pb::GetSessionRequest {
+                    session_id: id.clone(),
+                })
+                .await
+                .unwrap()
+                .into_inner()
+                .session
+                .unwrap()
+                .state;
+            if state == pb::SessionState::SessionAborted as i32 {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        for session_id in [id.clone(), other] {
+            client
+                .close_session(pb::CloseSessionRequest { session_id })
+                .await
+                .unwrap();
+        }
+        assert_eq!(serving(channel).await, ServingStatus::Serving as i32);
+
+        // The vanished clients' session left a complete recording: every call has its status,
+        // the streams' included.
+        let mut found = false;
+        for entry in std::fs::read_dir(server.sessions_dir.path()).unwrap() {
+            let path = entry.unwrap().path();
+            let recording = holoplan_recorder::read_session(&std::fs::read(&path).unwrap())
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            assert!(recording.complete, "{} is not finished", path.display());
+            let rpcs: Vec<&str> = recording.calls.iter().map(|c| c.rpc.as_str()).collect();
+            for call in &recording.calls {
+                assert!(
+                    call.status.is_some(),
+                    "{} has no status in {rpcs:?}",
+                    call.rpc
+                );
+            }
+            if rpcs.contains(&"Execute") {
+                found = true;
+                for rpc in ["StreamCandidates", "SolveIK", "Execute"] {
+                    assert!(rpcs.contains(&rpc), "{rpc} missing from {rpcs:?}");
+                }
+                let streamed = recording
+                    .calls
+                    .iter()
+                    .find(|c| c.rpc == "StreamCandidates")
+                    .unwrap();
+                assert!(
+                    !streamed.responses.is_empty(),
+                    "the read candidate was not recorded"
+                );
+            }
+        }
+        assert!(found, "no recording of the vanished clients' session");
+        server.shutdown().await;
+    })
+    .await
+    .expect("the vanishing-clients test finished within its bound");
+}
+
+/// One gRPC-Web frame: flag byte, big-endian length, payload.
+fn web_frame(flag: u8, payload: &[u8]) -> Bytes {
+    let mut frame = BytesMut::with_capacity(5 + payload.len());
+    frame.put_u8(flag);
+    frame.put_u32(u32::try_from(payload.len()).unwrap());
+    frame.put_slice(payload);
+    frame.freeze()
+}
+
+/// Splits a gRPC-Web response body into its data frames and its trailer frame's lines.
+fn web_frames(mut body: Bytes) -> (Vec<Bytes>, Vec<(String, String)>) {
+    let mut messages = Vec::new();
+    let mut trailers = Vec::new();
+    while body.has_remaining() {
+        assert!(body.len() >= 5, "a truncated frame header: {body:?}");
+        let flag = body.get_u8();
+        let len = body.get_u32() as usize;
+        assert!(
+            body.len() >= len,
+            "a truncated frame: {len} > {}",
+            body.len()
+        );
+        let payload = body.split_to(len);
+        if flag & 0x80 == 0 {
+            messages.push(payload);
+        } else {
+            let text = std::str::from_utf8(&payload).unwrap();
+            for line in text.split("\r\n").filter(|l| !l.is_empty()) {
+                let (name, value) = line.split_once(':').unwrap();
+                trailers.push((name.trim().to_ascii_lowercase(), value.trim().to_owned()));
+            }
+        }
+    }
+    (messages, trailers)
+}
+
+async fn web_call(
+    http1: &Client<hyper_util::client::legacy::connect::HttpConnector, Full<Bytes>>,
+    url: String,
+    message: &impl Message,
+) -> http::Response<Bytes> {
+    let request = http::Request::post(url)
+        .header(http::header::CONTENT_TYPE, "application/grpc-web+proto")
+        .header("x-grpc-web", "1")
+        .body(Full::new(web_frame(0, &message.encode_to_vec())))
+        .unwrap();
+    let response = http1.request(request).await.unwrap();
+    let (parts, body) = response.into_parts();
+    let body = body.collect().await.unwrap().to_bytes();
+    http::Response::from_parts(parts, body)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_server_stream_over_grpc_web_framed_by_hand() {
+    tokio::time::timeout(BOUND, async {
+        let server = TestServer::start().await;
+        let mut client = server.client().await;
+        let id = support::create_session(&mut client, 31).await;
+        // HTTP/1.1, as a headset's gRPC-Web client speaks.
+        let http1: Client<_, Full<Bytes>> = Client::builder(TokioExecutor::new()).build_http();
+        let url = format!("{}/holoplan.v1.HoloPlan/StreamCandidates", server.url());
+
+        let response = web_call(&http1, url.clone(), &plan_request(&id, 3)).await;
+        assert_eq!(response.status(), http::StatusCode::OK);
+        assert_eq!(response.version(), http::Version::HTTP_11);
+        assert!(
+            response.headers()[http::header::CONTENT_TYPE]
+                .to_str()
+                .unwrap()
+                .starts_with("application/grpc-web"),
+            "{:?}",
+            response.headers()
+        );
+        let (messages, trailers) = web_frames(response.into_body());
+        let candidates: Vec<pb::StreamCandidatesResponse> = messages
+            .iter()
+            .map(|m| pb::StreamCandidatesResponse::decode(m.clone()).unwrap())
+            .collect();
+        assert_eq!(candidates.len(), 3, "{candidates:?}");
+        let plan_id = &candidates[0].plan_id;
+        assert!(!plan_id.is_empty());
+        for streamed in &candidates {
+            assert_eq!(streamed.total, 3);
+            assert_eq!(&streamed.plan_id, plan_id);
+            assert!(streamed.candidate.is_some());
+        }
+        assert!(
+            trailers.contains(&("grpc-status".into(), "0".into())),
+            "{trailers:?}"
+        );
+
+        // A refused stream: the status comes in headers (trailers-only) or a trailer frame.
+        let response = web_call(&http1, url, &plan_request("no-such-session", 3)).await;
+        assert_eq!(response.status(), http::StatusCode::OK);
+        let in_headers = response
+            .headers()
+            .get("grpc-status")
+            .map(|v| v.to_str().unwrap().to_owned());
+        let (messages, trailers) = web_frames(response.into_body());
+        assert!(messages.is_empty());
+        let code = in_headers.or_else(|| {
+            trailers
+                .iter()
+                .find(|(name, _)| name == "grpc-status")
+                .map(|(_, v)| v.clone())
+        });
+        assert_eq!(
+            code.as_deref(),
+            Some((tonic::Code::NotFound as i32).to_string().as_str())
+        );
+        server.shutdown().await;
+    })
+    .await
+    .expect("the gRPC-Web streaming test finished within its bound");
+}
