@@ -8,7 +8,8 @@
 //!    holograms (WORLD frame), around a camera-sized obstacle: a 0.10 x 0.10 x 0.15 m box
 //!    standing between them (the scene of `examples/pick_place.toml`).
 //! 4. SelectPath: the shortest candidate that is OK and reachable.
-//! 5. SolveIK from the robot's measured joints, cosine time law.
+//! 5. SolveIK from the robot's measured joints, timed optimally within the joint limits (the
+//!    cosine law over the plan's own duration can exceed the acceleration limits).
 //! 6. Execute with `confirm` (and `approach`, since the arm starts away from the pick pose),
 //!    with a progress bar; then GetSession and CloseSession.
 //!
@@ -273,6 +274,7 @@ pub(crate) async fn run(client: &mut Client, args: DemoArgs, json: bool) -> anyh
     let solved = client
         .solve_ik(pb::SolveIkRequest {
             session_id: id.clone(),
+            time_law: pb::TimeLaw::TimeOptimal as i32,
             ..Default::default()
         })
         .await
