@@ -7,9 +7,6 @@ mod support;
 use support::TestServer;
 
 #[test]
-#[ignore = "the demo's Execute is refused: its pick pose is solved 1.9 rad from the arm's measured \
-            joints on joint 6, past the 0.5 rad an approach move may cover; the demo must start \
-            its plan from the measured tool pose (or solve from the measured joints)"]
 fn demo_runs_pick_and_place_to_done_and_records_it() {
     let server = TestServer::start();
     let view = server.holoctl(&["--json", "demo"]).json();

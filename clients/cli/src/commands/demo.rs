@@ -8,10 +8,13 @@
 //!    holograms (WORLD frame), around a camera-sized obstacle: a 0.10 x 0.10 x 0.15 m box
 //!    standing between them (the scene of `examples/pick_place.toml`).
 //! 4. SelectPath: the shortest candidate that is OK and reachable.
-//! 5. SolveIK from the robot's measured joints, timed optimally within the joint limits (the
-//!    cosine law over the plan's own duration can exceed the acceleration limits).
-//! 6. Execute with `confirm` (and `approach`, since the arm starts away from the pick pose),
-//!    with a progress bar; then GetSession and CloseSession.
+//! 5. The arm goes to the pick pose first: SolveIK of a straight tool move (with SLERP) from its
+//!    measured tool pose (FK of GetRobotState's joints with the default model) to the pick
+//!    pose, then Execute with `confirm`: an explicit-pose trajectory, as an operator would send.
+//! 6. SolveIK of the selection from the robot's measured joints (now at the pick pose), timed
+//!    optimally within the joint limits (the cosine law over the plan's own duration can exceed
+//!    the acceleration limits).
+//! 7. Execute with `confirm`, with a progress bar; then GetSession and CloseSession.
 //!
 //! Any step failing stops the demo with that step's gRPC code and message.
 
@@ -217,6 +220,100 @@ fn step(title: &str, view: &impl Render, json: bool) {
 }
 
 /// Runs the demo.
+/// Samples of the move to the pick pose.
+const MOVE_SAMPLES: u32 = 40;
+
+/// The straight tool move from `from` to `to` (BASE frame), orientation by SLERP, timed 0..1 s
+/// (SolveIK retimes it within the joint limits).
+fn straight_move(
+    from: &holoplan_planner::math::Pose,
+    to: &holoplan_planner::math::Pose,
+) -> Vec<pb::TimedPose> {
+    (0..=MOVE_SAMPLES)
+        .map(|k| {
+            let s = f64::from(k) / f64::from(MOVE_SAMPLES);
+            let p = from.translation.vector.lerp(&to.translation.vector, s);
+            let q = from.rotation.slerp(&to.rotation, s).into_inner();
+            pb::TimedPose {
+                time_s: s,
+                pose: Some(pb::Pose {
+                    position_m: Some(vector([p.x, p.y, p.z])),
+                    orientation: Some(pb::Quaternion {
+                        w: q.w,
+                        x: q.i,
+                        y: q.j,
+                        z: q.k,
+                    }),
+                    frame: pb::Frame::Base as i32,
+                }),
+            }
+        })
+        .collect()
+}
+
+/// Moves the arm from where it is to the pick pose: SolveIK of a straight move, then Execute.
+async fn move_to_pick(client: &mut Client, id: &str, json: bool) -> anyhow::Result<()> {
+    let state = client
+        .get_robot_state(pb::GetRobotStateRequest {
+            session_id: id.to_owned(),
+        })
+        .await
+        .with_context(failed("GetRobotState"))?
+        .into_inner();
+    let joints = state
+        .state
+        .and_then(|s| s.joints)
+        .context("the robot reports no joints")?
+        .positions_rad;
+    let model = holoplan_planner::model::RobotModel::gen3_robotiq_2f85();
+    model
+        .check_joints("measured joints", &joints)
+        .context("the robot's joints do not fit the Gen3 model")?;
+    let here = model.tool_pose(&joints);
+    let [w, x, y, z] = TOOL_DOWN;
+    let pick = holoplan_planner::math::Pose::from_parts(
+        nalgebra::Translation3::new(PICK_M[0], PICK_M[1], PICK_M[2]),
+        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)),
+    );
+    let solved = client
+        .solve_ik(pb::SolveIkRequest {
+            session_id: id.to_owned(),
+            poses: straight_move(&here, &pick),
+            time_law: pb::TimeLaw::TimeOptimal as i32,
+            ..Default::default()
+        })
+        .await
+        .with_context(failed("SolveIK (the move to the pick pose)"))?
+        .into_inner();
+    let solve = SolveView::new(&solved);
+    step("solve the move to the pick pose", &solve, json);
+    anyhow::ensure!(
+        solve.valid && !solve.trajectory_id.is_empty(),
+        "the move to the pick pose is not executable: {}",
+        solve.validation_errors.join("; ")
+    );
+    if !json {
+        println!("== move to the pick pose (confirmed)");
+    }
+    let moved = super::execute::run_execution(
+        client,
+        pb::ExecuteRequest {
+            session_id: id.to_owned(),
+            trajectory_id: solve.trajectory_id.clone(),
+            confirm: true,
+            ..Default::default()
+        },
+        json,
+    )
+    .await?;
+    anyhow::ensure!(
+        moved.status == pb::ExecutionStatus::ExecutionDone.as_str_name(),
+        "the move to the pick pose ended {}",
+        moved.status
+    );
+    Ok(())
+}
+
 pub(crate) async fn run(client: &mut Client, args: DemoArgs, json: bool) -> anyhow::Result<()> {
     let created = client
         .create_session(pb::CreateSessionRequest {
@@ -271,6 +368,8 @@ pub(crate) async fn run(client: &mut Client, args: DemoArgs, json: bool) -> anyh
     let selection = SelectionView::new(selected.selection.as_ref());
     step("select", &selection, json);
 
+    move_to_pick(client, &id, json).await?;
+
     let solved = client
         .solve_ik(pb::SolveIkRequest {
             session_id: id.clone(),
@@ -297,7 +396,6 @@ pub(crate) async fn run(client: &mut Client, args: DemoArgs, json: bool) -> anyh
             session_id: id.clone(),
             trajectory_id: solve.trajectory_id.clone(),
             confirm: true,
-            approach: true,
             ..Default::default()
         },
         json,
