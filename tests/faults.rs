@@ -343,3 +343,92 @@ async fn a_server_stream_over_grpc_web_framed_by_hand() {
     .await
     .expect("the gRPC-Web streaming test finished within its bound");
 }
+
+/// A unary call whose client gives up is not cut off half-way: the handler runs to its end, so
+/// the session's recording has the call (request, response, status) and the numbering stays
+/// contiguous, and the recording replays bit for bit.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_unary_call_its_client_abandons_is_still_recorded_and_replays() {
+    tokio::time::timeout(BOUND, async {
+        let server = TestServer::start().await;
+        let mut client = server.client().await;
+        let id = support::create_session(&mut client, 21).await;
+        // 8 candidates x 30,000 iterations around a box: seconds of planning, far beyond the
+        // client's 50 ms.
+        let mut big = plan_request(&id, 8);
+        big.iterations = 30_000;
+        // A box across the straight line, so that RRT* has to run.
+        big.scene = Some(pb::Scene {
+            obstacles: vec![pb::Obstacle {
+                id: "box".into(),
+                pose: Some(home_oriented_pose(0.45, 0.0, 0.35)),
+                shape: Some(pb::obstacle::Shape::Box(pb::Box {
+                    half_extents: Some(pb::Vector3 {
+                        x: 0.05,
+                        y: 0.05,
+                        z: 0.05,
+                    }),
+                })),
+            }],
+            ..Default::default()
+        });
+        let _ = tokio::time::timeout(
+            Duration::from_millis(50),
+            client.clone().plan_candidates(big),
+        )
+        .await;
+        // The next call on the session waits for the abandoned plan, then answers.
+        client
+            .get_session(pb::GetSessionRequest {
+                session_id: id.clone(),
+            })
+            .await
+            .unwrap();
+        client
+            .close_session(pb::CloseSessionRequest {
+                session_id: id.clone(),
+            })
+            .await
+            .unwrap();
+        assert_eq!(
+            serving(server.channel().await).await,
+            ServingStatus::Serving as i32
+        );
+
+        let path = std::fs::read_dir(server.sessions_dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+            .unwrap();
+        let recording = holoplan_recorder::read_session(&std::fs::read(&path).unwrap()).unwrap();
+        let rpcs: Vec<(u32, &str)> = recording
+            .calls
+            .iter()
+            .map(|c| (c.call, c.rpc.as_str()))
+            .collect();
+        let numbers: Vec<u32> = rpcs.iter().map(|(n, _)| *n).collect();
+        let first = numbers[0];
+        assert_eq!(
+            numbers,
+            (first..first + numbers.len() as u32).collect::<Vec<_>>(),
+            "{rpcs:?}"
+        );
+        let plan = recording
+            .calls
+            .iter()
+            .find(|c| c.rpc == "PlanCandidates")
+            .unwrap_or_else(|| panic!("the abandoned plan is not recorded: {rpcs:?}"));
+        assert_eq!(plan.status.as_ref().map(|s| s.code), Some(0));
+        assert_eq!(plan.responses.len(), 1);
+        // (replay runs its own paused runtime, so off this one)
+        let report =
+            tokio::task::spawn_blocking(move || holoplan_server::replay::replay_file(&path))
+                .await
+                .unwrap()
+                .unwrap();
+        assert!(report.is_ok(), "{report}");
+        server.shutdown().await;
+    })
+    .await
+    .unwrap();
+}

@@ -18,6 +18,9 @@
 //!    DESIGN.md's table says for malformed input, instead of tonic's INTERNAL / OUT_OF_RANGE
 //!    (INTERNAL is kept for bugs).
 //!
+//! Each handler runs in its own task, to its end: a client that leaves or a deadline that answers
+//! first does not cut it off half-way, so every call that took a sequence number is recorded.
+//!
 //! Refusals are proper gRPC trailers-only responses (HTTP 200, `grpc-status` in the headers,
 //! no body) through [`crate::error`]'s table, never an HTTP error. Message size limits are set
 //! on the generated service itself (`max_decoding_message_size`). Health and reflection are
@@ -115,12 +118,30 @@ where
             let _entered = span.enter();
             inner.call(request)
         };
-        Box::pin(
+        // The handler runs to its end in a task of its own, even when the client goes away or
+        // the deadline answers first: a handler dropped half-way would have taken its call's
+        // sequence number and maybe changed the session without recording either, and a replay
+        // could not follow. Handlers are bounded (iteration budgets, the planner's stop at the
+        // deadline), and the task keeps the concurrency permit while it runs.
+        let handler = tokio::spawn(
             async move {
                 let _permit = permit;
+                response.await
+            }
+            .instrument(span.clone()),
+        );
+        Box::pin(
+            async move {
                 tokio::select! {
                     biased;
-                    response = response => response.map(refine_wire_refusal),
+                    joined = handler => match joined {
+                        Ok(response) => response.map(refine_wire_refusal),
+                        Err(e) => {
+                            tracing::error!("the handler task failed: {e}");
+                            let failed = ServiceError::Internal(format!("the handler failed: {e}"));
+                            Ok(trailers_only(failed.into()))
+                        }
+                    },
                     () = answer_by => {
                         let expired = ServiceError::DeadlineExceeded(format!(
                             "no answer within {timeout:?} ({})",
