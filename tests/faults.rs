@@ -44,34 +44,9 @@ fn plan_request(session_id: &str, candidates: u32) -> pb::PlanCandidatesRequest 
     }
 }
 
-/// A short straight tool path from the home pose, 5 cm up.
+/// A short straight tool path from the home pose, 5 cm up over 0.5 s.
 fn poses_from_home() -> Vec<pb::TimedPose> {
-    let model = holoplan_server::state::gen3_robotiq_2f85();
-    let start = model.tool_pose(model.home_rad());
-    let p = start.translation.vector;
-    let q = start.rotation.into_inner();
-    (0..=10)
-        .map(|k| {
-            let s = f64::from(k) / 10.0;
-            pb::TimedPose {
-                time_s: 0.5 * s,
-                pose: Some(pb::Pose {
-                    position_m: Some(pb::Vector3 {
-                        x: p.x,
-                        y: p.y,
-                        z: p.z + 0.05 * s,
-                    }),
-                    orientation: Some(pb::Quaternion {
-                        w: q.w,
-                        x: q.i,
-                        y: q.j,
-                        z: q.k,
-                    }),
-                    frame: pb::Frame::Base as i32,
-                }),
-            }
-        })
-        .collect()
+    support::rise_from_home(0.05, 0.5)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -44,32 +44,7 @@ async fn session(client: &mut Client) -> String {
 
 /// A short straight tool path from the home pose, `rise_m` up, over 0.5 s.
 fn poses_from_home(rise_m: f64) -> Vec<pb::TimedPose> {
-    let model = holoplan_server::state::gen3_robotiq_2f85();
-    let start = model.tool_pose(model.home_rad());
-    let p = start.translation.vector;
-    let q = start.rotation.into_inner();
-    (0..=10)
-        .map(|k| {
-            let s = f64::from(k) / 10.0;
-            pb::TimedPose {
-                time_s: 0.5 * s,
-                pose: Some(pb::Pose {
-                    position_m: Some(pb::Vector3 {
-                        x: p.x,
-                        y: p.y,
-                        z: p.z + rise_m * s,
-                    }),
-                    orientation: Some(pb::Quaternion {
-                        w: q.w,
-                        x: q.i,
-                        y: q.j,
-                        z: q.k,
-                    }),
-                    frame: pb::Frame::Base as i32,
-                }),
-            }
-        })
-        .collect()
+    support::rise_from_home(rise_m, 0.5)
 }
 
 async fn solve(client: &mut Client, session_id: &str, rise_m: f64) -> pb::SolveIkResponse {

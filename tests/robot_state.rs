@@ -182,27 +182,7 @@ async fn execute_on_a_kortex_robot_installs_the_sessions_protection_zones() {
         .await
         .unwrap();
     // A 2 cm rise of the tool from where the arm is, solved from its measured joints.
-    let model = holoplan_server::state::gen3_robotiq_2f85();
-    let tool = model.tool_pose(&state.joints.unwrap().positions_rad);
-    let (p, q) = (tool.translation.vector, tool.rotation.into_inner());
-    let poses = (0..=10)
-        .map(|k| {
-            let s = f64::from(k) / 10.0;
-            pb::TimedPose {
-                time_s: s,
-                pose: Some(pb::Pose {
-                    position_m: v(p.x, p.y, p.z + 0.02 * s),
-                    orientation: Some(pb::Quaternion {
-                        w: q.w,
-                        x: q.i,
-                        y: q.j,
-                        z: q.k,
-                    }),
-                    frame: pb::Frame::Base as i32,
-                }),
-            }
-        })
-        .collect();
+    let poses = support::tool_rise(&state.joints.unwrap().positions_rad, 0.02, 1.0);
     let solved = client
         .solve_ik(pb::SolveIkRequest {
             session_id: id.clone(),

@@ -179,3 +179,45 @@ pub async fn plan_simple(
         .unwrap()
         .into_inner()
 }
+
+/// Eleven timed BASE poses of a straight tool rise: from the Gen3 + 2F-85 tool pose at
+/// `joints_rad` (FK), `rise_m` up along base z over `duration_s`, orientation held.
+pub fn tool_rise(
+    joints_rad: &[f64],
+    rise_m: f64,
+    duration_s: f64,
+) -> Vec<holoplan_proto::pb::TimedPose> {
+    use holoplan_proto::pb;
+    let model = holoplan_server::state::gen3_robotiq_2f85();
+    let start = model.tool_pose(joints_rad);
+    let p = start.translation.vector;
+    let q = start.rotation.into_inner();
+    (0..=10)
+        .map(|k| {
+            let s = f64::from(k) / 10.0;
+            pb::TimedPose {
+                time_s: duration_s * s,
+                pose: Some(pb::Pose {
+                    position_m: Some(pb::Vector3 {
+                        x: p.x,
+                        y: p.y,
+                        z: p.z + rise_m * s,
+                    }),
+                    orientation: Some(pb::Quaternion {
+                        w: q.w,
+                        x: q.i,
+                        y: q.j,
+                        z: q.k,
+                    }),
+                    frame: pb::Frame::Base as i32,
+                }),
+            }
+        })
+        .collect()
+}
+
+/// [`tool_rise`] from the model's home configuration.
+pub fn rise_from_home(rise_m: f64, duration_s: f64) -> Vec<holoplan_proto::pb::TimedPose> {
+    let model = holoplan_server::state::gen3_robotiq_2f85();
+    tool_rise(model.home_rad(), rise_m, duration_s)
+}
