@@ -190,27 +190,17 @@ pub fn tool_rise(
     use holoplan_proto::pb;
     let model = holoplan_server::state::gen3_robotiq_2f85();
     let start = model.tool_pose(joints_rad);
-    let p = start.translation.vector;
-    let q = start.rotation.into_inner();
     (0..=10)
         .map(|k| {
             let s = f64::from(k) / 10.0;
+            let mut pose = start;
+            pose.translation.vector.z += rise_m * s;
             pb::TimedPose {
                 time_s: duration_s * s,
-                pose: Some(pb::Pose {
-                    position_m: Some(pb::Vector3 {
-                        x: p.x,
-                        y: p.y,
-                        z: p.z + rise_m * s,
-                    }),
-                    orientation: Some(pb::Quaternion {
-                        w: q.w,
-                        x: q.i,
-                        y: q.j,
-                        z: q.k,
-                    }),
-                    frame: pb::Frame::Base as i32,
-                }),
+                pose: Some(holoplan_proto::convert::pose_to_wire(
+                    &pose,
+                    pb::Frame::Base,
+                )),
             }
         })
         .collect()

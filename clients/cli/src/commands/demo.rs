@@ -232,20 +232,19 @@ fn straight_move(
     (0..=MOVE_SAMPLES)
         .map(|k| {
             let s = f64::from(k) / f64::from(MOVE_SAMPLES);
-            let p = from.translation.vector.lerp(&to.translation.vector, s);
-            let q = from.rotation.slerp(&to.rotation, s).into_inner();
+            let pose = holoplan_planner::math::Pose::from_parts(
+                from.translation
+                    .vector
+                    .lerp(&to.translation.vector, s)
+                    .into(),
+                from.rotation.slerp(&to.rotation, s),
+            );
             pb::TimedPose {
                 time_s: s,
-                pose: Some(pb::Pose {
-                    position_m: Some(vector([p.x, p.y, p.z])),
-                    orientation: Some(pb::Quaternion {
-                        w: q.w,
-                        x: q.i,
-                        y: q.j,
-                        z: q.k,
-                    }),
-                    frame: pb::Frame::Base as i32,
-                }),
+                pose: Some(holoplan_proto::convert::pose_to_wire(
+                    &pose,
+                    pb::Frame::Base,
+                )),
             }
         })
         .collect()

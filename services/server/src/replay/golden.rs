@@ -203,18 +203,10 @@ impl Player {
             .await
             .map_err(|e| self.step_error(step, e.to_string()))?;
         let tool = state::gen3_robotiq_2f85().tool_pose(&joints.positions_rad);
-        let t = tool.translation.vector;
-        let q = tool.rotation.quaternion();
-        Ok(pb::Pose {
-            position_m: Some(vector([t.x, t.y, t.z])),
-            orientation: Some(pb::Quaternion {
-                w: q.w,
-                x: q.i,
-                y: q.j,
-                z: q.k,
-            }),
-            frame: pb::Frame::Base as i32,
-        })
+        Ok(holoplan_proto::convert::pose_to_wire(
+            &tool,
+            pb::Frame::Base,
+        ))
     }
 
     /// Calibrate from the scripted pairs plus the measured tool position.
