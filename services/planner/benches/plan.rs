@@ -317,8 +317,9 @@ fn digest_outcome(h: &mut Sha256, out: &candidates::PlanOutcome) {
     }
 }
 
-/// One digest per (scene, budget) over `seeds_n` seeds, with reachability, 2 threads.
-fn digest(scenes: &[BenchScene], seeds_n: u64, iters: &[u32]) {
+/// One digest per (scene, budget) over `seeds_n` seeds, with reachability, on `threads`
+/// threads (the digests must not depend on it).
+fn digest(scenes: &[BenchScene], seeds_n: u64, iters: &[u32], threads: usize) {
     let model = RobotModel::gen3_robotiq_2f85();
     let stop = AtomicBool::new(false);
     let limits = PlanLimits::default();
@@ -338,7 +339,7 @@ fn digest(scenes: &[BenchScene], seeds_n: u64, iters: &[u32]) {
                     &model,
                     &req,
                     &limits,
-                    2,
+                    threads,
                     &stop,
                     &mut |_| {},
                 )
@@ -503,6 +504,7 @@ fn main() {
     let mut product_seeds = 20;
     let mut only = String::new();
     let mut scene_filter = String::new();
+    let mut threads = 2;
     let mut product_iters: Vec<u32> = vec![candidates::DEFAULT_ITERATIONS, 1000, 500];
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
@@ -524,6 +526,10 @@ fn main() {
                 if let Some(v) = args.get(i) {
                     product_iters = v.split(',').filter_map(|x| x.parse().ok()).collect();
                 }
+            }
+            "--threads" => {
+                i += 1;
+                threads = args.get(i).and_then(|v| v.parse().ok()).unwrap_or(threads);
             }
             "--scene" => {
                 i += 1;
@@ -557,18 +563,18 @@ fn main() {
         return;
     }
     if only == "digest" {
-        digest(&scenes, product_seeds, &product_iters);
+        digest(&scenes, product_seeds, &product_iters, threads);
         return;
     }
     if only.is_empty() || only == "product" {
         for &iters in &product_iters {
             for s in &scenes {
                 if s.name == "cluttered20" || s.name == "wall_gap" {
-                    product(s, product_seeds, 2, true, true, iters);
+                    product(s, product_seeds, threads, true, true, iters);
                 }
             }
             if let Some(s) = scenes.iter().find(|s| s.name == "cluttered20") {
-                product(s, product_seeds, 2, false, false, iters);
+                product(s, product_seeds, threads, false, false, iters);
                 product(s, product_seeds.min(5), 1, false, true, iters);
             }
         }

@@ -7,6 +7,12 @@
 //!   bounded pool of scoped std threads, but every candidate is a pure function of the request and
 //!   its index, and results are assembled and emitted in candidate order: the outcome is bit for
 //!   bit the same for any thread count.
+//! - Replacement tries (below) are decided in candidate order by one thread, but each try is a
+//!   pure function of its key (candidate, try number, iterations, keep-out centres), so threads
+//!   with no primary left run likely tries ahead on a board (`speculate.rs`): reruns of a primary
+//!   that found nothing (certain work) and the next tries of the candidate being decided (guesses,
+//!   cancelled when they turn out wrong). A result computed ahead is the one the deciding thread
+//!   would have computed; only the wall time changes.
 //! - Diversity: paths are compared by the discrete Frechet distance between their resamplings to
 //!   [`DiversityConfig::resample_points`] points evenly spaced in arc length. A candidate closer
 //!   than [`DiversityConfig::threshold_m`] to an earlier accepted one is rerun on
@@ -36,6 +42,9 @@ use crate::smoothing::{self, PathTiming, SmoothingConfig, TimedPath, TimedWaypoi
 use nalgebra::UnitQuaternion;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Condvar, Mutex};
+
+mod speculate;
+use speculate::{Board, Rank};
 
 /// Default number of candidates.
 pub const DEFAULT_CANDIDATES: u32 = 4;
@@ -582,6 +591,36 @@ struct Primary {
     reach: Option<ReachabilityReport>,
 }
 
+/// One replacement try of a candidate: its try number (which picks its stream), the iterations
+/// it runs (its primary's) and, for a diversity try, the keep-out centres it avoids (`None`:
+/// a rerun after the primary found no path, on the tool scene as it is).
+#[derive(Debug, Clone, PartialEq)]
+struct TryKey {
+    candidate: u32,
+    k: u32,
+    iterations: u32,
+    keep_out: Option<Vec<Point>>,
+}
+
+impl TryKey {
+    fn stream(&self) -> u64 {
+        seeds::CANDIDATE_REPLACEMENT_BASE + self.candidate as u64 * 1024 + self.k as u64
+    }
+
+    fn rank(&self) -> Rank {
+        (self.candidate, self.k)
+    }
+}
+
+/// What a replacement try produced: its route, timed (`None`: no path) and resampled.
+struct TryResult {
+    route: Route,
+    timed: Option<(TimedPath, Real)>,
+    resampled: Vec<Point>,
+}
+
+type TryBoard = Board<TryKey, TryResult>;
+
 impl Shared<'_> {
     /// One RRT* run and its shortcut; `polyline` is empty when no path was found.
     fn run_route(
@@ -689,13 +728,70 @@ impl Shared<'_> {
         }
     }
 
+    /// The keep-out spheres of candidate `i`'s diversity try around `centres`.
+    fn keep_out_objects(&self, i: u32, centres: &[Point]) -> Vec<SceneObject> {
+        centres
+            .iter()
+            .enumerate()
+            .map(|(n, c)| SceneObject {
+                id: format!("__keep_out_{i}_{n}"),
+                base_from_object: Pose::translation(c.x, c.y, c.z),
+                shape: ObjectShape::Sphere {
+                    radius_m: self.request.tuning.diversity.keep_out_radius_m,
+                },
+            })
+            .collect()
+    }
+
+    /// One replacement try, a pure function of its key: RRT* on the try's own stream (in the
+    /// tool scene, plus the keep-outs for a diversity try), then timing and resampling against
+    /// the real scene. `cancel` cuts the run short (only speculative runs are ever cancelled,
+    /// and their results are discarded). A failed no-path rerun queues the next rerun of its
+    /// candidate on `board` as certain work.
+    fn run_try(&self, board: &TryBoard, key: &TryKey, cancel: &AtomicBool) -> TryResult {
+        let stream = key.stream();
+        let route = match &key.keep_out {
+            None => self.run_route(self.scene, key.iterations, stream, stream, cancel),
+            Some(centres) => {
+                let biased = self
+                    .scene
+                    .with_extra_zones(&self.keep_out_objects(key.candidate, centres));
+                self.run_route(&biased, key.iterations, stream, stream, cancel)
+            }
+        };
+        let timed = self.time(&route);
+        let resampled = self.resample(&timed);
+        if key.keep_out.is_none()
+            && timed.is_none()
+            && key.k + 1 < self.resolved.tries[key.candidate as usize]
+            && !cancel.load(Ordering::Relaxed)
+        {
+            let next = TryKey {
+                k: key.k + 1,
+                ..key.clone()
+            };
+            let rank = next.rank();
+            board.push_certain(next, rank);
+        }
+        TryResult {
+            route,
+            timed,
+            resampled,
+        }
+    }
+
     /// Decides candidate `i` given the accepted paths before it (resampled), running
-    /// replacement tries when it is too close to one of them.
+    /// replacement tries when it found no path or is too close to one of them. Tries are
+    /// obtained from `board`, where spare threads may have run them already; while this thread
+    /// waits for a try, up to `lookahead` further tries are guessed (the ones that follow if this
+    /// one changes nothing), so spare threads can run them meanwhile.
     fn finalize(
         &self,
         i: u32,
         primary: Primary,
         accepted: &[(u32, Vec<Point>)],
+        board: &TryBoard,
+        lookahead: u32,
     ) -> (Candidate, Vec<Point>) {
         let div = self.request.tuning.diversity;
         let closest = |res: &[Point]| -> Option<(u32, Real)> {
@@ -713,6 +809,7 @@ impl Shared<'_> {
                 .map(|(_, r)| discrete_frechet(res, r))
                 .fold(Real::INFINITY, Real::min)
         };
+        let run = |key: &TryKey, cancel: &AtomicBool| self.run_try(board, key, cancel);
         let Primary {
             route,
             timed,
@@ -721,73 +818,99 @@ impl Shared<'_> {
         } = primary;
         let primary_iters = route.as_ref().map_or(0, |r| r.iterations_run);
         let primary_stopped = route.as_ref().is_some_and(|r| r.stopped);
+        let tries = self.resolved.tries[i as usize];
         let mut kept = (route, timed, resampled, None::<u32>);
         let mut tries_run = 0;
         let mut k = 0;
-        let never = AtomicBool::new(false);
         // A primary that found nothing within a full budget is rerun on its replacement
         // streams (one stream per try, shared with the diversity tries below).
         if kept.1.is_none() && !primary_stopped {
-            while k < self.resolved.tries[i as usize] && !self.stop.load(Ordering::Relaxed) {
+            while k < tries && !self.stop.load(Ordering::Relaxed) {
                 tries_run += 1;
-                let stream = seeds::CANDIDATE_REPLACEMENT_BASE + i as u64 * 1024 + k as u64;
+                let key = TryKey {
+                    candidate: i,
+                    k,
+                    iterations: primary_iters.max(1),
+                    keep_out: None,
+                };
                 k += 1;
-                let route =
-                    self.run_route(self.scene, primary_iters.max(1), stream, stream, &never);
-                let timed = self.time(&route);
-                if timed.is_some() {
-                    let res = self.resample(&timed);
-                    kept = (Some(route), timed, res, Some(k - 1));
+                let guesses: Vec<(TryKey, Rank)> = (0..=lookahead)
+                    .map(|m| TryKey {
+                        k: key.k + m,
+                        ..key.clone()
+                    })
+                    .take_while(|g| g.k < tries)
+                    .map(|g| {
+                        let rank = g.rank();
+                        (g, rank)
+                    })
+                    .collect();
+                board.guess(&guesses);
+                let t = board.obtain(&key, &run);
+                if t.timed.is_some() {
+                    kept = (Some(t.route), t.timed, t.resampled, Some(k - 1));
                     break;
                 }
             }
         }
         if kept.1.is_some() {
             let mut similar = closest(&kept.2);
-            let mut keep_out: Vec<SceneObject> = Vec::new();
+            let mut centres: Vec<Point> = Vec::new();
             let mut best_sep = min_sep(&kept.2);
             while let Some((j, _)) = similar {
-                if k >= self.resolved.tries[i as usize] || self.stop.load(Ordering::Relaxed) {
+                if k >= tries || self.stop.load(Ordering::Relaxed) {
                     break;
                 }
                 // Keep the rerun away from the earlier route it resembles.
-                if let Some((_, r)) = accepted.iter().find(|(a, _)| *a == j)
-                    && let Some(c) = apex(r)
-                {
-                    keep_out.push(SceneObject {
-                        id: format!("__keep_out_{}_{}", i, keep_out.len()),
-                        base_from_object: Pose::translation(c.x, c.y, c.z),
-                        shape: ObjectShape::Sphere {
-                            radius_m: div.keep_out_radius_m,
-                        },
-                    });
-                }
-                let biased = self.scene.with_extra_zones(&keep_out);
+                let apex_j = accepted
+                    .iter()
+                    .find(|(a, _)| *a == j)
+                    .and_then(|(_, r)| apex(r));
+                centres.extend(apex_j);
+                let biased = self
+                    .scene
+                    .with_extra_zones(&self.keep_out_objects(i, &centres));
                 let endpoints_clear = self.waypoints.iter().all(|p| biased.point_free(p));
                 tries_run += 1;
-                let stream = seeds::CANDIDATE_REPLACEMENT_BASE + i as u64 * 1024 + k as u64;
+                let key = TryKey {
+                    candidate: i,
+                    k,
+                    iterations: primary_iters.max(1),
+                    keep_out: Some(centres.clone()),
+                };
                 k += 1;
                 if !endpoints_clear {
                     break;
                 }
-                let route = self.run_route(&biased, primary_iters.max(1), stream, stream, &never);
-                if route.polyline.is_empty() {
-                    continue;
-                }
+                // If this try changes nothing, the next ones resemble `j` again and add its
+                // apex once more.
+                let guesses: Vec<(TryKey, Rank)> = (0..=lookahead)
+                    .take_while(|m| key.k + m < tries)
+                    .map(|m| {
+                        let mut g = key.clone();
+                        g.k += m;
+                        if let Some(c) = &mut g.keep_out {
+                            c.extend((0..m).filter_map(|_| apex_j));
+                        }
+                        let rank = g.rank();
+                        (g, rank)
+                    })
+                    .collect();
+                board.guess(&guesses);
+                let t = board.obtain(&key, &run);
                 // Timed and checked against the real scene.
-                let timed = self.time(&route);
-                let res = self.resample(&timed);
-                if timed.is_none() {
+                if t.timed.is_none() {
                     continue;
                 }
-                let sep = min_sep(&res);
+                let sep = min_sep(&t.resampled);
                 if sep > best_sep {
                     best_sep = sep;
-                    kept = (Some(route), timed, res, Some(k - 1));
+                    kept = (Some(t.route), t.timed, t.resampled, Some(k - 1));
                     similar = closest(&kept.2);
                 }
             }
         }
+        board.drop_where(|key| key.candidate == i);
         let (route, timed, res, replaced_by_try) = kept;
         let similar_to = if timed.is_some() {
             closest(&res).map(|(j, _)| j)
@@ -985,12 +1108,31 @@ pub fn plan_candidates_with(
     let slots: Mutex<Vec<Option<Primary>>> = Mutex::new((0..n).map(|_| None).collect());
     let ready = Condvar::new();
     let next = AtomicUsize::new(0);
+    // Replacement tries, run ahead by threads that have no primary left.
+    let board = TryBoard::new();
+    let run_try = |key: &TryKey, cancel: &AtomicBool| shared.run_try(&board, key, cancel);
+    let lookahead = threads as u32 - 1;
     let claim_and_run = |shared: &Shared<'_>| -> bool {
         let i = next.fetch_add(1, Ordering::Relaxed);
         if i >= n as usize {
             return false;
         }
         let p = shared.primary(i as u32);
+        // A primary that found nothing will certainly be rerun: spare threads may start now.
+        if let Some(r) = &p.route
+            && p.timed.is_none()
+            && !r.stopped
+            && shared.resolved.tries[i] > 0
+        {
+            let key = TryKey {
+                candidate: i as u32,
+                k: 0,
+                iterations: r.iterations_run.max(1),
+                keep_out: None,
+            };
+            let rank = key.rank();
+            board.push_certain(key, rank);
+        }
         if let Ok(mut s) = slots.lock() {
             s[i] = Some(p);
         }
@@ -1001,8 +1143,13 @@ pub fn plan_candidates_with(
     let mut accepted: Vec<(u32, Vec<Point>)> = Vec::with_capacity(n as usize);
     std::thread::scope(|scope| {
         for _ in 1..threads {
-            scope.spawn(|| while claim_and_run(&shared) {});
+            scope.spawn(|| {
+                while claim_and_run(&shared) {}
+                board.serve(&run_try);
+            });
         }
+        // However this thread leaves the scope (a panic included), the spare threads stop.
+        let _close = board.closer();
         // This thread finalizes in order, and computes primaries while it waits.
         for i in 0..n {
             let primary = loop {
@@ -1023,7 +1170,7 @@ pub fn plan_candidates_with(
                     }
                 }
             };
-            let (c, res) = shared.finalize(i, primary, &accepted);
+            let (c, res) = shared.finalize(i, primary, &accepted, &board, lookahead);
             if c.status == CandidateStatus::Ok {
                 accepted.push((i, res));
             }
@@ -1261,6 +1408,50 @@ mod tests {
             o1.candidates
                 .iter()
                 .all(|c| c.status == CandidateStatus::Ok)
+        );
+    }
+
+    #[test]
+    fn replacement_tries_run_ahead_without_changing_results() {
+        // 300 iterations on the wall gap: primaries often find nothing (no-path reruns) and
+        // routes through the one gap resemble each other (diversity tries), so spare threads
+        // run tries ahead, guess wrong and get cancelled. None of it may reach a result.
+        let stop = AtomicBool::new(false);
+        let (mut tries, mut replaced, mut flagged) = (0, 0, 0);
+        for seed in 0..4 {
+            let mut r = request(seed);
+            r.candidates = 8;
+            r.iterations = vec![300];
+            let plan = |threads| {
+                let mut order = Vec::new();
+                let o = plan_candidates_with(
+                    &r,
+                    &PlanLimits::default(),
+                    threads,
+                    &stop,
+                    &NoReachability,
+                    &mut |c| order.push(c.index),
+                )
+                .unwrap();
+                assert_eq!(order, (0..8).collect::<Vec<_>>(), "{threads} threads");
+                o
+            };
+            let one = plan(1);
+            for threads in [2, 3, 8] {
+                let o = plan(threads);
+                assert_eq!(bits(&o), bits(&one), "seed {seed}, {threads} threads");
+                assert_eq!(o, one, "seed {seed}, {threads} threads");
+            }
+            for c in &one.candidates {
+                tries += c.replacement_tries_run;
+                replaced += u32::from(c.replaced_by_try.is_some());
+                flagged += u32::from(c.similar_to.is_some());
+            }
+        }
+        assert!(
+            tries >= 16 && replaced >= 4 && flagged >= 1,
+            "the scene no longer exercises the tries: {tries} tries, {replaced} replaced, \
+             {flagged} flagged"
         );
     }
 
