@@ -100,6 +100,9 @@ async fn plan_candidates_default_four_deterministic_and_streamed_alike() {
         );
         assert!(c.reachability.as_ref().unwrap().checked);
     }
+    // The start and goal are 0.17 m from the camera, within the gripper's reach (0.148 m) plus
+    // the margin: the plan kept the margin alone, and says so.
+    assert_eq!(plan.tool_clearance_m, 0.0);
 
     // Same session seed, same request sequence: the same bytes.
     let b = session(&mut client, 7).await;
@@ -128,6 +131,98 @@ async fn plan_candidates_default_four_deterministic_and_streamed_alike() {
         streamed.push(m.candidate.unwrap());
     }
     assert_eq!(streamed, plan.candidates);
+}
+
+/// A wall in the plane y = 0 with a 0.2 m window (0.14 m once the 0.03 m margin is taken off
+/// each side), from y = -0.3 to y = 0.3: the tool point fits through, the gripper's reach does
+/// not.
+fn window_request(session_id: &str, tool_clearance_m: Option<f64>) -> pb::PlanCandidatesRequest {
+    let pane = |id: &str, x: [f64; 2], z: [f64; 2]| pb::Obstacle {
+        id: id.into(),
+        pose: Some(pb::Pose {
+            position_m: Some(pb::Vector3 {
+                x: (x[0] + x[1]) / 2.0,
+                y: 0.0,
+                z: (z[0] + z[1]) / 2.0,
+            }),
+            ..Default::default()
+        }),
+        shape: Some(pb::obstacle::Shape::Box(pb::Box {
+            half_extents: Some(pb::Vector3 {
+                x: (x[1] - x[0]) / 2.0,
+                y: 0.02,
+                z: (z[1] - z[0]) / 2.0,
+            }),
+        })),
+    };
+    pb::PlanCandidatesRequest {
+        session_id: session_id.into(),
+        start: Some(pose(0.55, -0.3, 0.45)),
+        goal: Some(pose(0.55, 0.3, 0.45)),
+        scene: Some(pb::Scene {
+            obstacles: vec![
+                pane("left", [0.2, 0.45], [0.0, 0.8]),
+                pane("right", [0.65, 0.9], [0.0, 0.8]),
+                pane("below", [0.45, 0.65], [0.0, 0.35]),
+                pane("above", [0.45, 0.65], [0.55, 0.8]),
+            ],
+            bounds: Some(pb::Bounds {
+                low_m: Some(pb::Vector3 {
+                    x: 0.3,
+                    y: -0.5,
+                    z: 0.1,
+                }),
+                high_m: Some(pb::Vector3 {
+                    x: 0.8,
+                    y: 0.5,
+                    z: 0.7,
+                }),
+            }),
+            margin_m: Some(0.03),
+            ..Default::default()
+        }),
+        candidates: 3,
+        iterations: 1500,
+        tool_clearance_m,
+        ..Default::default()
+    }
+}
+
+#[tokio::test]
+async fn a_window_narrower_than_the_gripper_drops_the_default_tool_clearance() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    let s = session(&mut client, 3).await;
+    // By default the gripper's reach is tried, closes the window, and is dropped: every
+    // candidate goes through, and the answer says the plan kept no clearance.
+    let plan = client
+        .plan_candidates(window_request(&s, None))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(plan.tool_clearance_m, 0.0);
+    for c in &plan.candidates {
+        assert_eq!(c.status, pb::CandidateStatus::Ok as i32, "{}", c.index);
+        assert!(c.reachability.as_ref().unwrap().checked);
+    }
+    // Asked for explicitly, the clearance is kept, and no candidate finds a way.
+    let kept = client
+        .plan_candidates(window_request(&s, Some(0.148)))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(kept.tool_clearance_m, 0.148);
+    for c in &kept.candidates {
+        assert_eq!(c.status, pb::CandidateStatus::NoPath as i32, "{}", c.index);
+    }
+    // An explicit 0 plans exactly what the dropped default planned.
+    let other = session(&mut client, 3).await;
+    let bare = client
+        .plan_candidates(window_request(&other, Some(0.0)))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(bare.candidates, plan.candidates);
 }
 
 #[tokio::test]
@@ -176,6 +271,20 @@ async fn plan_limits_at_and_one_past() {
                 ..base()
             },
             "goal: is required",
+        ),
+        (
+            pb::PlanCandidatesRequest {
+                tool_clearance_m: Some(-0.01),
+                ..base()
+            },
+            "tool_clearance_m: must be in [0, 0.5]",
+        ),
+        (
+            pb::PlanCandidatesRequest {
+                tool_clearance_m: Some(0.51),
+                ..base()
+            },
+            "tool_clearance_m: must be in [0, 0.5]",
         ),
     ];
     for (request, message) in cases {

@@ -262,6 +262,9 @@ pub struct PlanSettings {
     pub goal_bias: Option<f64>,
     /// Tool speed limit, m/s.
     pub max_tool_speed_m_s: Option<f64>,
+    /// Clearance the tool point keeps beyond the margin, metres (absent: the gripper's reach,
+    /// dropped when it closes every way).
+    pub tool_clearance_m: Option<f64>,
 }
 
 /// A whole scene file.
@@ -393,6 +396,7 @@ impl SceneFile {
             goal_bias: p.goal_bias,
             max_tool_speed_m_s: p.max_tool_speed_m_s.unwrap_or(0.0),
             replacement_tries_per_candidate: Vec::new(),
+            tool_clearance_m: p.tool_clearance_m,
         })
     }
 }

@@ -157,6 +157,13 @@ pub struct PlanRequest {
     /// start, vias and goal are clear with it (a pick next to an obstacle still plans, with the
     /// margin alone); the whole-arm reachability check always uses the plain margin.
     pub tool_clearance_m: Real,
+    /// Drop the tool clearance when no candidate's primary run finds a path with it (and none
+    /// was stopped): the clearance then closes every way, as a passage narrower than the
+    /// gripper does for the sphere it stands for, and the plan runs with the margin alone (the
+    /// whole-arm check still judges the real gripper). Candidates are decided only once a
+    /// primary has shown the way is open, so nothing is emitted twice. Off, the clearance is
+    /// kept whatever the primaries find (a replay of a plan that kept it).
+    pub drop_tool_clearance_without_path: bool,
     /// Everything else.
     pub tuning: PlanTuning,
 }
@@ -185,6 +192,7 @@ impl PlanRequest {
             seed,
             start_joints_rad: None,
             tool_clearance_m: 0.0,
+            drop_tool_clearance_without_path: false,
             tuning: PlanTuning::default(),
         }
     }
@@ -372,6 +380,11 @@ pub struct PlanOutcome {
     pub candidates: Vec<Candidate>,
     /// The seed used.
     pub seed: u64,
+    /// The tool clearance the tool point kept (m): the request's, or 0 when it was dropped
+    /// (see [`PlanRequest::tool_clearance_m`]). A recorder passes this back, with
+    /// [`PlanRequest::drop_tool_clearance_without_path`] unset, so that a replay plans in the
+    /// scene that was used.
+    pub tool_clearance_m: Real,
 }
 
 fn per_candidate(
@@ -1077,6 +1090,7 @@ pub fn plan_candidates_with(
         return Ok(PlanOutcome {
             candidates: out,
             seed: request.seed,
+            tool_clearance_m: 0.0,
         });
     }
     // The tool point plans with the tool clearance when its endpoints allow it.
@@ -1093,17 +1107,48 @@ pub fn plan_candidates_with(
         goal_bias: request.goal_bias,
         ..request.tuning.rrt
     };
-    let shared = Shared {
+    let shared = |tool_scene| Shared {
         request,
-        scene: inflated.as_ref().unwrap_or(&scene),
+        scene: tool_scene,
         arm_scene: &scene,
-        waypoints,
-        orientations,
-        resolved,
+        waypoints: waypoints.clone(),
+        orientations: orientations.clone(),
+        resolved: resolved.clone(),
         cfg,
         reach,
         stop,
     };
+    if let Some(tool_scene) = &inflated {
+        let probe = request.drop_tool_clearance_without_path;
+        if let Some(candidates) = run_pipeline(&shared(tool_scene), threads, probe, on_candidate) {
+            return Ok(PlanOutcome {
+                candidates,
+                seed: request.seed,
+                tool_clearance_m: request.tool_clearance_m,
+            });
+        }
+    }
+    // No clearance asked, the endpoints cannot keep it, or it closed every way.
+    let candidates =
+        run_pipeline(&shared(&scene), threads, false, on_candidate).unwrap_or_default();
+    Ok(PlanOutcome {
+        candidates,
+        seed: request.seed,
+        tool_clearance_m: 0.0,
+    })
+}
+
+/// Plans every candidate of `shared` on up to `threads` threads (see
+/// [`plan_candidates_with`]). With `probe`, candidates are only decided once some primary has
+/// found a path or was stopped; if every primary found nothing the answer is `None` and
+/// `on_candidate` was never called (the tool scene closes every way).
+fn run_pipeline(
+    shared: &Shared<'_>,
+    threads: usize,
+    probe: bool,
+    on_candidate: &mut dyn FnMut(&Candidate),
+) -> Option<Vec<Candidate>> {
+    let n = shared.request.candidates;
     let threads = threads.clamp(1, n as usize);
     let slots: Mutex<Vec<Option<Primary>>> = Mutex::new((0..n).map(|_| None).collect());
     let ready = Condvar::new();
@@ -1141,10 +1186,14 @@ pub fn plan_candidates_with(
     };
     let mut out: Vec<Candidate> = Vec::with_capacity(n as usize);
     let mut accepted: Vec<(u32, Vec<Point>)> = Vec::with_capacity(n as usize);
+    // Without a probe every primary is decided as soon as it is in; with one, primaries wait
+    // in `held` until one shows the scene has a way.
+    let mut viable = !probe;
+    let mut held: Vec<Primary> = Vec::new();
     std::thread::scope(|scope| {
         for _ in 1..threads {
             scope.spawn(|| {
-                while claim_and_run(&shared) {}
+                while claim_and_run(shared) {}
                 board.serve(&run_try);
             });
         }
@@ -1157,7 +1206,7 @@ pub fn plan_candidates_with(
                 if let Some(p) = taken {
                     break p;
                 }
-                if !claim_and_run(&shared) {
+                if !claim_and_run(shared) {
                     // Everything is claimed: wait for the owner of slot i.
                     let guard = slots.lock();
                     if let Ok(mut g) = guard {
@@ -1170,18 +1219,26 @@ pub fn plan_candidates_with(
                     }
                 }
             };
-            let (c, res) = shared.finalize(i, primary, &accepted, &board, lookahead);
-            if c.status == CandidateStatus::Ok {
-                accepted.push((i, res));
+            viable = viable
+                || primary.timed.is_some()
+                || primary.route.as_ref().is_some_and(|r| r.stopped);
+            held.push(primary);
+            if !viable {
+                continue;
             }
-            on_candidate(&c);
-            out.push(c);
+            // Held primaries (all but the last found nothing) are decided now, in order.
+            for primary in held.drain(..) {
+                let i = out.len() as u32;
+                let (c, res) = shared.finalize(i, primary, &accepted, &board, lookahead);
+                if c.status == CandidateStatus::Ok {
+                    accepted.push((i, res));
+                }
+                on_candidate(&c);
+                out.push(c);
+            }
         }
     });
-    Ok(PlanOutcome {
-        candidates: out,
-        seed: request.seed,
-    })
+    viable.then_some(out)
 }
 
 #[cfg(test)]

@@ -42,6 +42,8 @@ pub(crate) const DEFAULT_MAX_TOOL_SPEED_M_S: f64 = 0.25;
 pub(crate) const MAX_WAYPOINTS_PER_ANSWER: u64 = 40_000;
 /// Longest accepted RRT* step, metres.
 const MAX_STEP_M: f64 = 1.0;
+/// Largest accepted tool clearance, metres (the scene margin's limit too).
+const MAX_TOOL_CLEARANCE_M: f64 = 0.5;
 
 fn object_shape(
     path: &FieldPath,
@@ -392,8 +394,22 @@ pub(crate) fn prepare_plan(
         goal,
         session.request_seed(request.seed, sequence),
     );
-    // Tool paths keep the gripper clear too, not only the tool point (see the planner's doc).
-    plan.tool_clearance_m = session.spec.model.tool_body_reach_m();
+    // Tool paths keep the gripper clear too, not only the tool point (see the planner's doc);
+    // the default is dropped when it closes every way, a given value only for the endpoints.
+    match request.tool_clearance_m {
+        None => {
+            plan.tool_clearance_m = session.spec.model.tool_body_reach_m();
+            plan.drop_tool_clearance_without_path = true;
+        }
+        Some(m) => {
+            plan.tool_clearance_m = convert::in_range(
+                &root.field("tool_clearance_m"),
+                m,
+                0.0,
+                MAX_TOOL_CLEARANCE_M,
+            )?;
+        }
+    }
     if let Some(wire_scene) = &request.scene {
         plan.scene = scene_from_wire(state, &frames, &root.field("scene"), wire_scene)?;
     }
@@ -600,6 +616,8 @@ pub(crate) fn store_plan(
         .iter()
         .map(|c| c.replacement_tries_run)
         .collect();
+    // The clearance used, given: a replay plans in the same scene without probing again.
+    request.tool_clearance_m = Some(outcome.tool_clearance_m);
     let plan_id = prepared.plan_id.clone();
     let wire: Vec<pb::Candidate> = outcome
         .candidates
@@ -642,6 +660,7 @@ pub(crate) fn store_plan(
         scene_version: prepared.scene_version,
         iterations: request.iterations,
         diversity_threshold_m: prepared.request.tuning.diversity.threshold_m,
+        tool_clearance_m: outcome.tool_clearance_m,
     }
 }
 
