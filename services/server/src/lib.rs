@@ -39,8 +39,8 @@ use std::{future::Future, sync::Arc};
 
 use holoplan_proto::pb::{self, holo_plan_server::HoloPlanServer};
 use tokio::net::TcpListener;
-use tokio_stream::wrappers::TcpListenerStream;
 use tonic::transport::Server;
+use tonic::transport::server::TcpIncoming;
 use tower_http::cors::CorsLayer;
 
 pub use config::{Config, RawConfig, RobotSpec};
@@ -141,7 +141,7 @@ pub async fn run_with_state(
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
         .add_service(service)
-        .serve_with_incoming_shutdown(TcpListenerStream::new(listener), {
+        .serve_with_incoming_shutdown(incoming(listener), {
             // Server streams end first, so graceful shutdown does not wait on them forever.
             let stopping = state.stopping.clone();
             async move {
@@ -159,6 +159,13 @@ pub async fn run_with_state(
         .set_not_serving::<HoloPlanServer<HoloPlanService>>()
         .await;
     result.map_err(ServeError::from)
+}
+
+/// The accepted connections of `listener`, without Nagle's algorithm: a large answer (a plan's
+/// waypoints) would otherwise end in a segment held back until the client's delayed ACK
+/// (40 ms on Linux), more than two headset frames.
+fn incoming(listener: TcpListener) -> TcpIncoming {
+    TcpIncoming::from(listener).with_nodelay(Some(true))
 }
 
 /// How often connecting to an unreachable robot is retried.
@@ -196,5 +203,20 @@ async fn keep_robot_connected(robot: Arc<dyn holoplan_kortex::RobotDriver>, uri:
                 tokio::time::sleep(ROBOT_RECONNECT_PERIOD).await;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use tokio_stream::StreamExt;
+
+    #[tokio::test]
+    async fn accepted_connections_send_without_nagle() {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let mut incoming = super::incoming(listener);
+        let _client = tokio::net::TcpStream::connect(addr).await.unwrap();
+        let accepted = incoming.next().await.unwrap().unwrap();
+        assert!(accepted.nodelay().unwrap());
     }
 }
