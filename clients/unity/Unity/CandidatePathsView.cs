@@ -38,6 +38,10 @@ public sealed class CandidatePathsView : MonoBehaviour
     public List<BoxCollider> obstacles = new List<BoxCollider>();
     [Tooltip("How many candidate paths to plan.")]
     public int candidates = 4;
+    [Tooltip("RRT* iterations per candidate. 500 re-plans 8 candidates within a 60 fps frame on " +
+             "a 2-core server; 0 asks for the server's default (4,000: paths about 0.5% shorter, " +
+             "about 5 frames).")]
+    public int iterations = 500;
     public Material lineMaterial;
     public float lineWidth = 0.005f;
 
@@ -132,6 +136,7 @@ public sealed class CandidatePathsView : MonoBehaviour
             Goal = WorldPose(goal),
             Scene = scene,
             Candidates = (uint)candidates,
+            Iterations = (uint)iterations,
         });
         Draw();
     }

@@ -9,6 +9,10 @@
 //! Run: `cargo bench -p holoplan-planner --bench plan [-- [scenes.json] [--seeds N]
 //! [--product-seeds N] [--product-iters 4000,1000,500] [--only raw|product|digest|phases] [--scene NAME]]`.
 //!
+//! `--threads N` sets the product and digest thread count (2). With `HOLOPLAN_BENCH_AS_SERVER`
+//! set, product plans ask what the server asks by default: the gripper's reach as tool
+//! clearance, dropped where it closes the way.
+//!
 //! `--only digest` prints a SHA-256 over every product outcome (the `to_bits` of every
 //! waypoint and metric) per scene and budget, so that an optimization meant to leave the
 //! results unchanged can be checked against the digest printed before it.
@@ -173,6 +177,11 @@ fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool, reach:
         req.iterations = vec![iters];
         if let Some(step) = step_override() {
             req.step_m = step;
+        }
+        if std::env::var_os("HOLOPLAN_BENCH_AS_SERVER").is_some() {
+            // What the server asks by default: the gripper's reach, dropped if it closes the way.
+            req.tool_clearance_m = model.tool_body_reach_m();
+            req.drop_tool_clearance_without_path = true;
         }
         if let Some(t) = std::env::var("HOLOPLAN_BENCH_TRIES")
             .ok()

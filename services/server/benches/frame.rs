@@ -1,0 +1,255 @@
+//! Re-planning within a headset frame, as the headset sees it: PlanCandidates round trips over
+//! loopback gRPC (recording on, as the service runs by default) on the benchmark scenes of
+//! `services/planner/data/scenes.json` (boxes inflated by the file's margin, the scene margin
+//! 0, as the file's validity rule says), one client, one new seed per request.
+//!
+//! Prints, per scene and budget: round-trip p50/p90/p99, candidate success, and the best
+//! candidate's length over the file's reference length. Run with
+//! `cargo bench -p holoplan-server --bench frame` (add `-- --requests N --candidates N
+//! --iterations 500,4000 --threads N --tool-clearance M --no-record`; without the last the server's default
+//! applies: the gripper's reach, dropped where it closes the way).
+// Measuring wall-clock latency is the point of this bench; no result depends on it.
+#![allow(clippy::disallowed_types, clippy::disallowed_methods, missing_docs)]
+
+use std::time::{Duration, Instant};
+
+use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
+use holoplan_server::Config;
+use serde_json::Value;
+use tonic::transport::Channel;
+
+struct Options {
+    requests: u64,
+    candidates: u32,
+    iterations: Vec<u32>,
+    threads: usize,
+    tool_clearance_m: Option<f64>,
+    record: bool,
+}
+
+fn options() -> Options {
+    let mut o = Options {
+        requests: 100,
+        candidates: 8,
+        iterations: vec![500, 4000],
+        threads: 2,
+        tool_clearance_m: None,
+        record: true,
+    };
+    let args: Vec<String> = std::env::args().collect();
+    let mut i = 1;
+    while i < args.len() {
+        let value = args.get(i + 1).cloned().unwrap_or_default();
+        match args[i].as_str() {
+            "--requests" => o.requests = value.parse().unwrap_or(o.requests),
+            "--candidates" => o.candidates = value.parse().unwrap_or(o.candidates),
+            "--threads" => o.threads = value.parse().unwrap_or(o.threads),
+            "--tool-clearance" => o.tool_clearance_m = value.parse().ok(),
+            "--no-record" => {
+                o.record = false;
+                i += 1;
+                continue;
+            }
+            "--iterations" => {
+                o.iterations = value.split(',').filter_map(|v| v.parse().ok()).collect()
+            }
+            _ => {
+                // cargo bench passes `--bench`; anything else unknown is ignored too.
+                i += 1;
+                continue;
+            }
+        }
+        i += 2;
+    }
+    o
+}
+
+struct BenchScene {
+    name: String,
+    scene: pb::Scene,
+    start: [f64; 3],
+    goal: [f64; 3],
+    reference_m: f64,
+}
+
+fn v3(v: &Value) -> [f64; 3] {
+    [0, 1, 2].map(|i| v[i].as_f64().unwrap_or(f64::NAN))
+}
+
+fn vector(p: [f64; 3]) -> Option<pb::Vector3> {
+    Some(pb::Vector3 {
+        x: p[0],
+        y: p[1],
+        z: p[2],
+    })
+}
+
+fn scenes() -> Vec<BenchScene> {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../planner/data/scenes.json");
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let doc: Value = serde_json::from_str(&text).expect("scenes json");
+    let margin = doc["margin"].as_f64().unwrap_or(0.0);
+    let bounds = pb::Bounds {
+        low_m: vector(v3(&doc["bounds"]["low"])),
+        high_m: vector(v3(&doc["bounds"]["high"])),
+    };
+    let mut out = Vec::new();
+    for s in doc["scenes"].as_array().into_iter().flatten() {
+        let obstacles = s["boxes"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .enumerate()
+            .map(|(i, b)| pb::Obstacle {
+                id: format!("box{i}"),
+                pose: Some(pb::Pose {
+                    position_m: vector(v3(&b["center"])),
+                    ..Default::default()
+                }),
+                shape: Some(pb::obstacle::Shape::Box(pb::Box {
+                    half_extents: vector(v3(&b["half_extents"]).map(|h| h + margin)),
+                })),
+            })
+            .collect();
+        out.push(BenchScene {
+            name: s["name"].as_str().unwrap_or("?").to_owned(),
+            scene: pb::Scene {
+                obstacles,
+                protection_zones: Vec::new(),
+                bounds: Some(bounds),
+                margin_m: Some(0.0),
+            },
+            start: v3(&s["start"]),
+            goal: v3(&s["goal"]),
+            reference_m: s["reference_optimum"]
+                .as_f64()
+                .or_else(|| s["best_known_cost"].as_f64())
+                .unwrap_or(f64::NAN),
+        });
+    }
+    out
+}
+
+fn pose(p: [f64; 3]) -> Option<pb::Pose> {
+    Some(pb::Pose {
+        position_m: vector(p),
+        ..Default::default()
+    })
+}
+
+fn percentile(sorted: &[Duration], p: f64) -> f64 {
+    let rank = ((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
+    sorted[rank - 1].as_secs_f64() * 1e3
+}
+
+async fn run_scene(
+    client: &mut HoloPlanClient<Channel>,
+    s: &BenchScene,
+    iterations: u32,
+    o: &Options,
+) {
+    let session_id = client
+        .create_session(pb::CreateSessionRequest {
+            seed: Some(1),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .session
+        .unwrap()
+        .session_id;
+    let mut latencies = Vec::new();
+    let (mut ok, mut total) = (0, 0);
+    let mut best = Vec::new();
+    let mut clearance = Vec::new();
+    for seed in 0..o.requests {
+        let request = pb::PlanCandidatesRequest {
+            session_id: session_id.clone(),
+            start: pose(s.start),
+            goal: pose(s.goal),
+            scene: Some(s.scene.clone()),
+            candidates: o.candidates,
+            iterations,
+            seed: Some(seed),
+            tool_clearance_m: o.tool_clearance_m,
+            ..Default::default()
+        };
+        let started = Instant::now();
+        let plan = client.plan_candidates(request).await.unwrap().into_inner();
+        latencies.push(started.elapsed());
+        total += plan.candidates.len();
+        let lengths: Vec<f64> = plan
+            .candidates
+            .iter()
+            .filter(|c| c.status == pb::CandidateStatus::Ok as i32)
+            .map(|c| c.length_m)
+            .collect();
+        ok += lengths.len();
+        if let Some(b) = lengths.iter().copied().min_by(f64::total_cmp) {
+            best.push(b / s.reference_m);
+        }
+        clearance.push(plan.tool_clearance_m);
+    }
+    client
+        .close_session(pb::CloseSessionRequest { session_id })
+        .await
+        .unwrap();
+    latencies.sort();
+    best.sort_by(f64::total_cmp);
+    let median_best = best.get(best.len() / 2).copied().unwrap_or(f64::NAN);
+    let kept = clearance.iter().filter(|c| **c > 0.0).count();
+    println!(
+        "{:12} {:>6} {:>9.2} {:>9.2} {:>9.2}  {ok:>4}/{total:<4} {:>10.4} {:>10.4}  {kept}/{}",
+        s.name,
+        iterations,
+        percentile(&latencies, 0.5),
+        percentile(&latencies, 0.9),
+        percentile(&latencies, 0.99),
+        median_best,
+        best.last().copied().unwrap_or(f64::NAN),
+        clearance.len(),
+    );
+}
+
+fn main() {
+    let o = options();
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    let scenes = scenes();
+    println!(
+        "PlanCandidates round trips over loopback, recording {}, {} candidates, {} planning threads, {} requests per row",
+        if o.record { "on" } else { "off" },
+        o.candidates,
+        o.threads,
+        o.requests
+    );
+    println!(
+        "{:12} {:>6} {:>9} {:>9} {:>9}  {:>9} {:>10} {:>10}  clearance kept",
+        "scene", "iters", "p50 ms", "p90 ms", "p99 ms", "cand ok", "best med", "best max",
+    );
+    runtime.block_on(async {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let sessions = tempfile::tempdir().unwrap();
+        let mut config = Config::new(addr, sessions.path().to_path_buf());
+        config.planning_threads = o.threads;
+        config.record_sessions = o.record;
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let server = tokio::spawn(holoplan_server::run(listener, config, async move {
+            let _ = stopped.await;
+        }));
+        let channel = Channel::from_shared(format!("http://{addr}"))
+            .unwrap()
+            .connect()
+            .await
+            .unwrap();
+        let mut client = HoloPlanClient::new(channel);
+        for &iterations in &o.iterations {
+            for s in scenes.iter().filter(|s| s.name != "empty") {
+                run_scene(&mut client, s, iterations, &o).await;
+            }
+        }
+        let _ = stop.send(());
+        server.await.unwrap().unwrap();
+    });
+}
