@@ -623,6 +623,23 @@ impl TryKey {
     fn rank(&self) -> Rank {
         (self.candidate, self.k)
     }
+
+    /// This try and the `lookahead` after it (below `tries`), as they run if none of them
+    /// changes the candidate: a diversity try's keep-outs gain `repeat` once per try.
+    fn guesses(&self, repeat: Option<Point>, lookahead: u32, tries: u32) -> Vec<(TryKey, Rank)> {
+        (0..=lookahead)
+            .take_while(|m| self.k + m < tries)
+            .map(|m| {
+                let mut g = self.clone();
+                g.k += m;
+                if let Some(c) = &mut g.keep_out {
+                    c.extend((0..m).filter_map(|_| repeat));
+                }
+                let rank = g.rank();
+                (g, rank)
+            })
+            .collect()
+    }
 }
 
 /// What a replacement try produced: its route, timed (`None`: no path) and resampled.
@@ -847,18 +864,7 @@ impl Shared<'_> {
                     keep_out: None,
                 };
                 k += 1;
-                let guesses: Vec<(TryKey, Rank)> = (0..=lookahead)
-                    .map(|m| TryKey {
-                        k: key.k + m,
-                        ..key.clone()
-                    })
-                    .take_while(|g| g.k < tries)
-                    .map(|g| {
-                        let rank = g.rank();
-                        (g, rank)
-                    })
-                    .collect();
-                board.guess(&guesses);
+                board.guess(&key.guesses(None, lookahead, tries));
                 let t = board.obtain(&key, &run);
                 if t.timed.is_some() {
                     kept = (Some(t.route), t.timed, t.resampled, Some(k - 1));
@@ -897,19 +903,7 @@ impl Shared<'_> {
                 }
                 // If this try changes nothing, the next ones resemble `j` again and add its
                 // apex once more.
-                let guesses: Vec<(TryKey, Rank)> = (0..=lookahead)
-                    .take_while(|m| key.k + m < tries)
-                    .map(|m| {
-                        let mut g = key.clone();
-                        g.k += m;
-                        if let Some(c) = &mut g.keep_out {
-                            c.extend((0..m).filter_map(|_| apex_j));
-                        }
-                        let rank = g.rank();
-                        (g, rank)
-                    })
-                    .collect();
-                board.guess(&guesses);
+                board.guess(&key.guesses(apex_j, lookahead, tries));
                 let t = board.obtain(&key, &run);
                 // Timed and checked against the real scene.
                 if t.timed.is_none() {

@@ -18,6 +18,9 @@ use holoplan_server::Config;
 use serde_json::Value;
 use tonic::transport::Channel;
 
+mod support;
+use support::{open_session, percentile};
+
 struct Options {
     requests: u64,
     candidates: u32,
@@ -130,16 +133,15 @@ fn scenes() -> Vec<BenchScene> {
     out
 }
 
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
 fn pose(p: [f64; 3]) -> Option<pb::Pose> {
     Some(pb::Pose {
         position_m: vector(p),
         ..Default::default()
     })
-}
-
-fn percentile(sorted: &[Duration], p: f64) -> f64 {
-    let rank = ((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
-    sorted[rank - 1].as_secs_f64() * 1e3
 }
 
 async fn run_scene(
@@ -148,17 +150,7 @@ async fn run_scene(
     iterations: u32,
     o: &Options,
 ) {
-    let session_id = client
-        .create_session(pb::CreateSessionRequest {
-            seed: Some(1),
-            ..Default::default()
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap()
-        .session_id;
+    let session_id = open_session(client, 1).await;
     let mut latencies = Vec::new();
     let (mut ok, mut total) = (0, 0);
     let mut best = Vec::new();
@@ -203,9 +195,9 @@ async fn run_scene(
         "{:12} {:>6} {:>9.2} {:>9.2} {:>9.2}  {ok:>4}/{total:<4} {:>10.4} {:>10.4}  {kept}/{}",
         s.name,
         iterations,
-        percentile(&latencies, 0.5),
-        percentile(&latencies, 0.9),
-        percentile(&latencies, 0.99),
+        ms(percentile(&latencies, 0.5)),
+        ms(percentile(&latencies, 0.9)),
+        ms(percentile(&latencies, 0.99)),
         median_best,
         best.last().copied().unwrap_or(f64::NAN),
         clearance.len(),

@@ -14,6 +14,9 @@ use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
 use holoplan_server::Config;
 use tonic::transport::Channel;
 
+mod support;
+use support::{open_session, percentile};
+
 #[derive(Debug, Clone, Copy)]
 struct Options {
     /// Requests per configuration, split evenly between the clients.
@@ -92,17 +95,7 @@ fn plan(session_id: &str, o: &Options) -> pb::PlanCandidatesRequest {
 async fn client(url: String, count: usize, o: &Options) -> Vec<Duration> {
     let channel = Channel::from_shared(url).unwrap().connect().await.unwrap();
     let mut client = HoloPlanClient::new(channel);
-    let session_id = client
-        .create_session(pb::CreateSessionRequest {
-            seed: Some(1),
-            ..Default::default()
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap()
-        .session_id;
+    let session_id = open_session(&mut client, 1).await;
     let mut latencies = Vec::with_capacity(count);
     for _ in 0..count {
         let request = plan(&session_id, o);
@@ -116,11 +109,6 @@ async fn client(url: String, count: usize, o: &Options) -> Vec<Duration> {
         .await
         .unwrap();
     latencies
-}
-
-fn percentile(sorted: &[Duration], p: f64) -> Duration {
-    let rank = ((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
-    sorted[rank - 1]
 }
 
 async fn run(clients: usize, record: bool, o: &Options) {
