@@ -392,8 +392,8 @@ fn digest(scenes: &[BenchScene], seeds_n: u64, iters: &[u32], threads: usize) {
 /// over the 8 candidates and reported as the median over seeds. Replacement tries and the
 /// Frechet comparisons are not included here; the product figures include them.
 fn phases(s: &BenchScene, seeds_n: u64, iters: u32) {
+    use holoplan_planner::candidates::ArmReachability;
     use holoplan_planner::candidates::Reachability;
-    use holoplan_planner::collision::ArmReachability;
     use holoplan_planner::path_ik::PathIkOptions;
     use holoplan_planner::rrt::LegsPlanner;
     use holoplan_planner::smoothing::{self, PathTiming};

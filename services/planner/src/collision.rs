@@ -25,20 +25,15 @@
 //!   bounding boxes), so reported minimum clearances are exact below that cap and "at least the
 //!   cap" otherwise.
 
-use crate::candidates::{Reachability, ReachabilityReport};
-use crate::math::{Pose, Real, Vec3, pose_from_parts};
+use crate::math::{Pose, Real, Vec3};
 use crate::model::{BodyShape, RobotModel};
-use crate::path_ik::{PathIkOptions, TimedPose, solve_path};
 use crate::scene::PreparedScene;
-use crate::smoothing::TimedPath;
 use parry3d_f64::bounding_volume::Aabb;
 use parry3d_f64::query;
 use parry3d_f64::shape::{Capsule, Cuboid, Shape};
 
 /// A clearance below this (m) is treated as contact by the path check.
 pub const MIN_ADVANCE_CLEARANCE_M: Real = 1e-4;
-/// Samples of the path-IK prefix probe in [`ArmReachability`].
-pub const REACH_PROBE_SAMPLES: usize = 8;
 /// Clearances above this (m) are reported as this value.
 pub const CLEARANCE_REPORT_CAP_M: Real = 0.25;
 
@@ -380,83 +375,6 @@ impl<'m> ArmChecker<'m> {
             }
         }
         out
-    }
-}
-
-/// The model-backed [`Reachability`]: IK along the timed path
-/// ([`crate::path_ik::solve_path`]) from `start_rad`, then [`ArmChecker::check_path`] on the
-/// joint path.
-#[derive(Debug, Clone)]
-pub struct ArmReachability<'m> {
-    /// The robot.
-    pub model: &'m RobotModel,
-    /// Joint positions the arm starts from.
-    pub start_rad: Vec<Real>,
-    /// Path IK options.
-    pub options: PathIkOptions,
-}
-
-impl Reachability for ArmReachability<'_> {
-    fn assess(&self, scene: &PreparedScene, path: &TimedPath, seed: u64) -> ReachabilityReport {
-        let poses: Vec<TimedPose> = path
-            .waypoints
-            .iter()
-            .map(|w| TimedPose {
-                time_s: w.time_s,
-                base_from_tool: pose_from_parts(w.position_m.coords, w.orientation),
-            })
-            .collect();
-        let mut report = ReachabilityReport {
-            checked: true,
-            ..ReachabilityReport::default()
-        };
-        // Path IK warm-starts sample by sample, so a prefix solves exactly as in the full run:
-        // probe the first sample, then a short prefix, which settles paths that start out of
-        // reach cheaply.
-        for probe in [1, REACH_PROBE_SAMPLES] {
-            if probe < poses.len()
-                && let Ok(r) = solve_path(
-                    self.model,
-                    &poses[..probe],
-                    &self.start_rad,
-                    &self.options,
-                    seed,
-                )
-                && let Some(&first) = r.unreachable.iter().min()
-            {
-                report.first_unreachable_sample = Some(first as u32);
-                return report;
-            }
-        }
-        let solved = match solve_path(self.model, &poses, &self.start_rad, &self.options, seed) {
-            Ok(r) => r,
-            Err(_) => {
-                // Our own waypoints are finite and strictly timed; an error here means the
-                // start configuration is unusable, so nothing is reachable from it.
-                report.first_unreachable_sample = Some(0);
-                return report;
-            }
-        };
-        if let Some(&first) = solved.unreachable.iter().min() {
-            report.first_unreachable_sample = Some(first as u32);
-            return report;
-        }
-        let mut checker = ArmChecker::new(self.model);
-        let check = checker.check_path(scene, &solved.joints_rad);
-        report.arm_min_clearance_m = Some(check.min_clearance_m);
-        report.arm_clear = check.first_contact.is_none();
-        if let Some(c) = check.first_contact {
-            let bodies = self.model.collision_bodies();
-            let body = bodies
-                .get(c.contact.body)
-                .map_or_else(String::new, |b| b.name.clone());
-            let other = match c.contact.with {
-                ContactWith::Object(k) => scene.object_id(k).unwrap_or_default().to_owned(),
-                ContactWith::Body(j) => bodies.get(j).map_or_else(String::new, |b| b.name.clone()),
-            };
-            report.first_contact = Some((c.sample as u32, body, other));
-        }
-        report
     }
 }
 

@@ -1,0 +1,382 @@
+//! The planning request in domain types, its limits and tuning, and its validation: every
+//! refusal is a [`PlanError`] naming the request's field, and a valid request has its
+//! per-candidate budgets resolved ([`Resolved`]).
+
+use crate::math::{Pose, Real};
+use crate::rrt::RrtConfig;
+use crate::scene::{DEFAULT_MAX_OBJECTS, Scene, SceneError};
+use crate::smoothing::{SmoothingConfig, ToolLimits};
+
+/// Default number of candidates.
+pub const DEFAULT_CANDIDATES: u32 = 4;
+/// Default RRT* iterations per candidate.
+pub const DEFAULT_ITERATIONS: u32 = 4_000;
+/// Default uniform-time waypoints per path.
+pub const DEFAULT_SAMPLES_PER_PATH: u32 = 100;
+
+/// Request limits (DESIGN.md's table).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PlanLimits {
+    /// Candidates per plan (32).
+    pub max_candidates: u32,
+    /// RRT* iterations per candidate (100,000).
+    pub max_iterations: u32,
+    /// Via poses (16).
+    pub max_vias: usize,
+    /// Samples per path (5,000).
+    pub max_samples: u32,
+    /// Obstacles plus zones (256).
+    pub max_objects: usize,
+    /// Replacement tries per candidate (8).
+    pub max_replacement_tries: u32,
+}
+
+impl Default for PlanLimits {
+    fn default() -> Self {
+        PlanLimits {
+            max_candidates: 32,
+            max_iterations: 100_000,
+            max_vias: 16,
+            max_samples: 5_000,
+            max_objects: DEFAULT_MAX_OBJECTS,
+            max_replacement_tries: 8,
+        }
+    }
+}
+
+/// How candidates are kept apart.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DiversityConfig {
+    /// Discrete Frechet distance below which two paths count as the same route (m).
+    pub threshold_m: Real,
+    /// Points each path is resampled to for the comparison.
+    pub resample_points: usize,
+    /// Radius of the keep-out sphere put on an earlier path's apex for a rerun (m).
+    pub keep_out_radius_m: Real,
+}
+
+impl Default for DiversityConfig {
+    /// 5 cm Frechet threshold (a route the operator can tell apart in the headset), 32 points,
+    /// 7.5 cm keep-out (1.5 times the threshold, so a rerun that avoids it is distinct).
+    fn default() -> Self {
+        DiversityConfig {
+            threshold_m: 0.05,
+            resample_points: 32,
+            keep_out_radius_m: 0.075,
+        }
+    }
+}
+
+/// Tuning beyond the request's main fields; [`Default`] holds the documented defaults.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PlanTuning {
+    /// RRT* parameters other than `step_m` and `goal_bias` (those come from the request).
+    pub rrt: RrtConfig,
+    /// Smoothing.
+    pub smoothing: SmoothingConfig,
+    /// Tool limits that set the duration when none is requested.
+    pub tool_limits: ToolLimits,
+    /// Diversity.
+    pub diversity: DiversityConfig,
+}
+
+/// A planning request in domain types (the server converts the proto to this).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanRequest {
+    /// The scene.
+    pub scene: Scene,
+    /// Tool start pose (base frame).
+    pub start: Pose,
+    /// Via poses, in order.
+    pub vias: Vec<Pose>,
+    /// Tool goal pose.
+    pub goal: Pose,
+    /// Number of candidates (1..=32).
+    pub candidates: u32,
+    /// Iterations per candidate: empty = [`DEFAULT_ITERATIONS`] for all, one value = that for
+    /// all, `candidates` values = one each (replay passes the counts that actually ran).
+    pub iterations: Vec<u32>,
+    /// Replacement tries allowed per candidate, same shape rules as `iterations` (empty =
+    /// [`DEFAULT_REPLACEMENT_TRIES`]).
+    pub replacement_tries: Vec<u32>,
+    /// RRT* step (m).
+    pub step_m: Real,
+    /// RRT* goal bias in [0, 1].
+    pub goal_bias: Real,
+    /// Uniform-time waypoints per path (>= 2).
+    pub samples_per_path: u32,
+    /// Requested duration (s, > 0), or the shortest within the tool limits.
+    pub duration_s: Option<Real>,
+    /// The request's seed.
+    pub seed: u64,
+    /// Joint positions the arm starts from (for reachability), or `None` for the model's home.
+    pub start_joints_rad: Option<Vec<Real>>,
+    /// Distance the tool point keeps from obstacles beyond the scene's margin (m, >= 0), so that
+    /// the tool's own body (a gripper around the tool point,
+    /// [`crate::model::RobotModel::tool_body_reach_m`]) clears them too: a path that hugs the
+    /// margin with the bare tool point would put the gripper inside it. Applied only when the
+    /// start, vias and goal are clear with it (a pick next to an obstacle still plans, with the
+    /// margin alone); the whole-arm reachability check always uses the plain margin.
+    pub tool_clearance_m: Real,
+    /// Drop the tool clearance when no candidate's primary run finds a path with it (and none
+    /// was stopped): the clearance then closes every way, as a passage narrower than the
+    /// gripper does for the sphere it stands for, and the plan runs with the margin alone (the
+    /// whole-arm check still judges the real gripper). Candidates are decided only once a
+    /// primary has shown the way is open, so nothing is emitted twice. Off, the clearance is
+    /// kept whatever the primaries find (a replay of a plan that kept it).
+    pub drop_tool_clearance_without_path: bool,
+    /// Everything else.
+    pub tuning: PlanTuning,
+}
+
+/// Default replacement tries per candidate (shared by no-path reruns and diversity reruns).
+/// Six: with 500 iterations a wall_gap primary fails about one time in five, and six reruns made
+/// all 160 candidates of the benchmark's 20 seeds succeed where three left 3 without a path.
+pub const DEFAULT_REPLACEMENT_TRIES: u32 = 6;
+
+impl PlanRequest {
+    /// A request with the documented defaults for everything but the geometry and the seed.
+    pub fn new(scene: Scene, start: Pose, goal: Pose, seed: u64) -> Self {
+        let rrt = RrtConfig::default();
+        PlanRequest {
+            scene,
+            start,
+            vias: Vec::new(),
+            goal,
+            candidates: DEFAULT_CANDIDATES,
+            iterations: Vec::new(),
+            replacement_tries: Vec::new(),
+            step_m: rrt.step_m,
+            goal_bias: rrt.goal_bias,
+            samples_per_path: DEFAULT_SAMPLES_PER_PATH,
+            duration_s: None,
+            seed,
+            start_joints_rad: None,
+            tool_clearance_m: 0.0,
+            drop_tool_clearance_without_path: false,
+            tuning: PlanTuning::default(),
+        }
+    }
+}
+
+/// Why a request was refused (field names are the request's).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlanError {
+    /// The scene is invalid.
+    #[error("scene.{0}")]
+    Scene(#[from] SceneError),
+    /// `candidates` outside 1..=limit.
+    #[error("candidates: {value} must be in 1..={limit}")]
+    Candidates {
+        /// What arrived.
+        value: u32,
+        /// The limit.
+        limit: u32,
+    },
+    /// A per-candidate list has the wrong length.
+    #[error("{field}: has {len} entries, must have 0, 1 or {candidates}")]
+    ListLength {
+        /// `iterations` or `replacement_tries`.
+        field: &'static str,
+        /// Its length.
+        len: usize,
+        /// The number of candidates.
+        candidates: u32,
+    },
+    /// An iteration budget is over the limit.
+    #[error("iterations[{index}]: {value} must be in 0..={limit}")]
+    Iterations {
+        /// Entry index.
+        index: usize,
+        /// Value.
+        value: u32,
+        /// Limit.
+        limit: u32,
+    },
+    /// A replacement-tries entry is over the limit.
+    #[error("replacement_tries[{index}]: {value} must be <= {limit}")]
+    ReplacementTries {
+        /// Entry index.
+        index: usize,
+        /// Value.
+        value: u32,
+        /// Limit.
+        limit: u32,
+    },
+    /// Too many vias.
+    #[error("vias: {count} exceeds the limit of {limit}")]
+    TooManyVias {
+        /// How many arrived.
+        count: usize,
+        /// The limit.
+        limit: usize,
+    },
+    /// `samples_per_path` outside 2..=limit.
+    #[error("samples_per_path: {value} must be in 2..={limit}")]
+    Samples {
+        /// Value.
+        value: u32,
+        /// Limit.
+        limit: u32,
+    },
+    /// A scalar parameter is out of range or not finite.
+    #[error("{field}: {value} {rule}")]
+    Parameter {
+        /// The field (`step_m`, `goal_bias`, `duration_s`).
+        field: &'static str,
+        /// Value.
+        value: Real,
+        /// The rule (`must be > 0`, `must be in [0, 1]`).
+        rule: &'static str,
+    },
+    /// A pose has a non-finite component (`start`, `goal`, `vias[2]` in `index` order).
+    #[error("{field}: must be finite")]
+    Pose {
+        /// `start`, `goal` or `vias`.
+        field: &'static str,
+        /// Via index when `field` is `vias`.
+        index: Option<usize>,
+    },
+    /// `start_joints_rad` has the wrong length or a non-finite value.
+    #[error("start_joints_rad: {reason}")]
+    StartJoints {
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+fn per_candidate(
+    list: &[u32],
+    n: u32,
+    default: u32,
+    field: &'static str,
+) -> Result<Vec<u32>, PlanError> {
+    match list.len() {
+        0 => Ok(vec![default; n as usize]),
+        1 => Ok(vec![list[0]; n as usize]),
+        l if l == n as usize => Ok(list.to_vec()),
+        len => Err(PlanError::ListLength {
+            field,
+            len,
+            candidates: n,
+        }),
+    }
+}
+
+fn pose_finite(p: &Pose) -> bool {
+    p.translation.vector.iter().all(|c| c.is_finite())
+        && p.rotation.coords.iter().all(|c| c.is_finite())
+}
+
+/// A validated request with its per-candidate budgets resolved.
+#[derive(Debug, Clone)]
+pub(super) struct Resolved {
+    pub(super) iterations: Vec<u32>,
+    pub(super) tries: Vec<u32>,
+}
+
+pub(super) fn validate(request: &PlanRequest, limits: &PlanLimits) -> Result<Resolved, PlanError> {
+    request.scene.validate(limits.max_objects)?;
+    let n = request.candidates;
+    if n == 0 || n > limits.max_candidates {
+        return Err(PlanError::Candidates {
+            value: n,
+            limit: limits.max_candidates,
+        });
+    }
+    let iterations = per_candidate(&request.iterations, n, DEFAULT_ITERATIONS, "iterations")?;
+    // 0 is a budget too: only the straight segment is tried. A candidate whose straight
+    // segment was free ran 0 iterations, and its replay passes that count back.
+    for (index, &value) in iterations.iter().enumerate() {
+        if value > limits.max_iterations {
+            return Err(PlanError::Iterations {
+                index,
+                value,
+                limit: limits.max_iterations,
+            });
+        }
+    }
+    let tries = per_candidate(
+        &request.replacement_tries,
+        n,
+        DEFAULT_REPLACEMENT_TRIES,
+        "replacement_tries",
+    )?;
+    for (index, &value) in tries.iter().enumerate() {
+        if value > limits.max_replacement_tries {
+            return Err(PlanError::ReplacementTries {
+                index,
+                value,
+                limit: limits.max_replacement_tries,
+            });
+        }
+    }
+    if request.vias.len() > limits.max_vias {
+        return Err(PlanError::TooManyVias {
+            count: request.vias.len(),
+            limit: limits.max_vias,
+        });
+    }
+    if request.samples_per_path < 2 || request.samples_per_path > limits.max_samples {
+        return Err(PlanError::Samples {
+            value: request.samples_per_path,
+            limit: limits.max_samples,
+        });
+    }
+    if !(request.tool_clearance_m.is_finite() && request.tool_clearance_m >= 0.0) {
+        return Err(PlanError::Parameter {
+            field: "tool_clearance_m",
+            value: request.tool_clearance_m,
+            rule: "must be finite and >= 0",
+        });
+    }
+    if !(request.step_m.is_finite() && request.step_m > 0.0) {
+        return Err(PlanError::Parameter {
+            field: "step_m",
+            value: request.step_m,
+            rule: "must be finite and > 0",
+        });
+    }
+    if !(0.0..=1.0).contains(&request.goal_bias) {
+        return Err(PlanError::Parameter {
+            field: "goal_bias",
+            value: request.goal_bias,
+            rule: "must be in [0, 1]",
+        });
+    }
+    if let Some(d) = request.duration_s
+        && !(d.is_finite() && d > 0.0)
+    {
+        return Err(PlanError::Parameter {
+            field: "duration_s",
+            value: d,
+            rule: "must be finite and > 0",
+        });
+    }
+    if !pose_finite(&request.start) {
+        return Err(PlanError::Pose {
+            field: "start",
+            index: None,
+        });
+    }
+    if !pose_finite(&request.goal) {
+        return Err(PlanError::Pose {
+            field: "goal",
+            index: None,
+        });
+    }
+    if let Some(i) = request.vias.iter().position(|p| !pose_finite(p)) {
+        return Err(PlanError::Pose {
+            field: "vias",
+            index: Some(i),
+        });
+    }
+    if let Some(q) = &request.start_joints_rad
+        && q.iter().any(|v| !v.is_finite())
+    {
+        return Err(PlanError::StartJoints {
+            reason: "must be finite".into(),
+        });
+    }
+    Ok(Resolved { iterations, tries })
+}

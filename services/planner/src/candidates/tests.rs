@@ -1,0 +1,325 @@
+//! Tests of the candidate pipeline: validation, endpoint statuses, diversity helpers, and results
+//! independent of the thread count.
+
+use super::diversity::discrete_frechet;
+use super::*;
+use crate::math::{Pose, Vec3};
+use crate::scene::Bounds;
+use crate::scene::{ObjectShape, SceneObject};
+
+fn wall_gap() -> Scene {
+    let b = |c: [Real; 3], h: [Real; 3], id: &str| SceneObject {
+        id: id.into(),
+        base_from_object: Pose::translation(c[0], c[1], c[2]),
+        shape: ObjectShape::Box {
+            half_extents_m: Vec3::new(h[0], h[1], h[2]),
+        },
+    };
+    Scene {
+        obstacles: vec![
+            b([0.0, -0.375, 0.6], [0.02, 0.625, 0.6], "a"),
+            b([0.0, 0.775, 0.6], [0.02, 0.225, 0.6], "b"),
+            b([0.0, 0.4, 0.325], [0.02, 0.15, 0.325], "c"),
+            b([0.0, 0.4, 1.075], [0.02, 0.15, 0.125], "d"),
+        ],
+        protection_zones: vec![],
+        bounds: Bounds {
+            low_m: Point::new(-1.0, -1.0, 0.0),
+            high_m: Point::new(1.0, 1.0, 1.2),
+        },
+        margin_m: 0.05,
+    }
+}
+
+fn request(seed: u64) -> PlanRequest {
+    let mut r = PlanRequest::new(
+        wall_gap(),
+        Pose::translation(-0.6, -0.3, 0.4),
+        Pose::translation(0.6, -0.3, 0.4),
+        seed,
+    );
+    r.iterations = vec![1500];
+    r.samples_per_path = 40;
+    r
+}
+
+fn bits(o: &PlanOutcome) -> Vec<u64> {
+    let mut v = Vec::new();
+    for c in &o.candidates {
+        v.push(c.iterations_run as u64);
+        v.push(c.length_m.to_bits());
+        v.push(c.min_clearance_m.to_bits());
+        for w in &c.waypoints {
+            v.push(w.time_s.to_bits());
+            v.extend(w.position_m.iter().map(|x| x.to_bits()));
+            v.extend(w.orientation.coords.iter().map(|x| x.to_bits()));
+        }
+    }
+    v
+}
+
+#[test]
+fn degenerate_requests_do_not_panic() {
+    let stop = AtomicBool::new(false);
+    // Start == goal, a via equal to the start, and a pure rotation.
+    let mut r = request(2);
+    r.candidates = 2;
+    r.goal = Pose::from_parts(
+        r.start.translation,
+        nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, 1.0),
+    );
+    r.vias = vec![r.start];
+    let o = plan_candidates_with(
+        &r,
+        &PlanLimits::default(),
+        2,
+        &stop,
+        &NoReachability,
+        &mut |_| {},
+    )
+    .unwrap();
+    for c in &o.candidates {
+        assert_eq!(c.status, CandidateStatus::Ok);
+        assert_eq!(c.length_m, 0.0);
+        assert!(c.duration_s > 0.0);
+        let last = c.waypoints.last().unwrap();
+        assert!(last.orientation.angle_to(&r.goal.rotation) < 1e-9);
+    }
+}
+
+#[test]
+fn frechet_basics() {
+    let a = [Point::new(0.0, 0.0, 0.0), Point::new(1.0, 0.0, 0.0)];
+    let b = [Point::new(0.0, 0.1, 0.0), Point::new(1.0, 0.3, 0.0)];
+    assert!((discrete_frechet(&a, &b) - 0.3).abs() < 1e-12);
+    assert_eq!(discrete_frechet(&a, &a), 0.0);
+}
+
+#[test]
+fn validation_errors_name_fields() {
+    let mut r = request(1);
+    r.candidates = 33;
+    assert_eq!(
+        plan_candidates_with(
+            &r,
+            &PlanLimits::default(),
+            1,
+            &AtomicBool::new(false),
+            &NoReachability,
+            &mut |_| {}
+        )
+        .unwrap_err()
+        .to_string(),
+        "candidates: 33 must be in 1..=32"
+    );
+    let mut r = request(1);
+    r.iterations = vec![1, 2];
+    assert!(matches!(
+        validate(&r, &PlanLimits::default()),
+        Err(PlanError::ListLength {
+            field: "iterations",
+            len: 2,
+            ..
+        })
+    ));
+    r.iterations = vec![100_001];
+    assert!(matches!(
+        validate(&r, &PlanLimits::default()),
+        Err(PlanError::Iterations { index: 0, .. })
+    ));
+    r.iterations = vec![100_000];
+    assert!(validate(&r, &PlanLimits::default()).is_ok());
+    r.scene.obstacles[2].shape = ObjectShape::Sphere { radius_m: 0.0 };
+    assert_eq!(
+        validate(&r, &PlanLimits::default())
+            .unwrap_err()
+            .to_string(),
+        "scene.obstacles[2].sphere.radius: must be > 0"
+    );
+    let mut r = request(1);
+    r.vias = vec![Pose::identity(); 17];
+    assert!(matches!(
+        validate(&r, &PlanLimits::default()),
+        Err(PlanError::TooManyVias {
+            count: 17,
+            limit: 16
+        })
+    ));
+}
+
+#[test]
+fn endpoint_statuses_are_results() {
+    let stop = AtomicBool::new(false);
+    let mut r = request(1);
+    r.goal = Pose::translation(0.0, -0.3, 0.4);
+    let o = plan_candidates_with(
+        &r,
+        &PlanLimits::default(),
+        1,
+        &stop,
+        &NoReachability,
+        &mut |_| {},
+    )
+    .unwrap();
+    assert!(
+        o.candidates
+            .iter()
+            .all(|c| c.status == CandidateStatus::GoalInCollision)
+    );
+    assert_eq!(o.candidates[0].blocked_by.as_deref(), Some("a"));
+    r.goal = Pose::translation(0.6, -0.3, 1.4);
+    let o = plan_candidates_with(
+        &r,
+        &PlanLimits::default(),
+        1,
+        &stop,
+        &NoReachability,
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_eq!(o.candidates[0].status, CandidateStatus::OutOfBounds);
+    let mut r = request(1);
+    r.start = Pose::translation(0.01, -0.3, 0.4);
+    let o = plan_candidates_with(
+        &r,
+        &PlanLimits::default(),
+        1,
+        &stop,
+        &NoReachability,
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_eq!(o.candidates[0].status, CandidateStatus::StartInCollision);
+}
+
+#[test]
+fn results_do_not_depend_on_thread_count() {
+    let stop = AtomicBool::new(false);
+    let mut r = request(11);
+    r.candidates = 5;
+    r.iterations = vec![4000];
+    let mut order1 = Vec::new();
+    let o1 = plan_candidates_with(
+        &r,
+        &PlanLimits::default(),
+        1,
+        &stop,
+        &NoReachability,
+        &mut |c| order1.push(c.index),
+    )
+    .unwrap();
+    let mut order3 = Vec::new();
+    let o3 = plan_candidates_with(
+        &r,
+        &PlanLimits::default(),
+        3,
+        &stop,
+        &NoReachability,
+        &mut |c| order3.push(c.index),
+    )
+    .unwrap();
+    assert_eq!(order1, vec![0, 1, 2, 3, 4]);
+    assert_eq!(order1, order3);
+    assert_eq!(bits(&o1), bits(&o3));
+    assert!(
+        o1.candidates
+            .iter()
+            .all(|c| c.status == CandidateStatus::Ok)
+    );
+}
+
+#[test]
+fn replacement_tries_run_ahead_without_changing_results() {
+    // 300 iterations on the wall gap: primaries often find nothing (no-path reruns) and
+    // routes through the one gap resemble each other (diversity tries), so spare threads
+    // run tries ahead, guess wrong and get cancelled. None of it may reach a result.
+    let stop = AtomicBool::new(false);
+    let (mut tries, mut replaced, mut flagged) = (0, 0, 0);
+    for seed in 0..4 {
+        let mut r = request(seed);
+        r.candidates = 8;
+        r.iterations = vec![300];
+        let plan = |threads| {
+            let mut order = Vec::new();
+            let o = plan_candidates_with(
+                &r,
+                &PlanLimits::default(),
+                threads,
+                &stop,
+                &NoReachability,
+                &mut |c| order.push(c.index),
+            )
+            .unwrap();
+            assert_eq!(order, (0..8).collect::<Vec<_>>(), "{threads} threads");
+            o
+        };
+        let one = plan(1);
+        for threads in [2, 3, 8] {
+            let o = plan(threads);
+            assert_eq!(bits(&o), bits(&one), "seed {seed}, {threads} threads");
+            assert_eq!(o, one, "seed {seed}, {threads} threads");
+        }
+        for c in &one.candidates {
+            tries += c.replacement_tries_run;
+            replaced += u32::from(c.replaced_by_try.is_some());
+            flagged += u32::from(c.similar_to.is_some());
+        }
+    }
+    assert!(
+        tries >= 16 && replaced >= 4 && flagged >= 1,
+        "the scene no longer exercises the tries: {tries} tries, {replaced} replaced, \
+         {flagged} flagged"
+    );
+}
+
+#[test]
+fn stopped_run_replays_from_reported_counts() {
+    let stop = AtomicBool::new(true);
+    let mut r = request(4);
+    r.candidates = 2;
+    let o = plan_candidates_with(
+        &r,
+        &PlanLimits::default(),
+        2,
+        &stop,
+        &NoReachability,
+        &mut |_| {},
+    )
+    .unwrap();
+    assert!(
+        o.candidates
+            .iter()
+            .all(|c| c.stopped && c.iterations_run == 0)
+    );
+    // A partial stop: replay with the reported counts equals the original.
+    let stop = AtomicBool::new(false);
+    let mut r = request(4);
+    r.candidates = 2;
+    r.iterations = vec![700, 900];
+    let o = plan_candidates_with(
+        &r,
+        &PlanLimits::default(),
+        2,
+        &stop,
+        &NoReachability,
+        &mut |_| {},
+    )
+    .unwrap();
+    let mut replay = r.clone();
+    replay.iterations = o.candidates.iter().map(|c| c.iterations_run).collect();
+    replay.replacement_tries = o
+        .candidates
+        .iter()
+        .map(|c| c.replacement_tries_run)
+        .collect();
+    let o2 = plan_candidates_with(
+        &replay,
+        &PlanLimits::default(),
+        1,
+        &stop,
+        &NoReachability,
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_eq!(bits(&o), bits(&o2));
+}

@@ -1,0 +1,484 @@
+//! Tries and diversity: one candidate's primary RRT* run, its replacement tries (reruns after no
+//! path, diversity reruns around keep-outs) and the decision of which path the candidate keeps.
+//!
+//! Contract: every run is a pure function of the request and its key (candidate, try number,
+//! iterations, keep-out centres); [`Shared::finalize`] decides a candidate from its primary and
+//! the routes accepted before it, obtaining tries from the speculation board. See the parent
+//! module for the streams and the diversity rule.
+
+use super::diversity::{apex, discrete_frechet};
+use super::request::Resolved;
+use super::speculate::{Board, Rank};
+use super::{Candidate, CandidateStatus, PlanRequest, Reachability, ReachabilityReport};
+use crate::math::{Point, Pose, Real};
+use crate::rrt::{LegsPlanner, RrtConfig};
+use crate::scene::{ObjectShape, PreparedScene, SceneObject};
+use crate::seeds;
+use crate::smoothing::{self, PathTiming, TimedPath};
+use nalgebra::UnitQuaternion;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// A planned (not yet timed) route.
+#[derive(Debug, Clone)]
+pub(super) struct Route {
+    polyline: Vec<Point>,
+    leg_ends: Vec<usize>,
+    pub(super) iterations_run: u32,
+    pub(super) stopped: bool,
+    tree_size: u32,
+    first_solution_iteration: Option<u32>,
+}
+
+/// A route timed into waypoints, with its tool clearance against the real scene.
+pub(super) struct TimedRoute {
+    /// The timed path.
+    pub(super) path: TimedPath,
+    /// Minimum distance of the tool path to any raw object (m).
+    pub(super) clearance_m: Real,
+}
+
+/// A candidate accepted as OK, resampled for the diversity comparison.
+pub(super) struct AcceptedRoute {
+    /// The candidate's index.
+    pub(super) index: u32,
+    /// Its path resampled evenly in arc length.
+    pub(super) resampled: Vec<Point>,
+}
+
+/// An accepted route that a path resembles (closer than the diversity threshold).
+#[derive(Debug, Clone, Copy)]
+struct Resemblance {
+    index: u32,
+    frechet_m: Real,
+}
+
+/// The path a candidate keeps while its tries run.
+struct Kept {
+    route: Option<Route>,
+    timed: Option<TimedRoute>,
+    resampled: Vec<Point>,
+    /// The try that produced it, `None` for the primary.
+    replaced_by_try: Option<u32>,
+}
+
+impl Kept {
+    fn from_try(t: TryResult, k: u32) -> Kept {
+        Kept {
+            route: Some(t.route),
+            timed: t.timed,
+            resampled: t.resampled,
+            replaced_by_try: Some(k),
+        }
+    }
+}
+
+/// A decided candidate and its resampled path (empty unless OK).
+pub(super) struct Decided {
+    pub(super) candidate: Candidate,
+    pub(super) resampled: Vec<Point>,
+}
+
+pub(super) struct Shared<'a> {
+    pub(super) request: &'a PlanRequest,
+    /// Where the tool point plans: obstacles inflated by the margin and the tool clearance.
+    pub(super) scene: &'a PreparedScene,
+    /// The scene with its plain margin, for the whole-arm reachability check.
+    pub(super) arm_scene: &'a PreparedScene,
+    pub(super) waypoints: Vec<Point>,
+    pub(super) orientations: Vec<UnitQuaternion<Real>>,
+    pub(super) resolved: Resolved,
+    pub(super) cfg: RrtConfig,
+    pub(super) reach: &'a dyn Reachability,
+    pub(super) stop: &'a AtomicBool,
+}
+
+pub(super) struct Primary {
+    pub(super) route: Option<Route>,
+    pub(super) timed: Option<TimedRoute>,
+    resampled: Vec<Point>,
+    /// The primary path's reachability, assessed on the worker (it is a pure function of
+    /// the path, so finalizing uses it when the primary is kept and discards it otherwise).
+    reach: Option<ReachabilityReport>,
+}
+
+/// One replacement try of a candidate: its try number (which picks its stream), the iterations
+/// it runs (its primary's) and, for a diversity try, the keep-out centres it avoids (`None`:
+/// a rerun after the primary found no path, on the tool scene as it is).
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct TryKey {
+    pub(super) candidate: u32,
+    pub(super) k: u32,
+    pub(super) iterations: u32,
+    pub(super) keep_out: Option<Vec<Point>>,
+}
+
+impl TryKey {
+    fn stream(&self) -> u64 {
+        seeds::CANDIDATE_REPLACEMENT_BASE + self.candidate as u64 * 1024 + self.k as u64
+    }
+
+    pub(super) fn rank(&self) -> Rank {
+        (self.candidate, self.k)
+    }
+
+    /// This try and the `lookahead` after it (below `tries`), as they run if none of them
+    /// changes the candidate: a diversity try's keep-outs gain `repeat` once per try.
+    fn guesses(&self, repeat: Option<Point>, lookahead: u32, tries: u32) -> Vec<(TryKey, Rank)> {
+        (0..=lookahead)
+            .take_while(|m| self.k + m < tries)
+            .map(|m| {
+                let mut g = self.clone();
+                g.k += m;
+                if let Some(c) = &mut g.keep_out {
+                    c.extend((0..m).filter_map(|_| repeat));
+                }
+                let rank = g.rank();
+                (g, rank)
+            })
+            .collect()
+    }
+}
+
+/// What a replacement try produced: its route, timed (`None`: no path) and resampled.
+pub(super) struct TryResult {
+    route: Route,
+    timed: Option<TimedRoute>,
+    resampled: Vec<Point>,
+}
+
+pub(super) type TryBoard = Board<TryKey, TryResult>;
+
+impl Shared<'_> {
+    /// One RRT* run and its shortcut; `polyline` is empty when no path was found.
+    fn run_route(
+        &self,
+        scene: &PreparedScene,
+        iterations: u32,
+        stream: u64,
+        shortcut_stream: u64,
+        stop: &AtomicBool,
+    ) -> Route {
+        let mut planner = LegsPlanner::new(scene, &self.waypoints, self.cfg, iterations);
+        let mut rng = seeds::rng(self.request.seed, stream);
+        let rep = planner.grow(&mut rng, iterations, stop);
+        let mut polyline = Vec::new();
+        let mut leg_ends = Vec::new();
+        let mut scratch = Vec::new();
+        let found = planner.path_into(&mut polyline, &mut leg_ends, &mut scratch);
+        let first_solution_iteration = planner
+            .legs()
+            .iter()
+            .map(|l| l.first_solution_iteration())
+            .try_fold(0u32, |acc, f| f.map(|f| acc.max(f)));
+        let mut route = Route {
+            polyline,
+            leg_ends,
+            iterations_run: planner.iterations(),
+            stopped: rep.stopped,
+            tree_size: planner.tree_size() as u32,
+            first_solution_iteration,
+        };
+        if found {
+            let mut srng = seeds::rng(self.request.seed, shortcut_stream);
+            smoothing::shortcut(
+                scene,
+                &mut route.polyline,
+                &mut route.leg_ends,
+                &self.request.tuning.smoothing,
+                &mut srng,
+            );
+        }
+        route
+    }
+
+    fn time(&self, route: &Route) -> Option<TimedRoute> {
+        if route.polyline.is_empty() {
+            return None;
+        }
+        let timing = PathTiming {
+            samples: self.request.samples_per_path as usize,
+            duration_s: self.request.duration_s,
+            limits: self.request.tuning.tool_limits,
+        };
+        let t = smoothing::time_path(
+            self.scene,
+            &route.polyline,
+            &route.leg_ends,
+            &self.orientations,
+            &timing,
+            &self.request.tuning.smoothing,
+        );
+        let clearance = t
+            .waypoints
+            .windows(2)
+            .map(|w| {
+                self.scene
+                    .segment_clearance(&w[0].position_m, &w[1].position_m)
+                    .0
+            })
+            .fold(Real::INFINITY, Real::min);
+        Some(TimedRoute {
+            path: t,
+            clearance_m: clearance,
+        })
+    }
+
+    fn resample(&self, timed: &Option<TimedRoute>) -> Vec<Point> {
+        let mut out = Vec::new();
+        if let Some(t) = timed {
+            let pts: Vec<Point> = t.path.waypoints.iter().map(|w| w.position_m).collect();
+            smoothing::resample_uniform(
+                &pts,
+                self.request.tuning.diversity.resample_points.max(2),
+                &mut out,
+            );
+        }
+        out
+    }
+
+    pub(super) fn primary(&self, i: u32) -> Primary {
+        let route = self.run_route(
+            self.scene,
+            self.resolved.iterations[i as usize],
+            seeds::RRT_CANDIDATE_BASE + i as u64,
+            seeds::SHORTCUT_BASE + i as u64,
+            self.stop,
+        );
+        let timed = self.time(&route);
+        let route = Some(route);
+        let resampled = self.resample(&timed);
+        let reach = timed.as_ref().map(|t| {
+            self.reach
+                .assess(self.arm_scene, &t.path, self.request.seed)
+        });
+        Primary {
+            route,
+            timed,
+            resampled,
+            reach,
+        }
+    }
+
+    /// The keep-out spheres of candidate `i`'s diversity try around `centres`.
+    fn keep_out_objects(&self, i: u32, centres: &[Point]) -> Vec<SceneObject> {
+        centres
+            .iter()
+            .enumerate()
+            .map(|(n, c)| SceneObject {
+                id: format!("__keep_out_{i}_{n}"),
+                base_from_object: Pose::translation(c.x, c.y, c.z),
+                shape: ObjectShape::Sphere {
+                    radius_m: self.request.tuning.diversity.keep_out_radius_m,
+                },
+            })
+            .collect()
+    }
+
+    /// One replacement try, a pure function of its key: RRT* on the try's own stream (in the
+    /// tool scene, plus the keep-outs for a diversity try), then timing and resampling against
+    /// the real scene. `cancel` cuts the run short (only speculative runs are ever cancelled,
+    /// and their results are discarded). A failed no-path rerun queues the next rerun of its
+    /// candidate on `board` as certain work.
+    pub(super) fn run_try(&self, board: &TryBoard, key: &TryKey, cancel: &AtomicBool) -> TryResult {
+        let stream = key.stream();
+        let route = match &key.keep_out {
+            None => self.run_route(self.scene, key.iterations, stream, stream, cancel),
+            Some(centres) => {
+                let biased = self
+                    .scene
+                    .with_extra_zones(&self.keep_out_objects(key.candidate, centres));
+                self.run_route(&biased, key.iterations, stream, stream, cancel)
+            }
+        };
+        let timed = self.time(&route);
+        let resampled = self.resample(&timed);
+        if key.keep_out.is_none()
+            && timed.is_none()
+            && key.k + 1 < self.resolved.tries[key.candidate as usize]
+            && !cancel.load(Ordering::Relaxed)
+        {
+            let next = TryKey {
+                k: key.k + 1,
+                ..key.clone()
+            };
+            let rank = next.rank();
+            board.push_certain(next, rank);
+        }
+        TryResult {
+            route,
+            timed,
+            resampled,
+        }
+    }
+
+    /// Decides candidate `i` given the accepted paths before it (resampled), running
+    /// replacement tries when it found no path or is too close to one of them. Tries are
+    /// obtained from `board`, where spare threads may have run them already; while this thread
+    /// waits for a try, up to `lookahead` further tries are guessed (the ones that follow if this
+    /// one changes nothing), so spare threads can run them meanwhile.
+    pub(super) fn finalize(
+        &self,
+        i: u32,
+        primary: Primary,
+        accepted: &[AcceptedRoute],
+        board: &TryBoard,
+        lookahead: u32,
+    ) -> Decided {
+        let div = self.request.tuning.diversity;
+        let closest = |res: &[Point]| -> Option<Resemblance> {
+            accepted
+                .iter()
+                .filter(|a| !a.resampled.is_empty())
+                .map(|a| Resemblance {
+                    index: a.index,
+                    frechet_m: discrete_frechet(res, &a.resampled),
+                })
+                .filter(|r| r.frechet_m < div.threshold_m)
+                .min_by(|x, y| {
+                    x.frechet_m
+                        .total_cmp(&y.frechet_m)
+                        .then(x.index.cmp(&y.index))
+                })
+        };
+        let min_sep = |res: &[Point]| -> Real {
+            accepted
+                .iter()
+                .filter(|a| !a.resampled.is_empty())
+                .map(|a| discrete_frechet(res, &a.resampled))
+                .fold(Real::INFINITY, Real::min)
+        };
+        let run = |key: &TryKey, cancel: &AtomicBool| self.run_try(board, key, cancel);
+        let Primary {
+            route,
+            timed,
+            resampled,
+            reach: primary_reach,
+        } = primary;
+        let primary_iters = route.as_ref().map_or(0, |r| r.iterations_run);
+        let primary_stopped = route.as_ref().is_some_and(|r| r.stopped);
+        let tries = self.resolved.tries[i as usize];
+        let mut kept = Kept {
+            route,
+            timed,
+            resampled,
+            replaced_by_try: None,
+        };
+        let mut tries_run = 0;
+        let mut k = 0;
+        // A primary that found nothing within a full budget is rerun on its replacement
+        // streams (one stream per try, shared with the diversity tries below).
+        if kept.timed.is_none() && !primary_stopped {
+            while k < tries && !self.stop.load(Ordering::Relaxed) {
+                tries_run += 1;
+                let key = TryKey {
+                    candidate: i,
+                    k,
+                    iterations: primary_iters.max(1),
+                    keep_out: None,
+                };
+                k += 1;
+                board.guess(&key.guesses(None, lookahead, tries));
+                let t = board.obtain(&key, &run);
+                if t.timed.is_some() {
+                    kept = Kept::from_try(t, k - 1);
+                    break;
+                }
+            }
+        }
+        if kept.timed.is_some() {
+            let mut similar = closest(&kept.resampled);
+            let mut centres: Vec<Point> = Vec::new();
+            let mut best_sep = min_sep(&kept.resampled);
+            while let Some(Resemblance { index: j, .. }) = similar {
+                if k >= tries || self.stop.load(Ordering::Relaxed) {
+                    break;
+                }
+                // Keep the rerun away from the earlier route it resembles.
+                let apex_j = accepted
+                    .iter()
+                    .find(|a| a.index == j)
+                    .and_then(|a| apex(&a.resampled));
+                centres.extend(apex_j);
+                let biased = self
+                    .scene
+                    .with_extra_zones(&self.keep_out_objects(i, &centres));
+                let endpoints_clear = self.waypoints.iter().all(|p| biased.point_free(p));
+                tries_run += 1;
+                let key = TryKey {
+                    candidate: i,
+                    k,
+                    iterations: primary_iters.max(1),
+                    keep_out: Some(centres.clone()),
+                };
+                k += 1;
+                if !endpoints_clear {
+                    break;
+                }
+                // If this try changes nothing, the next ones resemble `j` again and add its
+                // apex once more.
+                board.guess(&key.guesses(apex_j, lookahead, tries));
+                let t = board.obtain(&key, &run);
+                // Timed and checked against the real scene.
+                if t.timed.is_none() {
+                    continue;
+                }
+                let sep = min_sep(&t.resampled);
+                if sep > best_sep {
+                    best_sep = sep;
+                    kept = Kept::from_try(t, k - 1);
+                    similar = closest(&kept.resampled);
+                }
+            }
+        }
+        board.drop_where(|key| key.candidate == i);
+        let Kept {
+            route,
+            timed,
+            resampled: res,
+            replaced_by_try,
+        } = kept;
+        let similar_to = if timed.is_some() {
+            closest(&res).map(|r| r.index)
+        } else {
+            None
+        };
+        let mut c = Candidate {
+            index: i,
+            status: CandidateStatus::NoPath,
+            blocked_by: None,
+            waypoints: Vec::new(),
+            length_m: 0.0,
+            min_clearance_m: Real::INFINITY,
+            duration_s: 0.0,
+            used_spline: false,
+            iterations_run: primary_iters,
+            stopped: primary_stopped,
+            tree_size: route.as_ref().map_or(0, |r| r.tree_size),
+            first_solution_iteration: route.as_ref().and_then(|r| r.first_solution_iteration),
+            replacement_tries_run: tries_run,
+            replaced_by_try,
+            similar_to,
+            reachability: ReachabilityReport::default(),
+        };
+        if let Some(TimedRoute {
+            path: t,
+            clearance_m: clearance,
+        }) = timed
+        {
+            c.reachability = match (replaced_by_try, primary_reach) {
+                (None, Some(r)) => r,
+                _ => self.reach.assess(self.arm_scene, &t, self.request.seed),
+            };
+            c.status = CandidateStatus::Ok;
+            c.length_m = t.length_m;
+            c.min_clearance_m = clearance;
+            c.duration_s = t.duration_s;
+            c.used_spline = t.used_spline;
+            c.waypoints = t.waypoints;
+        }
+        Decided {
+            candidate: c,
+            resampled: res,
+        }
+    }
+}
