@@ -397,6 +397,9 @@ impl SceneFile {
             max_tool_speed_m_s: p.max_tool_speed_m_s.unwrap_or(0.0),
             replacement_tries_per_candidate: Vec::new(),
             tool_clearance_m: p.tool_clearance_m,
+            // The server plans from the arm's measured joints.
+            start_joints_rad: Vec::new(),
+            include_joints: false,
         })
     }
 }

@@ -480,7 +480,7 @@ fn phases(s: &BenchScene, seeds_n: u64, iters: u32) {
             std::hint::black_box(&res);
             acc[4] += t.elapsed().as_secs_f64();
             let t = Instant::now();
-            std::hint::black_box(reach.assess(&prepared, &timed, seed));
+            std::hint::black_box(reach.assess(&prepared, &timed, seed, false));
             acc[5] += t.elapsed().as_secs_f64();
         }
         for (k, a) in acc.iter().enumerate() {

@@ -214,6 +214,7 @@ impl<'m> ArmChecker<'m> {
         scene: &PreparedScene,
         cap: Real,
         floor: Real,
+        keep_m: Real,
     ) -> (Real, Real, Option<Contact>) {
         let mut slack = cap;
         let mut raw_min = CLEARANCE_REPORT_CAP_M;
@@ -231,7 +232,7 @@ impl<'m> ArmChecker<'m> {
                     o.aabb_inflated.maxs - Vec3::repeat(o.inflation_m),
                 );
                 let lb = aabb_distance(&self.body_aabb[b], &raw_box);
-                if lb - o.inflation_m >= slack && lb >= raw_min {
+                if lb - o.inflation_m - keep_m >= slack && lb >= raw_min {
                     continue;
                 }
                 let d = query::distance(
@@ -242,7 +243,7 @@ impl<'m> ArmChecker<'m> {
                 )
                 .unwrap_or(0.0);
                 raw_min = raw_min.min(d);
-                let s = d - o.inflation_m;
+                let s = d - o.inflation_m - keep_m;
                 if s <= floor {
                     return (
                         s,
@@ -260,7 +261,7 @@ impl<'m> ArmChecker<'m> {
             let (Some(gi), Some(gj)) = (self.geoms.get(i), self.geoms.get(j)) else {
                 continue;
             };
-            if aabb_distance(&self.body_aabb[i], &self.body_aabb[j]) >= 2.0 * slack {
+            if aabb_distance(&self.body_aabb[i], &self.body_aabb[j]) - keep_m >= 2.0 * slack {
                 continue;
             }
             let d = query::distance(
@@ -269,7 +270,8 @@ impl<'m> ArmChecker<'m> {
                 &self.body_pose[j],
                 gj.shape(),
             )
-            .unwrap_or(0.0);
+            .unwrap_or(0.0)
+                - keep_m;
             if d <= floor {
                 return (
                     d,
@@ -288,14 +290,14 @@ impl<'m> ArmChecker<'m> {
     /// The first contact at configuration `q` (obstacles within their margin, zones, self).
     pub fn check(&mut self, scene: &PreparedScene, q: &[Real]) -> Option<Contact> {
         self.place(q);
-        self.clearances(scene, 0.0, 0.0).2
+        self.clearances(scene, 0.0, 0.0, 0.0).2
     }
 
     /// Minimum distance of any body to any raw object at `q` (capped at
     /// [`CLEARANCE_REPORT_CAP_M`]).
     pub fn clearance(&mut self, scene: &PreparedScene, q: &[Real]) -> Real {
         self.place(q);
-        self.clearances(scene, CLEARANCE_REPORT_CAP_M, Real::NEG_INFINITY)
+        self.clearances(scene, CLEARANCE_REPORT_CAP_M, Real::NEG_INFINITY, 0.0)
             .1
     }
 
@@ -311,9 +313,27 @@ impl<'m> ArmChecker<'m> {
         worst
     }
 
+    /// Bound (m) on how far any point of any body moves for the joint change `dq_rad`, valid
+    /// at every configuration (see the module contract).
+    pub fn motion_bound_m(&self, dq_rad: &[Real]) -> Real {
+        self.motion_bound(|j| dq_rad.get(j).copied().unwrap_or(0.0))
+    }
+
     /// Checks the joint path `path` (configurations of `dof` values each, linearly interpolated)
     /// by conservative advancement (see the module contract).
     pub fn check_path(&mut self, scene: &PreparedScene, path: &[Vec<Real>]) -> PathCheck {
+        self.check_path_keeping(scene, path, 0.0)
+    }
+
+    /// [`Self::check_path`] keeping `keep_m` (>= 0) beyond what each body must keep, along the
+    /// whole linear path: a motion that stays within `keep_m` of these chords is clear too.
+    /// (A self pair keeps it once, not once per body.)
+    pub fn check_path_keeping(
+        &mut self,
+        scene: &PreparedScene,
+        path: &[Vec<Real>],
+        keep_m: Real,
+    ) -> PathCheck {
         let dof = self.model.dof();
         let mut out = PathCheck {
             first_contact: None,
@@ -325,8 +345,12 @@ impl<'m> ArmChecker<'m> {
         };
         if path.len() == 1 {
             self.place(first);
-            let (_, raw, c) =
-                self.clearances(scene, CLEARANCE_REPORT_CAP_M, MIN_ADVANCE_CLEARANCE_M);
+            let (_, raw, c) = self.clearances(
+                scene,
+                CLEARANCE_REPORT_CAP_M,
+                MIN_ADVANCE_CLEARANCE_M,
+                keep_m,
+            );
             out.configurations_checked = 1;
             out.min_clearance_m = raw;
             out.first_contact = c.map(|contact| PathContact {
@@ -356,7 +380,7 @@ impl<'m> ArmChecker<'m> {
                 // Enough clearance to finish the segment in one step is all we need to know.
                 let remaining = full * (1.0 - t);
                 let (slack, raw, c) =
-                    self.clearances(scene, remaining.max(1e-9), MIN_ADVANCE_CLEARANCE_M);
+                    self.clearances(scene, remaining.max(1e-9), MIN_ADVANCE_CLEARANCE_M, keep_m);
                 out.configurations_checked += 1;
                 out.min_clearance_m = out.min_clearance_m.min(raw);
                 if let Some(contact) = c {

@@ -12,8 +12,9 @@ use rand_core::SeedableRng;
 
 /// Stream of RRT* candidate `i` is `RRT_CANDIDATE_BASE + i`.
 pub const RRT_CANDIDATE_BASE: u64 = 0;
-/// Stream for replacement runs of candidates found too similar to an earlier one; replacement
-/// `k` of candidate `i` uses `CANDIDATE_REPLACEMENT_BASE + i * 1024 + k`.
+/// Stream for replacement runs of candidates (reruns after no path, arm repairs, diversity
+/// reruns share one try counter); replacement `k` of candidate `i` uses
+/// `CANDIDATE_REPLACEMENT_BASE + i * 1024 + k`.
 pub const CANDIDATE_REPLACEMENT_BASE: u64 = 1 << 32;
 /// Stream for IK random restarts.
 pub const IK_RESTARTS: u64 = 1 << 40;
@@ -22,6 +23,9 @@ pub const CALIBRATION_RANSAC: u64 = 1 << 41;
 /// Stream for shortcut pruning of smoothed paths; shortcut of candidate `i` uses
 /// `SHORTCUT_BASE + i`.
 pub const SHORTCUT_BASE: u64 = 1 << 42;
+/// Stream of the endpoint reachability restarts (the arm's configurations at the start, vias
+/// and goal): waypoint `k` of a request uses `ENDPOINT_IK_BASE + k`.
+pub const ENDPOINT_IK_BASE: u64 = 1 << 43;
 
 /// One SplitMix64 step: a bijective mixer of 64-bit values (Steele, Lea and Flood, 2014).
 pub const fn splitmix64(mut z: u64) -> u64 {

@@ -181,21 +181,21 @@ fn reachability_included_results_do_not_depend_on_threads() {
             }
         }
     }
-    let ok: Vec<_> = a
-        .candidates
-        .iter()
-        .filter(|c| c.status == CandidateStatus::Ok)
-        .collect();
-    assert!(!ok.is_empty());
-    for c in ok {
+    // In reach, but the tool point's 3 cm margin is not enough for the gripper's box: a path
+    // the arm cannot follow is repaired or reported ARM_BLOCKED, never OK.
+    for c in &a.candidates {
         let r = &c.reachability;
         assert!(r.checked);
-        // In reach, but the tool point's 3 cm margin is not enough for the gripper's box,
-        // which the whole-arm check catches on the crate.
-        assert_eq!(r.first_unreachable_sample, None);
-        let (_, body, other) = r.first_contact.clone().expect("gripper touches the crate");
-        assert_eq!(other, "crate");
-        assert!(body.contains("robotiq"), "{body}");
+        match c.status {
+            CandidateStatus::Ok => assert!(r.executable(), "{r:?}"),
+            CandidateStatus::ArmBlocked => {
+                assert!(!r.executable());
+                if let Some(contact) = &r.first_contact {
+                    assert_eq!(c.blocked_by.as_deref(), Some(contact.with.as_str()));
+                }
+            }
+            other => panic!("candidate {}: {other:?}", c.index),
+        }
     }
     // Well above the crate the same motion is reachable and the whole arm stays clear.
     let mut high = r.clone();

@@ -112,13 +112,20 @@ fn a_window_narrower_than_the_clearance_drops_it_when_allowed() {
     for c in &kept.candidates {
         assert_eq!(c.status, CandidateStatus::NoPath, "candidate {}", c.index);
     }
-    // Allowed to drop it: every candidate goes through the window, and the plan is the one
-    // without a clearance, bit for bit, saying so.
+    // Allowed to drop it: every candidate's tool point goes through the window, and the plan
+    // is the one without a clearance, bit for bit, saying so. (The whole-arm assessment then
+    // judges the real gripper: a window narrower than it leaves the path ARM_BLOCKED.)
     let dropped = plan_window(reach, true);
     let bare = plan_window(0.0, false);
     assert_eq!(dropped.tool_clearance_m, 0.0);
     for c in &dropped.candidates {
-        assert_eq!(c.status, CandidateStatus::Ok, "candidate {}", c.index);
+        assert!(
+            matches!(c.status, CandidateStatus::Ok | CandidateStatus::ArmBlocked),
+            "candidate {}: {:?}",
+            c.index,
+            c.status
+        );
+        assert!(!c.waypoints.is_empty(), "candidate {}", c.index);
     }
     assert_eq!(dropped, bare);
     assert_eq!(positions_bits(&dropped), positions_bits(&bare));

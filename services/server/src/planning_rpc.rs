@@ -255,6 +255,20 @@ pub(crate) struct PreparedPlan {
     calibration_version: u32,
     scene_version: u32,
     plan_id: String,
+    include_joints: bool,
+}
+
+/// Fills the effective request's `start_joints_rad` with the robot's measured joints when the
+/// client gave none: the plan starts where the arm stands, and a replay from the recorded
+/// request plans from the same joints without asking the robot.
+pub(crate) async fn fill_start_joints(
+    state: &ServerState,
+    request: &mut pb::PlanCandidatesRequest,
+) -> Result<(), ServiceError> {
+    if request.start_joints_rad.is_empty() {
+        request.start_joints_rad = state.robot_joints().await?;
+    }
+    Ok(())
 }
 
 /// Validates a PlanCandidates request against the session, filling in the effective values
@@ -438,6 +452,25 @@ pub(crate) fn prepare_plan(
     plan.replacement_tries = request.replacement_tries_per_candidate.clone();
     plan.samples_per_path = samples_per_path;
     plan.duration_s = duration_s;
+    plan.joint_limit_fraction = state.config.speed_fraction;
+    // The caller fills the measured joints in when the client gave none (see the service).
+    if !request.start_joints_rad.is_empty() {
+        let p = root.field("start_joints_rad");
+        let model = &session.spec.model;
+        if request.start_joints_rad.len() != model.dof() {
+            return Err(p
+                .error(format!(
+                    "must have {} values (one per joint), got {}",
+                    model.dof(),
+                    request.start_joints_rad.len()
+                ))
+                .into());
+        }
+        model
+            .check_joints("start_joints_rad", &request.start_joints_rad)
+            .map_err(|e| p.error(e.to_string()))?;
+        plan.start_joints_rad = Some(request.start_joints_rad.clone());
+    }
 
     // Everything is valid: now the inline scene becomes the session's.
     if request.scene.is_some() {
@@ -458,6 +491,7 @@ pub(crate) fn prepare_plan(
         calibration_version: session.calibration_version,
         scene_version: session.scene_version,
         plan_id: session.scoped_id("plan", session.plans_made),
+        include_joints: request.include_joints,
     })
 }
 
@@ -544,7 +578,11 @@ fn candidate_id(plan_id: &str, index: u32) -> String {
 }
 
 /// The wire form of a candidate of plan `plan_id`.
-pub(crate) fn candidate_to_wire(plan_id: &str, c: &candidates::Candidate) -> pb::Candidate {
+pub(crate) fn candidate_to_wire(
+    prepared: &PreparedPlan,
+    plan_id: &str,
+    c: &candidates::Candidate,
+) -> pb::Candidate {
     let status = match c.status {
         CandidateStatus::Ok => pb::CandidateStatus::Ok,
         CandidateStatus::NoPath => pb::CandidateStatus::NoPath,
@@ -552,8 +590,25 @@ pub(crate) fn candidate_to_wire(plan_id: &str, c: &candidates::Candidate) -> pb:
         CandidateStatus::GoalInCollision => pb::CandidateStatus::GoalInCollision,
         CandidateStatus::ViaInCollision => pb::CandidateStatus::ViaInCollision,
         CandidateStatus::OutOfBounds => pb::CandidateStatus::OutOfBounds,
+        CandidateStatus::ArmBlocked => pb::CandidateStatus::ArmBlocked,
+        CandidateStatus::StartUnreachable => pb::CandidateStatus::StartUnreachable,
+        CandidateStatus::GoalUnreachable => pb::CandidateStatus::GoalUnreachable,
+        CandidateStatus::ViaUnreachable => pb::CandidateStatus::ViaUnreachable,
     };
     let r = &c.reachability;
+    let joints = if prepared.include_joints && c.status == CandidateStatus::Ok {
+        c.waypoints
+            .iter()
+            .zip(&r.joints_rad)
+            .map(|(w, q)| pb::JointTrajectoryPoint {
+                time_from_start_s: w.time_s,
+                positions_rad: q.clone(),
+                ..Default::default()
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
     pb::Candidate {
         candidate_id: candidate_id(plan_id, c.index),
         index: c.index,
@@ -578,11 +633,11 @@ pub(crate) fn candidate_to_wire(plan_id: &str, c: &candidates::Candidate) -> pb:
             ik_reachable: r.checked && r.first_unreachable_sample.is_none(),
             first_unreachable_sample: r.first_unreachable_sample,
             arm_clear: r.checked && r.arm_clear,
-            first_colliding_sample: r.first_contact.as_ref().map(|(s, _, _)| *s),
+            first_colliding_sample: r.first_contact.as_ref().map(|c| c.sample),
             first_contact: r
                 .first_contact
                 .as_ref()
-                .map(|(_, body, other)| format!("{body} ~ {other}"))
+                .map(|c| format!("{} ~ {}", c.body, c.with))
                 .unwrap_or_default(),
             checked: r.checked,
             arm_min_clearance_m: r.arm_min_clearance_m.map(finite_or_max),
@@ -590,6 +645,10 @@ pub(crate) fn candidate_to_wire(plan_id: &str, c: &candidates::Candidate) -> pb:
         similar_to: c.similar_to,
         replacements: c.replacement_tries_run,
         blocked_by: c.blocked_by.clone().unwrap_or_default(),
+        first_failing_sample: (c.status == CandidateStatus::ArmBlocked)
+            .then(|| r.failure.as_ref().map(|f| f.sample))
+            .flatten(),
+        joints,
     }
 }
 
@@ -622,7 +681,7 @@ pub(crate) fn store_plan(
     let wire: Vec<pb::Candidate> = outcome
         .candidates
         .iter()
-        .map(|c| candidate_to_wire(&plan_id, c))
+        .map(|c| candidate_to_wire(prepared, &plan_id, c))
         .collect();
     let stored = outcome
         .candidates
@@ -661,6 +720,9 @@ pub(crate) fn store_plan(
         iterations: request.iterations,
         diversity_threshold_m: prepared.request.tuning.diversity.threshold_m,
         tool_clearance_m: outcome.tool_clearance_m,
+        candidates_asked: outcome.asked(),
+        candidates_tried: outcome.tried(),
+        candidates_found: outcome.found(),
     }
 }
 

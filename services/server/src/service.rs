@@ -304,6 +304,7 @@ impl HoloPlan for HoloPlanService {
         let mut request = request.into_inner();
         let mut call = self.begin(&request.session_id).await?;
         let result = async {
+            planning_rpc::fill_start_joints(&self.state, &mut request).await?;
             let prepared = planning_rpc::prepare_plan(
                 &self.state,
                 &mut call.session,
@@ -342,13 +343,18 @@ impl HoloPlan for HoloPlanService {
             .recording
             .as_ref()
             .map(|r| r.call(call.sequence, RPC));
-        let prepared = match planning_rpc::prepare_plan(
-            &self.state,
-            &mut call.session,
-            call.sequence,
-            &mut request,
-            true,
-        ) {
+        let prepared = match async {
+            planning_rpc::fill_start_joints(&self.state, &mut request).await?;
+            planning_rpc::prepare_plan(
+                &self.state,
+                &mut call.session,
+                call.sequence,
+                &mut request,
+                true,
+            )
+        }
+        .await
+        {
             Ok(p) => p,
             Err(e) => {
                 let status = Status::from(e);
@@ -378,7 +384,7 @@ impl HoloPlan for HoloPlanService {
                         plan_id: plan_id.clone(),
                         seed,
                         total,
-                        candidate: Some(planning_rpc::candidate_to_wire(&plan_id, &c)),
+                        candidate: Some(planning_rpc::candidate_to_wire(&prepared, &plan_id, &c)),
                     };
                     if let Some(r) = &recorder {
                         r.response(&message);

@@ -1,17 +1,102 @@
-//! Arm assessment of a candidate's timed tool path: IK along the path from the configuration
-//! the arm starts from, then the whole-arm collision check of the joint path. The
-//! [`Reachability`] trait keeps the pipeline independent of the robot ([`NoReachability`] skips
-//! it); [`ArmReachability`] is the model-backed assessment.
+//! Arm assessment: whether the arm can follow a candidate's timed tool path from the
+//! configuration it starts from, and whether it can stand at the request's endpoints at all.
+//! The [`Reachability`] trait keeps the pipeline independent of the robot ([`NoReachability`]
+//! skips it); [`ArmReachability`] is the model-backed assessment.
+//!
+//! Contract (what an executable path is; a candidate is OK only if its path is):
+//! - Joints: IK along the path from `start_rad`, each sample warm-started from the previous
+//!   solution ([`crate::path_ik::solve_path`]). A sample the warm solve cannot reach, or that
+//!   needed a random restart, fails the path at that sample: a restart lands on another branch
+//!   (a jump the executor cannot follow), and without restarts the joint path depends on the
+//!   poses, the start and the options only, not on the seed, so SolveIK from the same start
+//!   reproduces it bit for bit.
+//! - Turns: no continuous joint strays more than pi beyond the start-to-goal difference
+//!   (`max |q_j(s) - q_j(0)| <= |q_j(end) - q_j(0)| + pi`).
+//! - Limits: velocities and accelerations (second-order finite differences, as SolveIK)
+//!   within `options.velocity_scale` / `acceleration_scale` of the model's limits. When
+//!   they are exceeded and the request fixed no duration, the path's times are stretched
+//!   uniformly by the factor that fixes them ([`ReachabilityReport::time_scale`], a little over
+//!   path IK's `time_scale_factor`); the joint positions do not depend on the times.
+//! - Clearance along the motion the executor follows: the simulated arm interpolates each
+//!   segment as a cubic Hermite in joint space with the samples' velocities. Each segment is
+//!   cut into pieces short enough that the curve stays within [`HERMITE_CHORD_TOLERANCE_M`]
+//!   of the pieces' chords (a bound from the cubic's second derivative and the checker's
+//!   motion bound), and the chords are checked by conservative advancement keeping that
+//!   tolerance as extra clearance ([`ArmChecker::check_path_keeping`]): obstacles by the
+//!   scene's margin, protection zones and self pairs by 0.
+//! - Endpoints ([`Reachability::endpoint`]): the start is reachable if the warm solve from
+//!   `start_rad` reaches it collision-free; otherwise, and for vias and the goal,
+//!   [`ENDPOINT_IK_RESTARTS`] solves from configurations drawn uniformly in the limits on the
+//!   endpoint's own stream (`seeds::ENDPOINT_IK_BASE + waypoint index`) must find one that
+//!   converges collision-free.
 
 use crate::collision::{ArmChecker, ContactWith};
-use crate::math::{Real, pose_from_parts};
+use crate::ik::{IkMethod, IkOptions, IkSolver, unit_f64};
+use crate::math::{Point, Pose, Real, pose_from_parts};
 use crate::model::RobotModel;
-use crate::path_ik::{PathIkOptions, TimedPose, solve_path};
+use crate::path_ik::{PathIkOptions, PathIkResult, TimedPose, solve_path};
 use crate::scene::PreparedScene;
+use crate::seeds;
 use crate::smoothing::TimedPath;
 
 /// Samples of the path-IK prefix probe in [`ArmReachability`].
 pub const REACH_PROBE_SAMPLES: usize = 8;
+/// Random IK solves that must all fail before an endpoint is unreachable.
+pub const ENDPOINT_IK_RESTARTS: u32 = 64;
+/// Largest distance (m) between the executor's Hermite motion and the chords checked.
+pub const HERMITE_CHORD_TOLERANCE_M: Real = 2e-4;
+/// Most pieces a segment is cut into for the Hermite check.
+const MAX_HERMITE_PIECES: usize = 64;
+/// Extra stretch over path IK's time-scale factor, so rounding cannot leave a limit broken.
+const TIME_SCALE_SLACK: Real = 1.0 + 1e-6;
+
+/// Why the arm cannot follow a path (the first failure along it).
+#[derive(Debug, Clone, PartialEq)]
+pub enum ArmFailureKind {
+    /// IK did not reach the sample by a continuous motion from the previous one.
+    Unreachable,
+    /// A body of the arm touched an object or another body.
+    Contact {
+        /// The arm's body.
+        body: String,
+        /// The object id, or the other body's name.
+        with: String,
+        /// Whether `with` is an object of the scene (not one of the arm's bodies).
+        object: bool,
+    },
+    /// A continuous joint turned more than pi beyond the start-to-goal difference.
+    JointTurn {
+        /// The joint index.
+        joint: usize,
+    },
+    /// A velocity or acceleration limit is broken and the request fixed the duration.
+    Limits {
+        /// The stretch of the times that would fix it.
+        time_scale_factor: Real,
+    },
+}
+
+/// The first failure of the arm along a path.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArmFailure {
+    /// The sample where it happens (for a contact between samples: the segment's first).
+    pub sample: u32,
+    /// The tool position there (where the search puts a keep-out).
+    pub tool_position_m: Point,
+    /// What failed.
+    pub kind: ArmFailureKind,
+}
+
+/// The first contact along a joint path.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArmContact {
+    /// The sample (segment start) where it happens.
+    pub sample: u32,
+    /// The arm's body.
+    pub body: String,
+    /// The object id, or the other body's name.
+    pub with: String,
+}
 
 /// Reachability of a path by the arm (filled by a [`Reachability`] implementation).
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -23,18 +108,57 @@ pub struct ReachabilityReport {
     /// Whether the whole arm stays clear of obstacles, zones and itself along the joint path
     /// (false if unreachable, since there is no joint path).
     pub arm_clear: bool,
-    /// The first contact found: (waypoint index, body name, object id or other body).
-    pub first_contact: Option<(u32, String, String)>,
+    /// The first contact found.
+    pub first_contact: Option<ArmContact>,
     /// Minimum whole-arm clearance along the joint path (m), when computed.
     pub arm_min_clearance_m: Option<Real>,
+    /// The first failure of any kind, `None` when the path is executable (or not checked).
+    pub failure: Option<ArmFailure>,
+    /// The uniform stretch applied to the path's times to meet the limits (1 when none was
+    /// needed; 0 when not checked).
+    pub time_scale: Real,
+    /// The joint path, one configuration per waypoint (rad), when every sample was reached.
+    pub joints_rad: Vec<Vec<Real>>,
 }
 
-/// Assesses a timed tool path for the arm (IK along the path, whole-arm collision). The
-/// candidates module knows nothing of the robot; the model-backed implementation lives with the
-/// collision checker.
+impl ReachabilityReport {
+    /// Whether the arm can execute the path: assessed, and no failure.
+    pub fn executable(&self) -> bool {
+        self.checked && self.failure.is_none()
+    }
+}
+
+/// Why an endpoint (start, via or goal) has no configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EndpointFailure {
+    /// The object the best converged configuration touched, if any converged.
+    pub blocked_by: Option<String>,
+}
+
+/// Assesses timed tool paths and endpoints for the arm. The pipeline knows nothing of the
+/// robot; [`ArmReachability`] is the model-backed implementation.
 pub trait Reachability: Sync {
-    /// Assesses `path` in `scene`; `seed` is the request's seed.
-    fn assess(&self, scene: &PreparedScene, path: &TimedPath, seed: u64) -> ReachabilityReport;
+    /// Assesses `path` in `scene`; `seed` is the request's seed; `fixed_duration` forbids
+    /// stretching the times.
+    fn assess(
+        &self,
+        scene: &PreparedScene,
+        path: &TimedPath,
+        seed: u64,
+        fixed_duration: bool,
+    ) -> ReachabilityReport;
+
+    /// Whether the arm can stand at `pose`, waypoint `index` of the request (0 = the start),
+    /// collision-free in `scene`; `None` when it can (or this implementation does not tell).
+    fn endpoint(
+        &self,
+        _scene: &PreparedScene,
+        _index: usize,
+        _pose: &Pose,
+        _seed: u64,
+    ) -> Option<EndpointFailure> {
+        None
+    }
 }
 
 /// Skips reachability (`checked` is false).
@@ -42,27 +166,119 @@ pub trait Reachability: Sync {
 pub struct NoReachability;
 
 impl Reachability for NoReachability {
-    fn assess(&self, _: &PreparedScene, _: &TimedPath, _: u64) -> ReachabilityReport {
+    fn assess(&self, _: &PreparedScene, _: &TimedPath, _: u64, _: bool) -> ReachabilityReport {
         ReachabilityReport::default()
     }
 }
 
-/// The model-backed [`Reachability`]: IK along the timed path
-/// ([`crate::path_ik::solve_path`]) from `start_rad`, then [`ArmChecker::check_path`] on the
-/// joint path.
+/// The model-backed [`Reachability`] (see the module contract).
 #[derive(Debug, Clone)]
 pub struct ArmReachability<'m> {
     /// The robot.
     pub model: &'m RobotModel,
     /// Joint positions the arm starts from.
     pub start_rad: Vec<Real>,
-    /// Path IK options.
+    /// Path IK options (their velocity and acceleration scales are the execution fraction).
     pub options: PathIkOptions,
 }
 
+fn body_name(model: &RobotModel, b: usize) -> String {
+    model
+        .collision_bodies()
+        .get(b)
+        .map_or_else(String::new, |b| b.name.clone())
+}
+
+impl ArmReachability<'_> {
+    fn unreachable_at(&self, path: &TimedPath, sample: usize) -> ReachabilityReport {
+        ReachabilityReport {
+            checked: true,
+            first_unreachable_sample: Some(sample as u32),
+            failure: Some(ArmFailure {
+                sample: sample as u32,
+                tool_position_m: tool_at(path, sample),
+                kind: ArmFailureKind::Unreachable,
+            }),
+            ..ReachabilityReport::default()
+        }
+    }
+
+    /// The first sample that is unreachable or needed a restart.
+    fn first_discontinuity(r: &PathIkResult) -> Option<usize> {
+        r.unreachable.iter().chain(&r.restarted).copied().min()
+    }
+}
+
+fn tool_at(path: &TimedPath, sample: usize) -> Point {
+    path.waypoints
+        .get(sample)
+        .or(path.waypoints.last())
+        .map_or_else(Point::origin, |w| w.position_m)
+}
+
+/// The executor's Hermite motion between samples as chords (see the module contract): the
+/// configurations to check, and for each the index of the sample whose segment it lies on.
+fn hermite_pieces(
+    checker: &ArmChecker<'_>,
+    times_s: &[Real],
+    q: &[Vec<Real>],
+    v: &[Vec<Real>],
+) -> (Vec<Vec<Real>>, Vec<usize>) {
+    let n = q.first().map_or(0, Vec::len);
+    let mut out = Vec::with_capacity(q.len() * 2);
+    let mut segment = Vec::with_capacity(q.len() * 2);
+    let Some(first) = q.first() else {
+        return (out, segment);
+    };
+    out.push(first.clone());
+    segment.push(0);
+    let mut dev = vec![0.0; n];
+    for i in 0..q.len().saturating_sub(1) {
+        let h = times_s[i + 1] - times_s[i];
+        let (q0, q1, v0, v1) = (&q[i], &q[i + 1], &v[i], &v[i + 1]);
+        // p''(s) is linear in s: its largest magnitude is at an end. A piece of length 1/m
+        // in s stays within max|p''| / (8 m^2) of its chord.
+        for j in 0..n {
+            let d0 = -6.0 * q0[j] - 4.0 * h * v0[j] + 6.0 * q1[j] - 2.0 * h * v1[j];
+            let d1 = 6.0 * q0[j] + 2.0 * h * v0[j] - 6.0 * q1[j] + 4.0 * h * v1[j];
+            dev[j] = d0.abs().max(d1.abs()) / 8.0;
+        }
+        let bound_m = checker.motion_bound_m(&dev);
+        let mut m = 1usize;
+        while m < MAX_HERMITE_PIECES && bound_m / (m * m) as Real > HERMITE_CHORD_TOLERANCE_M {
+            m += 1;
+        }
+        for k in 1..=m {
+            if k == m {
+                out.push(q1.clone());
+            } else {
+                let s = k as Real / m as Real;
+                let (s2, s3) = (s * s, s * s * s);
+                let h00 = 2.0 * s3 - 3.0 * s2 + 1.0;
+                let h10 = s3 - 2.0 * s2 + s;
+                let h01 = -2.0 * s3 + 3.0 * s2;
+                let h11 = s3 - s2;
+                out.push(
+                    (0..n)
+                        .map(|j| h00 * q0[j] + h10 * h * v0[j] + h01 * q1[j] + h11 * h * v1[j])
+                        .collect(),
+                );
+            }
+            segment.push(i);
+        }
+    }
+    (out, segment)
+}
+
 impl Reachability for ArmReachability<'_> {
-    fn assess(&self, scene: &PreparedScene, path: &TimedPath, seed: u64) -> ReachabilityReport {
-        let poses: Vec<TimedPose> = path
+    fn assess(
+        &self,
+        scene: &PreparedScene,
+        path: &TimedPath,
+        seed: u64,
+        fixed_duration: bool,
+    ) -> ReachabilityReport {
+        let mut poses: Vec<TimedPose> = path
             .waypoints
             .iter()
             .map(|w| TimedPose {
@@ -70,10 +286,6 @@ impl Reachability for ArmReachability<'_> {
                 base_from_tool: pose_from_parts(w.position_m.coords, w.orientation),
             })
             .collect();
-        let mut report = ReachabilityReport {
-            checked: true,
-            ..ReachabilityReport::default()
-        };
         // Path IK warm-starts sample by sample, so a prefix solves exactly as in the full run:
         // probe the first sample, then a short prefix, which settles paths that start out of
         // reach cheaply.
@@ -86,40 +298,168 @@ impl Reachability for ArmReachability<'_> {
                     &self.options,
                     seed,
                 )
-                && let Some(&first) = r.unreachable.iter().min()
+                && let Some(first) = Self::first_discontinuity(&r)
             {
-                report.first_unreachable_sample = Some(first as u32);
-                return report;
+                return self.unreachable_at(path, first);
             }
         }
-        let solved = match solve_path(self.model, &poses, &self.start_rad, &self.options, seed) {
+        let mut solved = match solve_path(self.model, &poses, &self.start_rad, &self.options, seed)
+        {
             Ok(r) => r,
-            Err(_) => {
-                // Our own waypoints are finite and strictly timed; an error here means the
-                // start configuration is unusable, so nothing is reachable from it.
-                report.first_unreachable_sample = Some(0);
+            // Our own waypoints are finite and strictly timed; an error here means the start
+            // configuration is unusable, so nothing is reachable from it.
+            Err(_) => return self.unreachable_at(path, 0),
+        };
+        if let Some(first) = Self::first_discontinuity(&solved) {
+            return self.unreachable_at(path, first);
+        }
+        let mut report = ReachabilityReport {
+            checked: true,
+            time_scale: 1.0,
+            ..ReachabilityReport::default()
+        };
+        // Continuous joints: no detour of more than pi beyond what the move needs.
+        if let (Some(q0), Some(qn)) = (solved.joints_rad.first(), solved.joints_rad.last()) {
+            for (j, joint) in self.model.joints().iter().enumerate() {
+                if !joint.is_continuous() {
+                    continue;
+                }
+                let allowed = (qn[j] - q0[j]).abs() + std::f64::consts::PI;
+                if let Some(s) = solved
+                    .joints_rad
+                    .iter()
+                    .position(|q| (q[j] - q0[j]).abs() > allowed)
+                {
+                    report.failure = Some(ArmFailure {
+                        sample: s as u32,
+                        tool_position_m: tool_at(path, s),
+                        kind: ArmFailureKind::JointTurn { joint: j },
+                    });
+                    report.joints_rad = solved.joints_rad;
+                    return report;
+                }
+            }
+        }
+        if solved.time_scale_factor > 1.0 {
+            if fixed_duration {
+                let first = solved.limit_violations.first().map_or(0, |v| v.sample);
+                report.failure = Some(ArmFailure {
+                    sample: first as u32,
+                    tool_position_m: tool_at(path, first),
+                    kind: ArmFailureKind::Limits {
+                        time_scale_factor: solved.time_scale_factor,
+                    },
+                });
+                report.joints_rad = solved.joints_rad;
                 return report;
             }
-        };
-        if let Some(&first) = solved.unreachable.iter().min() {
-            report.first_unreachable_sample = Some(first as u32);
-            return report;
+            // Stretch the times; positions stay, velocities scale by 1/f, accelerations 1/f^2.
+            let f = solved.time_scale_factor * TIME_SCALE_SLACK;
+            for p in &mut poses {
+                p.time_s *= f;
+            }
+            report.time_scale = f;
+            for v in solved.velocities_rad_s.iter_mut().flatten() {
+                *v /= f;
+            }
         }
+        let times: Vec<Real> = poses.iter().map(|p| p.time_s).collect();
         let mut checker = ArmChecker::new(self.model);
-        let check = checker.check_path(scene, &solved.joints_rad);
+        let (configs, segment) = hermite_pieces(
+            &checker,
+            &times,
+            &solved.joints_rad,
+            &solved.velocities_rad_s,
+        );
+        let check = checker.check_path_keeping(scene, &configs, HERMITE_CHORD_TOLERANCE_M);
         report.arm_min_clearance_m = Some(check.min_clearance_m);
         report.arm_clear = check.first_contact.is_none();
         if let Some(c) = check.first_contact {
-            let bodies = self.model.collision_bodies();
-            let body = bodies
-                .get(c.contact.body)
-                .map_or_else(String::new, |b| b.name.clone());
-            let other = match c.contact.with {
-                ContactWith::Object(k) => scene.object_id(k).unwrap_or_default().to_owned(),
-                ContactWith::Body(j) => bodies.get(j).map_or_else(String::new, |b| b.name.clone()),
+            let sample = segment.get(c.sample).copied().unwrap_or(0);
+            let body = body_name(self.model, c.contact.body);
+            let (with, object) = match c.contact.with {
+                ContactWith::Object(k) => (scene.object_id(k).unwrap_or_default().to_owned(), true),
+                ContactWith::Body(j) => (body_name(self.model, j), false),
             };
-            report.first_contact = Some((c.sample as u32, body, other));
+            report.first_contact = Some(ArmContact {
+                sample: sample as u32,
+                body: body.clone(),
+                with: with.clone(),
+            });
+            report.failure = Some(ArmFailure {
+                sample: sample as u32,
+                tool_position_m: tool_at(path, sample),
+                kind: ArmFailureKind::Contact { body, with, object },
+            });
         }
+        report.joints_rad = solved.joints_rad;
         report
+    }
+
+    fn endpoint(
+        &self,
+        scene: &PreparedScene,
+        index: usize,
+        pose: &Pose,
+        seed: u64,
+    ) -> Option<EndpointFailure> {
+        let mut checker = ArmChecker::new(self.model);
+        let mut blocked_by = None;
+        let mut clear = |q: &[Real], blocked_by: &mut Option<String>| -> bool {
+            match checker.check(scene, q) {
+                None => true,
+                Some(c) => {
+                    if blocked_by.is_none() {
+                        *blocked_by = Some(match c.with {
+                            ContactWith::Object(k) => {
+                                scene.object_id(k).unwrap_or_default().to_owned()
+                            }
+                            ContactWith::Body(j) => body_name(self.model, j),
+                        });
+                    }
+                    false
+                }
+            }
+        };
+        if index == 0 {
+            let warm = IkOptions {
+                max_iterations: self.options.warm_iterations,
+                max_restarts: 0,
+                method: IkMethod::Lm,
+                seed_rad: None,
+                ..self.options.ik.clone()
+            };
+            if let Ok(mut solver) = IkSolver::new(self.model, warm)
+                && let Ok(s) = solver.solve_from(pose, &self.start_rad, seed)
+                && s.converged
+                && clear(&s.joints_rad, &mut blocked_by)
+            {
+                return None;
+            }
+        }
+        let options = IkOptions {
+            max_restarts: 0,
+            seed_rad: None,
+            ..self.options.ik.clone()
+        };
+        let Ok(mut solver) = IkSolver::new(self.model, options) else {
+            return Some(EndpointFailure { blocked_by });
+        };
+        let mut rng = seeds::rng(seed, seeds::ENDPOINT_IK_BASE + index as u64);
+        let mut q = vec![0.0; self.model.dof()];
+        for _ in 0..ENDPOINT_IK_RESTARTS {
+            for (qi, j) in q.iter_mut().zip(self.model.joints()) {
+                let (lo, hi) = j.bounds_rad();
+                let (lo, hi) = (lo.max(-std::f64::consts::PI), hi.min(std::f64::consts::PI));
+                *qi = lo + (hi - lo) * unit_f64(&mut rng);
+            }
+            if let Ok(s) = solver.solve_from(pose, &q, seed)
+                && s.converged
+                && clear(&s.joints_rad, &mut blocked_by)
+            {
+                return None;
+            }
+        }
+        Some(EndpointFailure { blocked_by })
     }
 }

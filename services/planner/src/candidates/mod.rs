@@ -26,8 +26,23 @@
 //!   and prevents further replacement tries (each reports how many ran). Replacement runs use the
 //!   iteration count their primary actually ran. Replaying with the reported `iterations` and
 //!   `replacement_tries` reproduces the outcome exactly.
-//! - Start, via or goal in collision or out of bounds, and no path within the budget, are
-//!   statuses of the candidates, not errors. Errors are for malformed requests.
+//! - OK means executable ([`assess`]): with a model-backed [`Reachability`], a candidate is OK
+//!   only if the arm can follow its path from the start configuration (IK-continuous, joint
+//!   turns bounded, limits met at the execution fraction, whole arm, gripper and self pairs
+//!   clear along the executor's interpolation). A path the arm cannot follow is repaired: the
+//!   candidate's next try (same try counter and streams) replans with a keep-out sphere on the
+//!   tool position where the arm failed, accumulated over its repairs, which binds the smoothing
+//!   too; diversity tries keep those keep-outs and accept only executable paths. A candidate
+//!   with no executable path after its tries is `ArmBlocked` (its path, `blocked_by` and the
+//!   first failing sample are reported).
+//! - Tool orientation law: SLERP between consecutive waypoint orientations (start, vias, goal)
+//!   by the arc-length fraction of the leg ([`crate::smoothing`]). The tool-point search does
+//!   not see orientations; the arm's assessment runs on the final timed path, so the
+//!   orientations checked are those the candidate will have.
+//! - Start, via or goal in collision or out of bounds, an endpoint the arm cannot stand at
+//!   ([`Reachability::endpoint`]: 64 seeded IK restarts find no collision-free configuration),
+//!   and no path within the budget, are statuses of the candidates, not errors. Errors are for
+//!   malformed requests.
 //!
 //! Layout: [`request`] (the request, limits and validation), `pool` (the worker pool), `tries`
 //! and `diversity` (replacement tries and route comparison), [`assess`] (the arm's assessment of
@@ -75,6 +90,14 @@ pub enum CandidateStatus {
     ViaInCollision,
     /// The start, a via or the goal is outside the workspace bounds.
     OutOfBounds,
+    /// A tool path was found but the arm cannot follow it (see the reachability report).
+    ArmBlocked,
+    /// The arm has no collision-free configuration at the start pose.
+    StartUnreachable,
+    /// The arm has no collision-free configuration at the goal pose.
+    GoalUnreachable,
+    /// The arm has no collision-free configuration at a via pose.
+    ViaUnreachable,
 }
 
 /// One candidate path and its metrics.
@@ -129,6 +152,36 @@ pub struct PlanOutcome {
     pub tool_clearance_m: Real,
 }
 
+impl PlanOutcome {
+    /// Candidates asked for.
+    pub fn asked(&self) -> u32 {
+        self.candidates.len() as u32
+    }
+
+    /// Tool-path runs made: each planned candidate's primary and its replacement tries (none
+    /// for candidates refused at their endpoints).
+    pub fn tried(&self) -> u32 {
+        self.candidates
+            .iter()
+            .filter(|c| {
+                matches!(
+                    c.status,
+                    CandidateStatus::Ok | CandidateStatus::NoPath | CandidateStatus::ArmBlocked
+                )
+            })
+            .map(|c| 1 + c.replacement_tries_run)
+            .sum()
+    }
+
+    /// Candidates found executable (status OK).
+    pub fn found(&self) -> u32 {
+        self.candidates
+            .iter()
+            .filter(|c| c.status == CandidateStatus::Ok)
+            .count() as u32
+    }
+}
+
 /// Why every candidate fails before planning: an endpoint is out of bounds or in collision.
 struct EndpointBlock {
     status: CandidateStatus,
@@ -161,6 +214,37 @@ fn endpoint_status(scene: &PreparedScene, waypoints: &[Point]) -> Option<Endpoin
         }
     }
     None
+}
+
+/// Status shared by every candidate when the arm cannot stand at an endpoint (start, then vias
+/// in order, then goal).
+fn arm_endpoint_status(
+    scene: &PreparedScene,
+    reach: &dyn Reachability,
+    start: &crate::math::Pose,
+    vias: &[crate::math::Pose],
+    goal: &crate::math::Pose,
+    seed: u64,
+) -> Option<EndpointBlock> {
+    let last = vias.len() + 1;
+    std::iter::once(start)
+        .chain(vias)
+        .chain(std::iter::once(goal))
+        .enumerate()
+        .find_map(|(k, pose)| {
+            let failure = reach.endpoint(scene, k, pose, seed)?;
+            let status = if k == 0 {
+                CandidateStatus::StartUnreachable
+            } else if k == last {
+                CandidateStatus::GoalUnreachable
+            } else {
+                CandidateStatus::ViaUnreachable
+            };
+            Some(EndpointBlock {
+                status,
+                blocked_by: failure.blocked_by,
+            })
+        })
 }
 
 /// Plans the request's candidates with reachability by `model` (IK along each path from
@@ -210,7 +294,11 @@ pub fn plan_candidates_streaming(
     let reach = ArmReachability {
         model,
         start_rad,
-        options: PathIkOptions::default(),
+        options: PathIkOptions {
+            velocity_scale: request.joint_limit_fraction,
+            acceleration_scale: request.joint_limit_fraction,
+            ..PathIkOptions::default()
+        },
     };
     plan_candidates_with(request, limits, threads, stop, &reach, on_candidate)
 }
@@ -238,7 +326,17 @@ pub fn plan_candidates_with(
         orientations.push(p.rotation);
     }
     let n = request.candidates;
-    if let Some(EndpointBlock { status, blocked_by }) = endpoint_status(&scene, &waypoints) {
+    let blocked = endpoint_status(&scene, &waypoints).or_else(|| {
+        arm_endpoint_status(
+            &scene,
+            reach,
+            &request.start,
+            &request.vias,
+            &request.goal,
+            request.seed,
+        )
+    });
+    if let Some(EndpointBlock { status, blocked_by }) = blocked {
         let mut out = Vec::with_capacity(n as usize);
         for i in 0..n {
             let c = Candidate {

@@ -33,20 +33,30 @@ pub(super) fn run_pipeline(
             return false;
         }
         let p = shared.primary(i as u32);
-        // A primary that found nothing will certainly be rerun: spare threads may start now.
+        // A primary that found nothing will certainly be rerun, and one the arm cannot follow
+        // repaired (unless stopped): spare threads may start now.
         if let Some(r) = &p.route
-            && p.timed.is_none()
             && !r.stopped
             && shared.resolved.tries[i] > 0
         {
-            let key = TryKey {
-                candidate: i as u32,
-                k: 0,
-                iterations: r.iterations_run.max(1),
-                keep_out: None,
+            let arm_keep_out = if p.timed.is_none() {
+                Some(Vec::new())
+            } else {
+                shared
+                    .arm_repair_centre(p.reach.as_ref().filter(|r| r.checked))
+                    .map(|c| vec![c])
             };
-            let rank = key.rank();
-            board.push_certain(key, rank);
+            if let Some(arm_keep_out) = arm_keep_out {
+                let key = TryKey {
+                    candidate: i as u32,
+                    k: 0,
+                    iterations: r.iterations_run.max(1),
+                    keep_out: None,
+                    arm_keep_out,
+                };
+                let rank = key.rank();
+                board.push_certain(key, rank);
+            }
         }
         if let Ok(mut s) = slots.lock() {
             s[i] = Some(p);

@@ -125,6 +125,10 @@ pub struct PlanRequest {
     /// primary has shown the way is open, so nothing is emitted twice. Off, the clearance is
     /// kept whatever the primaries find (a replay of a plan that kept it).
     pub drop_tool_clearance_without_path: bool,
+    /// Fraction of the joint velocity and acceleration limits the executed motion may use, in
+    /// (0, 1] (the server's execution speed fraction): candidates are timed to meet the limits
+    /// scaled by it.
+    pub joint_limit_fraction: Real,
     /// Everything else.
     pub tuning: PlanTuning,
 }
@@ -154,6 +158,7 @@ impl PlanRequest {
             start_joints_rad: None,
             tool_clearance_m: 0.0,
             drop_tool_clearance_without_path: false,
+            joint_limit_fraction: 1.0,
             tuning: PlanTuning::default(),
         }
     }
@@ -328,6 +333,13 @@ pub(super) fn validate(request: &PlanRequest, limits: &PlanLimits) -> Result<Res
             field: "tool_clearance_m",
             value: request.tool_clearance_m,
             rule: "must be finite and >= 0",
+        });
+    }
+    if !(request.joint_limit_fraction > 0.0 && request.joint_limit_fraction <= 1.0) {
+        return Err(PlanError::Parameter {
+            field: "joint_limit_fraction",
+            value: request.joint_limit_fraction,
+            rule: "must be in (0, 1]",
         });
     }
     if !(request.step_m.is_finite() && request.step_m > 0.0) {

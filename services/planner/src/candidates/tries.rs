@@ -6,6 +6,7 @@
 //! the routes accepted before it, obtaining tries from the speculation board. See the parent
 //! module for the streams and the diversity rule.
 
+use super::assess::ArmFailureKind;
 use super::diversity::{apex, discrete_frechet};
 use super::request::Resolved;
 use super::speculate::{Board, Rank};
@@ -17,6 +18,13 @@ use crate::seeds;
 use crate::smoothing::{self, PathTiming, TimedPath};
 use nalgebra::UnitQuaternion;
 use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Radius (m) of the keep-out an arm repair puts on the tool position where the arm failed: a
+/// little more than the gripper's half length, so the rerun's tool passes the spot at a
+/// distance where the hand (and the wrist behind it) take another pose.
+pub(super) const ARM_KEEP_OUT_RADIUS_M: Real = 0.1;
+/// Smallest useful arm keep-out (m): below it the failure is at an endpoint.
+pub(super) const MIN_ARM_KEEP_OUT_RADIUS_M: Real = 0.01;
 
 /// A planned (not yet timed) route.
 #[derive(Debug, Clone)]
@@ -57,6 +65,8 @@ struct Kept {
     route: Option<Route>,
     timed: Option<TimedRoute>,
     resampled: Vec<Point>,
+    /// The arm's assessment of `timed`.
+    reach: Option<ReachabilityReport>,
     /// The try that produced it, `None` for the primary.
     replaced_by_try: Option<u32>,
 }
@@ -67,8 +77,16 @@ impl Kept {
             route: Some(t.route),
             timed: t.timed,
             resampled: t.resampled,
+            reach: t.reach,
             replaced_by_try: Some(k),
         }
+    }
+
+    /// Whether the arm can follow the kept path (always, when reachability is not checked).
+    fn executable(&self) -> bool {
+        self.reach
+            .as_ref()
+            .is_none_or(|r| !r.checked || r.executable())
     }
 }
 
@@ -98,18 +116,20 @@ pub(super) struct Primary {
     resampled: Vec<Point>,
     /// The primary path's reachability, assessed on the worker (it is a pure function of
     /// the path, so finalizing uses it when the primary is kept and discards it otherwise).
-    reach: Option<ReachabilityReport>,
+    pub(super) reach: Option<ReachabilityReport>,
 }
 
 /// One replacement try of a candidate: its try number (which picks its stream), the iterations
-/// it runs (its primary's) and, for a diversity try, the keep-out centres it avoids (`None`:
-/// a rerun after the primary found no path, on the tool scene as it is).
+/// it runs (its primary's), for a diversity try the keep-out centres it avoids (`None`: a rerun
+/// after the primary found no path, or an arm repair), and the arm keep-outs: the tool
+/// positions where earlier paths of this candidate failed for the arm.
 #[derive(Debug, Clone, PartialEq)]
 pub(super) struct TryKey {
     pub(super) candidate: u32,
     pub(super) k: u32,
     pub(super) iterations: u32,
     pub(super) keep_out: Option<Vec<Point>>,
+    pub(super) arm_keep_out: Vec<Point>,
 }
 
 impl TryKey {
@@ -144,6 +164,8 @@ pub(super) struct TryResult {
     route: Route,
     timed: Option<TimedRoute>,
     resampled: Vec<Point>,
+    /// The arm's assessment of the timed path.
+    reach: Option<ReachabilityReport>,
 }
 
 pub(super) type TryBoard = Board<TryKey, TryResult>;
@@ -191,7 +213,9 @@ impl Shared<'_> {
         route
     }
 
-    fn time(&self, route: &Route) -> Option<TimedRoute> {
+    /// Smooths and times `route` in `plan_scene` (the scene it was planned in, keep-outs
+    /// included, so the spline cannot cut through them); the clearance is the real scene's.
+    fn time(&self, plan_scene: &PreparedScene, route: &Route) -> Option<TimedRoute> {
         if route.polyline.is_empty() {
             return None;
         }
@@ -201,7 +225,7 @@ impl Shared<'_> {
             limits: self.request.tuning.tool_limits,
         };
         let t = smoothing::time_path(
-            self.scene,
+            plan_scene,
             &route.polyline,
             &route.leg_ends,
             &self.orientations,
@@ -244,13 +268,10 @@ impl Shared<'_> {
             seeds::SHORTCUT_BASE + i as u64,
             self.stop,
         );
-        let timed = self.time(&route);
+        let timed = self.time(self.scene, &route);
         let route = Some(route);
         let resampled = self.resample(&timed);
-        let reach = timed.as_ref().map(|t| {
-            self.reach
-                .assess(self.arm_scene, &t.path, self.request.seed)
-        });
+        let reach = timed.as_ref().map(|t| self.assess(&t.path));
         Primary {
             route,
             timed,
@@ -259,19 +280,59 @@ impl Shared<'_> {
         }
     }
 
-    /// The keep-out spheres of candidate `i`'s diversity try around `centres`.
-    fn keep_out_objects(&self, i: u32, centres: &[Point]) -> Vec<SceneObject> {
+    /// The arm's assessment of a timed path in the real scene (plain margin).
+    fn assess(&self, path: &TimedPath) -> ReachabilityReport {
+        self.reach.assess(
+            self.arm_scene,
+            path,
+            self.request.seed,
+            self.request.duration_s.is_some(),
+        )
+    }
+
+    /// The keep-out spheres of candidate `i`'s diversity try around `centres`, and its arm
+    /// keep-outs around `arm_centres` (see [`Self::arm_keep_out_radius`]).
+    fn keep_out_objects(
+        &self,
+        i: u32,
+        centres: &[Point],
+        arm_centres: &[Point],
+    ) -> Vec<SceneObject> {
+        let sphere = |name: String, c: &Point, radius_m: Real| SceneObject {
+            id: name,
+            base_from_object: Pose::translation(c.x, c.y, c.z),
+            shape: ObjectShape::Sphere { radius_m },
+        };
+        let r = self.request.tuning.diversity.keep_out_radius_m;
         centres
             .iter()
             .enumerate()
-            .map(|(n, c)| SceneObject {
-                id: format!("__keep_out_{i}_{n}"),
-                base_from_object: Pose::translation(c.x, c.y, c.z),
-                shape: ObjectShape::Sphere {
-                    radius_m: self.request.tuning.diversity.keep_out_radius_m,
-                },
-            })
+            .map(|(n, c)| sphere(format!("__keep_out_{i}_{n}"), c, r))
+            .chain(arm_centres.iter().enumerate().filter_map(|(n, c)| {
+                let r = self.arm_keep_out_radius(c)?;
+                Some(sphere(format!("__arm_keep_out_{i}_{n}"), c, r))
+            }))
             .collect()
+    }
+
+    /// The radius of an arm keep-out at `centre`: [`ARM_KEEP_OUT_RADIUS_M`], shrunk to leave
+    /// every waypoint (start, vias, goal) outside it; `None` when that leaves less than
+    /// [`MIN_ARM_KEEP_OUT_RADIUS_M`] (a failure at an endpoint cannot be routed around).
+    pub(super) fn arm_keep_out_radius(&self, centre: &Point) -> Option<Real> {
+        let nearest = self
+            .waypoints
+            .iter()
+            .map(|w| (w - centre).norm())
+            .fold(Real::INFINITY, Real::min);
+        let r = ARM_KEEP_OUT_RADIUS_M.min(0.8 * nearest);
+        (r >= MIN_ARM_KEEP_OUT_RADIUS_M).then_some(r)
+    }
+
+    /// Where the next arm repair of a path the arm failed puts its keep-out, if anywhere.
+    pub(super) fn arm_repair_centre(&self, reach: Option<&ReachabilityReport>) -> Option<Point> {
+        let failure = reach?.failure.as_ref()?;
+        self.arm_keep_out_radius(&failure.tool_position_m)?;
+        Some(failure.tool_position_m)
     }
 
     /// One replacement try, a pure function of its key: RRT* on the try's own stream (in the
@@ -281,17 +342,33 @@ impl Shared<'_> {
     /// candidate on `board` as certain work.
     pub(super) fn run_try(&self, board: &TryBoard, key: &TryKey, cancel: &AtomicBool) -> TryResult {
         let stream = key.stream();
-        let route = match &key.keep_out {
-            None => self.run_route(self.scene, key.iterations, stream, stream, cancel),
-            Some(centres) => {
-                let biased = self
-                    .scene
-                    .with_extra_zones(&self.keep_out_objects(key.candidate, centres));
-                self.run_route(&biased, key.iterations, stream, stream, cancel)
-            }
+        let centres = key.keep_out.as_deref().unwrap_or_default();
+        let (route, timed) = if centres.is_empty() && key.arm_keep_out.is_empty() {
+            let route = self.run_route(self.scene, key.iterations, stream, stream, cancel);
+            let timed = self.time(self.scene, &route);
+            (route, timed)
+        } else {
+            let biased = self.scene.with_extra_zones(&self.keep_out_objects(
+                key.candidate,
+                centres,
+                &key.arm_keep_out,
+            ));
+            let route = self.run_route(&biased, key.iterations, stream, stream, cancel);
+            // Arm keep-outs bind the smoothing too; diversity keep-outs only push the search.
+            let plan_scene = if key.arm_keep_out.is_empty() {
+                self.scene
+            } else {
+                &biased
+            };
+            let timed = self.time(plan_scene, &route);
+            (route, timed)
         };
-        let timed = self.time(&route);
         let resampled = self.resample(&timed);
+        let reach = if cancel.load(Ordering::Relaxed) {
+            None
+        } else {
+            timed.as_ref().map(|t| self.assess(&t.path))
+        };
         if key.keep_out.is_none()
             && timed.is_none()
             && key.k + 1 < self.resolved.tries[key.candidate as usize]
@@ -308,6 +385,7 @@ impl Shared<'_> {
             route,
             timed,
             resampled,
+            reach,
         }
     }
 
@@ -352,7 +430,7 @@ impl Shared<'_> {
             route,
             timed,
             resampled,
-            reach: primary_reach,
+            reach,
         } = primary;
         let primary_iters = route.as_ref().map_or(0, |r| r.iterations_run);
         let primary_stopped = route.as_ref().is_some_and(|r| r.stopped);
@@ -361,21 +439,24 @@ impl Shared<'_> {
             route,
             timed,
             resampled,
+            reach,
             replaced_by_try: None,
         };
         let mut tries_run = 0;
         let mut k = 0;
+        let key_at = |k: u32, keep_out: Option<Vec<Point>>, arm_keep_out: &[Point]| TryKey {
+            candidate: i,
+            k,
+            iterations: primary_iters.max(1),
+            keep_out,
+            arm_keep_out: arm_keep_out.to_vec(),
+        };
         // A primary that found nothing within a full budget is rerun on its replacement
-        // streams (one stream per try, shared with the diversity tries below).
+        // streams (one stream per try, shared with the repairs and diversity tries below).
         if kept.timed.is_none() && !primary_stopped {
             while k < tries && !self.stop.load(Ordering::Relaxed) {
                 tries_run += 1;
-                let key = TryKey {
-                    candidate: i,
-                    k,
-                    iterations: primary_iters.max(1),
-                    keep_out: None,
-                };
+                let key = key_at(k, None, &[]);
                 k += 1;
                 board.guess(&key.guesses(None, lookahead, tries));
                 let t = board.obtain(&key, &run);
@@ -385,7 +466,27 @@ impl Shared<'_> {
                 }
             }
         }
-        if kept.timed.is_some() {
+        // Arm repairs: a path the arm cannot follow is replanned with a keep-out on the tool
+        // position where the arm failed (accumulated over the repairs), so the search goes
+        // elsewhere; every path found is assessed again.
+        let mut arm_centres: Vec<Point> = Vec::new();
+        while kept.timed.is_some() && !kept.executable() {
+            if k >= tries || self.stop.load(Ordering::Relaxed) {
+                break;
+            }
+            let Some(centre) = self.arm_repair_centre(kept.reach.as_ref()) else {
+                break;
+            };
+            arm_centres.push(centre);
+            tries_run += 1;
+            let key = key_at(k, None, &arm_centres);
+            k += 1;
+            let t = board.obtain(&key, &run);
+            if t.timed.is_some() {
+                kept = Kept::from_try(t, k - 1);
+            }
+        }
+        if kept.timed.is_some() && kept.executable() {
             let mut similar = closest(&kept.resampled);
             let mut centres: Vec<Point> = Vec::new();
             let mut best_sep = min_sep(&kept.resampled);
@@ -399,17 +500,12 @@ impl Shared<'_> {
                     .find(|a| a.index == j)
                     .and_then(|a| apex(&a.resampled));
                 centres.extend(apex_j);
-                let biased = self
-                    .scene
-                    .with_extra_zones(&self.keep_out_objects(i, &centres));
+                let biased =
+                    self.scene
+                        .with_extra_zones(&self.keep_out_objects(i, &centres, &arm_centres));
                 let endpoints_clear = self.waypoints.iter().all(|p| biased.point_free(p));
                 tries_run += 1;
-                let key = TryKey {
-                    candidate: i,
-                    k,
-                    iterations: primary_iters.max(1),
-                    keep_out: Some(centres.clone()),
-                };
+                let key = key_at(k, Some(centres.clone()), &arm_centres);
                 k += 1;
                 if !endpoints_clear {
                     break;
@@ -418,8 +514,12 @@ impl Shared<'_> {
                 // apex once more.
                 board.guess(&key.guesses(apex_j, lookahead, tries));
                 let t = board.obtain(&key, &run);
-                // Timed and checked against the real scene.
-                if t.timed.is_none() {
+                // Timed and checked against the real scene, and executable by the arm.
+                let executable = t
+                    .reach
+                    .as_ref()
+                    .is_none_or(|r| !r.checked || r.executable());
+                if t.timed.is_none() || !executable {
                     continue;
                 }
                 let sep = min_sep(&t.resampled);
@@ -431,13 +531,15 @@ impl Shared<'_> {
             }
         }
         board.drop_where(|key| key.candidate == i);
+        let executable = kept.executable();
         let Kept {
             route,
             timed,
             resampled: res,
+            reach,
             replaced_by_try,
         } = kept;
-        let similar_to = if timed.is_some() {
+        let similar_to = if timed.is_some() && executable {
             closest(&res).map(|r| r.index)
         } else {
             None
@@ -465,20 +567,33 @@ impl Shared<'_> {
             clearance_m: clearance,
         }) = timed
         {
-            c.reachability = match (replaced_by_try, primary_reach) {
-                (None, Some(r)) => r,
-                _ => self.reach.assess(self.arm_scene, &t, self.request.seed),
+            let reach = reach.unwrap_or_else(|| self.assess(&t));
+            c.status = if executable {
+                CandidateStatus::Ok
+            } else {
+                c.blocked_by = reach.failure.as_ref().and_then(|f| match &f.kind {
+                    ArmFailureKind::Contact { with, .. } => Some(with.clone()),
+                    _ => None,
+                });
+                CandidateStatus::ArmBlocked
             };
-            c.status = CandidateStatus::Ok;
             c.length_m = t.length_m;
             c.min_clearance_m = clearance;
-            c.duration_s = t.duration_s;
             c.used_spline = t.used_spline;
             c.waypoints = t.waypoints;
+            c.duration_s = t.duration_s;
+            // The times stretched to meet the joint limits (the arm's assessment ran on them).
+            if reach.time_scale > 1.0 {
+                c.duration_s *= reach.time_scale;
+                for w in &mut c.waypoints {
+                    w.time_s *= reach.time_scale;
+                }
+            }
+            c.reachability = reach;
         }
         Decided {
             candidate: c,
-            resampled: res,
+            resampled: if executable { res } else { Vec::new() },
         }
     }
 }

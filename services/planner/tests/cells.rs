@@ -1,0 +1,300 @@
+//! The bench cells of `data/cells.json` are what they claim: every start/goal configuration
+//! reaches its pose collision-free, and the straight tool line of every cell is blocked for the
+//! whole arm (so no cell is solved by the direct segment), whatever the arm's IK does along it.
+
+mod support;
+
+use holoplan_planner::candidates::{ArmReachability, Reachability};
+use holoplan_planner::collision::ArmChecker;
+use holoplan_planner::math::Real;
+use holoplan_planner::model::RobotModel;
+use holoplan_planner::path_ik::PathIkOptions;
+use holoplan_planner::smoothing::{TimedPath, TimedWaypoint};
+use support::cells::cells;
+
+/// The straight tool line of a cell: positions evenly spaced, orientation by SLERP.
+fn straight_line(cell: &support::cells::Cell, samples: usize) -> TimedPath {
+    let (a, b) = (cell.start.translation.vector, cell.goal.translation.vector);
+    let waypoints = (0..samples)
+        .map(|k| {
+            let s = k as Real / (samples - 1) as Real;
+            TimedWaypoint {
+                time_s: 4.0 * s,
+                position_m: (a + (b - a) * s).into(),
+                orientation: cell.start.rotation.slerp(&cell.goal.rotation, s),
+            }
+        })
+        .collect();
+    TimedPath {
+        waypoints,
+        length_m: (b - a).norm(),
+        duration_s: 4.0,
+        used_spline: false,
+    }
+}
+
+#[test]
+fn there_are_the_six_required_cells() {
+    let names: Vec<String> = cells().into_iter().map(|c| c.name).collect();
+    for required in [
+        "overhead_beam_example",
+        "camera_post",
+        "shelf_two_boards",
+        "bin_to_conveyor",
+        "table_clutter",
+        "wall_beside_elbow",
+    ] {
+        assert!(names.iter().any(|n| n == required), "missing {required}");
+    }
+    let clutter = cells()
+        .into_iter()
+        .find(|c| c.name == "table_clutter")
+        .unwrap();
+    assert!(
+        clutter.scene.obstacles.len() > 8,
+        "clutter has >= 8 boxes and the table"
+    );
+}
+
+#[test]
+fn cell_joints_reach_their_poses_collision_free() {
+    let model = RobotModel::gen3_robotiq_2f85();
+    let mut checker = ArmChecker::new(&model);
+    for cell in cells() {
+        let scene = cell.scene.prepare(256).unwrap();
+        for (joints, pose, what) in [
+            (&cell.start_joints_rad, &cell.start, "start"),
+            (&cell.goal_joints_rad, &cell.goal, "goal"),
+        ] {
+            assert_eq!(joints.len(), model.dof(), "{} {what}", cell.name);
+            model.check_joints("joints", joints).unwrap();
+            let at = model.tool_pose(joints);
+            let dp = (at.translation.vector - pose.translation.vector).norm();
+            let dr = at.rotation.angle_to(&pose.rotation);
+            assert!(
+                dp < 1e-4 && dr < 1e-3,
+                "{} {what}: {dp} m, {dr} rad",
+                cell.name
+            );
+            assert_eq!(checker.check(&scene, joints), None, "{} {what}", cell.name);
+        }
+    }
+}
+
+#[test]
+fn straight_tool_line_is_blocked_for_the_whole_arm() {
+    let model = RobotModel::gen3_robotiq_2f85();
+    for cell in cells() {
+        let scene = cell.scene.prepare(256).unwrap();
+        let reach = ArmReachability {
+            model: &model,
+            start_rad: cell.start_joints_rad.clone(),
+            options: PathIkOptions::default(),
+        };
+        let line = straight_line(&cell, 200);
+        let report = reach.assess(&scene, &line, 1, false);
+        assert!(report.checked);
+        assert!(
+            !report.executable(),
+            "{}: the straight tool line is executable: {report:?}",
+            cell.name
+        );
+    }
+}
+
+/// Prints start/goal joints for the cells (run with `--ignored --nocapture` and paste them into
+/// `data/cells.json`): the start from the Gen3 home turned to the target's azimuth, the goal
+/// from the start turned by the azimuth difference, each by a local solve, checked
+/// collision-free (falling back to seeded restarts).
+#[test]
+#[ignore = "a generator for data/cells.json, not a check"]
+fn print_cell_joints() {
+    use holoplan_planner::ik::{IkOptions, IkSolver};
+    let model = RobotModel::gen3_robotiq_2f85();
+    let mut checker = ArmChecker::new(&model);
+    let mut solver = IkSolver::new(&model, IkOptions::default()).unwrap();
+    for cell in cells() {
+        if cell.start_joints_rad.len() == model.dof() {
+            continue;
+        }
+        let scene = cell.scene.prepare(256).unwrap();
+        let azimuth =
+            |p: &holoplan_planner::math::Pose| p.translation.vector.y.atan2(p.translation.vector.x);
+        let mut seed_q = model.home_rad().to_vec();
+        seed_q[0] = azimuth(&cell.start);
+        let mut out = Vec::new();
+        for (pose, k) in [(&cell.start, 0u64), (&cell.goal, 1)] {
+            let mut found = None;
+            let mut rng = holoplan_planner::seeds::rng(k, 99);
+            for attempt in 0..200u64 {
+                let from: Vec<Real> = if attempt == 0 {
+                    seed_q.clone()
+                } else {
+                    use rand_core::Rng;
+                    seed_q
+                        .iter()
+                        .map(|q| {
+                            q + ((rng.next_u64() >> 11) as Real / (1u64 << 53) as Real - 0.5)
+                                * 0.02
+                                * attempt as Real
+                        })
+                        .collect()
+                };
+                let s = solver.solve_from(pose, &from, attempt * 2 + k).unwrap();
+                if s.converged && checker.check(&scene, &s.joints_rad).is_none() {
+                    found = Some(s.joints_rad);
+                    break;
+                }
+            }
+            let q = found.unwrap_or_else(|| panic!("{}: no configuration", cell.name));
+            seed_q = q.clone();
+            seed_q[0] += azimuth(&cell.goal) - azimuth(&cell.start);
+            out.push(q);
+        }
+        println!("JOINTS {} {:?} {:?}", cell.name, out[0], out[1]);
+    }
+}
+
+/// Re-checks a tool path as the executor will follow it, independently of the planner's own
+/// assessment: the path densified to 1 mm (positions linear, orientations SLERP, times linear
+/// between waypoints) and solved afresh by path IK from `start_rad` with default options, every
+/// configuration point-checked; then the waypoints' own joint path sampled every 1 ms along the
+/// simulated arm's interpolation (cubic Hermite with the finite-difference velocities path IK
+/// gives SolveIK), every sample point-checked. Returns the failures (unreached or in contact).
+fn recheck(
+    model: &RobotModel,
+    scene: &holoplan_planner::scene::PreparedScene,
+    start_rad: &[Real],
+    waypoints: &[TimedWaypoint],
+) -> usize {
+    use holoplan_planner::math::pose_from_parts;
+    use holoplan_planner::path_ik::{TimedPose, solve_path};
+    let mut checker = ArmChecker::new(model);
+    let mut failures = 0;
+    let pose = |w: &TimedWaypoint| TimedPose {
+        time_s: w.time_s,
+        base_from_tool: pose_from_parts(w.position_m.coords, w.orientation),
+    };
+    let mut dense = vec![pose(&waypoints[0])];
+    for w in waypoints.windows(2) {
+        let pieces = ((w[1].position_m - w[0].position_m).norm() / 1e-3)
+            .ceil()
+            .max(1.0) as usize;
+        for k in 1..=pieces {
+            let s = k as Real / pieces as Real;
+            dense.push(TimedPose {
+                time_s: w[0].time_s + (w[1].time_s - w[0].time_s) * s,
+                base_from_tool: pose_from_parts(
+                    w[0].position_m.coords + (w[1].position_m - w[0].position_m) * s,
+                    w[0].orientation.slerp(&w[1].orientation, s),
+                ),
+            });
+        }
+    }
+    let options = PathIkOptions::default();
+    let solved = solve_path(model, &dense, start_rad, &options, 7).unwrap();
+    failures += solved.unreachable.len();
+    for q in &solved.joints_rad {
+        failures += usize::from(checker.check(scene, q).is_some());
+    }
+    let own: Vec<TimedPose> = waypoints.iter().map(pose).collect();
+    let path = solve_path(model, &own, start_rad, &options, 7).unwrap();
+    failures += path.unreachable.len();
+    let (q, v) = (&path.joints_rad, &path.velocities_rad_s);
+    let end_s = waypoints.last().unwrap().time_s;
+    let mut i = 0;
+    let mut t_ms = 0u64;
+    loop {
+        let t = (t_ms as Real * 1e-3).min(end_s);
+        while i + 2 < waypoints.len() && waypoints[i + 1].time_s <= t {
+            i += 1;
+        }
+        let (t0, t1) = (waypoints[i].time_s, waypoints[i + 1].time_s);
+        let h = t1 - t0;
+        let s = ((t - t0) / h).clamp(0.0, 1.0);
+        let (s2, s3) = (s * s, s * s * s);
+        let c = [
+            2.0 * s3 - 3.0 * s2 + 1.0,
+            s3 - 2.0 * s2 + s,
+            -2.0 * s3 + 3.0 * s2,
+            s3 - s2,
+        ];
+        let at: Vec<Real> = (0..model.dof())
+            .map(|j| {
+                c[0] * q[i][j] + c[1] * h * v[i][j] + c[2] * q[i + 1][j] + c[3] * h * v[i + 1][j]
+            })
+            .collect();
+        failures += usize::from(checker.check(scene, &at).is_some());
+        if t >= end_s {
+            break;
+        }
+        t_ms += 1;
+    }
+    failures
+}
+
+fn recheck_cells(seeds: u64, candidates: u32) -> (usize, usize) {
+    use holoplan_planner::candidates::{CandidateStatus, PlanRequest, plan_candidates};
+    use std::sync::atomic::AtomicBool;
+    let model = RobotModel::gen3_robotiq_2f85();
+    let (mut checked, mut failures) = (0, 0);
+    // Each cell as it is, and opened (only the table left), so that the re-check also sees
+    // candidates on cells whose real version the planner reports ARM_BLOCKED.
+    let opened = cells().into_iter().map(|mut c| {
+        c.scene.obstacles.retain(|o| o.id == "table");
+        c.name.push_str(" (opened)");
+        c
+    });
+    for cell in cells().into_iter().chain(opened) {
+        let scene = cell.scene.prepare(256).unwrap();
+        for seed in 0..seeds {
+            let mut r = PlanRequest::new(cell.scene.clone(), cell.start, cell.goal, seed);
+            r.candidates = candidates;
+            r.start_joints_rad = Some(cell.start_joints_rad.clone());
+            let out = plan_candidates(&model, &r, 2, &AtomicBool::new(false)).unwrap();
+            for c in out
+                .candidates
+                .iter()
+                .filter(|c| c.status == CandidateStatus::Ok)
+            {
+                let f = recheck(&model, &scene, &cell.start_joints_rad, &c.waypoints);
+                assert_eq!(
+                    f, 0,
+                    "{} seed {seed} candidate {}: {f} failures",
+                    cell.name, c.index
+                );
+                checked += 1;
+                failures += f;
+            }
+        }
+    }
+    (checked, failures)
+}
+
+#[test]
+fn ok_candidates_pass_an_independent_dense_recheck() {
+    let (checked, failures) = recheck_cells(2, 4);
+    assert_eq!(failures, 0);
+    assert!(checked >= 6, "too few OK candidates to re-check: {checked}");
+}
+
+#[test]
+#[ignore = "the 20-seed re-check of every OK candidate (minutes)"]
+fn ok_candidates_pass_an_independent_dense_recheck_20_seeds() {
+    let (checked, failures) = recheck_cells(20, 8);
+    println!("re-checked {checked} OK candidates: {failures} failures");
+    assert_eq!(failures, 0);
+}
+
+#[test]
+fn the_recheck_fails_a_known_bad_candidate() {
+    // The straight tool line of every cell is blocked for the arm (see above): let through as
+    // if it were a candidate, the re-check must find failures.
+    let model = RobotModel::gen3_robotiq_2f85();
+    for cell in cells() {
+        let scene = cell.scene.prepare(256).unwrap();
+        let line = straight_line(&cell, 100);
+        let f = recheck(&model, &scene, &cell.start_joints_rad, &line.waypoints);
+        assert!(f > 0, "{}: the re-check passed a blocked path", cell.name);
+    }
+}
