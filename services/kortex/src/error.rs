@@ -88,7 +88,7 @@ pub enum DriverError {
         reason: String,
     },
     /// The robot is in fault (emergency stop included); `clear_faults` first.
-    #[error("robot faulted: {fault:?}")]
+    #[error("robot faulted: {fault}")]
     Faulted {
         /// The active fault.
         fault: Fault,

@@ -44,7 +44,9 @@ mod types;
 mod validate;
 
 pub use angles::{degrees_to_radians_signed, radians_to_kortex_degrees};
-pub use client::{KortexConfig, KortexDriver};
+pub use client::{
+    KORTEX_PASSWORD_ENV, KORTEX_USER_ENV, KortexConfig, KortexCredentials, KortexDriver,
+};
 pub use driver::RobotDriver;
 pub use error::{DriverError, TrajectoryIssue};
 pub use scripted::{ScriptedCall, ScriptedDriver, ScriptedReply};

@@ -104,6 +104,18 @@ pub enum Fault {
     },
 }
 
+impl std::fmt::Display for Fault {
+    /// For messages: the fault's meaning, never a `Debug` dump.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::EmergencyStop => f.write_str("emergency stop"),
+            Self::Robot { code, description } => {
+                write!(f, "robot fault {code}: {description}")
+            }
+        }
+    }
+}
+
 /// Why an execution stopped before its end.
 #[derive(Clone, Debug, PartialEq)]
 pub enum AbortReason {
@@ -115,6 +127,12 @@ pub enum AbortReason {
     ConnectionInactivity,
     /// The connection to the robot was lost mid-way.
     Disconnected,
+    /// The robot reported no end of the motion within the trajectory's duration plus the
+    /// driver's margin; the driver sent Stop.
+    CompletionTimeout {
+        /// Duration plus margin waited (ms).
+        timeout_ms: u64,
+    },
     /// The robot aborted for its own reason (Kortex `abort_details` sub-code).
     Robot {
         /// Kortex sub-error code (`Kinova.Api.SubErrorCodes`).

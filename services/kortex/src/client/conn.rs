@@ -9,6 +9,16 @@
 //!   (or since the last frame) means the link is dead: everything pending fails `Disconnected`.
 //!   With the 150 ms keep-alive and a 600 ms loss timeout a silent link is noticed in < 1 s;
 //!   an EOF or socket error is noticed at once.
+//! * Writes are bounded by `write_timeout`: a robot that stops reading fills the socket buffer,
+//!   and a write that cannot finish in time declares the link lost (a partial frame is on the
+//!   wire, so the stream is unusable anyway) instead of wedging the actor, its loss detection
+//!   and every Stop behind it.
+//! * Every queue is bounded: requests ([`REQUEST_QUEUE`]), decoded frames ([`FRAME_QUEUE`]) and
+//!   action notifications ([`NOTIFICATION_QUEUE`]; past it notifications are dropped, which
+//!   the execution's completion timeout covers). Stop and ApplyEmergencyStop travel in a lane
+//!   of their own that the actor serves first, so a full request queue never holds them up.
+//! * A frame header announcing more than [`wire::MAX_FRAME_LEN`] (1 MiB) closes the link with
+//!   an error before anything is allocated for it.
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
@@ -32,7 +42,17 @@ pub(crate) struct LinkTiming {
     pub(crate) keepalive_interval: Option<Duration>,
     pub(crate) loss_timeout: Duration,
     pub(crate) rpc_timeout: Duration,
+    pub(crate) write_timeout: Duration,
 }
+
+/// Requests waiting for the actor (beyond it a caller waits, within its rpc timeout).
+pub(crate) const REQUEST_QUEUE: usize = 64;
+/// Stop / ApplyEmergencyStop requests waiting for the actor.
+const URGENT_QUEUE: usize = 8;
+/// Decoded frames between the reader and the actor (the reader then stops reading).
+const FRAME_QUEUE: usize = 64;
+/// Action notifications waiting for the running execution; past it they are dropped.
+pub(crate) const NOTIFICATION_QUEUE: usize = 256;
 
 struct Request {
     function_uid: u32,
@@ -48,12 +68,13 @@ struct Pending {
 }
 
 /// Where Base action notifications go (the running execution, if any).
-pub(crate) type ActionSink = Arc<Mutex<Option<mpsc::UnboundedSender<ActionNotification>>>>;
+pub(crate) type ActionSink = Arc<Mutex<Option<mpsc::Sender<ActionNotification>>>>;
 
 /// Handle to a live connection; cheap to clone.
 #[derive(Clone)]
 pub(crate) struct Link {
-    requests: mpsc::UnboundedSender<Request>,
+    requests: mpsc::Sender<Request>,
+    urgent: mpsc::Sender<Request>,
     close: Arc<tokio::sync::Notify>,
     lost: watch::Receiver<Option<String>>,
     rpc_timeout: Duration,
@@ -65,18 +86,19 @@ impl Link {
         // Small frames, latency matters more than throughput.
         let _ = stream.set_nodelay(true);
         let (read_half, write_half) = stream.into_split();
-        let (frames_tx, frames_rx) = mpsc::unbounded_channel();
+        let (frames_tx, frames_rx) = mpsc::channel(FRAME_QUEUE);
         tokio::spawn(async move {
             let mut read_half = read_half;
             loop {
                 let frame = wire::read_frame(&mut read_half).await;
                 let stop = frame.is_err();
-                if frames_tx.send(frame).is_err() || stop {
+                if frames_tx.send(frame).await.is_err() || stop {
                     return;
                 }
             }
         });
-        let (requests, requests_rx) = mpsc::unbounded_channel();
+        let (requests, requests_rx) = mpsc::channel(REQUEST_QUEUE);
+        let (urgent, urgent_rx) = mpsc::channel(URGENT_QUEUE);
         let (lost_tx, lost) = watch::channel(None);
         let close = Arc::new(tokio::sync::Notify::new());
         let actor = Actor {
@@ -88,10 +110,17 @@ impl Link {
             last_sent: Instant::now(),
             last_received: Instant::now(),
             actions,
+            dropped_notifications: 0,
         };
-        tokio::spawn(actor.run(requests_rx, frames_rx, lost_tx, close.clone()));
+        let queues = Queues {
+            requests: requests_rx,
+            urgent: urgent_rx,
+            frames: frames_rx,
+        };
+        tokio::spawn(actor.run(queues, lost_tx, close.clone()));
         Self {
             requests,
+            urgent,
             close,
             lost,
             rpc_timeout: timing.rpc_timeout,
@@ -135,13 +164,21 @@ impl Link {
             payload,
             reply: Some(tx),
         };
-        if self.requests.send(request).is_err() {
-            return Err(self.disconnected());
-        }
-        // The actor enforces rpc_timeout; this outer bound only guards against a stuck actor.
-        match tokio::time::timeout(self.rpc_timeout + Duration::from_secs(1), rx).await {
-            Ok(Ok(result)) => result,
-            Ok(Err(_)) => Err(self.disconnected()),
+        let lane = if matches!(function_uid, uid::STOP | uid::APPLY_EMERGENCY_STOP) {
+            &self.urgent
+        } else {
+            &self.requests
+        };
+        // The actor enforces rpc_timeout once the request is sent; this outer bound covers the
+        // wait for room in the queue and a stuck actor.
+        let exchange = async {
+            if lane.send(request).await.is_err() {
+                return Err(self.disconnected());
+            }
+            rx.await.unwrap_or_else(|_| Err(self.disconnected()))
+        };
+        match tokio::time::timeout(self.rpc_timeout + Duration::from_secs(1), exchange).await {
+            Ok(result) => result,
             Err(_) => Err(DriverError::Timeout {
                 what,
                 timeout_ms: u64::try_from(self.rpc_timeout.as_millis()).unwrap_or(u64::MAX),
@@ -174,20 +211,45 @@ struct Actor {
     last_sent: Instant,
     last_received: Instant,
     actions: ActionSink,
+    /// Action notifications dropped because the execution's queue was full.
+    dropped_notifications: u64,
+}
+
+/// The actor's inputs.
+struct Queues {
+    requests: mpsc::Receiver<Request>,
+    urgent: mpsc::Receiver<Request>,
+    frames: mpsc::Receiver<Result<Frame, ReadError>>,
 }
 
 impl Actor {
     async fn run(
         mut self,
-        mut requests: mpsc::UnboundedReceiver<Request>,
-        mut frames: mpsc::UnboundedReceiver<Result<Frame, ReadError>>,
+        queues: Queues,
         lost: watch::Sender<Option<String>>,
         close: Arc<tokio::sync::Notify>,
     ) {
+        let Queues {
+            mut requests,
+            mut urgent,
+            mut frames,
+        } = queues;
         let mut tick = tokio::time::interval(Duration::from_millis(25));
         tick.set_missed_tick_behavior(MissedTickBehavior::Delay);
         let reason = loop {
+            // Stops first: whatever else is queued or flooding in waits behind them.
+            if let Ok(request) = urgent.try_recv() {
+                if let Err(reason) = self.send(request).await {
+                    break reason;
+                }
+                continue;
+            }
             tokio::select! {
+                Some(request) = urgent.recv() => {
+                    if let Err(reason) = self.send(request).await {
+                        break reason;
+                    }
+                }
                 request = requests.recv() => match request {
                     Some(request) => {
                         if let Err(reason) = self.send(request).await {
@@ -257,10 +319,15 @@ impl Actor {
             },
         );
         self.last_sent = now;
-        self.write_half
-            .write_all(&bytes)
-            .await
-            .map_err(|e| format!("send failed: {e}"))
+        let timeout = self.timing.write_timeout;
+        match tokio::time::timeout(timeout, self.write_half.write_all(&bytes)).await {
+            Ok(result) => result.map_err(|e| format!("send failed: {e}")),
+            Err(_) => Err(format!(
+                "the robot stopped reading: a {} write did not complete within {} ms",
+                request.what,
+                timeout.as_millis()
+            )),
+        }
     }
 
     fn received(&mut self, frame: Frame) {
@@ -294,10 +361,23 @@ impl Actor {
             FRAME_NOTIFICATION if fields.service_id() == uid::BASE_SERVICE_ID => {
                 match ActionNotification::decode(frame.payload.as_slice()) {
                     Ok(notification) => {
-                        if let Ok(sink) = self.actions.lock()
-                            && let Some(sink) = sink.as_ref()
-                        {
-                            let _ = sink.send(notification);
+                        let full = self.actions.lock().ok().is_some_and(|sink| {
+                            sink.as_ref().is_some_and(|sink| {
+                                matches!(
+                                    sink.try_send(notification),
+                                    Err(mpsc::error::TrySendError::Full(_))
+                                )
+                            })
+                        });
+                        if full {
+                            // A flood: the execution's completion timeout covers a lost end.
+                            self.dropped_notifications += 1;
+                            if self.dropped_notifications.is_power_of_two() {
+                                tracing::warn!(
+                                    dropped = self.dropped_notifications,
+                                    "kortex action notifications dropped: queue full"
+                                );
+                            }
                         }
                     }
                     Err(e) => tracing::warn!(error = %e, "undecodable action notification"),
@@ -392,6 +472,7 @@ mod tests {
             keepalive_interval: None,
             loss_timeout: Duration::from_millis(600),
             rpc_timeout: Duration::from_secs(3),
+            write_timeout: Duration::from_millis(500),
         }
     }
 

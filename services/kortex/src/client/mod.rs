@@ -16,8 +16,21 @@
 //! `Moving` event every `progress_period` carrying the last polled joints (wall-clock timed:
 //! recordings store these events, replays re-serve them). Event times and fractions never
 //! decrease. The gripper state is the last commanded position (feedback does not carry it here).
+//!
+//! Safety under faults:
+//! * Completion timeout: an execution with no terminal notification by its duration plus
+//!   `completion_margin` sends Stop and ends `Aborted { CompletionTimeout }` (a robot that
+//!   keeps answering keep-alives but stopped sending action notifications cannot hang it).
+//! * Once `ExecuteWaypointTrajectory` went out, any error whose outcome is unknown (timeout,
+//!   lost link, undecodable answer) is followed by a Stop; a link lost mid-motion sends Stop as
+//!   soon as `connect` brings it back.
+//! * The emergency-stop latch is set before the request goes out and survives reconnects;
+//!   only `clear_faults` releases it (a reconnect while latched re-applies the e-stop).
+//! * Credentials ([`KortexCredentials`]) never appear in `Debug` output or error messages,
+//!   and neither does the robot's address (the operator log has it).
 
 mod conn;
+mod credentials;
 mod uid;
 pub(crate) mod wire;
 mod zones;
@@ -31,6 +44,9 @@ use tokio::sync::{mpsc, watch};
 use tokio::time::{Duration, Instant, MissedTickBehavior};
 
 use self::conn::{ActionSink, Link, LinkTiming};
+use self::credentials::REDACTED;
+pub(crate) use self::credentials::REDACTED as REDACTED_TEXT;
+pub use self::credentials::{KORTEX_PASSWORD_ENV, KORTEX_USER_ENV, KortexCredentials};
 use crate::angles::{degrees_to_radians_signed, radians_to_kortex_degrees};
 use crate::driver::RobotDriver;
 use crate::error::{DriverError, TrajectoryIssue};
@@ -60,8 +76,8 @@ mod sub {
     pub(super) const CONTROL_ALREADY_RUNNING: u32 = 68;
 }
 
-/// Configuration of a [`KortexDriver`].
-#[derive(Clone, Debug, PartialEq)]
+/// Configuration of a [`KortexDriver`]. Its `Debug` redacts the password.
+#[derive(Clone, PartialEq)]
 pub struct KortexConfig {
     /// `host:port` of the robot (default `192.168.1.10:10000`).
     pub address: String,
@@ -77,6 +93,12 @@ pub struct KortexConfig {
     pub connect_timeout: Duration,
     /// Per-request timeout (default 3 s, the C++ client's).
     pub rpc_timeout: Duration,
+    /// Longest a single socket write may take before the link is declared lost (default
+    /// 500 ms): a robot that stops reading must not wedge loss detection or Stop.
+    pub write_timeout: Duration,
+    /// How long past the trajectory's duration an execution waits for its end notification
+    /// before it sends Stop and ends aborted (default 5 s).
+    pub completion_margin: Duration,
     /// Send KeepAlive after this long without a request (default 150 ms; `None` disables).
     pub keepalive_interval: Option<Duration>,
     /// Declare the link lost after this much silence with a request outstanding (default 600 ms).
@@ -105,6 +127,8 @@ impl Default for KortexConfig {
             connection_inactivity_timeout_ms: 2_000,
             connect_timeout: Duration::from_secs(3),
             rpc_timeout: Duration::from_secs(3),
+            write_timeout: Duration::from_millis(500),
+            completion_margin: Duration::from_secs(5),
             keepalive_interval: Some(Duration::from_millis(150)),
             loss_timeout: Duration::from_millis(600),
             state_poll_period: Some(Duration::from_millis(50)),
@@ -117,6 +141,55 @@ impl Default for KortexConfig {
     }
 }
 
+impl KortexConfig {
+    /// The login as a [`KortexCredentials`] value.
+    pub fn credentials(&self) -> KortexCredentials {
+        KortexCredentials {
+            username: self.username.clone(),
+            password: self.password.clone(),
+        }
+    }
+
+    /// Uses `credentials` for the robot login.
+    pub fn with_credentials(self, credentials: KortexCredentials) -> Self {
+        Self {
+            username: credentials.username,
+            password: credentials.password,
+            ..self
+        }
+    }
+}
+
+impl std::fmt::Debug for KortexConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("KortexConfig")
+            .field("address", &self.address)
+            .field("username", &self.username)
+            .field("password", &REDACTED)
+            .field(
+                "session_inactivity_timeout_ms",
+                &self.session_inactivity_timeout_ms,
+            )
+            .field(
+                "connection_inactivity_timeout_ms",
+                &self.connection_inactivity_timeout_ms,
+            )
+            .field("connect_timeout", &self.connect_timeout)
+            .field("rpc_timeout", &self.rpc_timeout)
+            .field("write_timeout", &self.write_timeout)
+            .field("completion_margin", &self.completion_margin)
+            .field("keepalive_interval", &self.keepalive_interval)
+            .field("loss_timeout", &self.loss_timeout)
+            .field("state_poll_period", &self.state_poll_period)
+            .field("progress_period", &self.progress_period)
+            .field("joint_count", &self.joint_count)
+            .field("start_waypoint_duration_s", &self.start_waypoint_duration_s)
+            .field("min_waypoint_duration_s", &self.min_waypoint_duration_s)
+            .field("gripper_finger_id", &self.gripper_finger_id)
+            .finish()
+    }
+}
+
 struct Inner {
     config: KortexConfig,
     link: Mutex<Option<Link>>,
@@ -124,6 +197,8 @@ struct Inner {
     actions: ActionSink,
     executing: AtomicBool,
     estopped: AtomicBool,
+    /// A motion may still be running on a robot we lost the link to: Stop it on reconnect.
+    stop_on_reconnect: AtomicBool,
 }
 
 /// The Kortex TCP client. Cheap to clone (clones share the connection).
@@ -162,6 +237,7 @@ impl KortexDriver {
                 actions: Arc::new(Mutex::new(None)),
                 executing: AtomicBool::new(false),
                 estopped: AtomicBool::new(false),
+                stop_on_reconnect: AtomicBool::new(false),
             }),
         }
     }
@@ -183,8 +259,10 @@ impl KortexDriver {
             {
                 Ok(Ok(stream)) => stream,
                 Ok(Err(e)) => {
+                    // The address stays in the operator log, out of client-visible errors.
+                    tracing::warn!(address = %config.address, error = %e, "kortex connect failed");
                     return Err(DriverError::Disconnected {
-                        reason: format!("connect to {}: {e}", config.address),
+                        reason: format!("TCP connect failed: {e}"),
                     });
                 }
                 Err(_) => {
@@ -198,6 +276,7 @@ impl KortexDriver {
             keepalive_interval: config.keepalive_interval,
             loss_timeout: config.loss_timeout,
             rpc_timeout: config.rpc_timeout,
+            write_timeout: config.write_timeout,
         };
         let link = Link::start(stream, timing, self.inner.actions.clone());
         let session = CreateSessionInfo {
@@ -226,6 +305,25 @@ impl KortexDriver {
 
 fn millis(d: Duration) -> u64 {
     u64::try_from(d.as_millis()).unwrap_or(u64::MAX)
+}
+
+/// Stop on `link`; the robot's ROBOT_NOT_MOVING answer is success.
+async fn send_stop(link: &Link) -> Result<(), DriverError> {
+    match link.call(uid::STOP, "Stop", Vec::new()).await {
+        Err(DriverError::Rejected { sub_code, .. }) if sub_code == sub::ROBOT_NOT_MOVING => Ok(()),
+        other => other.map(drop),
+    }
+}
+
+/// Whether the outcome of a request that failed with `error` is unknown (the robot may have
+/// acted on it): a timeout, a lost link or an undecodable answer. A refusal is a known outcome.
+fn outcome_unknown(error: &DriverError) -> bool {
+    matches!(
+        error,
+        DriverError::Timeout { .. }
+            | DriverError::Disconnected { .. }
+            | DriverError::Protocol { .. }
+    )
 }
 
 impl Inner {
@@ -430,6 +528,11 @@ struct Execution {
     /// Latest event time: wall-timed `Moving` events and table-timed waypoint events are
     /// merged so that time and fraction never go backwards.
     last_t_s: f64,
+    /// Waypoints below this index were reported: each is reported at most once and in order,
+    /// so a notification flood cannot flood the progress stream.
+    next_waypoint: usize,
+    /// No terminal notification by then: Stop, and end aborted.
+    deadline: Instant,
 }
 
 impl Execution {
@@ -459,7 +562,7 @@ impl Execution {
 
     async fn run(
         mut self,
-        mut notes: mpsc::UnboundedReceiver<ActionNotification>,
+        mut notes: mpsc::Receiver<ActionNotification>,
         mut lost: watch::Receiver<Option<String>>,
     ) {
         let mut started_at: Option<Instant> = None;
@@ -477,7 +580,7 @@ impl Execution {
             tokio::select! {
                 note = notes.recv() => {
                     let Some(note) = note else {
-                        break (elapsed(started_at), disconnected);
+                        break (elapsed(started_at), disconnected.clone());
                     };
                     // Other actions' events (as Kinova's ROS driver, filter on the type when given).
                     let action_type = note.handle.as_ref().map_or(0, |h| h.action_type);
@@ -494,7 +597,11 @@ impl Execution {
                             for info in &note.trajectory_info {
                                 if info.trajectory_info_type() == TrajectoryInfoType::WaypointReached {
                                     let index = usize::try_from(info.waypoint_index).unwrap_or(usize::MAX);
-                                    let t_s = self.times_s.get(index).copied().unwrap_or_else(|| elapsed(started_at));
+                                    let Some(&t_s) = self.times_s.get(index) else { continue };
+                                    if index < self.next_waypoint {
+                                        continue;
+                                    }
+                                    self.next_waypoint = index + 1;
                                     self.emit(t_s, ProgressStatus::WaypointReached { index });
                                 }
                             }
@@ -517,11 +624,38 @@ impl Execution {
                 }
                 changed = lost.changed() => {
                     if changed.is_err() || lost.borrow().is_some() {
-                        break (elapsed(started_at), disconnected);
+                        break (elapsed(started_at), disconnected.clone());
                     }
+                }
+                () = tokio::time::sleep_until(self.deadline) => {
+                    let timeout_ms = millis(self.inner.config.completion_margin).saturating_add(
+                        millis(Duration::try_from_secs_f64(self.duration_s()).unwrap_or(Duration::MAX)),
+                    );
+                    tracing::warn!(timeout_ms, "kortex execution: no end notification in time, stopping");
+                    let stopped = match self.inner.link() {
+                        Ok(link) => send_stop(&link).await,
+                        Err(e) => Err(e),
+                    };
+                    if stopped.is_err() {
+                        self.inner.stop_on_reconnect.store(true, Ordering::SeqCst);
+                    }
+                    let _ = self.inner.refresh().await;
+                    break (
+                        elapsed(started_at).min(self.duration_s()),
+                        ProgressStatus::Aborted { reason: AbortReason::CompletionTimeout { timeout_ms } },
+                    );
                 }
             }
         };
+        if matches!(
+            status,
+            ProgressStatus::Aborted {
+                reason: AbortReason::Disconnected
+            }
+        ) {
+            // The robot may still be moving: stop it as soon as the link is back.
+            self.inner.stop_on_reconnect.store(true, Ordering::SeqCst);
+        }
         // Free the driver before the terminal event, so that a caller reacting to it can
         // execute again at once.
         if let Ok(mut sink) = self.inner.actions.lock() {
@@ -588,16 +722,24 @@ impl RobotDriver for KortexDriver {
                 return Err(e);
             }
         };
+        if let Err(e) = self.restore_safety(&link).await {
+            link.close();
+            let reason = e.to_string();
+            self.inner
+                .state
+                .send_modify(|s| s.connection = ConnectionState::Disconnected { reason });
+            return Err(e);
+        }
         let lost = link.lost_watch();
         *self
             .inner
             .link
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(link);
-        self.inner.estopped.store(false, Ordering::SeqCst);
         self.inner
             .state
             .send_modify(|s| s.connection = ConnectionState::Connected);
+        self.inner.publish_flags();
         tokio::spawn(monitor(Arc::downgrade(&self.inner), lost.clone()));
         if let Some(period) = self.inner.config.state_poll_period {
             tokio::spawn(poll(Arc::downgrade(&self.inner), period, lost));
@@ -650,20 +792,17 @@ impl RobotDriver for KortexDriver {
     }
 
     async fn stop(&self) -> Result<(), DriverError> {
-        match self.link()?.call(uid::STOP, "Stop", Vec::new()).await {
-            Err(DriverError::Rejected { sub_code, .. }) if sub_code == sub::ROBOT_NOT_MOVING => {
-                Ok(())
-            }
-            other => other.map(drop),
-        }
+        send_stop(&self.link()?).await
     }
 
     async fn emergency_stop(&self) -> Result<(), DriverError> {
+        // Latched first: whatever the robot answers (or fails to), this gateway starts no
+        // motion until clear_faults, and a reconnect applies the e-stop again.
+        self.inner.estopped.store(true, Ordering::SeqCst);
+        self.inner.publish_flags();
         self.link()?
             .call(uid::APPLY_EMERGENCY_STOP, "ApplyEmergencyStop", Vec::new())
             .await?;
-        self.inner.estopped.store(true, Ordering::SeqCst);
-        self.inner.publish_flags();
         Ok(())
     }
 
@@ -672,6 +811,7 @@ impl RobotDriver for KortexDriver {
             .call(uid::CLEAR_FAULTS, "ClearFaults", Vec::new())
             .await?;
         self.inner.estopped.store(false, Ordering::SeqCst);
+        self.inner.stop_on_reconnect.store(false, Ordering::SeqCst);
         self.inner.state.send_modify(|s| s.faults.clear());
         self.inner.publish_flags();
         Ok(())
@@ -727,6 +867,21 @@ impl RobotDriver for KortexDriver {
 }
 
 impl KortexDriver {
+    /// On a fresh link, before anyone may use it: the e-stop latch survives the reconnect
+    /// (only clear_faults releases it), so it is applied again in case the robot forgot; a
+    /// motion the lost link left running is stopped.
+    async fn restore_safety(&self, link: &Link) -> Result<(), DriverError> {
+        if self.inner.estopped.load(Ordering::SeqCst) {
+            link.call(uid::APPLY_EMERGENCY_STOP, "ApplyEmergencyStop", Vec::new())
+                .await?;
+        }
+        if self.inner.stop_on_reconnect.load(Ordering::SeqCst) {
+            send_stop(link).await?;
+            self.inner.stop_on_reconnect.store(false, Ordering::SeqCst);
+        }
+        Ok(())
+    }
+
     /// Measured joint positions from `Base.GetMeasuredJointAngles` (rad in (-π, π], indexed
     /// by `joint_identifier`); `joint_state` uses RefreshFeedback, which also has velocities.
     pub async fn measured_joint_angles_rad(&self) -> Result<Vec<f64>, DriverError> {
@@ -764,17 +919,32 @@ impl KortexDriver {
         if let Some(error) = report_error(&report) {
             return Err(error);
         }
-        let (notes_tx, notes_rx) = mpsc::unbounded_channel();
+        let (notes_tx, notes_rx) = mpsc::channel(conn::NOTIFICATION_QUEUE);
         if let Ok(mut sink) = self.inner.actions.lock() {
             *sink = Some(notes_tx);
         }
-        link.rpc::<Empty>(
-            uid::EXECUTE_WAYPOINT_TRAJECTORY,
-            "ExecuteWaypointTrajectory",
-            &list,
-        )
-        .await
-        .map_err(classify)?;
+        let started = link
+            .rpc::<Empty>(
+                uid::EXECUTE_WAYPOINT_TRAJECTORY,
+                "ExecuteWaypointTrajectory",
+                &list,
+            )
+            .await;
+        if let Err(error) = started {
+            if outcome_unknown(&error) {
+                // The robot may be moving: stop it now, or when the link comes back.
+                tracing::warn!(%error, "ExecuteWaypointTrajectory outcome unknown: stopping");
+                if send_stop(link).await.is_err() {
+                    self.inner.stop_on_reconnect.store(true, Ordering::SeqCst);
+                }
+            }
+            return Err(classify(error));
+        }
+        let duration = Duration::try_from_secs_f64(times_s.last().copied().unwrap_or(0.0))
+            .unwrap_or(Duration::MAX);
+        let deadline = Instant::now()
+            .checked_add(duration.saturating_add(self.inner.config.completion_margin))
+            .unwrap_or_else(|| Instant::now() + Duration::from_secs(86_400 * 365));
         let (tx, rx) = mpsc::unbounded_channel();
         let execution = Execution {
             inner: self.inner.clone(),
@@ -782,6 +952,8 @@ impl KortexDriver {
             tx,
             seq: 0,
             last_t_s: 0.0,
+            next_waypoint: 0,
+            deadline,
         };
         tokio::spawn(execution.run(notes_rx, link.lost_watch()));
         Ok(rx)

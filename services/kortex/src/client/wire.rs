@@ -20,8 +20,9 @@ use crate::pb::kinova::api::{Frame, Header};
 pub(crate) const MAGIC: [u8; 8] = [0x07, 0x78, 0x45, 0x74, 0x52, 0x6F, 0x4B, 0x07];
 /// Magic plus the length word.
 const PREFIX_LEN: usize = 12;
-/// Largest frame accepted (the 24-bit payload length bounds a frame to about this).
-pub(crate) const MAX_FRAME_LEN: usize = 1 << 24;
+/// Largest frame accepted (1 MiB). Nothing the client asks for comes back near this big; a
+/// larger length word is a broken or hostile peer, refused before anything is allocated.
+pub(crate) const MAX_FRAME_LEN: usize = 1 << 20;
 
 /// Frame type: request.
 pub(crate) const FRAME_REQUEST: u8 = 1;
@@ -135,7 +136,7 @@ pub(crate) enum ReadError {
     #[error("bad magic {0:02x?}")]
     BadMagic([u8; 8]),
     /// The length word is over the limit.
-    #[error("frame of {0} bytes over the limit")]
+    #[error("frame header announces {0} bytes, over the {MAX_FRAME_LEN}-byte limit")]
     TooLarge(usize),
     /// The frame did not decode.
     #[error("frame decoding failed: {0}")]
@@ -273,5 +274,37 @@ mod tests {
         ));
         writer.await.unwrap();
         assert!(matches!(read_frame(&mut b).await, Err(ReadError::Closed)));
+    }
+
+    #[tokio::test]
+    async fn a_length_over_one_mebibyte_is_refused_and_at_the_limit_is_read() {
+        let (mut a, mut b) = tokio::io::duplex(64);
+        let mut prefix = MAGIC.to_vec();
+        let over = u32::try_from(MAX_FRAME_LEN + 1).unwrap();
+        prefix.extend_from_slice(&over.to_be_bytes());
+        // Only the prefix is ever sent: the reader must refuse from the length word alone.
+        tokio::io::AsyncWriteExt::write_all(&mut a, &prefix)
+            .await
+            .unwrap();
+        match read_frame(&mut b).await {
+            Err(ReadError::TooLarge(len)) => assert_eq!(len, MAX_FRAME_LEN + 1),
+            other => panic!("unexpected {other:?}"),
+        }
+        // Exactly at the limit: read (and then fails to decode as a frame, which is fine).
+        let (mut a, mut b) = tokio::io::duplex(1 << 16);
+        let writer = tokio::spawn(async move {
+            let mut bytes = MAGIC.to_vec();
+            let at = u32::try_from(MAX_FRAME_LEN).unwrap();
+            bytes.extend_from_slice(&at.to_be_bytes());
+            bytes.extend(std::iter::repeat_n(0xFFu8, MAX_FRAME_LEN));
+            tokio::io::AsyncWriteExt::write_all(&mut a, &bytes)
+                .await
+                .unwrap();
+        });
+        assert!(matches!(
+            read_frame(&mut b).await,
+            Err(ReadError::Decode(_))
+        ));
+        writer.await.unwrap();
     }
 }

@@ -17,6 +17,10 @@
 //! * The gripper moves to the commanded position at once.
 //! * The sim starts connected; `disconnect` makes every call fail with `Disconnected` until
 //!   `connect`.
+//! * Stop never waits behind long work: the arm's mutex is only held for constant work (a
+//!   state check, one sample, a publish). Validation (proportional to the point count) runs
+//!   outside it, and progress is constant work per tick (a [`PlanCursor`] evaluates the
+//!   trajectory at each event's time; nothing is built up front in proportion to a duration).
 
 mod motion;
 
@@ -26,6 +30,7 @@ use async_trait::async_trait;
 use tokio::sync::{mpsc, oneshot, watch};
 use tokio::time::{Duration, Instant};
 
+use motion::PlanCursor;
 pub use motion::progress_plan;
 pub(crate) use motion::sample;
 
@@ -345,47 +350,74 @@ impl SimArm {
     }
 
     fn start(&self, trajectory: JointTrajectory) -> Result<ProgressStream, DriverError> {
-        let mut inner = self.lock();
-        Self::require_connected(&inner)?;
-        Self::require_no_fault(&inner)?;
-        if inner.motion.is_some() {
-            return Err(DriverError::Busy);
+        let config = &self.shared.config;
+        {
+            let inner = self.lock();
+            Self::check_can_start(&inner)?;
         }
-        let measured = inner.rest.positions_rad.clone();
-        self.validate_against(&trajectory, &measured)?;
-        let plan = progress_plan(&trajectory, self.shared.config.progress_period_s);
+        // Proportional to the point count: outside the lock that stop() needs.
+        validate::check_structure(&trajectory, config.limits.joint_count())?;
+        validate::check_limits(&trajectory, &config.limits)?;
+        let trajectory = Arc::new(trajectory);
+        let first = sample(&trajectory, 0.0);
+        let mut inner = self.lock();
+        // Checked again: a fault, a disconnect or another motion may have come in meanwhile.
+        Self::check_can_start(&inner)?;
+        validate::check_start(
+            &trajectory,
+            &config.limits,
+            &inner.rest.positions_rad,
+            config.start_tolerance_rad,
+        )?;
         let id = inner.next_motion_id;
         inner.next_motion_id += 1;
         let (interrupt_tx, interrupt_rx) = oneshot::channel();
         let started_at = Instant::now();
         inner.motion = Some(Motion {
             id,
-            trajectory: Arc::new(trajectory),
+            trajectory: trajectory.clone(),
             started_at,
             interrupt: Some(interrupt_tx),
         });
-        let first = plan.first().map(|p| p.joints.clone()).unwrap_or_default();
         self.publish(&inner, first);
         drop(inner);
         let (tx, rx) = mpsc::unbounded_channel();
         let arm = self.clone();
-        tokio::spawn(async move { arm.run(id, started_at, plan, interrupt_rx, tx).await });
+        tokio::spawn(async move {
+            arm.run(id, started_at, trajectory, interrupt_rx, tx).await;
+        });
         Ok(rx)
     }
 
-    /// Emits the plan on time; hands over to the interrupt when one arrives.
+    fn check_can_start(inner: &Inner) -> Result<(), DriverError> {
+        Self::require_connected(inner)?;
+        Self::require_no_fault(inner)?;
+        if inner.motion.is_some() {
+            return Err(DriverError::Busy);
+        }
+        Ok(())
+    }
+
+    /// Emits the plan on time, one event per tick; hands over to the interrupt when one
+    /// arrives.
     async fn run(
         self,
         id: u64,
         started_at: Instant,
-        plan: Vec<Progress>,
+        trajectory: Arc<JointTrajectory>,
         mut interrupt_rx: oneshot::Receiver<Interrupt>,
         tx: mpsc::UnboundedSender<Progress>,
     ) {
         let speed = self.shared.config.speed_factor;
+        let mut cursor = PlanCursor::new(&trajectory, self.shared.config.progress_period_s);
         let mut seq = 0;
-        for event in plan {
-            let due = started_at + Duration::from_secs_f64(event.time_from_start_s / speed);
+        while let Some(event) = cursor.next_event(&trajectory) {
+            // Saturating: an absurd duration waits "forever" instead of panicking the task.
+            let offset = Duration::try_from_secs_f64(event.time_from_start_s / speed)
+                .unwrap_or(Duration::MAX);
+            let due = started_at
+                .checked_add(offset)
+                .unwrap_or_else(|| started_at + Duration::from_secs(86_400 * 365 * 30));
             tokio::select! {
                 biased;
                 interrupt = &mut interrupt_rx => {
@@ -671,6 +703,84 @@ mod tests {
         assert!(arm.command_gripper(1.0).await.is_err());
         arm.clear_faults().await.unwrap();
         assert_eq!(collect(arm.execute(back).await.unwrap()).await.len(), 2);
+    }
+
+    /// A 600 s trajectory (the longest the server accepts, 15,000 progress ticks): nothing
+    /// is built up front, so stop right after execute ends it at once, on the paused clock
+    /// without any time passing.
+    #[tokio::test(start_paused = true)]
+    async fn a_600_s_trajectory_stops_at_once() {
+        let arm = SimArm::new(SimArmConfig::default()).unwrap();
+        let home = GEN3_HOME_RAD.to_vec();
+        let mut far = home.clone();
+        far[0] += 1.0;
+        let point = |t: f64, q: Vec<f64>| TrajectoryPoint {
+            time_from_start_s: t,
+            positions_rad: q,
+            velocities_rad_s: Vec::new(),
+        };
+        let long = JointTrajectory {
+            points: vec![point(0.0, home), point(600.0, far)],
+        };
+        let before = Instant::now();
+        let rx = arm.execute(long).await.unwrap();
+        assert!(arm.is_executing());
+        arm.stop().await.unwrap();
+        assert!(!arm.is_executing());
+        let events = collect(rx).await;
+        assert_eq!(Instant::now(), before, "virtual time passed");
+        // Stopped before the runner's first tick: the abort is the whole stream.
+        let statuses: Vec<_> = events.iter().map(|e| e.status.clone()).collect();
+        assert_eq!(
+            statuses,
+            vec![ProgressStatus::Aborted {
+                reason: AbortReason::Stopped
+            }]
+        );
+        assert_eq!(events[0].fraction, 0.0);
+        assert_eq!(arm.watch_state().borrow().arm, ArmState::Idle);
+    }
+
+    /// Stop and the emergency stop answer while a motion runs deep into a long trajectory:
+    /// the runner holds the arm's lock only per tick.
+    #[tokio::test(start_paused = true)]
+    async fn emergency_stop_mid_way_through_a_long_trajectory() {
+        let arm = SimArm::new(SimArmConfig::default()).unwrap();
+        let home = GEN3_HOME_RAD.to_vec();
+        let mut far = home.clone();
+        far[0] += 1.0;
+        let point = |t: f64, q: Vec<f64>| TrajectoryPoint {
+            time_from_start_s: t,
+            positions_rad: q,
+            velocities_rad_s: Vec::new(),
+        };
+        let long = JointTrajectory {
+            points: vec![point(0.0, home), point(600.0, far)],
+        };
+        let mut rx = arm.execute(long.clone()).await.unwrap();
+        tokio::time::sleep(Duration::from_secs(300)).await;
+        arm.emergency_stop().await.unwrap();
+        let mut events = Vec::new();
+        while let Some(e) = rx.recv().await {
+            events.push(e);
+        }
+        let last = events.last().unwrap();
+        assert_eq!(
+            last.status,
+            ProgressStatus::Aborted {
+                reason: AbortReason::EmergencyStop
+            }
+        );
+        assert!((last.fraction - 0.5).abs() < 1e-3, "{}", last.fraction);
+        // Everything before the abort is exactly the plan's prefix.
+        let plan = progress_plan(&long, 0.04);
+        assert_eq!(events[..events.len() - 1], plan[..events.len() - 1]);
+        assert_eq!(
+            arm.execute(long).await.unwrap_err(),
+            DriverError::Faulted {
+                fault: Fault::EmergencyStop
+            }
+        );
     }
 
     #[tokio::test(start_paused = true)]

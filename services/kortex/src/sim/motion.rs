@@ -77,48 +77,113 @@ fn fraction(t_s: f64, duration_s: f64) -> f64 {
 
 /// The progress events the simulated arm emits for `trajectory` when nothing interrupts it,
 /// in order (see the module doc). `progress_period_s` must be > 0; the trajectory must be
-/// structurally valid. Public so that tests and replays can compare against it.
+/// structurally valid. Public so that tests and replays can compare against it. The arm itself
+/// never builds this list: it steps a [`PlanCursor`], one event per tick.
 pub fn progress_plan(trajectory: &JointTrajectory, progress_period_s: f64) -> Vec<Progress> {
-    let duration_s = trajectory.duration_s();
-    let mut events = Vec::new();
-    let push = |events: &mut Vec<Progress>, t_s: f64, status: ProgressStatus| {
-        let seq = u32::try_from(events.len()).unwrap_or(u32::MAX);
-        events.push(Progress {
-            seq,
-            time_from_start_s: t_s,
-            fraction: fraction(t_s, duration_s),
-            joints: sample(trajectory, t_s),
-            status,
-        });
-    };
-    push(&mut events, 0.0, ProgressStatus::Started);
-    let mut waypoints = trajectory
-        .points
-        .iter()
-        .enumerate()
-        .filter(|(_, p)| p.time_from_start_s > 0.0 && p.time_from_start_s < duration_s)
-        .map(|(index, p)| (index, p.time_from_start_s))
-        .peekable();
-    let period_ok = progress_period_s.is_finite() && progress_period_s > 0.0;
-    let mut k: u64 = 1;
-    loop {
-        #[allow(clippy::cast_precision_loss)] // tick counts stay far below 2^52
-        let tick_s = k as f64 * progress_period_s;
-        let tick_inside = period_ok && tick_s < duration_s;
-        match waypoints.peek() {
-            Some(&(index, t_s)) if !tick_inside || t_s <= tick_s => {
-                push(&mut events, t_s, ProgressStatus::WaypointReached { index });
-                waypoints.next();
-            }
-            _ if tick_inside => {
-                push(&mut events, tick_s, ProgressStatus::Moving);
-                k += 1;
-            }
-            _ => break,
+    let mut cursor = PlanCursor::new(trajectory, progress_period_s);
+    std::iter::from_fn(|| cursor.next_event(trajectory)).collect()
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Phase {
+    Start,
+    Moving,
+    Finished,
+}
+
+/// The progress plan one event at a time: constant state and constant work per event (one
+/// [`sample`], a look at the next point), so nothing is done or allocated up front in
+/// proportion to a trajectory's duration. Stepped with the trajectory it was made for.
+#[derive(Clone, Debug)]
+pub(crate) struct PlanCursor {
+    period_s: f64,
+    period_ok: bool,
+    duration_s: f64,
+    /// Next tick: `k * period_s`.
+    k: u64,
+    /// Next point index that may be a waypoint event.
+    next_point: usize,
+    seq: u32,
+    phase: Phase,
+}
+
+impl PlanCursor {
+    /// A cursor at the start of `trajectory`'s plan.
+    pub(crate) fn new(trajectory: &JointTrajectory, progress_period_s: f64) -> Self {
+        Self {
+            period_s: progress_period_s,
+            period_ok: progress_period_s.is_finite() && progress_period_s > 0.0,
+            duration_s: trajectory.duration_s(),
+            k: 1,
+            next_point: 0,
+            seq: 0,
+            phase: Phase::Start,
         }
     }
-    push(&mut events, duration_s, ProgressStatus::Done);
-    events
+
+    fn event(
+        &mut self,
+        trajectory: &JointTrajectory,
+        t_s: f64,
+        status: ProgressStatus,
+    ) -> Progress {
+        let seq = self.seq;
+        self.seq = self.seq.saturating_add(1);
+        Progress {
+            seq,
+            time_from_start_s: t_s,
+            fraction: fraction(t_s, self.duration_s),
+            joints: sample(trajectory, t_s),
+            status,
+        }
+    }
+
+    /// The next waypoint strictly inside (0, T) at or after `next_point`: points' times
+    /// strictly increase, so only the first point can be at 0 and only the last at T.
+    fn peek_waypoint(&mut self, trajectory: &JointTrajectory) -> Option<(usize, f64)> {
+        while let Some(point) = trajectory.points.get(self.next_point) {
+            let t_s = point.time_from_start_s;
+            if t_s > 0.0 && t_s < self.duration_s {
+                return Some((self.next_point, t_s));
+            }
+            if t_s >= self.duration_s {
+                return None;
+            }
+            self.next_point += 1;
+        }
+        None
+    }
+
+    /// The next event of the plan, `None` after `Done`.
+    pub(crate) fn next_event(&mut self, trajectory: &JointTrajectory) -> Option<Progress> {
+        match self.phase {
+            Phase::Start => {
+                self.phase = Phase::Moving;
+                Some(self.event(trajectory, 0.0, ProgressStatus::Started))
+            }
+            Phase::Moving => {
+                #[allow(clippy::cast_precision_loss)] // tick counts stay far below 2^52
+                let tick_s = self.k as f64 * self.period_s;
+                let tick_inside = self.period_ok && tick_s < self.duration_s;
+                match self.peek_waypoint(trajectory) {
+                    Some((index, t_s)) if !tick_inside || t_s <= tick_s => {
+                        self.next_point = index + 1;
+                        Some(self.event(trajectory, t_s, ProgressStatus::WaypointReached { index }))
+                    }
+                    _ if tick_inside => {
+                        self.k += 1;
+                        Some(self.event(trajectory, tick_s, ProgressStatus::Moving))
+                    }
+                    _ => {
+                        self.phase = Phase::Finished;
+                        let duration_s = self.duration_s;
+                        Some(self.event(trajectory, duration_s, ProgressStatus::Done))
+                    }
+                }
+            }
+            Phase::Finished => None,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -177,6 +242,71 @@ mod tests {
         // The waypoint event carries exactly the waypoint.
         assert_eq!(plan[2].joints.positions_rad, vec![0.05, 1.0]);
         assert_eq!(plan[2].joints.velocities_rad_s, vec![0.5, 0.0]);
+    }
+
+    /// The plan as it was built before the cursor existed (all at once), kept as the
+    /// reference the cursor must reproduce bit for bit.
+    fn reference_plan(trajectory: &JointTrajectory, progress_period_s: f64) -> Vec<Progress> {
+        let duration_s = trajectory.duration_s();
+        let mut events = Vec::new();
+        let push = |events: &mut Vec<Progress>, t_s: f64, status: ProgressStatus| {
+            let seq = u32::try_from(events.len()).unwrap();
+            events.push(Progress {
+                seq,
+                time_from_start_s: t_s,
+                fraction: fraction(t_s, duration_s),
+                joints: sample(trajectory, t_s),
+                status,
+            });
+        };
+        push(&mut events, 0.0, ProgressStatus::Started);
+        let mut waypoints = trajectory
+            .points
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| p.time_from_start_s > 0.0 && p.time_from_start_s < duration_s)
+            .map(|(index, p)| (index, p.time_from_start_s))
+            .peekable();
+        let mut k: u64 = 1;
+        loop {
+            let tick_s = k as f64 * progress_period_s;
+            let tick_inside = tick_s < duration_s;
+            match waypoints.peek() {
+                Some(&(index, t_s)) if !tick_inside || t_s <= tick_s => {
+                    push(&mut events, t_s, ProgressStatus::WaypointReached { index });
+                    waypoints.next();
+                }
+                _ if tick_inside => {
+                    push(&mut events, tick_s, ProgressStatus::Moving);
+                    k += 1;
+                }
+                _ => break,
+            }
+        }
+        push(&mut events, duration_s, ProgressStatus::Done);
+        events
+    }
+
+    #[test]
+    fn cursor_reproduces_the_all_at_once_plan_bit_for_bit() {
+        let mut dense = traj();
+        // Waypoints on tick times, between ticks, and several between two ticks.
+        for (i, t) in [0.3, 0.32, 0.33, 0.34, 0.4, 0.45].iter().enumerate() {
+            dense.points.push(TrajectoryPoint {
+                time_from_start_s: *t,
+                positions_rad: vec![0.1 + 0.01 * i as f64, 0.9],
+                velocities_rad_s: vec![0.0, 0.0],
+            });
+        }
+        for (trajectory, period) in [(traj(), 0.05), (traj(), 0.02), (dense, 0.04)] {
+            let got = progress_plan(&trajectory, period);
+            let want = reference_plan(&trajectory, period);
+            assert_eq!(got, want);
+            for (x, y) in got.iter().zip(&want) {
+                assert_eq!(x.time_from_start_s.to_bits(), y.time_from_start_s.to_bits());
+                assert_eq!(x.fraction.to_bits(), y.fraction.to_bits());
+            }
+        }
     }
 
     #[test]

@@ -13,8 +13,8 @@ use tokio::net::tcp::OwnedWriteHalf;
 use tokio::sync::broadcast;
 use tokio::time::{Duration, Instant};
 
-use super::Shared;
 use super::wire::{self, Kind, SimHeader};
+use super::{Injection, Shared};
 use crate::angles::{
     degrees_to_radians_near, degrees_to_radians_signed, radians_to_kortex_degrees,
 };
@@ -88,6 +88,7 @@ pub(crate) async fn serve(shared: Arc<Shared>, stream: TcpStream, id: u64) {
     let mut control = shared.control.subscribe();
     let generation = control.borrow().generation;
     let mut notes = shared.notifications.subscribe();
+    let mut injections = shared.injections.subscribe();
     let mut conn = Conn {
         shared,
         id,
@@ -110,8 +111,9 @@ pub(crate) async fn serve(shared: Arc<Shared>, stream: TcpStream, id: u64) {
             .as_ref()
             .and_then(|s| s.session_timeout)
             .map(|t| conn.last_rx + t);
+        let reading = control.borrow().reading;
         tokio::select! {
-            read = reader.read_buf(&mut buffer) => {
+            read = reader.read_buf(&mut buffer), if reading => {
                 match read {
                     Ok(0) | Err(_) => break 'connection,
                     Ok(_) => {}
@@ -139,6 +141,15 @@ pub(crate) async fn serve(shared: Arc<Shared>, stream: TcpStream, id: u64) {
             note = notes.recv() => match note {
                 Ok(note) => {
                     if conn.notify(note).await.is_break() {
+                        break 'connection;
+                    }
+                }
+                Err(broadcast::error::RecvError::Lagged(_)) => {}
+                Err(broadcast::error::RecvError::Closed) => break 'connection,
+            },
+            injection = injections.recv() => match injection {
+                Ok(injection) => {
+                    if conn.inject(injection).await.is_break() {
                         break 'connection;
                     }
                 }
@@ -200,6 +211,42 @@ impl Conn {
         match self.writer.write_all(&bytes).await {
             Ok(()) => ControlFlow::Continue(()),
             Err(_) => ControlFlow::Break(()),
+        }
+    }
+
+    async fn inject(&mut self, injection: Injection) -> ControlFlow<()> {
+        match injection {
+            Injection::OversizedHeader(length) => self.write(wire::prefix_bytes(length)).await,
+            Injection::NotificationFlood(count) => {
+                let (Some(handle), Some(session)) = (self.subscription, self.session.as_ref())
+                else {
+                    return ControlFlow::Continue(());
+                };
+                let payload = ActionNotification {
+                    action_event: ActionEvent::ActionFeedback as i32,
+                    handle: Some(ActionHandle {
+                        identifier: 0,
+                        action_type: ActionType::ExecuteWaypointList as i32,
+                        permission: 0,
+                    }),
+                    ..ActionNotification::default()
+                }
+                .encode_to_vec();
+                let header =
+                    SimHeader::notification(session.id, handle, ACTION_TOPIC, payload.len());
+                let frame = wire::frame_bytes(header, payload);
+                let mut bytes = Vec::with_capacity(frame.len() * 64);
+                for sent in 0..count {
+                    bytes.extend_from_slice(&frame);
+                    // In chunks, so the flood needs no buffer of its own size.
+                    if bytes.len() >= frame.len() * 64 || sent + 1 == count {
+                        if self.write(std::mem::take(&mut bytes)).await.is_break() {
+                            return ControlFlow::Break(());
+                        }
+                    }
+                }
+                ControlFlow::Continue(())
+            }
         }
     }
 
@@ -690,11 +737,15 @@ async fn forward(shared: Arc<Shared>, action: u32, mut progress: crate::types::P
                     vec![info],
                 ));
             }
-            ProgressStatus::Done => send(note(
-                ActionEvent::ActionEnd,
-                SubErrorCodes::SubErrorNone,
-                Vec::new(),
-            )),
+            ProgressStatus::Done => {
+                if shared.control.borrow().action_end {
+                    send(note(
+                        ActionEvent::ActionEnd,
+                        SubErrorCodes::SubErrorNone,
+                        Vec::new(),
+                    ));
+                }
+            }
             ProgressStatus::Aborted { reason } => {
                 let abort = match reason {
                     AbortReason::Stopped => SubErrorCodes::ControlManualStop,

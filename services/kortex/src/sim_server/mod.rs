@@ -21,6 +21,10 @@
 //! * `connection_inactivity_timeout`: when nothing arrives for that long, motion this
 //!   connection started is stopped (once per quiet period). `session_inactivity_timeout`: the
 //!   session is closed and the socket dropped. 0 disables either.
+//!
+//! Faults a test can inject ([`KortexSim`]): dropped connections, a hung robot that reads
+//! but never answers, a robot that stops reading its socket, motions that never send
+//! ACTION_END, a frame header announcing an oversized frame, and a notification flood.
 
 mod connection;
 mod wire;
@@ -37,8 +41,8 @@ use crate::error::DriverError;
 use crate::pb::kinova::api::base::{ActionNotification, ProtectionZone};
 use crate::sim::{SimArm, SimArmConfig};
 
-/// Configuration of the simulator server.
-#[derive(Clone, Debug, PartialEq)]
+/// Configuration of the simulator server (its `Debug` redacts the password).
+#[derive(Clone, PartialEq)]
 pub struct KortexSimConfig {
     /// The simulated arm behind the protocol.
     pub arm: SimArmConfig,
@@ -55,6 +59,16 @@ impl Default for KortexSimConfig {
             username: "admin".to_owned(),
             password: "admin".to_owned(),
         }
+    }
+}
+
+impl std::fmt::Debug for KortexSimConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("KortexSimConfig")
+            .field("arm", &self.arm)
+            .field("username", &self.username)
+            .field("password", &crate::client::REDACTED_TEXT)
+            .finish()
     }
 }
 
@@ -76,6 +90,20 @@ pub(crate) struct Control {
     pub(crate) generation: u64,
     /// When false, requests are read but never answered (a hung robot).
     pub(crate) responsive: bool,
+    /// When false, connections stop reading their sockets (a robot whose buffers fill).
+    pub(crate) reading: bool,
+    /// When false, motions end without their ACTION_END notification.
+    pub(crate) action_end: bool,
+}
+
+/// A one-off write a test injects into every open connection.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Injection {
+    /// A frame prefix whose length word announces this many bytes (and nothing after it).
+    OversizedHeader(u32),
+    /// This many action notifications (ACTION_FEEDBACK, no trajectory info) at once, to
+    /// subscribed connections.
+    NotificationFlood(u32),
 }
 
 pub(crate) struct Shared {
@@ -83,6 +111,7 @@ pub(crate) struct Shared {
     pub(crate) arm: SimArm,
     pub(crate) control: watch::Sender<Control>,
     pub(crate) notifications: broadcast::Sender<ActionNotification>,
+    pub(crate) injections: broadcast::Sender<Injection>,
     pub(crate) next_session_id: AtomicU32,
     pub(crate) next_handle: AtomicU32,
     pub(crate) next_action: AtomicU32,
@@ -116,14 +145,18 @@ impl KortexSim {
         let (control, _) = watch::channel(Control {
             generation: 0,
             responsive: true,
+            reading: true,
+            action_end: true,
         });
         let (notifications, _) = broadcast::channel(1024);
+        let (injections, _) = broadcast::channel(16);
         Ok(Self {
             shared: Arc::new(Shared {
                 config,
                 arm,
                 control,
                 notifications,
+                injections,
                 next_session_id: AtomicU32::new(1),
                 next_handle: AtomicU32::new(1),
                 next_action: AtomicU32::new(1),
@@ -151,6 +184,37 @@ impl KortexSim {
         self.shared
             .control
             .send_modify(|c| c.responsive = responsive);
+    }
+
+    /// When `false`, every connection stops reading its socket (requests pile up in the
+    /// kernel buffers until the client's writes block); notifications still go out.
+    pub fn set_reading(&self, reading: bool) {
+        self.shared.control.send_modify(|c| c.reading = reading);
+    }
+
+    /// When `false`, motions end (and stop) without sending ACTION_END: a robot whose action
+    /// notifications stopped while it still answers requests and keep-alives.
+    pub fn set_action_end(&self, action_end: bool) {
+        self.shared
+            .control
+            .send_modify(|c| c.action_end = action_end);
+    }
+
+    /// Writes, to every open connection, a frame prefix announcing a `length`-byte frame (and
+    /// nothing after it).
+    pub fn send_oversized_frame_header(&self, length: u32) {
+        let _ = self
+            .shared
+            .injections
+            .send(Injection::OversizedHeader(length));
+    }
+
+    /// Writes `count` action notifications at once to every subscribed connection.
+    pub fn flood_notifications(&self, count: u32) {
+        let _ = self
+            .shared
+            .injections
+            .send(Injection::NotificationFlood(count));
     }
 
     /// Accepts connections on `listener` until `shutdown` completes, then drops them all.

@@ -141,6 +141,13 @@ pub(crate) fn frame_bytes(header: SimHeader, payload: Vec<u8>) -> Vec<u8> {
     out
 }
 
+/// A bare frame prefix announcing `length` bytes (fault injection: an oversized frame).
+pub(crate) fn prefix_bytes(length: u32) -> Vec<u8> {
+    let mut out = MAGIC.to_vec();
+    out.extend_from_slice(&length.to_be_bytes());
+    out
+}
+
 /// Why the stream is unusable.
 #[derive(Debug, thiserror::Error)]
 pub(crate) enum StreamError {

@@ -770,6 +770,10 @@ impl Executor {
             AbortReason::Disconnected => {
                 ServiceError::Unavailable(format!("the connection to the robot was lost {at}"))
             }
+            AbortReason::CompletionTimeout { timeout_ms } => ServiceError::Aborted(format!(
+                "the robot reported no end of the motion within {timeout_ms} ms: it was \
+                 stopped {at}"
+            )),
             AbortReason::Robot {
                 sub_code,
                 description,
