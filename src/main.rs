@@ -23,7 +23,9 @@ enum Command {
         /// Where session recordings (.mcap) are written; never the golden recordings/ folder.
         #[arg(long, env = "HOLOPLAN_SESSIONS_DIR", default_value = "./sessions")]
         sessions_dir: String,
-        /// The robot: `sim` (embedded simulated arm) or `kortex://HOST[:PORT]`.
+        /// The robot: `sim` (embedded simulated arm) or `kortex://[USER:PASSWORD@]HOST[:PORT]`
+        /// (login otherwise from HOLOPLAN_KORTEX_USER / HOLOPLAN_KORTEX_PASSWORD, default
+        /// admin/admin; prefer the variables: flags show in `ps`).
         #[arg(long, env = "HOLOPLAN_ROBOT", default_value = "sim")]
         robot: String,
         /// A file whose first line is the operator token (or set HOLOPLAN_TOKEN).
@@ -38,6 +40,19 @@ enum Command {
         /// The PEM private key of --tls-cert.
         #[arg(long, env = "HOLOPLAN_TLS_KEY")]
         tls_key: Option<String>,
+        /// With an operator token: an origin gRPC-Web CORS allows (repeatable; none by default).
+        #[arg(long = "allow-origin")]
+        allow_origins: Vec<String>,
+        /// HTTP/2 keepalive ping period, ms (default 1000).
+        #[arg(long)]
+        keepalive_interval_ms: Option<u64>,
+        /// Close a connection whose keepalive ping goes unanswered this long, ms (default 2000).
+        #[arg(long)]
+        keepalive_timeout_ms: Option<u64>,
+        /// Quota of the sessions directory, bytes (default 10 GiB): past it CreateSession is
+        /// refused RESOURCE_EXHAUSTED.
+        #[arg(long, env = "HOLOPLAN_SESSIONS_MAX_BYTES")]
+        sessions_max_bytes: Option<u64>,
     },
     /// Serve a simulated Kinova arm over the Kortex TCP protocol, to rehearse without a robot
     /// (`holoplan serve --robot kortex://127.0.0.1:10000`).
@@ -87,6 +102,10 @@ fn main() -> ExitCode {
             insecure,
             tls_cert,
             tls_key,
+            allow_origins,
+            keepalive_interval_ms,
+            keepalive_timeout_ms,
+            sessions_max_bytes,
         } => serve(RawConfig {
             listen,
             sessions_dir,
@@ -97,6 +116,10 @@ fn main() -> ExitCode {
             insecure,
             tls_cert,
             tls_key,
+            allow_origins,
+            keepalive_interval_ms,
+            keepalive_timeout_ms,
+            sessions_max_bytes,
         }),
         Command::KortexSim { listen } => kortex_sim(&listen),
         Command::Replay { files, update } => replay(&files, update),

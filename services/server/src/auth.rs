@@ -1,8 +1,11 @@
 //! The operator token: robot-moving RPCs (Execute, CommandGripper, ClearFaults) need
 //! `authorization: Bearer <token>` when the server has a token configured; Stop and
-//! EmergencyStop never do. The comparison takes the same time whatever the token's prefix, so
-//! timing does not leak it.
+//! EmergencyStop never do. The presented and the configured token are compared as SHA-256
+//! digests with a constant-time equality (`subtle`): the time taken says nothing about how
+//! much of the token was right, nor about its length.
 
+use sha2::{Digest, Sha256};
+use subtle::ConstantTimeEq;
 use tonic::metadata::MetadataMap;
 
 use crate::error::ServiceError;
@@ -32,11 +35,11 @@ pub fn require_operator(
     }
 }
 
+/// Whether `a` and `b` are equal, compared through their SHA-256 digests in constant time
+/// (equal-length digests, so neither a prefix nor the length leaks through timing).
 fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
-    if a.len() != b.len() {
-        return false;
-    }
-    a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+    let (a, b) = (Sha256::digest(a), Sha256::digest(b));
+    bool::from(a.as_slice().ct_eq(b.as_slice()))
 }
 
 #[cfg(test)]
@@ -65,9 +68,19 @@ mod tests {
             Some("Bearer nope"),
             Some("s3cret"),
             Some("Bearer s3cre"),
+            Some("Bearer s3cret!"),
         ] {
             let e = require_operator(t, &metadata(bad), "Execute").unwrap_err();
             assert!(matches!(e, ServiceError::Unauthenticated(_)), "{bad:?}");
         }
+    }
+
+    #[test]
+    fn digest_comparison_is_equality() {
+        assert!(constant_time_eq(b"", b""));
+        assert!(constant_time_eq(b"token", b"token"));
+        assert!(!constant_time_eq(b"token", b"token2"));
+        assert!(!constant_time_eq(b"token", b"tokeN"));
+        assert!(!constant_time_eq(b"", b"x"));
     }
 }

@@ -72,6 +72,18 @@ pub fn parse_robot(text: &str) -> Result<RobotSpec, String> {
     })
 }
 
+/// Splits `kortex://USER:PASSWORD@HOST[:PORT]` into the user info and the URL without it; any
+/// other text comes back whole.
+pub fn split_robot_userinfo(text: &str) -> (Option<&str>, String) {
+    match text
+        .strip_prefix("kortex://")
+        .and_then(|rest| rest.rsplit_once('@'))
+    {
+        Some((userinfo, host)) => (Some(userinfo), format!("kortex://{host}")),
+        None => (None, text.to_owned()),
+    }
+}
+
 /// The configuration as the operator typed it (flags or environment), before validation.
 #[derive(Debug, Clone, Default)]
 pub struct RawConfig {
@@ -91,6 +103,15 @@ pub struct RawConfig {
     pub tls_cert: Option<String>,
     /// `--tls-key` / `HOLOPLAN_TLS_KEY`: the PEM private key of that certificate.
     pub tls_key: Option<String>,
+    /// `--allow-origin` (repeatable): with a token configured, the only origins gRPC-Web CORS
+    /// allows (none by default).
+    pub allow_origins: Vec<String>,
+    /// `--keepalive-interval-ms`: HTTP/2 keepalive ping period (default 1000).
+    pub keepalive_interval_ms: Option<u64>,
+    /// `--keepalive-timeout-ms`: a ping unanswered this long closes the connection (default 2000).
+    pub keepalive_timeout_ms: Option<u64>,
+    /// `--sessions-max-bytes`: the sessions directory's quota (default 10 GiB).
+    pub sessions_max_bytes: Option<u64>,
 }
 
 /// The server's TLS identity, read from `--tls-cert` and `--tls-key` at start-up so a missing or
@@ -153,9 +174,27 @@ pub struct Config {
     /// The operator token robot-moving RPCs need, if any. Never recorded.
     #[serde(skip)]
     pub operator_token: Option<String>,
+    /// The Kortex robot login (from the robot URL's `USER:PASSWORD@`, else
+    /// `HOLOPLAN_KORTEX_USER` / `HOLOPLAN_KORTEX_PASSWORD`, else admin/admin). Never recorded,
+    /// never printed (its `Debug` redacts the password).
+    #[serde(skip)]
+    pub kortex_credentials: holoplan_kortex::KortexCredentials,
     /// TLS (rustls) for every connection, if configured. Never recorded.
     #[serde(skip)]
     pub tls: Option<TlsIdentity>,
+    /// With an operator token, the origins gRPC-Web CORS allows (none by default); without a
+    /// token CORS is permissive (loopback or `--insecure` only). Not recorded.
+    #[serde(skip)]
+    pub allowed_origins: Vec<String>,
+    /// HTTP/2 keepalive: a ping every `interval`, the connection closed when one is not
+    /// answered within `timeout` (a headset that dropped off the network is noticed). Not
+    /// recorded.
+    #[serde(skip)]
+    pub keepalive: Keepalive,
+    /// CreateSession is refused (RESOURCE_EXHAUSTED) while the sessions directory holds this
+    /// many bytes or more (default 10 GiB). Not recorded.
+    #[serde(skip, default = "default_sessions_max_bytes")]
+    pub sessions_max_bytes: u64,
     /// Limits on calls in flight and their duration (the tower stack). Not recorded: they shape
     /// load, and a deadline that cut a plan short is recorded as its iteration counts.
     #[serde(skip)]
@@ -170,6 +209,34 @@ pub struct Config {
     /// or no longer read) before the robot is stopped.
     #[serde(with = "duration_s")]
     pub execution_watchdog: Duration,
+}
+
+/// HTTP/2 keepalive settings (see [`Config::keepalive`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Keepalive {
+    /// Ping period.
+    pub interval: Duration,
+    /// How long a ping may go unanswered.
+    pub timeout: Duration,
+}
+
+impl Default for Keepalive {
+    fn default() -> Self {
+        Self {
+            interval: Duration::from_secs(1),
+            timeout: Duration::from_secs(2),
+        }
+    }
+}
+
+/// HTTP/2 streams one connection may have open at once.
+pub const MAX_CONCURRENT_STREAMS: u32 = 100;
+
+/// The sessions directory's default quota: 10 GiB.
+pub const DEFAULT_SESSIONS_MAX_BYTES: u64 = 10 * 1024 * 1024 * 1024;
+
+fn default_sessions_max_bytes() -> u64 {
+    DEFAULT_SESSIONS_MAX_BYTES
 }
 
 fn unspecified_listen() -> SocketAddr {
@@ -205,7 +272,11 @@ impl Config {
             robot: RobotSpec::Sim,
             limits: Limits::default(),
             operator_token: None,
+            kortex_credentials: holoplan_kortex::KortexCredentials::default(),
             tls: None,
+            allowed_origins: Vec::new(),
+            keepalive: Keepalive::default(),
+            sessions_max_bytes: DEFAULT_SESSIONS_MAX_BYTES,
             calls: CallLimits::default(),
             session_idle_timeout: Duration::from_secs(30 * 60),
             idle_sweep_period: Duration::from_secs(10),
@@ -235,7 +306,13 @@ impl Config {
                 raw.sessions_dir
             ));
         }
-        let robot = parse_robot(&raw.robot).map_err(|e| errors.push(e)).ok();
+        // The login comes off the URL first, so no error message can echo the password.
+        let (userinfo, robot_text) = split_robot_userinfo(&raw.robot);
+        let robot = parse_robot(&robot_text).map_err(|e| errors.push(e)).ok();
+        let kortex_credentials =
+            holoplan_kortex::KortexCredentials::resolve(userinfo, |name| std::env::var(name).ok())
+                .map_err(|e| errors.push(e.to_string()))
+                .ok();
         let token = match (&raw.token, &raw.token_file) {
             (Some(_), Some(_)) => {
                 errors.push("token: give HOLOPLAN_TOKEN or --token-file, not both".to_owned());
@@ -256,27 +333,73 @@ impl Config {
         }
         let tls = read_tls(raw, &mut errors);
         if let Some(addr) = listen {
-            // Anyone who can reach a non-loopback port could move the arm, or read the token
-            // off the wire: either one is enough to turn this away (`--insecure` overrides).
-            if !addr.ip().is_loopback() && token.is_none() && tls.is_none() && !raw.insecure {
+            // Without a token anyone who can reach the port may move the arm; without TLS the
+            // token travels in clear text. Beyond loopback both are needed (`--insecure`
+            // overrides); the error names what is missing.
+            let mut missing = Vec::new();
+            if token.is_none() && raw.token.is_none() && raw.token_file.is_none() {
+                missing.push("an operator token (HOLOPLAN_TOKEN or --token-file)");
+            }
+            if tls.is_none() && raw.tls_cert.is_none() && raw.tls_key.is_none() {
+                missing.push("TLS (--tls-cert and --tls-key)");
+            }
+            if !addr.ip().is_loopback() && !missing.is_empty() && !raw.insecure {
                 errors.push(format!(
-                    "listen {addr}: serving beyond this machine needs an operator token \
-                     (HOLOPLAN_TOKEN or --token-file) or TLS (--tls-cert and --tls-key); \
-                     pass --insecure to serve without either"
+                    "listen {addr}: serving beyond this machine needs both an operator token and \
+                     TLS; missing {}; pass --insecure to serve without them",
+                    missing.join(" and ")
                 ));
             }
         }
-        match (listen, robot) {
-            (Some(listen), Some(robot)) if errors.is_empty() => {
+        let allowed_origins = check_origins(&raw.allow_origins, &mut errors);
+        let keepalive = Keepalive {
+            interval: raw
+                .keepalive_interval_ms
+                .map_or(Keepalive::default().interval, Duration::from_millis),
+            timeout: raw
+                .keepalive_timeout_ms
+                .map_or(Keepalive::default().timeout, Duration::from_millis),
+        };
+        if keepalive.interval.is_zero() {
+            errors.push("keepalive-interval-ms: must be > 0".to_owned());
+        }
+        if keepalive.timeout.is_zero() {
+            errors.push("keepalive-timeout-ms: must be > 0".to_owned());
+        }
+        match (listen, robot, kortex_credentials) {
+            (Some(listen), Some(robot), Some(kortex_credentials)) if errors.is_empty() => {
                 let mut config = Self::new(listen, sessions_dir);
                 config.robot = robot;
+                config.kortex_credentials = kortex_credentials;
                 config.operator_token = token;
                 config.tls = tls;
+                config.allowed_origins = allowed_origins;
+                config.keepalive = keepalive;
+                config.sessions_max_bytes =
+                    raw.sessions_max_bytes.unwrap_or(DEFAULT_SESSIONS_MAX_BYTES);
                 Ok(config)
             }
             _ => Err(ConfigErrors(errors)),
         }
     }
+}
+
+/// Checks `--allow-origin` values: `scheme://host[:port]`, usable as a header value.
+fn check_origins(origins: &[String], errors: &mut Vec<String>) -> Vec<String> {
+    let mut good = Vec::new();
+    for origin in origins {
+        let well_formed = origin.split_once("://").is_some_and(|(scheme, rest)| {
+            matches!(scheme, "http" | "https") && !rest.is_empty() && !rest.contains('/')
+        }) && http::HeaderValue::from_str(origin).is_ok();
+        if well_formed {
+            good.push(origin.clone());
+        } else {
+            errors.push(format!(
+                "allow-origin {origin:?}: expected an origin like https://headset.local:8443"
+            ));
+        }
+    }
+    good
 }
 
 /// Reads `--tls-cert` and `--tls-key` (both or neither) and checks that rustls accepts them.
@@ -338,22 +461,54 @@ mod tests {
     }
 
     #[test]
-    fn non_loopback_needs_a_token_or_insecure() {
+    fn non_loopback_needs_a_token_and_tls_or_insecure() {
         let e = Config::from_raw(&raw("0.0.0.0:50051", "s", "sim")).unwrap_err();
         assert!(e.to_string().contains("--insecure"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("missing an operator token (HOLOPLAN_TOKEN or --token-file) and TLS"),
+            "{e}"
+        );
         let insecure = RawConfig {
             insecure: true,
             ..raw("0.0.0.0:50051", "s", "sim")
         };
         assert!(Config::from_raw(&insecure).is_ok());
+        // A token alone would travel in clear text: TLS is named as missing.
         let token = RawConfig {
             token: Some("t0k".into()),
             ..raw("0.0.0.0:50051", "s", "sim")
         };
+        let e = Config::from_raw(&token).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("missing TLS (--tls-cert and --tls-key);"),
+            "{e}"
+        );
+        assert!(!e.to_string().contains("missing an operator token"), "{e}");
+        // TLS alone lets anyone who reaches the port move the arm: the token is named.
+        let dir = tempfile::tempdir().unwrap();
+        let (cert, key) = write_identity(dir.path());
+        let tls_only = RawConfig {
+            tls_cert: Some(cert.clone()),
+            tls_key: Some(key.clone()),
+            ..raw("0.0.0.0:50051", "s", "sim")
+        };
+        let e = Config::from_raw(&tls_only).unwrap_err();
+        assert!(e.to_string().contains("missing an operator token"), "{e}");
+        assert!(!e.to_string().contains("missing TLS"), "{e}");
+        let both = RawConfig {
+            token: Some("t0k".into()),
+            tls_cert: Some(cert),
+            tls_key: Some(key),
+            ..raw("0.0.0.0:50051", "s", "sim")
+        };
         assert_eq!(
-            Config::from_raw(&token).unwrap().operator_token.as_deref(),
+            Config::from_raw(&both).unwrap().operator_token.as_deref(),
             Some("t0k")
         );
+        // Loopback needs neither.
+        assert!(Config::from_raw(&raw("127.0.0.1:50051", "s", "sim")).is_ok());
         let both = RawConfig {
             token: Some("a".into()),
             token_file: Some("/nonexistent".into()),
@@ -417,12 +572,38 @@ mod tests {
     }
 
     #[test]
+    fn origins_and_keepalive_are_checked() {
+        let c = Config::from_raw(&RawConfig {
+            allow_origins: vec!["https://headset.local:8443".into()],
+            keepalive_interval_ms: Some(500),
+            ..raw("127.0.0.1:1", "s", "sim")
+        })
+        .unwrap();
+        assert_eq!(c.allowed_origins, ["https://headset.local:8443"]);
+        assert_eq!(c.keepalive.interval, Duration::from_millis(500));
+        assert_eq!(c.keepalive.timeout, Duration::from_secs(2));
+        let defaults = Config::from_raw(&raw("127.0.0.1:1", "s", "sim")).unwrap();
+        assert!(defaults.allowed_origins.is_empty());
+        assert_eq!(defaults.keepalive, Keepalive::default());
+        let e = Config::from_raw(&RawConfig {
+            allow_origins: vec!["headset.local".into(), "https://a/b".into()],
+            keepalive_timeout_ms: Some(0),
+            ..raw("127.0.0.1:1", "s", "sim")
+        })
+        .unwrap_err();
+        assert_eq!(e.0.len(), 3, "{e}");
+        assert!(e.0[0].starts_with("allow-origin \"headset.local\""), "{e}");
+        assert!(e.0[2].starts_with("keepalive-timeout-ms"), "{e}");
+    }
+
+    #[test]
     fn tls_counts_as_secure_beyond_loopback() {
         let dir = tempfile::tempdir().unwrap();
         let (cert, key) = write_identity(dir.path());
         let tls = RawConfig {
             tls_cert: Some(cert),
             tls_key: Some(key),
+            token: Some("t0k".into()),
             ..raw("0.0.0.0:50051", "s", "sim")
         };
         let config = Config::from_raw(&tls).unwrap();
@@ -460,6 +641,31 @@ mod tests {
         assert!(parse_robot("kortex://h:0").is_err());
         assert!(parse_robot("kortex://h:99999").is_err());
         assert!(parse_robot("ros://x").is_err());
+    }
+
+    #[test]
+    fn robot_credentials_come_off_the_url_and_never_show() {
+        let c = Config::from_raw(&raw(
+            "127.0.0.1:50051",
+            "./s",
+            "kortex://ops:hunter2@arm.local:10005",
+        ))
+        .unwrap();
+        assert_eq!(
+            c.robot,
+            RobotSpec::Kortex {
+                host: "arm.local".into(),
+                port: 10005
+            }
+        );
+        assert_eq!(c.kortex_credentials.username, "ops");
+        assert_eq!(c.kortex_credentials.password, "hunter2");
+        assert!(!format!("{c:?}").contains("hunter2"));
+        assert!(!serde_json::to_string(&c).unwrap().contains("hunter2"));
+        // A malformed URL's error does not echo the password either.
+        let e = Config::from_raw(&raw("127.0.0.1:1", "./s", "kortex://ops:hunter2@")).unwrap_err();
+        assert!(!e.to_string().contains("hunter2"), "{e}");
+        assert_eq!(split_robot_userinfo("sim"), (None, "sim".to_owned()));
     }
 
     #[test]

@@ -49,6 +49,19 @@ pub enum ServiceError {
         /// The configured limit.
         limit: usize,
     },
+    /// The sessions directory is at or over its quota (`--sessions-max-bytes`).
+    #[error(
+        "sessions directory {dir:?} holds {used_bytes} bytes, at or over its quota of \
+         {quota_bytes} bytes (--sessions-max-bytes); move old recordings away"
+    )]
+    SessionsQuota {
+        /// The directory's last path component.
+        dir: String,
+        /// Bytes in it.
+        used_bytes: u64,
+        /// The quota.
+        quota_bytes: u64,
+    },
     /// A robot-moving RPC without the right operator token.
     #[error("{0}")]
     Unauthenticated(String),
@@ -101,7 +114,7 @@ impl ServiceError {
             Self::FailedPrecondition { .. } => Code::FailedPrecondition,
             Self::Aborted(_) => Code::Aborted,
             Self::Unavailable(_) => Code::Unavailable,
-            Self::ResourceExhausted { .. } => Code::ResourceExhausted,
+            Self::ResourceExhausted { .. } | Self::SessionsQuota { .. } => Code::ResourceExhausted,
             Self::Unauthenticated(_) => Code::Unauthenticated,
             Self::DeadlineExceeded(_) => Code::DeadlineExceeded,
             Self::Internal(_) => Code::Internal,
@@ -270,6 +283,21 @@ mod tests {
         });
         assert_eq!(s.code(), Code::ResourceExhausted);
         assert!(s.message().contains("64"));
+    }
+
+    #[test]
+    fn sessions_quota_row() {
+        let s = status(ServiceError::SessionsQuota {
+            dir: "sessions".into(),
+            used_bytes: 11,
+            quota_bytes: 10,
+        });
+        assert_eq!(s.code(), Code::ResourceExhausted);
+        assert!(
+            s.message().contains("\"sessions\"") && s.message().contains("quota of 10 bytes"),
+            "{}",
+            s.message()
+        );
     }
 
     #[test]

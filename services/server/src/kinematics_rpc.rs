@@ -24,6 +24,7 @@ use holoplan_proto::{
 use crate::{
     error::ServiceError,
     frames::SessionFrames,
+    limits::{MAX_MOTION_DURATION_S, MAX_STORED_TRAJECTORIES},
     session::{FlowState, Session, StoredTrajectory},
     state::ServerState,
 };
@@ -161,6 +162,17 @@ async fn prepare(
                 return Err(path
                     .field("time_s")
                     .error(format!("must be > the previous pose's time ({previous} s)"))
+                    .into());
+            }
+            if let Some(first) = poses.first().map(|p: &TimedPose| p.time_s)
+                && time_s - first > MAX_MOTION_DURATION_S
+            {
+                return Err(path
+                    .field("time_s")
+                    .error(format!(
+                        "the pose times must span at most {MAX_MOTION_DURATION_S} s, got {} s",
+                        time_s - first
+                    ))
                     .into());
             }
             previous = time_s;
@@ -362,8 +374,30 @@ pub(crate) async fn solve_ik(
         (solve, solved)
     })
     .await
-    .map_err(|e| ServiceError::Internal(format!("IK task failed: {e}")))?;
+    .map_err(|e| {
+        // The panic payload stays in the operator log, out of the status.
+        tracing::error!("IK task failed: {e}");
+        ServiceError::Internal("the IK task failed".to_owned())
+    })?;
     let solved = solved?;
+    let duration_s = solved.times_s.last().copied().unwrap_or(0.0);
+    if duration_s > MAX_MOTION_DURATION_S {
+        // Nothing stored: a motion that long is refused before it could be executed. Name
+        // what sets the time: the speed fraction (time-optimal), else the poses' times (given,
+        // or the selected candidate's when `poses` is empty).
+        let field = if solve.law == TimeLaw::TimeOptimal {
+            "speed_fraction"
+        } else {
+            "poses"
+        };
+        return Err(FieldPath::root()
+            .field(field)
+            .error(format!(
+                "the trajectory would last {duration_s:.1} s, over the {MAX_MOTION_DURATION_S} s \
+                 limit; plan with a shorter duration_s or a higher max_tool_speed_m_s, or move less"
+            ))
+            .into());
+    }
     let r = &solved.result;
     let model = &solve.model;
     let joint_names: Vec<String> = model.joints().iter().map(|j| j.name.clone()).collect();
@@ -436,10 +470,17 @@ pub(crate) async fn solve_ik(
     validation_errors.extend(solved.collision.clone());
     validation_errors.extend(solved.retime_error.clone());
     let valid = validation_errors.is_empty();
-    let duration_s = solved.times_s.last().copied().unwrap_or(0.0);
     let trajectory_id = if r.unreachable.is_empty() {
         session.trajectories_made += 1;
         let id = session.scoped_id("traj", session.trajectories_made);
+        // Bounded: the oldest of the last MAX_STORED_TRAJECTORIES + 1 goes (ids are counters).
+        if let Some(oldest) = session
+            .trajectories_made
+            .checked_sub(MAX_STORED_TRAJECTORIES)
+        {
+            let dropped = session.scoped_id("traj", oldest);
+            session.trajectories.remove(&dropped);
+        }
         session.trajectories.insert(
             id.clone(),
             StoredTrajectory {

@@ -123,7 +123,12 @@ pub async fn run_with_state(
         }
     });
 
-    let mut server = Server::builder();
+    // Keepalive pings notice a headset that dropped off the network without closing; the
+    // stream cap bounds what one connection may hold open.
+    let mut server = Server::builder()
+        .http2_keepalive_interval(Some(state.config.keepalive.interval))
+        .http2_keepalive_timeout(Some(state.config.keepalive.timeout))
+        .max_concurrent_streams(Some(config::MAX_CONCURRENT_STREAMS));
     if let Some(tls) = &state.config.tls {
         server = server.tls_config(tls.server_config())?;
     }
@@ -135,7 +140,7 @@ pub async fn run_with_state(
     let result = server
         // gRPC-Web arrives over HTTP/1.1; tonic-web translates it, CORS lets browsers call.
         .accept_http1(true)
-        .layer(CorsLayer::permissive())
+        .layer(cors(&state.config))
         .layer(tonic_web::GrpcWebLayer::new())
         .add_service(health_service)
         .add_service(reflection_v1)
@@ -159,6 +164,30 @@ pub async fn run_with_state(
         .set_not_serving::<HoloPlanServer<HoloPlanService>>()
         .await;
     result.map_err(ServeError::from)
+}
+
+/// gRPC-Web CORS: permissive without an operator token (loopback, or `--insecure`); with one,
+/// only the `--allow-origin` origins (none by default), so a web page elsewhere cannot drive
+/// the arm through an operator's browser.
+fn cors(config: &Config) -> CorsLayer {
+    use tower_http::cors::{AllowHeaders, AllowOrigin};
+    if config.operator_token.is_none() {
+        return CorsLayer::permissive();
+    }
+    let origins: Vec<http::HeaderValue> = config
+        .allowed_origins
+        .iter()
+        .filter_map(|o| http::HeaderValue::from_str(o).ok())
+        .collect();
+    CorsLayer::new()
+        .allow_origin(AllowOrigin::list(origins))
+        .allow_methods([http::Method::POST, http::Method::OPTIONS])
+        .allow_headers(AllowHeaders::mirror_request())
+        .expose_headers([
+            http::HeaderName::from_static("grpc-status"),
+            http::HeaderName::from_static("grpc-message"),
+            http::HeaderName::from_static("grpc-status-details-bin"),
+        ])
 }
 
 /// The accepted connections of `listener`, without Nagle's algorithm: a large answer (a plan's

@@ -6,6 +6,22 @@
 
 use std::time::Duration;
 
+/// The longest motion the server plans, solves or executes (s): a PlanCandidates
+/// `duration_s`, the span of SolveIK's explicit pose times, a solved trajectory. DESIGN.md's
+/// limits table; a fixed bound rather than a [`Limits`] field so that recordings' metadata
+/// stays as it was.
+pub const MAX_MOTION_DURATION_S: f64 = 600.0;
+/// The tool speed limit a PlanCandidates may ask for (`max_tool_speed_m_s`), m/s: at least
+/// this slow bound keeps durations finite, at most the fast one keeps the arm tame.
+pub const TOOL_SPEED_RANGE_M_S: (f64, f64) = (0.001, 1.0);
+/// The most cycles an automatic-mode program may run.
+pub const MAX_PROGRAM_CYCLES: u32 = 1_000;
+/// The most movable joints of a custom URDF model (each IK solver holds n x n buffers).
+pub const MAX_URDF_JOINTS: usize = 16;
+/// The most SolveIK trajectories a session keeps: storing one more drops the oldest (its id
+/// then answers NOT_FOUND).
+pub const MAX_STORED_TRAJECTORIES: u32 = 64;
+
 use serde::{Deserialize, Serialize};
 
 /// Limits on what clients may ask for.

@@ -30,6 +30,7 @@ use holoplan_proto::{
 use crate::{
     error::ServiceError,
     frames::SessionFrames,
+    limits::{MAX_MOTION_DURATION_S, TOOL_SPEED_RANGE_M_S},
     session::{self, FlowState, Session, StoredCandidate, StoredPlan},
     state::ServerState,
 };
@@ -386,7 +387,18 @@ pub(crate) fn prepare_plan(
     }
     let duration_s = match request.duration_s {
         0.0 => None,
-        d => Some(convert::positive(&root.field("duration_s"), d)?),
+        d => {
+            let path = root.field("duration_s");
+            let d = convert::positive(&path, d)?;
+            if d > MAX_MOTION_DURATION_S {
+                return Err(path
+                    .error(format!(
+                        "must be at most {MAX_MOTION_DURATION_S} s, got {d}"
+                    ))
+                    .into());
+            }
+            Some(d)
+        }
     };
     let mut plan = PlanRequest::new(
         session.scene.clone(),
@@ -426,7 +438,12 @@ pub(crate) fn prepare_plan(
     }
     plan.tuning.tool_limits.max_speed_m_s = match request.max_tool_speed_m_s {
         0.0 => DEFAULT_MAX_TOOL_SPEED_M_S,
-        v => convert::positive(&root.field("max_tool_speed_m_s"), v)?,
+        v => convert::in_range(
+            &root.field("max_tool_speed_m_s"),
+            v,
+            TOOL_SPEED_RANGE_M_S.0,
+            TOOL_SPEED_RANGE_M_S.1,
+        )?,
     };
     plan.vias = vias;
     plan.candidates = candidates;
@@ -534,7 +551,11 @@ pub(crate) async fn run_plan(
         )
     })
     .await
-    .map_err(|e| ServiceError::Internal(format!("planning task failed: {e}")))?
+    .map_err(|e| {
+        // The panic payload stays in the operator log, out of the status.
+        tracing::error!("planning task failed: {e}");
+        ServiceError::Internal("the planning task failed".to_owned())
+    })?
     .map_err(|e| planner_field_error(&e.to_string()))
 }
 

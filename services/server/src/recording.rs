@@ -238,7 +238,9 @@ impl RecordingFinisher {
             .take();
         match recorder {
             Some(r) => r.finish().map(|_| ()).map_err(|e| {
-                ServiceError::Internal(format!("session recording {}: {e}", self.path.display()))
+                // The path is for the operator log only: no file path reaches a client.
+                tracing::error!(path = %self.path.display(), "finishing a session recording: {e}");
+                ServiceError::Internal(format!("finishing the session recording: {e}"))
             }),
             None => Ok(()),
         }

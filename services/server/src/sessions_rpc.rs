@@ -90,9 +90,19 @@ fn robot_model(
                     return Err(path.field(name).error("is required with urdf").into());
                 }
             }
-            RobotModel::from_urdf(urdf, &spec.base_link, &spec.tip_link)
-                .map(Arc::new)
-                .map_err(|e| path.field("urdf").error(e.to_string()).into())
+            let model = RobotModel::from_urdf(urdf, &spec.base_link, &spec.tip_link)
+                .map_err(|e| ServiceError::from(path.field("urdf").error(e.to_string())))?;
+            let limit = crate::limits::MAX_URDF_JOINTS;
+            if model.dof() > limit {
+                return Err(path
+                    .field("urdf")
+                    .error(format!(
+                        "at most {limit} movable joints allowed, got {}",
+                        model.dof()
+                    ))
+                    .into());
+            }
+            Ok(Arc::new(model))
         }
     }
 }
@@ -163,19 +173,64 @@ pub(crate) fn create_session(
         Some(id) => id.clone(),
         None => session::random_session_id()?,
     };
-    let recording = if state.config.record_sessions {
-        Some(SessionRecording::start(
-            &state.config,
-            &id,
-            spec.seed,
-            spec.model.digest_hex(),
-        )?)
-    } else {
-        None
-    };
-    let handle = state.sessions.open(id, spec)?;
-    if let Ok(mut session) = handle.try_lock() {
-        session.recording = recording;
+    if state.config.record_sessions {
+        check_sessions_quota(&state.config)?;
+    }
+    let seed = spec.seed;
+    let model = spec.model.clone();
+    // The session limit first: a refused CreateSession leaves no file behind.
+    let handle = state.sessions.open(id.clone(), spec)?;
+    if state.config.record_sessions {
+        match SessionRecording::start(&state.config, &id, seed, model.digest_hex()) {
+            Ok(recording) => {
+                if let Ok(mut session) = handle.try_lock() {
+                    session.recording = Some(recording);
+                }
+            }
+            Err(e) => {
+                let _ = state.sessions.remove(&id);
+                return Err(e);
+            }
+        }
     }
     Ok(handle)
+}
+
+/// Refuses a new recording while the sessions directory holds `sessions_max_bytes` or more
+/// (recordings are data: nothing is deleted to make room). The directory is named by its last
+/// component only: no full path reaches a client.
+fn check_sessions_quota(config: &crate::Config) -> Result<(), ServiceError> {
+    let used_bytes = directory_bytes(&config.sessions_dir);
+    if used_bytes < config.sessions_max_bytes {
+        return Ok(());
+    }
+    let dir = config
+        .sessions_dir
+        .file_name()
+        .map_or_else(|| ".".to_owned(), |n| n.to_string_lossy().into_owned());
+    tracing::warn!(
+        dir = %config.sessions_dir.display(),
+        used_bytes,
+        quota_bytes = config.sessions_max_bytes,
+        "sessions directory over its quota"
+    );
+    Err(ServiceError::SessionsQuota {
+        dir,
+        used_bytes,
+        quota_bytes: config.sessions_max_bytes,
+    })
+}
+
+/// The bytes of the regular files directly in `dir` (recordings are not nested); 0 when it
+/// does not exist yet.
+fn directory_bytes(dir: &std::path::Path) -> u64 {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    entries
+        .filter_map(Result::ok)
+        .filter_map(|e| e.metadata().ok())
+        .filter(std::fs::Metadata::is_file)
+        .map(|m| m.len())
+        .fold(0u64, u64::saturating_add)
 }

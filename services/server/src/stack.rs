@@ -6,7 +6,9 @@
 //! 2. a server-wide concurrency limit with load shedding: past
 //!    [`CallLimits::max_concurrent_calls`] a call is answered RESOURCE_EXHAUSTED at once
 //!    (tonic's own limit is per connection and queues; a headset retrying on one connection
-//!    would never see it);
+//!    would never see it). The stop lane ([`STOP_LANE`]: Stop and EmergencyStop) is never shed
+//!    and never counted: it must get through whatever else is in flight. A call answered
+//!    DEADLINE_EXCEEDED gives its slot back then, while its handler finishes in the background;
 //! 3. the deadline: the shorter of the client's `grpc-timeout` and
 //!    [`CallLimits::request_timeout`] is written back into `grpc-timeout`, so the handler sees
 //!    the effective deadline (planning stops early and answers with its iteration counts), and a
@@ -35,7 +37,7 @@ use std::{
 };
 
 use holoplan_proto::convert::FieldError;
-use tokio::sync::Semaphore;
+use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 use tonic::{Code, Status, server::NamedService};
 use tower::Service;
 use tracing::Instrument;
@@ -44,6 +46,22 @@ use crate::{error::ServiceError, limits::CallLimits};
 
 /// The `grpc-timeout` request header.
 const GRPC_TIMEOUT: &str = "grpc-timeout";
+
+/// The calls that are never load-shed nor counted against the concurrency limit.
+pub const STOP_LANE: [&str; 2] = [
+    "/holoplan.v1.HoloPlan/Stop",
+    "/holoplan.v1.HoloPlan/EmergencyStop",
+];
+
+/// A concurrency slot, given back by whichever comes first: the handler's end or the deadline
+/// answer. `None` for the stop lane.
+type Slot = Arc<std::sync::Mutex<Option<OwnedSemaphorePermit>>>;
+
+fn release(slot: &Slot) {
+    slot.lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+        .take();
+}
 
 /// `inner` behind the call stack (see the module doc).
 #[derive(Debug, Clone)]
@@ -90,14 +108,21 @@ where
             path = %request.uri().path(),
             session = tracing::field::Empty,
         );
-        let Ok(permit) = self.permits.clone().try_acquire_owned() else {
-            let refusal = ServiceError::ResourceExhausted {
-                what: "concurrent calls",
-                limit: self.limits.max_concurrent_calls,
+        let stop_lane = STOP_LANE.contains(&request.uri().path());
+        let permit = if stop_lane {
+            None
+        } else {
+            let Ok(permit) = self.permits.clone().try_acquire_owned() else {
+                let refusal = ServiceError::ResourceExhausted {
+                    what: "concurrent calls",
+                    limit: self.limits.max_concurrent_calls,
+                };
+                tracing::warn!(parent: &span, "load shed: {refusal}");
+                return Box::pin(std::future::ready(Ok(trailers_only(refusal.into()))));
             };
-            tracing::warn!(parent: &span, "load shed: {refusal}");
-            return Box::pin(std::future::ready(Ok(trailers_only(refusal.into()))));
+            Some(permit)
         };
+        let slot: Slot = Arc::new(std::sync::Mutex::new(permit));
 
         let client_timeout = parse_grpc_timeout(request.headers());
         let timeout = client_timeout.map_or(self.limits.request_timeout, |t| {
@@ -122,11 +147,14 @@ where
         // the deadline answers first: a handler dropped half-way would have taken its call's
         // sequence number and maybe changed the session without recording either, and a replay
         // could not follow. Handlers are bounded (iteration budgets, the planner's stop at the
-        // deadline), and the task keeps the concurrency permit while it runs.
+        // deadline), and the task keeps the concurrency slot while it runs, unless its
+        // client was answered DEADLINE_EXCEEDED first (then the slot is the next call's).
+        let handler_slot = slot.clone();
         let handler = tokio::spawn(
             async move {
-                let _permit = permit;
-                response.await
+                let answer = response.await;
+                release(&handler_slot);
+                answer
             }
             .instrument(span.clone()),
         );
@@ -137,8 +165,12 @@ where
                     joined = handler => match joined {
                         Ok(response) => response.map(refine_wire_refusal),
                         Err(e) => {
+                            // The panic payload stays in the operator log, out of the status.
                             tracing::error!("the handler task failed: {e}");
-                            let failed = ServiceError::Internal(format!("the handler failed: {e}"));
+                            let failed = ServiceError::Internal(
+                                if e.is_panic() { "the handler panicked" } else { "the handler was cancelled" }
+                                    .to_owned(),
+                            );
                             Ok(trailers_only(failed.into()))
                         }
                     },
@@ -152,6 +184,7 @@ where
                             }
                         ));
                         tracing::info!("{expired}");
+                        release(&slot);
                         Ok(trailers_only(expired.into()))
                     }
                 }
@@ -454,6 +487,77 @@ mod tests {
         assert_eq!(code_of(&second.await.unwrap().unwrap()), None);
         let again = stack.oneshot(call_with(None)).await.unwrap();
         assert_eq!(code_of(&again), None);
+    }
+
+    fn call_to(path: &str) -> http::Request<()> {
+        let mut request = call_with(None);
+        *request.uri_mut() = path.parse().unwrap();
+        request
+    }
+
+    /// With every slot taken, Stop and EmergencyStop still run (not shed, not counted: the
+    /// slots stay full for everything else meanwhile).
+    #[tokio::test(start_paused = true)]
+    async fn the_stop_lane_is_never_shed_nor_counted() {
+        use tower::ServiceExt;
+        let stack = CallStack::new(
+            echo_deadline(Duration::from_secs(5)),
+            limits(1, Duration::from_secs(60)),
+        );
+        let busy = tokio::spawn(
+            stack
+                .clone()
+                .oneshot(call_to("/holoplan.v1.HoloPlan/SolveIK")),
+        );
+        tokio::task::yield_now().await;
+        let shed = stack
+            .clone()
+            .oneshot(call_to("/holoplan.v1.HoloPlan/SolveIK"))
+            .await
+            .unwrap();
+        assert_eq!(code_of(&shed), Some(Code::ResourceExhausted));
+        let stops: Vec<_> = STOP_LANE
+            .iter()
+            .flat_map(|path| [path, path])
+            .map(|path| tokio::spawn(stack.clone().oneshot(call_to(path))))
+            .collect();
+        tokio::task::yield_now().await;
+        // While the stops run, the one slot is still the SolveIK's alone.
+        let shed = stack
+            .clone()
+            .oneshot(call_to("/holoplan.v1.HoloPlan/PlanCandidates"))
+            .await
+            .unwrap();
+        assert_eq!(code_of(&shed), Some(Code::ResourceExhausted));
+        for stop in stops {
+            assert_eq!(code_of(&stop.await.unwrap().unwrap()), None);
+        }
+        assert_eq!(code_of(&busy.await.unwrap().unwrap()), None);
+    }
+
+    /// A call answered DEADLINE_EXCEEDED frees its slot at once, though its handler runs on.
+    #[tokio::test(start_paused = true)]
+    async fn a_call_past_its_deadline_gives_its_slot_back() {
+        use tower::ServiceExt;
+        let stack = CallStack::new(
+            echo_deadline(Duration::from_secs(30)),
+            limits(1, Duration::from_secs(1)),
+        );
+        let late = stack.clone().oneshot(call_with(None)).await.unwrap();
+        assert_eq!(code_of(&late), Some(Code::DeadlineExceeded));
+        // The first handler still sleeps (29 s to go); its slot is free for this call.
+        let next = tokio::spawn(stack.clone().oneshot(call_with(None)));
+        tokio::task::yield_now().await;
+        let shed = stack.clone().oneshot(call_with(None)).await.unwrap();
+        assert_eq!(
+            code_of(&shed),
+            Some(Code::ResourceExhausted),
+            "the second call should hold the only slot"
+        );
+        assert_eq!(
+            code_of(&next.await.unwrap().unwrap()),
+            Some(Code::DeadlineExceeded)
+        );
     }
 
     #[test]

@@ -42,10 +42,13 @@ impl ServerState {
     pub fn new(config: Config) -> Self {
         let robot: Arc<dyn RobotDriver> = match &config.robot {
             RobotSpec::Sim => Arc::new(SimArm::gen3()),
-            RobotSpec::Kortex { host, port } => Arc::new(KortexDriver::new(KortexConfig {
-                address: format!("{host}:{port}"),
-                ..KortexConfig::default()
-            })),
+            RobotSpec::Kortex { host, port } => Arc::new(KortexDriver::new(
+                KortexConfig {
+                    address: format!("{host}:{port}"),
+                    ..KortexConfig::default()
+                }
+                .with_credentials(config.kortex_credentials.clone()),
+            )),
         };
         Self::with_robot(config, robot)
     }

@@ -239,10 +239,9 @@ impl Conn {
                 for sent in 0..count {
                     bytes.extend_from_slice(&frame);
                     // In chunks, so the flood needs no buffer of its own size.
-                    if bytes.len() >= frame.len() * 64 || sent + 1 == count {
-                        if self.write(std::mem::take(&mut bytes)).await.is_break() {
-                            return ControlFlow::Break(());
-                        }
+                    let full = bytes.len() >= frame.len() * 64 || sent + 1 == count;
+                    if full && self.write(std::mem::take(&mut bytes)).await.is_break() {
+                        return ControlFlow::Break(());
                     }
                 }
                 ControlFlow::Continue(())

@@ -49,8 +49,8 @@ use crate::{
     state::ServerState,
 };
 
-/// The most cycles an automatic program may run.
-pub(crate) const MAX_CYCLES: u32 = 10_000;
+/// The most cycles an automatic program may run (DESIGN.md's limits table).
+pub(crate) const MAX_CYCLES: u32 = crate::limits::MAX_PROGRAM_CYCLES;
 /// The most steps of an automatic program.
 pub(crate) const MAX_PROGRAM_STEPS: usize = 256;
 /// Progress messages buffered for a slow client before it counts as not reading (~2.5 s at
@@ -126,6 +126,7 @@ async fn start(
     request: &pb::ExecuteRequest,
 ) -> Result<ReceiverStream<Result<pb::ExecuteProgress, ServiceError>>, ServiceError> {
     super::require_operator(state, metadata, "Execute")?;
+    super::require_recording(session, "Execute")?;
     let stored = lookup(session, request)?;
     if !request.confirm {
         return Err(ServiceError::precondition(

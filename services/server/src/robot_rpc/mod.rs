@@ -54,6 +54,22 @@ pub(crate) fn require_operator(
     crate::auth::require_operator(state.config.operator_token.as_deref(), metadata, rpc)
 }
 
+/// Refuses robot motion (Execute, CommandGripper) in a session whose recording failed: no
+/// robot motion goes unrecorded. Stop and the other calls go on.
+pub(crate) fn require_recording(session: &Session, rpc: &str) -> Result<(), ServiceError> {
+    match session.recording.as_ref().and_then(|r| r.fault()) {
+        Some(fault) => Err(ServiceError::precondition(
+            rpc,
+            session.state.wire_name(),
+            format!(
+                "the session's recording failed ({fault}) and no robot motion goes unrecorded; \
+                 close this session and open a new one"
+            ),
+        )),
+        None => Ok(()),
+    }
+}
+
 /// The joint names reported with robot joints: the session model's, or `joint_1 ..` when there
 /// is no session (or the counts differ).
 pub(crate) fn joint_names(session: Option<&Session>, count: usize) -> Vec<String> {
@@ -402,6 +418,9 @@ pub(crate) async fn command_gripper(
     let call = begin_optional(service, &request.session_id).await?;
     let result = async {
         require_operator(state, &metadata, "CommandGripper")?;
+        if let Some(call) = &call {
+            require_recording(&call.session, "CommandGripper")?;
+        }
         let position = gripper_position(&FieldPath::root().field("command"), request.command)?;
         state.robot.command_gripper(position).await?;
         Ok(pb::CommandGripperResponse {

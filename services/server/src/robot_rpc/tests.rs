@@ -719,7 +719,7 @@ async fn programs_are_checked_before_anything_moves() {
         .unwrap();
     assert_eq!(e.code(), Code::FailedPrecondition);
     let e = rig
-        .execute(program(&id, vec![gripper_step(0.5)], 10_001))
+        .execute(program(&id, vec![gripper_step(0.5)], 1_001))
         .await
         .err()
         .unwrap();
@@ -760,9 +760,9 @@ async fn programs_are_checked_before_anything_moves() {
     let e = rig.execute(program(&id, too_many, 1)).await.err().unwrap();
     assert!(e.message().starts_with("program:"), "{}", e.message());
     assert!(!rig.arm.is_executing());
-    // At the limits: 10,000 cycles and the most steps are accepted (then stopped).
+    // At the limits: 1,000 cycles and the most steps are accepted (then stopped).
     let at_limit = vec![gripper_step(0.5); super::execute::MAX_PROGRAM_STEPS];
-    let stream = rig.execute(program(&id, at_limit, 10_000)).await.unwrap();
+    let stream = rig.execute(program(&id, at_limit, 1_000)).await.unwrap();
     drop(stream);
 }
 
@@ -960,4 +960,44 @@ async fn stop_needs_no_session_and_records_in_a_known_one() {
             .request_count;
     }
     assert_eq!(counted, after + 1);
+}
+
+/// Once a session's recording has failed (here: its writer finished under it), Execute and
+/// CommandGripper answer FAILED_PRECONDITION saying so and the arm does not move; Stop and
+/// the other calls still answer.
+#[tokio::test(start_paused = true)]
+async fn a_failed_recording_refuses_motion_but_not_stop() {
+    let dir = tempfile::tempdir().unwrap();
+    let sessions_dir = dir.path().to_path_buf();
+    let rig = rig_with(SimArmConfig::default(), move |c| {
+        c.record_sessions = true;
+        c.sessions_dir = sessions_dir;
+    });
+    let id = rig.session().await;
+    let end = moved(&home(), 6, 0.1);
+    let traj = rig.store(&id, &home(), &end, 0.5).await;
+    {
+        let handle = rig.state.sessions.get(&id).unwrap();
+        let session = handle.lock().await;
+        session.recording.as_ref().unwrap().finish().unwrap();
+    }
+    let e = rig.execute(run(&id, &traj)).await.err().unwrap();
+    assert_eq!(e.code(), Code::FailedPrecondition);
+    assert!(e.message().contains("recording failed"), "{}", e.message());
+    assert!(!rig.arm.is_executing());
+    let e = rig
+        .service
+        .command_gripper(Request::new(pb::CommandGripperRequest {
+            session_id: id.clone(),
+            command: Some(pb::GripperCommand { position: 0.5 }),
+        }))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::FailedPrecondition);
+    assert!(e.message().contains("recording failed"), "{}", e.message());
+    rig.stop().await;
+    rig.service
+        .get_session(Request::new(pb::GetSessionRequest { session_id: id }))
+        .await
+        .unwrap();
 }
