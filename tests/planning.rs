@@ -286,6 +286,34 @@ async fn plan_limits_at_and_one_past() {
             },
             "tool_clearance_m: must be in [0, 0.5]",
         ),
+        (
+            pb::PlanCandidatesRequest {
+                duration_s: 600.5,
+                ..base()
+            },
+            "duration_s: must be at most 600 s, got 600.5",
+        ),
+        (
+            pb::PlanCandidatesRequest {
+                duration_s: 1e9,
+                ..base()
+            },
+            "duration_s: must be at most 600 s, got 1000000000",
+        ),
+        (
+            pb::PlanCandidatesRequest {
+                max_tool_speed_m_s: 0.000_9,
+                ..base()
+            },
+            "max_tool_speed_m_s: must be in [0.001, 1]",
+        ),
+        (
+            pb::PlanCandidatesRequest {
+                max_tool_speed_m_s: 1.01,
+                ..base()
+            },
+            "max_tool_speed_m_s: must be in [0.001, 1]",
+        ),
     ];
     for (request, message) in cases {
         let status = client.plan_candidates(request).await.unwrap_err();
@@ -305,6 +333,27 @@ async fn plan_limits_at_and_one_past() {
         .unwrap()
         .into_inner();
     assert_eq!(at.candidates.len(), 32);
+    // The motion bounds at their limits: 600 s, 0.001 m/s and 1 m/s are accepted.
+    for request in [
+        pb::PlanCandidatesRequest {
+            candidates: 1,
+            duration_s: 600.0,
+            ..base()
+        },
+        pb::PlanCandidatesRequest {
+            candidates: 1,
+            max_tool_speed_m_s: 0.001,
+            ..base()
+        },
+        pb::PlanCandidatesRequest {
+            candidates: 1,
+            max_tool_speed_m_s: 1.0,
+            ..base()
+        },
+    ] {
+        let answer = client.plan_candidates(request).await.unwrap().into_inner();
+        assert_eq!(answer.candidates.len(), 1);
+    }
     let one_long = client
         .plan_candidates(pb::PlanCandidatesRequest {
             candidates: 1,
@@ -531,6 +580,46 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
         .unwrap_err();
     assert_eq!(nan.code(), Code::InvalidArgument);
     assert_eq!(nan.message(), "poses[0].time_s: must be finite");
+    // The pose times span at most 600 s: at the limit a (slow) trajectory, past it refused.
+    let span = |end_s: f64| pb::SolveIkRequest {
+        session_id: id.clone(),
+        poses: vec![
+            pb::TimedPose {
+                time_s: 1.0,
+                pose: Some(pose(0.55, -0.05, 0.40)),
+            },
+            pb::TimedPose {
+                time_s: end_s,
+                pose: Some(pose(0.55, 0.05, 0.40)),
+            },
+        ],
+        ..Default::default()
+    };
+    let at = client.solve_ik(span(601.0)).await.unwrap().into_inner();
+    assert_eq!(at.duration_s, 600.0);
+    let past = client.solve_ik(span(601.5)).await.unwrap_err();
+    assert_eq!(past.code(), Code::InvalidArgument);
+    assert_eq!(
+        past.message(),
+        "poses[1].time_s: the pose times must span at most 600 s, got 600.5 s"
+    );
+    // A time-optimal trajectory over 600 s (a crawl) is refused naming the speed fraction.
+    let crawl = client
+        .solve_ik(pb::SolveIkRequest {
+            time_law: pb::TimeLaw::TimeOptimal as i32,
+            speed_fraction: 1e-6,
+            ..span(2.0)
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(crawl.code(), Code::InvalidArgument);
+    assert!(
+        crawl
+            .message()
+            .starts_with("speed_fraction: the trajectory would last"),
+        "{}",
+        crawl.message()
+    );
     let zero_q = client
         .solve_ik(pb::SolveIkRequest {
             session_id: id,
@@ -548,4 +637,49 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
         .unwrap_err();
     assert_eq!(zero_q.code(), Code::InvalidArgument);
     assert!(zero_q.message().starts_with("poses[0].pose.orientation:"));
+}
+
+/// A session keeps its last 64 SolveIK trajectories: the 65th drops the first, whose id then
+/// answers NOT_FOUND, while the second is still there.
+#[tokio::test]
+async fn at_most_64_trajectories_are_stored_per_session() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    let id = session(&mut client, 9).await;
+    let poses = vec![
+        pb::TimedPose {
+            time_s: 0.0,
+            pose: Some(pose(0.55, -0.02, 0.40)),
+        },
+        pb::TimedPose {
+            time_s: 0.5,
+            pose: Some(pose(0.55, 0.02, 0.40)),
+        },
+    ];
+    let mut ids = Vec::new();
+    for _ in 0..65 {
+        let solved = client
+            .solve_ik(pb::SolveIkRequest {
+                session_id: id.clone(),
+                poses: poses.clone(),
+                ..Default::default()
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert!(!solved.trajectory_id.is_empty());
+        ids.push(solved.trajectory_id);
+    }
+    let preview = |trajectory_id: &str| pb::PreviewRequest {
+        session_id: id.clone(),
+        source: Some(pb::preview_request::Source::TrajectoryId(
+            trajectory_id.to_owned(),
+        )),
+        samples: 2,
+    };
+    let dropped = client.preview(preview(&ids[0])).await.unwrap_err();
+    assert_eq!(dropped.code(), Code::NotFound, "{}", dropped.message());
+    for kept in [&ids[1], &ids[64]] {
+        client.preview(preview(kept)).await.unwrap();
+    }
 }

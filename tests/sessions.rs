@@ -214,3 +214,47 @@ async fn a_custom_urdf_model_is_accepted() {
     assert_eq!(s.joints[0].upper_rad, Some(1.0));
     assert_eq!(s.joints[1].upper_rad, None);
 }
+
+/// A serial chain of `n` revolute joints as a URDF (links `l0` .. `l{n}`).
+fn chain_urdf(n: usize) -> String {
+    let mut urdf = String::from(r#"<robot name="chain">"#);
+    for i in 0..=n {
+        urdf.push_str(&format!(r#"<link name="l{i}"/>"#));
+    }
+    for i in 0..n {
+        urdf.push_str(&format!(
+            r#"<joint name="j{i}" type="revolute"><parent link="l{i}"/><child link="l{}"/>
+            <origin xyz="0 0 0.05" rpy="0 0 0"/><axis xyz="0 0 1"/>
+            <limit lower="-1" upper="1" velocity="1" effort="1"/></joint>"#,
+            i + 1
+        ));
+    }
+    urdf.push_str("</robot>");
+    urdf
+}
+
+#[tokio::test]
+async fn a_custom_urdf_has_at_most_16_movable_joints() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    let create = |n: usize| pb::CreateSessionRequest {
+        robot_model: Some(pb::RobotModelSpec {
+            model: Some(pb::robot_model_spec::Model::Urdf(chain_urdf(n))),
+            base_link: "l0".into(),
+            tip_link: format!("l{n}"),
+        }),
+        ..Default::default()
+    };
+    let at = client
+        .create_session(create(16))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(at.session.unwrap().joints.len(), 16);
+    let past = client.create_session(create(17)).await.unwrap_err();
+    assert_eq!(past.code(), tonic::Code::InvalidArgument);
+    assert_eq!(
+        past.message(),
+        "robot_model.urdf: at most 16 movable joints allowed, got 17"
+    );
+}
