@@ -46,16 +46,27 @@ enum Command {
         #[arg(long, default_value = "127.0.0.1:10000")]
         listen: String,
     },
-    /// Replay recorded sessions bit for bit: prints `OK` or the first `MISMATCH` per file and
-    /// exits 1 on any mismatch.
+    /// Replay recorded sessions bit for bit: prints one line per file (`OK`, the first
+    /// `MISMATCH`, `REFUSED` when this build does not replay the recording's format or robot
+    /// model, `ERROR`), a summary for several files, and exits 1 unless every file is OK.
     Replay {
-        /// Session recordings (.mcap).
-        #[arg(required = true)]
+        /// Session recordings (.mcap), or directories: every .mcap under them.
+        #[arg(required = true, value_name = "FILE_OR_DIR")]
         files: Vec<PathBuf>,
         /// Rewrite each file with what this server answers now (regenerates a golden file on
         /// purpose).
-        #[arg(long)]
+        #[arg(long, conflicts_with = "diff")]
         update: bool,
+        /// Run each recording to its end and report every differing call with its first
+        /// difference, instead of stopping at the first one.
+        #[arg(long)]
+        diff: bool,
+        /// Files replayed at once (default: the number of cores).
+        #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
+        jobs: Option<u16>,
+        /// Print the results as one JSON document (`files`, `summary`) instead of lines.
+        #[arg(long)]
+        json: bool,
     },
     /// Summarize a recording: RPCs, timings, candidates, the selection, the outcome.
     Inspect {
@@ -99,36 +110,51 @@ fn main() -> ExitCode {
             tls_key,
         }),
         Command::KortexSim { listen } => kortex_sim(&listen),
-        Command::Replay { files, update } => replay(&files, update),
+        Command::Replay {
+            files,
+            update,
+            diff,
+            jobs,
+            json,
+        } => replay(&files, update, diff, jobs, json),
         Command::Inspect { file } => inspect(&file),
         Command::RecordGolden { dir } => record_golden(&dir),
     }
 }
 
-fn replay(files: &[PathBuf], update: bool) -> ExitCode {
-    use holoplan_server::replay;
-    let mut code = ExitCode::SUCCESS;
-    for file in files {
-        let shown = file.display();
-        let result = if update {
-            replay::update_file(file)
-        } else {
-            replay::replay_file(file)
-        };
-        match result {
-            Ok(report) if update => println!("UPDATED {shown}: {} calls", report.calls),
-            Ok(report) if report.is_ok() => println!("OK {shown}: {} calls", report.calls),
-            Ok(report) => {
-                println!("MISMATCH {shown}: {report}");
-                code = ExitCode::FAILURE;
-            }
-            Err(e) => {
-                println!("ERROR {shown}: {e}");
-                code = ExitCode::FAILURE;
+fn replay(paths: &[PathBuf], update: bool, diff: bool, jobs: Option<u16>, json: bool) -> ExitCode {
+    use holoplan_server::replay::{
+        ReplayMode,
+        batch::{self, Action, Tally},
+    };
+    let action = match (update, diff) {
+        (true, _) => Action::Update,
+        (false, true) => Action::Replay(ReplayMode::AllDifferences),
+        (false, false) => Action::Replay(ReplayMode::FirstDifference),
+    };
+    let jobs = jobs.map_or_else(
+        || std::thread::available_parallelism().map_or(1, usize::from),
+        usize::from,
+    );
+    let inputs = batch::expand(paths);
+    let results = batch::run(&inputs, jobs, action, |result| {
+        if !json {
+            for line in result.lines() {
+                println!("{line}");
             }
         }
+    });
+    let tally = Tally::of(&results);
+    if json {
+        println!("{:#}", batch::json_document(&results));
+    } else if inputs.len() > 1 || paths.iter().any(|p| p.is_dir()) {
+        println!("{}", tally.line());
     }
-    code
+    if tally.all_ok() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
 }
 
 fn inspect(file: &std::path::Path) -> ExitCode {

@@ -2,81 +2,13 @@
 //! value altered it reports MISMATCH naming the field; in other layouts (lz4, zstd, other
 //! chunking, ids renumbered) it replays OK.
 
-use std::{collections::BTreeMap, io::Cursor};
+#[path = "support/mcap_rewrite.rs"]
+mod mcap_rewrite;
 
 use holoplan_proto::pb;
 use holoplan_server::replay::{self, golden::Script};
+use mcap_rewrite::{Layout, PLAIN, rewrite};
 use prost::Message;
-
-struct Layout {
-    compression: Option<mcap::Compression>,
-    chunk_size: Option<u64>,
-    id_offset: u16,
-}
-
-/// Re-writes `original` message by message in `layout`, passing each message's bytes through
-/// `alter(topic, sequence, data)`.
-fn rewrite(
-    original: &[u8],
-    layout: &Layout,
-    mut alter: impl FnMut(&str, u32, &[u8]) -> Vec<u8>,
-) -> Vec<u8> {
-    let summary = mcap::Summary::read(original).unwrap().unwrap();
-    let mut w = mcap::WriteOptions::new()
-        .library("replay-test-rewriter")
-        .compression(layout.compression)
-        .chunk_size(layout.chunk_size)
-        .create(Cursor::new(Vec::new()))
-        .unwrap();
-    for index in &summary.metadata_indexes {
-        w.write_metadata(&mcap::read::metadata(original, index).unwrap())
-            .unwrap();
-    }
-    let mut schema_ids = BTreeMap::new();
-    let mut channel_ids = BTreeMap::new();
-    for message in mcap::MessageStream::new(original).unwrap() {
-        let message = message.unwrap();
-        let channel = &message.channel;
-        let id = match channel_ids.get(&channel.topic) {
-            Some(&id) => id,
-            None => {
-                let schema = channel.schema.as_ref().unwrap();
-                let next = layout.id_offset + schema_ids.len() as u16;
-                let schema_id = *schema_ids.entry(schema.name.clone()).or_insert_with(|| {
-                    w.add_schema_with_id(next, &schema.name, &schema.encoding, &schema.data)
-                        .unwrap()
-                });
-                let id = layout.id_offset + 100 + channel_ids.len() as u16;
-                w.add_channel_with_id(
-                    id,
-                    schema_id,
-                    &channel.topic,
-                    &channel.message_encoding,
-                    &channel.metadata,
-                )
-                .unwrap();
-                channel_ids.insert(channel.topic.clone(), id);
-                id
-            }
-        };
-        let header = mcap::records::MessageHeader {
-            channel_id: id,
-            sequence: message.sequence,
-            log_time: message.log_time,
-            publish_time: message.publish_time,
-        };
-        let data = alter(&channel.topic, message.sequence, &message.data);
-        w.write_to_known_channel(&header, &data).unwrap();
-    }
-    w.finish().unwrap();
-    w.into_inner().into_inner()
-}
-
-const PLAIN: Layout = Layout {
-    compression: None,
-    chunk_size: None,
-    id_offset: 1,
-};
 
 #[test]
 fn an_altered_response_value_is_a_mismatch_naming_the_field() {
@@ -95,8 +27,8 @@ fn an_altered_response_value_is_a_mismatch_naming_the_field() {
     let call = altered_call.expect("the recording has a ReportAccuracy response");
     let report = replay::replay_bytes(&bytes).unwrap();
     let mismatch = report
-        .mismatch
-        .clone()
+        .first_mismatch()
+        .cloned()
         .expect("an altered value must not replay OK");
     assert_eq!(mismatch.call, call);
     assert_eq!(mismatch.rpc, "ReportAccuracy");
@@ -127,7 +59,7 @@ fn an_altered_status_message_is_a_mismatch() {
         status.message.push('!');
         status.encode_to_vec()
     });
-    let m = replay::replay_bytes(&bytes).unwrap().mismatch.unwrap();
+    let m = replay::replay_bytes(&bytes).unwrap().mismatches.remove(0);
     assert_eq!(m.rpc, "Calibrate");
     assert_eq!(m.difference.path, "message");
 }

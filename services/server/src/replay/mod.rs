@@ -9,12 +9,19 @@
 //! * Streaming calls stay open while later calls run, as they did when recorded: before each
 //!   call, every open stream is read up to the responses recorded before that call's request
 //!   (by log time). A stream the client cancelled is cancelled after the same responses.
-//! * The first difference ends the replay: later calls would only repeat its consequences.
+//! * The first difference ends the replay ([`ReplayMode::FirstDifference`]): later calls would
+//!   only repeat its consequences. [`ReplayMode::AllDifferences`] (`holoplan replay --diff`)
+//!   runs to the end and reports every differing call with its first difference.
+//! * A recording this build cannot replay faithfully is refused ([`Refusal`], never a
+//!   mismatch): a recorder format version outside [`REPLAYABLE_FORMAT_VERSIONS`], or a robot
+//!   model whose digest differs from the recorded one (checked when CreateSession is replayed,
+//!   before its answer is compared).
 //! * A recording that lost records (`holoplan.fault`) is refused; one cut short by a crash
 //!   replays what it holds.
 //! * [`rerecord_bytes`] runs the same requests against a recording server instead (the recorded
 //!   config, clock and id): what `holoplan replay --update` writes over a golden file.
 
+pub mod batch;
 mod calls;
 pub mod golden;
 mod robot;
@@ -22,6 +29,7 @@ mod robot;
 use std::{
     collections::BTreeMap,
     fmt,
+    ops::RangeInclusive,
     path::{Path, PathBuf},
     sync::Arc,
     time::Duration,
@@ -45,6 +53,58 @@ use calls::{ByteStream, Started, status_record};
 /// How long (on the replay's paused clock) a stream may stay silent before the replay gives up
 /// on it: only a stream that diverged from its recording waits that long.
 const STREAM_STALL: Duration = Duration::from_secs(3600);
+
+/// The recorder format versions this build replays (the policy is in recordings/README.md,
+/// "Compatibility"): only the layout it writes, because every layout change so far also changed
+/// what a recorded call holds.
+pub const REPLAYABLE_FORMAT_VERSIONS: RangeInclusive<u32> =
+    holoplan_recorder::FORMAT_VERSION..=holoplan_recorder::FORMAT_VERSION;
+
+/// How far a replay goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ReplayMode {
+    /// Stop at the first differing call (`holoplan replay`).
+    #[default]
+    FirstDifference,
+    /// Run every call and report each differing one (`holoplan replay --diff`).
+    AllDifferences,
+}
+
+/// Why this build refuses to replay a recording: it was made by a build whose answers this one
+/// cannot be expected to reproduce, so a comparison would only report that.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum Refusal {
+    /// The recording's layout version is not one this build reads as recorded.
+    #[error(
+        "recorder format version {recorded}; this build replays format versions {}..={}",
+        REPLAYABLE_FORMAT_VERSIONS.start(),
+        REPLAYABLE_FORMAT_VERSIONS.end()
+    )]
+    FormatVersion {
+        /// The recorded `format_version`.
+        recorded: u32,
+    },
+    /// The session's robot model in this build is not the one recorded.
+    #[error(
+        "recorded robot model digest {recorded:?}; this build's model has digest {this_build:?}"
+    )]
+    RobotModel {
+        /// The recorded `robot_model_digest`.
+        recorded: String,
+        /// The digest of the model this build gives the replayed session.
+        this_build: String,
+    },
+}
+
+impl Refusal {
+    /// A short machine-readable name (`format_version`, `robot_model`).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::FormatVersion { .. } => "format_version",
+            Self::RobotModel { .. } => "robot_model",
+        }
+    }
+}
 
 /// Why a recording could not be replayed (a difference is not an error: see [`ReplayReport`]).
 #[derive(Debug, thiserror::Error)]
@@ -107,6 +167,9 @@ pub enum ReplayError {
     /// The replay's runtime did not start.
     #[error("cannot start the replay runtime: {0}")]
     Runtime(std::io::Error),
+    /// This build does not replay the recording (not a difference: see [`Refusal`]).
+    #[error("refused: {0}")]
+    Refused(#[from] Refusal),
     /// Re-recording (`--update`) failed.
     #[error("re-recording: {reason}")]
     Rerecord {
@@ -126,51 +189,86 @@ pub struct ReplayReport {
     pub responses: usize,
     /// Robot feedback records served.
     pub robot_feedback: usize,
-    /// The first difference, if any.
-    pub mismatch: Option<Mismatch>,
+    /// The differing calls in call order, each with its first difference: at most one in
+    /// [`ReplayMode::FirstDifference`].
+    pub mismatches: Vec<Mismatch>,
 }
 
 impl ReplayReport {
     /// Whether every call reproduced its recording.
     pub fn is_ok(&self) -> bool {
-        self.mismatch.is_none()
+        self.mismatches.is_empty()
+    }
+
+    /// The first differing call, if any.
+    pub fn first_mismatch(&self) -> Option<&Mismatch> {
+        self.mismatches.first()
     }
 }
 
+/// `call 7 PlanCandidates response[0]: path: expected .. got ..`.
+pub fn mismatch_line(m: &Mismatch) -> String {
+    format!(
+        "call {} {} {}: {}",
+        m.call, m.rpc, m.message_index, m.difference
+    )
+}
+
 impl fmt::Display for ReplayReport {
-    /// `N calls, M responses` or the mismatch (`call 7 PlanCandidates response[0]: ...`).
+    /// `N calls, M responses` or the first mismatch (`call 7 PlanCandidates response[0]: ...`),
+    /// followed by how many more calls differ.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match &self.mismatch {
-            None => write!(f, "{} calls, {} responses", self.calls, self.responses),
-            Some(m) => write!(
+        match self.mismatches.as_slice() {
+            [] => write!(f, "{} calls, {} responses", self.calls, self.responses),
+            [m] => f.write_str(&mismatch_line(m)),
+            [m, rest @ ..] => write!(
                 f,
-                "call {} {} {}: {}",
-                m.call, m.rpc, m.message_index, m.difference
+                "{} (and {} more differing calls)",
+                mismatch_line(m),
+                rest.len()
             ),
         }
     }
 }
 
-/// Replays the recording in `path`.
+/// Replays the recording in `path` up to its first difference.
 pub fn replay_file(path: &Path) -> Result<ReplayReport, ReplayError> {
+    replay_file_in(path, ReplayMode::FirstDifference)
+}
+
+/// Replays the recording in `path` in `mode`.
+pub fn replay_file_in(path: &Path, mode: ReplayMode) -> Result<ReplayReport, ReplayError> {
     let bytes = std::fs::read(path).map_err(|source| ReplayError::Io {
         path: path.to_owned(),
         source,
     })?;
-    replay_bytes(&bytes)
+    replay_bytes_in(&bytes, mode)
 }
 
-/// Replays a recording from its bytes, on a runtime of its own with a paused clock (do not call
-/// it from inside a runtime; use [`replay_recording`] there).
+/// Replays a recording from its bytes up to its first difference (see [`replay_bytes_in`]).
 pub fn replay_bytes(bytes: &[u8]) -> Result<ReplayReport, ReplayError> {
-    let recording = read_session(bytes)?;
-    paused_runtime()?.block_on(replay_recording(&recording))
+    replay_bytes_in(bytes, ReplayMode::FirstDifference)
 }
 
-/// Replays `recording` on the current runtime, which should have its clock paused
-/// (`tokio::time::pause`) so simulated motion takes no real time and stays reproducible.
+/// Replays a recording from its bytes in `mode`, on a runtime of its own with a paused clock
+/// (do not call it from inside a runtime; use [`replay_recording_in`] there).
+pub fn replay_bytes_in(bytes: &[u8], mode: ReplayMode) -> Result<ReplayReport, ReplayError> {
+    let recording = read_session(bytes)?;
+    paused_runtime()?.block_on(replay_recording_in(&recording, mode))
+}
+
+/// Replays `recording` up to its first difference (see [`replay_recording_in`]).
 pub async fn replay_recording(recording: &Recording) -> Result<ReplayReport, ReplayError> {
-    run(recording, None).await
+    replay_recording_in(recording, ReplayMode::FirstDifference).await
+}
+
+/// Replays `recording` in `mode` on the current runtime, which should have its clock paused
+/// (`tokio::time::pause`) so simulated motion takes no real time and stays reproducible.
+pub async fn replay_recording_in(
+    recording: &Recording,
+    mode: ReplayMode,
+) -> Result<ReplayReport, ReplayError> {
+    run(recording, None, mode).await
 }
 
 /// Runs the recording's requests against a server recording with the recorded config, clock
@@ -179,7 +277,10 @@ pub async fn replay_recording(recording: &Recording) -> Result<ReplayReport, Rep
 pub fn rerecord_bytes(bytes: &[u8]) -> Result<(ReplayReport, Vec<u8>), ReplayError> {
     let recording = read_session(bytes)?;
     let dir = scratch_dir()?;
-    let result = paused_runtime()?.block_on(run(&recording, Some(&dir.path)));
+    // Every request runs, whatever differs: stopping at a difference would write a recording
+    // cut short at it.
+    let result =
+        paused_runtime()?.block_on(run(&recording, Some(&dir.path), ReplayMode::AllDifferences));
     let report = result?;
     let file = holoplan_recorder::session_file_path(&dir.path, &report.session_id)?;
     let new = std::fs::read(&file).map_err(|source| ReplayError::Io { path: file, source })?;
@@ -378,22 +479,32 @@ impl OpenStream<'_> {
     }
 }
 
-/// Counts what matched; holds the descriptor pools of the response types (each schema record
-/// carries only its own type's files).
+/// Counts what was compared and keeps the differences; holds the descriptor pools of the
+/// response types (each schema record carries only its own type's files).
 struct Tally<'a> {
     recording: &'a Recording,
+    mode: ReplayMode,
     pools: BTreeMap<String, DescriptorPool>,
     calls: usize,
     responses: usize,
+    mismatches: Vec<Mismatch>,
+}
+
+/// Whether the replay goes on after a comparison.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Next {
+    Continue,
+    Stop,
 }
 
 impl Tally<'_> {
+    /// Compares one call; a difference stops the replay in [`ReplayMode::FirstDifference`].
     fn compare(
         &mut self,
         expected: &RecordedCall,
         responses: &[Vec<u8>],
         status: &RpcStatusRecord,
-    ) -> Result<Result<(), Mismatch>, ReplayError> {
+    ) -> Result<Next, ReplayError> {
         let message_type = expected
             .responses
             .first()
@@ -405,22 +516,36 @@ impl Tally<'_> {
             self.pools.insert(message_type.to_owned(), pool);
         }
         let Some(pool) = self.pools.get(message_type) else {
-            return Ok(Ok(()));
+            return Ok(Next::Continue);
         };
         if let Err(m) = compare_calls(pool, expected, responses, status) {
-            return Ok(Err(m));
+            self.mismatches.push(m);
+            return Ok(match self.mode {
+                ReplayMode::FirstDifference => Next::Stop,
+                ReplayMode::AllDifferences => {
+                    self.calls += 1;
+                    Next::Continue
+                }
+            });
         }
         self.calls += 1;
         self.responses += expected.responses.len();
-        Ok(Ok(()))
+        Ok(Next::Continue)
     }
 }
 
 async fn run(
     recording: &Recording,
     record_into: Option<&Path>,
+    mode: ReplayMode,
 ) -> Result<ReplayReport, ReplayError> {
     let metadata = recording.metadata.as_ref().ok_or(ReplayError::NoMetadata)?;
+    if !REPLAYABLE_FORMAT_VERSIONS.contains(&metadata.format_version) {
+        return Err(Refusal::FormatVersion {
+            recorded: metadata.format_version,
+        }
+        .into());
+    }
     let dropped = recording.dropped_records();
     if dropped > 0 {
         return Err(ReplayError::Lossy { dropped });
@@ -442,20 +567,25 @@ async fn run(
         calls: 0,
         responses: 0,
         robot_feedback: recording.robot_feedback.len(),
-        mismatch: None,
+        mismatches: Vec::new(),
     };
     if recording.calls.is_empty() {
         return Ok(report);
     }
     let mut tally = Tally {
         recording,
+        mode,
         pools: BTreeMap::new(),
         calls: 0,
         responses: 0,
+        mismatches: Vec::new(),
     };
-    let outcome = feed(recording, &service, &robot, &mut tally).await;
+    let outcome = feed(recording, metadata, &state, &service, &robot, &mut tally).await;
     report.calls = tally.calls;
     report.responses = tally.responses;
+    // Streams end in their own order: report the differing calls in call order.
+    tally.mismatches.sort_by_key(|m| m.call);
+    report.mismatches = tally.mismatches;
     // The session's recording (when re-recording) is finished whatever the outcome.
     if let Ok(handle) = state.sessions.remove(&metadata.session_id) {
         let session = handle.lock().await;
@@ -465,19 +595,40 @@ async fn run(
             })?;
         }
     }
-    match outcome? {
-        Ok(()) => {}
-        Err(m) => report.mismatch = Some(m),
-    }
+    outcome?;
     Ok(report)
+}
+
+/// Refuses the replay when the session the replayed CreateSession opened plans with another
+/// robot model than the recorded one (this build's built-in model changed, say): every answer
+/// would differ for that reason alone.
+async fn check_robot_model(
+    state: &ServerState,
+    metadata: &SessionMetadata,
+) -> Result<(), ReplayError> {
+    // No session: CreateSession failed, and comparing its answer reports that.
+    let Ok(handle) = state.sessions.get(&metadata.session_id) else {
+        return Ok(());
+    };
+    let this_build = handle.lock().await.spec.model.digest_hex().to_owned();
+    if this_build == metadata.robot_model_digest {
+        return Ok(());
+    }
+    Err(Refusal::RobotModel {
+        recorded: metadata.robot_model_digest.clone(),
+        this_build,
+    }
+    .into())
 }
 
 async fn feed(
     recording: &Recording,
+    metadata: &SessionMetadata,
+    state: &ServerState,
     service: &HoloPlanService,
     robot: &RecordedRobot,
     tally: &mut Tally<'_>,
-) -> Result<Result<(), Mismatch>, ReplayError> {
+) -> Result<(), ReplayError> {
     let mut open: Vec<OpenStream<'_>> = Vec::new();
     let calls = &recording.calls;
     for (i, expected) in calls.iter().enumerate() {
@@ -485,8 +636,8 @@ async fn feed(
         for stream in &mut open {
             stream.advance(Some(expected.request.log_time_ns)).await;
         }
-        if let Err(m) = close_finished(&mut open, tally)? {
-            return Ok(Err(m));
+        if close_finished(&mut open, tally)? == Next::Stop {
+            return Ok(());
         }
         robot.set_call(expected.call);
         let started = calls::start(
@@ -496,6 +647,9 @@ async fn feed(
             &expected.request.data,
         )
         .await?;
+        if expected.rpc == "CreateSession" {
+            check_robot_model(state, metadata).await?;
+        }
         let (responses, status) = match started {
             Started::Unary(Ok(response)) => (vec![response], RpcStatusRecord::ok()),
             Started::Unary(Err(status)) | Started::Stream(Err(status)) => {
@@ -510,27 +664,28 @@ async fn feed(
                 };
                 stream.advance(next_request_ns).await;
                 open.push(stream);
-                if let Err(m) = close_finished(&mut open, tally)? {
-                    return Ok(Err(m));
+                if close_finished(&mut open, tally)? == Next::Stop {
+                    return Ok(());
                 }
                 continue;
             }
         };
-        if let Err(m) = tally.compare(expected, &responses, &status)? {
-            return Ok(Err(m));
+        if tally.compare(expected, &responses, &status)? == Next::Stop {
+            return Ok(());
         }
     }
     for stream in &mut open {
         stream.advance(None).await;
     }
-    close_finished(&mut open, tally)
+    close_finished(&mut open, tally).map(|_| ())
 }
 
-/// Compares and drops the streams that ended (the first mismatch wins).
+/// Compares and drops the streams that ended (in the first-difference mode, the first
+/// difference ends the replay).
 fn close_finished(
     open: &mut Vec<OpenStream<'_>>,
     tally: &mut Tally<'_>,
-) -> Result<Result<(), Mismatch>, ReplayError> {
+) -> Result<Next, ReplayError> {
     let mut i = 0;
     while i < open.len() {
         let stream = &open[i];
@@ -538,11 +693,11 @@ fn close_finished(
             i += 1;
             continue;
         };
-        let outcome = tally.compare(stream.expected, &stream.got, status)?;
+        let next = tally.compare(stream.expected, &stream.got, status)?;
         open.remove(i);
-        if outcome.is_err() {
-            return Ok(outcome);
+        if next == Next::Stop {
+            return Ok(next);
         }
     }
-    Ok(Ok(()))
+    Ok(Next::Continue)
 }
