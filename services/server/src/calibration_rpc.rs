@@ -20,10 +20,10 @@ use holoplan_proto::{
 use prost::Message;
 
 use crate::{
+    call::Call,
     error::ServiceError,
     frames::SessionFrames,
     session::{FlowState, Session, SessionCalibration},
-    state::ServerState,
 };
 
 /// Default outlier threshold of a Calibrate request, metres.
@@ -31,12 +31,10 @@ pub(crate) const DEFAULT_OUTLIER_THRESHOLD_M: f64 = 0.02;
 /// Default RMS limit of a fit, metres.
 pub(crate) const DEFAULT_MAX_RMS_M: f64 = calibration::DEFAULT_MAX_RMS_M;
 
-/// Calibrate on `session`. `measured_tool_position` supplies the tool position of the robot's
-/// measured joints for pairs that ask for it.
+/// Calibrate on the call's session. Pairs that ask for it get the tool position of the robot's
+/// measured joints.
 pub(crate) async fn calibrate(
-    state: &ServerState,
-    session: &mut Session,
-    sequence: u64,
+    call: &mut Call,
     request: &mut pb::CalibrateRequest,
 ) -> Result<pb::CalibrateResponse, ServiceError> {
     // The robot is read once, before anything else, if any pair asks for its tool position.
@@ -45,8 +43,8 @@ pub(crate) async fn calibrate(
         .iter()
         .any(|p| p.use_measured_tool_position)
     {
-        let joints =
-            crate::robot_rpc::measured_joints(state, session, sequence, "Calibrate").await?;
+        let joints = call.measured_joints().await?;
+        let session = &call.session;
         session
             .spec
             .model
@@ -60,6 +58,7 @@ pub(crate) async fn calibrate(
     } else {
         None
     };
+    let (state, sequence, session) = (&*call.state, call.sequence, &mut *call.session);
     let root = FieldPath::root();
     let total = request.point_pairs.len() + request.pose_pairs.len();
     let limit = state.config.limits.max_calibration_pairs;
@@ -243,12 +242,12 @@ fn calibration_error(session: &Session, error: CalibrationError) -> ServiceError
     }
 }
 
-/// ReportAccuracy on `session`.
+/// ReportAccuracy on the call's session.
 pub(crate) fn report_accuracy(
-    state: &ServerState,
-    session: &Session,
-    request: &pb::ReportAccuracyRequest,
+    call: &mut Call,
+    request: &mut pb::ReportAccuracyRequest,
 ) -> Result<pb::ReportAccuracyResponse, ServiceError> {
+    let (state, session) = (&*call.state, &*call.session);
     let root = FieldPath::root();
     convert::at_most(
         &root.field("samples"),

@@ -22,6 +22,7 @@ use holoplan_proto::{
 };
 
 use crate::{
+    call::Call,
     error::ServiceError,
     frames::SessionFrames,
     session::{FlowState, Session, StoredTrajectory},
@@ -347,13 +348,12 @@ fn u32_of(i: usize) -> u32 {
     u32::try_from(i).unwrap_or(u32::MAX)
 }
 
-/// SolveIK on the session.
+/// SolveIK on the call's session.
 pub(crate) async fn solve_ik(
-    state: &ServerState,
-    session: &mut Session,
-    sequence: u64,
+    call: &mut Call,
     request: &mut pb::SolveIkRequest,
 ) -> Result<pb::SolveIkResponse, ServiceError> {
+    let (state, sequence, session) = (&*call.state, call.sequence, &mut *call.session);
     let solve = prepare(state, session, sequence, request).await?;
     let scene = session.scene.clone();
     let max_objects = state.config.limits.max_scene_objects;

@@ -10,7 +10,8 @@
 //! - [`stack`]: the tower stack around every HoloPlan call (load shedding, deadlines, spans).
 //! - [`error`]: the one error -> `tonic::Status` table.
 //! - [`session`]: sessions, their state machine and the session table.
-//! - [`service`]: the RPC handlers.
+//! - `call`: one call from its start to its recorded answer (the shape every RPC shares).
+//! - [`service`]: one short delegation per RPC.
 //! - `robot_rpc`: the robot RPCs (Execute with its checks and watchdog, Stop, state).
 //! - [`selection_rpc`]: SelectPath, hologram-motion selection, selection events.
 //! - [`recording`] / [`replay`]: session recordings and their bit-for-bit replay.
@@ -18,6 +19,7 @@
 
 pub mod auth;
 mod calibration_rpc;
+mod call;
 pub mod config;
 pub mod error;
 pub mod frames;
@@ -34,6 +36,7 @@ pub mod session;
 mod sessions_rpc;
 pub mod stack;
 pub mod state;
+mod wire;
 
 use std::{future::Future, sync::Arc};
 

@@ -28,6 +28,7 @@ use holoplan_proto::{
 };
 
 use crate::{
+    call::{Call, StreamSink},
     error::ServiceError,
     frames::SessionFrames,
     session::{self, FlowState, Session, StoredCandidate, StoredPlan},
@@ -212,10 +213,10 @@ fn planner_field_error(message: &str) -> ServiceError {
 
 /// UpdateScene.
 pub(crate) fn update_scene(
-    state: &ServerState,
-    session: &mut Session,
-    request: &pb::UpdateSceneRequest,
+    call: &mut Call,
+    request: &mut pb::UpdateSceneRequest,
 ) -> Result<pb::UpdateSceneResponse, ServiceError> {
+    let (state, session) = (&*call.state, &mut *call.session);
     let root = FieldPath::root();
     let wire = convert::required(&root.field("scene"), request.scene.as_ref())?;
     let frames = SessionFrames::of(session);
@@ -257,15 +258,84 @@ pub(crate) struct PreparedPlan {
     plan_id: String,
 }
 
+/// PlanCandidates: the plan, stored in the session, in one answer.
+pub(crate) async fn plan_candidates(
+    call: &mut Call,
+    request: &mut pb::PlanCandidatesRequest,
+) -> Result<pb::PlanCandidatesResponse, ServiceError> {
+    let deadline = grpc_timeout(&call.metadata);
+    let prepared = prepare_plan(call, request, false)?;
+    let guard = StopGuard::new(deadline);
+    let outcome = run_plan(&prepared, guard.flag(), |_| {}).await?;
+    Ok(store_plan(&mut call.session, &prepared, &outcome, request))
+}
+
+/// StreamCandidates, before its stream: the request checked and its effective values filled in.
+pub(crate) fn prepare_stream(
+    call: &mut Call,
+    request: &mut pb::PlanCandidatesRequest,
+) -> Result<PreparedPlan, ServiceError> {
+    prepare_plan(call, request, true)
+}
+
+/// StreamCandidates' stream: each candidate as it is final, then the plan stored in the session
+/// (locked all along: calls on one session are serialised). A client gone away stops the
+/// planner; what it found is still stored and recorded.
+pub(crate) async fn stream_candidates(
+    mut call: Call,
+    mut request: pb::PlanCandidatesRequest,
+    prepared: PreparedPlan,
+    mut sink: StreamSink<pb::StreamCandidatesResponse>,
+) -> (Call, pb::PlanCandidatesRequest, Option<tonic::Status>) {
+    let guard = StopGuard::new(grpc_timeout(&call.metadata));
+    let stop = guard.flag();
+    let (found_tx, mut found_rx) = tokio::sync::mpsc::unbounded_channel();
+    let run = run_plan(&prepared, guard.flag(), move |c| {
+        let _ = found_tx.send(c.clone());
+    });
+    let plan_id = prepared.plan_id.clone();
+    let total = prepared.request.candidates;
+    let seed = request.seed.unwrap_or_default();
+    let forward = async {
+        let mut client_gone = false;
+        while let Some(c) = found_rx.recv().await {
+            let message = pb::StreamCandidatesResponse {
+                plan_id: plan_id.clone(),
+                seed,
+                total,
+                candidate: Some(candidate_to_wire(&plan_id, &c)),
+            };
+            if !sink.send(message).await && !client_gone {
+                client_gone = true;
+                stop.store(true, Ordering::Relaxed);
+            }
+        }
+        client_gone
+    };
+    let (outcome, client_gone) = tokio::join!(run, forward);
+    let status = match outcome {
+        Ok(outcome) => {
+            let answer = store_plan(&mut call.session, &prepared, &outcome, &mut request);
+            call.record_side_channels(&answer);
+            client_gone.then(|| tonic::Status::cancelled("the client went away"))
+        }
+        Err(e) => {
+            let status = tonic::Status::from(e);
+            sink.fail(&status).await;
+            Some(status)
+        }
+    };
+    (call, request, status)
+}
+
 /// Validates a PlanCandidates request against the session, filling in the effective values
 /// (seed, candidates, budgets). An inline scene becomes the session's scene.
-pub(crate) fn prepare_plan(
-    state: &ServerState,
-    session: &mut Session,
-    sequence: u64,
+fn prepare_plan(
+    call: &mut Call,
     request: &mut pb::PlanCandidatesRequest,
     streamed: bool,
 ) -> Result<PreparedPlan, ServiceError> {
+    let (state, sequence, session) = (&*call.state, call.sequence, &mut *call.session);
     let root = FieldPath::root();
     let limits = &state.config.limits;
     session.require_state(
@@ -462,7 +532,7 @@ pub(crate) fn prepare_plan(
 }
 
 /// Raises `stop` when dropped (the call was cancelled) or when `deadline` is near.
-pub(crate) struct StopGuard {
+struct StopGuard {
     stop: Arc<AtomicBool>,
     timer: Option<tokio::task::JoinHandle<()>>,
 }
@@ -470,7 +540,7 @@ pub(crate) struct StopGuard {
 impl StopGuard {
     /// A guard raising `stop` at 80% of `deadline`, if any (the rest is left for smoothing,
     /// reachability and the answer).
-    pub(crate) fn new(deadline: Option<Duration>) -> Self {
+    fn new(deadline: Option<Duration>) -> Self {
         let stop = Arc::new(AtomicBool::new(false));
         let timer = deadline.map(|d| {
             let stop = stop.clone();
@@ -483,7 +553,7 @@ impl StopGuard {
     }
 
     /// The flag the planner polls.
-    pub(crate) fn flag(&self) -> Arc<AtomicBool> {
+    fn flag(&self) -> Arc<AtomicBool> {
         self.stop.clone()
     }
 }
@@ -515,7 +585,7 @@ pub(crate) fn grpc_timeout(metadata: &tonic::metadata::MetadataMap) -> Option<Du
 
 /// Runs a prepared plan on the blocking pool, calling `on_candidate` (from that thread) with
 /// each candidate in order as it is final.
-pub(crate) async fn run_plan(
+async fn run_plan(
     prepared: &PreparedPlan,
     stop: Arc<AtomicBool>,
     mut on_candidate: impl FnMut(&candidates::Candidate) + Send + 'static,
@@ -600,7 +670,7 @@ fn finite_or_max(v: f64) -> f64 {
 
 /// Stores a finished plan in the session and fills the effective request's per-candidate
 /// counts (what actually ran, so a replay runs exactly that).
-pub(crate) fn store_plan(
+fn store_plan(
     session: &mut Session,
     prepared: &PreparedPlan,
     outcome: &PlanOutcome,
@@ -662,14 +732,4 @@ pub(crate) fn store_plan(
         diversity_threshold_m: prepared.request.tuning.diversity.threshold_m,
         tool_clearance_m: outcome.tool_clearance_m,
     }
-}
-
-/// The plan id a prepared plan will have.
-pub(crate) fn plan_id(prepared: &PreparedPlan) -> String {
-    prepared.plan_id.clone()
-}
-
-/// Candidates a prepared plan will produce.
-pub(crate) fn candidate_count(prepared: &PreparedPlan) -> u32 {
-    prepared.request.candidates
 }

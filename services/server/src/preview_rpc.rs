@@ -29,7 +29,7 @@ use holoplan_proto::{
 };
 use prost::Message;
 
-use crate::{error::ServiceError, session::Session, state::ServerState};
+use crate::{call::Call, error::ServiceError, session::Session, state::ServerState};
 
 /// Samples of a preview when the request says 0.
 pub(crate) const DEFAULT_PREVIEW_SAMPLES: usize = 30;
@@ -41,8 +41,16 @@ struct JointPath {
     reachable: Vec<bool>,
 }
 
-/// Preview on `session` (call `sequence`).
+/// Preview on the call's session.
 pub(crate) async fn preview(
+    call: &mut Call,
+    request: &mut pb::PreviewRequest,
+) -> Result<pb::PreviewResponse, ServiceError> {
+    preview_on(&call.state, &call.session, call.sequence, request).await
+}
+
+/// Preview on `session` (call `sequence`).
+async fn preview_on(
     state: &ServerState,
     session: &Session,
     sequence: u64,
@@ -329,7 +337,7 @@ mod tests {
         let mut s = session_with(FlowState::Planned, None);
         let model = s.spec.model.clone();
         s.plan = Some(reachable_plan(&state, &model).await);
-        let r = preview(
+        let r = preview_on(
             &state,
             &s,
             3,
@@ -367,7 +375,7 @@ mod tests {
             assert!((got.z - expected.z).abs() < 1e-9);
         }
         // Deterministic for the same call.
-        let again = preview(
+        let again = preview_on(
             &state,
             &s,
             3,
@@ -415,7 +423,7 @@ mod tests {
                 half_extents_m: holoplan_planner::math::Vec3::new(0.05, 0.05, 0.05),
             },
         });
-        let r = preview(
+        let r = preview_on(
             &state,
             &s,
             2,
@@ -444,7 +452,7 @@ mod tests {
     async fn refusals_name_the_field_state_or_id() {
         let state = server_state();
         let s = session_with(FlowState::Created, None);
-        let e = preview(
+        let e = preview_on(
             &state,
             &s,
             1,
@@ -458,7 +466,7 @@ mod tests {
         let mut plan = plan_with(2);
         plan.candidates[1].wire.status = pb::CandidateStatus::NoPath as i32;
         let s = session_with(FlowState::Planned, Some(plan));
-        let e = preview(
+        let e = preview_on(
             &state,
             &s,
             1,
@@ -476,7 +484,7 @@ mod tests {
             ),
             "{e}"
         );
-        let e = preview(
+        let e = preview_on(
             &state,
             &s,
             1,
@@ -485,7 +493,7 @@ mod tests {
         .await
         .unwrap_err();
         assert!(e.to_string().contains("NO_PATH"), "{e}");
-        let e = preview(
+        let e = preview_on(
             &state,
             &s,
             1,
@@ -505,7 +513,7 @@ mod tests {
         );
         let mut none = request(Source::TrajectoryId(String::new()), 0);
         none.source = None;
-        let e = preview(&state, &s, 1, &none).await.unwrap_err();
+        let e = preview_on(&state, &s, 1, &none).await.unwrap_err();
         assert!(e.to_string().starts_with("source:"), "{e}");
     }
 
@@ -517,7 +525,7 @@ mod tests {
         s.plan = Some(reachable_plan(&state, &model).await);
         let limit = state.config.limits.max_samples;
         let past = u32::try_from(limit + 1).unwrap();
-        let e = preview(
+        let e = preview_on(
             &state,
             &s,
             1,
@@ -530,7 +538,7 @@ mod tests {
         // At the limit the count is accepted; it either fits the message limit or is refused
         // naming how many fit.
         let at = u32::try_from(limit).unwrap();
-        match preview(
+        match preview_on(
             &state,
             &s,
             1,
@@ -548,7 +556,7 @@ mod tests {
                     .and_then(|t| t.split_whitespace().next())
                     .and_then(|n| n.parse().ok())
                     .unwrap();
-                let r = preview(
+                let r = preview_on(
                     &state,
                     &s,
                     1,

@@ -25,6 +25,7 @@ use tokio::sync::broadcast;
 use tokio_stream::{Stream, StreamExt, wrappers::BroadcastStream};
 
 use crate::{
+    call::Call,
     error::ServiceError,
     session::{FlowState, Session, StoredCandidate, StoredPlan},
     state::ServerState,
@@ -156,8 +157,16 @@ fn selected_event(selection: &pb::Selection, displacement_m: Option<f64>) -> pb:
     }
 }
 
-/// SelectPath on `session`.
+/// SelectPath on the call's session.
 pub(crate) fn select_path(
+    call: &mut Call,
+    request: &mut pb::SelectPathRequest,
+) -> Result<pb::SelectPathResponse, ServiceError> {
+    select_path_on(&mut call.session, request)
+}
+
+/// SelectPath on `session`.
+fn select_path_on(
     session: &mut Session,
     request: &pb::SelectPathRequest,
 ) -> Result<pb::SelectPathResponse, ServiceError> {
@@ -184,8 +193,16 @@ pub(crate) fn select_path(
     })
 }
 
-/// ReportHologramMotion on `session`.
+/// ReportHologramMotion on the call's session.
 pub(crate) fn report_hologram_motion(
+    call: &mut Call,
+    request: &mut pb::ReportHologramMotionRequest,
+) -> Result<pb::ReportHologramMotionResponse, ServiceError> {
+    report_hologram_motion_on(&call.state, &mut call.session, request)
+}
+
+/// ReportHologramMotion on `session`.
+fn report_hologram_motion_on(
     state: &ServerState,
     session: &mut Session,
     request: &pb::ReportHologramMotionRequest,
@@ -277,8 +294,20 @@ pub(crate) fn report_hologram_motion(
     })
 }
 
-/// WatchSelection on `session`: the events broadcast from now until the session closes.
+/// WatchSelection on the call's session: the events broadcast from now until the session
+/// closes. Subscribed under the session lock, so no event after this call is missed.
 pub(crate) fn watch_selection(
+    call: &mut Call,
+    _request: &mut pb::WatchSelectionRequest,
+) -> Result<
+    impl Stream<Item = Result<pb::SelectionEvent, ServiceError>> + Send + 'static + use<>,
+    ServiceError,
+> {
+    Ok(watch_selection_on(&call.session))
+}
+
+/// The selection events of `session` from now on.
+fn watch_selection_on(
     session: &Session,
 ) -> impl Stream<Item = Result<pb::SelectionEvent, ServiceError>> + Send + 'static + use<> {
     let session_id = session.id.clone();
@@ -381,7 +410,7 @@ pub(crate) mod tests {
     fn select_by_id_sets_the_selection_moves_the_state_and_broadcasts() {
         let mut s = session_with(FlowState::Planned, Some(plan_with(3)));
         let mut rx = s.selection_tracker.subscribe();
-        let r = select_path(&mut s, &select("plan-1.c2")).unwrap();
+        let r = select_path_on(&mut s, &select("plan-1.c2")).unwrap();
         let sel = r.selection.unwrap();
         assert_eq!(sel.candidate_id, "plan-1.c2");
         assert_eq!(sel.plan_id, "plan-1");
@@ -396,10 +425,10 @@ pub(crate) mod tests {
     #[test]
     fn a_new_selection_drops_solved_trajectories() {
         let mut s = session_with(FlowState::Planned, Some(plan_with(2)));
-        select_path(&mut s, &select("plan-1.c0")).unwrap();
+        select_path_on(&mut s, &select("plan-1.c0")).unwrap();
         s.trajectories.insert("traj-1".into(), trajectory("traj-1"));
         s.state = FlowState::Solved;
-        select_path(&mut s, &select("plan-1.c1")).unwrap();
+        select_path_on(&mut s, &select("plan-1.c1")).unwrap();
         assert!(s.trajectories.is_empty());
         assert_eq!(s.state, FlowState::Selected);
     }
@@ -407,7 +436,7 @@ pub(crate) mod tests {
     #[test]
     fn select_refusals_name_the_state_or_the_id() {
         let mut s = session_with(FlowState::Created, None);
-        let e = select_path(&mut s, &select("plan-1.c0")).unwrap_err();
+        let e = select_path_on(&mut s, &select("plan-1.c0")).unwrap_err();
         assert!(matches!(e, ServiceError::FailedPrecondition { .. }));
         assert!(e.to_string().contains("SESSION_CREATED"), "{e}");
         assert!(e.to_string().contains("PlanCandidates"), "{e}");
@@ -417,7 +446,7 @@ pub(crate) mod tests {
         plan.candidates[1].path.clear();
         let mut s = session_with(FlowState::Planned, Some(plan));
         for id in ["plan-1.c9", "plan-0.c0", "other-session.c0"] {
-            let e = select_path(&mut s, &select(id)).unwrap_err();
+            let e = select_path_on(&mut s, &select(id)).unwrap_err();
             assert!(
                 matches!(
                     e,
@@ -429,18 +458,18 @@ pub(crate) mod tests {
                 "{e}"
             );
         }
-        let e = select_path(&mut s, &select("")).unwrap_err();
+        let e = select_path_on(&mut s, &select("")).unwrap_err();
         assert!(matches!(e, ServiceError::InvalidArgument(_)), "{e}");
-        let e = select_path(&mut s, &select("plan-1.c1")).unwrap_err();
+        let e = select_path_on(&mut s, &select("plan-1.c1")).unwrap_err();
         assert!(matches!(e, ServiceError::FailedPrecondition { .. }));
         assert!(e.to_string().contains("NO_PATH"), "{e}");
         assert!(e.to_string().contains("SESSION_PLANNED"), "{e}");
         assert!(s.selection.is_none());
 
         s.state = FlowState::Executing;
-        let e = select_path(&mut s, &select("plan-1.c0")).unwrap_err();
+        let e = select_path_on(&mut s, &select("plan-1.c0")).unwrap_err();
         assert!(e.to_string().contains("SESSION_EXECUTING"), "{e}");
-        let e = report_hologram_motion(
+        let e = report_hologram_motion_on(
             &server_state(),
             &mut s,
             &pb::ReportHologramMotionRequest::default(),
@@ -456,7 +485,7 @@ pub(crate) mod tests {
         // Nothing selected: nothing to clear.
         s.invalidate_and_notify(FlowState::Planned, "a new plan");
         assert!(rx.try_recv().is_err());
-        select_path(&mut s, &select("plan-1.c1")).unwrap();
+        select_path_on(&mut s, &select("plan-1.c1")).unwrap();
         let _selected = rx.try_recv().unwrap();
         // Invalidating only what follows the selection keeps it.
         s.invalidate_and_notify(FlowState::Selected, "nothing");
@@ -500,7 +529,7 @@ pub(crate) mod tests {
             (0.2, vec![("plan-1.c0", 0.01), ("plan-1.c1", 0.02)]),
             (0.3, vec![("plan-1.c0", 0.01), ("plan-1.c1", 0.03)]),
         ]);
-        let r = report_hologram_motion(&state, &mut s, &request).unwrap();
+        let r = report_hologram_motion_on(&state, &mut s, &request).unwrap();
         assert_eq!(r.frames_total, 4);
         let kinds: Vec<i32> = r.events.iter().map(|e| e.kind).collect();
         assert_eq!(
@@ -534,14 +563,14 @@ pub(crate) mod tests {
         let state = server_state();
         let mut s = session_with(FlowState::Planned, Some(plan_with(2)));
         let ok = motion_request(vec![(0.0, vec![("plan-1.c0", 0.0)])]);
-        report_hologram_motion(&state, &mut s, &ok).unwrap();
+        report_hologram_motion_on(&state, &mut s, &ok).unwrap();
         let before = s.selection_tracker.motion.clone();
         // A drag that would select, then a bad frame: all or nothing.
         let bad = motion_request(vec![
             (0.1, vec![("plan-1.c0", 0.5)]),
             (0.2, vec![("plan-1.c7", 0.5)]),
         ]);
-        let e = report_hologram_motion(&state, &mut s, &bad).unwrap_err();
+        let e = report_hologram_motion_on(&state, &mut s, &bad).unwrap_err();
         assert!(matches!(e, ServiceError::NotFound { .. }), "{e}");
         assert_eq!(s.selection_tracker.motion, before);
         assert!(s.selection.is_none());
@@ -552,15 +581,15 @@ pub(crate) mod tests {
     fn motion_before_a_plan_names_the_state() {
         let state = server_state();
         let mut s = session_with(FlowState::Created, None);
-        let e = report_hologram_motion(&state, &mut s, &motion_request(vec![])).unwrap_err();
+        let e = report_hologram_motion_on(&state, &mut s, &motion_request(vec![])).unwrap_err();
         assert!(e.to_string().contains("SESSION_CREATED"), "{e}");
     }
 
     #[tokio::test]
     async fn watchers_get_events_and_end_when_the_session_goes() {
         let mut s = session_with(FlowState::Planned, Some(plan_with(2)));
-        let stream = watch_selection(&s);
-        select_path(&mut s, &select("plan-1.c0")).unwrap();
+        let stream = watch_selection_on(&s);
+        select_path_on(&mut s, &select("plan-1.c0")).unwrap();
         s.invalidate_and_notify(FlowState::Planned, "a new plan");
         drop(s);
         let events: Vec<_> = stream.collect().await;

@@ -9,6 +9,7 @@ use holoplan_proto::{
 };
 
 use crate::{
+    call::Call,
     error::ServiceError,
     recording::SessionRecording,
     session::{self, ClientHandedness, FlowState, Session, SessionHandle, SessionSpec},
@@ -151,8 +152,41 @@ pub(crate) fn wire_state(state: FlowState) -> pb::SessionState {
     }
 }
 
+/// CreateSession, once its session is open: the new session.
+pub(crate) fn created(
+    call: &mut Call,
+    _request: &mut pb::CreateSessionRequest,
+) -> Result<pb::CreateSessionResponse, ServiceError> {
+    Ok(pb::CreateSessionResponse {
+        session: Some(session_info(&call.session)),
+    })
+}
+
+/// GetSession.
+pub(crate) fn get_session(
+    call: &mut Call,
+    _request: &mut pb::GetSessionRequest,
+) -> Result<pb::GetSessionResponse, ServiceError> {
+    Ok(pb::GetSessionResponse {
+        session: Some(session_info(&call.session)),
+    })
+}
+
+/// CloseSession: the session leaves the table (its recording is finished once the call is
+/// recorded).
+pub(crate) fn close_session(
+    call: &mut Call,
+    request: &mut pb::CloseSessionRequest,
+) -> Result<pb::CloseSessionResponse, ServiceError> {
+    call.state.sessions.remove(&request.session_id)?;
+    Ok(pb::CloseSessionResponse {
+        session: Some(session_info(&call.session)),
+    })
+}
+
 /// CreateSession: validates, opens the session and starts its recording. The request becomes
-/// the effective one (the drawn seed filled in).
+/// the effective one (the drawn seed filled in). Refusals here have no session to be recorded
+/// in.
 pub(crate) fn create_session(
     state: &ServerState,
     request: &mut pb::CreateSessionRequest,

@@ -38,13 +38,12 @@ use tokio::{
     time::{Duration, Instant},
 };
 use tokio_stream::wrappers::ReceiverStream;
-use tonic::{Request, Response, Status, metadata::MetadataMap};
 
 use super::checks::{self, Problem};
 use crate::{
+    call::Call,
     error::ServiceError,
     recording::CallRecorder,
-    service::{HoloPlanService, ResponseStream},
     session::{FlowState, Session, SessionHandle, StoredTrajectory},
     state::ServerState,
 };
@@ -103,28 +102,17 @@ struct Program {
     automatic: bool,
 }
 
-/// Execute.
+/// Execute: the checks and the start of the first motion, under the session lock; then the
+/// stream of its progress.
 pub(crate) async fn execute(
-    service: &HoloPlanService,
-    state: &Arc<ServerState>,
-    request: Request<pb::ExecuteRequest>,
-) -> Result<Response<ResponseStream<pb::ExecuteProgress>>, Status> {
-    let metadata = request.metadata().clone();
-    let request = request.into_inner();
-    let mut call = service.begin(&request.session_id).await?;
-    let sequence = call.sequence;
-    let result = start(state, &mut call.session, sequence, &metadata, &request).await;
-    HoloPlanService::finish_stream(call, "Execute", &request, result)
-}
-
-/// The checks and the start of the first motion, under the session lock; then the stream.
-async fn start(
-    state: &Arc<ServerState>,
-    session: &mut OwnedMutexGuard<Session>,
-    sequence: u64,
-    metadata: &MetadataMap,
-    request: &pb::ExecuteRequest,
+    call: &mut Call,
+    request: &mut pb::ExecuteRequest,
 ) -> Result<ReceiverStream<Result<pb::ExecuteProgress, ServiceError>>, ServiceError> {
+    let state = &call.state.clone();
+    let sequence = call.sequence;
+    let metadata = &call.metadata.clone();
+    let session = &mut call.session;
+    let request = &*request;
     super::require_operator(state, metadata, "Execute")?;
     let stored = lookup(session, request)?;
     if !request.confirm {
@@ -152,7 +140,8 @@ async fn start(
     let first_motion = program.steps.iter().find_map(Step::first_point);
     let mut approach = None;
     if let Some(first) = first_motion {
-        let measured = super::measured_joints(state, session, sequence, "Execute").await?;
+        let measured =
+            crate::call::measured_joints(state, Some(session), sequence, "Execute").await?;
         if let Some((joint, distance)) = checks::start_offset(&model, &measured, first)
             .filter(|(_, d)| *d > checks::START_TOLERANCE_RAD)
         {
@@ -613,7 +602,7 @@ impl Executor {
         if let Some(recorder) = &self.recorder {
             let mut snapshot = self.state.robot.watch_state().borrow().clone();
             snapshot.joints = joints.clone();
-            recorder.robot_feedback(&super::robot_state_to_wire(
+            recorder.robot_feedback(&crate::wire::robot::robot_state_to_wire(
                 &snapshot,
                 &self.names,
                 &self.state.config.robot.to_uri(),
@@ -741,7 +730,10 @@ impl Executor {
         pb::ExecuteProgress {
             status: status as i32,
             fraction: event.fraction,
-            joint_state: Some(super::joint_state_to_wire(&event.joints, &self.names)),
+            joint_state: Some(crate::wire::robot::joint_state_to_wire(
+                &event.joints,
+                &self.names,
+            )),
             cycle,
             step,
             time_s: event.time_from_start_s,
@@ -815,7 +807,7 @@ fn describe(phase: Phase) -> String {
 }
 
 fn fault_text(fault: &Fault) -> String {
-    super::fault_text(fault)
+    crate::wire::robot::fault_text(fault)
 }
 
 /// A robot error after the stream started: a lost connection stays UNAVAILABLE; anything else

@@ -1,0 +1,570 @@
+//! One call on a session, from its start to its answer (ARCHITECTURE.md, "The path of one RPC").
+//!
+//! Contract:
+//! - [`Call::begin`] checks the request's `session_id`, looks the session up (NOT_FOUND for an
+//!   unknown id), locks it (calls on one session are serialised), gives the call its sequence
+//!   number in the session and marks the session used. [`Call::begin_optional`] does the same
+//!   when an id is given and starts a call without a session otherwise (the robot RPCs).
+//! - [`Call::finish`] records, in this order, the Foxglove side channels of a successful answer
+//!   (the one hook: [`Answer::record_side_channels`]), the effective request, the response and
+//!   the status, then answers. A call without a session records nothing.
+//! - [`Call::finish_stream`] records the effective request at once, releases the session, then
+//!   records each item as it is sent and exactly one final status when the stream ends
+//!   (CANCELLED as soon as the client went away, even between items; UNAVAILABLE when the server
+//!   shuts down).
+//! - [`Call::stream_locked`] is the stream that keeps the session locked until it ends because
+//!   it stores its outcome there (StreamCandidates); its effective request is only known, and
+//!   recorded, at the end. A consumer gone away stops nothing recorded: every item is recorded.
+//! - Stop and EmergencyStop never wait behind a session lock: they act first and
+//!   [`record_acted`] records them afterwards, at once when the session is free, otherwise as
+//!   soon as the call holding it ends.
+
+use std::{future::Future, pin::Pin, sync::Arc};
+
+use holoplan_proto::{
+    convert::{self, FieldPath},
+    pb,
+};
+use prost::Message;
+use tokio::sync::{OwnedMutexGuard, mpsc};
+use tokio_stream::{Stream, StreamExt};
+use tonic::{Request, Response, Status, metadata::MetadataMap};
+
+use crate::{
+    error::ServiceError,
+    recording::{CallRecorder, SessionRecording},
+    session::{Session, SessionHandle},
+    state::ServerState,
+    wire,
+};
+
+/// A server-streaming response.
+pub type ResponseStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send + 'static>>;
+
+/// A session locked for the length of a call.
+pub(crate) type SessionGuard = OwnedMutexGuard<Session>;
+
+/// A call in progress: the server, the request's metadata, the RPC's name, and the session it
+/// runs on (`S`: [`SessionGuard`], or `Option<SessionGuard>` for the robot RPCs, whose session
+/// id may be empty).
+pub(crate) struct Call<S = SessionGuard> {
+    /// The server.
+    pub(crate) state: Arc<ServerState>,
+    /// The request's metadata (the operator token, `grpc-timeout`).
+    pub(crate) metadata: MetadataMap,
+    /// The RPC's name, as recorded.
+    pub(crate) rpc: &'static str,
+    /// The call's sequence number in its session (1-based; 0 without a session).
+    pub(crate) sequence: u64,
+    /// The locked session.
+    pub(crate) session: S,
+}
+
+/// The session of a call, if it has one.
+pub(crate) trait CallSession {
+    /// The session.
+    fn get(&self) -> Option<&Session>;
+}
+
+impl CallSession for SessionGuard {
+    fn get(&self) -> Option<&Session> {
+        Some(self)
+    }
+}
+
+impl CallSession for Option<SessionGuard> {
+    fn get(&self) -> Option<&Session> {
+        self.as_deref()
+    }
+}
+
+/// A request that names its session.
+pub(crate) trait SessionRequest: Message + Send + 'static {
+    /// Its `session_id` field.
+    fn session_id(&self) -> &str;
+}
+
+macro_rules! session_requests {
+    ($($t:ty),* $(,)?) => {$(
+        impl SessionRequest for $t {
+            fn session_id(&self) -> &str {
+                &self.session_id
+            }
+        }
+    )*};
+}
+
+session_requests!(
+    pb::GetSessionRequest,
+    pb::CloseSessionRequest,
+    pb::CalibrateRequest,
+    pb::ReportAccuracyRequest,
+    pb::UpdateSceneRequest,
+    pb::PlanCandidatesRequest,
+    pb::SelectPathRequest,
+    pb::ReportHologramMotionRequest,
+    pb::WatchSelectionRequest,
+    pb::SolveIkRequest,
+    pb::PreviewRequest,
+    pb::ExecuteRequest,
+    pb::StopRequest,
+    pb::EmergencyStopRequest,
+    pb::ClearFaultsRequest,
+    pb::CommandGripperRequest,
+    pb::GetRobotStateRequest,
+    pb::WatchRobotRequest,
+);
+
+/// A session id field that must be present.
+pub(crate) fn session_id(id: &str) -> Result<&str, ServiceError> {
+    if id.is_empty() {
+        Err(FieldPath::root()
+            .field("session_id")
+            .error("is required")
+            .into())
+    } else {
+        convert::short_string(&FieldPath::root().field("session_id"), id, 128)?;
+        Ok(id)
+    }
+}
+
+/// Counts a call on a locked session.
+fn counted(mut session: SessionGuard) -> (SessionGuard, u64) {
+    let sequence = session.next_sequence();
+    session.last_used = tokio::time::Instant::now();
+    (session, sequence)
+}
+
+impl Call {
+    /// Starts call `rpc` on the session its request names: INVALID_ARGUMENT for a missing or
+    /// malformed id, NOT_FOUND for an unknown (or another server's) one.
+    pub(crate) async fn begin<Req: SessionRequest>(
+        state: &Arc<ServerState>,
+        rpc: &'static str,
+        request: Request<Req>,
+    ) -> Result<(Self, Req), Status> {
+        let (metadata, _, request) = request.into_parts();
+        let id = request.session_id();
+        crate::stack::record_session(id);
+        let handle = state.sessions.get(session_id(id)?).map_err(Status::from)?;
+        let (session, sequence) = counted(handle.lock_owned().await);
+        let call = Self {
+            state: state.clone(),
+            metadata,
+            rpc,
+            sequence,
+            session,
+        };
+        Ok((call, request))
+    }
+
+    /// Starts call `rpc` on a session just opened (CreateSession).
+    pub(crate) async fn open(
+        state: &Arc<ServerState>,
+        rpc: &'static str,
+        metadata: MetadataMap,
+        handle: SessionHandle,
+    ) -> Self {
+        let session = handle.lock_owned().await;
+        crate::stack::record_session(&session.id);
+        let (session, sequence) = counted(session);
+        Self {
+            state: state.clone(),
+            metadata,
+            rpc,
+            sequence,
+            session,
+        }
+    }
+
+    /// Records the side channels of `answer` now (a stream's answer assembled at its end).
+    pub(crate) fn record_side_channels(&self, answer: &impl Answer) {
+        if let Some(recording) = &self.session.recording {
+            answer.record_side_channels(&self.session, recording);
+        }
+    }
+
+    /// Answers a server stream that holds the session until it ends: `run` gets the call, the
+    /// effective request, `input` and the sink, and returns the call, the final effective
+    /// request and the final status (None: OK). A refused `input` is recorded and answered as
+    /// the call's status.
+    pub(crate) fn stream_locked<Req, P, T, F, Fut>(
+        self,
+        request: Req,
+        input: Result<P, ServiceError>,
+        run: F,
+    ) -> Result<Response<ResponseStream<T>>, Status>
+    where
+        Req: Message + Send + 'static,
+        P: Send + 'static,
+        T: Message + Send + 'static,
+        F: FnOnce(Self, Req, P, StreamSink<T>) -> Fut + Send + 'static,
+        Fut: Future<Output = (Self, Req, Option<Status>)> + Send + 'static,
+    {
+        let recorder = self.recorder();
+        let input = match input {
+            Ok(input) => input,
+            Err(error) => return Err(refuse(recorder.as_ref(), &request, error)),
+        };
+        let (tx, rx) = mpsc::channel(32);
+        let sink = StreamSink {
+            tx,
+            recorder: recorder.clone(),
+            client_gone: false,
+        };
+        tokio::spawn(async move {
+            let (call, request, status) = run(self, request, input, sink).await;
+            if let Some(recorder) = &recorder {
+                // The reader groups a call's records by call number, in any order.
+                recorder.request(&request);
+                recorder.status(status.as_ref());
+            }
+            drop(call);
+        });
+        Ok(Response::new(Box::pin(
+            tokio_stream::wrappers::ReceiverStream::new(rx),
+        )))
+    }
+}
+
+impl Call<Option<SessionGuard>> {
+    /// Starts call `rpc` on the session its request names, if it names one (a robot RPC).
+    pub(crate) async fn begin_optional<Req: SessionRequest>(
+        state: &Arc<ServerState>,
+        rpc: &'static str,
+        request: Request<Req>,
+    ) -> Result<(Self, Req), Status> {
+        if request.get_ref().session_id().is_empty() {
+            let (metadata, _, request) = request.into_parts();
+            let call = Self {
+                state: state.clone(),
+                metadata,
+                rpc,
+                sequence: 0,
+                session: None,
+            };
+            return Ok((call, request));
+        }
+        let (call, request) = Call::begin(state, rpc, request).await?;
+        let call = Self {
+            state: call.state,
+            metadata: call.metadata,
+            rpc: call.rpc,
+            sequence: call.sequence,
+            session: Some(call.session),
+        };
+        Ok((call, request))
+    }
+}
+
+impl<S: CallSession> Call<S> {
+    /// The call's recorder, when its session records.
+    fn recorder(&self) -> Option<CallRecorder> {
+        let recording = self.session.get()?.recording.as_ref()?;
+        Some(recording.call(self.sequence, self.rpc))
+    }
+
+    /// Records `state` as robot feedback of this call, if its session records.
+    pub(crate) fn record_feedback(&self, state: &pb::RobotState) {
+        if let Some(recorder) = self.recorder() {
+            recorder.robot_feedback(state);
+        }
+    }
+
+    /// The robot's measured joints, recorded as robot feedback of this call (so that a replay
+    /// serves them). UNAVAILABLE when the robot cannot be read.
+    pub(crate) async fn measured_joints(&self) -> Result<Vec<f64>, ServiceError> {
+        measured_joints(&self.state, self.session.get(), self.sequence, self.rpc).await
+    }
+
+    /// Ends a unary call: records its side channels, effective request, response or status,
+    /// and answers.
+    pub(crate) fn finish<Req: Message, Resp: Answer>(
+        self,
+        request: &Req,
+        result: Result<Resp, ServiceError>,
+    ) -> Result<Response<Resp>, Status> {
+        let result = result.map_err(Status::from);
+        if let Some(session) = self.session.get()
+            && let Some(recording) = &session.recording
+        {
+            if let Ok(answer) = &result {
+                answer.record_side_channels(session, recording);
+            }
+            let recorder = recording.call(self.sequence, self.rpc);
+            recorder.request(request);
+            match &result {
+                Ok(response) => {
+                    recorder.response(response);
+                    recorder.status(None);
+                }
+                Err(status) => recorder.status(Some(status)),
+            }
+        }
+        result.map(Response::new)
+    }
+
+    /// Ends the setup of a server-streaming call: records its effective request now, releases
+    /// the session, then records each item as it is sent and the final status when the stream
+    /// ends, and answers with the stream. Without a session the stream is answered as it is.
+    pub(crate) fn finish_stream<Req, T, St>(
+        self,
+        request: &Req,
+        result: Result<St, ServiceError>,
+    ) -> Result<Response<ResponseStream<T>>, Status>
+    where
+        Req: Message,
+        T: Message + Send + 'static,
+        St: Stream<Item = Result<T, ServiceError>> + Send + 'static,
+    {
+        if self.session.get().is_none() {
+            let stream = result.map_err(Status::from)?;
+            let stream: ResponseStream<T> = Box::pin(stream.map(|item| item.map_err(Status::from)));
+            return Ok(Response::new(stream));
+        }
+        let recorder = self.recorder();
+        if let Some(recorder) = &recorder {
+            recorder.request(request);
+        }
+        let stream = match result {
+            Ok(stream) => stream,
+            Err(error) => {
+                let status = Status::from(error);
+                if let Some(recorder) = &recorder {
+                    recorder.status(Some(&status));
+                }
+                return Err(status);
+            }
+        };
+        let mut stopping = self.state.stopping.subscribe();
+        drop(self);
+        let (tx, rx) = mpsc::channel(16);
+        let mut sink = StreamSink {
+            tx,
+            recorder,
+            client_gone: false,
+        };
+        tokio::spawn(async move {
+            let mut stream = std::pin::pin!(stream);
+            let end = loop {
+                let shutting_down = async {
+                    let _ = stopping.wait_for(|stop| *stop).await;
+                };
+                let item = tokio::select! {
+                    item = stream.next() => item,
+                    // A client gone from a quiet stream (no item to fail sending) still ends
+                    // the call, so its recording gets its status.
+                    () = sink.tx.closed() => break Some(Status::cancelled("the client went away")),
+                    () = shutting_down => {
+                        let status = Status::unavailable("the server is shutting down");
+                        sink.fail(&status).await;
+                        break Some(status);
+                    }
+                };
+                match item {
+                    None => break None,
+                    Some(Ok(message)) => {
+                        if !sink.send(message).await {
+                            break Some(Status::cancelled("the client went away"));
+                        }
+                    }
+                    Some(Err(error)) => {
+                        let status = Status::from(error);
+                        sink.fail(&status).await;
+                        break Some(status);
+                    }
+                }
+            };
+            if let Some(recorder) = &sink.recorder {
+                recorder.status(end.as_ref());
+            }
+        });
+        Ok(Response::new(Box::pin(
+            tokio_stream::wrappers::ReceiverStream::new(rx),
+        )))
+    }
+}
+
+/// The robot's measured joints for call `sequence` (`rpc`) of `session`, recorded as robot
+/// feedback of that call when the session records. UNAVAILABLE when the robot cannot be read.
+pub(crate) async fn measured_joints(
+    state: &ServerState,
+    session: Option<&Session>,
+    sequence: u64,
+    rpc: &'static str,
+) -> Result<Vec<f64>, ServiceError> {
+    let joints = state.robot.joint_state().await?;
+    let mut snapshot = state.robot.watch_state().borrow().clone();
+    snapshot.joints = joints;
+    let names = wire::robot::joint_names(session, snapshot.joints.positions_rad.len());
+    let wire = wire::robot::robot_state_to_wire(&snapshot, &names, &state.config.robot.to_uri());
+    if let Some(recording) = session.and_then(|s| s.recording.as_ref()) {
+        recording.call(sequence, rpc).robot_feedback(&wire);
+    }
+    Ok(snapshot.joints.positions_rad)
+}
+
+/// Records a refused request (its effective request, then its status) and returns the status.
+fn refuse(recorder: Option<&CallRecorder>, request: &impl Message, error: ServiceError) -> Status {
+    let status = Status::from(error);
+    if let Some(recorder) = recorder {
+        recorder.request(request);
+        recorder.status(Some(&status));
+    }
+    status
+}
+
+/// The sending end of a server stream: records each item it sends.
+pub(crate) struct StreamSink<T> {
+    tx: mpsc::Sender<Result<T, Status>>,
+    recorder: Option<CallRecorder>,
+    client_gone: bool,
+}
+
+impl<T: Message> StreamSink<T> {
+    /// Records `message` and sends it; false once the client has gone away (a message after
+    /// that is still recorded, not sent).
+    pub(crate) async fn send(&mut self, message: T) -> bool {
+        if let Some(recorder) = &self.recorder {
+            recorder.response(&message);
+        }
+        if !self.client_gone && self.tx.send(Ok(message)).await.is_err() {
+            self.client_gone = true;
+        }
+        !self.client_gone
+    }
+
+    /// Sends the final error `status` (not recorded here: the call's end records it).
+    pub(crate) async fn fail(&self, status: &Status) {
+        let _ = self.tx.send(Err(status.clone())).await;
+    }
+}
+
+/// Records a call that already acted (Stop, EmergencyStop) in the session its request names,
+/// if that is known: at once when the session is free, otherwise as soon as the call holding
+/// it ends, so that the answer never waits for another call.
+pub(crate) fn record_acted<Req, Resp>(
+    state: &Arc<ServerState>,
+    rpc: &'static str,
+    request: Req,
+    result: Result<Resp, ServiceError>,
+) -> Result<Response<Resp>, Status>
+where
+    Req: SessionRequest,
+    Resp: Answer + Clone + Send + 'static,
+{
+    let Some(handle) = known_session(state, request.session_id()) else {
+        return result.map(Response::new).map_err(Status::from);
+    };
+    match handle.clone().try_lock_owned() {
+        Ok(session) => acted_call(state.clone(), rpc, session).finish(&request, result),
+        Err(_) => {
+            let answer = result.clone();
+            let state = state.clone();
+            tokio::spawn(async move {
+                let session = handle.lock_owned().await;
+                let _ = acted_call(state, rpc, session).finish(&request, result);
+            });
+            answer.map(Response::new).map_err(Status::from)
+        }
+    }
+}
+
+/// The call that records a Stop or EmergencyStop on its session, once that is locked.
+fn acted_call(state: Arc<ServerState>, rpc: &'static str, session: SessionGuard) -> Call {
+    let (session, sequence) = counted(session);
+    Call {
+        state,
+        metadata: MetadataMap::new(),
+        rpc,
+        sequence,
+        session,
+    }
+}
+
+fn known_session(state: &ServerState, id: &str) -> Option<SessionHandle> {
+    if id.is_empty() || session_id(id).is_err() {
+        return None;
+    }
+    state.sessions.get(id).ok()
+}
+
+/// An RPC's answer, and what a successful one adds to the session's Foxglove channels
+/// (nothing, by default). The one place that decides them.
+pub(crate) trait Answer: Message {
+    /// Records the side channels of this answer on `session`'s `recording`.
+    fn record_side_channels(&self, _session: &Session, _recording: &SessionRecording) {}
+}
+
+/// Records the session's Foxglove picture: its scene, the plan's candidates, the selected one.
+fn record_scene(session: &Session, recording: &SessionRecording) {
+    let candidates = session.plan.as_ref().map_or(&[][..], |p| &p.candidates[..]);
+    let selected = session.selection.as_ref().map(|s| s.candidate_id.as_str());
+    recording.foxglove_scene(&session.scene, candidates, selected);
+}
+
+impl Answer for pb::CalibrateResponse {
+    fn record_side_channels(&self, session: &Session, recording: &SessionRecording) {
+        if let Some(calibration) = &session.calibration {
+            recording.foxglove_calibration(&calibration.base_from_world);
+            record_scene(session, recording);
+        }
+    }
+}
+
+impl Answer for pb::UpdateSceneResponse {
+    fn record_side_channels(&self, session: &Session, recording: &SessionRecording) {
+        record_scene(session, recording);
+    }
+}
+
+impl Answer for pb::PlanCandidatesResponse {
+    fn record_side_channels(&self, session: &Session, recording: &SessionRecording) {
+        record_scene(session, recording);
+    }
+}
+
+impl Answer for pb::SelectPathResponse {
+    fn record_side_channels(&self, session: &Session, recording: &SessionRecording) {
+        record_scene(session, recording);
+    }
+}
+
+impl Answer for pb::ReportHologramMotionResponse {
+    fn record_side_channels(&self, session: &Session, recording: &SessionRecording) {
+        if self
+            .events
+            .iter()
+            .any(|e| e.kind == pb::SelectionEventKind::Selected as i32)
+        {
+            record_scene(session, recording);
+        }
+    }
+}
+
+impl Answer for pb::SolveIkResponse {
+    fn record_side_channels(&self, session: &Session, recording: &SessionRecording) {
+        if let Some(trajectory) = &self.trajectory
+            && !self.trajectory_id.is_empty()
+        {
+            recording.foxglove_tool_path(&session.spec.model, trajectory);
+        }
+    }
+}
+
+macro_rules! plain_answers {
+    ($($t:ty),* $(,)?) => {$( impl Answer for $t {} )*};
+}
+
+plain_answers!(
+    pb::CreateSessionResponse,
+    pb::GetSessionResponse,
+    pb::CloseSessionResponse,
+    pb::ReportAccuracyResponse,
+    pb::PreviewResponse,
+    pb::StopResponse,
+    pb::EmergencyStopResponse,
+    pb::ClearFaultsResponse,
+    pb::CommandGripperResponse,
+    pb::GetRobotStateResponse,
+);

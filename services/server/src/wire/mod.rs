@@ -1,0 +1,5 @@
+//! Conversions between the wire (`holoplan_proto::pb`) and the domain (planner, kortex) types:
+//! the one place where pb meets domain (ARCHITECTURE.md, "Crates"). Checks of what a client
+//! sends name the field by its proto path ([`holoplan_proto::convert::FieldPath`]).
+
+pub(crate) mod robot;
