@@ -1,9 +1,103 @@
-//! The candidate table: one row per candidate, columns aligned, numbers with fixed decimals so
+//! The candidate table: a candidate's view ([`CandidateView`], what holoctl shows of it) and
+//! the table of them, one row per candidate, columns aligned, numbers with fixed decimals so
 //! that candidates compare at a glance.
 
 use std::fmt::Write as _;
 
-use crate::view::CandidateView;
+use holoplan_proto::pb;
+use serde::Serialize;
+
+/// One candidate path.
+#[derive(Debug, Clone, Serialize)]
+#[serde(rename_all = "camelCase")]
+pub struct CandidateView {
+    /// Index in the plan.
+    pub index: u32,
+    /// Candidate id.
+    pub candidate_id: String,
+    /// Status name.
+    pub status: String,
+    /// Tool path length, metres.
+    pub length_m: f64,
+    /// Smallest clearance to an obstacle, metres.
+    pub min_clearance_m: f64,
+    /// Duration, seconds.
+    pub duration_s: f64,
+    /// IK reaches every waypoint and the arm stays clear; absent when the server did not say.
+    pub reachable: Option<bool>,
+    /// Why not reachable, in words.
+    pub unreachable_reason: Option<String>,
+    /// Waypoints in the smoothed path.
+    pub waypoints: usize,
+    /// RRT* iterations run.
+    pub iterations_run: u32,
+    /// For a collision status: the obstacle or zone in the way.
+    pub blocked_by: String,
+    /// Smallest whole-arm clearance along the path, metres, when computed.
+    pub arm_min_clearance_m: Option<f64>,
+}
+
+impl CandidateView {
+    /// The view of `c`.
+    pub fn new(c: &pb::Candidate) -> Self {
+        let (reachable, unreachable_reason) = match &c.reachability {
+            // Not assessed (a candidate without a path): unknown, not "unreachable".
+            None => (None, None),
+            Some(r) if !r.checked => (None, None),
+            Some(r) => {
+                let mut why = Vec::new();
+                if !r.ik_reachable {
+                    why.push(match r.first_unreachable_sample {
+                        Some(i) => format!("IK fails at sample {i}"),
+                        None => "IK fails".to_owned(),
+                    });
+                }
+                if !r.arm_clear {
+                    let mut text = match r.first_colliding_sample {
+                        Some(i) => format!("arm collides at sample {i}"),
+                        None => "arm collides".to_owned(),
+                    };
+                    if !r.first_contact.is_empty() {
+                        text.push_str(&format!(": {}", r.first_contact));
+                    }
+                    why.push(text);
+                }
+                let ok = r.ik_reachable && r.arm_clear;
+                (Some(ok), (!ok).then(|| why.join(", ")))
+            }
+        };
+        Self {
+            index: c.index,
+            candidate_id: c.candidate_id.clone(),
+            status: pb::CandidateStatus::try_from(c.status)
+                .map_or_else(|_| c.status.to_string(), |s| s.as_str_name().to_owned()),
+            length_m: c.length_m,
+            min_clearance_m: c.min_clearance_m,
+            duration_s: c.duration_s,
+            reachable,
+            unreachable_reason,
+            waypoints: c.waypoints.len(),
+            iterations_run: c.iterations_run,
+            blocked_by: c.blocked_by.clone(),
+            arm_min_clearance_m: c.reachability.as_ref().and_then(|r| r.arm_min_clearance_m),
+        }
+    }
+
+    /// Whether the operator could run this candidate: a path was found and the robot can
+    /// follow it.
+    pub fn usable(&self) -> bool {
+        self.status == pb::CandidateStatus::Ok.as_str_name() && self.reachable == Some(true)
+    }
+}
+
+/// The best candidate to run: the shortest usable one (ties go to the lower index).
+pub fn best_candidate(candidates: &[CandidateView]) -> Option<&CandidateView> {
+    candidates.iter().filter(|c| c.usable()).min_by(|a, b| {
+        a.length_m
+            .total_cmp(&b.length_m)
+            .then(a.index.cmp(&b.index))
+    })
+}
 
 const HEADERS: [&str; 7] = [
     "index",

@@ -1,8 +1,6 @@
 //! The recorder's one error type. Variants name what failed (topic, call, key) so the server and
 //! replay can report it precisely.
 
-use crate::threaded::RecorderFault;
-
 /// Everything that can go wrong writing, reading or comparing a recording.
 #[derive(Debug, thiserror::Error)]
 pub enum RecorderError {
@@ -163,4 +161,21 @@ pub(crate) fn error_chain(error: &dyn std::error::Error) -> String {
         source = e.source();
     }
     text
+}
+
+/// Why a recorder stopped recording faithfully.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RecorderFault {
+    /// Records were dropped because the queue was full.
+    #[error("queue full, records dropped")]
+    QueueFull,
+    /// Writing failed (e.g. a full disk); nothing more is written.
+    #[error("write failed: {message}")]
+    Io {
+        /// The error's text.
+        message: String,
+    },
+    /// The writer thread is gone (finished, or it stopped).
+    #[error("recorder finished")]
+    Finished,
 }

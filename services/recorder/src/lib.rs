@@ -31,11 +31,11 @@ mod test_api;
 pub use compare::{MessageIndex, Mismatch, compare_calls};
 pub use contract::{CallTimingRecord, RpcStatusRecord, SessionSchemas};
 pub use diff::{FieldDifference, first_difference};
-pub use error::RecorderError;
+pub use error::{RecorderError, RecorderFault};
 pub use metadata::{FAULT_METADATA_NAME, FORMAT_VERSION, METADATA_NAME, SessionMetadata};
 pub use reader::{RecordedCall, RecordedMessage, Recording, read_session};
 pub use summary::{PlanSummary, RpcStats, Summary, summarize};
 pub use threaded::{
-    Recorder, RecorderFault, RecorderHandle, RecorderOptions, session_file_name, session_file_path,
+    Recorder, RecorderHandle, RecorderOptions, session_file_name, session_file_path,
 };
 pub use writer::{ChunkCompression, SessionWriter, WriterOptions};

@@ -8,7 +8,7 @@
 //! writer, is kept as the fault, and every later record returns [`RecorderError::Faulted`].
 
 use crate::contract::{CallTimingRecord, RpcStatusRecord, SessionSchemas};
-use crate::error::{RecorderError, error_chain};
+use crate::error::{RecorderError, RecorderFault, error_chain};
 use crate::foxglove;
 use crate::metadata::SessionMetadata;
 use crate::writer::{SessionWriter, WriterOptions};
@@ -21,23 +21,6 @@ use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TrySendError
 use std::sync::{Arc, Mutex, PoisonError};
 use std::thread::JoinHandle;
 use std::time::Duration;
-
-/// Why a recorder stopped recording faithfully.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum RecorderFault {
-    /// Records were dropped because the queue was full.
-    #[error("queue full, records dropped")]
-    QueueFull,
-    /// Writing failed (e.g. a full disk); nothing more is written.
-    #[error("write failed: {message}")]
-    Io {
-        /// The error's text.
-        message: String,
-    },
-    /// The writer thread is gone (finished, or it stopped).
-    #[error("recorder finished")]
-    Finished,
-}
 
 /// Options of the threaded recorder.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
