@@ -7,7 +7,7 @@
 
 use std::fmt;
 
-use holoplan_planner::math::{self, Pose, QuaternionError, Real, Vec3};
+use holoplan_math::{self as math, Pose, QuaternionError, Real, Vec3};
 use nalgebra::UnitQuaternion;
 
 use crate::pb;

@@ -2,8 +2,10 @@
 //!
 //! - [`pb`]: the generated prost messages and tonic client/server for `holoplan.v1`, and the
 //!   encoded [`pb::FILE_DESCRIPTOR_SET`] (for server reflection and MCAP schemas).
-//! - [`convert`]: wire -> domain conversions that validate as they go and name the offending
-//!   field by its proto path (`scene.obstacles[3].box.half_extents.x: must be > 0`).
+//! - [`convert`]: wire -> math-type conversions (`holoplan-math`; no domain crate) that validate
+//!   as they go and name the offending field by its proto path
+//!   (`scene.obstacles[3].box.half_extents.x: must be > 0`). Conversions to and from the
+//!   planner's and the driver's types live in the server (`wire/`).
 //!
 //! The .proto files live under `proto/holoplan/v1/`, rooted at `proto/`, so any stock protoc
 //! (grpcio-tools, Grpc.Tools) generates stubs from them directly.

@@ -20,19 +20,7 @@ pub fn degrees_to_radians_signed(angle_deg: f64) -> f64 {
     if rad <= -PI { rad + 2.0 * PI } else { rad }
 }
 
-/// Radians wrapped into (-π, π].
-pub(crate) fn wrap_pi(angle_rad: f64) -> f64 {
-    // In range already: return it bit for bit (the arithmetic below would round it).
-    if angle_rad > -PI && angle_rad <= PI {
-        return angle_rad;
-    }
-    let wrapped = (angle_rad + PI).rem_euclid(2.0 * PI) - PI;
-    if wrapped <= -PI {
-        wrapped + 2.0 * PI
-    } else {
-        wrapped
-    }
-}
+pub(crate) use holoplan_math::wrap_pi;
 
 /// Absolute difference of two angles modulo 2π, in [0, π].
 pub(crate) fn angular_distance(a_rad: f64, b_rad: f64) -> f64 {

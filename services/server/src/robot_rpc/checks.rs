@@ -16,8 +16,9 @@
 //!   trajectory's first point, on the cosine time law, as slow as [`APPROACH_LIMIT_FRACTION`]
 //!   of the velocity and acceleration limits requires; it ends exactly at the first point.
 
-use std::f64::consts::{PI, TAU};
+use std::f64::consts::PI;
 
+use holoplan_math::wrap_pi;
 use holoplan_planner::{
     collision::{ArmChecker, ContactWith},
     model::RobotModel,
@@ -216,19 +217,6 @@ impl Problem {
                 t
             ),
         }
-    }
-}
-
-/// `angle_rad` in (-π, π].
-pub(crate) fn wrap_pi(angle_rad: f64) -> f64 {
-    if angle_rad > -PI && angle_rad <= PI {
-        return angle_rad;
-    }
-    let wrapped = (angle_rad + PI).rem_euclid(TAU) - PI;
-    if wrapped <= -PI {
-        wrapped + TAU
-    } else {
-        wrapped
     }
 }
 
@@ -566,6 +554,7 @@ mod tests {
         math::{Point, Pose, Vec3},
         scene::{Bounds, ObjectShape, Scene, SceneObject},
     };
+    use std::f64::consts::TAU;
 
     fn model() -> RobotModel {
         RobotModel::gen3_robotiq_2f85()
@@ -805,14 +794,6 @@ mod tests {
             MIN_APPROACH_DURATION_S
         );
         assert_eq!(check_limits(&m, &still), Ok(()));
-    }
-
-    #[test]
-    fn wrap_pi_is_half_open() {
-        assert_eq!(wrap_pi(PI), PI);
-        assert!((wrap_pi(-PI) - PI).abs() < 1e-15);
-        assert!((wrap_pi(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-12);
-        assert_eq!(wrap_pi(0.25), 0.25);
     }
 
     #[test]
