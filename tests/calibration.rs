@@ -4,10 +4,10 @@
 
 mod support;
 
-use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
+use holoplan_proto::pb;
 use prost::Message;
-use support::TestServer;
-use tonic::{Code, transport::Channel};
+use support::{Client, TestServer, TestSession};
+use tonic::Code;
 
 /// The headset world frame used in these tests: base_from_world = rotation of 30 degrees about
 /// z, then a translation (0.4, -0.1, 0.2) m.
@@ -39,26 +39,21 @@ fn world_points() -> Vec<[f64; 3]> {
         .collect()
 }
 
-async fn session(client: &mut HoloPlanClient<Channel>, handedness: pb::Handedness) -> String {
-    client
-        .create_session(pb::CreateSessionRequest {
-            seed: Some(5),
-            handedness: handedness as i32,
-            ..Default::default()
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap()
-        .session_id
+async fn session(client: &mut Client, handedness: pb::Handedness) -> TestSession {
+    let request = pb::CreateSessionRequest {
+        seed: Some(5),
+        handedness: handedness as i32,
+        ..Default::default()
+    };
+    TestSession::open(client, request).await
 }
 
 #[tokio::test]
 async fn calibrate_recovers_the_frame_and_world_poses_map_through_it() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let id = session(&mut client, pb::Handedness::RightHanded).await;
+    let session = session(&mut client, pb::Handedness::RightHanded).await;
+    let id = &session.id;
     let pairs: Vec<pb::CalibrationPointPair> = world_points()
         .into_iter()
         .map(|w| pb::CalibrationPointPair {
@@ -69,9 +64,8 @@ async fn calibrate_recovers_the_frame_and_world_poses_map_through_it() {
         .collect();
     let response = client
         .calibrate(pb::CalibrateRequest {
-            session_id: id.clone(),
             point_pairs: pairs,
-            ..Default::default()
+            ..session.calibrate()
         })
         .await
         .unwrap()
@@ -107,9 +101,7 @@ async fn calibrate_recovers_the_frame_and_world_poses_map_through_it() {
     assert_eq!(scene.obstacle_count, 1);
 
     let info = client
-        .get_session(pb::GetSessionRequest {
-            session_id: id.clone(),
-        })
+        .get_session(session.get())
         .await
         .unwrap()
         .into_inner()
@@ -155,7 +147,8 @@ async fn calibrate_recovers_the_frame_and_world_poses_map_through_it() {
 async fn unity_left_handed_points_are_converted_on_entry() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let id = session(&mut client, pb::Handedness::UnityLeftHanded).await;
+    let session = session(&mut client, pb::Handedness::UnityLeftHanded).await;
+    let id = &session.id;
     // Unity (x, y, z) is right-handed (z, -x, y): send the Unity coordinates of the same points.
     let pairs: Vec<pb::CalibrationPointPair> = world_points()
         .into_iter()
@@ -167,7 +160,7 @@ async fn unity_left_handed_points_are_converted_on_entry() {
         .collect();
     let report = client
         .calibrate(pb::CalibrateRequest {
-            session_id: id,
+            session_id: id.clone(),
             point_pairs: pairs,
             ..Default::default()
         })
@@ -188,7 +181,8 @@ async fn unity_left_handed_points_are_converted_on_entry() {
 async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let id = session(&mut client, pb::Handedness::RightHanded).await;
+    let session = session(&mut client, pb::Handedness::RightHanded).await;
+    let id = &session.id;
     // Centimetres sent as metres on one side: the fit is poor and refused.
     let pairs: Vec<pb::CalibrationPointPair> = world_points()
         .into_iter()
@@ -203,10 +197,9 @@ async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
         .collect();
     let status = client
         .calibrate(pb::CalibrateRequest {
-            session_id: id.clone(),
             point_pairs: pairs,
             outlier_threshold_m: Some(0.5),
-            ..Default::default()
+            ..session.calibrate()
         })
         .await
         .unwrap_err();
@@ -234,9 +227,8 @@ async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
         .collect();
     let status = client
         .calibrate(pb::CalibrateRequest {
-            session_id: id.clone(),
             point_pairs: line,
-            ..Default::default()
+            ..session.calibrate()
         })
         .await
         .unwrap_err();
@@ -258,9 +250,8 @@ async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
         .collect();
     let status = client
         .calibrate(pb::CalibrateRequest {
-            session_id: id.clone(),
             point_pairs: two,
-            ..Default::default()
+            ..session.calibrate()
         })
         .await
         .unwrap_err();
@@ -281,9 +272,8 @@ async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
     ];
     let status = client
         .calibrate(pb::CalibrateRequest {
-            session_id: id.clone(),
             point_pairs: weighted,
-            ..Default::default()
+            ..session.calibrate()
         })
         .await
         .unwrap_err();
@@ -307,15 +297,14 @@ async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
     };
     client
         .calibrate(pb::CalibrateRequest {
-            session_id: id.clone(),
             point_pairs: many(1000),
-            ..Default::default()
+            ..session.calibrate()
         })
         .await
         .unwrap();
     let status = client
         .calibrate(pb::CalibrateRequest {
-            session_id: id,
+            session_id: id.clone(),
             point_pairs: many(1001),
             ..Default::default()
         })
@@ -333,7 +322,8 @@ async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
 async fn measured_tool_position_and_accuracy_report() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let id = session(&mut client, pb::Handedness::RightHanded).await;
+    let session = session(&mut client, pb::Handedness::RightHanded).await;
+    let id = &session.id;
     // The simulated arm rests at home: one pair may take its tool position as the base point.
     let mut pairs: Vec<pb::CalibrationPointPair> = world_points()
         .into_iter()
@@ -359,9 +349,8 @@ async fn measured_tool_position_and_accuracy_report() {
     });
     let report = client
         .calibrate(pb::CalibrateRequest {
-            session_id: id.clone(),
             point_pairs: pairs,
-            ..Default::default()
+            ..session.calibrate()
         })
         .await
         .unwrap()
@@ -405,7 +394,7 @@ async fn measured_tool_position_and_accuracy_report() {
 
     let status = client
         .report_accuracy(pb::ReportAccuracyRequest {
-            session_id: id,
+            session_id: id.clone(),
             samples: vec![pb::AccuracySample {
                 hologram_tool: Some(tool(0.5)),
                 robot_tool: Some(tool(0.5)),

@@ -66,7 +66,8 @@ async fn clients_vanishing_mid_stream_leave_the_server_serving_and_recording() {
         .await;
         let channel = server.channel().await;
         let mut client = HoloPlanClient::new(channel.clone());
-        let id = support::create_session(&mut client, 21).await;
+        let session = support::TestSession::seeded(&mut client, 21).await;
+        let id = &session.id;
 
         // StreamCandidates: one candidate read, then the client is gone.
         {
@@ -83,9 +84,7 @@ async fn clients_vanishing_mid_stream_leave_the_server_serving_and_recording() {
         {
             let mut vanishing = server.client().await;
             let stream = vanishing
-                .watch_selection(pb::WatchSelectionRequest {
-                    session_id: id.clone(),
-                })
+                .watch_selection(session.watch())
                 .await
                 .unwrap()
                 .into_inner();
@@ -142,9 +141,7 @@ async fn clients_vanishing_mid_stream_leave_the_server_serving_and_recording() {
         // The watchdog stops the arm its client left moving (the session turns aborted).
         loop {
             let state = client
-                .get_session(pb::GetSessionRequest {
-                    session_id: id.clone(),
-                })
+                .get_session(session.get())
                 .await
                 .unwrap()
                 .into_inner()
@@ -260,7 +257,8 @@ async fn a_server_stream_over_grpc_web_framed_by_hand() {
     tokio::time::timeout(BOUND, async {
         let server = TestServer::start().await;
         let mut client = server.client().await;
-        let id = support::create_session(&mut client, 31).await;
+        let session = support::TestSession::seeded(&mut client, 31).await;
+        let id = &session.id;
         // HTTP/1.1, as a headset's gRPC-Web client speaks.
         let http1: Client<_, Full<Bytes>> = Client::builder(TokioExecutor::new()).build_http();
         let url = format!("{}/holoplan.v1.HoloPlan/StreamCandidates", server.url());
@@ -327,7 +325,8 @@ async fn a_unary_call_its_client_abandons_is_still_recorded_and_replays() {
     tokio::time::timeout(BOUND, async {
         let server = TestServer::start().await;
         let mut client = server.client().await;
-        let id = support::create_session(&mut client, 21).await;
+        let session = support::TestSession::seeded(&mut client, 21).await;
+        let id = &session.id;
         // 8 candidates x 30,000 iterations around a box: seconds of planning, far beyond the
         // client's 50 ms.
         let mut big = plan_request(&id, 8);
@@ -353,18 +352,8 @@ async fn a_unary_call_its_client_abandons_is_still_recorded_and_replays() {
         )
         .await;
         // The next call on the session waits for the abandoned plan, then answers.
-        client
-            .get_session(pb::GetSessionRequest {
-                session_id: id.clone(),
-            })
-            .await
-            .unwrap();
-        client
-            .close_session(pb::CloseSessionRequest {
-                session_id: id.clone(),
-            })
-            .await
-            .unwrap();
+        client.get_session(session.get()).await.unwrap();
+        client.close_session(session.close()).await.unwrap();
         assert_eq!(
             serving(server.channel().await).await,
             ServingStatus::Serving as i32

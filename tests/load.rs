@@ -5,7 +5,7 @@ mod support;
 
 use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
 use prost::Message;
-use support::TestServer;
+use support::{TestServer, create_session, pose};
 use tonic::transport::Channel;
 use tonic_health::pb::{
     HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
@@ -13,33 +13,10 @@ use tonic_health::pb::{
 
 const SESSIONS: u64 = 32;
 
-fn pose(x: f64, y: f64, z: f64) -> pb::Pose {
-    pb::Pose {
-        position_m: Some(pb::Vector3 { x, y, z }),
-        orientation: Some(pb::Quaternion {
-            w: 0.5,
-            x: 0.5,
-            y: 0.5,
-            z: 0.5,
-        }),
-        frame: 0,
-    }
-}
-
 /// One scripted session: create (seeded), plan around a box, solve the first candidate's path
 /// as explicit poses, close. Returns the encoded answers (without the random session id).
 async fn scripted(mut client: HoloPlanClient<Channel>, seed: u64) -> Vec<Vec<u8>> {
-    let session = client
-        .create_session(pb::CreateSessionRequest {
-            seed: Some(seed),
-            ..Default::default()
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap();
-    let id = session.session_id;
+    let id = create_session(&mut client, seed).await;
     let plan = client
         .plan_candidates(pb::PlanCandidatesRequest {
             session_id: id.clone(),

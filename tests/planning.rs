@@ -2,26 +2,10 @@
 
 mod support;
 
-use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
-use support::TestServer;
+use holoplan_proto::pb;
+use support::{TestServer, create_session, pose};
 use tokio_stream::StreamExt;
-use tonic::{Code, transport::Channel};
-
-/// The Gen3's home tool orientation (w, x, y, z): the gripper points along base x.
-const TOOL_DOWN_X: [f64; 4] = [0.5, 0.5, 0.5, 0.5];
-
-fn pose(x: f64, y: f64, z: f64) -> pb::Pose {
-    pb::Pose {
-        position_m: Some(pb::Vector3 { x, y, z }),
-        orientation: Some(pb::Quaternion {
-            w: TOOL_DOWN_X[0],
-            x: TOOL_DOWN_X[1],
-            y: TOOL_DOWN_X[2],
-            z: TOOL_DOWN_X[3],
-        }),
-        frame: pb::Frame::Base as i32,
-    }
-}
+use tonic::Code;
 
 fn crate_box(id: &str, x: f64, y: f64, z: f64) -> pb::Obstacle {
     pb::Obstacle {
@@ -38,20 +22,6 @@ fn crate_box(id: &str, x: f64, y: f64, z: f64) -> pb::Obstacle {
             }),
         })),
     }
-}
-
-async fn session(client: &mut HoloPlanClient<Channel>, seed: u64) -> String {
-    client
-        .create_session(pb::CreateSessionRequest {
-            seed: Some(seed),
-            ..Default::default()
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap()
-        .session_id
 }
 
 fn plan_request(session_id: &str) -> pb::PlanCandidatesRequest {
@@ -72,7 +42,7 @@ fn plan_request(session_id: &str) -> pb::PlanCandidatesRequest {
 async fn plan_candidates_default_four_deterministic_and_streamed_alike() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let a = session(&mut client, 7).await;
+    let a = create_session(&mut client, 7).await;
     let plan = client
         .plan_candidates(plan_request(&a))
         .await
@@ -105,7 +75,7 @@ async fn plan_candidates_default_four_deterministic_and_streamed_alike() {
     assert_eq!(plan.tool_clearance_m, 0.0);
 
     // Same session seed, same request sequence: the same bytes.
-    let b = session(&mut client, 7).await;
+    let b = create_session(&mut client, 7).await;
     let again = client
         .plan_candidates(plan_request(&b))
         .await
@@ -117,7 +87,7 @@ async fn plan_candidates_default_four_deterministic_and_streamed_alike() {
     );
 
     // Streamed: the same candidates, one message each, in candidate order.
-    let c = session(&mut client, 7).await;
+    let c = create_session(&mut client, 7).await;
     let mut stream = client
         .stream_candidates(plan_request(&c))
         .await
@@ -192,7 +162,7 @@ fn window_request(session_id: &str, tool_clearance_m: Option<f64>) -> pb::PlanCa
 async fn a_window_narrower_than_the_gripper_drops_the_default_tool_clearance() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let s = session(&mut client, 3).await;
+    let s = create_session(&mut client, 3).await;
     // By default the gripper's reach is tried, closes the window, and is dropped: every
     // candidate goes through, and the answer says the plan kept no clearance.
     let plan = client
@@ -216,7 +186,7 @@ async fn a_window_narrower_than_the_gripper_drops_the_default_tool_clearance() {
         assert_eq!(c.status, pb::CandidateStatus::NoPath as i32, "{}", c.index);
     }
     // An explicit 0 plans exactly what the dropped default planned.
-    let other = session(&mut client, 3).await;
+    let other = create_session(&mut client, 3).await;
     let bare = client
         .plan_candidates(window_request(&other, Some(0.0)))
         .await
@@ -229,7 +199,8 @@ async fn a_window_narrower_than_the_gripper_drops_the_default_tool_clearance() {
 async fn plan_limits_at_and_one_past() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let id = session(&mut client, 1).await;
+    let session = support::TestSession::seeded(&mut client, 1).await;
+    let id = &session.id;
     let base = || pb::PlanCandidatesRequest {
         session_id: id.clone(),
         start: Some(pose(0.5, -0.2, 0.35)),
@@ -352,7 +323,8 @@ async fn plan_limits_at_and_one_past() {
 async fn scene_errors_name_the_field_and_limits_hold() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let id = session(&mut client, 1).await;
+    let session = support::TestSession::seeded(&mut client, 1).await;
+    let id = &session.id;
     let mut bad = crate_box("b", 0.5, 0.0, 0.3);
     bad.shape = Some(pb::obstacle::Shape::Box(pb::Box {
         half_extents: Some(pb::Vector3 {
@@ -428,7 +400,8 @@ async fn scene_errors_name_the_field_and_limits_hold() {
 async fn solve_ik_for_explicit_poses_and_before_a_selection() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let id = session(&mut client, 3).await;
+    let session = support::TestSession::seeded(&mut client, 3).await;
+    let id = &session.id;
     // Nothing selected yet: SolveIK of the selection is refused, naming the state.
     let status = client
         .solve_ik(pb::SolveIkRequest {
@@ -533,7 +506,7 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
     assert_eq!(nan.message(), "poses[0].time_s: must be finite");
     let zero_q = client
         .solve_ik(pb::SolveIkRequest {
-            session_id: id,
+            session_id: id.clone(),
             poses: vec![pb::TimedPose {
                 time_s: 0.0,
                 pose: Some(pb::Pose {

@@ -7,12 +7,10 @@ mod support;
 use std::{sync::Arc, time::Duration};
 
 use holoplan_kortex::{SimArm, SimArmConfig};
-use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
-use support::TestServer;
+use holoplan_proto::pb;
+use support::{Client, TestServer, TestSession};
 use tokio_stream::StreamExt;
-use tonic::{Code, Status, transport::Channel};
-
-type Client = HoloPlanClient<Channel>;
+use tonic::{Code, Status};
 
 /// A server on a simulated arm running at `speed_factor` (trajectory seconds per second).
 async fn server(speed_factor: f64, watchdog: Duration) -> TestServer {
@@ -31,30 +29,17 @@ async fn server(speed_factor: f64, watchdog: Duration) -> TestServer {
     .await
 }
 
-async fn session(client: &mut Client) -> String {
-    client
-        .create_session(pb::CreateSessionRequest::default())
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap()
-        .session_id
-}
-
 /// A short straight tool path from the home pose, `rise_m` up, over 0.5 s.
 fn poses_from_home(rise_m: f64) -> Vec<pb::TimedPose> {
     support::rise_from_home(rise_m, 0.5)
 }
 
-async fn solve(client: &mut Client, session_id: &str, rise_m: f64) -> pb::SolveIkResponse {
+async fn solve(client: &mut Client, session: &TestSession, rise_m: f64) -> pb::SolveIkResponse {
     let solved = client
         .solve_ik(pb::SolveIkRequest {
-            session_id: session_id.to_owned(),
-            poses: poses_from_home(rise_m),
             // Retimed within the joint limits (the poses' own 0.5 s is too quick for them).
             time_law: pb::TimeLaw::TimeOptimal as i32,
-            ..Default::default()
+            ..session.solve(poses_from_home(rise_m))
         })
         .await
         .unwrap()
@@ -62,15 +47,6 @@ async fn solve(client: &mut Client, session_id: &str, rise_m: f64) -> pb::SolveI
     assert!(solved.valid, "{:?}", solved.validation_errors);
     assert!(!solved.trajectory_id.is_empty());
     solved
-}
-
-fn execute(session_id: &str, trajectory_id: &str) -> pb::ExecuteRequest {
-    pb::ExecuteRequest {
-        session_id: session_id.to_owned(),
-        trajectory_id: trajectory_id.to_owned(),
-        confirm: true,
-        ..Default::default()
-    }
 }
 
 async fn drain(
@@ -88,19 +64,6 @@ async fn drain(
 
 fn status_of(m: &pb::ExecuteProgress) -> pb::ExecutionStatus {
     pb::ExecutionStatus::try_from(m.status).unwrap()
-}
-
-async fn session_state(client: &mut Client, session_id: &str) -> pb::SessionState {
-    let info = client
-        .get_session(pb::GetSessionRequest {
-            session_id: session_id.to_owned(),
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap();
-    pb::SessionState::try_from(info.state).unwrap()
 }
 
 async fn robot_state(client: &mut Client) -> pb::RobotState {
@@ -127,10 +90,10 @@ fn same_angles(a: &[f64], b: &[f64]) -> bool {
 async fn solve_then_execute_runs_to_done() {
     let server = server(1.0, Duration::from_secs(1)).await;
     let mut client = server.client().await;
-    let id = session(&mut client).await;
+    let id = TestSession::open(&mut client, Default::default()).await;
     let solved = solve(&mut client, &id, 0.03).await;
     let stream = client
-        .execute(execute(&id, &solved.trajectory_id))
+        .execute(id.execute(&solved.trajectory_id))
         .await
         .unwrap()
         .into_inner();
@@ -148,10 +111,7 @@ async fn solve_then_execute_runs_to_done() {
         &last.joint_state.as_ref().unwrap().positions_rad,
         goal
     ));
-    assert_eq!(
-        session_state(&mut client, &id).await,
-        pb::SessionState::SessionDone
-    );
+    assert_eq!(id.state(&mut client).await, pb::SessionState::SessionDone);
     let measured = robot_state(&mut client).await.joints.unwrap().positions_rad;
     assert!(same_angles(&measured, goal), "{measured:?} vs {goal:?}");
 }
@@ -160,20 +120,20 @@ async fn solve_then_execute_runs_to_done() {
 async fn execute_without_confirm_or_with_another_sessions_trajectory_is_refused() {
     let server = server(1.0, Duration::from_secs(1)).await;
     let mut client = server.client().await;
-    let a = session(&mut client).await;
-    let b = session(&mut client).await;
+    let a = TestSession::open(&mut client, Default::default()).await;
+    let b = TestSession::open(&mut client, Default::default()).await;
     let solved = solve(&mut client, &a, 0.03).await;
     let e = client
         .execute(pb::ExecuteRequest {
             confirm: false,
-            ..execute(&a, &solved.trajectory_id)
+            ..a.execute(&solved.trajectory_id)
         })
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::FailedPrecondition);
     assert!(e.message().contains("confirm"), "{}", e.message());
     let e = client
-        .execute(execute(&b, &solved.trajectory_id))
+        .execute(b.execute(&solved.trajectory_id))
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::NotFound);
@@ -185,17 +145,17 @@ async fn stop_mid_way_aborts_then_clear_faults_and_execute_again() {
     // A quarter of real time: the 0.5 s trajectory takes about 2 s.
     let server = server(0.25, Duration::from_secs(1)).await;
     let mut client = server.client().await;
-    let id = session(&mut client).await;
+    let id = TestSession::open(&mut client, Default::default()).await;
     let solved = solve(&mut client, &id, 0.05).await;
     let mut stream = client
-        .execute(execute(&id, &solved.trajectory_id))
+        .execute(id.execute(&solved.trajectory_id))
         .await
         .unwrap()
         .into_inner();
     let first = stream.next().await.unwrap().unwrap();
     assert_eq!(status_of(&first), pb::ExecutionStatus::ExecutionStarted);
     assert_eq!(
-        session_state(&mut client, &id).await,
+        id.state(&mut client).await,
         pb::SessionState::SessionExecuting,
         "other calls on the session work while it executes"
     );
@@ -215,19 +175,19 @@ async fn stop_mid_way_aborts_then_clear_faults_and_execute_again() {
         pb::ExecutionStatus::ExecutionAborted
     );
     assert_eq!(
-        session_state(&mut client, &id).await,
+        id.state(&mut client).await,
         pb::SessionState::SessionAborted
     );
     client
         .clear_faults(pb::ClearFaultsRequest {
-            session_id: id.clone(),
+            session_id: id.id.clone(),
         })
         .await
         .unwrap();
     let again = client
         .execute(pb::ExecuteRequest {
             approach: true,
-            ..execute(&id, &solved.trajectory_id)
+            ..id.execute(&solved.trajectory_id)
         })
         .await
         .unwrap()
@@ -244,18 +204,18 @@ async fn stop_mid_way_aborts_then_clear_faults_and_execute_again() {
 async fn a_second_execute_while_one_runs_is_aborted() {
     let server = server(0.25, Duration::from_secs(1)).await;
     let mut client = server.client().await;
-    let a = session(&mut client).await;
-    let b = session(&mut client).await;
+    let a = TestSession::open(&mut client, Default::default()).await;
+    let b = TestSession::open(&mut client, Default::default()).await;
     let ta = solve(&mut client, &a, 0.05).await;
     let tb = solve(&mut client, &b, 0.05).await;
     let mut running = client
-        .execute(execute(&a, &ta.trajectory_id))
+        .execute(a.execute(&ta.trajectory_id))
         .await
         .unwrap()
         .into_inner();
     running.next().await.unwrap().unwrap();
     let e = client
-        .execute(execute(&b, &tb.trajectory_id))
+        .execute(b.execute(&tb.trajectory_id))
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::Aborted, "{}", e.message());
@@ -267,11 +227,11 @@ async fn a_second_execute_while_one_runs_is_aborted() {
 async fn a_plan_from_before_the_robot_moved_is_stale() {
     let server = server(1.0, Duration::from_secs(1)).await;
     let mut client = server.client().await;
-    let id = session(&mut client).await;
+    let id = TestSession::open(&mut client, Default::default()).await;
     let first = solve(&mut client, &id, 0.03).await;
     let old = solve(&mut client, &id, 0.02).await;
     let stream = client
-        .execute(execute(&id, &first.trajectory_id))
+        .execute(id.execute(&first.trajectory_id))
         .await
         .unwrap()
         .into_inner();
@@ -279,7 +239,7 @@ async fn a_plan_from_before_the_robot_moved_is_stale() {
     assert!(error.is_none(), "{error:?}");
     // The robot is now at the end of `first`; `old` starts at home.
     let e = client
-        .execute(execute(&id, &old.trajectory_id))
+        .execute(id.execute(&old.trajectory_id))
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::FailedPrecondition);
@@ -294,12 +254,12 @@ async fn a_vanished_client_cannot_leave_the_arm_moving_past_the_watchdog() {
     // 0.5 s of trajectory at a twentieth of real time: 10 s of motion, watchdog 200 ms.
     let server = server(0.05, Duration::from_millis(200)).await;
     let mut client = server.client().await;
-    let id = session(&mut client).await;
+    let id = TestSession::open(&mut client, Default::default()).await;
     let solved = solve(&mut client, &id, 0.05).await;
     {
         let mut vanishing = server.client().await;
         let mut stream = vanishing
-            .execute(execute(&id, &solved.trajectory_id))
+            .execute(id.execute(&solved.trajectory_id))
             .await
             .unwrap()
             .into_inner();
@@ -324,7 +284,7 @@ async fn a_vanished_client_cannot_leave_the_arm_moving_past_the_watchdog() {
         .clone();
     let measured = robot_state(&mut client).await.joints.unwrap().positions_rad;
     assert!(!same_angles(&measured, &goal), "stopped before the end");
-    while session_state(&mut client, &id).await != pb::SessionState::SessionAborted {
+    while id.state(&mut client).await != pb::SessionState::SessionAborted {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
 }

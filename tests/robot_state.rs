@@ -159,7 +159,8 @@ async fn execute_on_a_kortex_robot_installs_the_sessions_protection_zones() {
     .await;
     let mut client = server.client().await;
     let state = until_connected(&mut client).await;
-    let id = support::create_session(&mut client, 3).await;
+    let session = support::TestSession::seeded(&mut client, 3).await;
+    let id = &session.id;
     let v = |x, y, z| Some(pb::Vector3 { x, y, z });
     client
         .update_scene(pb::UpdateSceneRequest {

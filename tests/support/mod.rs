@@ -4,10 +4,13 @@
 
 use std::net::SocketAddr;
 
-use holoplan_proto::pb::holo_plan_client::HoloPlanClient;
+use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
 use holoplan_server::Config;
 use tokio::sync::oneshot;
 use tonic::transport::Channel;
+
+/// The gRPC client of the tests.
+pub type Client = HoloPlanClient<Channel>;
 
 /// A running server; dropping it shuts the server down.
 pub struct TestServer {
@@ -25,15 +28,40 @@ impl TestServer {
 
     /// Starts a server after letting `adjust` change the configuration.
     pub async fn start_with(adjust: impl FnOnce(&mut Config)) -> Self {
+        Self::start_on(adjust, |config| holoplan_server::ServerState::new(config)).await
+    }
+
+    /// Starts a server driving `robot` (a simulated arm with its own speed, say) after letting
+    /// `adjust` change the configuration.
+    pub async fn start_with_robot(
+        adjust: impl FnOnce(&mut Config),
+        robot: std::sync::Arc<dyn holoplan_kortex::RobotDriver>,
+    ) -> Self {
+        Self::start_on(adjust, |config| {
+            holoplan_server::ServerState::with_robot(config, robot)
+        })
+        .await
+    }
+
+    /// Starts a server over the state `state` makes of the adjusted configuration.
+    async fn start_on(
+        adjust: impl FnOnce(&mut Config),
+        state: impl FnOnce(Config) -> holoplan_server::ServerState,
+    ) -> Self {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
         let sessions_dir = tempfile::tempdir().unwrap();
         let mut config = Config::new(addr, sessions_dir.path().to_path_buf());
         adjust(&mut config);
+        let state = std::sync::Arc::new(state(config));
         let (stop, stopped) = oneshot::channel::<()>();
-        let task = tokio::spawn(holoplan_server::run(listener, config, async move {
-            let _ = stopped.await;
-        }));
+        let task = tokio::spawn(holoplan_server::run_with_state(
+            listener,
+            state,
+            async move {
+                let _ = stopped.await;
+            },
+        ));
         Self {
             addr,
             sessions_dir,
@@ -98,36 +126,6 @@ pub fn py_tools() -> std::path::PathBuf {
     venv
 }
 
-impl TestServer {
-    /// Starts a server driving `robot` (a simulated arm with its own speed, say) after letting
-    /// `adjust` change the configuration.
-    pub async fn start_with_robot(
-        adjust: impl FnOnce(&mut Config),
-        robot: std::sync::Arc<dyn holoplan_kortex::RobotDriver>,
-    ) -> Self {
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let addr = listener.local_addr().unwrap();
-        let sessions_dir = tempfile::tempdir().unwrap();
-        let mut config = Config::new(addr, sessions_dir.path().to_path_buf());
-        adjust(&mut config);
-        let state = std::sync::Arc::new(holoplan_server::ServerState::with_robot(config, robot));
-        let (stop, stopped) = oneshot::channel::<()>();
-        let task = tokio::spawn(holoplan_server::run_with_state(
-            listener,
-            state,
-            async move {
-                let _ = stopped.await;
-            },
-        ));
-        Self {
-            addr,
-            sessions_dir,
-            stop: Some(stop),
-            task: Some(task),
-        }
-    }
-}
-
 /// A BASE-frame pose with the Gen3 home tool orientation (w, x, y, z) = (0.5, 0.5, 0.5, 0.5).
 pub fn home_oriented_pose(x: f64, y: f64, z: f64) -> holoplan_proto::pb::Pose {
     use holoplan_proto::pb;
@@ -143,19 +141,127 @@ pub fn home_oriented_pose(x: f64, y: f64, z: f64) -> holoplan_proto::pb::Pose {
     }
 }
 
-/// Creates a session with `seed` and returns its id.
-pub async fn create_session(client: &mut HoloPlanClient<Channel>, seed: u64) -> String {
-    client
-        .create_session(holoplan_proto::pb::CreateSessionRequest {
+/// [`home_oriented_pose`]: the pose most tests plan between.
+pub fn pose(x: f64, y: f64, z: f64) -> pb::Pose {
+    home_oriented_pose(x, y, z)
+}
+
+/// An open session of a test server, and builders of requests that name it: fill in what a
+/// test is about with struct update syntax (`pb::PlanCandidatesRequest { iterations: 1500,
+/// ..session.plan(start, goal) }`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TestSession {
+    /// The session id.
+    pub id: String,
+}
+
+impl TestSession {
+    /// Opens a session with `request`.
+    pub async fn open(client: &mut Client, request: pb::CreateSessionRequest) -> Self {
+        let id = client
+            .create_session(request)
+            .await
+            .unwrap()
+            .into_inner()
+            .session
+            .unwrap()
+            .session_id;
+        Self { id }
+    }
+
+    /// Opens a session with `seed`.
+    pub async fn seeded(client: &mut Client, seed: u64) -> Self {
+        let request = pb::CreateSessionRequest {
             seed: Some(seed),
             ..Default::default()
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap()
-        .session_id
+        };
+        Self::open(client, request).await
+    }
+
+    /// GetSession.
+    pub fn get(&self) -> pb::GetSessionRequest {
+        pb::GetSessionRequest {
+            session_id: self.id.clone(),
+        }
+    }
+
+    /// The session's flow state now.
+    pub async fn state(&self, client: &mut Client) -> pb::SessionState {
+        let info = client.get_session(self.get()).await.unwrap().into_inner();
+        info.session.unwrap().state()
+    }
+
+    /// CloseSession.
+    pub fn close(&self) -> pb::CloseSessionRequest {
+        pb::CloseSessionRequest {
+            session_id: self.id.clone(),
+        }
+    }
+
+    /// WatchSelection.
+    pub fn watch(&self) -> pb::WatchSelectionRequest {
+        pb::WatchSelectionRequest {
+            session_id: self.id.clone(),
+        }
+    }
+
+    /// UpdateScene to `scene`.
+    pub fn scene(&self, scene: pb::Scene) -> pb::UpdateSceneRequest {
+        pb::UpdateSceneRequest {
+            session_id: self.id.clone(),
+            scene: Some(scene),
+        }
+    }
+
+    /// Calibrate, with no pairs yet.
+    pub fn calibrate(&self) -> pb::CalibrateRequest {
+        pb::CalibrateRequest {
+            session_id: self.id.clone(),
+            ..Default::default()
+        }
+    }
+
+    /// PlanCandidates from `start` to `goal`, the server's defaults otherwise.
+    pub fn plan(&self, start: pb::Pose, goal: pb::Pose) -> pb::PlanCandidatesRequest {
+        pb::PlanCandidatesRequest {
+            session_id: self.id.clone(),
+            start: Some(start),
+            goal: Some(goal),
+            ..Default::default()
+        }
+    }
+
+    /// SelectPath of `candidate_id`.
+    pub fn select(&self, candidate_id: &str) -> pb::SelectPathRequest {
+        pb::SelectPathRequest {
+            session_id: self.id.clone(),
+            candidate_id: candidate_id.to_owned(),
+        }
+    }
+
+    /// SolveIK of explicit `poses`.
+    pub fn solve(&self, poses: Vec<pb::TimedPose>) -> pb::SolveIkRequest {
+        pb::SolveIkRequest {
+            session_id: self.id.clone(),
+            poses,
+            ..Default::default()
+        }
+    }
+
+    /// Execute of `trajectory_id`, confirmed.
+    pub fn execute(&self, trajectory_id: &str) -> pb::ExecuteRequest {
+        pb::ExecuteRequest {
+            session_id: self.id.clone(),
+            trajectory_id: trajectory_id.to_owned(),
+            confirm: true,
+            ..Default::default()
+        }
+    }
+}
+
+/// Creates a session with `seed` and returns its id.
+pub async fn create_session(client: &mut Client, seed: u64) -> String {
+    TestSession::seeded(client, seed).await.id
 }
 
 /// Plans `candidates` candidates in the empty scene from (0.6, -0.2, 0.35) to (0.6, 0.2, 0.35)
