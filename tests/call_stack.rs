@@ -139,7 +139,7 @@ async fn the_request_timeout_reaches_the_planner_which_answers_early() {
         let id = support::create_session(&mut client, 9).await;
 
         // No client deadline: the server's request timeout is the call's deadline, passed on
-        // to the planner, which stops early and says how far each candidate got (DESIGN.md:
+        // to the planner, which stops early and says how far each candidate got (ARCHITECTURE.md, "Determinism":
         // "a deadline may stop a run early; the response then says how many iterations"). On
         // a loaded machine the answer may still miss the deadline: then it is DEADLINE_EXCEEDED
         // from the server's timeout, never the plan's whole budget nor a hang.

@@ -1,7 +1,7 @@
 //! MCAP session recording for holoplan: the writer the server records every session with, the
 //! reader replay and `holoplan inspect` use, and the comparison that prints replay's `MISMATCH`.
 //!
-//! Contract (see DESIGN.md, "Recording and replay"): one MCAP file per session, generic over the
+//! Contract (see ARCHITECTURE.md, "Recording and replay"): one MCAP file per session, generic over the
 //! caller's protobuf API. Every recorded RPC call has a per-session call number carried as the MCAP
 //! `sequence` of all its records: its request on `/<service>/<Rpc>/request`, zero or more
 //! responses on `/<service>/<Rpc>/response`, then exactly one status on `/<service>/<Rpc>/status`

@@ -1,4 +1,4 @@
-//! The one table from service errors to gRPC status codes (DESIGN.md, "Errors").
+//! The one table from service errors to gRPC status codes (ARCHITECTURE.md, "Errors").
 //!
 //! Every handler returns [`ServiceError`]; `From<ServiceError> for Status` is the only place a
 //! code is chosen, and each row has a test below. UNKNOWN is never produced: anything unexpected

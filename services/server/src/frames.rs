@@ -1,7 +1,7 @@
 //! Mapping client poses into the robot base frame f_0.
 //!
 //! A BASE pose passes through. A WORLD pose is first converted from the client's handedness
-//! (Unity's left-handed coordinates become right-handed, DESIGN.md's formulas), then mapped
+//! (Unity's left-handed coordinates become right-handed, ARCHITECTURE.md, "Frames"), then mapped
 //! through the session's calibration; without a calibration it is FAILED_PRECONDITION.
 
 use holoplan_planner::math::{Point, Pose};

@@ -1,4 +1,4 @@
-//! The request limits of DESIGN.md's limits table, in one place.
+//! The request limits table (ARCHITECTURE.md, "Limits"), in one place.
 //!
 //! Every count and size a client controls has a limit here, enforced before any work starts,
 //! and tested at the limit and one past it. The defaults are the table's; a deployment may change

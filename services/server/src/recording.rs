@@ -1,4 +1,4 @@
-//! Recording a session to MCAP (DESIGN.md, "Recording and replay").
+//! Recording a session to MCAP (ARCHITECTURE.md, "Recording and replay").
 //!
 //! Each session owns a [`SessionRecording`]: a threaded recorder writing
 //! `<sessions dir>/session_<id>.mcap`. Every call records its *effective* request (server-filled

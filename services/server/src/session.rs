@@ -15,7 +15,7 @@ use tokio::{sync::Mutex, time::Instant};
 
 use crate::{error::ServiceError, limits::Limits};
 
-/// Where a session is in its flow (DESIGN.md, "Session flow").
+/// Where a session is in its flow (ARCHITECTURE.md, "Session flow").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum FlowState {
     /// Nothing planned yet.

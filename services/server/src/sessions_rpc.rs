@@ -16,7 +16,7 @@ use crate::{
     state::{self, ServerState},
 };
 
-/// Default hologram-motion selection threshold, metres (DESIGN: 5 mm).
+/// Default hologram-motion selection threshold, metres (5 mm: a drag the headset tells from jitter).
 pub(crate) const DEFAULT_MOTION_THRESHOLD_M: f64 = 0.005;
 
 /// Validates a CreateSession request into a session spec (the seed drawn if absent).

@@ -10,12 +10,12 @@
 //! 3. the deadline: the shorter of the client's `grpc-timeout` and
 //!    [`CallLimits::request_timeout`] is written back into `grpc-timeout`, so the handler sees
 //!    the effective deadline (planning stops early and answers with its iteration counts), and a
-//!    call that has not answered by then is answered DEADLINE_EXCEEDED (DESIGN.md's errors
+//!    call that has not answered by then is answered DEADLINE_EXCEEDED (ARCHITECTURE.md, "Errors"
 //!    table; tonic's own timeout would say CANCELLED).
 //!
 //! 4. wire refusals: a request tonic could not decode (not protobuf, truncated, over the message
 //!    size limit) is answered INVALID_ARGUMENT naming `request` (or the field prost names), as
-//!    DESIGN.md's table says for malformed input, instead of tonic's INTERNAL / OUT_OF_RANGE
+//!    ARCHITECTURE.md's error table says for malformed input, instead of tonic's INTERNAL / OUT_OF_RANGE
 //!    (INTERNAL is kept for bugs).
 //!
 //! Each handler runs in its own task, to its end: a client that leaves or a deadline that answers
