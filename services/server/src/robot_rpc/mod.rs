@@ -32,6 +32,7 @@ use tonic::metadata::MetadataMap;
 use crate::{
     call::{Call, SessionGuard},
     error::ServiceError,
+    session::Session,
     state::ServerState,
     wire::robot::{joint_names, robot_state_to_wire},
 };
@@ -54,6 +55,22 @@ pub(crate) fn require_operator(
     rpc: &str,
 ) -> Result<(), ServiceError> {
     crate::auth::require_operator(state.config.operator_token.as_deref(), metadata, rpc)
+}
+
+/// Refuses robot motion (Execute, CommandGripper) in a session whose recording failed: no
+/// robot motion goes unrecorded. Stop and the other calls go on.
+pub(crate) fn require_recording(session: &Session, rpc: &str) -> Result<(), ServiceError> {
+    match session.recording.as_ref().and_then(|r| r.fault()) {
+        Some(fault) => Err(ServiceError::precondition(
+            rpc,
+            session.state.wire_name(),
+            format!(
+                "the session's recording failed ({fault}) and no robot motion goes unrecorded; \
+                 close this session and open a new one"
+            ),
+        )),
+        None => Ok(()),
+    }
 }
 
 /// The robot's state now: the watched state with freshly measured joints when connected (the
@@ -196,6 +213,9 @@ pub(crate) async fn command_gripper(
     request: &mut pb::CommandGripperRequest,
 ) -> Result<pb::CommandGripperResponse, ServiceError> {
     require_operator(&call.state, &call.metadata, "CommandGripper")?;
+    if let Some(session) = &call.session {
+        require_recording(session, "CommandGripper")?;
+    }
     let position = gripper_position(&FieldPath::root().field("command"), request.command)?;
     call.state.robot.command_gripper(position).await?;
     Ok(pb::CommandGripperResponse {
