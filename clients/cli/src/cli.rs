@@ -10,7 +10,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 /// `watch`, `stop` at any time; `demo` runs the whole pick-and-place flow. Errors print the
 /// gRPC code and the server's message (which names the field) and exit with status 1.
 #[derive(Debug, Parser)]
-#[command(name = "holoctl", version)]
+#[command(name = "holoctl", version, after_help = EXAMPLES)]
 pub struct Cli {
     /// The server's URL.
     #[arg(
@@ -33,28 +33,63 @@ pub struct Cli {
     pub command: Command,
 }
 
+/// One example per subcommand, shown by `holoctl --help` (and each by its own `--help`).
+/// `$S` is a session id as `session create` prints it; ids in the other examples are the ones
+/// `plan` and `solve` print.
+pub const EXAMPLES: &str = "\
+Examples:
+  holoctl session create --label cell-3 --seed 7
+  holoctl calibrate --session $S --pair 0,0,0=0.3,-0.4,0.05 --pair 0.4,0,0.1=0.3,0,0.15 \\
+      --pair 0,0.5,0.2=-0.2,-0.4,0.25
+  holoctl plan --session $S clients/cli/examples/pick_place.toml --candidates 4
+  holoctl select --session $S plan-1.c2
+  holoctl solve --session $S --time-law time-optimal
+  holoctl execute --session $S traj-1 --confirm --approach
+  holoctl watch robot --rate-hz 10 --count 5
+  holoctl stop --emergency
+  holoctl demo --seed 7
+  holoctl --json session get $S";
+
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Create, describe or close a session.
-    #[command(subcommand)]
+    #[command(
+        subcommand,
+        after_help = "Example:\n  holoctl session create --label cell-3 --seed 7"
+    )]
     Session(SessionCommand),
     /// Fit the headset world frame to the robot base from point pairs.
+    #[command(
+        after_help = "Example:\n  holoctl calibrate --session $S --pair 0,0,0=0.3,-0.4,0.05 \\\n      --pair 0.4,0,0.1=0.3,0,0.15 --pair 0,0.5,0.2=-0.2,-0.4,0.25"
+    )]
     Calibrate(CalibrateArgs),
     /// Plan candidate paths for a scene file (JSON or TOML).
+    #[command(
+        after_help = "Example:\n  holoctl plan --session $S clients/cli/examples/pick_place.toml --candidates 4"
+    )]
     Plan(PlanArgs),
     /// Select a candidate of the session's current plan.
+    #[command(after_help = "Example:\n  holoctl select --session $S plan-1.c2")]
     Select(SelectArgs),
     /// Solve the selected candidate into a joint trajectory.
+    #[command(after_help = "Example:\n  holoctl solve --session $S --time-law time-optimal")]
     Solve(SolveArgs),
-    /// Execute a solved trajectory (needs --confirm), with a progress bar.
+    /// Execute a solved trajectory (needs --confirm), with a progress bar on a terminal (one
+    /// line per status change otherwise).
+    #[command(after_help = "Example:\n  holoctl execute --session $S traj-1 --confirm --approach")]
     Execute(ExecuteArgs),
     /// Stream the robot's state or the session's selection events.
-    #[command(subcommand)]
+    #[command(
+        subcommand,
+        after_help = "Example:\n  holoctl watch robot --rate-hz 10 --count 5"
+    )]
     Watch(WatchCommand),
     /// Stop the robot now (or apply the emergency stop).
+    #[command(after_help = "Example:\n  holoctl stop --emergency")]
     Stop(StopArgs),
     /// Run the paper's pick-and-place flow end to end on the server's robot.
+    #[command(after_help = "Example:\n  holoctl demo --seed 7")]
     Demo(DemoArgs),
 }
 
@@ -269,6 +304,46 @@ mod tests {
     #[test]
     fn the_command_line_is_consistent() {
         Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn the_help_shows_an_example_of_every_subcommand_that_parses() {
+        let mut command = Cli::command();
+        let help = command.render_long_help().to_string();
+        let examples: Vec<&str> = EXAMPLES
+            .lines()
+            .filter_map(|l| l.trim_start().strip_prefix("holoctl "))
+            .collect();
+        for sub in Cli::command().get_subcommands() {
+            let name = sub.get_name();
+            if name == "help" {
+                continue;
+            }
+            assert!(
+                examples
+                    .iter()
+                    .any(|e| e.split_whitespace().any(|w| w == name)),
+                "no example of `{name}` in EXAMPLES"
+            );
+            let own = sub.clone().render_long_help().to_string();
+            assert!(own.contains(&format!("holoctl {name}")), "{name}: {own}");
+        }
+        assert!(help.contains(EXAMPLES.lines().nth(1).unwrap()), "{help}");
+        // Every example parses (with the session variable filled in).
+        let joined = EXAMPLES.replace("\\\n", " ");
+        for example in joined
+            .lines()
+            .filter_map(|l| l.trim_start().strip_prefix("holoctl "))
+        {
+            let args = std::iter::once("holoctl").chain(
+                example
+                    .split_whitespace()
+                    .map(|w| if w == "$S" { "s-1" } else { w }),
+            );
+            if let Err(e) = Cli::try_parse_from(args) {
+                panic!("example `{example}` does not parse: {e}");
+            }
+        }
     }
 
     #[test]

@@ -1,61 +1,92 @@
-//! A text progress bar on stderr for executions: redrawn in place on a terminal-like stream,
-//! one line per update otherwise. Drawing never fails the command.
+//! Execution progress on stderr: an indicatif bar on a terminal, and on anything else (a pipe, a
+//! log file) one plain line per status change, so `holoctl demo | tail` or a CI log gets a few
+//! readable lines instead of hundreds of carriage-return redraws. Drawing never fails the
+//! command.
 
-use std::io::Write as _;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-/// Width of the bar in characters.
-const BAR_WIDTH: usize = 30;
+/// The bar's length in steps: per mille of the trajectory.
+const STEPS: u64 = 1000;
 
-/// The bar for `fraction` (clamped to [0, 1]; NaN counts as 0), with a percentage and a label:
-/// `[#########---------------------]  30% MOVING`.
-pub fn bar(fraction: f64, label: &str) -> String {
+/// The bar's steps for `fraction`, clamped to [0, 1] (NaN counts as 0) and rounded down, so
+/// the bar never looks full before the robot is done.
+pub fn steps(fraction: f64) -> u64 {
     let f = if fraction.is_nan() {
         0.0
     } else {
         fraction.clamp(0.0, 1.0)
     };
-    // Rounding down keeps the bar from looking full before the robot is done.
-    let filled = ((f * BAR_WIDTH as f64).floor() as usize).min(BAR_WIDTH);
-    format!(
-        "[{}{}] {:>3.0}% {label}",
-        "#".repeat(filled),
-        "-".repeat(BAR_WIDTH - filled),
-        (f * 100.0).floor()
-    )
+    ((f * STEPS as f64).floor() as u64).min(STEPS)
 }
 
-/// Draws successive bars on stderr.
+/// The line printed off a terminal when the status becomes `label`: `execute: 40% MOVING`.
+pub fn status_line(fraction: f64, label: &str) -> String {
+    format!("execute: {:>3}% {label}", steps(fraction) / 10)
+}
+
+#[derive(Debug)]
+enum Mode {
+    /// `--json`: nothing on stderr for scripts to trip on.
+    Off,
+    /// stderr is a terminal: indicatif draws (and rate-limits) the bar in place.
+    Bar(ProgressBar),
+    /// stderr is not a terminal: one line per status change.
+    Lines { last: Option<String> },
+}
+
+/// Progress of one execution.
 #[derive(Debug)]
 pub struct Progress {
-    enabled: bool,
-    drawn: bool,
+    mode: Mode,
 }
 
 impl Progress {
-    /// A bar that draws when `enabled` (off for `--json` runs, whose stderr scripts may read).
+    /// Progress that shows when `enabled` (off for `--json` runs, whose stderr scripts may
+    /// read): a bar if stderr is a terminal, status lines otherwise.
     pub fn new(enabled: bool) -> Self {
+        if !enabled {
+            return Self { mode: Mode::Off };
+        }
+        // indicatif's stderr target draws only on a terminal: a hidden bar means "not one".
+        let bar = ProgressBar::with_draw_target(Some(STEPS), ProgressDrawTarget::stderr());
+        if bar.is_hidden() {
+            return Self {
+                mode: Mode::Lines { last: None },
+            };
+        }
+        if let Ok(style) = ProgressStyle::with_template("[{bar:30}] {percent:>3}% {msg}") {
+            bar.set_style(style.progress_chars("#>-"));
+        }
         Self {
-            enabled,
-            drawn: false,
+            mode: Mode::Bar(bar),
         }
     }
 
-    /// Redraws the bar.
+    /// Reports the robot at `fraction` of the trajectory in status `label`.
     pub fn update(&mut self, fraction: f64, label: &str) {
-        if !self.enabled {
-            return;
+        match &mut self.mode {
+            Mode::Off => {}
+            Mode::Bar(bar) => {
+                if bar.message() != label {
+                    bar.set_message(label.to_owned());
+                }
+                bar.set_position(steps(fraction));
+            }
+            Mode::Lines { last } => {
+                if last.as_deref() != Some(label) {
+                    eprintln!("{}", status_line(fraction, label));
+                    *last = Some(label.to_owned());
+                }
+            }
         }
-        let mut err = std::io::stderr().lock();
-        let _ = write!(err, "\r{}\x1b[K", bar(fraction, label));
-        let _ = err.flush();
-        self.drawn = true;
     }
 
-    /// Ends the bar's line.
+    /// Ends the bar's line (it stays on screen with its last state).
     pub fn finish(&mut self) {
-        if self.enabled && self.drawn {
-            let _ = writeln!(std::io::stderr());
-            self.drawn = false;
+        if let Mode::Bar(bar) = &self.mode
+            && !bar.is_finished()
+        {
+            bar.abandon();
         }
     }
 }
@@ -71,24 +102,19 @@ mod tests {
     use super::*;
 
     #[test]
-    fn bar_fills_with_the_fraction() {
-        assert_eq!(
-            bar(0.0, "STARTED"),
-            format!("[{}]   0% STARTED", "-".repeat(30))
-        );
-        assert_eq!(bar(1.0, "DONE"), format!("[{}] 100% DONE", "#".repeat(30)));
-        assert_eq!(
-            bar(0.5, "MOVING"),
-            format!("[{}{}]  50% MOVING", "#".repeat(15), "-".repeat(15))
-        );
-        // 99.9% is not shown as done.
-        assert!(bar(0.999, "").contains(" 99%"));
+    fn steps_follow_the_fraction_rounded_down() {
+        assert_eq!(steps(0.0), 0);
+        assert_eq!(steps(0.5), 500);
+        assert_eq!(steps(1.0), STEPS);
+        // 99.95% is not shown as done.
+        assert_eq!(status_line(0.9995, "MOVING"), "execute:  99% MOVING");
+        assert_eq!(status_line(1.0, "DONE"), "execute: 100% DONE");
     }
 
     #[test]
-    fn bar_tolerates_bad_fractions() {
-        assert_eq!(bar(-1.0, "x"), bar(0.0, "x"));
-        assert_eq!(bar(7.0, "x"), bar(1.0, "x"));
-        assert_eq!(bar(f64::NAN, "x"), bar(0.0, "x"));
+    fn steps_tolerate_bad_fractions() {
+        assert_eq!(steps(-1.0), 0);
+        assert_eq!(steps(7.0), STEPS);
+        assert_eq!(steps(f64::NAN), 0);
     }
 }
