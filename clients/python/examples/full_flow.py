@@ -2,6 +2,7 @@
 camera-sized obstacle, plan around it from a pick to a place pose, select the shortest reachable
 candidate, solve, execute with confirmation, close.
 
+    pip install ./clients/python          # or the wheel python -m build makes
     python examples/full_flow.py --server 127.0.0.1:50051
 
 Nothing is skipped: if a step fails (an RPC the server does not offer yet answers
@@ -14,7 +15,11 @@ import argparse
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+try:
+    import holoplan_client  # noqa: F401  (the installed package: pip install ./clients/python)
+except ImportError:
+    # Run from a checkout without installing: the package beside this example.
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from holoplan_client import HoloplanClient, HoloplanError, box_obstacle, pose  # noqa: E402
 from holoplan_client.client import pb  # noqa: E402
@@ -55,7 +60,8 @@ def run(client: HoloplanClient, session_id: str) -> None:
 
     selection = client.select(session_id, best.candidate_id)
     print(f"selected {selection.candidate_id}")
-    solved = client.solve(session_id)
+    # Time-optimal: the cosine law over this path exceeds the Gen3's acceleration limits.
+    solved = client.solve(session_id, time_optimal=True)
     print(f"solved: trajectory {solved.trajectory_id!r}, valid {solved.valid}, {solved.duration_s:.2f} s")
     if not solved.valid or not solved.trajectory_id:
         raise SystemExit(f"full_flow: trajectory not executable: {list(solved.validation_errors)}")

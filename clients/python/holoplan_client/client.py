@@ -173,12 +173,16 @@ class HoloplanClient:
 
     # Kinematics and execution
 
-    def solve(self, session_id: str, *, seed: Optional[int] = None) -> Any:
-        """Solves the selected candidate from the measured joints; returns the
+    def solve(self, session_id: str, *, seed: Optional[int] = None,
+              time_optimal: bool = False) -> Any:
+        """Solves the selected candidate from the measured joints (with the paper's cosine time
+        law, or the fastest within the joint limits when ``time_optimal``); returns the
         ``SolveIKResponse``."""
         request = pb.SolveIKRequest(session_id=session_id)
         if seed is not None:
             request.seed = seed
+        if time_optimal:
+            request.time_law = pb.TIME_OPTIMAL
         return self._call("SolveIK", request)
 
     def execute(self, session_id: str, trajectory_id: str, *, confirm: bool,
