@@ -73,7 +73,7 @@ async fn clients_vanishing_mid_stream_leave_the_server_serving_and_recording() {
         {
             let mut vanishing = server.client().await;
             let mut stream = vanishing
-                .stream_candidates(plan_request(&id, 4))
+                .stream_candidates(plan_request(id, 4))
                 .await
                 .unwrap()
                 .into_inner();
@@ -263,7 +263,7 @@ async fn a_server_stream_over_grpc_web_framed_by_hand() {
         let http1: Client<_, Full<Bytes>> = Client::builder(TokioExecutor::new()).build_http();
         let url = format!("{}/holoplan.v1.HoloPlan/StreamCandidates", server.url());
 
-        let response = web_call(&http1, url.clone(), &plan_request(&id, 3)).await;
+        let response = web_call(&http1, url.clone(), &plan_request(id, 3)).await;
         assert_eq!(response.status(), http::StatusCode::OK);
         assert_eq!(response.version(), http::Version::HTTP_11);
         assert!(
@@ -329,7 +329,7 @@ async fn a_unary_call_its_client_abandons_is_still_recorded_and_replays() {
         let id = &session.id;
         // 8 candidates x 30,000 iterations around a box: seconds of planning, far beyond the
         // client's 50 ms.
-        let mut big = plan_request(&id, 8);
+        let mut big = plan_request(id, 8);
         big.iterations = 30_000;
         // A box across the straight line, so that RRT* has to run.
         big.scene = Some(pb::Scene {

@@ -618,7 +618,7 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
 async fn at_most_64_trajectories_are_stored_per_session() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let id = session(&mut client, 9).await;
+    let id = create_session(&mut client, 9).await;
     let poses = vec![
         pb::TimedPose {
             time_s: 0.0,

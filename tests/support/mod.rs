@@ -28,7 +28,7 @@ impl TestServer {
 
     /// Starts a server after letting `adjust` change the configuration.
     pub async fn start_with(adjust: impl FnOnce(&mut Config)) -> Self {
-        Self::start_on(adjust, |config| holoplan_server::ServerState::new(config)).await
+        Self::start_on(adjust, holoplan_server::ServerState::new).await
     }
 
     /// Starts a server driving `robot` (a simulated arm with its own speed, say) after letting
