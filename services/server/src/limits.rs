@@ -7,8 +7,8 @@
 use std::time::Duration;
 
 /// The longest motion the server plans, solves or executes (s): a PlanCandidates
-/// `duration_s`, the span of SolveIK's explicit pose times, a solved trajectory. DESIGN.md's
-/// limits table; a fixed bound rather than a [`Limits`] field so that recordings' metadata
+/// `duration_s`, the span of SolveIK's explicit pose times, a solved trajectory. ARCHITECTURE.md's
+/// "Limits"; a fixed bound rather than a [`Limits`] field so that recordings' metadata
 /// stays as it was.
 pub const MAX_MOTION_DURATION_S: f64 = 600.0;
 /// The tool speed limit a PlanCandidates may ask for (`max_tool_speed_m_s`), m/s: at least

@@ -14,7 +14,7 @@ pub const DEFAULT_ITERATIONS: u32 = 4_000;
 /// Default uniform-time waypoints per path.
 pub const DEFAULT_SAMPLES_PER_PATH: u32 = 100;
 
-/// Request limits (DESIGN.md's table).
+/// Request limits (ARCHITECTURE.md, "Limits").
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PlanLimits {
     /// Candidates per plan (32).

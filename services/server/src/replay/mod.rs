@@ -1,4 +1,4 @@
-//! Replay (DESIGN.md, "Recording and replay"): a recorded session's requests fed, in order, to
+//! Replay (ARCHITECTURE.md, "Recording and replay"): a recorded session's requests fed, in order, to
 //! a fresh in-process service configured from the recording's metadata, each response and final
 //! status compared with the recorded bytes ([`holoplan_recorder::compare_calls`]).
 //!

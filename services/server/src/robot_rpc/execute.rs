@@ -48,7 +48,7 @@ use crate::{
     state::ServerState,
 };
 
-/// The most cycles an automatic program may run (DESIGN.md's limits table).
+/// The most cycles an automatic program may run (ARCHITECTURE.md, "Limits").
 pub(crate) const MAX_CYCLES: u32 = crate::limits::MAX_PROGRAM_CYCLES;
 /// The most steps of an automatic program.
 pub(crate) const MAX_PROGRAM_STEPS: usize = 256;
