@@ -7,15 +7,15 @@ use std::net::SocketAddr;
 
 use holoplan_kortex::{
     AbortReason, ConnectionState, DriverError, Fault, JointTrajectory, KortexConfig, KortexDriver,
-    KortexSim, KortexSimConfig, Progress, ProgressStatus, ProgressStream, RobotDriver,
-    SimArmConfig, TrajectoryPoint,
+    KortexSim, KortexSimConfig, ProgressStatus, RobotDriver, SimArmConfig, TrajectoryPoint,
 };
 use tokio::net::{TcpListener, TcpSocket};
 use tokio::sync::oneshot;
 use tokio::time::{Duration, Instant, timeout};
 
 /// Virtual-time bound on anything a test waits for (a hang fails instead of blocking).
-const BOUND: Duration = Duration::from_secs(60);
+mod support;
+use support::{BOUND, collect, move_from_here};
 
 struct Harness {
     sim: KortexSim,
@@ -63,31 +63,6 @@ async fn connected(config: KortexConfig) -> KortexDriver {
     let driver = KortexDriver::new(config);
     timeout(BOUND, driver.connect()).await.unwrap().unwrap();
     driver
-}
-
-/// From the measured position, joint 1 +0.2 rad over 1 s with a midpoint.
-async fn move_from_here(driver: &KortexDriver) -> JointTrajectory {
-    let here = driver.joint_state().await.unwrap().positions_rad;
-    let mut mid = here.clone();
-    mid[0] += 0.1;
-    let mut end = here.clone();
-    end[0] += 0.2;
-    let point = |t: f64, q: Vec<f64>| TrajectoryPoint {
-        time_from_start_s: t,
-        positions_rad: q,
-        velocities_rad_s: Vec::new(),
-    };
-    JointTrajectory {
-        points: vec![point(0.0, here), point(0.5, mid), point(1.0, end)],
-    }
-}
-
-async fn collect(mut rx: ProgressStream) -> Vec<Progress> {
-    let mut out = Vec::new();
-    while let Some(p) = timeout(BOUND, rx.recv()).await.unwrap() {
-        out.push(p);
-    }
-    out
 }
 
 async fn wait_disconnected(driver: &KortexDriver) -> String {
