@@ -66,13 +66,14 @@ async fn clients_vanishing_mid_stream_leave_the_server_serving_and_recording() {
         .await;
         let channel = server.channel().await;
         let mut client = HoloPlanClient::new(channel.clone());
-        let id = support::create_session(&mut client, 21).await;
+        let session = support::TestSession::seeded(&mut client, 21).await;
+        let id = &session.id;
 
         // StreamCandidates: one candidate read, then the client is gone.
         {
             let mut vanishing = server.client().await;
             let mut stream = vanishing
-                .stream_candidates(plan_request(&id, 4))
+                .stream_candidates(plan_request(id, 4))
                 .await
                 .unwrap()
                 .into_inner();
@@ -83,9 +84,7 @@ async fn clients_vanishing_mid_stream_leave_the_server_serving_and_recording() {
         {
             let mut vanishing = server.client().await;
             let stream = vanishing
-                .watch_selection(pb::WatchSelectionRequest {
-                    session_id: id.clone(),
-                })
+                .watch_selection(session.watch())
                 .await
                 .unwrap()
                 .into_inner();
@@ -142,9 +141,7 @@ async fn clients_vanishing_mid_stream_leave_the_server_serving_and_recording() {
         // The watchdog stops the arm its client left moving (the session turns aborted).
         loop {
             let state = client
-                .get_session(pb::GetSessionRequest {
-                    session_id: id.clone(),
-                })
+                .get_session(session.get())
                 .await
                 .unwrap()
                 .into_inner()
@@ -260,12 +257,13 @@ async fn a_server_stream_over_grpc_web_framed_by_hand() {
     tokio::time::timeout(BOUND, async {
         let server = TestServer::start().await;
         let mut client = server.client().await;
-        let id = support::create_session(&mut client, 31).await;
+        let session = support::TestSession::seeded(&mut client, 31).await;
+        let id = &session.id;
         // HTTP/1.1, as a headset's gRPC-Web client speaks.
         let http1: Client<_, Full<Bytes>> = Client::builder(TokioExecutor::new()).build_http();
         let url = format!("{}/holoplan.v1.HoloPlan/StreamCandidates", server.url());
 
-        let response = web_call(&http1, url.clone(), &plan_request(&id, 3)).await;
+        let response = web_call(&http1, url.clone(), &plan_request(id, 3)).await;
         assert_eq!(response.status(), http::StatusCode::OK);
         assert_eq!(response.version(), http::Version::HTTP_11);
         assert!(
@@ -327,10 +325,11 @@ async fn a_unary_call_its_client_abandons_is_still_recorded_and_replays() {
     tokio::time::timeout(BOUND, async {
         let server = TestServer::start().await;
         let mut client = server.client().await;
-        let id = support::create_session(&mut client, 21).await;
+        let session = support::TestSession::seeded(&mut client, 21).await;
+        let id = &session.id;
         // 8 candidates x 30,000 iterations around a box: seconds of planning, far beyond the
         // client's 50 ms.
-        let mut big = plan_request(&id, 8);
+        let mut big = plan_request(id, 8);
         big.iterations = 30_000;
         // A box across the straight line, so that RRT* has to run.
         big.scene = Some(pb::Scene {
@@ -353,18 +352,8 @@ async fn a_unary_call_its_client_abandons_is_still_recorded_and_replays() {
         )
         .await;
         // The next call on the session waits for the abandoned plan, then answers.
-        client
-            .get_session(pb::GetSessionRequest {
-                session_id: id.clone(),
-            })
-            .await
-            .unwrap();
-        client
-            .close_session(pb::CloseSessionRequest {
-                session_id: id.clone(),
-            })
-            .await
-            .unwrap();
+        client.get_session(session.get()).await.unwrap();
+        client.close_session(session.close()).await.unwrap();
         assert_eq!(
             serving(server.channel().await).await,
             ServingStatus::Serving as i32

@@ -2,26 +2,10 @@
 
 mod support;
 
-use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
-use support::TestServer;
+use holoplan_proto::pb;
+use support::{TestServer, create_session, pose};
 use tokio_stream::StreamExt;
-use tonic::{Code, transport::Channel};
-
-/// The Gen3's home tool orientation (w, x, y, z): the gripper points along base x.
-const TOOL_DOWN_X: [f64; 4] = [0.5, 0.5, 0.5, 0.5];
-
-fn pose(x: f64, y: f64, z: f64) -> pb::Pose {
-    pb::Pose {
-        position_m: Some(pb::Vector3 { x, y, z }),
-        orientation: Some(pb::Quaternion {
-            w: TOOL_DOWN_X[0],
-            x: TOOL_DOWN_X[1],
-            y: TOOL_DOWN_X[2],
-            z: TOOL_DOWN_X[3],
-        }),
-        frame: pb::Frame::Base as i32,
-    }
-}
+use tonic::Code;
 
 fn crate_box(id: &str, x: f64, y: f64, z: f64) -> pb::Obstacle {
     pb::Obstacle {
@@ -38,20 +22,6 @@ fn crate_box(id: &str, x: f64, y: f64, z: f64) -> pb::Obstacle {
             }),
         })),
     }
-}
-
-async fn session(client: &mut HoloPlanClient<Channel>, seed: u64) -> String {
-    client
-        .create_session(pb::CreateSessionRequest {
-            seed: Some(seed),
-            ..Default::default()
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap()
-        .session_id
 }
 
 fn plan_request(session_id: &str) -> pb::PlanCandidatesRequest {
@@ -72,7 +42,7 @@ fn plan_request(session_id: &str) -> pb::PlanCandidatesRequest {
 async fn plan_candidates_default_four_deterministic_and_streamed_alike() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let a = session(&mut client, 7).await;
+    let a = create_session(&mut client, 7).await;
     let plan = client
         .plan_candidates(plan_request(&a))
         .await
@@ -105,7 +75,7 @@ async fn plan_candidates_default_four_deterministic_and_streamed_alike() {
     assert_eq!(plan.tool_clearance_m, 0.0);
 
     // Same session seed, same request sequence: the same bytes.
-    let b = session(&mut client, 7).await;
+    let b = create_session(&mut client, 7).await;
     let again = client
         .plan_candidates(plan_request(&b))
         .await
@@ -117,7 +87,7 @@ async fn plan_candidates_default_four_deterministic_and_streamed_alike() {
     );
 
     // Streamed: the same candidates, one message each, in candidate order.
-    let c = session(&mut client, 7).await;
+    let c = create_session(&mut client, 7).await;
     let mut stream = client
         .stream_candidates(plan_request(&c))
         .await
@@ -192,7 +162,7 @@ fn window_request(session_id: &str, tool_clearance_m: Option<f64>) -> pb::PlanCa
 async fn a_window_narrower_than_the_gripper_drops_the_default_tool_clearance() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let s = session(&mut client, 3).await;
+    let s = create_session(&mut client, 3).await;
     // By default the gripper's reach is tried, closes the window, and is dropped: every
     // candidate goes through, and the answer says the plan kept no clearance.
     let plan = client
@@ -216,7 +186,7 @@ async fn a_window_narrower_than_the_gripper_drops_the_default_tool_clearance() {
         assert_eq!(c.status, pb::CandidateStatus::NoPath as i32, "{}", c.index);
     }
     // An explicit 0 plans exactly what the dropped default planned.
-    let other = session(&mut client, 3).await;
+    let other = create_session(&mut client, 3).await;
     let bare = client
         .plan_candidates(window_request(&other, Some(0.0)))
         .await
@@ -229,7 +199,8 @@ async fn a_window_narrower_than_the_gripper_drops_the_default_tool_clearance() {
 async fn plan_limits_at_and_one_past() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let id = session(&mut client, 1).await;
+    let session = support::TestSession::seeded(&mut client, 1).await;
+    let id = &session.id;
     let base = || pb::PlanCandidatesRequest {
         session_id: id.clone(),
         start: Some(pose(0.5, -0.2, 0.35)),
@@ -286,6 +257,34 @@ async fn plan_limits_at_and_one_past() {
             },
             "tool_clearance_m: must be in [0, 0.5]",
         ),
+        (
+            pb::PlanCandidatesRequest {
+                duration_s: 600.5,
+                ..base()
+            },
+            "duration_s: must be at most 600 s, got 600.5",
+        ),
+        (
+            pb::PlanCandidatesRequest {
+                duration_s: 1e9,
+                ..base()
+            },
+            "duration_s: must be at most 600 s, got 1000000000",
+        ),
+        (
+            pb::PlanCandidatesRequest {
+                max_tool_speed_m_s: 0.000_9,
+                ..base()
+            },
+            "max_tool_speed_m_s: must be in [0.001, 1]",
+        ),
+        (
+            pb::PlanCandidatesRequest {
+                max_tool_speed_m_s: 1.01,
+                ..base()
+            },
+            "max_tool_speed_m_s: must be in [0.001, 1]",
+        ),
     ];
     for (request, message) in cases {
         let status = client.plan_candidates(request).await.unwrap_err();
@@ -305,6 +304,27 @@ async fn plan_limits_at_and_one_past() {
         .unwrap()
         .into_inner();
     assert_eq!(at.candidates.len(), 32);
+    // The motion bounds at their limits: 600 s, 0.001 m/s and 1 m/s are accepted.
+    for request in [
+        pb::PlanCandidatesRequest {
+            candidates: 1,
+            duration_s: 600.0,
+            ..base()
+        },
+        pb::PlanCandidatesRequest {
+            candidates: 1,
+            max_tool_speed_m_s: 0.001,
+            ..base()
+        },
+        pb::PlanCandidatesRequest {
+            candidates: 1,
+            max_tool_speed_m_s: 1.0,
+            ..base()
+        },
+    ] {
+        let answer = client.plan_candidates(request).await.unwrap().into_inner();
+        assert_eq!(answer.candidates.len(), 1);
+    }
     let one_long = client
         .plan_candidates(pb::PlanCandidatesRequest {
             candidates: 1,
@@ -352,7 +372,8 @@ async fn plan_limits_at_and_one_past() {
 async fn scene_errors_name_the_field_and_limits_hold() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let id = session(&mut client, 1).await;
+    let session = support::TestSession::seeded(&mut client, 1).await;
+    let id = &session.id;
     let mut bad = crate_box("b", 0.5, 0.0, 0.3);
     bad.shape = Some(pb::obstacle::Shape::Box(pb::Box {
         half_extents: Some(pb::Vector3 {
@@ -428,7 +449,8 @@ async fn scene_errors_name_the_field_and_limits_hold() {
 async fn solve_ik_for_explicit_poses_and_before_a_selection() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let id = session(&mut client, 3).await;
+    let session = support::TestSession::seeded(&mut client, 3).await;
+    let id = &session.id;
     // Nothing selected yet: SolveIK of the selection is refused, naming the state.
     let status = client
         .solve_ik(pb::SolveIkRequest {
@@ -531,9 +553,49 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
         .unwrap_err();
     assert_eq!(nan.code(), Code::InvalidArgument);
     assert_eq!(nan.message(), "poses[0].time_s: must be finite");
+    // The pose times span at most 600 s: at the limit a (slow) trajectory, past it refused.
+    let span = |end_s: f64| pb::SolveIkRequest {
+        session_id: id.clone(),
+        poses: vec![
+            pb::TimedPose {
+                time_s: 1.0,
+                pose: Some(pose(0.55, -0.05, 0.40)),
+            },
+            pb::TimedPose {
+                time_s: end_s,
+                pose: Some(pose(0.55, 0.05, 0.40)),
+            },
+        ],
+        ..Default::default()
+    };
+    let at = client.solve_ik(span(601.0)).await.unwrap().into_inner();
+    assert_eq!(at.duration_s, 600.0);
+    let past = client.solve_ik(span(601.5)).await.unwrap_err();
+    assert_eq!(past.code(), Code::InvalidArgument);
+    assert_eq!(
+        past.message(),
+        "poses[1].time_s: the pose times must span at most 600 s, got 600.5 s"
+    );
+    // A time-optimal trajectory over 600 s (a crawl) is refused naming the speed fraction.
+    let crawl = client
+        .solve_ik(pb::SolveIkRequest {
+            time_law: pb::TimeLaw::TimeOptimal as i32,
+            speed_fraction: 1e-6,
+            ..span(2.0)
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(crawl.code(), Code::InvalidArgument);
+    assert!(
+        crawl
+            .message()
+            .starts_with("speed_fraction: the trajectory would last"),
+        "{}",
+        crawl.message()
+    );
     let zero_q = client
         .solve_ik(pb::SolveIkRequest {
-            session_id: id,
+            session_id: id.clone(),
             poses: vec![pb::TimedPose {
                 time_s: 0.0,
                 pose: Some(pb::Pose {
@@ -548,4 +610,49 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
         .unwrap_err();
     assert_eq!(zero_q.code(), Code::InvalidArgument);
     assert!(zero_q.message().starts_with("poses[0].pose.orientation:"));
+}
+
+/// A session keeps its last 64 SolveIK trajectories: the 65th drops the first, whose id then
+/// answers NOT_FOUND, while the second is still there.
+#[tokio::test]
+async fn at_most_64_trajectories_are_stored_per_session() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    let id = create_session(&mut client, 9).await;
+    let poses = vec![
+        pb::TimedPose {
+            time_s: 0.0,
+            pose: Some(pose(0.55, -0.02, 0.40)),
+        },
+        pb::TimedPose {
+            time_s: 0.5,
+            pose: Some(pose(0.55, 0.02, 0.40)),
+        },
+    ];
+    let mut ids = Vec::new();
+    for _ in 0..65 {
+        let solved = client
+            .solve_ik(pb::SolveIkRequest {
+                session_id: id.clone(),
+                poses: poses.clone(),
+                ..Default::default()
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert!(!solved.trajectory_id.is_empty());
+        ids.push(solved.trajectory_id);
+    }
+    let preview = |trajectory_id: &str| pb::PreviewRequest {
+        session_id: id.clone(),
+        source: Some(pb::preview_request::Source::TrajectoryId(
+            trajectory_id.to_owned(),
+        )),
+        samples: 2,
+    };
+    let dropped = client.preview(preview(&ids[0])).await.unwrap_err();
+    assert_eq!(dropped.code(), Code::NotFound, "{}", dropped.message());
+    for kept in [&ids[1], &ids[64]] {
+        client.preview(preview(kept)).await.unwrap();
+    }
 }

@@ -28,8 +28,10 @@ use holoplan_proto::{
 };
 
 use crate::{
+    call::{Call, StreamSink},
     error::ServiceError,
     frames::SessionFrames,
+    limits::{MAX_MOTION_DURATION_S, TOOL_SPEED_RANGE_M_S},
     session::{self, FlowState, Session, StoredCandidate, StoredPlan},
     state::ServerState,
 };
@@ -212,10 +214,10 @@ fn planner_field_error(message: &str) -> ServiceError {
 
 /// UpdateScene.
 pub(crate) fn update_scene(
-    state: &ServerState,
-    session: &mut Session,
-    request: &pb::UpdateSceneRequest,
+    call: &mut Call,
+    request: &mut pb::UpdateSceneRequest,
 ) -> Result<pb::UpdateSceneResponse, ServiceError> {
+    let (state, session) = (&*call.state, &mut *call.session);
     let root = FieldPath::root();
     let wire = convert::required(&root.field("scene"), request.scene.as_ref())?;
     let frames = SessionFrames::of(session);
@@ -271,15 +273,86 @@ pub(crate) async fn fill_start_joints(
     Ok(())
 }
 
+/// PlanCandidates: the plan, stored in the session, in one answer.
+pub(crate) async fn plan_candidates(
+    call: &mut Call,
+    request: &mut pb::PlanCandidatesRequest,
+) -> Result<pb::PlanCandidatesResponse, ServiceError> {
+    let deadline = grpc_timeout(&call.metadata);
+    fill_start_joints(&call.state, request).await?;
+    let prepared = prepare_plan(call, request, false)?;
+    let guard = StopGuard::new(deadline);
+    let outcome = run_plan(&prepared, guard.flag(), |_| {}).await?;
+    Ok(store_plan(&mut call.session, &prepared, &outcome, request))
+}
+
+/// StreamCandidates, before its stream: the request checked and its effective values filled in.
+pub(crate) async fn prepare_stream(
+    call: &mut Call,
+    request: &mut pb::PlanCandidatesRequest,
+) -> Result<PreparedPlan, ServiceError> {
+    fill_start_joints(&call.state, request).await?;
+    prepare_plan(call, request, true)
+}
+
+/// StreamCandidates' stream: each candidate as it is final, then the plan stored in the session
+/// (locked all along: calls on one session are serialised). A client gone away stops the
+/// planner; what it found is still stored and recorded.
+pub(crate) async fn stream_candidates(
+    mut call: Call,
+    mut request: pb::PlanCandidatesRequest,
+    prepared: PreparedPlan,
+    mut sink: StreamSink<pb::StreamCandidatesResponse>,
+) -> (Call, pb::PlanCandidatesRequest, Option<tonic::Status>) {
+    let guard = StopGuard::new(grpc_timeout(&call.metadata));
+    let stop = guard.flag();
+    let (found_tx, mut found_rx) = tokio::sync::mpsc::unbounded_channel();
+    let run = run_plan(&prepared, guard.flag(), move |c| {
+        let _ = found_tx.send(c.clone());
+    });
+    let plan_id = prepared.plan_id.clone();
+    let total = prepared.request.candidates;
+    let seed = request.seed.unwrap_or_default();
+    let forward = async {
+        let mut client_gone = false;
+        while let Some(c) = found_rx.recv().await {
+            let message = pb::StreamCandidatesResponse {
+                plan_id: plan_id.clone(),
+                seed,
+                total,
+                candidate: Some(candidate_to_wire(&prepared, &plan_id, &c)),
+            };
+            if !sink.send(message).await && !client_gone {
+                client_gone = true;
+                stop.store(true, Ordering::Relaxed);
+            }
+        }
+        client_gone
+    };
+    let (outcome, client_gone) = tokio::join!(run, forward);
+    let status = match outcome {
+        Ok(outcome) => {
+            let answer = store_plan(&mut call.session, &prepared, &outcome, &mut request);
+            call.record_side_channels(&answer);
+            client_gone.then(|| tonic::Status::cancelled("the client went away"))
+        }
+        Err(e) => {
+            let status = tonic::Status::from(e);
+            sink.fail(&status).await;
+            Some(status)
+        }
+    };
+    (call, request, status)
+}
+
 /// Validates a PlanCandidates request against the session, filling in the effective values
 /// (seed, candidates, budgets). An inline scene becomes the session's scene.
-pub(crate) fn prepare_plan(
-    state: &ServerState,
-    session: &mut Session,
-    sequence: u64,
+fn prepare_plan(
+    call: &mut Call,
     request: &mut pb::PlanCandidatesRequest,
     streamed: bool,
 ) -> Result<PreparedPlan, ServiceError> {
+    let (state, sequence, session) = (&*call.state, call.sequence, &mut *call.session);
     let root = FieldPath::root();
     let limits = &state.config.limits;
     session.require_state(
@@ -400,7 +473,18 @@ pub(crate) fn prepare_plan(
     }
     let duration_s = match request.duration_s {
         0.0 => None,
-        d => Some(convert::positive(&root.field("duration_s"), d)?),
+        d => {
+            let path = root.field("duration_s");
+            let d = convert::positive(&path, d)?;
+            if d > MAX_MOTION_DURATION_S {
+                return Err(path
+                    .error(format!(
+                        "must be at most {MAX_MOTION_DURATION_S} s, got {d}"
+                    ))
+                    .into());
+            }
+            Some(d)
+        }
     };
     let mut plan = PlanRequest::new(
         session.scene.clone(),
@@ -440,7 +524,12 @@ pub(crate) fn prepare_plan(
     }
     plan.tuning.tool_limits.max_speed_m_s = match request.max_tool_speed_m_s {
         0.0 => DEFAULT_MAX_TOOL_SPEED_M_S,
-        v => convert::positive(&root.field("max_tool_speed_m_s"), v)?,
+        v => convert::in_range(
+            &root.field("max_tool_speed_m_s"),
+            v,
+            TOOL_SPEED_RANGE_M_S.0,
+            TOOL_SPEED_RANGE_M_S.1,
+        )?,
     };
     plan.vias = vias;
     plan.candidates = candidates;
@@ -496,7 +585,7 @@ pub(crate) fn prepare_plan(
 }
 
 /// Raises `stop` when dropped (the call was cancelled) or when `deadline` is near.
-pub(crate) struct StopGuard {
+struct StopGuard {
     stop: Arc<AtomicBool>,
     timer: Option<tokio::task::JoinHandle<()>>,
 }
@@ -504,7 +593,7 @@ pub(crate) struct StopGuard {
 impl StopGuard {
     /// A guard raising `stop` at 80% of `deadline`, if any (the rest is left for smoothing,
     /// reachability and the answer).
-    pub(crate) fn new(deadline: Option<Duration>) -> Self {
+    fn new(deadline: Option<Duration>) -> Self {
         let stop = Arc::new(AtomicBool::new(false));
         let timer = deadline.map(|d| {
             let stop = stop.clone();
@@ -517,7 +606,7 @@ impl StopGuard {
     }
 
     /// The flag the planner polls.
-    pub(crate) fn flag(&self) -> Arc<AtomicBool> {
+    fn flag(&self) -> Arc<AtomicBool> {
         self.stop.clone()
     }
 }
@@ -549,7 +638,7 @@ pub(crate) fn grpc_timeout(metadata: &tonic::metadata::MetadataMap) -> Option<Du
 
 /// Runs a prepared plan on the blocking pool, calling `on_candidate` (from that thread) with
 /// each candidate in order as it is final.
-pub(crate) async fn run_plan(
+async fn run_plan(
     prepared: &PreparedPlan,
     stop: Arc<AtomicBool>,
     mut on_candidate: impl FnMut(&candidates::Candidate) + Send + 'static,
@@ -568,7 +657,11 @@ pub(crate) async fn run_plan(
         )
     })
     .await
-    .map_err(|e| ServiceError::Internal(format!("planning task failed: {e}")))?
+    .map_err(|e| {
+        // The panic payload stays in the operator log, out of the status.
+        tracing::error!("planning task failed: {e}");
+        ServiceError::Internal("the planning task failed".to_owned())
+    })?
     .map_err(|e| planner_field_error(&e.to_string()))
 }
 
@@ -659,7 +752,7 @@ fn finite_or_max(v: f64) -> f64 {
 
 /// Stores a finished plan in the session and fills the effective request's per-candidate
 /// counts (what actually ran, so a replay runs exactly that).
-pub(crate) fn store_plan(
+fn store_plan(
     session: &mut Session,
     prepared: &PreparedPlan,
     outcome: &PlanOutcome,
@@ -724,14 +817,4 @@ pub(crate) fn store_plan(
         candidates_tried: outcome.tried(),
         candidates_found: outcome.found(),
     }
-}
-
-/// The plan id a prepared plan will have.
-pub(crate) fn plan_id(prepared: &PreparedPlan) -> String {
-    prepared.plan_id.clone()
-}
-
-/// Candidates a prepared plan will produce.
-pub(crate) fn candidate_count(prepared: &PreparedPlan) -> u32 {
-    prepared.request.candidates
 }

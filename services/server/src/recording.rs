@@ -1,4 +1,4 @@
-//! Recording a session to MCAP (DESIGN.md, "Recording and replay").
+//! Recording a session to MCAP (ARCHITECTURE.md, "Recording and replay").
 //!
 //! Each session owns a [`SessionRecording`]: a threaded recorder writing
 //! `<sessions dir>/session_<id>.mcap`. Every call records its *effective* request (server-filled
@@ -238,7 +238,9 @@ impl RecordingFinisher {
             .take();
         match recorder {
             Some(r) => r.finish().map(|_| ()).map_err(|e| {
-                ServiceError::Internal(format!("session recording {}: {e}", self.path.display()))
+                // The path is for the operator log only: no file path reaches a client.
+                tracing::error!(path = %self.path.display(), "finishing a session recording: {e}");
+                ServiceError::Internal(format!("finishing the session recording: {e}"))
             }),
             None => Ok(()),
         }
