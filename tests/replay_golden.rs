@@ -134,7 +134,7 @@ fn full_holds_the_whole_flow() {
     let plan_call = the_call(&r, "PlanCandidates");
     let request = pb::PlanCandidatesRequest::decode(plan_call.request.data.as_slice()).unwrap();
     assert_eq!(request.candidates, 4);
-    assert_eq!(request.iterations, 4000);
+    assert_eq!(request.iterations, 300);
     assert!(request.iterations_per_candidate.iter().all(|&i| i > 0));
     let plan: pb::PlanCandidatesResponse = response(plan_call);
     assert_eq!(plan.candidates.len(), 4);

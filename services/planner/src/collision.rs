@@ -25,9 +25,10 @@
 //!   bounding boxes), so reported minimum clearances are exact below that cap and "at least the
 //!   cap" otherwise.
 
-use crate::math::{Pose, Real, Vec3};
+use crate::distance;
+use crate::math::{Point, Pose, Real, Vec3};
 use crate::model::{BodyShape, RobotModel};
-use crate::scene::PreparedScene;
+use crate::scene::{PreparedScene, PreparedShape};
 use parry3d_f64::bounding_volume::Aabb;
 use parry3d_f64::query;
 use parry3d_f64::shape::{Capsule, Cuboid, Shape};
@@ -109,7 +110,12 @@ pub struct ArmChecker<'m> {
     frames: Vec<Pose>,
     body_pose: Vec<Pose>,
     body_aabb: Vec<Aabb>,
+    /// A capsule body's core segment and radius in the base frame (closed-form distances).
+    body_segment: Vec<Option<(Point, Point, Real)>>,
     q: Vec<Real>,
+    /// Whether checks compute the raw clearance report (objects within
+    /// [`CLEARANCE_REPORT_CAP_M`] are then measured even when they cannot decide the check).
+    report_clearance: bool,
 }
 
 fn aabb_distance(a: &Aabb, b: &Aabb) -> Real {
@@ -185,7 +191,9 @@ impl<'m> ArmChecker<'m> {
             frames: vec![Pose::identity(); model.link_names().len()],
             body_pose: vec![Pose::identity(); bodies.len()],
             body_aabb: vec![Aabb::new_invalid(); bodies.len()],
+            body_segment: vec![None; bodies.len()],
             q: vec![0.0; dof],
+            report_clearance: true,
         }
     }
 
@@ -203,6 +211,10 @@ impl<'m> ArmChecker<'m> {
             };
             self.body_pose[b] = pose;
             self.body_aabb[b] = self.geoms[b].shape().compute_aabb(&pose);
+            self.body_segment[b] = match &self.geoms[b] {
+                BodyGeom::Capsule(c) => Some((pose * c.segment.a, pose * c.segment.b, c.radius)),
+                BodyGeom::Cuboid(..) => None,
+            };
         }
     }
 
@@ -232,16 +244,35 @@ impl<'m> ArmChecker<'m> {
                     o.aabb_inflated.maxs - Vec3::repeat(o.inflation_m),
                 );
                 let lb = aabb_distance(&self.body_aabb[b], &raw_box);
-                if lb - o.inflation_m - keep_m >= slack && lb >= raw_min {
+                if lb - o.inflation_m - keep_m >= slack && (!self.report_clearance || lb >= raw_min)
+                {
                     continue;
                 }
-                let d = query::distance(
-                    &self.body_pose[b],
-                    shape,
-                    &o.base_from_shape,
-                    o.shape.as_shape(),
-                )
-                .unwrap_or(0.0);
+                let d = match (&self.body_segment[b], &o.shape) {
+                    (Some((a, e, r)), PreparedShape::Cuboid(c)) => {
+                        let a = o.base_from_shape.inverse_transform_point(a);
+                        let e = o.base_from_shape.inverse_transform_point(e);
+                        (distance::segment_box(&a, &e, &c.half_extents) - r).max(0.0)
+                    }
+                    (Some((a, e, r)), PreparedShape::Ball(ball)) => {
+                        let centre = Point::from(o.base_from_shape.translation.vector);
+                        (distance::segment_point(a, e, &centre) - r - ball.radius).max(0.0)
+                    }
+                    (Some((a, e, r)), PreparedShape::Capsule(c)) => {
+                        let (c0, c1) = (
+                            o.base_from_shape * c.segment.a,
+                            o.base_from_shape * c.segment.b,
+                        );
+                        (distance::segment_segment(a, e, &c0, &c1) - r - c.radius).max(0.0)
+                    }
+                    _ => query::distance(
+                        &self.body_pose[b],
+                        shape,
+                        &o.base_from_shape,
+                        o.shape.as_shape(),
+                    )
+                    .unwrap_or(0.0),
+                };
                 raw_min = raw_min.min(d);
                 let s = d - o.inflation_m - keep_m;
                 if s <= floor {
@@ -264,14 +295,18 @@ impl<'m> ArmChecker<'m> {
             if aabb_distance(&self.body_aabb[i], &self.body_aabb[j]) - keep_m >= 2.0 * slack {
                 continue;
             }
-            let d = query::distance(
-                &self.body_pose[i],
-                gi.shape(),
-                &self.body_pose[j],
-                gj.shape(),
-            )
-            .unwrap_or(0.0)
-                - keep_m;
+            let d = match (&self.body_segment[i], &self.body_segment[j]) {
+                (Some((a, b, r)), Some((c, e, s))) => {
+                    (distance::segment_segment(a, b, c, e) - r - s).max(0.0)
+                }
+                _ => query::distance(
+                    &self.body_pose[i],
+                    gi.shape(),
+                    &self.body_pose[j],
+                    gj.shape(),
+                )
+                .unwrap_or(0.0),
+            } - keep_m;
             if d <= floor {
                 return (
                     d,
@@ -285,6 +320,13 @@ impl<'m> ArmChecker<'m> {
             slack = slack.min(0.5 * d);
         }
         (slack, raw_min, None)
+    }
+
+    /// Whether checks also measure the minimum clearance they report (on by default). Off, an
+    /// object that cannot decide the check is skipped on its bounding box, and the reported
+    /// `min_clearance_m` is only an upper bound: for searches that need the verdict alone.
+    pub fn set_report_clearance(&mut self, on: bool) {
+        self.report_clearance = on;
     }
 
     /// The first contact at configuration `q` (obstacles within their margin, zones, self).

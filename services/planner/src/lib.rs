@@ -29,6 +29,7 @@ pub mod accuracy;
 pub mod calibration;
 pub mod candidates;
 pub mod collision;
+mod distance;
 pub mod handedness;
 pub mod ik;
 pub mod kinematics;

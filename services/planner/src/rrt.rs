@@ -20,10 +20,12 @@
 //!   runs exactly that many reproduces the tree bit for bit.
 //! - All node storage is reserved for the budget in [`RrtStar::new`]; the loop does not allocate.
 
+pub mod arm;
 pub mod kdtree;
 
 use crate::math::{Point, Real, Vec3};
 use crate::scene::PreparedScene;
+use arm::{ArmSteer, ArmSteerSpec, ArmSteerStats};
 use kdtree::KdTree;
 use rand_chacha::ChaCha8Rng;
 use rand_core::Rng;
@@ -81,6 +83,12 @@ pub struct GrowReport {
 }
 
 const NONE: u32 = u32::MAX;
+/// With the arm steering, the most parents an iteration checks for the arm (cheapest first):
+/// an arm edge costs a chain of IK solves and whole-arm checks, and a sample the arm cannot
+/// reach from the nearest few nodes is rarely reachable from farther ones.
+const ARM_PARENT_CHECKS: u32 = 3;
+/// With the arm steering, the most rewires an iteration tries for the arm (in rank order).
+const ARM_REWIRE_CHECKS: u32 = 4;
 
 /// Uniform f64 in [0, 1) from 53 random bits.
 pub(crate) fn unit_f64(rng: &mut ChaCha8Rng) -> Real {
@@ -158,6 +166,8 @@ pub struct RrtStar<'s> {
     iterations: u32,
     first_solution_iteration: Option<u32>,
     direct: bool,
+    /// The arm's joints per vertex, when the arm steers the search ([`arm`]).
+    arm: Option<ArmSteer<'s>>,
 }
 
 impl<'s> RrtStar<'s> {
@@ -169,6 +179,19 @@ impl<'s> RrtStar<'s> {
         goal: Point,
         cfg: RrtConfig,
         max_iterations: u32,
+    ) -> Self {
+        Self::new_steered(scene, start, goal, cfg, max_iterations, None)
+    }
+
+    /// [`Self::new`] with the arm steering the search when `arm` is given: every edge must be
+    /// followable by the arm from its parent's joints ([`arm`]), the straight segment included.
+    pub fn new_steered(
+        scene: &'s PreparedScene,
+        start: Point,
+        goal: Point,
+        cfg: RrtConfig,
+        max_iterations: u32,
+        arm: Option<ArmSteerSpec<'s>>,
     ) -> Self {
         // One node per iteration, the root, and the goal node.
         let capacity = max_iterations as usize + 2;
@@ -206,16 +229,81 @@ impl<'s> RrtStar<'s> {
             iterations: 0,
             first_solution_iteration: None,
             direct: false,
+            arm: arm.and_then(|spec| ArmSteer::new(spec, capacity)),
         };
         t.add_node(start, NONE, 0.0);
         if (goal - start).norm() == 0.0 {
             t.goal_node = Some(0);
             t.first_solution_iteration = Some(0);
-        } else if cfg.try_direct && scene.segment_free(&start, &goal) {
+        } else if cfg.try_direct && scene.segment_free(&start, &goal) && t.arm_edge(0, &goal, None)
+        {
             t.direct = true;
             t.first_solution_iteration = Some(0);
         }
         t
+    }
+
+    /// Whether the arm follows the tool segment from vertex `from` to `to_m` (true when the arm
+    /// does not steer). `cost_m` is the cost-to-come at `to_m` (`None`: `to_m` is the goal),
+    /// which sets the arrival orientation; on success the arm's arrival is ready to push.
+    fn arm_edge(&mut self, from: u32, to_m: &Point, cost_m: Option<Real>) -> bool {
+        let goal = self.goal;
+        let from_m = self.pos[from as usize];
+        let Some(arm) = self.arm.as_mut() else {
+            return true;
+        };
+        let orientation = match cost_m {
+            Some(c) => arm.orientation_at(c, (goal - to_m).norm()),
+            None => arm.goal_orientation(),
+        };
+        arm.edge(from, &from_m, to_m, &orientation)
+    }
+
+    /// Adds a vertex; with arm steering, the arm's last arrival becomes its joints.
+    fn add_steered(&mut self, p: Point, parent: u32, cost: Real, at_goal: bool) -> u32 {
+        let to_goal = (self.goal - p).norm();
+        if let Some(arm) = self.arm.as_mut() {
+            let orientation = if at_goal {
+                arm.goal_orientation()
+            } else {
+                arm.orientation_at(cost, to_goal)
+            };
+            arm.push(orientation);
+        }
+        self.add_node(p, parent, cost)
+    }
+
+    /// Whether vertex `to` may hang from `from` for the arm (true when the arm does not steer).
+    fn arm_rewire(&mut self, from: u32, to: u32) -> bool {
+        let leaf = self.first_child[to as usize] == NONE;
+        let (from_m, to_m) = (self.pos[from as usize], self.pos[to as usize]);
+        match self.arm.as_mut() {
+            Some(arm) => arm.rewire(from, &from_m, to, &to_m, leaf),
+            None => true,
+        }
+    }
+
+    /// The arm's edge-check counters, when the arm steers.
+    pub fn arm_stats(&self) -> Option<ArmSteerStats> {
+        self.arm.as_ref().map(ArmSteer::stats)
+    }
+
+    /// The joints of the best path's vertices (start ... goal), when the arm steers and a
+    /// path exists (a direct leg: start and goal).
+    pub fn path_joints(&self) -> Option<Vec<Vec<Real>>> {
+        let arm = self.arm.as_ref()?;
+        let (g, _) = self.best()?;
+        if self.direct {
+            return Some(vec![arm.joints(0).to_vec(), arm.arrival().to_vec()]);
+        }
+        let mut out = Vec::new();
+        let mut n = g;
+        while n != NONE {
+            out.push(arm.joints(n).to_vec());
+            n = self.parent[n as usize];
+        }
+        out.reverse();
+        Some(out)
     }
 
     fn add_node(&mut self, p: Point, parent: u32, cost: Real) -> u32 {
@@ -438,7 +526,9 @@ impl<'s> RrtStar<'s> {
             };
             self.near_cost.push(dn);
             self.near_total.push(self.cost[n as usize] + dn);
-            self.near_edge.push(if n == nearest {
+            // With the arm steering, the nearest node's tool segment is known to be free but
+            // its arm edge is not (checked when picked, like the others).
+            self.near_edge.push(if n == nearest && self.arm.is_none() {
                 Edge::Free
             } else {
                 Edge::Unknown
@@ -449,7 +539,11 @@ impl<'s> RrtStar<'s> {
         // not-blocked one each time visits them in sorted order without sorting: usually the
         // first pick is free.
         let mut parent = None;
+        let mut arm_checks = 0u32;
         loop {
+            if self.arm.is_some() && arm_checks >= ARM_PARENT_CHECKS {
+                break;
+            }
             let mut pick: Option<usize> = None;
             for (k, &t) in self.near_total.iter().enumerate() {
                 if self.near_edge[k] == Edge::Blocked {
@@ -472,7 +566,11 @@ impl<'s> RrtStar<'s> {
             };
             let n = near[k];
             if self.near_edge[k] == Edge::Unknown {
-                self.near_edge[k] = if self.scene.segment_free(&self.pos[n as usize], &x_new) {
+                arm_checks += 1;
+                let tool_free =
+                    n == nearest || self.scene.segment_free(&self.pos[n as usize], &x_new);
+                let total = self.near_total[k];
+                self.near_edge[k] = if tool_free && self.arm_edge(n, &x_new, Some(total)) {
                     Edge::Free
                 } else {
                     Edge::Blocked
@@ -489,7 +587,7 @@ impl<'s> RrtStar<'s> {
         };
         let parent_node = near[pk];
         let new_cost = self.cost[parent_node as usize] + self.near_cost[pk];
-        let new = self.add_node(x_new, parent_node, new_cost);
+        let new = self.add_steered(x_new, parent_node, new_cost, x_new == self.goal);
         // Rewire, in rank order. Rewiring only lowers costs, so a neighbour that cannot be
         // improved now cannot be later in the loop either: filter first, then order the few
         // that remain.
@@ -504,7 +602,11 @@ impl<'s> RrtStar<'s> {
             self.rewire
                 .sort_unstable_by(|&a, &b| rank[a as usize].cmp(&rank[b as usize]));
         }
+        let mut arm_rewires = 0u32;
         for ri in 0..self.rewire.len() {
+            if self.arm.is_some() && arm_rewires >= ARM_REWIRE_CHECKS {
+                break;
+            }
             let k = self.rewire[ri] as usize;
             let n = near[k];
             let via_new = new_cost + self.near_cost[k];
@@ -521,6 +623,10 @@ impl<'s> RrtStar<'s> {
             if self.near_edge[k] != Edge::Free {
                 continue;
             }
+            arm_rewires += 1;
+            if !self.arm_rewire(new, n) {
+                continue;
+            }
             let delta = via_new - self.cost[n as usize];
             self.unlink(n);
             self.link(new, n);
@@ -533,15 +639,20 @@ impl<'s> RrtStar<'s> {
             match self.goal_node {
                 None if to_goal == 0.0 => self.goal_node = Some(new),
                 None => {
-                    if self.pos.len() < self.capacity && self.scene.segment_free(&x_new, &self.goal)
+                    let goal = self.goal;
+                    if self.pos.len() < self.capacity
+                        && self.scene.segment_free(&x_new, &goal)
+                        && self.arm_edge(new, &goal, None)
                     {
-                        self.goal_node = Some(self.add_node(self.goal, new, new_cost + to_goal));
+                        let g = self.add_steered(goal, new, new_cost + to_goal, true);
+                        self.goal_node = Some(g);
                     }
                 }
                 Some(g) if g != new => {
                     let via_new = new_cost + to_goal;
                     if via_new < self.cost[g as usize]
                         && self.scene.segment_free(&x_new, &self.goal)
+                        && self.arm_rewire(new, g)
                     {
                         let delta = via_new - self.cost[g as usize];
                         self.unlink(g);
@@ -614,16 +725,31 @@ impl<'s> LegsPlanner<'s> {
         cfg: RrtConfig,
         max_iterations: u32,
     ) -> Self {
-        // Size each tree for the iterations round-robin will deal it.
-        let needs_tree =
-            |w: &[Point]| w[0] != w[1] && !(cfg.try_direct && scene.segment_free(&w[0], &w[1]));
+        Self::new_steered(scene, waypoints, cfg, max_iterations, None)
+    }
+
+    /// [`Self::new`] with the arm steering each leg's search ([`arm::LegsArmSpec::leg`]).
+    pub fn new_steered(
+        scene: &'s PreparedScene,
+        waypoints: &[Point],
+        cfg: RrtConfig,
+        max_iterations: u32,
+        arm: Option<&arm::LegsArmSpec<'s>>,
+    ) -> Self {
+        // Size each tree for the iterations round-robin will deal it. With the arm steering,
+        // a tool-free straight segment may still need a tree, so every leg of length gets one.
+        let needs_tree = |w: &[Point]| {
+            w[0] != w[1] && (arm.is_some() || !(cfg.try_direct && scene.segment_free(&w[0], &w[1])))
+        };
         let n_active = waypoints.windows(2).filter(|w| needs_tree(w)).count();
         let per_leg = max_iterations.div_ceil(n_active.max(1) as u32);
         let legs: Vec<RrtStar<'s>> = waypoints
             .windows(2)
-            .map(|w| {
+            .enumerate()
+            .map(|(i, w)| {
                 let cap = if needs_tree(w) { per_leg } else { 0 };
-                RrtStar::new(scene, w[0], w[1], cfg, cap)
+                let spec = arm.and_then(|a| a.leg(i, &w[0]));
+                RrtStar::new_steered(scene, w[0], w[1], cfg, cap, spec)
             })
             .collect();
         let active = (0..legs.len())
@@ -698,6 +824,21 @@ impl<'s> LegsPlanner<'s> {
             leg_ends.push(out.len() - 1);
         }
         true
+    }
+
+    /// The arm's edge-check counters summed over the legs, when the arm steers.
+    pub fn arm_stats(&self) -> Option<ArmSteerStats> {
+        self.legs
+            .iter()
+            .filter_map(RrtStar::arm_stats)
+            .reduce(|a, b| ArmSteerStats {
+                edges: a.edges + b.edges,
+                rejected: a.rejected + b.rejected,
+                solves: a.solves + b.solves,
+                unconverged: a.unconverged + b.unconverged,
+                jumps: a.jumps + b.jumps,
+                contacts: a.contacts + b.contacts,
+            })
     }
 
     /// Sum of the legs' best costs, if every leg has one.

@@ -197,6 +197,7 @@ fn recheck(
     for q in &solved.joints_rad {
         failures += usize::from(checker.check(scene, q).is_some());
     }
+    let dense_failures = failures;
     let own: Vec<TimedPose> = waypoints.iter().map(pose).collect();
     let path = solve_path(model, &own, start_rad, &options, 7).unwrap();
     failures += path.unreachable.len();
@@ -229,6 +230,14 @@ fn recheck(
             break;
         }
         t_ms += 1;
+    }
+    if failures > 0 {
+        eprintln!(
+            "recheck: dense unreachable {} dense contacts {} executor {}",
+            solved.unreachable.len(),
+            dense_failures - solved.unreachable.len(),
+            failures - dense_failures
+        );
     }
     failures
 }
@@ -296,5 +305,48 @@ fn the_recheck_fails_a_known_bad_candidate() {
         let line = straight_line(&cell, 100);
         let f = recheck(&model, &scene, &cell.start_joints_rad, &line.waypoints);
         assert!(f > 0, "{}: the re-check passed a blocked path", cell.name);
+    }
+}
+
+/// Diagnostic: one arm-steered RRT* leg per cell, its edge counters and time.
+#[test]
+#[ignore = "diagnostic print, run by hand"]
+#[allow(clippy::disallowed_types, clippy::disallowed_methods)]
+fn print_steered_tree_stats() {
+    use holoplan_planner::rrt::arm::ArmSteerSpec;
+    use holoplan_planner::rrt::{RrtConfig, RrtStar};
+    use holoplan_planner::scene::PreparedScene;
+    use std::sync::atomic::AtomicBool;
+    let model = RobotModel::gen3_robotiq_2f85();
+    for cell in cells() {
+        let scene = PreparedScene::new_unchecked(&cell.scene);
+        let spec = ArmSteerSpec::new(
+            &model,
+            &scene,
+            PathIkOptions::default(),
+            cell.start_joints_rad.clone(),
+            cell.start.rotation,
+            cell.goal.rotation,
+        );
+        let t0 = std::time::Instant::now();
+        let mut tree = RrtStar::new_steered(
+            &scene,
+            cell.start.translation.vector.into(),
+            cell.goal.translation.vector.into(),
+            RrtConfig::default(),
+            500,
+            Some(spec),
+        );
+        let mut rng = holoplan_planner::seeds::rng(1, 7);
+        tree.grow(&mut rng, 500, &AtomicBool::new(false));
+        println!(
+            "{:24} {:?} size {} best {:?} first {:?} in {:?}",
+            cell.name,
+            tree.arm_stats(),
+            tree.tree_size(),
+            tree.best_cost(),
+            tree.first_solution_iteration(),
+            t0.elapsed()
+        );
     }
 }

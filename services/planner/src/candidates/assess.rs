@@ -24,6 +24,9 @@
 //!   motion bound), and the chords are checked by conservative advancement keeping that
 //!   tolerance as extra clearance ([`ArmChecker::check_path_keeping`]): obstacles by the
 //!   scene's margin, protection zones and self pairs by 0.
+//! - Dense re-solve: the tool path cut into [`DENSE_STEP_M`] pieces (positions linear,
+//!   orientations SLERP between waypoints) and solved by path IK from `start_rad` must reach
+//!   every pose and leave every configuration clear: SolveIK given those poses finds them.
 //! - Endpoints ([`Reachability::endpoint`]): the start is reachable if the warm solve from
 //!   `start_rad` reaches it collision-free; otherwise, and for vias and the goal,
 //!   [`ENDPOINT_IK_RESTARTS`] solves from configurations drawn uniformly in the limits on the
@@ -45,6 +48,9 @@ pub const REACH_PROBE_SAMPLES: usize = 8;
 pub const ENDPOINT_IK_RESTARTS: u32 = 64;
 /// Largest distance (m) between the executor's Hermite motion and the chords checked.
 pub const HERMITE_CHORD_TOLERANCE_M: Real = 2e-4;
+/// Spacing (m) of the dense re-solve of a path that passed the other checks: SolveIK users
+/// densify tool paths to 1 mm (see the module contract).
+pub const DENSE_STEP_M: Real = 1e-3;
 /// Most pieces a segment is cut into for the Hermite check.
 const MAX_HERMITE_PIECES: usize = 64;
 /// Extra stretch over path IK's time-scale factor, so rounding cannot leave a limit broken.
@@ -148,6 +154,12 @@ pub trait Reachability: Sync {
         fixed_duration: bool,
     ) -> ReachabilityReport;
 
+    /// What the arm steering of the search needs ([`crate::rrt::arm`]), when this
+    /// implementation models an arm; `None`: the tool point plans alone.
+    fn steer(&self) -> Option<SteerSource<'_>> {
+        None
+    }
+
     /// Whether the arm can stand at `pose`, waypoint `index` of the request (0 = the start),
     /// collision-free in `scene`; `None` when it can (or this implementation does not tell).
     fn endpoint(
@@ -159,6 +171,17 @@ pub trait Reachability: Sync {
     ) -> Option<EndpointFailure> {
         None
     }
+}
+
+/// The robot, start joints and IK options the search steers the arm with.
+#[derive(Debug, Clone, Copy)]
+pub struct SteerSource<'a> {
+    /// The robot.
+    pub model: &'a RobotModel,
+    /// The joints the plan starts from (rad).
+    pub start_rad: &'a [Real],
+    /// Path IK's options (the same tolerances the assessment uses).
+    pub options: &'a PathIkOptions,
 }
 
 /// Skips reachability (`checked` is false).
@@ -270,7 +293,73 @@ fn hermite_pieces(
     (out, segment)
 }
 
+impl ArmReachability<'_> {
+    /// The dense re-solve of the module contract: the tool path between waypoints cut into
+    /// [`DENSE_STEP_M`] pieces (positions linear, orientations SLERP), solved by path IK from
+    /// the start joints as SolveIK would solve those poses, every configuration point-checked.
+    /// A 7-joint arm warm-started at another spacing drifts along its redundancy, so the
+    /// waypoints' joint path being clear does not make this one clear. Returns the waypoint
+    /// segment of the first failure and what failed.
+    fn dense_failure(
+        &self,
+        scene: &PreparedScene,
+        path: &TimedPath,
+        seed: u64,
+        checker: &mut ArmChecker<'_>,
+    ) -> Option<(u32, ArmFailureKind)> {
+        let w = &path.waypoints;
+        let first = w.first()?;
+        let mut dense = vec![TimedPose {
+            time_s: first.time_s,
+            base_from_tool: pose_from_parts(first.position_m.coords, first.orientation),
+        }];
+        let mut segment = vec![0u32];
+        for (i, pair) in w.windows(2).enumerate() {
+            let (a, b) = (&pair[0], &pair[1]);
+            let pieces = ((b.position_m - a.position_m).norm() / DENSE_STEP_M)
+                .ceil()
+                .max(1.0) as usize;
+            for k in 1..=pieces {
+                let s = k as Real / pieces as Real;
+                dense.push(TimedPose {
+                    time_s: a.time_s + (b.time_s - a.time_s) * s,
+                    base_from_tool: pose_from_parts(
+                        a.position_m.coords + (b.position_m - a.position_m) * s,
+                        a.orientation.slerp(&b.orientation, s),
+                    ),
+                });
+                segment.push(i as u32);
+            }
+        }
+        let solved = solve_path(self.model, &dense, &self.start_rad, &self.options, seed).ok()?;
+        if let Some(&k) = solved.unreachable.first() {
+            return Some((segment[k], ArmFailureKind::Unreachable));
+        }
+        for (k, q) in solved.joints_rad.iter().enumerate() {
+            if let Some(c) = checker.check(scene, q) {
+                let body = body_name(self.model, c.body);
+                let (with, object) = match c.with {
+                    ContactWith::Object(o) => {
+                        (scene.object_id(o).unwrap_or_default().to_owned(), true)
+                    }
+                    ContactWith::Body(j) => (body_name(self.model, j), false),
+                };
+                return Some((segment[k], ArmFailureKind::Contact { body, with, object }));
+            }
+        }
+        None
+    }
+}
+
 impl Reachability for ArmReachability<'_> {
+    fn steer(&self) -> Option<SteerSource<'_>> {
+        Some(SteerSource {
+            model: self.model,
+            start_rad: &self.start_rad,
+            options: &self.options,
+        })
+    }
+
     fn assess(
         &self,
         scene: &PreparedScene,
@@ -390,6 +479,25 @@ impl Reachability for ArmReachability<'_> {
                 sample: sample as u32,
                 tool_position_m: tool_at(path, sample),
                 kind: ArmFailureKind::Contact { body, with, object },
+            });
+        }
+        if report.failure.is_none()
+            && let Some((sample, failure)) = self.dense_failure(scene, path, seed, &mut checker)
+        {
+            report.arm_clear = !matches!(failure, ArmFailureKind::Contact { .. });
+            if let ArmFailureKind::Contact { body, with, .. } = &failure {
+                report.first_contact = Some(ArmContact {
+                    sample,
+                    body: body.clone(),
+                    with: with.clone(),
+                });
+            } else {
+                report.first_unreachable_sample = Some(sample);
+            }
+            report.failure = Some(ArmFailure {
+                sample,
+                tool_position_m: tool_at(path, sample as usize),
+                kind: failure,
             });
         }
         report.joints_rad = solved.joints_rad;

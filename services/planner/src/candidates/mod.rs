@@ -367,7 +367,9 @@ pub fn plan_candidates_with(
         });
     }
     // The tool point plans with the tool clearance when its endpoints allow it.
-    let inflated = (request.tool_clearance_m > 0.0)
+    // With the arm steering the search the gripper is inside it, and the clearance decides
+    // nothing (the field is documented as ignored then).
+    let inflated = (request.tool_clearance_m > 0.0 && reach.steer().is_none())
         .then(|| {
             PreparedScene::new_unchecked(&Scene {
                 margin_m: request.scene.margin_m + request.tool_clearance_m,

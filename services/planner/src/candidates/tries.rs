@@ -12,6 +12,7 @@ use super::request::Resolved;
 use super::speculate::{Board, Rank};
 use super::{Candidate, CandidateStatus, PlanRequest, Reachability, ReachabilityReport};
 use crate::math::{Point, Pose, Real};
+use crate::rrt::arm::LegsArmSpec;
 use crate::rrt::{LegsPlanner, RrtConfig};
 use crate::scene::{ObjectShape, PreparedScene, SceneObject};
 use crate::seeds;
@@ -35,6 +36,9 @@ pub(super) struct Route {
     pub(super) stopped: bool,
     tree_size: u32,
     first_solution_iteration: Option<u32>,
+    /// With the arm steering: the tree's path before shortcutting (its edges are the ones the
+    /// arm was checked along), for when post-processing makes the path unexecutable.
+    raw: Option<(Vec<Point>, Vec<usize>)>,
 }
 
 /// A route timed into waypoints, with its tool clearance against the real scene.
@@ -180,7 +184,15 @@ impl Shared<'_> {
         shortcut_stream: u64,
         stop: &AtomicBool,
     ) -> Route {
-        let mut planner = LegsPlanner::new(scene, &self.waypoints, self.cfg, iterations);
+        let arm = self.reach.steer().map(|s| LegsArmSpec {
+            model: s.model,
+            scene: self.arm_scene,
+            options: s.options.clone(),
+            start_rad: s.start_rad.to_vec(),
+            orientations: self.orientations.clone(),
+        });
+        let mut planner =
+            LegsPlanner::new_steered(scene, &self.waypoints, self.cfg, iterations, arm.as_ref());
         let mut rng = seeds::rng(self.request.seed, stream);
         let rep = planner.grow(&mut rng, iterations, stop);
         let mut polyline = Vec::new();
@@ -192,6 +204,7 @@ impl Shared<'_> {
             .iter()
             .map(|l| l.first_solution_iteration())
             .try_fold(0u32, |acc, f| f.map(|f| acc.max(f)));
+        let raw = (found && arm.is_some()).then(|| (polyline.clone(), leg_ends.clone()));
         let mut route = Route {
             polyline,
             leg_ends,
@@ -199,6 +212,7 @@ impl Shared<'_> {
             stopped: rep.stopped,
             tree_size: planner.tree_size() as u32,
             first_solution_iteration,
+            raw,
         };
         if found {
             let mut srng = seeds::rng(self.request.seed, shortcut_stream);
@@ -216,7 +230,23 @@ impl Shared<'_> {
     /// Smooths and times `route` in `plan_scene` (the scene it was planned in, keep-outs
     /// included, so the spline cannot cut through them); the clearance is the real scene's.
     fn time(&self, plan_scene: &PreparedScene, route: &Route) -> Option<TimedRoute> {
-        if route.polyline.is_empty() {
+        self.time_polyline(
+            plan_scene,
+            &route.polyline,
+            &route.leg_ends,
+            &self.request.tuning.smoothing,
+        )
+    }
+
+    /// Times `polyline` with `smoothing` (see [`Self::time`]).
+    fn time_polyline(
+        &self,
+        plan_scene: &PreparedScene,
+        polyline: &[Point],
+        leg_ends: &[usize],
+        smoothing: &smoothing::SmoothingConfig,
+    ) -> Option<TimedRoute> {
+        if polyline.is_empty() {
             return None;
         }
         let timing = PathTiming {
@@ -226,11 +256,11 @@ impl Shared<'_> {
         };
         let t = smoothing::time_path(
             plan_scene,
-            &route.polyline,
-            &route.leg_ends,
+            polyline,
+            leg_ends,
             &self.orientations,
             &timing,
-            &self.request.tuning.smoothing,
+            smoothing,
         );
         let clearance = t
             .waypoints
@@ -245,6 +275,50 @@ impl Shared<'_> {
             path: t,
             clearance_m: clearance,
         })
+    }
+
+    /// The route timed and assessed. Post-processing keeps the path executable: when the
+    /// shortcut and spline path fails the arm's assessment and the arm steered the search,
+    /// the steps are undone one at a time (the shortcut path without the spline, the tree's
+    /// own path with, then without it) and the first executable one is kept; if none is, the
+    /// fully processed path and its failure are reported. `cancel` skips the assessment.
+    fn time_assessed(
+        &self,
+        plan_scene: &PreparedScene,
+        route: &Route,
+        cancel: &AtomicBool,
+    ) -> (Option<TimedRoute>, Option<ReachabilityReport>) {
+        let timed = self.time(plan_scene, route);
+        if cancel.load(Ordering::Relaxed) {
+            return (timed, None);
+        }
+        let reach = timed.as_ref().map(|t| self.assess(&t.path));
+        let executable = reach.as_ref().is_some_and(ReachabilityReport::executable);
+        let Some((raw, raw_ends)) = route.raw.as_ref().filter(|_| !executable) else {
+            return (timed, reach);
+        };
+        let smooth = self.request.tuning.smoothing;
+        let plain = smoothing::SmoothingConfig {
+            spline: false,
+            ..smooth
+        };
+        let fallbacks = [
+            (&route.polyline, &route.leg_ends, &plain),
+            (raw, raw_ends, &smooth),
+            (raw, raw_ends, &plain),
+        ];
+        for (polyline, ends, cfg) in fallbacks {
+            if cancel.load(Ordering::Relaxed) {
+                break;
+            }
+            if let Some(t) = self.time_polyline(plan_scene, polyline, ends, cfg) {
+                let r = self.assess(&t.path);
+                if r.executable() {
+                    return (Some(t), Some(r));
+                }
+            }
+        }
+        (timed, reach)
     }
 
     fn resample(&self, timed: &Option<TimedRoute>) -> Vec<Point> {
@@ -268,10 +342,9 @@ impl Shared<'_> {
             seeds::SHORTCUT_BASE + i as u64,
             self.stop,
         );
-        let timed = self.time(self.scene, &route);
+        let (timed, reach) = self.time_assessed(self.scene, &route, &AtomicBool::new(false));
         let route = Some(route);
         let resampled = self.resample(&timed);
-        let reach = timed.as_ref().map(|t| self.assess(&t.path));
         Primary {
             route,
             timed,
@@ -345,7 +418,7 @@ impl Shared<'_> {
         let centres = key.keep_out.as_deref().unwrap_or_default();
         let (route, timed) = if centres.is_empty() && key.arm_keep_out.is_empty() {
             let route = self.run_route(self.scene, key.iterations, stream, stream, cancel);
-            let timed = self.time(self.scene, &route);
+            let timed = self.time_assessed(self.scene, &route, cancel);
             (route, timed)
         } else {
             let biased = self.scene.with_extra_zones(&self.keep_out_objects(
@@ -360,15 +433,11 @@ impl Shared<'_> {
             } else {
                 &biased
             };
-            let timed = self.time(plan_scene, &route);
+            let timed = self.time_assessed(plan_scene, &route, cancel);
             (route, timed)
         };
+        let (timed, reach) = timed;
         let resampled = self.resample(&timed);
-        let reach = if cancel.load(Ordering::Relaxed) {
-            None
-        } else {
-            timed.as_ref().map(|t| self.assess(&t.path))
-        };
         if key.keep_out.is_none()
             && timed.is_none()
             && key.k + 1 < self.resolved.tries[key.candidate as usize]
