@@ -130,7 +130,7 @@ fn full_holds_the_whole_flow() {
     assert!(calibrate.report.is_some());
 
     // PlanCandidates at the default budgets: the effective request echoes 4 candidates and
-    // 4,000 iterations, and the plan went around the camera (RRT* ran, no straight segment).
+    // 300 iterations, and the plan went around the camera (RRT* ran, no straight segment).
     let plan_call = the_call(&r, "PlanCandidates");
     let request = pb::PlanCandidatesRequest::decode(plan_call.request.data.as_slice()).unwrap();
     assert_eq!(request.candidates, 4);
