@@ -110,7 +110,7 @@ impl HoloPlan for HoloPlanService {
         request: Request<pb::PlanCandidatesRequest>,
     ) -> Result<Response<Self::StreamCandidatesStream>, Status> {
         let (mut call, mut request) = Call::begin(&self.state, "StreamCandidates", request).await?;
-        let prepared = planning_rpc::prepare_stream(&mut call, &mut request);
+        let prepared = planning_rpc::prepare_stream(&mut call, &mut request).await;
         call.stream_locked(request, prepared, planning_rpc::stream_candidates)
     }
 
