@@ -401,24 +401,27 @@ impl Player {
                 .await,
         )?;
         let plan = self.plan(id, UNREACHABLE_GOAL_M, 2).await?;
-        let Some(first) = plan
-            .candidates
-            .iter()
-            .find(|c| c.status == pb::CandidateStatus::Ok as i32)
-        else {
-            return Err(self.step_error("PlanCandidates", "no OK candidate".into()));
-        };
-        if first.reachability.as_ref().is_none_or(|r| r.ik_reachable) {
+        // OK means executable: a goal no configuration reaches is a status of every
+        // candidate, and no candidate can be selected.
+        let unreachable = pb::CandidateStatus::GoalUnreachable as i32;
+        if plan.candidates.is_empty() || plan.candidates.iter().any(|c| c.status != unreachable) {
+            let statuses: Vec<i32> = plan.candidates.iter().map(|c| c.status).collect();
             return Err(self.step_error(
                 "PlanCandidates",
-                "the out-of-reach path is reported reachable".into(),
+                format!("expected every candidate GOAL_UNREACHABLE, got {statuses:?}"),
             ));
         }
-        self.select(id, &first.candidate_id).await?;
-        let solved = self.solve(id).await?;
-        if solved.unreachable_samples.is_empty() || !solved.trajectory_id.is_empty() {
-            return Err(self.step_error("SolveIK", "expected unreachable samples".into()));
-        }
+        let first = plan.candidates[0].candidate_id.clone();
+        self.refused(
+            "SelectPath",
+            Code::FailedPrecondition,
+            self.service
+                .select_path(Request::new(pb::SelectPathRequest {
+                    session_id: id.to_owned(),
+                    candidate_id: first,
+                }))
+                .await,
+        )?;
         self.refused(
             "Execute",
             Code::NotFound,
