@@ -262,9 +262,10 @@ pub struct PlanSettings {
     pub goal_bias: Option<f64>,
     /// Tool speed limit, m/s.
     pub max_tool_speed_m_s: Option<f64>,
-    /// Clearance the tool point keeps beyond the margin, metres (absent: the gripper's reach,
-    /// dropped when it closes every way).
+    /// Deprecated and ignored by the server (the arm steers the search); still passed on.
     pub tool_clearance_m: Option<f64>,
+    /// Anytime planning: plan for at most this many milliseconds (1 to 10,000).
+    pub time_budget_ms: Option<u32>,
 }
 
 /// A whole scene file.
@@ -400,6 +401,7 @@ impl SceneFile {
             // The server plans from the arm's measured joints.
             start_joints_rad: Vec::new(),
             include_joints: false,
+            time_budget_ms: p.time_budget_ms,
         })
     }
 }

@@ -59,7 +59,7 @@ impl Default for RrtConfig {
     /// extensions, short enough that the rewiring radius keeps pace with the tree), goal bias
     /// 0.05 (OMPL's default), rewire factor 1.1 (OMPL's), k-nearest neighbours (OMPL's
     /// default), informed sampling on, straight line
-    /// first, stop flag read every 64 iterations.
+    /// first, stop flag read every 8 iterations (an arm-steered iteration can cost a millisecond).
     fn default() -> Self {
         RrtConfig {
             step_m: 0.3,
@@ -68,7 +68,7 @@ impl Default for RrtConfig {
             k_nearest: true,
             informed: true,
             try_direct: true,
-            stop_check_every: 64,
+            stop_check_every: 8,
         }
     }
 }

@@ -18,6 +18,8 @@ pub const TOOL_SPEED_RANGE_M_S: (f64, f64) = (0.001, 1.0);
 pub const MAX_PROGRAM_CYCLES: u32 = 1_000;
 /// The most movable joints of a custom URDF model (each IK solver holds n x n buffers).
 pub const MAX_URDF_JOINTS: usize = 16;
+/// The longest anytime planning budget (`time_budget_ms`) a PlanCandidates may ask for, ms.
+pub const MAX_TIME_BUDGET_MS: u32 = 10_000;
 /// The most SolveIK trajectories a session keeps: storing one more drops the oldest (its id
 /// then answers NOT_FOUND).
 pub const MAX_STORED_TRAJECTORIES: u32 = 64;

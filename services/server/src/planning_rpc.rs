@@ -31,7 +31,7 @@ use crate::{
     call::{Call, StreamSink},
     error::ServiceError,
     frames::SessionFrames,
-    limits::{MAX_MOTION_DURATION_S, TOOL_SPEED_RANGE_M_S},
+    limits::{MAX_MOTION_DURATION_S, MAX_TIME_BUDGET_MS, TOOL_SPEED_RANGE_M_S},
     session::{self, FlowState, Session, StoredCandidate, StoredPlan},
     state::ServerState,
 };
@@ -258,6 +258,8 @@ pub(crate) struct PreparedPlan {
     scene_version: u32,
     plan_id: String,
     include_joints: bool,
+    /// The anytime budget (`time_budget_ms`), if asked.
+    time_budget: Option<Duration>,
 }
 
 /// Fills the effective request's `start_joints_rad` with the robot's measured joints when the
@@ -281,7 +283,7 @@ pub(crate) async fn plan_candidates(
     let deadline = grpc_timeout(&call.metadata);
     fill_start_joints(&call.state, request).await?;
     let prepared = prepare_plan(call, request, false)?;
-    let guard = StopGuard::new(deadline);
+    let guard = StopGuard::new(deadline, prepared.time_budget);
     let outcome = run_plan(&prepared, guard.flag(), |_| {}).await?;
     Ok(store_plan(&mut call.session, &prepared, &outcome, request))
 }
@@ -304,7 +306,7 @@ pub(crate) async fn stream_candidates(
     prepared: PreparedPlan,
     mut sink: StreamSink<pb::StreamCandidatesResponse>,
 ) -> (Call, pb::PlanCandidatesRequest, Option<tonic::Status>) {
-    let guard = StopGuard::new(grpc_timeout(&call.metadata));
+    let guard = StopGuard::new(grpc_timeout(&call.metadata), prepared.time_budget);
     let stop = guard.flag();
     let (found_tx, mut found_rx) = tokio::sync::mpsc::unbounded_channel();
     let run = run_plan(&prepared, guard.flag(), move |c| {
@@ -402,7 +404,19 @@ fn prepare_plan(
         }
         n => n,
     };
+    let time_budget = match request.time_budget_ms {
+        None => None,
+        Some(ms @ 1..=MAX_TIME_BUDGET_MS) => Some(Duration::from_millis(u64::from(ms))),
+        Some(ms) => {
+            return Err(root
+                .field("time_budget_ms")
+                .error(format!("must be 1 to {MAX_TIME_BUDGET_MS} ms, got {ms}"))
+                .into());
+        }
+    };
     let iterations = match request.iterations {
+        // Anytime: the budget ends the search, up to the most iterations allowed.
+        0 if time_budget.is_some() => limits.max_iterations,
         0 => limits.default_iterations,
         n if n > limits.max_iterations => {
             return Err(root
@@ -581,10 +595,12 @@ fn prepare_plan(
         scene_version: session.scene_version,
         plan_id: session.scoped_id("plan", session.plans_made),
         include_joints: request.include_joints,
+        time_budget,
     })
 }
 
-/// Raises `stop` when dropped (the call was cancelled) or when `deadline` is near.
+/// Raises `stop` when dropped (the call was cancelled), when `deadline` is near or when the
+/// anytime `budget` is spent, whichever comes first.
 struct StopGuard {
     stop: Arc<AtomicBool>,
     timer: Option<tokio::task::JoinHandle<()>>,
@@ -592,13 +608,17 @@ struct StopGuard {
 
 impl StopGuard {
     /// A guard raising `stop` at 80% of `deadline`, if any (the rest is left for smoothing,
-    /// reachability and the answer).
-    fn new(deadline: Option<Duration>) -> Self {
+    /// reachability and the answer), or at `budget`, if sooner.
+    fn new(deadline: Option<Duration>, budget: Option<Duration>) -> Self {
         let stop = Arc::new(AtomicBool::new(false));
-        let timer = deadline.map(|d| {
+        let at = match (deadline.map(|d| d.mul_f64(0.8)), budget) {
+            (Some(d), Some(b)) => Some(d.min(b)),
+            (d, b) => d.or(b),
+        };
+        let timer = at.map(|d| {
             let stop = stop.clone();
             tokio::spawn(async move {
-                tokio::time::sleep(d.mul_f64(0.8)).await;
+                tokio::time::sleep(d).await;
                 stop.store(true, Ordering::Relaxed);
             })
         });
@@ -768,6 +788,8 @@ fn store_plan(
         .iter()
         .map(|c| c.replacement_tries_run)
         .collect();
+    // The counts that ran stand for the anytime budget: a replay runs exactly them.
+    request.time_budget_ms = None;
     // The clearance used, given: a replay plans in the same scene without probing again.
     request.tool_clearance_m = Some(outcome.tool_clearance_m);
     let plan_id = prepared.plan_id.clone();
