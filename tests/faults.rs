@@ -327,10 +327,10 @@ async fn a_unary_call_its_client_abandons_is_still_recorded_and_replays() {
         let mut client = server.client().await;
         let session = support::TestSession::seeded(&mut client, 21).await;
         let id = &session.id;
-        // 8 candidates x 30,000 iterations around a box: seconds of planning, far beyond the
-        // client's 50 ms.
+        // 8 candidates x 1,500 arm-steered iterations around a box: seconds of planning, far
+        // beyond the client's 50 ms.
         let mut big = plan_request(id, 8);
-        big.iterations = 30_000;
+        big.iterations = 1_500;
         // A box across the straight line, so that RRT* has to run.
         big.scene = Some(pb::Scene {
             obstacles: vec![pb::Obstacle {

@@ -159,40 +159,44 @@ fn window_request(session_id: &str, tool_clearance_m: Option<f64>) -> pb::PlanCa
 }
 
 #[tokio::test]
-async fn a_window_narrower_than_the_gripper_drops_the_default_tool_clearance() {
+async fn a_window_narrower_than_the_gripper_has_no_path_whatever_the_tool_clearance() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
     let s = create_session(&mut client, 3).await;
-    // By default the gripper's reach is tried, closes the window, and is dropped: every
-    // candidate goes through, and the answer says the plan kept no clearance.
-    let plan = client
-        .plan_candidates(window_request(&s, None))
-        .await
-        .unwrap()
-        .into_inner();
-    assert_eq!(plan.tool_clearance_m, 0.0);
-    for c in &plan.candidates {
-        assert_eq!(c.status, pb::CandidateStatus::Ok as i32, "{}", c.index);
-        assert!(c.reachability.as_ref().unwrap().checked);
+    // The arm steers the search, gripper included, so the tool point's clearance decides
+    // nothing: the answer says none was kept, asked for or not, and no candidate goes through
+    // a window the gripper does not fit (the tool point alone would).
+    for asked in [None, Some(0.148), Some(0.0)] {
+        let plan = client
+            .plan_candidates(window_request(&s, asked))
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(plan.tool_clearance_m, 0.0, "{asked:?}");
+        for c in &plan.candidates {
+            assert_ne!(
+                c.status,
+                pb::CandidateStatus::Ok as i32,
+                "{asked:?} {}",
+                c.index
+            );
+        }
     }
-    // Asked for explicitly, the clearance is kept, and no candidate finds a way.
-    let kept = client
-        .plan_candidates(window_request(&s, Some(0.148)))
+    // The same request in a fresh session with the same seed gives the same candidates whatever
+    // the clearance asked.
+    let a = create_session(&mut client, 3).await;
+    let b = create_session(&mut client, 3).await;
+    let none = client
+        .plan_candidates(window_request(&a, None))
         .await
         .unwrap()
         .into_inner();
-    assert_eq!(kept.tool_clearance_m, 0.148);
-    for c in &kept.candidates {
-        assert_eq!(c.status, pb::CandidateStatus::NoPath as i32, "{}", c.index);
-    }
-    // An explicit 0 plans exactly what the dropped default planned.
-    let other = create_session(&mut client, 3).await;
-    let bare = client
-        .plan_candidates(window_request(&other, Some(0.0)))
+    let some = client
+        .plan_candidates(window_request(&b, Some(0.148)))
         .await
         .unwrap()
         .into_inner();
-    assert_eq!(bare.candidates, plan.candidates);
+    assert_eq!(none.candidates, some.candidates);
 }
 
 #[tokio::test]

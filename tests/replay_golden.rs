@@ -177,16 +177,20 @@ fn full_holds_the_whole_flow() {
 }
 
 #[test]
-fn unreachable_goal_says_which_samples_are_out_of_reach() {
+fn unreachable_goal_is_a_status_and_cannot_be_selected() {
     let r = recording("unreachable_goal.mcap");
     let plan: pb::PlanCandidatesResponse = response(the_call(&r, "PlanCandidates"));
-    assert!(plan.candidates.iter().all(|c| {
-        c.status == pb::CandidateStatus::Ok as i32
-            && c.reachability.as_ref().is_some_and(|r| !r.ik_reachable)
-    }));
-    let solved: pb::SolveIkResponse = response(the_call(&r, "SolveIK"));
-    assert!(!solved.unreachable_samples.is_empty());
-    assert!(solved.trajectory_id.is_empty() && !solved.valid);
+    assert!(!plan.candidates.is_empty());
+    assert!(
+        plan.candidates
+            .iter()
+            .all(|c| c.status == pb::CandidateStatus::GoalUnreachable as i32)
+    );
+    let select = r.calls.iter().find(|c| c.rpc == "SelectPath").unwrap();
+    assert_eq!(
+        select.status.as_ref().unwrap().code,
+        tonic::Code::FailedPrecondition as i32
+    );
     let execute = r.calls.iter().find(|c| c.rpc == "Execute").unwrap();
     assert_eq!(
         execute.status.as_ref().unwrap().code,

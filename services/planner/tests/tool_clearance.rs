@@ -1,10 +1,14 @@
-//! The tool clearance: a tool path planned around a camera-sized box with the bare margin hugs
-//! it, so the gripper around the tool point enters the margin (the whole-arm check says so);
-//! with the gripper's reach added for the tool point, every candidate keeps the whole arm clear.
-//! A window narrower than the clearance closes every way for it: the plan then drops the
-//! clearance (when allowed to) rather than answer NO_PATH for a way the tool point can take.
+//! The tool clearance of tool-point plans (no arm in the search, [`NoReachability`]): a tool
+//! path planned around a camera-sized box keeps the clearance from it; a window narrower than
+//! the clearance closes every way for it, and the plan then drops the clearance (when allowed
+//! to) rather than answer NO_PATH for a way the tool point can take; a clearance the endpoints
+//! cannot keep falls back to the margin. With the arm steering the search (a model-backed
+//! plan) the clearance decides nothing: the gripper is in the search itself.
 
-use holoplan_planner::candidates::{CandidateStatus, PlanOutcome, PlanRequest, plan_candidates};
+use holoplan_planner::candidates::{
+    CandidateStatus, NoReachability, PlanLimits, PlanOutcome, PlanRequest, plan_candidates,
+    plan_candidates_with,
+};
 use holoplan_planner::math::{Point, Pose, Vec3};
 use holoplan_planner::model::RobotModel;
 use holoplan_planner::scene::{Bounds, ObjectShape, Scene, SceneObject};
@@ -36,14 +40,21 @@ fn request(model: &RobotModel, tool_clearance_m: f64) -> PlanRequest {
     r
 }
 
-fn plan(model: &RobotModel, tool_clearance_m: f64) -> PlanOutcome {
-    plan_candidates(
-        model,
-        &request(model, tool_clearance_m),
+/// A tool-point plan: no arm in the search or the assessment.
+fn tool_only(request: &PlanRequest) -> PlanOutcome {
+    plan_candidates_with(
+        request,
+        &PlanLimits::default(),
         2,
         &AtomicBool::new(false),
+        &NoReachability,
+        &mut |_| {},
     )
     .unwrap()
+}
+
+fn plan(model: &RobotModel, tool_clearance_m: f64) -> PlanOutcome {
+    tool_only(&request(model, tool_clearance_m))
 }
 
 /// From y = -0.3 to y = 0.3 through a wall in the plane y = 0 with a 0.2 m window (0.14 m
@@ -85,14 +96,7 @@ fn window_request(tool_clearance_m: f64, drop: bool) -> PlanRequest {
 }
 
 fn plan_window(tool_clearance_m: f64, drop: bool) -> PlanOutcome {
-    let model = RobotModel::gen3_robotiq_2f85();
-    plan_candidates(
-        &model,
-        &window_request(tool_clearance_m, drop),
-        2,
-        &AtomicBool::new(false),
-    )
-    .unwrap()
+    tool_only(&window_request(tool_clearance_m, drop))
 }
 
 fn positions_bits(o: &PlanOutcome) -> Vec<u64> {
@@ -113,18 +117,12 @@ fn a_window_narrower_than_the_clearance_drops_it_when_allowed() {
         assert_eq!(c.status, CandidateStatus::NoPath, "candidate {}", c.index);
     }
     // Allowed to drop it: every candidate's tool point goes through the window, and the plan
-    // is the one without a clearance, bit for bit, saying so. (The whole-arm assessment then
-    // judges the real gripper: a window narrower than it leaves the path ARM_BLOCKED.)
+    // is the one without a clearance, bit for bit, saying so.
     let dropped = plan_window(reach, true);
     let bare = plan_window(0.0, false);
     assert_eq!(dropped.tool_clearance_m, 0.0);
     for c in &dropped.candidates {
-        assert!(
-            matches!(c.status, CandidateStatus::Ok | CandidateStatus::ArmBlocked),
-            "candidate {}: {:?}",
-            c.index,
-            c.status
-        );
+        assert_eq!(c.status, CandidateStatus::Ok, "candidate {}", c.index);
         assert!(!c.waypoints.is_empty(), "candidate {}", c.index);
     }
     assert_eq!(dropped, bare);
@@ -135,34 +133,53 @@ fn a_window_narrower_than_the_clearance_drops_it_when_allowed() {
 fn a_clearance_with_a_way_is_kept_when_dropping_is_allowed() {
     let model = RobotModel::gen3_robotiq_2f85();
     let reach = model.tool_body_reach_m();
-    let stop = AtomicBool::new(false);
-    let kept = plan_candidates(&model, &request(&model, reach), 2, &stop).unwrap();
+    let kept = tool_only(&request(&model, reach));
     let mut r = request(&model, reach);
     r.drop_tool_clearance_without_path = true;
-    let allowed = plan_candidates(&model, &r, 2, &stop).unwrap();
+    let allowed = tool_only(&r);
     assert_eq!(allowed.tool_clearance_m, reach);
     assert_eq!(allowed, kept);
     assert_eq!(positions_bits(&allowed), positions_bits(&kept));
 }
 
 #[test]
-fn the_gripper_clears_the_camera_only_with_the_tool_clearance() {
+fn the_tool_point_keeps_the_clearance_from_the_camera() {
     let model = RobotModel::gen3_robotiq_2f85();
-    let bare = plan(&model, 0.0);
-    assert!(
-        bare.candidates
-            .iter()
-            .any(|c| c.reachability.checked && !c.reachability.arm_clear),
-        "with the bare margin some tool path hugs the camera and the gripper touches it"
-    );
     let clear = plan(&model, model.tool_body_reach_m());
+    assert_eq!(clear.tool_clearance_m, model.tool_body_reach_m());
     for c in &clear.candidates {
         assert!(c.waypoints.len() >= 2, "candidate {} has a path", c.index);
-        let r = &c.reachability;
-        assert!(r.checked && r.first_unreachable_sample.is_none(), "{r:?}");
-        assert!(r.arm_clear, "candidate {}: {:?}", c.index, r.first_contact);
         // The tool point keeps the margin and the clearance from the raw box.
         assert!(c.min_clearance_m >= 0.05 + model.tool_body_reach_m() - 1e-9);
+    }
+}
+
+#[test]
+fn with_the_arm_in_the_search_the_clearance_decides_nothing() {
+    let model = RobotModel::gen3_robotiq_2f85();
+    let stop = AtomicBool::new(false);
+    let mut asked = request(&model, model.tool_body_reach_m());
+    asked.iterations = vec![300];
+    let mut bare = request(&model, 0.0);
+    bare.iterations = vec![300];
+    let with = plan_candidates(&model, &asked, 2, &stop).unwrap();
+    let without = plan_candidates(&model, &bare, 2, &stop).unwrap();
+    assert_eq!(with.tool_clearance_m, 0.0);
+    assert_eq!(with, without);
+    assert_eq!(positions_bits(&with), positions_bits(&without));
+    // And the gripper is kept clear by the search itself.
+    assert!(
+        with.candidates
+            .iter()
+            .any(|c| c.status == CandidateStatus::Ok)
+    );
+    for c in with
+        .candidates
+        .iter()
+        .filter(|c| c.status == CandidateStatus::Ok)
+    {
+        assert!(c.reachability.executable(), "candidate {}", c.index);
+        assert!(c.reachability.arm_clear, "candidate {}", c.index);
     }
 }
 
