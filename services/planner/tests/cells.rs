@@ -259,6 +259,8 @@ fn recheck_cells(seeds: u64, candidates: u32) -> (usize, usize) {
         for seed in 0..seeds {
             let mut r = PlanRequest::new(cell.scene.clone(), cell.start, cell.goal, seed);
             r.candidates = candidates;
+            // The server's default budget.
+            r.iterations = vec![300];
             r.start_joints_rad = Some(cell.start_joints_rad.clone());
             let out = plan_candidates(&model, &r, 2, &AtomicBool::new(false)).unwrap();
             for c in out
@@ -348,5 +350,30 @@ fn print_steered_tree_stats() {
             tree.first_solution_iteration(),
             t0.elapsed()
         );
+    }
+}
+
+/// Diagnostic for the cross-check with the anchor's FCL model: prints, as the anchor's
+/// `--check` reads them, every 4th configuration of the joint paths of the OK candidates of
+/// every cell (seeds 0 to 4, 4 candidates, 300 iterations).
+#[test]
+#[ignore = "diagnostic print, run by hand"]
+fn print_ok_configurations_for_the_anchor_check() {
+    use holoplan_planner::candidates::{CandidateStatus, PlanRequest, plan_candidates};
+    use std::sync::atomic::AtomicBool;
+    let model = RobotModel::gen3_robotiq_2f85();
+    for cell in cells() {
+        for seed in 0..5 {
+            let mut r = PlanRequest::new(cell.scene.clone(), cell.start, cell.goal, seed);
+            r.candidates = 4;
+            r.iterations = vec![300];
+            r.start_joints_rad = Some(cell.start_joints_rad.clone());
+            let out = plan_candidates(&model, &r, 2, &AtomicBool::new(false)).unwrap();
+            for c in out.candidates.iter().filter(|c| c.status == CandidateStatus::Ok) {
+                for q in c.reachability.joints_rad.iter().step_by(4) {
+                    println!("CHECK {{\"cell\":\"{}\",\"q\":{:?}}}", cell.name, q);
+                }
+            }
+        }
     }
 }
