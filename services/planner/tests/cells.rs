@@ -369,7 +369,11 @@ fn print_ok_configurations_for_the_anchor_check() {
             r.iterations = vec![300];
             r.start_joints_rad = Some(cell.start_joints_rad.clone());
             let out = plan_candidates(&model, &r, 2, &AtomicBool::new(false)).unwrap();
-            for c in out.candidates.iter().filter(|c| c.status == CandidateStatus::Ok) {
+            for c in out
+                .candidates
+                .iter()
+                .filter(|c| c.status == CandidateStatus::Ok)
+            {
                 for q in c.reachability.joints_rad.iter().step_by(4) {
                     println!("CHECK {{\"cell\":\"{}\",\"q\":{:?}}}", cell.name, q);
                 }
