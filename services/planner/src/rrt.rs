@@ -288,24 +288,6 @@ impl<'s> RrtStar<'s> {
         self.arm.as_ref().map(ArmSteer::stats)
     }
 
-    /// The joints of the best path's vertices (start ... goal), when the arm steers and a
-    /// path exists (a direct leg: start and goal).
-    pub fn path_joints(&self) -> Option<Vec<Vec<Real>>> {
-        let arm = self.arm.as_ref()?;
-        let (g, _) = self.best()?;
-        if self.direct {
-            return Some(vec![arm.joints(0).to_vec(), arm.arrival().to_vec()]);
-        }
-        let mut out = Vec::new();
-        let mut n = g;
-        while n != NONE {
-            out.push(arm.joints(n).to_vec());
-            n = self.parent[n as usize];
-        }
-        out.reverse();
-        Some(out)
-    }
-
     fn add_node(&mut self, p: Point, parent: u32, cost: Real) -> u32 {
         let idx = self.kd.insert(&p);
         self.pos.push(p);

@@ -312,7 +312,7 @@ fn spline_dense(
     out.push(knots[n - 1]);
 }
 
-fn slerp_shortest(
+pub(crate) fn slerp_shortest(
     a: &UnitQuaternion<Real>,
     b: &UnitQuaternion<Real>,
     t: Real,

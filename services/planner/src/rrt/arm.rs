@@ -28,6 +28,7 @@ use crate::math::{Point, Pose, Real, pose_from_parts};
 use crate::model::RobotModel;
 use crate::path_ik::PathIkOptions;
 use crate::scene::PreparedScene;
+use crate::smoothing::slerp_shortest;
 use nalgebra::UnitQuaternion;
 use std::f64::consts::TAU;
 
@@ -126,14 +127,15 @@ pub struct ArmSteer<'s> {
     stats: ArmSteerStats,
 }
 
-/// Shortest-arc SLERP (`a (a^-1 b)^t`), as the final path's orientation law.
-pub(crate) fn slerp_shortest(
-    a: &UnitQuaternion<Real>,
-    b: &UnitQuaternion<Real>,
-    t: Real,
-) -> UnitQuaternion<Real> {
-    let rel = a.inverse() * b;
-    a * UnitQuaternion::from_scaled_axis(rel.scaled_axis() * t)
+/// The options of a warm-started solve (path IK's: no restarts, its warm iteration budget).
+fn warm_options(options: &PathIkOptions) -> IkOptions {
+    IkOptions {
+        max_iterations: options.warm_iterations.max(1),
+        max_restarts: 0,
+        method: IkMethod::Lm,
+        seed_rad: None,
+        ..options.ik.clone()
+    }
 }
 
 impl<'s> ArmSteer<'s> {
@@ -144,17 +146,7 @@ impl<'s> ArmSteer<'s> {
         if spec.start_rad.len() != dof {
             return None;
         }
-        let solver = IkSolver::new(
-            spec.model,
-            IkOptions {
-                max_iterations: spec.options.warm_iterations.max(1),
-                max_restarts: 0,
-                method: IkMethod::Lm,
-                seed_rad: None,
-                ..spec.options.ik.clone()
-            },
-        )
-        .ok()?;
+        let solver = IkSolver::new(spec.model, warm_options(&spec.options)).ok()?;
         let mut checker = ArmChecker::new(spec.model);
         checker.set_report_clearance(false);
         let mut steer = ArmSteer {
@@ -346,17 +338,7 @@ impl<'s> LegsArmSpec<'s> {
         let start_rad = if leg == 0 {
             // The root is the start pose solved warm from the start joints, as the path IK's
             // first sample is: the same joints when they already reach it.
-            let mut solver = IkSolver::new(
-                self.model,
-                IkOptions {
-                    max_iterations: self.options.warm_iterations.max(1),
-                    max_restarts: 0,
-                    method: IkMethod::Lm,
-                    seed_rad: None,
-                    ..self.options.ik.clone()
-                },
-            )
-            .ok()?;
+            let mut solver = IkSolver::new(self.model, warm_options(&self.options)).ok()?;
             let target = pose_from_parts(via_m.coords, *from);
             if !solver.solve_raw(&target, &self.start_rad, 0, 0).converged {
                 return None;
