@@ -13,6 +13,8 @@ struct Cli {
     command: Command,
 }
 
+// Parsed once at start-up and matched at once: the size of the largest variant costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Serve the holoplan gRPC API (gRPC, gRPC-Web, reflection, health) on one port.
@@ -49,6 +51,10 @@ enum Command {
         /// Close a connection whose keepalive ping goes unanswered this long, ms (default 2000).
         #[arg(long)]
         keepalive_timeout_ms: Option<u64>,
+        /// Stop the arm when an execution that needs heartbeats (every gRPC-Web one) has had
+        /// none for this long, ms (default 3000).
+        #[arg(long)]
+        heartbeat_timeout_ms: Option<u64>,
         /// Quota of the sessions directory, bytes (default 10 GiB): past it CreateSession is
         /// refused RESOURCE_EXHAUSTED.
         #[arg(long, env = "HOLOPLAN_SESSIONS_MAX_BYTES")]
@@ -116,6 +122,7 @@ fn main() -> ExitCode {
             allow_origins,
             keepalive_interval_ms,
             keepalive_timeout_ms,
+            heartbeat_timeout_ms,
             sessions_max_bytes,
         } => serve(RawConfig {
             listen,
@@ -130,6 +137,7 @@ fn main() -> ExitCode {
             allow_origins,
             keepalive_interval_ms,
             keepalive_timeout_ms,
+            heartbeat_timeout_ms,
             sessions_max_bytes,
         }),
         Command::KortexSim { listen } => kortex_sim(&listen),

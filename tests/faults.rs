@@ -7,13 +7,13 @@ mod support;
 
 use std::{sync::Arc, time::Duration};
 
-use bytes::{Buf, BufMut, Bytes, BytesMut};
 use holoplan_kortex::{SimArm, SimArmConfig};
 use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
-use http_body_util::{BodyExt, Full};
-use hyper_util::{client::legacy::Client, rt::TokioExecutor};
 use prost::Message;
-use support::{TestServer, home_oriented_pose};
+use support::{
+    TestServer, home_oriented_pose,
+    web::{web_call, web_frames},
+};
 use tokio_stream::StreamExt;
 use tonic::transport::Channel;
 use tonic_health::pb::{
@@ -200,58 +200,6 @@ async fn clients_vanishing_mid_stream_leave_the_server_serving_and_recording() {
     .expect("the vanishing-clients test finished within its bound");
 }
 
-/// One gRPC-Web frame: flag byte, big-endian length, payload.
-fn web_frame(flag: u8, payload: &[u8]) -> Bytes {
-    let mut frame = BytesMut::with_capacity(5 + payload.len());
-    frame.put_u8(flag);
-    frame.put_u32(u32::try_from(payload.len()).unwrap());
-    frame.put_slice(payload);
-    frame.freeze()
-}
-
-/// Splits a gRPC-Web response body into its data frames and its trailer frame's lines.
-fn web_frames(mut body: Bytes) -> (Vec<Bytes>, Vec<(String, String)>) {
-    let mut messages = Vec::new();
-    let mut trailers = Vec::new();
-    while body.has_remaining() {
-        assert!(body.len() >= 5, "a truncated frame header: {body:?}");
-        let flag = body.get_u8();
-        let len = body.get_u32() as usize;
-        assert!(
-            body.len() >= len,
-            "a truncated frame: {len} > {}",
-            body.len()
-        );
-        let payload = body.split_to(len);
-        if flag & 0x80 == 0 {
-            messages.push(payload);
-        } else {
-            let text = std::str::from_utf8(&payload).unwrap();
-            for line in text.split("\r\n").filter(|l| !l.is_empty()) {
-                let (name, value) = line.split_once(':').unwrap();
-                trailers.push((name.trim().to_ascii_lowercase(), value.trim().to_owned()));
-            }
-        }
-    }
-    (messages, trailers)
-}
-
-async fn web_call(
-    http1: &Client<hyper_util::client::legacy::connect::HttpConnector, Full<Bytes>>,
-    url: String,
-    message: &impl Message,
-) -> http::Response<Bytes> {
-    let request = http::Request::post(url)
-        .header(http::header::CONTENT_TYPE, "application/grpc-web+proto")
-        .header("x-grpc-web", "1")
-        .body(Full::new(web_frame(0, &message.encode_to_vec())))
-        .unwrap();
-    let response = http1.request(request).await.unwrap();
-    let (parts, body) = response.into_parts();
-    let body = body.collect().await.unwrap().to_bytes();
-    http::Response::from_parts(parts, body)
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_server_stream_over_grpc_web_framed_by_hand() {
     tokio::time::timeout(BOUND, async {
@@ -260,7 +208,7 @@ async fn a_server_stream_over_grpc_web_framed_by_hand() {
         let session = support::TestSession::seeded(&mut client, 31).await;
         let id = &session.id;
         // HTTP/1.1, as a headset's gRPC-Web client speaks.
-        let http1: Client<_, Full<Bytes>> = Client::builder(TokioExecutor::new()).build_http();
+        let http1 = support::web::http1();
         let url = format!("{}/holoplan.v1.HoloPlan/StreamCandidates", server.url());
 
         let response = web_call(&http1, url.clone(), &plan_request(id, 3)).await;

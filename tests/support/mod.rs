@@ -2,6 +2,8 @@
 //! clients for it.
 #![allow(dead_code, unreachable_pub)]
 
+pub mod web;
+
 use std::net::SocketAddr;
 
 use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};

@@ -1,8 +1,8 @@
 // A gRPC-Web connection to a holoplan server, and the frame conversions a Unity client needs.
 //
 // HoloLens apps cannot speak HTTP/2 gRPC, so the channel uses gRPC-Web over HTTP/1.1
-// (Grpc.Net.Client.Web); the server answers gRPC-Web on its normal port. Every RPC the sample
-// uses is unary, which gRPC-Web supports.
+// (Grpc.Net.Client.Web); the server answers gRPC-Web on its normal port. The sample uses unary
+// RPCs and Execute's server stream, both of which gRPC-Web supports.
 //
 // Frames: a UNITY_LEFT_HANDED session sends Unity coordinates as they are (the server converts
 // them on entry). What comes back in the BASE frame (candidate waypoints) is mapped to Unity
@@ -14,10 +14,16 @@
 //   connection.Client.Execute(request, headers: connection.OperatorHeaders);
 // Stop and EmergencyStop never need it. Serve TLS (--tls-cert/--tls-key) and use an https URL
 // whenever a token travels beyond a lab network.
+// Execute over gRPC-Web needs the Heartbeat dead-man signal: HTTP/1.1 has no keepalive pings, so
+// the server stops the arm when a running execution's session has sent no Heartbeat for its
+// timeout (3 s by default). ExecuteAsync below sends one every 400 ms while the stream runs; a
+// frozen or crashed app stops sending, and the arm stops.
 // This file has no UnityEngine dependency, so it builds in HoloplanUnity.csproj.
 
 using System;
 using System.Net.Http;
+using System.Threading;
+using System.Threading.Tasks;
 using Grpc.Core;
 using Grpc.Net.Client;
 using Grpc.Net.Client.Web;
@@ -62,6 +68,57 @@ namespace Holoplan.Unity
 
         /// <inheritdoc/>
         public void Dispose() => channel.Dispose();
+
+        /// <summary>How often ExecuteAsync sends Heartbeat: well inside the 1 s contract.</summary>
+        public static readonly TimeSpan HeartbeatPeriod = TimeSpan.FromMilliseconds(400);
+
+        /// <summary>
+        /// Runs Execute, calling <paramref name="onProgress"/> for each progress message, and sends
+        /// Heartbeat for the request's session every <see cref="HeartbeatPeriod"/> until the stream
+        /// ends. Returns the last progress; an aborted execution throws the RpcException the server
+        /// ended the stream with (ABORTED, its message says why).
+        /// </summary>
+        public async Task<ExecuteProgress> ExecuteAsync(
+            ExecuteRequest request, Action<ExecuteProgress> onProgress, CancellationToken cancel = default)
+        {
+            request.Heartbeat = true; // the server needs it over gRPC-Web anyway; say so
+            using var beating = CancellationTokenSource.CreateLinkedTokenSource(cancel);
+            var heartbeat = BeatAsync(request.SessionId, beating.Token);
+            ExecuteProgress last = null;
+            try
+            {
+                using var call = Client.Execute(request, headers: OperatorHeaders, cancellationToken: cancel);
+                while (await call.ResponseStream.MoveNext(cancel).ConfigureAwait(false))
+                {
+                    last = call.ResponseStream.Current;
+                    onProgress?.Invoke(last);
+                }
+                return last;
+            }
+            finally
+            {
+                beating.Cancel();
+                try { await heartbeat.ConfigureAwait(false); } catch (OperationCanceledException) { }
+            }
+        }
+
+        private async Task BeatAsync(string sessionId, CancellationToken stop)
+        {
+            var request = new HeartbeatRequest { SessionId = sessionId };
+            while (!stop.IsCancellationRequested)
+            {
+                try
+                {
+                    await Client.HeartbeatAsync(request, deadline: DateTime.UtcNow.AddSeconds(1),
+                        cancellationToken: stop).ConfigureAwait(false);
+                }
+                catch (RpcException)
+                {
+                    // One lost beat is no stop; the Execute stream reports a stop if it comes.
+                }
+                await Task.Delay(HeartbeatPeriod, stop).ConfigureAwait(false);
+            }
+        }
 
         /// <summary>A WORLD-frame pose from Unity coordinates (left-handed, y up).</summary>
         public static Pose WorldPose(double x, double y, double z, double qw, double qx, double qy, double qz)

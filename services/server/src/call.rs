@@ -11,7 +11,8 @@
 //! - [`Call::finish_stream`] records the effective request at once, releases the session, then
 //!   records each item as it is sent and exactly one final status when the stream ends
 //!   (CANCELLED as soon as the client went away, even between items; UNAVAILABLE when the server
-//!   shuts down).
+//!   shuts down). [`Call::finish_stream_to_end`] instead runs a stream that goes on without its
+//!   client (Execute) to its end, recording its items and its own final status.
 //! - [`Call::stream_locked`] is the stream that keeps the session locked until it ends because
 //!   it stores its outcome there (StreamCandidates); its effective request is only known, and
 //!   recorded, at the end. A consumer gone away stops nothing recorded: every item is recorded.
@@ -107,6 +108,7 @@ session_requests!(
     pb::SolveIkRequest,
     pb::PreviewRequest,
     pb::ExecuteRequest,
+    pb::HeartbeatRequest,
     pb::StopRequest,
     pb::EmergencyStopRequest,
     pb::ClearFaultsRequest,
@@ -211,6 +213,7 @@ impl Call {
             tx,
             recorder: recorder.clone(),
             client_gone: false,
+            patience: None,
         };
         tokio::spawn(async move {
             let (call, request, status) = run(self, request, input, sink).await;
@@ -317,6 +320,47 @@ impl<S: CallSession> Call<S> {
         T: Message + Send + 'static,
         St: Stream<Item = Result<T, ServiceError>> + Send + 'static,
     {
+        self.finish_stream_with(request, result, ClientGone::EndsTheCall, |_| {})
+    }
+
+    /// [`Self::finish_stream`] for a stream that goes on without its client (Execute: the arm
+    /// still has to be stopped): its items and its own final status are recorded to its end,
+    /// so the recording says why the motion ended. A client that takes no item for `patience`
+    /// (frozen, its connection still open) counts as gone, and the stream is told so.
+    pub(crate) fn finish_stream_to_end<Req, T, St>(
+        self,
+        request: &Req,
+        result: Result<St, ServiceError>,
+        patience: std::time::Duration,
+    ) -> Result<Response<ResponseStream<T>>, Status>
+    where
+        Req: Message,
+        T: Message + Send + 'static,
+        St: Stream<Item = Result<T, ServiceError>> + ClientAware + Send + 'static,
+    {
+        self.finish_stream_with(
+            request,
+            result,
+            ClientGone::RecordToTheEnd { patience },
+            |stream| {
+                stream.client_left();
+            },
+        )
+    }
+
+    fn finish_stream_with<Req, T, St>(
+        self,
+        request: &Req,
+        result: Result<St, ServiceError>,
+        client_gone: ClientGone,
+        client_left: fn(&St),
+    ) -> Result<Response<ResponseStream<T>>, Status>
+    where
+        Req: Message,
+        T: Message + Send + 'static,
+        St: Stream<Item = Result<T, ServiceError>> + Send + 'static,
+    {
+        let to_end = client_gone != ClientGone::EndsTheCall;
         if self.session.get().is_none() {
             let stream = result.map_err(Status::from)?;
             let stream: ResponseStream<T> = Box::pin(stream.map(|item| item.map_err(Status::from)));
@@ -343,6 +387,10 @@ impl<S: CallSession> Call<S> {
             tx,
             recorder,
             client_gone: false,
+            patience: match client_gone {
+                ClientGone::EndsTheCall => None,
+                ClientGone::RecordToTheEnd { patience } => Some(patience),
+            },
         };
         tokio::spawn(async move {
             let mut stream = std::pin::pin!(stream);
@@ -354,7 +402,14 @@ impl<S: CallSession> Call<S> {
                     item = stream.next() => item,
                     // A client gone from a quiet stream (no item to fail sending) still ends
                     // the call, so its recording gets its status.
-                    () = sink.tx.closed() => break Some(Status::cancelled("the client went away")),
+                    () = sink.tx.closed(), if !(to_end && sink.client_gone) => {
+                        if to_end {
+                            sink.client_gone = true;
+                            client_left(stream.as_ref().get_ref());
+                            continue;
+                        }
+                        break Some(Status::cancelled("the client went away"));
+                    }
                     () = shutting_down => {
                         let status = Status::unavailable("the server is shutting down");
                         sink.fail(&status).await;
@@ -365,7 +420,10 @@ impl<S: CallSession> Call<S> {
                     None => break None,
                     Some(Ok(message)) => {
                         if !sink.send(message).await {
-                            break Some(Status::cancelled("the client went away"));
+                            if !to_end {
+                                break Some(Status::cancelled("the client went away"));
+                            }
+                            client_left(stream.as_ref().get_ref());
                         }
                     }
                     Some(Err(error)) => {
@@ -414,11 +472,30 @@ fn refuse(recorder: Option<&CallRecorder>, request: &impl Message, error: Servic
     status
 }
 
+/// A server stream that wants to know when its client has gone (it runs on without it).
+pub(crate) trait ClientAware {
+    /// The client has gone away; called again harmlessly.
+    fn client_left(&self);
+}
+
+/// What a client gone from a server stream does to the call.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum ClientGone {
+    /// The call ends CANCELLED at once.
+    EndsTheCall,
+    /// The stream runs to its end, every item and the final status recorded; a client that
+    /// takes no item for `patience` is gone.
+    RecordToTheEnd { patience: std::time::Duration },
+}
+
 /// The sending end of a server stream: records each item it sends.
 pub(crate) struct StreamSink<T> {
     tx: mpsc::Sender<Result<T, Status>>,
     recorder: Option<CallRecorder>,
     client_gone: bool,
+    /// How long a send may wait for the client before it counts as gone; None: for ever
+    /// (backpressure, the streams that end with their client).
+    patience: Option<std::time::Duration>,
 }
 
 impl<T: Message> StreamSink<T> {
@@ -428,49 +505,76 @@ impl<T: Message> StreamSink<T> {
         if let Some(recorder) = &self.recorder {
             recorder.response(&message);
         }
-        if !self.client_gone && self.tx.send(Ok(message)).await.is_err() {
+        if !self.client_gone && !self.deliver(Ok(message)).await {
             self.client_gone = true;
         }
         !self.client_gone
     }
 
-    /// Sends the final error `status` (not recorded here: the call's end records it).
-    pub(crate) async fn fail(&self, status: &Status) {
-        let _ = self.tx.send(Err(status.clone())).await;
+    /// Sends the final error `status` (not recorded here: the call's end records it). A client
+    /// that was only too slow (its stream still open) gets one more chance: the status is what
+    /// it most needs to read.
+    pub(crate) async fn fail(&mut self, status: &Status) {
+        if !self.tx.is_closed() && !self.deliver(Err(status.clone())).await {
+            self.client_gone = true;
+        }
+    }
+
+    /// Whether the client took `item` (within the patience, if any).
+    async fn deliver(&self, item: Result<T, Status>) -> bool {
+        match self.patience {
+            None => self.tx.send(item).await.is_ok(),
+            Some(patience) => matches!(
+                tokio::time::timeout(patience, self.tx.send(item)).await,
+                Ok(Ok(()))
+            ),
+        }
     }
 }
 
-/// Records a call that already acted (Stop, EmergencyStop) in the session its request names,
-/// if that is known: at once when the session is free, otherwise as soon as the call holding
-/// it ends, so that the answer never waits for another call.
+/// Records a call that already acted (Stop, EmergencyStop, Heartbeat) in the session its
+/// request names, if that is known, and in each of `also` (the sessions whose execution it may
+/// have stopped, whatever id the request carried): at once when a session is free, otherwise
+/// as soon as the call holding it ends, so that the answer never waits for another call.
 pub(crate) fn record_acted<Req, Resp>(
     state: &Arc<ServerState>,
     rpc: &'static str,
     request: Req,
     result: Result<Resp, ServiceError>,
+    also: &[String],
 ) -> Result<Response<Resp>, Status>
 where
-    Req: SessionRequest,
+    Req: SessionRequest + Clone,
     Resp: Answer + Clone + Send + 'static,
 {
-    let Some(handle) = known_session(state, request.session_id()) else {
-        return result.map(Response::new).map_err(Status::from);
-    };
-    match handle.clone().try_lock_owned() {
-        Ok(session) => acted_call(state.clone(), rpc, session).finish(&request, result),
-        Err(_) => {
-            let answer = result.clone();
-            let state = state.clone();
-            tokio::spawn(async move {
-                let session = handle.lock_owned().await;
-                let _ = acted_call(state, rpc, session).finish(&request, result);
-            });
-            answer.map(Response::new).map_err(Status::from)
+    let mut targets: Vec<&str> = Vec::with_capacity(also.len() + 1);
+    for id in std::iter::once(request.session_id()).chain(also.iter().map(String::as_str)) {
+        if !targets.contains(&id) {
+            targets.push(id);
         }
     }
+    for handle in targets
+        .into_iter()
+        .filter_map(|id| known_session(state, id))
+    {
+        let (request, result) = (request.clone(), result.clone());
+        match handle.clone().try_lock_owned() {
+            Ok(session) => {
+                let _ = acted_call(state.clone(), rpc, session).finish(&request, result);
+            }
+            Err(_) => {
+                let state = state.clone();
+                tokio::spawn(async move {
+                    let session = handle.lock_owned().await;
+                    let _ = acted_call(state, rpc, session).finish(&request, result);
+                });
+            }
+        }
+    }
+    result.map(Response::new).map_err(Status::from)
 }
 
-/// The call that records a Stop or EmergencyStop on its session, once that is locked.
+/// The call that records an acted call on its session, once that is locked.
 fn acted_call(state: Arc<ServerState>, rpc: &'static str, session: SessionGuard) -> Call {
     let (session, sequence) = counted(session);
     Call {
@@ -562,6 +666,7 @@ plain_answers!(
     pb::CloseSessionResponse,
     pb::ReportAccuracyResponse,
     pb::PreviewResponse,
+    pb::HeartbeatResponse,
     pb::StopResponse,
     pb::EmergencyStopResponse,
     pb::ClearFaultsResponse,

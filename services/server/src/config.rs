@@ -110,6 +110,9 @@ pub struct RawConfig {
     pub keepalive_interval_ms: Option<u64>,
     /// `--keepalive-timeout-ms`: a ping unanswered this long closes the connection (default 2000).
     pub keepalive_timeout_ms: Option<u64>,
+    /// `--heartbeat-timeout-ms`: how long an execution that needs heartbeats may go without one
+    /// (default 3000).
+    pub heartbeat_timeout_ms: Option<u64>,
     /// `--sessions-max-bytes`: the sessions directory's quota (default 10 GiB).
     pub sessions_max_bytes: Option<u64>,
 }
@@ -191,6 +194,15 @@ pub struct Config {
     /// recorded.
     #[serde(skip)]
     pub keepalive: Keepalive,
+    /// How long an execution that needs heartbeats (every gRPC-Web one, and any Execute that
+    /// asks) may go without one before the arm is stopped; Heartbeat answers it. Recorded
+    /// (older recordings, without it, had the default).
+    #[serde(with = "duration_s", default = "default_heartbeat_timeout")]
+    pub heartbeat_timeout: Duration,
+    /// Whether a missing heartbeat stops the arm: false only in a replay, whose calls do not
+    /// keep their recorded pace. Not recorded.
+    #[serde(skip, default = "enforced")]
+    pub heartbeats_enforced: bool,
     /// CreateSession is refused (RESOURCE_EXHAUSTED) while the sessions directory holds this
     /// many bytes or more (default 10 GiB). Not recorded.
     #[serde(skip, default = "default_sessions_max_bytes")]
@@ -235,6 +247,17 @@ pub const MAX_CONCURRENT_STREAMS: u32 = 100;
 /// The sessions directory's default quota: 10 GiB.
 pub const DEFAULT_SESSIONS_MAX_BYTES: u64 = 10 * 1024 * 1024 * 1024;
 
+/// The default heartbeat timeout: 3 s, three missed heartbeats of a 1 Hz client.
+pub const DEFAULT_HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(3);
+
+fn default_heartbeat_timeout() -> Duration {
+    DEFAULT_HEARTBEAT_TIMEOUT
+}
+
+fn enforced() -> bool {
+    true
+}
+
 fn default_sessions_max_bytes() -> u64 {
     DEFAULT_SESSIONS_MAX_BYTES
 }
@@ -276,6 +299,8 @@ impl Config {
             tls: None,
             allowed_origins: Vec::new(),
             keepalive: Keepalive::default(),
+            heartbeat_timeout: DEFAULT_HEARTBEAT_TIMEOUT,
+            heartbeats_enforced: true,
             sessions_max_bytes: DEFAULT_SESSIONS_MAX_BYTES,
             calls: CallLimits::default(),
             session_idle_timeout: Duration::from_secs(30 * 60),
@@ -366,6 +391,15 @@ impl Config {
         if keepalive.timeout.is_zero() {
             errors.push("keepalive-timeout-ms: must be > 0".to_owned());
         }
+        let heartbeat_timeout = raw
+            .heartbeat_timeout_ms
+            .map_or(DEFAULT_HEARTBEAT_TIMEOUT, Duration::from_millis);
+        if !(Duration::from_millis(100)..=Duration::from_secs(60)).contains(&heartbeat_timeout) {
+            errors.push(format!(
+                "heartbeat-timeout-ms: must be in 100..=60000, got {}",
+                heartbeat_timeout.as_millis()
+            ));
+        }
         match (listen, robot, kortex_credentials) {
             (Some(listen), Some(robot), Some(kortex_credentials)) if errors.is_empty() => {
                 let mut config = Self::new(listen, sessions_dir);
@@ -375,6 +409,7 @@ impl Config {
                 config.tls = tls;
                 config.allowed_origins = allowed_origins;
                 config.keepalive = keepalive;
+                config.heartbeat_timeout = heartbeat_timeout;
                 config.sessions_max_bytes =
                     raw.sessions_max_bytes.unwrap_or(DEFAULT_SESSIONS_MAX_BYTES);
                 Ok(config)

@@ -12,7 +12,8 @@
 //! - [`session`]: sessions, their state machine and the session table.
 //! - `call`: one call from its start to its recorded answer (the shape every RPC shares).
 //! - [`service`]: one short delegation per RPC.
-//! - `robot_rpc`: the robot RPCs (Execute with its checks and watchdog, Stop, state).
+//! - `robot_rpc`: the robot RPCs (Execute with its checks and watchdog, Heartbeat, Stop, state).
+//! - [`executions`]: the running executions, reachable without a session lock.
 //! - [`selection_rpc`]: SelectPath, hologram-motion selection, selection events.
 //! - [`recording`] / [`replay`]: session recordings and their bit-for-bit replay.
 #![forbid(unsafe_code)]
@@ -22,6 +23,7 @@ mod calibration_rpc;
 mod call;
 pub mod config;
 pub mod error;
+pub mod executions;
 pub mod frames;
 mod kinematics_rpc;
 pub mod limits;
@@ -36,6 +38,7 @@ pub mod session;
 mod sessions_rpc;
 pub mod stack;
 pub mod state;
+pub mod transport;
 mod wire;
 
 use std::{future::Future, sync::Arc};
@@ -144,6 +147,8 @@ pub async fn run_with_state(
         // gRPC-Web arrives over HTTP/1.1; tonic-web translates it, CORS lets browsers call.
         .accept_http1(true)
         .layer(cors(&state.config))
+        // Before tonic-web rewrites the content type: Execute must know a gRPC-Web caller.
+        .layer(transport::MarkTransportLayer)
         .layer(tonic_web::GrpcWebLayer::new())
         .add_service(health_service)
         .add_service(reflection_v1)
@@ -151,10 +156,14 @@ pub async fn run_with_state(
         .add_service(service)
         .serve_with_incoming_shutdown(incoming(listener), {
             // Server streams end first, so graceful shutdown does not wait on them forever.
-            let stopping = state.stopping.clone();
+            let state = state.clone();
             async move {
                 shutdown.await;
-                let _ = stopping.send(true);
+                // A moving arm is stopped first, and its execution's end recorded.
+                if robot_rpc::stop_executions(&state, None).await {
+                    tracing::info!("shutting down: the running execution was stopped");
+                }
+                let _ = state.stopping.send(true);
             }
         })
         .await;
@@ -162,6 +171,15 @@ pub async fn run_with_state(
     robot_link.abort();
     if let Err(e) = state.robot.disconnect().await {
         tracing::warn!("disconnecting the robot: {e}");
+    }
+    // Every open session's recording is finished (and synced to disk) before the process ends.
+    for session in state.sessions.take_all() {
+        let session = session.lock().await;
+        if let Some(recording) = &session.recording
+            && let Err(e) = recording.finish()
+        {
+            tracing::error!(session = %session.id, "{e}");
+        }
     }
     health_reporter
         .set_not_serving::<HoloPlanServer<HoloPlanService>>()

@@ -229,21 +229,27 @@ impl fmt::Debug for RecordingFinisher {
 }
 
 impl RecordingFinisher {
-    /// Finishes the file (idempotent): every queued record is written, then the summary.
+    /// Finishes the file (idempotent): every queued record is written, then the summary, and
+    /// the file is synced to disk.
     pub fn finish(&self) -> Result<(), ServiceError> {
         let recorder = self
             .recorder
             .lock()
             .unwrap_or_else(|p| p.into_inner())
             .take();
-        match recorder {
-            Some(r) => r.finish().map(|_| ()).map_err(|e| {
-                // The path is for the operator log only: no file path reaches a client.
-                tracing::error!(path = %self.path.display(), "finishing a session recording: {e}");
-                ServiceError::Internal(format!("finishing the session recording: {e}"))
-            }),
-            None => Ok(()),
-        }
+        let Some(recorder) = recorder else {
+            return Ok(());
+        };
+        let failed = |e: &dyn fmt::Display| {
+            // The path is for the operator log only: no file path reaches a client.
+            tracing::error!(path = %self.path.display(), "finishing a session recording: {e}");
+            ServiceError::Internal(format!("finishing the session recording: {e}"))
+        };
+        let file = recorder.finish().map_err(|e| failed(&e))?;
+        // On disk before the session counts as closed: a power cut after CloseSession (or
+        // SIGTERM) must not lose the recording.
+        let file = file.into_inner().map_err(|e| failed(&e.into_error()))?;
+        file.sync_all().map_err(|e| failed(&e))
     }
 }
 
@@ -258,6 +264,12 @@ pub struct CallRecorder {
 }
 
 impl CallRecorder {
+    /// A fault of the recording this call writes to (queue full, disk full, finished), if any:
+    /// records of this call may be lost from then on.
+    pub fn fault(&self) -> Option<String> {
+        self.handle.fault().map(|f| f.to_string())
+    }
+
     fn now_ns(&self) -> u64 {
         match self.clock {
             RecordClock::Logical => self.logical_ns.fetch_add(1_000_000, Ordering::Relaxed),

@@ -48,6 +48,16 @@ impl HoloPlan for HoloPlanService {
         &self,
         request: Request<pb::CloseSessionRequest>,
     ) -> Result<Response<pb::CloseSessionResponse>, Status> {
+        // An execution of the session is stopped and its last record written before the
+        // recording closes under it (the executor needs the session lock to end).
+        if self
+            .state
+            .sessions
+            .get(&request.get_ref().session_id)
+            .is_ok()
+        {
+            robot_rpc::stop_executions(&self.state, Some(&request.get_ref().session_id)).await;
+        }
         let (mut call, mut request) = Call::begin(&self.state, "CloseSession", request).await?;
         let result = sessions_rpc::close_session(&mut call, &mut request);
         let recording = call.session.recording.as_ref().map(|r| r.finish_handle());
@@ -170,7 +180,18 @@ impl HoloPlan for HoloPlanService {
     ) -> Result<Response<Self::ExecuteStream>, Status> {
         let (mut call, mut request) = Call::begin(&self.state, "Execute", request).await?;
         let result = robot_rpc::execute(&mut call, &mut request).await;
-        call.finish_stream(&request, result)
+        // A client that takes no progress for the watchdog is gone: the arm is stopped.
+        let patience = self.state.config.execution_watchdog;
+        call.finish_stream_to_end(&request, result, patience)
+    }
+
+    async fn heartbeat(
+        &self,
+        request: Request<pb::HeartbeatRequest>,
+    ) -> Result<Response<pb::HeartbeatResponse>, Status> {
+        let request = request.into_inner();
+        let result = robot_rpc::heartbeat(&self.state, &request);
+        call::record_acted(&self.state, "Heartbeat", request, result, &[])
     }
 
     async fn stop(
@@ -178,8 +199,10 @@ impl HoloPlan for HoloPlanService {
         request: Request<pb::StopRequest>,
     ) -> Result<Response<pb::StopResponse>, Status> {
         let request = request.into_inner();
+        // Whose arm this stops: recorded there too, whatever session the request names.
+        let running = self.state.executions.sessions();
         let result = robot_rpc::stop(&self.state, &request).await;
-        call::record_acted(&self.state, "Stop", request, result)
+        call::record_acted(&self.state, "Stop", request, result, &running)
     }
 
     async fn emergency_stop(
@@ -187,8 +210,9 @@ impl HoloPlan for HoloPlanService {
         request: Request<pb::EmergencyStopRequest>,
     ) -> Result<Response<pb::EmergencyStopResponse>, Status> {
         let request = request.into_inner();
+        let running = self.state.executions.sessions();
         let result = robot_rpc::emergency_stop(&self.state, &request).await;
-        call::record_acted(&self.state, "EmergencyStop", request, result)
+        call::record_acted(&self.state, "EmergencyStop", request, result, &running)
     }
 
     async fn clear_faults(

@@ -340,13 +340,22 @@ impl Sessions {
         self.len() == 0
     }
 
+    /// Removes and returns every open session (shutdown).
+    pub fn take_all(&self) -> Vec<SessionHandle> {
+        std::mem::take(&mut *self.table()).into_values().collect()
+    }
+
     /// Removes and returns the sessions unused since before `cutoff`. A session busy with a
-    /// request (its lock held) is in use, so it is kept.
+    /// request (its lock held) or executing is in use, so it is kept.
     pub fn take_idle(&self, cutoff: Instant) -> Vec<SessionHandle> {
         let mut open = self.table();
         let idle: Vec<String> = open
             .iter()
-            .filter(|(_, s)| s.try_lock().is_ok_and(|s| s.last_used < cutoff))
+            // An executing session is in use however long its motion lasts.
+            .filter(|(_, s)| {
+                s.try_lock()
+                    .is_ok_and(|s| s.last_used < cutoff && s.state != FlowState::Executing)
+            })
             .map(|(id, _)| id.clone())
             .collect();
         idle.iter().filter_map(|id| open.remove(id)).collect()

@@ -146,6 +146,22 @@ pub(crate) fn session_info(session: &Session) -> pb::SessionInfo {
         scene_version: session.scene_version,
         request_count: session.request_count,
         motion_threshold_m: session.spec.motion_threshold_m,
+        recording: Some(recording_info(session)),
+    }
+}
+
+/// The session's recording state: failed with its fault, otherwise OK (also for a server
+/// that does not record, a replay: it answers as the recorded session did).
+fn recording_info(session: &Session) -> pb::RecordingInfo {
+    match session.recording.as_ref().and_then(|r| r.fault()) {
+        Some(failure) => pb::RecordingInfo {
+            state: pb::RecordingState::RecordingFailed as i32,
+            failure,
+        },
+        None => pb::RecordingInfo {
+            state: pb::RecordingState::RecordingOk as i32,
+            failure: String::new(),
+        },
     }
 }
 

@@ -26,6 +26,8 @@ pub struct ServerState {
     /// Bumped by every Stop and EmergencyStop, so that an execution of several motions (an
     /// approach, a program) sees a stop that arrived between two of them.
     pub stop_epoch: AtomicU64,
+    /// The executions running on the arm, reachable without a session lock.
+    pub executions: Arc<crate::executions::Executions>,
 }
 
 impl std::fmt::Debug for ServerState {
@@ -61,6 +63,7 @@ impl ServerState {
             config,
             robot,
             stop_epoch: AtomicU64::new(0),
+            executions: Arc::default(),
         }
     }
 

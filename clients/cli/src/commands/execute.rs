@@ -26,6 +26,14 @@ pub(crate) async fn run_execution(
         joints_rad: Vec::new(),
         message: String::new(),
     };
+    // holoctl asks for the heartbeat watchdog, and beats while it reads: a holoctl frozen
+    // (Ctrl-Z, a hung terminal) then stops the arm within the server's heartbeat timeout.
+    let request = pb::ExecuteRequest {
+        heartbeat: true,
+        ..request
+    };
+    let heartbeat = tokio::spawn(beat(client.clone(), request.session_id.clone()));
+    let _stop_beating = AbortOnDrop(heartbeat);
     let mut stream = client
         .execute(request)
         .await
@@ -69,6 +77,33 @@ pub(crate) async fn run_execution(
     Ok(outcome)
 }
 
+/// How often holoctl sends Heartbeat while an execution runs: well inside the server's
+/// 1 s contract, so one late beat is no stop.
+const HEARTBEAT_PERIOD: std::time::Duration = std::time::Duration::from_millis(400);
+
+/// Sends Heartbeat for `session_id` every [`HEARTBEAT_PERIOD`] until aborted. A failed beat is
+/// not fatal (the next one may pass); the server stops the arm if too many fail.
+async fn beat(mut client: Client, session_id: String) {
+    let mut tick = tokio::time::interval(HEARTBEAT_PERIOD);
+    loop {
+        tick.tick().await;
+        let request = pb::HeartbeatRequest {
+            session_id: session_id.clone(),
+        };
+        // The outcome shows in the Execute stream: a stop for want of beats ends it ABORTED.
+        let _ = client.heartbeat(request).await;
+    }
+}
+
+/// Aborts its task when dropped (the heartbeat ends with the execution, however it ends).
+struct AbortOnDrop(tokio::task::JoinHandle<()>);
+
+impl Drop for AbortOnDrop {
+    fn drop(&mut self) {
+        self.0.abort();
+    }
+}
+
 /// Runs `execute`.
 pub(crate) async fn execute(
     client: &mut Client,
@@ -82,6 +117,7 @@ pub(crate) async fn execute(
         approach: args.approach,
         program: Vec::new(),
         cycles: 0,
+        heartbeat: true,
     };
     let outcome = run_execution(client, request, json).await?;
     emit(&outcome, json);

@@ -84,6 +84,7 @@ pub(crate) async fn start(
         "SolveIK" => unary!(solve_ik, pb::SolveIkRequest),
         "Preview" => unary!(preview, pb::PreviewRequest),
         "Execute" => stream!(execute, pb::ExecuteRequest),
+        "Heartbeat" => unary!(heartbeat, pb::HeartbeatRequest),
         "Stop" => unary!(stop, pb::StopRequest),
         "EmergencyStop" => unary!(emergency_stop, pb::EmergencyStopRequest),
         "ClearFaults" => unary!(clear_faults, pb::ClearFaultsRequest),

@@ -552,6 +552,9 @@ async fn run(
     }
     let mut config = recorded_config(metadata)?;
     config.forced_session_id = Some(metadata.session_id.clone());
+    // A replay feeds calls at its own pace, not the recorded one: a recorded execution's
+    // heartbeats are replayed as calls, but their absence in between must not stop the arm.
+    config.heartbeats_enforced = false;
     match record_into {
         Some(dir) => {
             config.record_sessions = true;

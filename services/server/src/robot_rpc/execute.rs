@@ -18,9 +18,16 @@
 //!   after a stop, fault or lost connection; then the stream sends an EXECUTION_ABORTED
 //!   message with the reason and ends ABORTED (stopped or faulted mid-way) or UNAVAILABLE
 //!   (connection lost).
-//! - Watchdog: when the client is gone (the stream dropped) or stops reading (its buffer full)
-//!   for `Config::execution_watchdog`, the robot is stopped; no new motion of the execution
-//!   starts once the client is gone.
+//! - Watchdog: when the client is gone (the stream dropped: closed by the client, or by the
+//!   connection's keepalive after unanswered pings) the robot is stopped at once; when it stops
+//!   reading (its buffer full) for `Config::execution_watchdog`, too. No new motion of the
+//!   execution starts once the client is gone.
+//! - Heartbeat: an execution over gRPC-Web (HTTP/1.1 has no pings) or whose request says
+//!   `heartbeat` needs a Heartbeat of its session at least every `Config::heartbeat_timeout`
+//!   (counted from the start); past it the robot is stopped and the execution ends ABORTED
+//!   saying why. The execution is registered in [`crate::executions`] until its last record.
+//! - Recording: a fault of the session's recording while the arm moves (disk full, queue full)
+//!   stops the robot and ends the execution ABORTED: no motion goes unrecorded.
 //! - A Stop or EmergencyStop between two motions (the approach and the trajectory, two program
 //!   steps) ends the execution too: the server's stop epoch moved.
 
@@ -34,15 +41,16 @@ use holoplan_proto::{
 };
 use prost::Message;
 use tokio::{
-    sync::{OwnedMutexGuard, mpsc},
+    sync::{OwnedMutexGuard, mpsc, watch},
     time::{Duration, Instant},
 };
-use tokio_stream::wrappers::ReceiverStream;
+use tokio_stream::{Stream, wrappers::ReceiverStream};
 
 use super::checks::{self, Problem};
 use crate::{
     call::Call,
     error::ServiceError,
+    executions::RunningExecution,
     recording::CallRecorder,
     session::{FlowState, Session, SessionHandle, StoredTrajectory},
     state::ServerState,
@@ -102,12 +110,38 @@ struct Program {
     automatic: bool,
 }
 
+/// Execute's progress stream. The execution counts as running (in [`crate::executions`]) until
+/// both this and its executor are gone, so that "ended" means its last record is queued.
+pub(crate) struct ProgressReceiver {
+    inner: ReceiverStream<Result<pb::ExecuteProgress, ServiceError>>,
+    /// Told when the client has gone (the recorded stream runs on to the execution's end).
+    client_left: watch::Sender<bool>,
+    _running: RunningExecution,
+}
+
+impl crate::call::ClientAware for ProgressReceiver {
+    fn client_left(&self) {
+        self.client_left.send_replace(true);
+    }
+}
+
+impl Stream for ProgressReceiver {
+    type Item = Result<pb::ExecuteProgress, ServiceError>;
+
+    fn poll_next(
+        mut self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<Option<Self::Item>> {
+        std::pin::Pin::new(&mut self.inner).poll_next(cx)
+    }
+}
+
 /// Execute: the checks and the start of the first motion, under the session lock; then the
 /// stream of its progress.
 pub(crate) async fn execute(
     call: &mut Call,
     request: &mut pb::ExecuteRequest,
-) -> Result<ReceiverStream<Result<pb::ExecuteProgress, ServiceError>>, ServiceError> {
+) -> Result<ProgressReceiver, ServiceError> {
     let state = &call.state.clone();
     let sequence = call.sequence;
     let metadata = &call.metadata.clone();
@@ -196,6 +230,15 @@ pub(crate) async fn execute(
         .sync_protection_zones(&super::zones::robot_zones(&session.scene))
         .await?;
 
+    // Registered before the first motion starts, so a Stop from then on is recorded in this
+    // session's file and a Heartbeat counts.
+    let heartbeat = state.config.heartbeats_enforced
+        && (request.heartbeat || crate::transport::is_grpc_web(metadata));
+    let running = state.executions.begin(
+        &session.id,
+        heartbeat.then_some(state.config.heartbeat_timeout),
+    );
+
     // The first motion starts under the lock, so that its refusal is this call's status.
     let epoch = state.stop_epoch.load(Ordering::SeqCst);
     let first_stream = match (&approach, program.steps.first()) {
@@ -212,6 +255,7 @@ pub(crate) async fn execute(
     session.state = FlowState::Executing;
 
     let (tx, rx) = mpsc::channel(PROGRESS_BUFFER);
+    let (client_left, client_left_rx) = watch::channel(false);
     let names: Vec<String> = model.joints().iter().map(|j| j.name.clone()).collect();
     let executor = Executor {
         state: state.clone(),
@@ -223,16 +267,22 @@ pub(crate) async fn execute(
         model,
         names,
         tx,
+        client_left: client_left_rx,
         watchdog: state.config.execution_watchdog,
+        running: running.clone(),
         epoch,
         client_lost_at: None,
         client_closed: false,
         started_sent: false,
-        watchdog_fired: false,
+        stopped_for: None,
         last: pb::ExecuteProgress::default(),
     };
     tokio::spawn(executor.run(program, first_stream, approach.is_some()));
-    Ok(ReceiverStream::new(rx))
+    Ok(ProgressReceiver {
+        inner: ReceiverStream::new(rx),
+        client_left,
+        _running: running,
+    })
 }
 
 fn starts_with_gripper(program: &Program, approach: bool) -> bool {
@@ -476,6 +526,17 @@ enum Phase {
     Step { cycle: u32, step: u32 },
 }
 
+/// Why the executor itself stopped the robot.
+#[derive(Debug, Clone, PartialEq, Eq)]
+enum StoppedFor {
+    /// The client closed the stream, or did not read it for the watchdog.
+    ClientGone,
+    /// No Heartbeat for the heartbeat timeout.
+    NoHeartbeat(Duration),
+    /// The session's recording failed.
+    Recording(String),
+}
+
 /// Runs an execution after its first motion started, and streams its progress.
 struct Executor {
     state: Arc<ServerState>,
@@ -484,7 +545,11 @@ struct Executor {
     model: Arc<RobotModel>,
     names: Vec<String>,
     tx: mpsc::Sender<Result<pb::ExecuteProgress, ServiceError>>,
+    /// Turns true when the client has gone (the stream itself is read to its end).
+    client_left: watch::Receiver<bool>,
     watchdog: Duration,
+    /// This execution in the server's registry (its heartbeats).
+    running: RunningExecution,
     /// The stop epoch the execution started in.
     epoch: u64,
     /// Since when the client has been gone or not reading.
@@ -492,7 +557,8 @@ struct Executor {
     /// The client dropped the stream.
     client_closed: bool,
     started_sent: bool,
-    watchdog_fired: bool,
+    /// Set once the executor stopped the robot itself, and why.
+    stopped_for: Option<StoppedFor>,
     /// The last progress, the base of the final message.
     last: pb::ExecuteProgress,
 }
@@ -567,7 +633,7 @@ impl Executor {
     }
 
     fn client_gone(&self) -> bool {
-        self.client_closed || self.tx.is_closed()
+        self.client_closed || self.tx.is_closed() || *self.client_left.borrow()
     }
 
     /// Refuses to start the next motion after a Stop, or without a client.
@@ -581,6 +647,13 @@ impl Executor {
         if self.client_gone() {
             return Err(ServiceError::Aborted(format!(
                 "the client went away: {} was not started",
+                describe(phase)
+            )));
+        }
+        if let Some(why) = self.stopped_for.clone().or_else(|| self.reason_to_stop()) {
+            return Err(ServiceError::Aborted(format!(
+                "{}: {} was not started",
+                stop_text(&why),
                 describe(phase)
             )));
         }
@@ -654,18 +727,26 @@ impl Executor {
         Ok(())
     }
 
-    /// Streams one motion's progress until its end, minding the watchdog.
+    /// Streams one motion's progress until its end, minding the watchdog, the heartbeat and the
+    /// recording.
     async fn follow(
         &mut self,
         mut stream: ProgressStream,
         phase: Phase,
     ) -> Result<(), ServiceError> {
         let client = self.tx.clone();
+        let mut client_left = self.client_left.clone();
         loop {
-            let deadline = self
-                .client_lost_at
-                .map(|t| t + self.watchdog)
-                .filter(|_| !self.watchdog_fired);
+            let idle_deadline = if self.client_closed {
+                self.client_lost_at
+            } else {
+                self.client_lost_at.map(|t| t + self.watchdog)
+            };
+            let deadline = [idle_deadline, self.running.heartbeat_deadline()]
+                .into_iter()
+                .flatten()
+                .min()
+                .filter(|_| self.stopped_for.is_none());
             tokio::select! {
                 biased;
                 event = stream.recv() => {
@@ -693,6 +774,11 @@ impl Executor {
                         _ => {
                             let message = self.last.clone();
                             self.deliver(message);
+                            if self.stopped_for.is_none()
+                                && let Some(fault) = self.recorder.as_ref().and_then(CallRecorder::fault)
+                            {
+                                self.stop_robot(StoppedFor::Recording(fault)).await;
+                            }
                         }
                     }
                 }
@@ -700,19 +786,53 @@ impl Executor {
                     self.client_closed = true;
                     self.client_lost_at.get_or_insert_with(Instant::now);
                 }
+                () = async {
+                    // The guard `wait_for` returns must not live across an await.
+                    let _ = client_left.wait_for(|gone| *gone).await;
+                }, if !self.client_closed => {
+                    self.client_closed = true;
+                    self.client_lost_at.get_or_insert_with(Instant::now);
+                }
                 () = tokio::time::sleep_until(deadline.unwrap_or_else(Instant::now)),
                     if deadline.is_some() =>
                 {
-                    self.watchdog_fired = true;
-                    tracing::warn!(
-                        watchdog = ?self.watchdog,
-                        "the Execute client is gone: stopping the robot"
-                    );
-                    if let Err(e) = self.state.robot.stop().await {
-                        tracing::error!("the watchdog could not stop the robot: {e}");
+                    // A heartbeat may have moved its deadline since it was read.
+                    if let Some(why) = self.reason_to_stop() {
+                        self.stop_robot(why).await;
                     }
                 }
             }
+        }
+    }
+
+    /// Why the robot must be stopped now, if it must: the client gone (closed, or not reading
+    /// for the watchdog), no heartbeat in time, or a failed recording.
+    fn reason_to_stop(&self) -> Option<StoppedFor> {
+        let now = Instant::now();
+        let gone = match self.client_lost_at {
+            Some(at) if self.client_closed => at <= now,
+            Some(at) => at + self.watchdog <= now,
+            None => false,
+        };
+        if gone {
+            return Some(StoppedFor::ClientGone);
+        }
+        if self.running.heartbeat_deadline().is_some_and(|d| d <= now) {
+            let timeout = self.running.heartbeat_timeout().unwrap_or_default();
+            return Some(StoppedFor::NoHeartbeat(timeout));
+        }
+        self.recorder
+            .as_ref()
+            .and_then(CallRecorder::fault)
+            .map(StoppedFor::Recording)
+    }
+
+    /// Stops the robot on the executor's own account (once); the motion then ends aborted.
+    async fn stop_robot(&mut self, why: StoppedFor) {
+        tracing::warn!("Execute: {}: stopping the robot", stop_text(&why));
+        self.stopped_for = Some(why);
+        if let Err(e) = self.state.robot.stop().await {
+            tracing::error!("the execution could not stop the robot: {e}");
         }
     }
 
@@ -749,10 +869,10 @@ impl Executor {
             describe(phase)
         );
         match reason {
-            AbortReason::Stopped if self.watchdog_fired => ServiceError::Aborted(format!(
-                "the client was gone for the {:?} watchdog: the robot was stopped {at}",
-                self.watchdog
-            )),
+            AbortReason::Stopped if self.stopped_for.is_some() => {
+                let why = self.stopped_for.as_ref().map(stop_text).unwrap_or_default();
+                ServiceError::Aborted(format!("{why}: the robot was stopped {at}"))
+            }
             AbortReason::Stopped => ServiceError::Aborted(format!("execution stopped {at}")),
             AbortReason::EmergencyStop => ServiceError::Aborted(format!(
                 "emergency stop {at}; ClearFaults before moving again"
@@ -795,12 +915,28 @@ impl Executor {
         }
     }
 
-    /// Sends a final item, waiting at most the watchdog for a slow client.
+    /// Sends a final item, waiting at most the watchdog: it is recorded even when the client
+    /// is gone (the recorded stream is read to its end, and never waits longer than that).
     async fn deliver_final(&self, item: Result<pb::ExecuteProgress, ServiceError>) {
-        if self.client_gone() {
+        if self.tx.is_closed() {
             return;
         }
         let _ = tokio::time::timeout(self.watchdog, self.tx.send(item)).await;
+    }
+}
+
+/// Why the executor stopped the robot, for the client.
+fn stop_text(why: &StoppedFor) -> String {
+    match why {
+        StoppedFor::ClientGone => "the client went away".to_owned(),
+        StoppedFor::NoHeartbeat(timeout) => format!(
+            "no Heartbeat of the session for {} ms (the execution needs one at least every \
+             second)",
+            timeout.as_millis()
+        ),
+        StoppedFor::Recording(fault) => {
+            format!("the session's recording failed ({fault}) and no motion goes unrecorded")
+        }
     }
 }
 

@@ -13,6 +13,7 @@
 //!   measured tool position) the state read is recorded as robot feedback of that call, so that
 //!   a replay can serve it.
 //! - The robot-moving RPCs (Execute, CommandGripper, ClearFaults) pass [`require_operator`].
+//! - Heartbeat, like Stop, acts without the session lock and is recorded afterwards.
 
 mod checks;
 mod execute;
@@ -166,6 +167,62 @@ fn watch_stream(
         }
     });
     ReceiverStream::new(rx)
+}
+
+/// Heartbeat: keeps the session's running execution alive (see `execute`'s heartbeat
+/// watchdog). It takes no session lock, so a long call on the same session never delays it;
+/// [`crate::call::record_acted`] records it afterwards. NOT_FOUND for an unknown session; OK
+/// whether or not an execution runs (the client may beat before its Execute starts or after
+/// it ended).
+pub(crate) fn heartbeat(
+    state: &ServerState,
+    request: &pb::HeartbeatRequest,
+) -> Result<pb::HeartbeatResponse, ServiceError> {
+    let id = crate::call::session_id(&request.session_id)?;
+    state.sessions.get(id)?;
+    state.executions.beat(id);
+    let timeout_ms = u32::try_from(state.config.heartbeat_timeout.as_millis()).unwrap_or(u32::MAX);
+    Ok(pb::HeartbeatResponse { timeout_ms })
+}
+
+/// The longest CloseSession or a shutdown waits for a stopped execution to end (its last
+/// record queued) before it goes on regardless.
+pub(crate) const EXECUTION_END_WAIT: Duration = Duration::from_secs(5);
+
+/// Stops the arm if an execution of `session_id` (None: of any session) runs, and waits, at most
+/// [`EXECUTION_END_WAIT`], until every such execution has ended. Takes no session lock (the
+/// executor needs its session's to end). Whether anything was running.
+pub(crate) async fn stop_executions(state: &ServerState, session_id: Option<&str>) -> bool {
+    let running: Vec<String> = state
+        .executions
+        .sessions()
+        .into_iter()
+        .filter(|s| session_id.is_none_or(|id| id == s))
+        .collect();
+    if running.is_empty() {
+        return false;
+    }
+    state
+        .stop_epoch
+        .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    if let Err(e) = state.robot.stop().await {
+        tracing::error!("stopping the arm of a running execution: {e}");
+    }
+    let ended = async {
+        for id in &running {
+            state.executions.ended(id).await;
+        }
+    };
+    if tokio::time::timeout(EXECUTION_END_WAIT, ended)
+        .await
+        .is_err()
+    {
+        tracing::error!(
+            sessions = ?running,
+            "a stopped execution did not end within {EXECUTION_END_WAIT:?}; going on"
+        );
+    }
+    true
 }
 
 /// Stop: stops the robot at once (whoever asks, in any state); [`crate::call::record_acted`]

@@ -461,7 +461,7 @@ async fn one_trajectory_per_robot_a_second_execute_is_aborted() {
 }
 
 #[tokio::test(start_paused = true)]
-async fn the_watchdog_stops_the_arm_when_the_client_vanishes() {
+async fn a_client_that_drops_its_stream_stops_the_arm_at_once() {
     let rig = rig();
     let id = rig.session().await;
     let end = moved(&home(), 6, 0.3);
@@ -470,23 +470,14 @@ async fn the_watchdog_stops_the_arm_when_the_client_vanishes() {
     stream.next().await.unwrap().unwrap();
     let vanished = tokio::time::Instant::now();
     drop(stream);
-    // The arm keeps moving for the watchdog, then stops well before the end.
-    tokio::time::sleep(Duration::from_millis(100)).await;
-    assert!(
-        rig.arm.is_executing(),
-        "within the watchdog the motion goes on"
-    );
     while rig.arm.is_executing() {
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
     let stopped_after = tokio::time::Instant::now() - vanished;
-    // Paused clock: the stop comes at the watchdog, give or take one progress period.
+    // Paused clock: nobody can read the progress any more, so the stop comes with the next
+    // progress period (the sim's 40 ms), not after the not-reading watchdog (200 ms here).
     assert!(
-        stopped_after >= Duration::from_millis(200),
-        "{stopped_after:?}"
-    );
-    assert!(
-        stopped_after <= Duration::from_millis(200 + 80),
+        stopped_after < Duration::from_millis(200),
         "{stopped_after:?}"
     );
     let joints = rig.arm.joint_state().await.unwrap().positions_rad;
@@ -497,6 +488,153 @@ async fn the_watchdog_stops_the_arm_when_the_client_vanishes() {
     while rig.flow_state(&id).await != FlowState::Aborted {
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_client_that_stops_reading_is_stopped_after_the_watchdog() {
+    let rig = rig();
+    let id = rig.session().await;
+    let end = moved(&home(), 6, 1.0);
+    let traj = rig.store(&id, &home(), &end, 4.0).await;
+    // Held, never read: the server's buffer fills (16 messages, 0.64 s at 25 Hz), then the
+    // watchdog (200 ms here) counts the client as gone.
+    let stream = rig.execute(run(&id, &traj)).await.unwrap();
+    let started = tokio::time::Instant::now();
+    while rig.arm.is_executing() {
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    let stopped_after = tokio::time::Instant::now() - started;
+    assert!(stopped_after < Duration::from_secs(2), "{stopped_after:?}");
+    assert!(rig.arm.joint_state().await.unwrap().positions_rad[6] < end[6] - 0.3);
+    // What the client did not read is gone; the status it can still read says why.
+    let (_, error) = drain(stream).await;
+    let error = error.expect("an error ends the stream");
+    assert_eq!(error.code(), Code::Aborted);
+    assert!(
+        error.message().contains("the client went away"),
+        "{}",
+        error.message()
+    );
+}
+
+impl Rig {
+    async fn heartbeat(&self, id: &str) -> Result<pb::HeartbeatResponse, Status> {
+        self.service
+            .heartbeat(Request::new(pb::HeartbeatRequest {
+                session_id: id.to_owned(),
+            }))
+            .await
+            .map(|r| r.into_inner())
+    }
+}
+
+fn with_heartbeat(request: pb::ExecuteRequest) -> pb::ExecuteRequest {
+    pb::ExecuteRequest {
+        heartbeat: true,
+        ..request
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn an_execution_without_heartbeats_is_stopped_at_the_timeout() {
+    let rig = rig_with(SimArmConfig::default(), |c| {
+        c.heartbeat_timeout = Duration::from_millis(3000);
+    });
+    let id = rig.session().await;
+    let end = moved(&home(), 6, 1.0);
+    let traj = rig.store(&id, &home(), &end, 10.0).await;
+    let started = tokio::time::Instant::now();
+    let stream = rig.execute(with_heartbeat(run(&id, &traj))).await.unwrap();
+    // The client reads its progress, but its heartbeats stop after the first two seconds.
+    let reader = tokio::spawn(drain(stream));
+    for _ in 0..2 {
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        assert_eq!(rig.heartbeat(&id).await.unwrap().timeout_ms, 3000);
+    }
+    let (_, error) = reader.await.unwrap();
+    let stopped_after = tokio::time::Instant::now() - started;
+    let error = error.expect("the execution ends with an error");
+    assert_eq!(error.code(), Code::Aborted);
+    assert!(
+        error
+            .message()
+            .contains("no Heartbeat of the session for 3000 ms"),
+        "{}",
+        error.message()
+    );
+    // The last heartbeat came at 2 s: the stop at 5 s, then the sim's deceleration.
+    assert!(stopped_after >= Duration::from_secs(5), "{stopped_after:?}");
+    assert!(stopped_after < Duration::from_secs(7), "{stopped_after:?}");
+    assert!(!rig.arm.is_executing());
+    assert!(rig.arm.joint_state().await.unwrap().positions_rad[6] < end[6] - 0.1);
+}
+
+#[tokio::test(start_paused = true)]
+async fn an_execution_with_heartbeats_runs_to_its_end() {
+    let rig = rig();
+    let id = rig.session().await;
+    let traj = rig.store(&id, &home(), &moved(&home(), 6, 0.8), 8.0).await;
+    let stream = rig.execute(with_heartbeat(run(&id, &traj))).await.unwrap();
+    let reader = tokio::spawn(drain(stream));
+    while !reader.is_finished() {
+        tokio::time::sleep(Duration::from_millis(900)).await;
+        rig.heartbeat(&id).await.unwrap();
+    }
+    let (messages, error) = reader.await.unwrap();
+    assert!(error.is_none(), "{error:?}");
+    assert_eq!(
+        status_of(messages.last().unwrap()),
+        pb::ExecutionStatus::ExecutionDone
+    );
+}
+
+#[tokio::test(start_paused = true)]
+async fn an_execution_that_did_not_ask_needs_no_heartbeat() {
+    let rig = rig();
+    let id = rig.session().await;
+    let traj = rig.store(&id, &home(), &moved(&home(), 6, 0.6), 6.0).await;
+    let (_, error) = drain(rig.execute(run(&id, &traj)).await.unwrap()).await;
+    assert!(error.is_none(), "{error:?}");
+}
+
+#[tokio::test(start_paused = true)]
+async fn heartbeat_names_a_bad_session_and_works_without_an_execution() {
+    let rig = rig();
+    let e = rig.heartbeat("").await.unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(e.message().contains("session_id"), "{}", e.message());
+    let e = rig.heartbeat("no-such-session").await.unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+    let id = rig.session().await;
+    assert_eq!(rig.heartbeat(&id).await.unwrap().timeout_ms, 3000);
+}
+
+#[tokio::test(start_paused = true)]
+async fn close_session_during_execute_stops_the_arm_then_closes() {
+    let rig = rig();
+    let id = rig.session().await;
+    let end = moved(&home(), 6, 1.0);
+    let traj = rig.store(&id, &home(), &end, 10.0).await;
+    let stream = rig.execute(run(&id, &traj)).await.unwrap();
+    let reader = tokio::spawn(drain(stream));
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    assert!(rig.arm.is_executing());
+    rig.service
+        .close_session(Request::new(pb::CloseSessionRequest {
+            session_id: id.clone(),
+        }))
+        .await
+        .unwrap();
+    // The answer came after the execution ended: the arm is still, the stream finished.
+    assert!(!rig.arm.is_executing());
+    assert!(!rig.state.executions.is_running(&id));
+    let (_, error) = reader.await.unwrap();
+    assert_eq!(error.unwrap().code(), Code::Aborted);
+    assert!(rig.arm.joint_state().await.unwrap().positions_rad[6] < end[6] - 0.5);
+    assert!(
+        rig.state.sessions.get(&id).is_err(),
+        "the session is closed"
+    );
 }
 
 #[tokio::test(start_paused = true)]
@@ -862,7 +1000,8 @@ async fn watch_robot_is_rate_limited_and_checks_the_rate() {
     // A 1 s motion publishes at 25 Hz; the watch passes at most 10 a second.
     let id = rig.session().await;
     let traj = rig.store(&id, &home(), &moved(&home(), 6, 0.2), 1.0).await;
-    let run_stream = rig.execute(run(&id, &traj)).await.unwrap();
+    // The Execute client reads its progress (one that does not is stopped by the watchdog).
+    let run_stream = tokio::spawn(drain(rig.execute(run(&id, &traj)).await.unwrap()));
     let started = tokio::time::Instant::now();
     let mut count = 0;
     let mut saw_executing = false;
@@ -876,7 +1015,8 @@ async fn watch_robot_is_rate_limited_and_checks_the_rate() {
         (8..=11).contains(&count),
         "{count} states in 0.9 s at 10 Hz"
     );
-    drain(run_stream).await;
+    let (_, error) = run_stream.await.unwrap();
+    assert!(error.is_none(), "{error:?}");
 }
 
 #[tokio::test(start_paused = true)]
@@ -996,8 +1136,57 @@ async fn a_failed_recording_refuses_motion_but_not_stop() {
     assert_eq!(e.code(), Code::FailedPrecondition);
     assert!(e.message().contains("recording failed"), "{}", e.message());
     rig.stop().await;
-    rig.service
+    let info = rig
+        .service
         .get_session(Request::new(pb::GetSessionRequest { session_id: id }))
         .await
+        .unwrap()
+        .into_inner()
+        .session
+        .unwrap()
+        .recording
         .unwrap();
+    assert_eq!(info.state(), pb::RecordingState::RecordingFailed);
+    assert_eq!(info.failure, "recorder finished");
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_recording_that_fails_mid_motion_stops_the_arm() {
+    let dir = tempfile::tempdir().unwrap();
+    let sessions_dir = dir.path().to_path_buf();
+    let rig = rig_with(SimArmConfig::default(), move |c| {
+        c.record_sessions = true;
+        c.sessions_dir = sessions_dir;
+    });
+    let id = rig.session().await;
+    let get = || pb::GetSessionRequest {
+        session_id: id.clone(),
+    };
+    let info = rig.service.get_session(Request::new(get())).await.unwrap();
+    let recording = info.into_inner().session.unwrap().recording.unwrap();
+    assert_eq!(recording.state(), pb::RecordingState::RecordingOk);
+    assert!(recording.failure.is_empty());
+
+    let end = moved(&home(), 6, 1.0);
+    let traj = rig.store(&id, &home(), &end, 5.0).await;
+    let stream = rig.execute(run(&id, &traj)).await.unwrap();
+    let reader = tokio::spawn(drain(stream));
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    assert!(rig.arm.is_executing());
+    // The recording stops taking records (what a full disk does to it) with the arm moving.
+    {
+        let handle = rig.state.sessions.get(&id).unwrap();
+        let session = handle.lock().await;
+        session.recording.as_ref().unwrap().finish().unwrap();
+    }
+    let (_, error) = reader.await.unwrap();
+    let error = error.expect("the execution ends with an error");
+    assert_eq!(error.code(), Code::Aborted);
+    assert!(
+        error.message().contains("recording failed") && error.message().contains("unrecorded"),
+        "{}",
+        error.message()
+    );
+    assert!(!rig.arm.is_executing());
+    assert!(rig.arm.joint_state().await.unwrap().positions_rad[6] < end[6] - 0.3);
 }

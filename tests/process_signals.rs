@@ -1,0 +1,243 @@
+//! The real `holoplan serve` process under signals (issue 16, points 5 and 7):
+//!
+//! - SIGTERM while the arm moves: the arm is stopped first, the Execute ends ABORTED (not cut
+//!   off as UNAVAILABLE), and the session's recording is finished, with that status in it.
+//! - SIGKILL mid-session: the recording is readable by `holoplan inspect` and by the Python
+//!   `mcap` streaming reader, and every call answered more than a second before the kill is
+//!   in it (the recorder flushes an idle session every second).
+
+mod support;
+
+use std::{
+    net::SocketAddr,
+    path::{Path, PathBuf},
+    process::{Child, Command, Stdio},
+    time::Duration,
+};
+
+use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
+use support::{Client, TestSession};
+use tokio::time::Instant;
+use tokio_stream::StreamExt;
+use tonic::{Code, transport::Channel};
+
+/// One generous bound per test, so a hang fails instead of blocking CI.
+const BOUND: Duration = Duration::from_secs(120);
+
+/// `holoplan serve` on a free loopback port, recording into its own directory.
+struct ServeProcess {
+    child: Child,
+    addr: SocketAddr,
+    sessions_dir: tempfile::TempDir,
+}
+
+impl ServeProcess {
+    fn start() -> Self {
+        // A port the kernel just handed out and took back: free for the child to bind.
+        let addr = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap();
+        let sessions_dir = tempfile::tempdir().unwrap();
+        let child = Command::new(env!("CARGO_BIN_EXE_holoplan"))
+            .args(["serve", "--listen", &addr.to_string(), "--sessions-dir"])
+            .arg(sessions_dir.path())
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("holoplan serve starts");
+        Self {
+            child,
+            addr,
+            sessions_dir,
+        }
+    }
+
+    async fn client(&self) -> Client {
+        let deadline = Instant::now() + Duration::from_secs(60);
+        loop {
+            match Channel::from_shared(format!("http://{}", self.addr))
+                .unwrap()
+                .connect()
+                .await
+            {
+                Ok(channel) => return HoloPlanClient::new(channel),
+                Err(e) if Instant::now() < deadline => {
+                    let _ = e;
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                }
+                Err(e) => panic!("holoplan serve did not come up: {e}"),
+            }
+        }
+    }
+
+    fn signal(&self, signal: &str) {
+        let status = Command::new("kill")
+            .args([signal, &self.child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(status.success(), "kill {signal}");
+    }
+
+    /// Waits (bounded) for the process to end; its exit status.
+    async fn wait(&mut self) -> std::process::ExitStatus {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                return status;
+            }
+            assert!(Instant::now() < deadline, "the server did not exit");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+
+    fn recording(&self) -> PathBuf {
+        let files: Vec<PathBuf> = std::fs::read_dir(self.sessions_dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+            .collect();
+        assert_eq!(files.len(), 1, "{files:?}");
+        files[0].clone()
+    }
+}
+
+impl Drop for ServeProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn inspect(file: &Path) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_holoplan"))
+        .arg("inspect")
+        .arg(file)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "holoplan inspect failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_while_the_arm_moves_stops_it_and_finishes_the_recording() {
+    tokio::time::timeout(BOUND, async {
+        let mut server = ServeProcess::start();
+        let mut client = server.client().await;
+        let session = TestSession::seeded(&mut client, 51).await;
+        let solved = client
+            .solve_ik(session.solve(support::rise_from_home(0.10, 10.0)))
+            .await
+            .unwrap()
+            .into_inner();
+        assert!(solved.valid, "{:?}", solved.validation_errors);
+        let mut progress = client
+            .execute(session.execute(&solved.trajectory_id))
+            .await
+            .unwrap()
+            .into_inner();
+        progress.next().await.unwrap().unwrap();
+
+        server.signal("-TERM");
+        let mut end = None;
+        let mut last = None;
+        while let Some(item) = progress.next().await {
+            match item {
+                Ok(message) => last = Some(message),
+                Err(status) => end = Some(status),
+            }
+        }
+        let end = end.expect("the Execute ends with a status");
+        assert_eq!(end.code(), Code::Aborted, "{end:?}");
+        let last = last.unwrap();
+        assert_eq!(last.status(), pb::ExecutionStatus::ExecutionAborted);
+        assert!(last.fraction < 0.9, "stopped mid-way: {}", last.fraction);
+        let status = server.wait().await;
+        assert!(status.success(), "{status}");
+
+        let file = server.recording();
+        let recording = holoplan_recorder::read_session(&std::fs::read(&file).unwrap()).unwrap();
+        assert!(recording.complete, "the recording was finished");
+        let execute = recording.calls.iter().find(|c| c.rpc == "Execute").unwrap();
+        let recorded = execute.status.as_ref().expect("Execute's status recorded");
+        assert_eq!(recorded.code, Code::Aborted as i32, "{recorded:?}");
+        assert!(inspect(&file).contains("Execute"));
+    })
+    .await
+    .expect("the SIGTERM test finished within its bound");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn after_sigkill_the_recording_is_readable_and_loses_at_most_the_last_second() {
+    tokio::time::timeout(BOUND, async {
+        let mut server = ServeProcess::start();
+        let mut client = server.client().await;
+        let session = TestSession::seeded(&mut client, 52).await;
+        let mut answered = 0u32;
+        for _ in 0..5 {
+            client.get_session(session.get()).await.unwrap();
+            answered += 1;
+        }
+        let plan = support::plan_simple(&mut client, &session.id, 2).await;
+        assert_eq!(plan.candidates.len(), 2);
+        // CreateSession, five GetSession, PlanCandidates: then a quiet 1.5 s, then the kill.
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        server.signal("-KILL");
+        let status = server.wait().await;
+        assert!(!status.success(), "killed: {status}");
+
+        let file = server.recording();
+        let recording = holoplan_recorder::read_session(&std::fs::read(&file).unwrap())
+            .expect("an unfinished recording is still readable");
+        assert!(!recording.complete, "no summary was written: it was killed");
+        let rpcs: Vec<&str> = recording.calls.iter().map(|c| c.rpc.as_str()).collect();
+        assert_eq!(rpcs.len(), 2 + answered as usize, "{rpcs:?}");
+        assert_eq!(rpcs[0], "CreateSession");
+        assert_eq!(rpcs.last(), Some(&"PlanCandidates"));
+        for call in &recording.calls {
+            assert!(call.status.is_some(), "{} lost its status", call.rpc);
+        }
+        assert!(inspect(&file).contains("PlanCandidates"));
+
+        // The Python mcap streaming reader (what an analyst's notebook uses) reads it too.
+        let python = support::py_tools().join("bin/python");
+        // A killed file has no footer: the reader yields every whole record, then EndOfFile.
+        let script = "\
+import sys
+from mcap.exceptions import EndOfFile
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
+n = 0
+with open(sys.argv[1], 'rb') as f:
+    try:
+        for record in StreamReader(f).records:
+            n += isinstance(record, Message)
+    except EndOfFile:
+        pass
+print(n)
+";
+        let out = Command::new(python)
+            .args(["-c", script])
+            .arg(&file)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "the Python reader failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let messages: usize = String::from_utf8_lossy(&out.stdout).trim().parse().unwrap();
+        // Each call's request, response and status at least.
+        assert!(
+            messages >= 3 * rpcs.len(),
+            "{messages} messages for {rpcs:?}"
+        );
+    })
+    .await
+    .expect("the SIGKILL test finished within its bound");
+}

@@ -1,0 +1,363 @@
+//! Silent clients end to end (issue 16, point 3): a client that freezes without closing its
+//! connection stops the arm, and the recording says why.
+//!
+//! - HTTP/2: the client's bytes stop at a loopback TCP proxy that stops forwarding (what a
+//!   SIGSTOPped headset process or a dropped Wi-Fi looks like to the server: no FIN, no RST,
+//!   unanswered keepalive pings). The keepalive closes the connection, and the arm stops.
+//! - gRPC-Web over HTTP/1.1 has no pings: its Execute needs Heartbeat, and stops without one;
+//!   with one at 1 Hz it runs to its end.
+//! - A Stop with no session id is recorded in the file of the session whose arm it stopped.
+//!
+//! Figures (how long after the freeze the arm stopped) are printed, not asserted beyond a
+//! generous bound that only catches "never".
+
+mod support;
+
+use std::{
+    sync::{
+        Arc,
+        atomic::{AtomicBool, Ordering},
+    },
+    time::Duration,
+};
+
+use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
+use prost::Message;
+use support::{Client, TestServer, TestSession, web};
+use tokio::time::Instant;
+use tokio::{
+    io::{AsyncReadExt, AsyncWriteExt},
+    net::{TcpListener, TcpStream},
+};
+use tokio_stream::StreamExt;
+use tonic::{Code, transport::Channel};
+
+/// One generous bound per test, so a hang fails instead of blocking CI.
+const BOUND: Duration = Duration::from_secs(120);
+
+/// A loopback TCP proxy to `target` whose forwarding stops, in both directions and without
+/// closing anything, once `frozen` is set.
+async fn freezable_proxy(target: std::net::SocketAddr, frozen: Arc<AtomicBool>) -> String {
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    tokio::spawn(async move {
+        while let Ok((client, _)) = listener.accept().await {
+            let server = TcpStream::connect(target).await.unwrap();
+            let (client_read, client_write) = client.into_split();
+            let (server_read, server_write) = server.into_split();
+            tokio::spawn(pump(client_read, server_write, frozen.clone()));
+            tokio::spawn(pump(server_read, client_write, frozen.clone()));
+        }
+    });
+    format!("http://{addr}")
+}
+
+/// Copies `from` to `to` until either closes; once `frozen`, holds both open and moves nothing.
+async fn pump(
+    mut from: tokio::net::tcp::OwnedReadHalf,
+    mut to: tokio::net::tcp::OwnedWriteHalf,
+    frozen: Arc<AtomicBool>,
+) {
+    let mut buffer = vec![0u8; 16 * 1024];
+    loop {
+        if frozen.load(Ordering::SeqCst) {
+            // Keep both halves alive: the server must not see the connection close.
+            tokio::time::sleep(Duration::from_secs(3600)).await;
+            return;
+        }
+        let n = tokio::select! {
+            n = from.read(&mut buffer) => match n {
+                Ok(0) | Err(_) => return,
+                Ok(n) => n,
+            },
+            () = tokio::time::sleep(Duration::from_millis(20)) => continue,
+        };
+        if frozen.load(Ordering::SeqCst) {
+            continue;
+        }
+        if to.write_all(&buffer[..n]).await.is_err() {
+            return;
+        }
+    }
+}
+
+/// A slow 10 s tool rise of 10 cm from the home pose, solved in `session`.
+async fn long_trajectory(client: &mut Client, session: &TestSession) -> String {
+    let solved = client
+        .solve_ik(session.solve(support::rise_from_home(0.10, 10.0)))
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(solved.valid, "{:?}", solved.validation_errors);
+    solved.trajectory_id
+}
+
+async fn executing(client: &mut Client) -> bool {
+    client
+        .get_robot_state(pb::GetRobotStateRequest::default())
+        .await
+        .unwrap()
+        .into_inner()
+        .state
+        .unwrap()
+        .executing
+}
+
+/// Waits until the arm stands still; how long that took from `since`.
+async fn until_still(client: &mut Client, since: Instant) -> Duration {
+    while executing(client).await {
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    since.elapsed()
+}
+
+/// The one recording in `dir` with an Execute call, read.
+fn recording_with_execute(dir: &std::path::Path) -> holoplan_recorder::Recording {
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        let recording = holoplan_recorder::read_session(&std::fs::read(&path).unwrap())
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        if recording.calls.iter().any(|c| c.rpc == "Execute") {
+            found.push(recording);
+        }
+    }
+    assert_eq!(found.len(), 1, "one recording with an Execute");
+    found.pop().unwrap()
+}
+
+fn status_of<'r>(
+    recording: &'r holoplan_recorder::Recording,
+    rpc: &str,
+) -> &'r holoplan_recorder::RpcStatusRecord {
+    let call = recording
+        .calls
+        .iter()
+        .find(|c| c.rpc == rpc)
+        .unwrap_or_else(|| panic!("no {rpc} recorded"));
+    call.status
+        .as_ref()
+        .unwrap_or_else(|| panic!("{rpc} has no status"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_frozen_http2_client_is_noticed_by_keepalive_and_the_arm_stops() {
+    tokio::time::timeout(BOUND, async {
+        // The defaults: a ping every 1 s, a connection closed after 2 s without its answer.
+        let server = TestServer::start().await;
+        let mut control = server.client().await;
+        let session = TestSession::seeded(&mut control, 41).await;
+        let trajectory = long_trajectory(&mut control, &session).await;
+
+        let frozen = Arc::new(AtomicBool::new(false));
+        let proxy = freezable_proxy(server.addr, frozen.clone()).await;
+        let channel = Channel::from_shared(proxy)
+            .unwrap()
+            .connect()
+            .await
+            .unwrap();
+        let mut headset = HoloPlanClient::new(channel);
+        let mut progress = headset
+            .execute(session.execute(&trajectory))
+            .await
+            .unwrap()
+            .into_inner();
+        progress.next().await.unwrap().unwrap();
+        assert!(executing(&mut control).await);
+
+        frozen.store(true, Ordering::SeqCst);
+        let froze = Instant::now();
+        let stopped_after = until_still(&mut control, froze).await;
+        println!("frozen HTTP/2 client: the arm stood still {stopped_after:?} after the freeze");
+        // The trajectory lasts 10 s: a stop well before its end is the watchdog's.
+        assert!(stopped_after < Duration::from_secs(8), "{stopped_after:?}");
+
+        while session.state(&mut control).await != pb::SessionState::SessionAborted {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        control.close_session(session.close()).await.unwrap();
+        let recording = recording_with_execute(server.sessions_dir.path());
+        let status = status_of(&recording, "Execute");
+        assert_eq!(status.code, Code::Aborted as i32, "{status:?}");
+        assert!(
+            status.message.contains("the client went away"),
+            "the recording says why: {status:?}"
+        );
+        drop(progress);
+        server.shutdown().await;
+    })
+    .await
+    .expect("the frozen-client test finished within its bound");
+}
+
+/// Execute over gRPC-Web (HTTP/1.1), framed by hand; the whole answer once it ends.
+async fn web_execute(server: &TestServer, request: &pb::ExecuteRequest) -> (usize, Code, String) {
+    let http1 = web::http1();
+    let url = format!("{}/holoplan.v1.HoloPlan/Execute", server.url());
+    let response = web::web_call(&http1, url, request).await;
+    let mut code = response
+        .headers()
+        .get("grpc-status")
+        .map(|v| v.to_str().unwrap().to_owned());
+    let mut message = response
+        .headers()
+        .get("grpc-message")
+        .map(|v| v.to_str().unwrap().to_owned());
+    let (frames, trailers) = web::web_frames(response.into_body());
+    for (name, value) in trailers {
+        match name.as_str() {
+            "grpc-status" => code = Some(value),
+            "grpc-message" => message = Some(value),
+            _ => {}
+        }
+    }
+    for frame in &frames {
+        pb::ExecuteProgress::decode(frame.clone()).unwrap();
+    }
+    let code = Code::from_i32(code.expect("a grpc-status").parse().unwrap());
+    let message = percent_decode(&message.unwrap_or_default());
+    (frames.len(), code, message)
+}
+
+/// grpc-message is percent-encoded.
+fn percent_decode(text: &str) -> String {
+    let bytes = text.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len());
+    let mut i = 0;
+    while i < bytes.len() {
+        if bytes[i] == b'%'
+            && i + 2 < bytes.len()
+            && let Ok(b) = u8::from_str_radix(&text[i + 1..i + 3], 16)
+        {
+            out.push(b);
+            i += 3;
+        } else {
+            out.push(bytes[i]);
+            i += 1;
+        }
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_grpc_web_execute_needs_heartbeats() {
+    tokio::time::timeout(BOUND, async {
+        let server = TestServer::start_with(|c| c.heartbeat_timeout = Duration::from_secs(1)).await;
+        let mut control = server.client().await;
+        let session = TestSession::seeded(&mut control, 42).await;
+
+        // No heartbeat: stopped about a second in, the stream ends ABORTED saying why, although
+        // the request did not ask for heartbeats (gRPC-Web always needs them).
+        let trajectory = long_trajectory(&mut control, &session).await;
+        let started = Instant::now();
+        let (frames, code, message) = web_execute(&server, &session.execute(&trajectory)).await;
+        let ended_after = started.elapsed();
+        println!("gRPC-Web Execute without heartbeats ended after {ended_after:?}");
+        assert!(frames > 0, "progress came before the stop");
+        assert_eq!(code, Code::Aborted, "{message}");
+        assert!(message.contains("no Heartbeat"), "{message}");
+        assert!(ended_after < Duration::from_secs(8), "{ended_after:?}");
+        assert!(!executing(&mut control).await);
+
+        // With a heartbeat every 300 ms from another connection, a short motion runs to its end.
+        let state = control
+            .get_robot_state(pb::GetRobotStateRequest::default())
+            .await
+            .unwrap()
+            .into_inner()
+            .state
+            .unwrap();
+        let joints = state.joints.unwrap().positions_rad;
+        let solved = control
+            .solve_ik(session.solve(support::tool_rise(&joints, 0.03, 2.5)))
+            .await
+            .unwrap()
+            .into_inner();
+        assert!(solved.valid, "{:?}", solved.validation_errors);
+        let beating = Arc::new(AtomicBool::new(true));
+        let beats = tokio::spawn({
+            let mut client = server.client().await;
+            let beating = beating.clone();
+            let session_id = session.id.clone();
+            async move {
+                let mut sent = 0u32;
+                while beating.load(Ordering::SeqCst) {
+                    let answer = client
+                        .heartbeat(pb::HeartbeatRequest {
+                            session_id: session_id.clone(),
+                        })
+                        .await
+                        .unwrap()
+                        .into_inner();
+                    assert_eq!(answer.timeout_ms, 1000);
+                    sent += 1;
+                    tokio::time::sleep(Duration::from_millis(300)).await;
+                }
+                sent
+            }
+        });
+        let (_, code, message) =
+            web_execute(&server, &session.execute(&solved.trajectory_id)).await;
+        beating.store(false, Ordering::SeqCst);
+        let sent = beats.await.unwrap();
+        assert_eq!(code, Code::Ok, "{message}");
+        assert!(sent >= 3, "{sent} heartbeats");
+
+        control.close_session(session.close()).await.unwrap();
+        let recording = recording_with_execute(server.sessions_dir.path());
+        let heartbeats = recording
+            .calls
+            .iter()
+            .filter(|c| c.rpc == "Heartbeat")
+            .count();
+        assert!(heartbeats >= 3, "every heartbeat is recorded: {heartbeats}");
+        server.shutdown().await;
+    })
+    .await
+    .expect("the gRPC-Web heartbeat test finished within its bound");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stop_without_a_session_is_recorded_in_the_executing_one() {
+    tokio::time::timeout(BOUND, async {
+        let server = TestServer::start().await;
+        let mut control = server.client().await;
+        let session = TestSession::seeded(&mut control, 43).await;
+        let trajectory = long_trajectory(&mut control, &session).await;
+        let mut progress = control
+            .execute(session.execute(&trajectory))
+            .await
+            .unwrap()
+            .into_inner();
+        progress.next().await.unwrap().unwrap();
+        // An operator's Stop from grpcurl: no session id.
+        let mut operator = server.client().await;
+        let stopped = operator
+            .stop(pb::StopRequest::default())
+            .await
+            .unwrap()
+            .into_inner();
+        assert!(stopped.was_moving);
+        let mut end = None;
+        while let Some(item) = progress.next().await {
+            if let Err(status) = item {
+                end = Some(status);
+            }
+        }
+        assert_eq!(end.unwrap().code(), Code::Aborted);
+        control.close_session(session.close()).await.unwrap();
+        let recording = recording_with_execute(server.sessions_dir.path());
+        let stop = recording
+            .calls
+            .iter()
+            .find(|c| c.rpc == "Stop")
+            .expect("the Stop is in the executing session's recording");
+        let request = pb::StopRequest::decode(&stop.request.data[..]).unwrap();
+        assert_eq!(request.session_id, "", "recorded as it was sent");
+        let response = pb::StopResponse::decode(&stop.responses[0].data[..]).unwrap();
+        assert!(response.was_moving);
+        server.shutdown().await;
+    })
+    .await
+    .expect("the stop-recording test finished within its bound");
+}
