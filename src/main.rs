@@ -59,6 +59,10 @@ enum Command {
         /// refused RESOURCE_EXHAUSTED.
         #[arg(long, env = "HOLOPLAN_SESSIONS_MAX_BYTES")]
         sessions_max_bytes: Option<u64>,
+        /// Past the quota, delete the oldest closed recordings to make room (never by default:
+        /// recordings are data).
+        #[arg(long)]
+        sessions_rotate: bool,
     },
     /// Serve a simulated Kinova arm over the Kortex TCP protocol, to rehearse without a robot
     /// (`holoplan serve --robot kortex://127.0.0.1:10000`).
@@ -124,6 +128,7 @@ fn main() -> ExitCode {
             keepalive_timeout_ms,
             heartbeat_timeout_ms,
             sessions_max_bytes,
+            sessions_rotate,
         } => serve(RawConfig {
             listen,
             sessions_dir,
@@ -139,6 +144,7 @@ fn main() -> ExitCode {
             keepalive_timeout_ms,
             heartbeat_timeout_ms,
             sessions_max_bytes,
+            sessions_rotate,
         }),
         Command::KortexSim { listen } => kortex_sim(&listen),
         Command::Replay {

@@ -66,3 +66,40 @@ async fn past_the_sessions_quota_create_session_is_resource_exhausted() {
     assert!(!message.contains(&dir.display().to_string()), "{message}");
     assert_eq!(recordings(dir), 1);
 }
+
+#[tokio::test]
+async fn sessions_rotate_deletes_the_oldest_closed_recordings_only() {
+    // 100 bytes: any finished recording (its schemas alone are kilobytes) is over it, a small
+    // file of the operator's is not.
+    let server = TestServer::start_with(|c| {
+        c.sessions_max_bytes = 100;
+        c.sessions_rotate = true;
+    })
+    .await;
+    let dir = server.sessions_dir.path();
+    let file = |s: &support::TestSession| dir.join(format!("session_{}.mcap", s.id));
+    let mut client = server.client().await;
+    let first = support::TestSession::seeded(&mut client, 1).await;
+    client.close_session(first.close()).await.unwrap();
+    std::fs::write(dir.join("notes.txt"), b"operator notes").unwrap();
+    // The closed recording makes room for the next session; the operator's file stays.
+    let second = support::TestSession::seeded(&mut client, 2).await;
+    assert!(
+        !file(&first).exists(),
+        "the oldest closed recording was rotated out"
+    );
+    assert!(
+        dir.join("notes.txt").exists(),
+        "only recordings are rotated"
+    );
+    // An open session's recording is never deleted: once its first chunk is on disk (the
+    // recorder flushes an idle session within a second), nothing can make room.
+    tokio::time::sleep(std::time::Duration::from_millis(1500)).await;
+    let refused = client
+        .create_session(pb::CreateSessionRequest::default())
+        .await
+        .unwrap_err();
+    assert_eq!(refused.code(), Code::ResourceExhausted, "{refused:?}");
+    assert!(file(&second).exists());
+    client.close_session(second.close()).await.unwrap();
+}

@@ -124,9 +124,13 @@ pub(crate) async fn calibrate(
     }
     request.max_rms_m = Some(max_rms_m);
 
-    let report = calibration::fit(&points, &poses, &options, seed)
-        .and_then(|r| calibration::check_rms(r, max_rms_m))
-        .map_err(|e| calibration_error(session, e))?;
+    // A robust fit over up to the pair limit: off the runtime threads.
+    let fitted = crate::blocking::cpu("calibration", move || {
+        calibration::fit(&points, &poses, &options, seed)
+            .and_then(|r| calibration::check_rms(r, max_rms_m))
+    })
+    .await?;
+    let report = fitted.map_err(|e| calibration_error(session, e))?;
 
     session.calibration_version += 1;
     session.calibration = Some(SessionCalibration {

@@ -20,7 +20,7 @@
 //!   [`record_acted`] records them afterwards, at once when the session is free, otherwise as
 //!   soon as the call holding it ends.
 
-use std::{future::Future, pin::Pin, sync::Arc};
+use std::{future::Future, net::SocketAddr, pin::Pin, sync::Arc};
 
 use holoplan_proto::{
     convert::{self, FieldPath},
@@ -36,6 +36,7 @@ use crate::{
     recording::{CallRecorder, SessionRecording},
     session::{Session, SessionHandle},
     state::ServerState,
+    streams::StreamPermit,
     wire,
 };
 
@@ -193,7 +194,7 @@ impl Call {
     pub(crate) fn stream_locked<Req, P, T, F, Fut>(
         self,
         request: Req,
-        input: Result<P, ServiceError>,
+        input: Result<(P, StreamPermit), ServiceError>,
         run: F,
     ) -> Result<Response<ResponseStream<T>>, Status>
     where
@@ -204,7 +205,7 @@ impl Call {
         Fut: Future<Output = (Self, Req, Option<Status>)> + Send + 'static,
     {
         let recorder = self.recorder();
-        let input = match input {
+        let (input, permit) = match input {
             Ok(input) => input,
             Err(error) => return Err(refuse(recorder.as_ref(), &request, error)),
         };
@@ -223,6 +224,7 @@ impl Call {
                 recorder.status(status.as_ref());
             }
             drop(call);
+            drop(permit);
         });
         Ok(Response::new(Box::pin(
             tokio_stream::wrappers::ReceiverStream::new(rx),
@@ -261,6 +263,16 @@ impl Call<Option<SessionGuard>> {
 }
 
 impl<S: CallSession> Call<S> {
+    /// Admits this call's stream: at most [`crate::streams::MAX_STREAMS_PER_SCOPE`] of its RPC
+    /// per session and per connection (`peer`), RESOURCE_EXHAUSTED past it.
+    pub(crate) fn open_stream(
+        &self,
+        peer: Option<SocketAddr>,
+    ) -> Result<StreamPermit, ServiceError> {
+        let session = self.session.get().map(|s| s.id.as_str());
+        self.state.streams.open(self.rpc, session, peer)
+    }
+
     /// The call's recorder, when its session records.
     fn recorder(&self) -> Option<CallRecorder> {
         let recording = self.session.get()?.recording.as_ref()?;
@@ -313,7 +325,7 @@ impl<S: CallSession> Call<S> {
     pub(crate) fn finish_stream<Req, T, St>(
         self,
         request: &Req,
-        result: Result<St, ServiceError>,
+        result: Result<(St, StreamPermit), ServiceError>,
     ) -> Result<Response<ResponseStream<T>>, Status>
     where
         Req: Message,
@@ -330,7 +342,7 @@ impl<S: CallSession> Call<S> {
     pub(crate) fn finish_stream_to_end<Req, T, St>(
         self,
         request: &Req,
-        result: Result<St, ServiceError>,
+        result: Result<(St, StreamPermit), ServiceError>,
         patience: std::time::Duration,
     ) -> Result<Response<ResponseStream<T>>, Status>
     where
@@ -351,7 +363,7 @@ impl<S: CallSession> Call<S> {
     fn finish_stream_with<Req, T, St>(
         self,
         request: &Req,
-        result: Result<St, ServiceError>,
+        result: Result<(St, StreamPermit), ServiceError>,
         client_gone: ClientGone,
         client_left: fn(&St),
     ) -> Result<Response<ResponseStream<T>>, Status>
@@ -362,15 +374,19 @@ impl<S: CallSession> Call<S> {
     {
         let to_end = client_gone != ClientGone::EndsTheCall;
         if self.session.get().is_none() {
-            let stream = result.map_err(Status::from)?;
-            let stream: ResponseStream<T> = Box::pin(stream.map(|item| item.map_err(Status::from)));
+            let (stream, permit) = result.map_err(Status::from)?;
+            // The permit goes with the stream: dropped when the client lets go of it.
+            let stream: ResponseStream<T> = Box::pin(stream.map(move |item| {
+                let _held = &permit;
+                item.map_err(Status::from)
+            }));
             return Ok(Response::new(stream));
         }
         let recorder = self.recorder();
         if let Some(recorder) = &recorder {
             recorder.request(request);
         }
-        let stream = match result {
+        let (stream, mut permit) = match result {
             Ok(stream) => stream,
             Err(error) => {
                 let status = Status::from(error);
@@ -400,6 +416,9 @@ impl<S: CallSession> Call<S> {
                 };
                 let item = tokio::select! {
                     item = stream.next() => item,
+                    // A stream ends with its session; an execution runs to its own end (the
+                    // close stopped it first).
+                    () = permit.session_closed(), if !to_end => break None,
                     // A client gone from a quiet stream (no item to fail sending) still ends
                     // the call, so its recording gets its status.
                     () = sink.tx.closed(), if !(to_end && sink.client_gone) => {
@@ -436,6 +455,9 @@ impl<S: CallSession> Call<S> {
             if let Some(recorder) = &sink.recorder {
                 recorder.status(end.as_ref());
             }
+            // Released after the last record: CloseSession waits for this before it finishes
+            // the recording.
+            drop(permit);
         });
         Ok(Response::new(Box::pin(
             tokio_stream::wrappers::ReceiverStream::new(rx),

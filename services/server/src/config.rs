@@ -115,6 +115,8 @@ pub struct RawConfig {
     pub heartbeat_timeout_ms: Option<u64>,
     /// `--sessions-max-bytes`: the sessions directory's quota (default 10 GiB).
     pub sessions_max_bytes: Option<u64>,
+    /// `--sessions-rotate`: past the quota, delete the oldest closed recordings to make room.
+    pub sessions_rotate: bool,
 }
 
 /// The server's TLS identity, read from `--tls-cert` and `--tls-key` at start-up so a missing or
@@ -207,6 +209,10 @@ pub struct Config {
     /// many bytes or more (default 10 GiB). Not recorded.
     #[serde(skip, default = "default_sessions_max_bytes")]
     pub sessions_max_bytes: u64,
+    /// Past the quota, delete the oldest closed recordings instead of refusing (never by
+    /// default: recordings are data). Not recorded.
+    #[serde(skip)]
+    pub sessions_rotate: bool,
     /// Limits on calls in flight and their duration (the tower stack). Not recorded: they shape
     /// load, and a deadline that cut a plan short is recorded as its iteration counts.
     #[serde(skip)]
@@ -302,6 +308,7 @@ impl Config {
             heartbeat_timeout: DEFAULT_HEARTBEAT_TIMEOUT,
             heartbeats_enforced: true,
             sessions_max_bytes: DEFAULT_SESSIONS_MAX_BYTES,
+            sessions_rotate: false,
             calls: CallLimits::default(),
             session_idle_timeout: Duration::from_secs(30 * 60),
             idle_sweep_period: Duration::from_secs(10),
@@ -412,6 +419,7 @@ impl Config {
                 config.heartbeat_timeout = heartbeat_timeout;
                 config.sessions_max_bytes =
                     raw.sessions_max_bytes.unwrap_or(DEFAULT_SESSIONS_MAX_BYTES);
+                config.sessions_rotate = raw.sessions_rotate;
                 Ok(config)
             }
             _ => Err(ConfigErrors(errors)),

@@ -369,16 +369,11 @@ pub(crate) async fn solve_ik(
     let solve = prepare(state, session, sequence, request).await?;
     let scene = session.scene.clone();
     let max_objects = state.config.limits.max_scene_objects;
-    let (solve, solved) = tokio::task::spawn_blocking(move || {
+    let (solve, solved) = crate::blocking::cpu("IK", move || {
         let solved = run(&solve, &scene, max_objects);
         (solve, solved)
     })
-    .await
-    .map_err(|e| {
-        // The panic payload stays in the operator log, out of the status.
-        tracing::error!("IK task failed: {e}");
-        ServiceError::Internal("the IK task failed".to_owned())
-    })?;
+    .await?;
     let solved = solved?;
     let duration_s = solved.times_s.last().copied().unwrap_or(0.0);
     if duration_s > MAX_MOTION_DURATION_S {

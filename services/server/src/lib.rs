@@ -19,6 +19,7 @@
 #![forbid(unsafe_code)]
 
 pub mod auth;
+mod blocking;
 mod calibration_rpc;
 mod call;
 pub mod config;
@@ -38,6 +39,7 @@ pub mod session;
 mod sessions_rpc;
 pub mod stack;
 pub mod state;
+pub mod streams;
 pub mod transport;
 mod wire;
 
@@ -123,6 +125,7 @@ pub async fn run_with_state(
                 };
                 for session in state.sessions.take_idle(cutoff) {
                     let session = session.lock().await;
+                    state.streams.close_session(&session.id);
                     tracing::info!(session = %session.id, "closed idle session");
                 }
             }

@@ -666,7 +666,7 @@ async fn run_plan(
     let model = prepared.model.clone();
     let request = prepared.request.clone();
     let threads = prepared.threads;
-    tokio::task::spawn_blocking(move || {
+    crate::blocking::cpu("planning", move || {
         candidates::plan_candidates_streaming(
             &model,
             &request,
@@ -676,12 +676,7 @@ async fn run_plan(
             &mut on_candidate,
         )
     })
-    .await
-    .map_err(|e| {
-        // The panic payload stays in the operator log, out of the status.
-        tracing::error!("planning task failed: {e}");
-        ServiceError::Internal("the planning task failed".to_owned())
-    })?
+    .await?
     .map_err(|e| planner_field_error(&e.to_string()))
 }
 

@@ -81,7 +81,11 @@ async fn preview_on(
         .scene
         .prepare(state.config.limits.max_scene_objects)
         .map_err(|e| ServiceError::Internal(format!("the session's scene is invalid: {e}")))?;
-    let response = sample(model, &scene, &source, samples)?;
+    let owned_model = session.spec.model.clone();
+    let response = crate::blocking::cpu("preview", move || {
+        sample(&owned_model, &scene, &source, samples)
+    })
+    .await??;
     let bytes = response.encoded_len();
     let limit = state.config.limits.max_message_bytes;
     if bytes > limit {
@@ -127,13 +131,11 @@ async fn candidate_path(
         .check_joints("robot joints", &start)
         .map_err(|e| ServiceError::Internal(format!("the robot reported unusable joints: {e}")))?;
     let seed = session.request_seed(None, sequence);
-    let solved = solve_path(
-        model,
-        &candidate.path,
-        &start,
-        &PathIkOptions::default(),
-        seed,
-    )
+    let (owned_model, path) = (session.spec.model.clone(), candidate.path.clone());
+    let solved = crate::blocking::cpu("preview IK", move || {
+        solve_path(&owned_model, &path, &start, &PathIkOptions::default(), seed)
+    })
+    .await?
     .map_err(|e| ServiceError::Internal(format!("candidate {id}'s path: {e}")))?;
     let mut reachable = vec![true; solved.joints_rad.len()];
     for &i in &solved.unreachable {

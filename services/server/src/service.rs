@@ -5,10 +5,13 @@
 //! Stop and EmergencyStop act before anything else and are recorded afterwards
 //! ([`call::record_acted`]): they never wait behind a session lock.
 
-use std::sync::Arc;
+use std::{sync::Arc, time::Duration};
 
 use holoplan_proto::pb::{self, holo_plan_server::HoloPlan};
 use tonic::{Request, Response, Status};
+
+/// The longest CloseSession waits for the session's streams to end before it closes anyway.
+const STREAMS_END_WAIT: Duration = Duration::from_secs(2);
 
 pub use crate::call::ResponseStream;
 use crate::{
@@ -50,13 +53,17 @@ impl HoloPlan for HoloPlanService {
     ) -> Result<Response<pb::CloseSessionResponse>, Status> {
         // An execution of the session is stopped and its last record written before the
         // recording closes under it (the executor needs the session lock to end).
-        if self
-            .state
-            .sessions
-            .get(&request.get_ref().session_id)
-            .is_ok()
-        {
-            robot_rpc::stop_executions(&self.state, Some(&request.get_ref().session_id)).await;
+        let id = request.get_ref().session_id.clone();
+        if self.state.sessions.get(&id).is_ok() {
+            robot_rpc::stop_executions(&self.state, Some(&id)).await;
+            // Its streams end too, each with its last record, before the recording finishes.
+            self.state.streams.close_session(&id);
+            if tokio::time::timeout(STREAMS_END_WAIT, self.state.streams.drained(&id))
+                .await
+                .is_err()
+            {
+                tracing::warn!(session = %id, "a stream of a closing session did not end in time");
+            }
         }
         let (mut call, mut request) = Call::begin(&self.state, "CloseSession", request).await?;
         let result = sessions_rpc::close_session(&mut call, &mut request);
@@ -119,8 +126,14 @@ impl HoloPlan for HoloPlanService {
         &self,
         request: Request<pb::PlanCandidatesRequest>,
     ) -> Result<Response<Self::StreamCandidatesStream>, Status> {
+        let peer = request.remote_addr();
         let (mut call, mut request) = Call::begin(&self.state, "StreamCandidates", request).await?;
-        let prepared = planning_rpc::prepare_stream(&mut call, &mut request).await;
+        let prepared = match call.open_stream(peer) {
+            Ok(permit) => planning_rpc::prepare_stream(&mut call, &mut request)
+                .await
+                .map(|p| (p, permit)),
+            Err(e) => Err(e),
+        };
         call.stream_locked(request, prepared, planning_rpc::stream_candidates)
     }
 
@@ -149,8 +162,11 @@ impl HoloPlan for HoloPlanService {
         &self,
         request: Request<pb::WatchSelectionRequest>,
     ) -> Result<Response<Self::WatchSelectionStream>, Status> {
+        let peer = request.remote_addr();
         let (mut call, mut request) = Call::begin(&self.state, "WatchSelection", request).await?;
-        let result = selection_rpc::watch_selection(&mut call, &mut request);
+        let result = call.open_stream(peer).and_then(|permit| {
+            selection_rpc::watch_selection(&mut call, &mut request).map(|s| (s, permit))
+        });
         call.finish_stream(&request, result)
     }
 
@@ -178,8 +194,14 @@ impl HoloPlan for HoloPlanService {
         &self,
         request: Request<pb::ExecuteRequest>,
     ) -> Result<Response<Self::ExecuteStream>, Status> {
+        let peer = request.remote_addr();
         let (mut call, mut request) = Call::begin(&self.state, "Execute", request).await?;
-        let result = robot_rpc::execute(&mut call, &mut request).await;
+        let result = match call.open_stream(peer) {
+            Ok(permit) => robot_rpc::execute(&mut call, &mut request)
+                .await
+                .map(|s| (s, permit)),
+            Err(e) => Err(e),
+        };
         // A client that takes no progress for the watchdog is gone: the arm is stopped.
         let patience = self.state.config.execution_watchdog;
         call.finish_stream_to_end(&request, result, patience)
@@ -251,9 +273,12 @@ impl HoloPlan for HoloPlanService {
         &self,
         request: Request<pb::WatchRobotRequest>,
     ) -> Result<Response<Self::WatchRobotStream>, Status> {
+        let peer = request.remote_addr();
         let (mut call, mut request) =
             Call::begin_optional(&self.state, "WatchRobot", request).await?;
-        let result = robot_rpc::watch_robot(&mut call, &mut request);
+        let result = call.open_stream(peer).and_then(|permit| {
+            robot_rpc::watch_robot(&mut call, &mut request).map(|s| (s, permit))
+        });
         call.finish_stream(&request, result)
     }
 }

@@ -340,6 +340,11 @@ impl Sessions {
         self.len() == 0
     }
 
+    /// The ids of the open sessions, in order.
+    pub fn ids(&self) -> Vec<String> {
+        self.table().keys().cloned().collect()
+    }
+
     /// Removes and returns every open session (shutdown).
     pub fn take_all(&self) -> Vec<SessionHandle> {
         std::mem::take(&mut *self.table()).into_values().collect()

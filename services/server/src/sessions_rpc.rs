@@ -224,6 +224,9 @@ pub(crate) fn create_session(
         None => session::random_session_id()?,
     };
     if state.config.record_sessions {
+        if state.config.sessions_rotate {
+            rotate_recordings(&state.config, &state.sessions.ids());
+        }
         check_sessions_quota(&state.config)?;
     }
     let seed = spec.seed;
@@ -246,9 +249,54 @@ pub(crate) fn create_session(
     Ok(handle)
 }
 
+/// With `--sessions-rotate` only: deletes the oldest closed recordings (by modification time,
+/// then name; never one of an open session, never a file that is not a `session_*.mcap`) until
+/// the sessions directory is under its quota. Each deletion goes to the operator log.
+// Files' modification times order the recordings (oldest first); no clock is read.
+#[allow(clippy::disallowed_types)]
+fn rotate_recordings(config: &crate::Config, open_ids: &[String]) {
+    let dir = &config.sessions_dir;
+    let mut used = directory_bytes(dir);
+    if used < config.sessions_max_bytes {
+        return;
+    }
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let open: Vec<String> = open_ids
+        .iter()
+        .map(|id| format!("session_{id}.mcap"))
+        .collect();
+    let mut closed: Vec<(std::time::SystemTime, String, u64)> = entries
+        .filter_map(Result::ok)
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let meta = e.metadata().ok()?;
+            let ours = name.starts_with("session_") && name.ends_with(".mcap");
+            if !ours || !meta.is_file() || open.contains(&name) {
+                return None;
+            }
+            Some((meta.modified().ok()?, name, meta.len()))
+        })
+        .collect();
+    closed.sort();
+    for (_, name, bytes) in closed {
+        if used < config.sessions_max_bytes {
+            break;
+        }
+        match std::fs::remove_file(dir.join(&name)) {
+            Ok(()) => {
+                used = used.saturating_sub(bytes);
+                tracing::warn!(file = %name, bytes, "--sessions-rotate: deleted an old recording");
+            }
+            Err(e) => tracing::error!(file = %name, "--sessions-rotate could not delete: {e}"),
+        }
+    }
+}
+
 /// Refuses a new recording while the sessions directory holds `sessions_max_bytes` or more
-/// (recordings are data: nothing is deleted to make room). The directory is named by its last
-/// component only: no full path reaches a client.
+/// (recordings are data: nothing is deleted to make room unless `--sessions-rotate`). The
+/// directory is named by its last component only: no full path reaches a client.
 fn check_sessions_quota(config: &crate::Config) -> Result<(), ServiceError> {
     let used_bytes = directory_bytes(&config.sessions_dir);
     if used_bytes < config.sessions_max_bytes {

@@ -28,6 +28,8 @@ pub struct ServerState {
     pub stop_epoch: AtomicU64,
     /// The executions running on the arm, reachable without a session lock.
     pub executions: Arc<crate::executions::Executions>,
+    /// The open server streams, capped per session and per connection.
+    pub streams: Arc<crate::streams::OpenStreams>,
 }
 
 impl std::fmt::Debug for ServerState {
@@ -64,6 +66,7 @@ impl ServerState {
             robot,
             stop_epoch: AtomicU64::new(0),
             executions: Arc::default(),
+            streams: Arc::default(),
         }
     }
 
