@@ -68,3 +68,72 @@ async fn robot_moving_rpcs_need_the_token_stop_never_does() {
         .await
         .unwrap();
 }
+
+/// A scene with one protection zone: a sphere of `zone_radius_m` beside the base.
+fn zoned_scene(zone_radius_m: f64) -> pb::Scene {
+    pb::Scene {
+        protection_zones: vec![pb::ProtectionZone {
+            id: "cart".into(),
+            pose: Some(support::pose(0.0, -0.625, 0.25)),
+            shape: Some(pb::protection_zone::Shape::Sphere(pb::Sphere {
+                radius_m: zone_radius_m,
+            })),
+        }],
+        ..Default::default()
+    }
+}
+
+fn with_token<T>(message: T) -> Request<T> {
+    let mut request = Request::new(message);
+    request
+        .metadata_mut()
+        .insert("authorization", "Bearer op-secret".parse().unwrap());
+    request
+}
+
+#[tokio::test]
+async fn changing_protection_zones_needs_the_token_other_scene_changes_do_not() {
+    let server = TestServer::start_with(|c| c.operator_token = Some("op-secret".into())).await;
+    let mut client = server.client().await;
+    let session = support::TestSession::seeded(&mut client, 9).await;
+
+    // A zone added without the token: refused, saying why.
+    let refused = client
+        .update_scene(session.scene(zoned_scene(0.125)))
+        .await
+        .unwrap_err();
+    assert_eq!(refused.code(), Code::Unauthenticated);
+    assert!(
+        refused.message().contains("changes the protection zones"),
+        "{}",
+        refused.message()
+    );
+    // With the token it is taken.
+    client
+        .update_scene(with_token(session.scene(zoned_scene(0.125))))
+        .await
+        .unwrap();
+    // The same zones again, without the token: nothing the robot may do changes.
+    client
+        .update_scene(session.scene(zoned_scene(0.125)))
+        .await
+        .unwrap();
+    // A plan with an inline scene whose zone grew: refused without the token.
+    let plan = pb::PlanCandidatesRequest {
+        scene: Some(zoned_scene(0.2)),
+        candidates: 1,
+        iterations: 50,
+        ..session.plan(
+            support::home_oriented_pose(0.45, -0.2, 0.35),
+            support::home_oriented_pose(0.45, 0.2, 0.35),
+        )
+    };
+    let refused = client.plan_candidates(plan.clone()).await.unwrap_err();
+    assert_eq!(refused.code(), Code::Unauthenticated);
+    assert!(
+        refused.message().contains("PlanCandidates"),
+        "{}",
+        refused.message()
+    );
+    client.plan_candidates(with_token(plan)).await.unwrap();
+}

@@ -130,14 +130,9 @@ async fn sigterm_while_the_arm_moves_stops_it_and_finishes_the_recording() {
         let mut server = ServeProcess::start();
         let mut client = server.client().await;
         let session = TestSession::seeded(&mut client, 51).await;
-        let solved = client
-            .solve_ik(session.solve(support::rise_from_home(0.10, 10.0)))
-            .await
-            .unwrap()
-            .into_inner();
-        assert!(solved.valid, "{:?}", solved.validation_errors);
+        let trajectory = support::solved_rise(&mut client, &session, 0.10, 10.0).await;
         let mut progress = client
-            .execute(session.execute(&solved.trajectory_id))
+            .execute(session.execute(&trajectory))
             .await
             .unwrap()
             .into_inner();

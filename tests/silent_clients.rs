@@ -83,24 +83,11 @@ async fn pump(
 
 /// A slow 10 s tool rise of 10 cm from the home pose, solved in `session`.
 async fn long_trajectory(client: &mut Client, session: &TestSession) -> String {
-    let solved = client
-        .solve_ik(session.solve(support::rise_from_home(0.10, 10.0)))
-        .await
-        .unwrap()
-        .into_inner();
-    assert!(solved.valid, "{:?}", solved.validation_errors);
-    solved.trajectory_id
+    support::solved_rise(client, session, 0.10, 10.0).await
 }
 
 async fn executing(client: &mut Client) -> bool {
-    client
-        .get_robot_state(pb::GetRobotStateRequest::default())
-        .await
-        .unwrap()
-        .into_inner()
-        .state
-        .unwrap()
-        .executing
+    support::robot_executing(client).await
 }
 
 /// Waits until the arm stands still; how long that took from `since`.

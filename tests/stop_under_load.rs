@@ -28,14 +28,9 @@ async fn stop_and_emergency_stop_get_through_128_cpu_heavy_calls() {
         .await;
         let mut control = server.client().await;
         let session = TestSession::seeded(&mut control, 71).await;
-        let solved = control
-            .solve_ik(session.solve(support::rise_from_home(0.10, 30.0)))
-            .await
-            .unwrap()
-            .into_inner();
-        assert!(solved.valid, "{:?}", solved.validation_errors);
+        let trajectory = support::solved_rise(&mut control, &session, 0.10, 30.0).await;
         let mut progress = control
-            .execute(session.execute(&solved.trajectory_id))
+            .execute(session.execute(&trajectory))
             .await
             .unwrap()
             .into_inner();

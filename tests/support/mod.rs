@@ -320,3 +320,32 @@ pub fn rise_from_home(rise_m: f64, duration_s: f64) -> Vec<holoplan_proto::pb::T
     let model = holoplan_server::state::gen3_robotiq_2f85();
     tool_rise(model.home_rad(), rise_m, duration_s)
 }
+
+/// Whether the robot is executing, as GetRobotState says.
+pub async fn robot_executing(client: &mut Client) -> bool {
+    client
+        .get_robot_state(pb::GetRobotStateRequest::default())
+        .await
+        .unwrap()
+        .into_inner()
+        .state
+        .unwrap()
+        .executing
+}
+
+/// A slow tool rise of `rise_m` over `duration_s` from the home pose, solved in `session`: its
+/// trajectory id.
+pub async fn solved_rise(
+    client: &mut Client,
+    session: &TestSession,
+    rise_m: f64,
+    duration_s: f64,
+) -> String {
+    let solved = client
+        .solve_ik(session.solve(rise_from_home(rise_m, duration_s)))
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(solved.valid, "{:?}", solved.validation_errors);
+    solved.trajectory_id
+}

@@ -17,6 +17,17 @@ pub fn require_operator(
     metadata: &MetadataMap,
     rpc: &str,
 ) -> Result<(), ServiceError> {
+    require_operator_for(expected, metadata, rpc, &format!("{rpc} moves the robot"))
+}
+
+/// [`require_operator`] for a call that needs the token for `why` (a sentence naming the call:
+/// "UpdateScene changes the protection zones").
+pub fn require_operator_for(
+    expected: Option<&str>,
+    metadata: &MetadataMap,
+    rpc: &str,
+    why: &str,
+) -> Result<(), ServiceError> {
     let Some(expected) = expected else {
         return Ok(());
     };
@@ -26,7 +37,7 @@ pub fn require_operator(
         .and_then(|v| v.strip_prefix("Bearer "));
     match given {
         None => Err(ServiceError::Unauthenticated(format!(
-            "{rpc} moves the robot: send the operator token as `authorization: Bearer <token>`"
+            "{why}: send the operator token as `authorization: Bearer <token>`"
         ))),
         Some(token) if constant_time_eq(token.as_bytes(), expected.as_bytes()) => Ok(()),
         Some(_) => Err(ServiceError::Unauthenticated(format!(

@@ -222,6 +222,7 @@ pub(crate) fn update_scene(
     let wire = convert::required(&root.field("scene"), request.scene.as_ref())?;
     let frames = SessionFrames::of(session);
     let scene = scene_from_wire(state, &frames, &root.field("scene"), wire)?;
+    require_token_for_zones(state, &call.metadata, "UpdateScene", session, &scene)?;
     session.require_state(
         "UpdateScene",
         &[
@@ -241,6 +242,26 @@ pub(crate) fn update_scene(
         protection_zone_count: u32::try_from(session.scene.protection_zones.len())
             .unwrap_or(u32::MAX),
     })
+}
+
+/// A scene that changes the protection zones changes what the robot may do (the robot enforces
+/// them too): with an operator token configured, that needs the token, like moving the robot.
+fn require_token_for_zones(
+    state: &ServerState,
+    metadata: &tonic::metadata::MetadataMap,
+    rpc: &str,
+    session: &Session,
+    scene: &Scene,
+) -> Result<(), ServiceError> {
+    if scene.protection_zones == session.scene.protection_zones {
+        return Ok(());
+    }
+    crate::auth::require_operator_for(
+        state.config.operator_token.as_deref(),
+        metadata,
+        rpc,
+        &format!("{rpc} changes the protection zones (where the robot may not go)"),
+    )
 }
 
 fn set_scene(session: &mut Session, scene: Scene) {
@@ -577,6 +598,13 @@ fn prepare_plan(
 
     // Everything is valid: now the inline scene becomes the session's.
     if request.scene.is_some() {
+        require_token_for_zones(
+            state,
+            &call.metadata,
+            "PlanCandidates",
+            session,
+            &plan.scene,
+        )?;
         set_scene(session, plan.scene.clone());
     }
     request.seed = Some(plan.seed);
