@@ -4,12 +4,10 @@
 
 mod support;
 
-use std::time::Duration;
-
 use holoplan_kortex::{KortexSim, KortexSimConfig};
 use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
 use holoplan_server::RobotSpec;
-use support::TestServer;
+use support::{TestServer, kortex::until_connected};
 use tokio_stream::StreamExt;
 use tonic::{Code, transport::Channel};
 
@@ -89,22 +87,6 @@ async fn robot_rpcs_work_without_a_session_on_the_sim() {
         .unwrap_err();
     assert_eq!(e.code(), Code::NotFound);
     server.shutdown().await;
-}
-
-/// Polls GetRobotState until the robot is connected (one generous bound: the machine is shared).
-async fn until_connected(client: &mut Client) -> pb::RobotState {
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
-    loop {
-        let state = robot_state(client).await;
-        if state.connection == pb::ConnectionState::Connected as i32 {
-            return state;
-        }
-        assert!(
-            tokio::time::Instant::now() < deadline,
-            "the robot never connected: {state:?}"
-        );
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
 }
 
 #[tokio::test]

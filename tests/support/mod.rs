@@ -2,6 +2,7 @@
 //! clients for it.
 #![allow(dead_code, unreachable_pub)]
 
+pub mod kortex;
 pub mod load;
 pub mod web;
 

@@ -37,6 +37,18 @@ pub trait RobotDriver: Send + Sync + 'static {
     async fn command_gripper(&self, position: f64) -> Result<(), DriverError>;
     /// A watch of the robot state (connection, joints, faults, gripper, arm state).
     fn watch_state(&self) -> watch::Receiver<RobotState>;
+    /// The robot state now: what [`RobotDriver::watch_state`] holds. Callers that answer
+    /// with the state read it through here (not the watch) so that a recording can observe it
+    /// and a replay can serve it back.
+    async fn snapshot(&self) -> RobotState {
+        self.watch_state().borrow().clone()
+    }
+    /// Waits until `watch` (one of [`RobotDriver::watch_state`]'s) sees a change and marks it
+    /// seen; false once the state can no longer change. Like [`RobotDriver::snapshot`], the
+    /// seam a recording observes and a replay serves.
+    async fn changed(&self, watch: &mut watch::Receiver<RobotState>) -> bool {
+        watch.changed().await.is_ok()
+    }
     /// Makes the robot itself enforce `zones` while it moves: the zones this gateway installed
     /// before (named with [`crate::GATEWAY_ZONE_PREFIX`]) are replaced, the robot's other zones
     /// are left alone. The default is for robots without zones of their own (the simulated

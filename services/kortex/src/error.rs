@@ -144,4 +144,74 @@ pub enum DriverError {
         /// What was wrong.
         detail: String,
     },
+    /// An error served back from a recording (a replay asks no robot): its class and its text
+    /// as the driver said it when recorded.
+    #[error("{text}")]
+    Recorded {
+        /// What kind of failure it was.
+        class: ErrorClass,
+        /// The recorded error's text.
+        text: String,
+    },
+}
+
+/// What kind of failure a [`DriverError`] is: all a caller decides on (the server's gRPC code),
+/// so that a recorded error can be served back as the same decision with the same text.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ErrorClass {
+    /// The robot cannot be reached now (disconnected, no answer in time).
+    Unavailable,
+    /// Another trajectory is executing.
+    Busy,
+    /// The robot is in fault.
+    Faulted,
+    /// The robot refused the request or the trajectory.
+    Refused,
+    /// A gripper position outside [0, 1].
+    InvalidGripperPosition,
+    /// A configuration or protocol problem of the gateway itself.
+    Internal,
+}
+
+impl ErrorClass {
+    /// A stable lower-case name (`unavailable`, `busy`, ...), as recorded.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Unavailable => "unavailable",
+            Self::Busy => "busy",
+            Self::Faulted => "faulted",
+            Self::Refused => "refused",
+            Self::InvalidGripperPosition => "invalid_gripper_position",
+            Self::Internal => "internal",
+        }
+    }
+
+    /// The class named `name` ([`ErrorClass::name`]).
+    pub fn from_name(name: &str) -> Option<Self> {
+        [
+            Self::Unavailable,
+            Self::Busy,
+            Self::Faulted,
+            Self::Refused,
+            Self::InvalidGripperPosition,
+            Self::Internal,
+        ]
+        .into_iter()
+        .find(|c| c.name() == name)
+    }
+}
+
+impl DriverError {
+    /// This error's class.
+    pub fn class(&self) -> ErrorClass {
+        match self {
+            Self::Disconnected { .. } | Self::Timeout { .. } => ErrorClass::Unavailable,
+            Self::Busy => ErrorClass::Busy,
+            Self::Faulted { .. } => ErrorClass::Faulted,
+            Self::Rejected { .. } | Self::InvalidTrajectory { .. } => ErrorClass::Refused,
+            Self::InvalidGripperPosition { .. } => ErrorClass::InvalidGripperPosition,
+            Self::InvalidConfig { .. } | Self::Protocol { .. } => ErrorClass::Internal,
+            Self::Recorded { class, .. } => *class,
+        }
+    }
 }

@@ -48,7 +48,7 @@ pub use client::{
     KORTEX_PASSWORD_ENV, KORTEX_USER_ENV, KortexConfig, KortexCredentials, KortexDriver,
 };
 pub use driver::RobotDriver;
-pub use error::{DriverError, TrajectoryIssue};
+pub use error::{DriverError, ErrorClass, TrajectoryIssue};
 pub use scripted::{ScriptedCall, ScriptedDriver, ScriptedReply};
 pub use sim::{SimArm, SimArmConfig, progress_plan};
 pub use sim_server::{KortexSim, KortexSimConfig, SimServerError, serve_kortex_sim};

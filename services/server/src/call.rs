@@ -34,10 +34,10 @@ use tonic::{Request, Response, Status, metadata::MetadataMap};
 use crate::{
     error::ServiceError,
     recording::{CallRecorder, SessionRecording},
+    robot_tape::Observer,
     session::{Session, SessionHandle},
     state::ServerState,
     streams::StreamPermit,
-    wire,
 };
 
 /// A server-streaming response.
@@ -216,7 +216,7 @@ impl Call {
             client_gone: false,
             patience: None,
         };
-        tokio::spawn(async move {
+        crate::robot_tape::spawn(async move {
             let (call, request, status) = run(self, request, input, sink).await;
             if let Some(recorder) = &recorder {
                 // The reader groups a call's records by call number, in any order.
@@ -279,17 +279,26 @@ impl<S: CallSession> Call<S> {
         Some(recording.call(self.sequence, self.rpc))
     }
 
-    /// Records `state` as robot feedback of this call, if its session records.
-    pub(crate) fn record_feedback(&self, state: &pb::RobotState) {
+    /// Where this call's driver calls are recorded (None when its session does not record):
+    /// the service runs the call's handler under it ([`crate::robot_tape::observing`]).
+    pub(crate) fn observer(&self) -> Option<Arc<Observer>> {
+        self.recorder().map(Observer::recording)
+    }
+
+    /// Records `feedback` (driver calls made for this call before it began: see
+    /// [`record_acted`]) as this call's, if its session records.
+    pub(crate) fn record_robot_feedback(&self, feedback: Vec<pb::RobotFeedback>) {
         if let Some(recorder) = self.recorder() {
-            recorder.robot_feedback(state);
+            for record in feedback {
+                recorder.robot_feedback(record);
+            }
         }
     }
 
-    /// The robot's measured joints, recorded as robot feedback of this call (so that a replay
-    /// serves them). UNAVAILABLE when the robot cannot be read.
+    /// The robot's measured joints (recorded with the call's other driver calls, so that a
+    /// replay serves them). UNAVAILABLE when the robot cannot be read.
     pub(crate) async fn measured_joints(&self) -> Result<Vec<f64>, ServiceError> {
-        measured_joints(&self.state, self.session.get(), self.sequence, self.rpc).await
+        measured_joints(&self.state).await
     }
 
     /// Ends a unary call: records its side channels, effective request, response or status,
@@ -408,7 +417,7 @@ impl<S: CallSession> Call<S> {
                 ClientGone::RecordToTheEnd { patience } => Some(patience),
             },
         };
-        tokio::spawn(async move {
+        crate::robot_tape::spawn(async move {
             let mut stream = std::pin::pin!(stream);
             let end = loop {
                 let shutting_down = async {
@@ -465,23 +474,9 @@ impl<S: CallSession> Call<S> {
     }
 }
 
-/// The robot's measured joints for call `sequence` (`rpc`) of `session`, recorded as robot
-/// feedback of that call when the session records. UNAVAILABLE when the robot cannot be read.
-pub(crate) async fn measured_joints(
-    state: &ServerState,
-    session: Option<&Session>,
-    sequence: u64,
-    rpc: &'static str,
-) -> Result<Vec<f64>, ServiceError> {
-    let joints = state.robot.joint_state().await?;
-    let mut snapshot = state.robot.watch_state().borrow().clone();
-    snapshot.joints = joints;
-    let names = wire::robot::joint_names(session, snapshot.joints.positions_rad.len());
-    let wire = wire::robot::robot_state_to_wire(&snapshot, &names, &state.config.robot.to_uri());
-    if let Some(recording) = session.and_then(|s| s.recording.as_ref()) {
-        recording.call(sequence, rpc).robot_feedback(&wire);
-    }
-    Ok(snapshot.joints.positions_rad)
+/// The robot's measured joints. UNAVAILABLE when the robot cannot be read.
+pub(crate) async fn measured_joints(state: &ServerState) -> Result<Vec<f64>, ServiceError> {
+    Ok(state.robot.joint_state().await?.positions_rad)
 }
 
 /// Records a refused request (its effective request, then its status) and returns the status.
@@ -558,12 +553,14 @@ impl<T: Message> StreamSink<T> {
 /// request names, if that is known, and in each of `also` (the sessions whose execution it may
 /// have stopped, whatever id the request carried): at once when a session is free, otherwise
 /// as soon as the call holding it ends, so that the answer never waits for another call.
+/// `feedback` is what the call asked of the robot as it acted, recorded with it in each.
 pub(crate) fn record_acted<Req, Resp>(
     state: &Arc<ServerState>,
     rpc: &'static str,
     request: Req,
     result: Result<Resp, ServiceError>,
     also: &[String],
+    feedback: Vec<pb::RobotFeedback>,
 ) -> Result<Response<Resp>, Status>
 where
     Req: SessionRequest + Clone,
@@ -579,16 +576,20 @@ where
         .into_iter()
         .filter_map(|id| known_session(state, id))
     {
-        let (request, result) = (request.clone(), result.clone());
+        let (request, result, feedback) = (request.clone(), result.clone(), feedback.clone());
         match handle.clone().try_lock_owned() {
             Ok(session) => {
-                let _ = acted_call(state.clone(), rpc, session).finish(&request, result);
+                let call = acted_call(state.clone(), rpc, session);
+                call.record_robot_feedback(feedback);
+                let _ = call.finish(&request, result);
             }
             Err(_) => {
                 let state = state.clone();
                 tokio::spawn(async move {
                     let session = handle.lock_owned().await;
-                    let _ = acted_call(state, rpc, session).finish(&request, result);
+                    let call = acted_call(state, rpc, session);
+                    call.record_robot_feedback(feedback);
+                    let _ = call.finish(&request, result);
                 });
             }
         }

@@ -166,24 +166,24 @@ impl From<holoplan_kortex::DriverError> for ServiceError {
     /// The robot's errors in the table: unreachable is UNAVAILABLE, busy is ABORTED, a faulted
     /// or refusing robot is FAILED_PRECONDITION, a driver bug is INTERNAL.
     fn from(error: holoplan_kortex::DriverError) -> Self {
-        use holoplan_kortex::DriverError as D;
+        use holoplan_kortex::ErrorClass as C;
+        // By class, not variant: an error a replay serves from the recording
+        // (`DriverError::Recorded`) gets the same code and text as the one recorded.
         let text = error.to_string();
-        match error {
-            D::Disconnected { .. } | D::Timeout { .. } => Self::Unavailable(text),
-            D::Busy => Self::Aborted(text),
-            D::Faulted { .. } => Self::precondition(
+        match error.class() {
+            C::Unavailable => Self::Unavailable(text),
+            C::Busy => Self::Aborted(text),
+            C::Faulted => Self::precondition(
                 "robot command",
                 "robot faulted",
                 format!("{text}; clear the fault first (ClearFaults)"),
             ),
-            D::Rejected { .. } | D::InvalidTrajectory { .. } => {
-                Self::precondition("robot command", "robot refused", text)
-            }
-            D::InvalidGripperPosition { .. } => Self::InvalidArgument(FieldError {
+            C::Refused => Self::precondition("robot command", "robot refused", text),
+            C::InvalidGripperPosition => Self::InvalidArgument(FieldError {
                 path: "command.position".into(),
                 rule: "must be in [0, 1]".into(),
             }),
-            D::InvalidConfig { .. } | D::Protocol { .. } => Self::Internal(text),
+            C::Internal => Self::Internal(text),
         }
     }
 }
@@ -343,5 +343,47 @@ mod tests {
             code(D::InvalidGripperPosition { value: 2.0 }),
             Code::InvalidArgument
         );
+    }
+
+    #[test]
+    fn a_recorded_robot_error_answers_as_the_one_recorded() {
+        use holoplan_kortex::{DriverError as D, Fault};
+        let errors = [
+            D::Disconnected {
+                reason: "eof".into(),
+            },
+            D::Timeout {
+                what: "Stop",
+                timeout_ms: 500,
+            },
+            D::Busy,
+            D::Faulted {
+                fault: Fault::EmergencyStop,
+            },
+            D::Rejected {
+                kortex_code: 2,
+                sub_code: 7,
+                reason: "no".into(),
+            },
+            D::InvalidGripperPosition { value: 2.0 },
+            D::Protocol {
+                detail: "bad frame".into(),
+            },
+        ];
+        for error in errors {
+            let recorded = D::Recorded {
+                class: error.class(),
+                text: error.to_string(),
+            };
+            let (a, b) = (
+                Status::from(ServiceError::from(error.clone())),
+                Status::from(ServiceError::from(recorded)),
+            );
+            assert_eq!(
+                (a.code(), a.message(), a.details()),
+                (b.code(), b.message(), b.details()),
+                "{error}"
+            );
+        }
     }
 }

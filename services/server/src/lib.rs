@@ -33,6 +33,7 @@ mod preview_rpc;
 pub mod recording;
 pub mod replay;
 mod robot_rpc;
+pub mod robot_tape;
 pub mod selection_rpc;
 pub mod service;
 pub mod session;

@@ -122,11 +122,6 @@ async fn candidate_path(
     crate::selection_rpc::require_selectable(candidate, WHAT, session.state.wire_name())?;
     let model = session.spec.model.as_ref();
     let start = state.robot_joints().await?;
-    if let Some(recording) = &session.recording {
-        recording
-            .call(sequence, "Preview")
-            .robot_feedback(&measured_state(model, &start));
-    }
     model
         .check_joints("robot joints", &start)
         .map_err(|e| ServiceError::Internal(format!("the robot reported unusable joints: {e}")))?;
@@ -173,19 +168,6 @@ fn trajectory_path(session: &Session, id: &str) -> Result<JointPath, ServiceErro
         joints_rad: points.iter().map(|p| p.positions_rad.clone()).collect(),
         reachable: vec![true; points.len()],
     })
-}
-
-/// The robot state recorded for a replay: the joints that were read.
-fn measured_state(model: &RobotModel, positions_rad: &[f64]) -> pb::RobotState {
-    pb::RobotState {
-        connection: pb::ConnectionState::Connected as i32,
-        joints: Some(pb::JointState {
-            names: model.joints().iter().map(|j| j.name.clone()).collect(),
-            positions_rad: positions_rad.to_vec(),
-            velocities_rad_s: Vec::new(),
-        }),
-        ..pb::RobotState::default()
-    }
 }
 
 /// The indices bracketing `t` in increasing `times` and the fraction of the way from the first

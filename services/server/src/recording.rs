@@ -315,12 +315,9 @@ impl CallRecorder {
         );
     }
 
-    /// Records robot feedback read for this call.
-    pub fn robot_feedback(&self, state: &pb::RobotState) {
-        let feedback = pb::RobotFeedback {
-            call: self.call,
-            state: Some(state.clone()),
-        };
+    /// Records one driver call made for this call (see [`crate::robot_tape`]).
+    pub fn robot_feedback(&self, mut feedback: pb::RobotFeedback) {
+        feedback.call = self.call;
         let t = self.now_ns();
         self.report(
             self.handle

@@ -17,7 +17,9 @@ pub use crate::call::ResponseStream;
 use crate::{
     calibration_rpc,
     call::{self, Call},
-    kinematics_rpc, planning_rpc, preview_rpc, robot_rpc, selection_rpc, sessions_rpc,
+    kinematics_rpc, planning_rpc, preview_rpc, robot_rpc,
+    robot_tape::{Observer, observing, observing_sync},
+    selection_rpc, sessions_rpc,
     state::ServerState,
 };
 
@@ -31,6 +33,20 @@ impl HoloPlanService {
     /// A service over `state`.
     pub fn new(state: Arc<ServerState>) -> Self {
         Self { state }
+    }
+}
+
+/// The sessions a Stop or EmergencyStop is recorded in besides the one it names: those whose
+/// execution it may stop. On replay, the replayed session, whatever runs when it is replayed:
+/// the call is in that session's file because an execution of it ran when it was recorded (it
+/// may have ended before the replayed call, whose recorded request was logged after it acted).
+fn stopped_sessions(state: &ServerState) -> Vec<String> {
+    match (
+        crate::robot_tape::current_replay_call(),
+        &state.config.forced_session_id,
+    ) {
+        (Some(_), Some(replayed)) => vec![replayed.clone()],
+        _ => state.executions.sessions(),
     }
 }
 
@@ -54,8 +70,14 @@ impl HoloPlan for HoloPlanService {
         // An execution of the session is stopped and its last record written before the
         // recording closes under it (the executor needs the session lock to end).
         let id = request.get_ref().session_id.clone();
+        // What stopping the arm asked of the robot is recorded with this call.
+        let observer = Observer::buffering();
         if self.state.sessions.get(&id).is_ok() {
-            robot_rpc::stop_executions(&self.state, Some(&id)).await;
+            observing(
+                Some(observer.clone()),
+                robot_rpc::stop_executions(&self.state, Some(&id)),
+            )
+            .await;
             // Its streams end too, each with its last record, before the recording finishes.
             self.state.streams.close_session(&id);
             if tokio::time::timeout(STREAMS_END_WAIT, self.state.streams.drained(&id))
@@ -66,6 +88,7 @@ impl HoloPlan for HoloPlanService {
             }
         }
         let (mut call, mut request) = Call::begin(&self.state, "CloseSession", request).await?;
+        call.record_robot_feedback(observer.take());
         let result = sessions_rpc::close_session(&mut call, &mut request);
         let recording = call.session.recording.as_ref().map(|r| r.finish_handle());
         let answer = call.finish(&request, result)?;
@@ -89,7 +112,12 @@ impl HoloPlan for HoloPlanService {
         request: Request<pb::CalibrateRequest>,
     ) -> Result<Response<pb::CalibrateResponse>, Status> {
         let (mut call, mut request) = Call::begin(&self.state, "Calibrate", request).await?;
-        let result = calibration_rpc::calibrate(&mut call, &mut request).await;
+        let observer = call.observer();
+        let result = observing(
+            observer,
+            calibration_rpc::calibrate(&mut call, &mut request),
+        )
+        .await;
         call.finish(&request, result)
     }
 
@@ -116,7 +144,12 @@ impl HoloPlan for HoloPlanService {
         request: Request<pb::PlanCandidatesRequest>,
     ) -> Result<Response<pb::PlanCandidatesResponse>, Status> {
         let (mut call, mut request) = Call::begin(&self.state, "PlanCandidates", request).await?;
-        let result = planning_rpc::plan_candidates(&mut call, &mut request).await;
+        let observer = call.observer();
+        let result = observing(
+            observer,
+            planning_rpc::plan_candidates(&mut call, &mut request),
+        )
+        .await;
         call.finish(&request, result)
     }
 
@@ -128,10 +161,14 @@ impl HoloPlan for HoloPlanService {
     ) -> Result<Response<Self::StreamCandidatesStream>, Status> {
         let peer = request.remote_addr();
         let (mut call, mut request) = Call::begin(&self.state, "StreamCandidates", request).await?;
+        let observer = call.observer();
         let prepared = match call.open_stream(peer) {
-            Ok(permit) => planning_rpc::prepare_stream(&mut call, &mut request)
-                .await
-                .map(|p| (p, permit)),
+            Ok(permit) => observing(
+                observer,
+                planning_rpc::prepare_stream(&mut call, &mut request),
+            )
+            .await
+            .map(|p| (p, permit)),
             Err(e) => Err(e),
         };
         call.stream_locked(request, prepared, planning_rpc::stream_candidates)
@@ -175,7 +212,8 @@ impl HoloPlan for HoloPlanService {
         request: Request<pb::SolveIkRequest>,
     ) -> Result<Response<pb::SolveIkResponse>, Status> {
         let (mut call, mut request) = Call::begin(&self.state, "SolveIK", request).await?;
-        let result = kinematics_rpc::solve_ik(&mut call, &mut request).await;
+        let observer = call.observer();
+        let result = observing(observer, kinematics_rpc::solve_ik(&mut call, &mut request)).await;
         call.finish(&request, result)
     }
 
@@ -184,7 +222,8 @@ impl HoloPlan for HoloPlanService {
         request: Request<pb::PreviewRequest>,
     ) -> Result<Response<pb::PreviewResponse>, Status> {
         let (mut call, mut request) = Call::begin(&self.state, "Preview", request).await?;
-        let result = preview_rpc::preview(&mut call, &mut request).await;
+        let observer = call.observer();
+        let result = observing(observer, preview_rpc::preview(&mut call, &mut request)).await;
         call.finish(&request, result)
     }
 
@@ -196,8 +235,9 @@ impl HoloPlan for HoloPlanService {
     ) -> Result<Response<Self::ExecuteStream>, Status> {
         let peer = request.remote_addr();
         let (mut call, mut request) = Call::begin(&self.state, "Execute", request).await?;
+        let observer = call.observer();
         let result = match call.open_stream(peer) {
-            Ok(permit) => robot_rpc::execute(&mut call, &mut request)
+            Ok(permit) => observing(observer, robot_rpc::execute(&mut call, &mut request))
                 .await
                 .map(|s| (s, permit)),
             Err(e) => Err(e),
@@ -213,7 +253,7 @@ impl HoloPlan for HoloPlanService {
     ) -> Result<Response<pb::HeartbeatResponse>, Status> {
         let request = request.into_inner();
         let result = robot_rpc::heartbeat(&self.state, &request);
-        call::record_acted(&self.state, "Heartbeat", request, result, &[])
+        call::record_acted(&self.state, "Heartbeat", request, result, &[], Vec::new())
     }
 
     async fn stop(
@@ -222,9 +262,21 @@ impl HoloPlan for HoloPlanService {
     ) -> Result<Response<pb::StopResponse>, Status> {
         let request = request.into_inner();
         // Whose arm this stops: recorded there too, whatever session the request names.
-        let running = self.state.executions.sessions();
-        let result = robot_rpc::stop(&self.state, &request).await;
-        call::record_acted(&self.state, "Stop", request, result, &running)
+        let running = stopped_sessions(&self.state);
+        let observer = Observer::buffering();
+        let result = observing(
+            Some(observer.clone()),
+            robot_rpc::stop(&self.state, &request),
+        )
+        .await;
+        call::record_acted(
+            &self.state,
+            "Stop",
+            request,
+            result,
+            &running,
+            observer.take(),
+        )
     }
 
     async fn emergency_stop(
@@ -232,9 +284,21 @@ impl HoloPlan for HoloPlanService {
         request: Request<pb::EmergencyStopRequest>,
     ) -> Result<Response<pb::EmergencyStopResponse>, Status> {
         let request = request.into_inner();
-        let running = self.state.executions.sessions();
-        let result = robot_rpc::emergency_stop(&self.state, &request).await;
-        call::record_acted(&self.state, "EmergencyStop", request, result, &running)
+        let running = stopped_sessions(&self.state);
+        let observer = Observer::buffering();
+        let result = observing(
+            Some(observer.clone()),
+            robot_rpc::emergency_stop(&self.state, &request),
+        )
+        .await;
+        call::record_acted(
+            &self.state,
+            "EmergencyStop",
+            request,
+            result,
+            &running,
+            observer.take(),
+        )
     }
 
     async fn clear_faults(
@@ -243,7 +307,8 @@ impl HoloPlan for HoloPlanService {
     ) -> Result<Response<pb::ClearFaultsResponse>, Status> {
         let (mut call, mut request) =
             Call::begin_optional(&self.state, "ClearFaults", request).await?;
-        let result = robot_rpc::clear_faults(&mut call, &mut request).await;
+        let observer = call.observer();
+        let result = observing(observer, robot_rpc::clear_faults(&mut call, &mut request)).await;
         call.finish(&request, result)
     }
 
@@ -253,7 +318,12 @@ impl HoloPlan for HoloPlanService {
     ) -> Result<Response<pb::CommandGripperResponse>, Status> {
         let (mut call, mut request) =
             Call::begin_optional(&self.state, "CommandGripper", request).await?;
-        let result = robot_rpc::command_gripper(&mut call, &mut request).await;
+        let observer = call.observer();
+        let result = observing(
+            observer,
+            robot_rpc::command_gripper(&mut call, &mut request),
+        )
+        .await;
         call.finish(&request, result)
     }
 
@@ -263,7 +333,12 @@ impl HoloPlan for HoloPlanService {
     ) -> Result<Response<pb::GetRobotStateResponse>, Status> {
         let (mut call, mut request) =
             Call::begin_optional(&self.state, "GetRobotState", request).await?;
-        let result = robot_rpc::get_robot_state(&mut call, &mut request).await;
+        let observer = call.observer();
+        let result = observing(
+            observer,
+            robot_rpc::get_robot_state(&mut call, &mut request),
+        )
+        .await;
         call.finish(&request, result)
     }
 
@@ -276,8 +351,12 @@ impl HoloPlan for HoloPlanService {
         let peer = request.remote_addr();
         let (mut call, mut request) =
             Call::begin_optional(&self.state, "WatchRobot", request).await?;
-        let result = call.open_stream(peer).and_then(|permit| {
-            robot_rpc::watch_robot(&mut call, &mut request).map(|s| (s, permit))
+        let observer = call.observer();
+        // The stream's task is spawned inside and keeps the observer.
+        let result = observing_sync(observer, || {
+            call.open_stream(peer).and_then(|permit| {
+                robot_rpc::watch_robot(&mut call, &mut request).map(|s| (s, permit))
+            })
         });
         call.finish_stream(&request, result)
     }

@@ -9,6 +9,7 @@ use holoplan_kortex::{KortexConfig, KortexDriver, RobotDriver, SimArm};
 use crate::{
     config::{Config, RobotSpec},
     error::ServiceError,
+    robot_tape::TapedRobot,
     session::Sessions,
 };
 
@@ -57,8 +58,10 @@ impl ServerState {
         Self::with_robot(config, robot)
     }
 
-    /// State for `config` driving `robot` (tests inject a scripted or simulated arm).
+    /// State for `config` driving `robot` (tests inject a scripted or simulated arm), through
+    /// a [`TapedRobot`]: what it answers for a recorded call is recorded with the call.
     pub fn with_robot(config: Config, robot: Arc<dyn RobotDriver>) -> Self {
+        let robot: Arc<dyn RobotDriver> = Arc::new(TapedRobot::new(robot));
         Self {
             stopping: tokio::sync::watch::Sender::new(false),
             sessions: Sessions::new(config.limits.clone()),

@@ -4,8 +4,11 @@
 //!
 //! Contract:
 //! * The service gets the recorded effective config (limits, budgets, clock), the recorded
-//!   session id (forced, so requests naming it find it) and a [`RecordedRobot`]: joint reads come
-//!   from the recorded robot feedback, motion from a simulated arm on a paused clock.
+//!   session id (forced, so requests naming it find it) and a [`RecordedRobot`]: every driver
+//!   call a replayed call makes is answered from the ones recorded for it (joints, states,
+//!   motions and their progress, stops, gripper, errors), on a paused clock; no robot, real or
+//!   simulated, is asked. A driver call the recording cannot answer ends the replay with
+//!   [`ReplayError::Unrecorded`], naming the call.
 //! * Streaming calls stay open while later calls run, as they did when recorded: before each
 //!   call, every open stream is read up to the responses recorded before that call's request
 //!   (by log time). A stream the client cancelled is cancelled after the same responses.
@@ -35,7 +38,6 @@ use std::{
     time::Duration,
 };
 
-use holoplan_kortex::DriverError;
 use holoplan_proto::pb;
 use holoplan_recorder::{
     Mismatch, RecordedCall, RecorderError, Recording, RpcStatusRecord, SessionMetadata,
@@ -45,7 +47,7 @@ use prost::Message;
 use prost_reflect::DescriptorPool;
 use tokio_stream::StreamExt;
 
-pub use robot::RecordedRobot;
+pub use robot::{Gap, RecordedRobot};
 
 use crate::{config::Config, service::HoloPlanService, state::ServerState};
 use calls::{ByteStream, Started, status_record};
@@ -161,9 +163,10 @@ pub enum ReplayError {
         /// The decode error.
         reason: String,
     },
-    /// The replay's simulated arm refused its configuration.
-    #[error("the replay robot: {0}")]
-    Robot(#[from] DriverError),
+    /// A replayed call asked the robot for something its recording does not hold: this build
+    /// drives the robot differently from the one that recorded (not a difference in an answer).
+    #[error("unrecorded robot answer: {0}")]
+    Unrecorded(robot::Gap),
     /// The replay's runtime did not start.
     #[error("cannot start the replay runtime: {0}")]
     Runtime(std::io::Error),
@@ -562,7 +565,10 @@ async fn run(
         }
         None => config.record_sessions = false,
     }
-    let robot = Arc::new(RecordedRobot::new(&feedback(recording)?)?);
+    let robot = Arc::new(
+        RecordedRobot::new(&feedback(recording)?)
+            .map_err(|(index, reason)| ReplayError::BadFeedback { index, reason })?,
+    );
     let state = Arc::new(ServerState::with_robot(config, robot.clone()));
     let service = HoloPlanService::new(state.clone());
     let mut report = ReplayReport {
@@ -583,7 +589,7 @@ async fn run(
         responses: 0,
         mismatches: Vec::new(),
     };
-    let outcome = feed(recording, metadata, &state, &service, &robot, &mut tally).await;
+    let outcome = feed(recording, metadata, &state, &service, &mut tally).await;
     report.calls = tally.calls;
     report.responses = tally.responses;
     // Streams end in their own order: report the differing calls in call order.
@@ -597,6 +603,10 @@ async fn run(
                 reason: e.to_string(),
             })?;
         }
+    }
+    // A driver call the recording could not answer explains any difference it caused.
+    if let Some(gap) = robot.gap() {
+        return Err(ReplayError::Unrecorded(gap));
     }
     outcome?;
     Ok(report)
@@ -629,7 +639,6 @@ async fn feed(
     metadata: &SessionMetadata,
     state: &ServerState,
     service: &HoloPlanService,
-    robot: &RecordedRobot,
     tally: &mut Tally<'_>,
 ) -> Result<(), ReplayError> {
     let mut open: Vec<OpenStream<'_>> = Vec::new();
@@ -642,12 +651,16 @@ async fn feed(
         if close_finished(&mut open, tally)? == Next::Stop {
             return Ok(());
         }
-        robot.set_call(expected.call);
-        let started = calls::start(
-            service,
+        // The call's driver calls (and those of the work it spawns) are answered from its own
+        // recorded ones, whatever other call runs meanwhile.
+        let started = crate::robot_tape::replaying(
             expected.call,
-            &expected.rpc,
-            &expected.request.data,
+            calls::start(
+                service,
+                expected.call,
+                &expected.rpc,
+                &expected.request.data,
+            ),
         )
         .await?;
         if expected.rpc == "CreateSession" {

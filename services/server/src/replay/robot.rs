@@ -1,180 +1,475 @@
-//! `RecordedRobot`: the robot a replay drives. Joint reads are served from the recording's
-//! `/holoplan/robot/feedback` (keyed by the call they were read for); everything else goes to a
-//! fresh [`SimArm`] that starts where the recording's first feedback says the arm was.
+//! `RecordedRobot`: the robot a replay drives. It is no robot at all: every driver call the
+//! replayed service makes is answered from the recording's `/holoplan/robot/feedback` records
+//! of the call being replayed ([`crate::robot_tape`]), so nothing a live session got from its
+//! robot (simulated or Kortex) is asked of a driver again.
 //!
-//! Why a simulated arm for Execute: the SimArm's progress stream is a pure function of the
-//! trajectory and its progress period ([`holoplan_kortex::progress_plan`]), emitted on
-//! `tokio::time`. The replay runs on a paused clock, so the same trajectory gives the same events
-//! (same `time_from_start_s`, joints, fractions) without waiting in real time, and a Stop issued
-//! after the same number of progress events freezes the arm at the same trajectory time.
+//! Contract:
+//! * A call's driver calls are served in the order recorded; each must be the driver call
+//!   recorded next for that call. Asking for one the recording lacks (another call, another
+//!   operation, one too many) is a *gap*: the driver call fails, and [`RecordedRobot::gap`]
+//!   keeps the first one for the replay to report (a replay error that names the call and the
+//!   operation, never a silent difference).
+//! * A started motion's progress events are delivered in order, each as long after the motion's
+//!   start on the replay's clock (paused: no real time passes) as it came after it when
+//!   recorded, so a Stop replayed after the same responses meets the same events.
+//! * WatchRobot's changes are served as recorded; after the last one it waits for ever (the
+//!   recorded stream ended when its client left, which the replay repeats).
 
 use std::{
     collections::{BTreeMap, VecDeque},
-    sync::{
-        Mutex, PoisonError,
-        atomic::{AtomicU32, Ordering},
-    },
+    fmt,
+    sync::{Mutex, PoisonError},
+    time::Duration,
 };
 
 use async_trait::async_trait;
 use holoplan_kortex::{
-    DriverError, JointState, JointTrajectory, ProgressStream, RobotDriver, RobotState, SimArm,
-    SimArmConfig,
+    ArmState, ConnectionState, DriverError, GripperState, JointState, JointTrajectory, Progress,
+    ProgressStream, ProtectionZone, RobotDriver, RobotState,
 };
 use holoplan_proto::pb;
-use tokio::sync::watch;
+use tokio::sync::{mpsc, watch};
 
-/// A robot that answers joint reads from a recording and executes on a simulated arm.
-pub struct RecordedRobot {
-    feedback: Mutex<BTreeMap<u32, VecDeque<JointState>>>,
-    last_served: Mutex<BTreeMap<u32, JointState>>,
-    current_call: AtomicU32,
-    sim: SimArm,
+use crate::robot_tape::{codec, current_replay_call};
+
+/// A driver call the recording cannot answer.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Gap {
+    /// The replayed call that made it (None: outside any replayed call).
+    pub call: Option<u32>,
+    /// What was asked and what the recording has.
+    pub what: String,
 }
 
-impl std::fmt::Debug for RecordedRobot {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("RecordedRobot")
-            .field("current_call", &self.current_call.load(Ordering::Relaxed))
-            .finish_non_exhaustive()
+impl fmt::Display for Gap {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.call {
+            Some(call) => write!(f, "call {call}: {}", self.what),
+            None => f.write_str(&self.what),
+        }
     }
 }
 
-fn joint_state(state: &pb::RobotState) -> Option<JointState> {
-    let joints = state.joints.as_ref()?;
-    Some(JointState {
-        positions_rad: joints.positions_rad.clone(),
-        velocities_rad_s: joints.velocities_rad_s.clone(),
-    })
+/// A recorded progress event and its offset from the motion's start.
+type TimedProgress = (Progress, Duration);
+
+#[derive(Default)]
+struct Tape {
+    /// Each call's driver calls (progress aside), in recorded order.
+    calls: BTreeMap<u32, VecDeque<pb::RobotFeedback>>,
+    /// Each motion's progress, by (call, execution).
+    progress: BTreeMap<(u32, u32), VecDeque<TimedProgress>>,
+    gap: Option<Gap>,
+}
+
+/// A robot that answers every driver call from a recording.
+pub struct RecordedRobot {
+    tape: Mutex<Tape>,
+    /// What `watch_state` holds: the first recorded state; it never changes (changes are
+    /// served by `changed`).
+    state: watch::Sender<RobotState>,
+}
+
+impl fmt::Debug for RecordedRobot {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("RecordedRobot").finish_non_exhaustive()
+    }
+}
+
+fn op_name(op: i32) -> String {
+    pb::RobotOp::try_from(op).map_or_else(
+        |_| format!("operation {op}"),
+        |o| {
+            o.as_str_name()
+                .trim_start_matches("ROBOT_OP_")
+                .to_ascii_lowercase()
+        },
+    )
+}
+
+fn idle_state() -> RobotState {
+    RobotState {
+        connection: ConnectionState::Connected,
+        joints: JointState::default(),
+        faults: Vec::new(),
+        gripper: GripperState::default(),
+        arm: ArmState::Idle,
+    }
 }
 
 impl RecordedRobot {
-    /// A robot serving `feedback` (in recorded order); the simulated arm starts at the first
-    /// recorded joint positions, or at the Gen3 home when the recording has none.
-    pub fn new(feedback: &[pb::RobotFeedback]) -> Result<Self, DriverError> {
-        let mut by_call: BTreeMap<u32, VecDeque<JointState>> = BTreeMap::new();
-        let mut first = None;
-        for f in feedback {
-            let Some(joints) = f.state.as_ref().and_then(joint_state) else {
-                continue;
-            };
-            first.get_or_insert_with(|| joints.positions_rad.clone());
-            by_call.entry(f.call).or_default().push_back(joints);
-        }
-        let mut config = SimArmConfig::default();
-        if let Some(start) = first
-            && start.len() == config.start_positions_rad.len()
-        {
-            config.start_positions_rad = start;
+    /// A robot serving `feedback` (in recorded order). A record that does not decode is
+    /// refused with its index and why.
+    pub fn new(feedback: &[pb::RobotFeedback]) -> Result<Self, (usize, String)> {
+        let mut tape = Tape::default();
+        let mut first_state = None;
+        for (index, record) in feedback.iter().enumerate() {
+            let bad = |why: String| (index, why);
+            match pb::RobotOp::try_from(record.op) {
+                Ok(pb::RobotOp::Progress) => {
+                    let event = record
+                        .progress
+                        .as_ref()
+                        .ok_or_else(|| bad("a progress record without its event".into()))
+                        .and_then(|p| codec::progress_from_wire(p).map_err(bad))?;
+                    tape.progress
+                        .entry((record.call, record.execution))
+                        .or_default()
+                        .push_back((event, Duration::from_nanos(record.offset_ns)));
+                }
+                Ok(pb::RobotOp::Unspecified) | Err(_) => {
+                    return Err(bad(format!("unknown operation {}", record.op)));
+                }
+                Ok(_) => {
+                    if let Some(state) = &record.state {
+                        let state = codec::state_from_wire(state).map_err(bad)?;
+                        first_state.get_or_insert(state);
+                    }
+                    if let Some(error) = &record.error {
+                        codec::error_from_wire(error).map_err(bad)?;
+                    }
+                    tape.calls
+                        .entry(record.call)
+                        .or_default()
+                        .push_back(record.clone());
+                }
+            }
         }
         Ok(Self {
-            feedback: Mutex::new(by_call),
-            last_served: Mutex::new(BTreeMap::new()),
-            current_call: AtomicU32::new(0),
-            sim: SimArm::new(config)?,
+            tape: Mutex::new(tape),
+            state: watch::Sender::new(first_state.unwrap_or_else(idle_state)),
         })
     }
 
-    /// Sets the call whose recorded feedback the next joint reads get.
-    pub fn set_call(&self, call: u32) {
-        self.current_call.store(call, Ordering::Relaxed);
+    /// The first driver call the recording could not answer, if any.
+    pub fn gap(&self) -> Option<Gap> {
+        self.tape
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .gap
+            .clone()
     }
+
+    /// The next recorded driver call of the call being replayed, if it is `op`; otherwise a
+    /// gap (kept) and the error the driver call answers.
+    fn take(&self, op: pb::RobotOp) -> Result<pb::RobotFeedback, DriverError> {
+        let call = current_replay_call();
+        let mut tape = self.tape.lock().unwrap_or_else(PoisonError::into_inner);
+        let asked = op_name(op as i32);
+        let what = match call {
+            None => format!("the robot was asked for {asked} outside any replayed call"),
+            Some(call) => match tape.calls.get_mut(&call) {
+                Some(queue) if queue.front().is_some_and(|f| f.op == op as i32) => {
+                    return Ok(queue.pop_front().unwrap_or_default());
+                }
+                Some(queue) if !queue.is_empty() => format!(
+                    "the robot was asked for {asked}; the recording has {} next",
+                    op_name(queue.front().map_or(0, |f| f.op))
+                ),
+                _ => format!("the robot was asked for {asked}; the recording has no more"),
+            },
+        };
+        let gap = Gap { call, what };
+        let error = DriverError::Protocol {
+            detail: format!("replay: {gap}"),
+        };
+        tape.gap.get_or_insert(gap);
+        Err(error)
+    }
+
+    /// `take` for a driver call that answers success or the recorded error.
+    fn outcome(&self, op: pb::RobotOp) -> Result<(), DriverError> {
+        let record = self.take(op)?;
+        match &record.error {
+            Some(error) => Err(recorded_error(error)),
+            None => Ok(()),
+        }
+    }
+
+    /// Whether the call being replayed has a recorded change next (then taken).
+    fn take_change(&self) -> bool {
+        let Some(call) = current_replay_call() else {
+            return false;
+        };
+        let mut tape = self.tape.lock().unwrap_or_else(PoisonError::into_inner);
+        match tape.calls.get_mut(&call) {
+            Some(queue)
+                if queue
+                    .front()
+                    .is_some_and(|f| f.op == pb::RobotOp::StateChanged as i32) =>
+            {
+                queue.pop_front();
+                true
+            }
+            _ => false,
+        }
+    }
+
+    fn progress_of(&self, call: u32, execution: u32) -> VecDeque<TimedProgress> {
+        self.tape
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .progress
+            .remove(&(call, execution))
+            .unwrap_or_default()
+    }
+}
+
+/// A recorded error (checked when the tape was read).
+fn recorded_error(error: &pb::RecordedDriverError) -> DriverError {
+    codec::error_from_wire(error).unwrap_or_else(|detail| DriverError::Protocol { detail })
 }
 
 #[async_trait]
 impl RobotDriver for RecordedRobot {
     async fn connect(&self) -> Result<(), DriverError> {
-        self.sim.connect().await
+        Ok(())
     }
 
     async fn disconnect(&self) -> Result<(), DriverError> {
-        self.sim.disconnect().await
+        Ok(())
     }
 
-    /// The recorded feedback of the current call, in order (the last one again once they are
-    /// used up); the simulated arm's state for a call that recorded none.
     async fn joint_state(&self) -> Result<JointState, DriverError> {
-        let call = self.current_call.load(Ordering::Relaxed);
-        let next = self
-            .feedback
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .get_mut(&call)
-            .and_then(VecDeque::pop_front);
-        let served = {
-            let mut last = self
-                .last_served
-                .lock()
-                .unwrap_or_else(PoisonError::into_inner);
-            match next {
-                Some(state) => {
-                    last.insert(call, state.clone());
-                    Some(state)
-                }
-                None => last.get(&call).cloned(),
-            }
-        };
-        if let Some(state) = served {
-            return Ok(state);
+        let record = self.take(pb::RobotOp::JointState)?;
+        match &record.error {
+            Some(error) => Err(recorded_error(error)),
+            None => Ok(codec::joints_from_wire(record.joints.as_ref())),
         }
-        self.sim.joint_state().await
     }
 
-    async fn execute(&self, trajectory: JointTrajectory) -> Result<ProgressStream, DriverError> {
-        self.sim.execute(trajectory).await
+    async fn execute(&self, _trajectory: JointTrajectory) -> Result<ProgressStream, DriverError> {
+        let record = self.take(pb::RobotOp::Execute)?;
+        if let Some(error) = &record.error {
+            return Err(recorded_error(error));
+        }
+        let events = self.progress_of(record.call, record.execution);
+        let (tx, rx) = mpsc::unbounded_channel();
+        let start = tokio::time::Instant::now();
+        tokio::spawn(async move {
+            for (event, offset) in events {
+                tokio::time::sleep_until(start + offset).await;
+                if tx.send(event).is_err() {
+                    return;
+                }
+            }
+        });
+        Ok(rx)
     }
 
     async fn stop(&self) -> Result<(), DriverError> {
-        self.sim.stop().await
+        self.outcome(pb::RobotOp::Stop)
     }
 
     async fn emergency_stop(&self) -> Result<(), DriverError> {
-        self.sim.emergency_stop().await
+        self.outcome(pb::RobotOp::EmergencyStop)
     }
 
     async fn clear_faults(&self) -> Result<(), DriverError> {
-        self.sim.clear_faults().await
+        self.outcome(pb::RobotOp::ClearFaults)
     }
 
-    async fn command_gripper(&self, position: f64) -> Result<(), DriverError> {
-        self.sim.command_gripper(position).await
+    async fn command_gripper(&self, _position: f64) -> Result<(), DriverError> {
+        self.outcome(pb::RobotOp::CommandGripper)
     }
 
     fn watch_state(&self) -> watch::Receiver<RobotState> {
-        self.sim.watch_state()
+        self.state.subscribe()
+    }
+
+    async fn snapshot(&self) -> RobotState {
+        match self.take(pb::RobotOp::Snapshot) {
+            Ok(record) => record
+                .state
+                .as_ref()
+                .and_then(|s| codec::state_from_wire(s).ok())
+                .unwrap_or_else(idle_state),
+            // The gap is kept and reported; the answer built on this state is not compared.
+            Err(error) => RobotState {
+                connection: ConnectionState::Disconnected {
+                    reason: error.to_string(),
+                },
+                ..idle_state()
+            },
+        }
+    }
+
+    async fn changed(&self, _watch: &mut watch::Receiver<RobotState>) -> bool {
+        if self.take_change() {
+            return true;
+        }
+        std::future::pending().await
+    }
+
+    async fn sync_protection_zones(&self, _zones: &[ProtectionZone]) -> Result<(), DriverError> {
+        self.outcome(pb::RobotOp::SyncProtectionZones)
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::*;
+    use holoplan_kortex::ProgressStatus;
 
-    fn feedback(call: u32, q0: f64) -> pb::RobotFeedback {
+    use super::*;
+    use crate::robot_tape::{
+        codec::{progress_to_wire, state_to_wire},
+        replaying,
+    };
+
+    fn joints_record(call: u32, q0: f64) -> pb::RobotFeedback {
         pb::RobotFeedback {
             call,
-            state: Some(pb::RobotState {
-                joints: Some(pb::JointState {
-                    names: vec![],
-                    positions_rad: vec![q0, 0.1, 0.2, -1.0, 0.0, 0.5, 0.0],
-                    velocities_rad_s: vec![0.0; 7],
-                }),
-                ..Default::default()
+            op: pb::RobotOp::JointState as i32,
+            joints: Some(pb::JointState {
+                names: vec![],
+                positions_rad: vec![q0, 0.1],
+                velocities_rad_s: vec![0.0; 2],
             }),
+            ..Default::default()
+        }
+    }
+
+    fn op(call: u32, op: pb::RobotOp) -> pb::RobotFeedback {
+        pb::RobotFeedback {
+            call,
+            op: op as i32,
+            ..Default::default()
+        }
+    }
+
+    fn progress(call: u32, seq: u32, offset_ms: u64, status: ProgressStatus) -> pb::RobotFeedback {
+        pb::RobotFeedback {
+            call,
+            op: pb::RobotOp::Progress as i32,
+            progress: Some(progress_to_wire(&Progress {
+                seq,
+                time_from_start_s: f64::from(seq) * 0.04,
+                fraction: f64::from(seq) / 2.0,
+                joints: JointState::default(),
+                status,
+            })),
+            offset_ns: offset_ms * 1_000_000,
+            ..Default::default()
         }
     }
 
     #[tokio::test]
-    async fn serves_each_calls_feedback_in_order_then_the_sim() {
-        let robot =
-            RecordedRobot::new(&[feedback(3, 0.5), feedback(3, 0.6), feedback(5, 0.7)]).unwrap();
-        robot.set_call(3);
-        assert_eq!(robot.joint_state().await.unwrap().positions_rad[0], 0.5);
-        assert_eq!(robot.joint_state().await.unwrap().positions_rad[0], 0.6);
-        assert_eq!(robot.joint_state().await.unwrap().positions_rad[0], 0.6);
-        robot.set_call(5);
-        assert_eq!(robot.joint_state().await.unwrap().positions_rad[0], 0.7);
-        // A call without feedback reads the simulated arm, which starts at the first feedback.
-        robot.set_call(9);
-        assert_eq!(robot.joint_state().await.unwrap().positions_rad[0], 0.5);
+    async fn each_call_gets_its_own_answers_in_order_whatever_runs_between() {
+        let robot = RecordedRobot::new(&[
+            joints_record(3, 0.5),
+            joints_record(5, 0.7),
+            joints_record(3, 0.6),
+        ])
+        .unwrap();
+        let q = |call| {
+            let robot = &robot;
+            replaying(call, async move {
+                robot.joint_state().await.unwrap().positions_rad[0]
+            })
+        };
+        assert_eq!(q(5).await.to_bits(), 0.7f64.to_bits());
+        assert_eq!(q(3).await.to_bits(), 0.5f64.to_bits());
+        assert_eq!(q(3).await.to_bits(), 0.6f64.to_bits());
+        assert!(robot.gap().is_none());
+    }
+
+    #[tokio::test]
+    async fn asking_for_what_was_not_recorded_is_a_gap_that_names_the_call() {
+        let robot = RecordedRobot::new(&[joints_record(3, 0.5)]).unwrap();
+        // Another operation than the one recorded next.
+        let stop = replaying(3, robot.stop()).await;
+        assert!(stop.is_err());
+        let gap = robot.gap().unwrap();
+        assert_eq!(gap.call, Some(3));
+        assert!(
+            gap.what.contains("stop") && gap.what.contains("joint_state"),
+            "{gap}"
+        );
+        // One too many, and outside any call: the first gap is the one kept.
+        assert!(replaying(9, robot.joint_state()).await.is_err());
+        assert!(robot.joint_state().await.is_err());
+        assert_eq!(robot.gap().unwrap().call, Some(3));
+    }
+
+    #[tokio::test]
+    async fn recorded_errors_and_states_are_served_as_recorded() {
+        let mut failed = op(4, pb::RobotOp::CommandGripper);
+        failed.error = Some(pb::RecordedDriverError {
+            class: "faulted".into(),
+            text: "robot faulted: emergency stop".into(),
+        });
+        let mut snapshot = op(4, pb::RobotOp::Snapshot);
+        let executing = RobotState {
+            arm: ArmState::Executing,
+            gripper: GripperState { position: 0.25 },
+            ..idle_state()
+        };
+        snapshot.state = Some(state_to_wire(&executing));
+        let robot = RecordedRobot::new(&[failed, snapshot]).unwrap();
+        let error = replaying(4, robot.command_gripper(1.0)).await.unwrap_err();
+        assert_eq!(error.class(), holoplan_kortex::ErrorClass::Faulted);
+        assert_eq!(error.to_string(), "robot faulted: emergency stop");
+        assert_eq!(replaying(4, robot.snapshot()).await, executing);
+        assert!(robot.gap().is_none());
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn progress_comes_at_its_recorded_offsets_per_motion() {
+        let mut second = op(6, pb::RobotOp::Execute);
+        second.execution = 1;
+        let mut late = progress(6, 0, 500, ProgressStatus::Done);
+        late.execution = 1;
+        let robot = RecordedRobot::new(&[
+            op(6, pb::RobotOp::Execute),
+            progress(6, 0, 0, ProgressStatus::Started),
+            progress(6, 1, 40, ProgressStatus::Done),
+            second,
+            late,
+        ])
+        .unwrap();
+        let trajectory = JointTrajectory { points: vec![] };
+        let mut first = replaying(6, robot.execute(trajectory.clone()))
+            .await
+            .unwrap();
+        let start = tokio::time::Instant::now();
+        assert_eq!(first.recv().await.unwrap().status, ProgressStatus::Started);
+        let done = first.recv().await.unwrap();
+        assert_eq!((done.seq, done.status), (1, ProgressStatus::Done));
+        assert_eq!(start.elapsed(), Duration::from_millis(40));
+        assert!(first.recv().await.is_none());
+        let mut next = replaying(6, robot.execute(trajectory)).await.unwrap();
+        let start = tokio::time::Instant::now();
+        assert_eq!(next.recv().await.unwrap().status, ProgressStatus::Done);
+        assert_eq!(start.elapsed(), Duration::from_millis(500));
+        assert!(robot.gap().is_none());
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn changes_are_served_as_recorded_then_none_come() {
+        let robot = RecordedRobot::new(&[
+            op(2, pb::RobotOp::StateChanged),
+            op(2, pb::RobotOp::StateChanged),
+        ])
+        .unwrap();
+        let mut watch = robot.watch_state();
+        replaying(2, async {
+            assert!(robot.changed(&mut watch).await);
+            assert!(robot.changed(&mut watch).await);
+            let more = tokio::time::timeout(Duration::from_secs(3600), robot.changed(&mut watch));
+            assert!(more.await.is_err(), "no recorded change is left");
+        })
+        .await;
+    }
+
+    #[test]
+    fn a_record_that_does_not_decode_is_refused_with_its_index() {
+        let mut bad = op(1, pb::RobotOp::Snapshot);
+        bad.state = Some(pb::RecordedRobotState {
+            connection: "sideways".into(),
+            ..Default::default()
+        });
+        let (index, why) = RecordedRobot::new(&[joints_record(1, 0.0), bad]).unwrap_err();
+        assert_eq!(index, 1);
+        assert!(why.contains("sideways"), "{why}");
     }
 }

@@ -175,8 +175,7 @@ pub(crate) async fn execute(
     let first_motion = program.steps.iter().find_map(Step::first_point);
     let mut approach = None;
     if let Some(first) = first_motion {
-        let measured =
-            crate::call::measured_joints(state, Some(session), sequence, "Execute").await?;
+        let measured = crate::call::measured_joints(state).await?;
         if let Some((joint, distance)) = checks::start_offset(&model, &measured, first)
             .filter(|(_, d)| *d > checks::START_TOLERANCE_RAD)
         {
@@ -217,7 +216,7 @@ pub(crate) async fn execute(
         }
     }
     if starts_with_gripper(&program, approach.is_some())
-        && state.robot.watch_state().borrow().arm == ArmState::Executing
+        && state.robot.snapshot().await.arm == ArmState::Executing
     {
         return Err(ServiceError::Aborted(
             "the robot is busy executing another trajectory".to_owned(),
@@ -277,7 +276,7 @@ pub(crate) async fn execute(
         stopped_for: None,
         last: pb::ExecuteProgress::default(),
     };
-    tokio::spawn(executor.run(program, first_stream, approach.is_some()));
+    crate::robot_tape::spawn(executor.run(program, first_stream, approach.is_some()));
     Ok(ProgressReceiver {
         inner: ReceiverStream::new(rx),
         client_left,
@@ -673,15 +672,6 @@ impl Executor {
         phase: Phase,
     ) -> Result<ProgressStream, ServiceError> {
         let joints = self.state.robot.joint_state().await.map_err(mid_way)?;
-        if let Some(recorder) = &self.recorder {
-            let mut snapshot = self.state.robot.watch_state().borrow().clone();
-            snapshot.joints = joints.clone();
-            recorder.robot_feedback(&crate::wire::robot::robot_state_to_wire(
-                &snapshot,
-                &self.names,
-                &self.state.config.robot.to_uri(),
-            ));
-        }
         let first = trajectory
             .points
             .first()
@@ -709,7 +699,7 @@ impl Executor {
     }
 
     async fn gripper(&mut self, position: f64, phase: Phase) -> Result<(), ServiceError> {
-        if self.state.robot.watch_state().borrow().arm == ArmState::Executing {
+        if self.state.robot.snapshot().await.arm == ArmState::Executing {
             return Err(ServiceError::Aborted(format!(
                 "{}: the robot is busy executing another trajectory",
                 describe(phase)

@@ -77,7 +77,7 @@ pub(crate) fn require_recording(session: &Session, rpc: &str) -> Result<(), Serv
 /// The robot's state now: the watched state with freshly measured joints when connected (the
 /// watch may lag a motion by one progress period).
 pub(crate) async fn read_robot_state(state: &ServerState) -> RobotState {
-    let mut snapshot = state.robot.watch_state().borrow().clone();
+    let mut snapshot = state.robot.snapshot().await;
     if snapshot.connection == ConnectionState::Connected
         && let Ok(joints) = state.robot.joint_state().await
     {
@@ -86,14 +86,11 @@ pub(crate) async fn read_robot_state(state: &ServerState) -> RobotState {
     snapshot
 }
 
-/// The robot's state now on the wire, named for the call's session, recorded as robot feedback
-/// of the call.
+/// The robot's state now on the wire, named for the call's session.
 async fn state_now(call: &RobotCall) -> pb::RobotState {
     let snapshot = read_robot_state(&call.state).await;
     let names = joint_names(call.session.as_deref(), snapshot.joints.positions_rad.len());
-    let wire = robot_state_to_wire(&snapshot, &names, &call.state.config.robot.to_uri());
-    call.record_feedback(&wire);
-    wire
+    robot_state_to_wire(&snapshot, &names, &call.state.config.robot.to_uri())
 }
 
 /// GetRobotState.
@@ -137,13 +134,16 @@ fn watch_stream(
     rate_hz: u32,
 ) -> ReceiverStream<Result<pb::RobotState, ServiceError>> {
     let (tx, rx) = mpsc::channel(4);
-    let mut watch = state.robot.watch_state();
+    let driver = state.robot.clone();
+    let mut watch = driver.watch_state();
     let robot = state.config.robot.to_uri();
     let period = Duration::from_secs(1) / rate_hz.max(1);
     let mut stopping = state.stopping.subscribe();
-    tokio::spawn(async move {
+    crate::robot_tape::spawn(async move {
         loop {
-            let snapshot = watch.borrow_and_update().clone();
+            // Seen before it is read, so that a change while it is sent is not missed.
+            watch.borrow_and_update();
+            let snapshot = driver.snapshot().await;
             let names = names
                 .clone()
                 .filter(|n| n.len() == snapshot.joints.positions_rad.len())
@@ -160,7 +160,7 @@ fn watch_stream(
                 _ = stopping.wait_for(|stop| *stop) => return,
             }
             tokio::select! {
-                changed = watch.changed() => if changed.is_err() { return },
+                changed = driver.changed(&mut watch) => if !changed { return },
                 () = tx.closed() => return,
                 _ = stopping.wait_for(|stop| *stop) => return,
             }
@@ -234,7 +234,7 @@ pub(crate) async fn stop(
     state
         .stop_epoch
         .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-    let was_moving = state.robot.watch_state().borrow().arm == ArmState::Executing;
+    let was_moving = state.robot.snapshot().await.arm == ArmState::Executing;
     state.robot.stop().await?;
     Ok(pb::StopResponse { was_moving })
 }
@@ -276,7 +276,7 @@ pub(crate) async fn command_gripper(
     let position = gripper_position(&FieldPath::root().field("command"), request.command)?;
     call.state.robot.command_gripper(position).await?;
     Ok(pb::CommandGripperResponse {
-        position: call.state.robot.watch_state().borrow().gripper.position,
+        position: call.state.robot.snapshot().await.gripper.position,
     })
 }
 

@@ -1,0 +1,496 @@
+//! Sessions with a Kortex arm replay bit for bit. Each scenario runs as live sessions against the
+//! project's Kortex-protocol simulator over TCP in real time (not a scripted robot, not a paused
+//! clock), each session with its own simulator speed and progress period (timing jitter between
+//! sessions, on top of the real scheduling jitter within one), and every session's recording is
+//! then replayed: all must be OK. A replay serves every robot answer from the recording, so a
+//! value taken from a live driver instead would differ from session to session; the last test
+//! alters one recorded robot answer and finds the replay reporting the difference it makes.
+//!
+//! `HOLOPLAN_KORTEX_SESSIONS` sets the sessions per scenario (default 20).
+//! `HOLOPLAN_WRITE_KORTEX_GOLDEN=DIR` makes `write_the_kortex_golden` (ignored by default) write
+//! `DIR/kortex_full.mcap`: the recipe of `recordings/kortex_full.mcap`.
+
+#[path = "support/mcap_rewrite.rs"]
+mod mcap_rewrite;
+mod support;
+
+use std::{future::Future, path::PathBuf, pin::Pin};
+
+use holoplan_kortex::{KortexSimConfig, SimArmConfig};
+use holoplan_proto::pb;
+use prost::Message;
+use support::{Client, TestSession, kortex::KortexCell, rise_from_home};
+use tokio_stream::StreamExt;
+use tonic::Code;
+
+/// How long the test's tool rise takes (s, trajectory time): within the Gen3's acceleration
+/// limits with the cosine time law.
+const RISE_S: f64 = 2.0;
+
+/// At most this many live sessions at once (each with its own simulator and server).
+const PARALLEL: usize = 4;
+
+fn sessions_per_scenario() -> usize {
+    std::env::var("HOLOPLAN_KORTEX_SESSIONS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20)
+}
+
+/// Session `i`'s simulator: real time scaled by 2 to 4, progress every 20 to 50 ms.
+fn jittered(i: usize) -> KortexSimConfig {
+    let speeds = [2.0, 2.5, 3.0, 3.5, 4.0];
+    let periods = [0.02, 0.03, 0.04, 0.05];
+    KortexSimConfig {
+        arm: SimArmConfig {
+            speed_factor: speeds[i % speeds.len()],
+            progress_period_s: periods[i % periods.len()],
+            ..SimArmConfig::default()
+        },
+        ..KortexSimConfig::default()
+    }
+}
+
+type Scenario = for<'a> fn(
+    &'a KortexCell,
+    &'a mut Client,
+    &'a TestSession,
+) -> Pin<Box<dyn Future<Output = ()> + Send + 'a>>;
+
+/// Runs one live session of `scenario` on a fresh cell; the path of its recording.
+async fn live_session(i: usize, scenario: Scenario) -> PathBuf {
+    let cell = KortexCell::start(jittered(i)).await;
+    let mut client = cell.server.client().await;
+    let session = TestSession::seeded(&mut client, 7_000 + i as u64).await;
+    scenario(&cell, &mut client, &session).await;
+    client.close_session(session.close()).await.unwrap();
+    let dir = cell.server.sessions_dir.path().to_owned();
+    let path = holoplan_recorder::session_file_path(&dir, &session.id).unwrap();
+    let kept = std::env::temp_dir().join(format!("holoplan-kortex-{}.mcap", session.id));
+    std::fs::copy(&path, &kept).unwrap();
+    cell.shutdown().await;
+    kept
+}
+
+/// Runs `scenario` as [`sessions_per_scenario`] live sessions, then replays every recording.
+async fn scenario_replays(name: &str, scenario: Scenario) {
+    let total = sessions_per_scenario();
+    let mut files = Vec::with_capacity(total);
+    for batch in (0..total).collect::<Vec<_>>().chunks(PARALLEL) {
+        let runs: Vec<_> = batch
+            .iter()
+            .map(|&i| tokio::spawn(live_session(i, scenario)))
+            .collect();
+        for run in runs {
+            files.push(run.await.unwrap());
+        }
+    }
+    for file in files {
+        let path = file.clone();
+        let report =
+            tokio::task::spawn_blocking(move || holoplan_server::replay::replay_file(&path))
+                .await
+                .unwrap();
+        let _ = std::fs::remove_file(&file);
+        match report {
+            Ok(report) => assert!(report.is_ok(), "{name}: {}: {report}", file.display()),
+            Err(e) => panic!("{name}: {}: {e}", file.display()),
+        }
+    }
+}
+
+/// Reads `stream` to its end: the items, and the error it ended with.
+async fn drain<T>(stream: &mut tonic::Streaming<T>) -> (Vec<T>, Option<tonic::Status>) {
+    let mut items = Vec::new();
+    loop {
+        match stream.next().await {
+            Some(Ok(item)) => items.push(item),
+            Some(Err(e)) => return (items, Some(e)),
+            None => return (items, None),
+        }
+    }
+}
+
+fn last_status(items: &[pb::ExecuteProgress]) -> Option<pb::ExecutionStatus> {
+    items.last().map(pb::ExecuteProgress::status)
+}
+
+fn robot_state(session: &TestSession) -> pb::GetRobotStateRequest {
+    pb::GetRobotStateRequest {
+        session_id: session.id.clone(),
+    }
+}
+
+/// A rise of 5 cm from the home tool pose over [`RISE_S`], solved from the measured joints.
+async fn solved_rise(client: &mut Client, session: &TestSession) -> pb::SolveIkResponse {
+    let solved = client
+        .solve_ik(session.solve(rise_from_home(0.05, RISE_S)))
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(solved.valid, "{:?}", solved.validation_errors);
+    solved
+}
+
+/// Plan, select, solve the selected candidate, execute it to DONE; a GetRobotState and a
+/// WatchRobot while it runs, a GetRobotState after.
+fn whole_flow<'a>(
+    _cell: &'a KortexCell,
+    client: &'a mut Client,
+    session: &'a TestSession,
+) -> Pin<Box<dyn Future<Output = ()> + Send + 'a>> {
+    Box::pin(async move {
+        let model = holoplan_server::state::gen3_robotiq_2f85();
+        let start = holoplan_proto::convert::pose_to_wire(
+            &model.tool_pose(model.home_rad()),
+            pb::Frame::Base,
+        );
+        let mut goal = start.clone();
+        if let Some(p) = goal.position_m.as_mut() {
+            p.y += 0.15;
+            p.z -= 0.05;
+        }
+        let plan = client
+            .plan_candidates(pb::PlanCandidatesRequest {
+                candidates: 2,
+                ..session.plan(start, goal)
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        let ok = plan
+            .candidates
+            .iter()
+            .find(|c| c.status == pb::CandidateStatus::Ok as i32)
+            .expect("an OK candidate");
+        client
+            .select_path(session.select(&ok.candidate_id))
+            .await
+            .unwrap();
+        let solved = client
+            .solve_ik(pb::SolveIkRequest {
+                session_id: session.id.clone(),
+                time_law: pb::TimeLaw::TimeOptimal as i32,
+                ..Default::default()
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert!(solved.valid, "{:?}", solved.validation_errors);
+        let mut progress = client
+            .execute(session.execute(&solved.trajectory_id))
+            .await
+            .unwrap()
+            .into_inner();
+        progress.next().await.unwrap().unwrap();
+        client.get_robot_state(robot_state(session)).await.unwrap();
+        let mut watch = client
+            .watch_robot(pb::WatchRobotRequest {
+                session_id: session.id.clone(),
+                max_rate_hz: 50,
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        for _ in 0..2 {
+            watch.next().await.unwrap().unwrap();
+        }
+        drop(watch);
+        let (items, error) = drain(&mut progress).await;
+        assert!(error.is_none(), "{error:?}");
+        assert_eq!(
+            last_status(&items),
+            Some(pb::ExecutionStatus::ExecutionDone)
+        );
+        client.get_robot_state(robot_state(session)).await.unwrap();
+    })
+}
+
+/// An execution stopped mid-way by Stop (naming the session).
+fn stopped_midway<'a>(
+    _cell: &'a KortexCell,
+    client: &'a mut Client,
+    session: &'a TestSession,
+) -> Pin<Box<dyn Future<Output = ()> + Send + 'a>> {
+    Box::pin(async move {
+        let solved = solved_rise(client, session).await;
+        let mut progress = client
+            .execute(session.execute(&solved.trajectory_id))
+            .await
+            .unwrap()
+            .into_inner();
+        for _ in 0..3 {
+            progress.next().await.unwrap().unwrap();
+        }
+        let stopped = client
+            .stop(pb::StopRequest {
+                session_id: session.id.clone(),
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert!(stopped.was_moving);
+        let (_, error) = drain(&mut progress).await;
+        assert_eq!(error.map(|e| e.code()), Some(Code::Aborted));
+        client.get_robot_state(robot_state(session)).await.unwrap();
+    })
+}
+
+/// An EmergencyStop mid-way (with an empty session id), then ClearFaults.
+fn emergency_stop_then_clear<'a>(
+    _cell: &'a KortexCell,
+    client: &'a mut Client,
+    session: &'a TestSession,
+) -> Pin<Box<dyn Future<Output = ()> + Send + 'a>> {
+    Box::pin(async move {
+        let solved = solved_rise(client, session).await;
+        let mut progress = client
+            .execute(session.execute(&solved.trajectory_id))
+            .await
+            .unwrap()
+            .into_inner();
+        for _ in 0..2 {
+            progress.next().await.unwrap().unwrap();
+        }
+        client
+            .emergency_stop(pb::EmergencyStopRequest::default())
+            .await
+            .unwrap();
+        let (_, error) = drain(&mut progress).await;
+        assert!(error.is_some());
+        let state = client.get_robot_state(robot_state(session)).await.unwrap();
+        assert!(state.into_inner().state.unwrap().faulted);
+        let cleared = client
+            .clear_faults(pb::ClearFaultsRequest {
+                session_id: session.id.clone(),
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert!(!cleared.state.unwrap().faulted);
+    })
+}
+
+/// A gripper command, then the state.
+fn gripper<'a>(
+    _cell: &'a KortexCell,
+    client: &'a mut Client,
+    session: &'a TestSession,
+) -> Pin<Box<dyn Future<Output = ()> + Send + 'a>> {
+    Box::pin(async move {
+        client
+            .command_gripper(pb::CommandGripperRequest {
+                session_id: session.id.clone(),
+                command: Some(pb::GripperCommand { position: 0.8 }),
+            })
+            .await
+            .unwrap();
+        client.get_robot_state(robot_state(session)).await.unwrap();
+    })
+}
+
+/// An automatic-mode program of 2 cycles: up, close the gripper, down, open it.
+fn automatic_two_cycles<'a>(
+    _cell: &'a KortexCell,
+    client: &'a mut Client,
+    session: &'a TestSession,
+) -> Pin<Box<dyn Future<Output = ()> + Send + 'a>> {
+    Box::pin(async move {
+        let up = solved_rise(client, session).await;
+        let top = up
+            .trajectory
+            .as_ref()
+            .and_then(|t| t.points.last())
+            .map(|p| p.positions_rad.clone())
+            .unwrap();
+        let rise = rise_from_home(0.05, RISE_S);
+        let end_s = rise.last().map_or(0.0, |p| p.time_s);
+        let descent: Vec<pb::TimedPose> = rise
+            .iter()
+            .rev()
+            .map(|p| pb::TimedPose {
+                time_s: end_s - p.time_s,
+                pose: p.pose.clone(),
+            })
+            .collect();
+        let down = client
+            .solve_ik(pb::SolveIkRequest {
+                start_joints_rad: top,
+                ..session.solve(descent)
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert!(down.valid, "{:?}", down.validation_errors);
+        let motion = |id: &str| pb::ProgramStep {
+            step: Some(pb::program_step::Step::TrajectoryId(id.to_owned())),
+        };
+        let grip = |position| pb::ProgramStep {
+            step: Some(pb::program_step::Step::Gripper(pb::GripperCommand {
+                position,
+            })),
+        };
+        let mut progress = client
+            .execute(pb::ExecuteRequest {
+                session_id: session.id.clone(),
+                confirm: true,
+                program: vec![
+                    motion(&up.trajectory_id),
+                    grip(1.0),
+                    motion(&down.trajectory_id),
+                    grip(0.0),
+                ],
+                cycles: 2,
+                ..Default::default()
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        let (items, error) = drain(&mut progress).await;
+        assert!(error.is_none(), "{error:?}");
+        assert_eq!(
+            last_status(&items),
+            Some(pb::ExecutionStatus::ExecutionDone)
+        );
+    })
+}
+
+/// The robot link drops mid-Execute: the execution ends, the server reconnects.
+fn link_dropped<'a>(
+    cell: &'a KortexCell,
+    client: &'a mut Client,
+    session: &'a TestSession,
+) -> Pin<Box<dyn Future<Output = ()> + Send + 'a>> {
+    Box::pin(async move {
+        let solved = solved_rise(client, session).await;
+        let mut progress = client
+            .execute(session.execute(&solved.trajectory_id))
+            .await
+            .unwrap()
+            .into_inner();
+        for _ in 0..2 {
+            progress.next().await.unwrap().unwrap();
+        }
+        cell.sim.drop_connections();
+        let (_, error) = drain(&mut progress).await;
+        assert!(error.is_some(), "the execution must not end well");
+        support::kortex::until_connected(client).await;
+        client.get_robot_state(robot_state(session)).await.unwrap();
+    })
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_whole_flow_replays() {
+    scenario_replays("whole flow", whole_flow).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stop_midway_replays() {
+    scenario_replays("stop mid-way", stopped_midway).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_emergency_stop_then_clear_faults_replays() {
+    scenario_replays("emergency stop", emergency_stop_then_clear).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_gripper_command_replays() {
+    scenario_replays("gripper", gripper).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_automatic_program_of_two_cycles_replays() {
+    scenario_replays("automatic", automatic_two_cycles).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_link_dropped_midway_replays() {
+    scenario_replays("link dropped", link_dropped).await;
+}
+
+/// A recorded robot answer altered in the file changes the replayed answer built on it: the
+/// replay takes it from the recording, not from any driver.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_replay_answers_from_the_recorded_robot_not_a_driver() {
+    let file = live_session(0, stopped_midway).await;
+    let original = std::fs::read(&file).unwrap();
+    let _ = std::fs::remove_file(&file);
+    // Every recorded state says the gripper is at 0.125: GetRobotState's answers must say so.
+    let mut altered = 0;
+    let bytes = mcap_rewrite::rewrite(&original, &mcap_rewrite::PLAIN, |topic, _, data| {
+        if topic != "/holoplan/robot/feedback" {
+            return data.to_vec();
+        }
+        let mut feedback = pb::RobotFeedback::decode(data).unwrap();
+        if let Some(state) = feedback.state.as_mut() {
+            state.gripper_position = 0.125;
+            altered += 1;
+        }
+        feedback.encode_to_vec()
+    });
+    assert!(altered > 0);
+    let report = tokio::task::spawn_blocking(move || holoplan_server::replay::replay_bytes(&bytes))
+        .await
+        .unwrap()
+        .unwrap();
+    let mismatch = report.first_mismatch().expect("the altered answer differs");
+    assert_eq!(mismatch.rpc, "GetRobotState", "{report}");
+    let difference = mismatch.difference.to_string();
+    assert!(
+        difference.contains("gripper_position") && difference.contains("0.125"),
+        "{report}"
+    );
+}
+
+/// A robot answer the recording lacks is a replay error naming the call, not a difference
+/// (and not an answer from some driver).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_robot_answer_missing_from_the_recording_is_an_error_naming_the_call() {
+    let file = live_session(1, gripper).await;
+    let original = std::fs::read(&file).unwrap();
+    let _ = std::fs::remove_file(&file);
+    // The gripper command's record now says it was a clear-faults.
+    let mut gripper_call = None;
+    let bytes = mcap_rewrite::rewrite(&original, &mcap_rewrite::PLAIN, |topic, _, data| {
+        if topic != "/holoplan/robot/feedback" {
+            return data.to_vec();
+        }
+        let mut feedback = pb::RobotFeedback::decode(data).unwrap();
+        if feedback.op == pb::RobotOp::CommandGripper as i32 {
+            feedback.op = pb::RobotOp::ClearFaults as i32;
+            gripper_call = Some(feedback.call);
+        }
+        feedback.encode_to_vec()
+    });
+    let gripper_call = gripper_call.expect("the gripper command is recorded");
+    let result = tokio::task::spawn_blocking(move || holoplan_server::replay::replay_bytes(&bytes))
+        .await
+        .unwrap();
+    match result {
+        Err(holoplan_server::replay::ReplayError::Unrecorded(gap)) => {
+            assert_eq!(gap.call, Some(gripper_call), "{gap}");
+            assert!(
+                gap.what.contains("command_gripper") && gap.what.contains("clear_faults"),
+                "{gap}"
+            );
+        }
+        other => panic!("expected an unrecorded robot answer, got {other:?}"),
+    }
+}
+
+/// Writes the golden Kortex session (`recordings/kortex_full.mcap`): `HOLOPLAN_WRITE_KORTEX_GOLDEN=
+/// recordings cargo test --test replay_kortex write_the_kortex_golden -- --ignored`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "writes the golden Kortex recording; run by hand (recordings/README.md)"]
+async fn write_the_kortex_golden() {
+    let dir = PathBuf::from(std::env::var("HOLOPLAN_WRITE_KORTEX_GOLDEN").unwrap());
+    let file = live_session(0, whole_flow).await;
+    let path = file.clone();
+    let report = tokio::task::spawn_blocking(move || holoplan_server::replay::replay_file(&path))
+        .await
+        .unwrap();
+    assert!(report.as_ref().is_ok_and(|r| r.is_ok()), "{report:?}");
+    std::fs::copy(&file, dir.join("kortex_full.mcap")).unwrap();
+    let _ = std::fs::remove_file(&file);
+}
