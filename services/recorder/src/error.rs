@@ -151,6 +151,29 @@ pub enum RecorderError {
     },
 }
 
+impl RecorderError {
+    /// Whether the file system ran out of room for the recording (no space, the process's
+    /// file-size limit, a disk quota), anywhere in the error's sources: the operator's
+    /// problem to solve, not a bug.
+    pub fn is_out_of_space(&self) -> bool {
+        let mut next: Option<&(dyn std::error::Error + 'static)> = Some(self);
+        while let Some(error) = next {
+            if let Some(io) = error.downcast_ref::<std::io::Error>()
+                && matches!(
+                    io.kind(),
+                    std::io::ErrorKind::StorageFull
+                        | std::io::ErrorKind::FileTooLarge
+                        | std::io::ErrorKind::QuotaExceeded
+                )
+            {
+                return true;
+            }
+            next = error.source();
+        }
+        false
+    }
+}
+
 /// An error with its sources (mcap's I/O error keeps the OS error only as its source).
 pub(crate) fn error_chain(error: &dyn std::error::Error) -> String {
     let mut text = error.to_string();

@@ -281,8 +281,15 @@ impl Recorder<BufWriter<File>> {
         let path = session_file_path(dir, &metadata.session_id)?;
         std::fs::create_dir_all(dir)?;
         let file = File::create_new(&path)?;
-        let recorder = Self::spawn(BufWriter::new(file), schemas, metadata, options)?;
-        Ok((recorder, path))
+        match Self::spawn(BufWriter::new(file), schemas, metadata, options) {
+            Ok(recorder) => Ok((recorder, path)),
+            Err(e) => {
+                // The file is ours (create_new) and holds no session: a recording that never
+                // started (a full disk, say) leaves nothing behind.
+                let _ = std::fs::remove_file(&path);
+                Err(e)
+            }
+        }
     }
 }
 

@@ -62,6 +62,17 @@ pub enum ServiceError {
         /// The quota.
         quota_bytes: u64,
     },
+    /// The sessions directory's file system has no room for a new recording.
+    #[error(
+        "sessions directory {dir:?} is out of space ({reason}); free some space or move old \
+         recordings away"
+    )]
+    SessionsDiskFull {
+        /// The directory's last path component.
+        dir: String,
+        /// The file system's answer.
+        reason: String,
+    },
     /// A robot-moving RPC without the right operator token.
     #[error("{0}")]
     Unauthenticated(String),
@@ -114,7 +125,9 @@ impl ServiceError {
             Self::FailedPrecondition { .. } => Code::FailedPrecondition,
             Self::Aborted(_) => Code::Aborted,
             Self::Unavailable(_) => Code::Unavailable,
-            Self::ResourceExhausted { .. } | Self::SessionsQuota { .. } => Code::ResourceExhausted,
+            Self::ResourceExhausted { .. }
+            | Self::SessionsQuota { .. }
+            | Self::SessionsDiskFull { .. } => Code::ResourceExhausted,
             Self::Unauthenticated(_) => Code::Unauthenticated,
             Self::DeadlineExceeded(_) => Code::DeadlineExceeded,
             Self::Internal(_) => Code::Internal,
@@ -283,6 +296,21 @@ mod tests {
         });
         assert_eq!(s.code(), Code::ResourceExhausted);
         assert!(s.message().contains("64"));
+    }
+
+    #[test]
+    fn sessions_disk_full_row() {
+        let s = status(ServiceError::SessionsDiskFull {
+            dir: "sessions".into(),
+            reason: "No space left on device (os error 28)".into(),
+        });
+        assert_eq!(s.code(), Code::ResourceExhausted);
+        assert!(
+            s.message().contains("\"sessions\" is out of space")
+                && s.message().contains("os error 28"),
+            "{}",
+            s.message()
+        );
     }
 
     #[test]

@@ -105,8 +105,24 @@ impl SessionRecording {
         };
         let schemas = SessionSchemas::holoplan_v1(pb::FILE_DESCRIPTOR_SET);
         let (recorder, path) =
-            Recorder::create_in_dir(&config.sessions_dir, &schemas, &metadata, options)
-                .map_err(|e| internal(&e))?;
+            Recorder::create_in_dir(&config.sessions_dir, &schemas, &metadata, options).map_err(
+                |e| {
+                    // A full disk is the operator's to fix (RESOURCE_EXHAUSTED, like the quota),
+                    // not a bug; the directory is named by its last component only.
+                    if e.is_out_of_space() {
+                        tracing::error!(dir = %config.sessions_dir.display(), "{e}");
+                        ServiceError::SessionsDiskFull {
+                            dir: config.sessions_dir.file_name().map_or_else(
+                                || ".".to_owned(),
+                                |n| n.to_string_lossy().into_owned(),
+                            ),
+                            reason: e.to_string(),
+                        }
+                    } else {
+                        internal(&e)
+                    }
+                },
+            )?;
         Ok(Self {
             handle: recorder.handle(),
             recorder: Arc::new(Mutex::new(Some(recorder))),
