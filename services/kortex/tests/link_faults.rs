@@ -1,6 +1,7 @@
 //! The Kortex client against the Kortex-protocol simulator with faults injected: a robot that
 //! never sends ACTION_END, one that stops reading its socket, an oversized frame header, a
-//! notification flood and a reconnect after an emergency stop. Over real TCP on 127.0.0.1
+//! notification flood, a reconnect after an emergency stop, and an ExecuteWaypointTrajectory
+//! whose answer is lost (the motion started; the client cannot know). Over real TCP on 127.0.0.1
 //! under tokio's paused clock, so timeouts run on virtual time and the tests are fast.
 
 use std::net::SocketAddr;
@@ -277,6 +278,85 @@ async fn emergency_stop_latch_survives_a_reconnect() {
     driver.clear_faults().await.unwrap();
     let events = collect(driver.execute(trajectory).await.unwrap()).await;
     assert_eq!(events.last().unwrap().status, ProgressStatus::Done);
+}
+
+/// ExecuteWaypointTrajectory's answer is lost after the robot started moving: the request
+/// times out, its outcome is unknown, and the client sends Stop before it reports the error
+/// (a robot left moving by a call that "failed" is the worst outcome).
+#[tokio::test(start_paused = true)]
+async fn an_execute_whose_answer_is_lost_is_followed_by_stop() {
+    // Quarter speed: the 1.5 s move takes 6 s, far longer than the 300 ms request timeout.
+    let h = start_sim(SimArmConfig {
+        speed_factor: 0.25,
+        ..SimArmConfig::default()
+    })
+    .await;
+    let driver = connected(KortexConfig {
+        rpc_timeout: Duration::from_millis(300),
+        ..config(&h)
+    })
+    .await;
+    h.sim.set_execute_answer(false);
+    let trajectory = move_from_here(&driver).await;
+    let executing = {
+        let driver = driver.clone();
+        let trajectory = trajectory.clone();
+        tokio::spawn(async move { driver.execute(trajectory).await })
+    };
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    assert!(h.sim.arm().is_executing(), "the robot started the motion");
+    let result = timeout(BOUND, executing).await.unwrap().unwrap();
+    assert!(
+        matches!(result, Err(DriverError::Timeout { .. })),
+        "{:?}",
+        result.map(drop)
+    );
+    assert!(!h.sim.arm().is_executing(), "the robot was left moving");
+    // Not left busy: with answers again, the next motion runs to its end.
+    h.sim.set_execute_answer(true);
+    let again = move_from_here(&driver).await;
+    let events = collect(driver.execute(again).await.unwrap()).await;
+    assert_eq!(events.last().unwrap().status, ProgressStatus::Done);
+}
+
+/// The same with the link lost before the answer: the Stop cannot go out on that link, so it
+/// goes out first thing on the next one. The robot's own inactivity stop is a minute away,
+/// so only the client's Stop can have stopped it.
+#[tokio::test(start_paused = true)]
+async fn an_execute_whose_answer_is_lost_with_the_link_is_stopped_on_reconnect() {
+    let h = start_sim(SimArmConfig {
+        speed_factor: 0.25,
+        ..SimArmConfig::default()
+    })
+    .await;
+    let driver = connected(KortexConfig {
+        connection_inactivity_timeout_ms: 60_000,
+        ..config(&h)
+    })
+    .await;
+    h.sim.set_execute_answer(false);
+    let trajectory = move_from_here(&driver).await;
+    let executing = {
+        let driver = driver.clone();
+        tokio::spawn(async move { driver.execute(trajectory).await })
+    };
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    assert!(h.sim.arm().is_executing(), "the robot started the motion");
+    h.sim.drop_connections();
+    let result = timeout(BOUND, executing).await.unwrap().unwrap();
+    assert!(
+        matches!(result, Err(DriverError::Disconnected { .. })),
+        "{:?}",
+        result.map(drop)
+    );
+    wait_disconnected(&driver).await;
+    assert!(h.sim.arm().is_executing(), "nothing reached the robot yet");
+    h.sim.set_execute_answer(true);
+    timeout(BOUND, driver.connect()).await.unwrap().unwrap();
+    assert!(
+        !h.sim.arm().is_executing(),
+        "reconnect did not stop the arm"
+    );
 }
 
 /// A failed connect names neither the robot's address nor the credentials.

@@ -287,6 +287,10 @@ impl Conn {
                 )),
             }
         };
+        if header.uid == EXECUTE_WAYPOINTS && !self.shared.control.borrow().answer_execute {
+            // The motion started (or was refused); the client never hears which.
+            return ControlFlow::Continue(());
+        }
         let session = self.session.as_ref().map_or(0, |s| s.id);
         let bytes = match answer {
             Ok(body) => wire::frame_bytes(

@@ -94,6 +94,8 @@ pub(crate) struct Control {
     pub(crate) reading: bool,
     /// When false, motions end without their ACTION_END notification.
     pub(crate) action_end: bool,
+    /// When false, ExecuteWaypointTrajectory starts the motion but its answer is never sent.
+    pub(crate) answer_execute: bool,
 }
 
 /// A one-off write a test injects into every open connection.
@@ -147,6 +149,7 @@ impl KortexSim {
             responsive: true,
             reading: true,
             action_end: true,
+            answer_execute: true,
         });
         let (notifications, _) = broadcast::channel(1024);
         let (injections, _) = broadcast::channel(16);
@@ -198,6 +201,15 @@ impl KortexSim {
         self.shared
             .control
             .send_modify(|c| c.action_end = action_end);
+    }
+
+    /// When `false`, ExecuteWaypointTrajectory starts the motion and its answer is lost (a
+    /// reply dropped on the way, a controller that hangs right after acting): the client
+    /// cannot know that the robot moves.
+    pub fn set_execute_answer(&self, answer: bool) {
+        self.shared
+            .control
+            .send_modify(|c| c.answer_execute = answer);
     }
 
     /// Writes, to every open connection, a frame prefix announcing a `length`-byte frame (and
