@@ -9,21 +9,18 @@
 //! calls failed (must be none). Run with `cargo bench --bench stop_under_load` (add
 //! `-- --rounds N --calls N --poses N`). Goals from issue 16: Stop answered within 50 ms p99,
 //! the arm commanded to stop within 10 ms of the call arriving.
-// Measuring wall-clock latency is the point of a bench; no result depends on it.
-#![allow(clippy::disallowed_types, clippy::disallowed_methods, missing_docs)]
+#![allow(missing_docs)]
 
 #[path = "../tests/support/mod.rs"]
 mod support;
 
-use std::{
-    sync::{Arc, atomic::Ordering},
-    time::{Duration, Instant},
-};
+use std::{sync::Arc, time::Duration};
 
 use holoplan_kortex::{RobotDriver, SimArm, SimArmConfig};
-use holoplan_proto::pb;
-use support::{TestServer, TestSession, load::CpuLoad};
-use tokio_stream::StreamExt;
+use support::{
+    TestServer,
+    load::{percentile, stop_rounds},
+};
 
 struct Options {
     rounds: usize,
@@ -56,11 +53,6 @@ fn options() -> Options {
     o
 }
 
-fn percentile(sorted: &[Duration], p: f64) -> Duration {
-    let rank = ((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
-    sorted[rank - 1]
-}
-
 async fn run(o: &Options) {
     let arm = SimArm::new(SimArmConfig::default()).unwrap();
     let server = TestServer::start_with_robot(
@@ -68,88 +60,34 @@ async fn run(o: &Options) {
         Arc::new(arm.clone()) as Arc<dyn RobotDriver>,
     )
     .await;
-    let mut control = server.client().await;
-    let session = TestSession::seeded(&mut control, 81).await;
-    let model = holoplan_server::state::gen3_robotiq_2f85();
-    let home = model.home_rad().to_vec();
-    // Up 10 cm and back, 10 s each: each round starts one (an approach move first when a
-    // stop left the arm elsewhere) and stops it after 300 ms.
-    let up = control
-        .solve_ik(session.solve(support::tool_rise(&home, 0.10, 10.0)))
-        .await
-        .unwrap()
-        .into_inner();
-    assert!(up.valid, "{:?}", up.validation_errors);
-    let load = CpuLoad::start(&server, o.calls, o.poses).await;
-    tokio::time::sleep(Duration::from_millis(500)).await;
-    let load_started = Instant::now();
-    let answered_before = load.answered.load(Ordering::Relaxed);
-
-    let mut operator = server.client().await;
-    let (mut round_trips, mut standstills) = (Vec::new(), Vec::new());
-    let mut failed_stops = 0usize;
-    for _ in 0..o.rounds {
-        let request = pb::ExecuteRequest {
-            approach: true,
-            ..session.execute(&up.trajectory_id)
-        };
-        // The 128-call limit is full: retry a shed Execute (Stop never needs to).
-        let mut progress = loop {
-            match control.execute(request.clone()).await {
-                Ok(stream) => break stream.into_inner(),
-                Err(e) if e.code() == tonic::Code::ResourceExhausted => {
-                    tokio::time::sleep(Duration::from_millis(5)).await;
-                }
-                Err(e) => panic!("Execute: {e}"),
-            }
-        };
-        progress.next().await.unwrap().unwrap();
-        tokio::time::sleep(Duration::from_millis(300)).await;
-        let asked = Instant::now();
-        match operator.stop(pb::StopRequest::default()).await {
-            Ok(_) => round_trips.push(asked.elapsed()),
-            Err(e) => {
-                failed_stops += 1;
-                eprintln!("Stop failed: {e}");
-            }
-        }
-        while arm.is_executing() {
-            tokio::time::sleep(Duration::from_micros(200)).await;
-        }
-        standstills.push(asked.elapsed());
-        while progress.next().await.is_some() {}
-    }
-    let held_s = load_started.elapsed().as_secs_f64();
-    let load_calls = load.answered.load(Ordering::Relaxed) - answered_before;
-    load.stop().await;
+    let figures = stop_rounds(&server, &arm, o.calls, o.poses, o.rounds).await;
     server.shutdown().await;
 
-    round_trips.sort();
-    standstills.sort();
     let ms = |d: Duration| d.as_secs_f64() * 1e3;
     println!(
         "stop_under_load: {} rounds, {} SolveIK calls of {} unreachable poses in flight",
         o.rounds, o.calls, o.poses
     );
+    let (round_trips, standstills) = (&figures.round_trips, &figures.standstills);
     if !round_trips.is_empty() {
         println!(
             "  Stop round trip      p50 {:8.2} ms  p99 {:8.2} ms  max {:8.2} ms",
-            ms(percentile(&round_trips, 0.5)),
-            ms(percentile(&round_trips, 0.99)),
+            ms(percentile(round_trips, 0.5)),
+            ms(percentile(round_trips, 0.99)),
             ms(*round_trips.last().unwrap())
         );
     }
     println!(
         "  call to standstill   p50 {:8.2} ms  p99 {:8.2} ms  max {:8.2} ms",
-        ms(percentile(&standstills, 0.5)),
-        ms(percentile(&standstills, 0.99)),
+        ms(percentile(standstills, 0.5)),
+        ms(percentile(standstills, 0.99)),
         ms(*standstills.last().unwrap())
     );
     println!(
-        "  load held            {:.1} SolveIK calls/s answered (shed ones included) over {held_s:.1} s",
-        load_calls as f64 / held_s
+        "  load held            {:.1} SolveIK calls/s answered (shed ones included) over {:.1} s",
+        figures.load_calls_per_s, figures.held_s
     );
-    println!("  Stop calls failed    {failed_stops}");
+    println!("  Stop calls failed    {}", figures.failed_stops);
 }
 
 fn main() {

@@ -15,7 +15,10 @@ use holoplan_proto::pb::{self, holo_plan_server::HoloPlan};
 use holoplan_server::{Config, HoloPlanService, ServerState};
 use proptest::prelude::*;
 use prost::Message;
-use support::home_oriented_pose;
+use support::{
+    corpus::{RPCS, Rpc, mutate},
+    home_oriented_pose, raw,
+};
 use tonic::{Code, Request, Status};
 use tonic_types::StatusExt;
 
@@ -191,198 +194,6 @@ fn run_rpc(rpc: Rpc, bytes: &[u8]) -> Result<(), TestCaseError> {
     judge(rpc.name(), result)
 }
 
-#[derive(Debug, Clone, Copy)]
-enum Rpc {
-    CreateSession,
-    UpdateScene,
-    PlanCandidates,
-    SolveIk,
-    ReportHologramMotion,
-    Calibrate,
-    ReportAccuracy,
-    SelectPath,
-    Preview,
-    Execute,
-    CommandGripper,
-}
-
-const RPCS: [Rpc; 11] = [
-    Rpc::CreateSession,
-    Rpc::UpdateScene,
-    Rpc::PlanCandidates,
-    Rpc::SolveIk,
-    Rpc::ReportHologramMotion,
-    Rpc::Calibrate,
-    Rpc::ReportAccuracy,
-    Rpc::SelectPath,
-    Rpc::Preview,
-    Rpc::Execute,
-    Rpc::CommandGripper,
-];
-
-impl Rpc {
-    fn name(self) -> &'static str {
-        match self {
-            Self::CreateSession => "CreateSession",
-            Self::UpdateScene => "UpdateScene",
-            Self::PlanCandidates => "PlanCandidates",
-            Self::SolveIk => "SolveIK",
-            Self::ReportHologramMotion => "ReportHologramMotion",
-            Self::Calibrate => "Calibrate",
-            Self::ReportAccuracy => "ReportAccuracy",
-            Self::SelectPath => "SelectPath",
-            Self::Preview => "Preview",
-            Self::Execute => "Execute",
-            Self::CommandGripper => "CommandGripper",
-        }
-    }
-
-    /// A valid request of this RPC, encoded: the starting point for mutations, so that they
-    /// reach validation past the first missing field.
-    fn seed_bytes(self) -> Vec<u8> {
-        let v = |x, y, z| Some(pb::Vector3 { x, y, z });
-        let session_id = "s".to_owned();
-        match self {
-            Self::CreateSession => pb::CreateSessionRequest {
-                label: "fuzz".into(),
-                seed: Some(7),
-                handedness: pb::Handedness::UnityLeftHanded as i32,
-                motion_threshold_m: Some(0.02),
-                ..Default::default()
-            }
-            .encode_to_vec(),
-            Self::UpdateScene => pb::UpdateSceneRequest {
-                session_id,
-                scene: Some(scene()),
-            }
-            .encode_to_vec(),
-            Self::PlanCandidates => pb::PlanCandidatesRequest {
-                session_id,
-                start: Some(home_oriented_pose(0.45, -0.2, 0.35)),
-                goal: Some(home_oriented_pose(0.45, 0.2, 0.35)),
-                scene: Some(scene()),
-                candidates: 2,
-                iterations: 60,
-                seed: Some(1),
-                ..Default::default()
-            }
-            .encode_to_vec(),
-            Self::SolveIk => pb::SolveIkRequest {
-                session_id,
-                poses: (0..3)
-                    .map(|k| pb::TimedPose {
-                        time_s: 0.2 * f64::from(k),
-                        pose: Some(home_oriented_pose(0.45, 0.05 * f64::from(k), 0.35)),
-                    })
-                    .collect(),
-                ..Default::default()
-            }
-            .encode_to_vec(),
-            Self::ReportHologramMotion => pb::ReportHologramMotionRequest {
-                session_id,
-                frames: vec![pb::HologramFrame {
-                    time_s: 0.1,
-                    paths: vec![pb::PathHolograms {
-                        candidate_id: "plan-1.c0".into(),
-                        positions_m: vec![pb::Vector3 {
-                            x: 0.4,
-                            y: 0.0,
-                            z: 0.3,
-                        }],
-                    }],
-                }],
-            }
-            .encode_to_vec(),
-            Self::Calibrate => pb::CalibrateRequest {
-                session_id,
-                point_pairs: (0..4)
-                    .map(|k| {
-                        let k = f64::from(k);
-                        pb::CalibrationPointPair {
-                            world_m: v(k, 1.0 - k, 0.5 * k),
-                            base_m: v(k, 1.0 - k, 0.5 * k),
-                            ..Default::default()
-                        }
-                    })
-                    .collect(),
-                ..Default::default()
-            }
-            .encode_to_vec(),
-            Self::ReportAccuracy => pb::ReportAccuracyRequest {
-                session_id,
-                ..Default::default()
-            }
-            .encode_to_vec(),
-            Self::SelectPath => pb::SelectPathRequest {
-                session_id,
-                candidate_id: "plan-1.c0".into(),
-            }
-            .encode_to_vec(),
-            Self::Preview => pb::PreviewRequest {
-                session_id,
-                source: Some(pb::preview_request::Source::CandidateId("plan-1.c0".into())),
-                samples: 50,
-            }
-            .encode_to_vec(),
-            Self::Execute => pb::ExecuteRequest {
-                session_id,
-                trajectory_id: "traj-1".into(),
-                confirm: true,
-                cycles: 2,
-                ..Default::default()
-            }
-            .encode_to_vec(),
-            Self::CommandGripper => pb::CommandGripperRequest {
-                session_id,
-                ..Default::default()
-            }
-            .encode_to_vec(),
-        }
-    }
-}
-
-fn scene() -> pb::Scene {
-    pb::Scene {
-        obstacles: vec![pb::Obstacle {
-            id: "box".into(),
-            pose: Some(home_oriented_pose(0.5, 0.0, 0.35)),
-            shape: Some(pb::obstacle::Shape::Box(pb::Box {
-                half_extents: Some(pb::Vector3 {
-                    x: 0.03,
-                    y: 0.03,
-                    z: 0.08,
-                }),
-            })),
-        }],
-        ..Default::default()
-    }
-}
-
-/// `bytes` with byte edits applied (mostly overwrites, which keep protobuf's lengths intact so
-/// that the request still decodes, with odd values; sometimes an insert or a delete), then cut
-/// at `cut`.
-fn mutate(mut bytes: Vec<u8>, edits: &[(usize, u8, u8)], cut: Option<usize>) -> Vec<u8> {
-    for &(at, kind, value) in edits {
-        let at = if bytes.is_empty() {
-            0
-        } else {
-            at % (bytes.len() + 1)
-        };
-        match kind % 10 {
-            0..8 if at < bytes.len() => bytes[at] = value,
-            8 => bytes.insert(at, value),
-            _ if at < bytes.len() => {
-                bytes.remove(at);
-            }
-            _ => bytes.push(value),
-        }
-    }
-    if let Some(cut) = cut {
-        bytes.truncate(cut);
-    }
-    bytes
-}
-
 /// Mostly plausible coordinates (so plans run), sometimes anything (NaN, infinities, huge).
 fn coordinate() -> impl Strategy<Value = f64> {
     prop_oneof![
@@ -452,65 +263,14 @@ proptest! {
     }
 }
 
-/// Bytes in, bytes out: lets a real client send what no generated client would.
-#[derive(Debug, Clone, Copy, Default)]
-struct RawCodec;
-
-struct RawEncoder;
-struct RawDecoder;
-
-impl tonic::codec::Encoder for RawEncoder {
-    type Item = bytes::Bytes;
-    type Error = Status;
-    fn encode(
-        &mut self,
-        item: bytes::Bytes,
-        dst: &mut tonic::codec::EncodeBuf<'_>,
-    ) -> Result<(), Status> {
-        bytes::BufMut::put_slice(dst, &item);
-        Ok(())
-    }
-}
-
-impl tonic::codec::Decoder for RawDecoder {
-    type Item = bytes::Bytes;
-    type Error = Status;
-    fn decode(
-        &mut self,
-        src: &mut tonic::codec::DecodeBuf<'_>,
-    ) -> Result<Option<bytes::Bytes>, Status> {
-        let len = bytes::Buf::remaining(src);
-        Ok(Some(bytes::Buf::copy_to_bytes(src, len)))
-    }
-}
-
-impl tonic::codec::Codec for RawCodec {
-    type Encode = bytes::Bytes;
-    type Decode = bytes::Bytes;
-    type Encoder = RawEncoder;
-    type Decoder = RawDecoder;
-    fn encoder(&mut self) -> RawEncoder {
-        RawEncoder
-    }
-    fn decoder(&mut self) -> RawDecoder {
-        RawDecoder
-    }
-}
-
 /// Sends `bytes` as the request of unary `rpc` and returns the refusal.
 async fn raw_unary(
     channel: &tonic::transport::Channel,
     rpc: &'static str,
     bytes: Vec<u8>,
 ) -> Status {
-    let mut grpc = tonic::client::Grpc::new(channel.clone());
-    grpc.ready().await.unwrap();
-    let path = http::uri::PathAndQuery::try_from(format!("/holoplan.v1.HoloPlan/{rpc}")).unwrap();
-    match grpc
-        .unary(Request::new(bytes::Bytes::from(bytes)), path, RawCodec)
-        .await
-    {
-        Ok(response) => panic!("{rpc} accepted {:?}", response.into_inner()),
+    match raw::unary(channel, rpc, bytes).await {
+        Ok(response) => panic!("{rpc} accepted {response:?}"),
         Err(status) => status,
     }
 }
@@ -521,14 +281,8 @@ async fn raw_stream(
     rpc: &'static str,
     bytes: Vec<u8>,
 ) -> Status {
-    let mut grpc = tonic::client::Grpc::new(channel.clone());
-    grpc.ready().await.unwrap();
-    let path = http::uri::PathAndQuery::try_from(format!("/holoplan.v1.HoloPlan/{rpc}")).unwrap();
-    match grpc
-        .server_streaming(Request::new(bytes::Bytes::from(bytes)), path, RawCodec)
-        .await
-    {
-        Ok(_) => panic!("{rpc} accepted its request"),
+    match raw::server_streaming(channel, rpc, bytes).await {
+        Ok(()) => panic!("{rpc} accepted its request"),
         Err(status) => status,
     }
 }

@@ -8,121 +8,18 @@
 
 mod support;
 
-use std::{
-    net::SocketAddr,
-    path::{Path, PathBuf},
-    process::{Child, Command, Stdio},
-    time::Duration,
-};
+use std::{process::Command, time::Duration};
 
-use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
-use support::{Client, TestSession};
-use tokio::time::Instant;
+use holoplan_proto::pb;
+use support::{
+    TestSession,
+    process::{ServeProcess, inspect},
+};
 use tokio_stream::StreamExt;
-use tonic::{Code, transport::Channel};
+use tonic::Code;
 
 /// One generous bound per test, so a hang fails instead of blocking CI.
 const BOUND: Duration = Duration::from_secs(120);
-
-/// `holoplan serve` on a free loopback port, recording into its own directory.
-struct ServeProcess {
-    child: Child,
-    addr: SocketAddr,
-    sessions_dir: tempfile::TempDir,
-}
-
-impl ServeProcess {
-    fn start() -> Self {
-        // A port the kernel just handed out and took back: free for the child to bind.
-        let addr = std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap();
-        let sessions_dir = tempfile::tempdir().unwrap();
-        let child = Command::new(env!("CARGO_BIN_EXE_holoplan"))
-            .args(["serve", "--listen", &addr.to_string(), "--sessions-dir"])
-            .arg(sessions_dir.path())
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::null())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("holoplan serve starts");
-        Self {
-            child,
-            addr,
-            sessions_dir,
-        }
-    }
-
-    async fn client(&self) -> Client {
-        let deadline = Instant::now() + Duration::from_secs(60);
-        loop {
-            match Channel::from_shared(format!("http://{}", self.addr))
-                .unwrap()
-                .connect()
-                .await
-            {
-                Ok(channel) => return HoloPlanClient::new(channel),
-                Err(e) if Instant::now() < deadline => {
-                    let _ = e;
-                    tokio::time::sleep(Duration::from_millis(50)).await;
-                }
-                Err(e) => panic!("holoplan serve did not come up: {e}"),
-            }
-        }
-    }
-
-    fn signal(&self, signal: &str) {
-        let status = Command::new("kill")
-            .args([signal, &self.child.id().to_string()])
-            .status()
-            .unwrap();
-        assert!(status.success(), "kill {signal}");
-    }
-
-    /// Waits (bounded) for the process to end; its exit status.
-    async fn wait(&mut self) -> std::process::ExitStatus {
-        let deadline = Instant::now() + Duration::from_secs(30);
-        loop {
-            if let Some(status) = self.child.try_wait().unwrap() {
-                return status;
-            }
-            assert!(Instant::now() < deadline, "the server did not exit");
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
-    }
-
-    fn recording(&self) -> PathBuf {
-        let files: Vec<PathBuf> = std::fs::read_dir(self.sessions_dir.path())
-            .unwrap()
-            .map(|e| e.unwrap().path())
-            .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-            .collect();
-        assert_eq!(files.len(), 1, "{files:?}");
-        files[0].clone()
-    }
-}
-
-impl Drop for ServeProcess {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn inspect(file: &Path) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_holoplan"))
-        .arg("inspect")
-        .arg(file)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "holoplan inspect failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_while_the_arm_moves_stops_it_and_finishes_the_recording() {
@@ -236,3 +133,4 @@ print(n)
     .await
     .expect("the SIGKILL test finished within its bound");
 }
+

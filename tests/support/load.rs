@@ -78,3 +78,97 @@ impl Drop for CpuLoad {
         }
     }
 }
+
+/// What [`stop_rounds`] measured.
+#[derive(Debug, Default)]
+pub struct StopFigures {
+    /// Each Stop's round trip (client to answer), sorted.
+    pub round_trips: Vec<std::time::Duration>,
+    /// Each Stop call to the arm standing still, sorted.
+    pub standstills: Vec<std::time::Duration>,
+    /// Stop calls that failed (must be none).
+    pub failed_stops: usize,
+    /// Load calls answered per second (shed ones included) over the rounds.
+    pub load_calls_per_s: f64,
+    /// How long the load was held, s.
+    pub held_s: f64,
+}
+
+/// The `p` quantile (0..=1) of sorted `values` (nearest rank).
+pub fn percentile(sorted: &[std::time::Duration], p: f64) -> std::time::Duration {
+    let rank = ((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
+    sorted[rank - 1]
+}
+
+/// Holds `calls` SolveIK calls of `poses` unreachable poses in flight against `server` (whose
+/// robot is `arm`) and, `rounds` times, starts a slow motion, sends Stop after 300 ms and
+/// measures the Stop's round trip and the time to standstill (issue 16, points 1 and 10).
+pub async fn stop_rounds(
+    server: &TestServer,
+    arm: &holoplan_kortex::SimArm,
+    calls: usize,
+    poses: usize,
+    rounds: usize,
+) -> StopFigures {
+    use std::time::Duration;
+    use tokio::time::Instant;
+    use tokio_stream::StreamExt;
+
+    let mut control = server.client().await;
+    let session = TestSession::seeded(&mut control, 81).await;
+    let model = holoplan_server::state::gen3_robotiq_2f85();
+    let home = model.home_rad().to_vec();
+    // Up 10 cm over 10 s: each round starts one (an approach move first when a stop left the
+    // arm elsewhere) and stops it after 300 ms.
+    let up = control
+        .solve_ik(session.solve(super::tool_rise(&home, 0.10, 10.0)))
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(up.valid, "{:?}", up.validation_errors);
+    let load = CpuLoad::start(server, calls, poses).await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let load_started = Instant::now();
+    let answered_before = load.answered.load(Ordering::Relaxed);
+
+    let mut operator = server.client().await;
+    let mut figures = StopFigures::default();
+    for _ in 0..rounds {
+        let request = pb::ExecuteRequest {
+            approach: true,
+            ..session.execute(&up.trajectory_id)
+        };
+        // The call limit is full: retry a shed Execute (Stop never needs to).
+        let mut progress = loop {
+            match control.execute(request.clone()).await {
+                Ok(stream) => break stream.into_inner(),
+                Err(e) if e.code() == tonic::Code::ResourceExhausted => {
+                    tokio::time::sleep(Duration::from_millis(5)).await;
+                }
+                Err(e) => panic!("Execute: {e}"),
+            }
+        };
+        progress.next().await.unwrap().unwrap();
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let asked = Instant::now();
+        match operator.stop(pb::StopRequest::default()).await {
+            Ok(_) => figures.round_trips.push(asked.elapsed()),
+            Err(e) => {
+                figures.failed_stops += 1;
+                eprintln!("Stop failed: {e}");
+            }
+        }
+        while arm.is_executing() {
+            tokio::time::sleep(Duration::from_micros(200)).await;
+        }
+        figures.standstills.push(asked.elapsed());
+        while progress.next().await.is_some() {}
+    }
+    figures.held_s = load_started.elapsed().as_secs_f64();
+    let load_calls = load.answered.load(Ordering::Relaxed) - answered_before;
+    figures.load_calls_per_s = load_calls as f64 / figures.held_s;
+    load.stop().await;
+    figures.round_trips.sort();
+    figures.standstills.sort();
+    figures
+}

@@ -2,7 +2,10 @@
 //! clients for it.
 #![allow(dead_code, unreachable_pub)]
 
+pub mod corpus;
 pub mod load;
+pub mod process;
+pub mod raw;
 pub mod web;
 
 use std::net::SocketAddr;
