@@ -4,7 +4,8 @@
 //!   off as UNAVAILABLE), and the session's recording is finished, with that status in it.
 //! - SIGKILL mid-session: the recording is readable by `holoplan inspect` and by the Python
 //!   `mcap` streaming reader, and every call answered more than a second before the kill is
-//!   in it (the recorder flushes an idle session every second).
+//!   in it (the recorder flushes an idle session every second), also when the kill comes in
+//!   the middle of a stream of calls.
 
 mod support;
 
@@ -134,3 +135,17 @@ print(n)
     .expect("the SIGKILL test finished within its bound");
 }
 
+/// The kill comes while a client keeps calling: nothing answered more than a second before it
+/// is lost ([`support::faults::kill9_then_read`], shared with the bench).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn after_sigkill_mid_stream_of_calls_only_the_last_second_may_be_lost() {
+    let figures = tokio::time::timeout(
+        BOUND,
+        support::faults::kill9_then_read(Duration::from_secs(3)),
+    )
+    .await
+    .expect("the SIGKILL test finished within its bound")
+    .unwrap_or_else(|broken| panic!("a kill -9 promise broke: {broken}"));
+    println!("kill -9 mid-stream: {figures:?}");
+    assert_eq!(figures.lost_older, 0, "{figures:?}");
+}

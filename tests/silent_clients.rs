@@ -21,65 +21,15 @@ use std::{
     time::Duration,
 };
 
-use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
+use holoplan_proto::pb;
 use prost::Message;
 use support::{Client, TestServer, TestSession, web};
 use tokio::time::Instant;
-use tokio::{
-    io::{AsyncReadExt, AsyncWriteExt},
-    net::{TcpListener, TcpStream},
-};
 use tokio_stream::StreamExt;
-use tonic::{Code, transport::Channel};
+use tonic::Code;
 
 /// One generous bound per test, so a hang fails instead of blocking CI.
 const BOUND: Duration = Duration::from_secs(120);
-
-/// A loopback TCP proxy to `target` whose forwarding stops, in both directions and without
-/// closing anything, once `frozen` is set.
-async fn freezable_proxy(target: std::net::SocketAddr, frozen: Arc<AtomicBool>) -> String {
-    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    tokio::spawn(async move {
-        while let Ok((client, _)) = listener.accept().await {
-            let server = TcpStream::connect(target).await.unwrap();
-            let (client_read, client_write) = client.into_split();
-            let (server_read, server_write) = server.into_split();
-            tokio::spawn(pump(client_read, server_write, frozen.clone()));
-            tokio::spawn(pump(server_read, client_write, frozen.clone()));
-        }
-    });
-    format!("http://{addr}")
-}
-
-/// Copies `from` to `to` until either closes; once `frozen`, holds both open and moves nothing.
-async fn pump(
-    mut from: tokio::net::tcp::OwnedReadHalf,
-    mut to: tokio::net::tcp::OwnedWriteHalf,
-    frozen: Arc<AtomicBool>,
-) {
-    let mut buffer = vec![0u8; 16 * 1024];
-    loop {
-        if frozen.load(Ordering::SeqCst) {
-            // Keep both halves alive: the server must not see the connection close.
-            tokio::time::sleep(Duration::from_secs(3600)).await;
-            return;
-        }
-        let n = tokio::select! {
-            n = from.read(&mut buffer) => match n {
-                Ok(0) | Err(_) => return,
-                Ok(n) => n,
-            },
-            () = tokio::time::sleep(Duration::from_millis(20)) => continue,
-        };
-        if frozen.load(Ordering::SeqCst) {
-            continue;
-        }
-        if to.write_all(&buffer[..n]).await.is_err() {
-            return;
-        }
-    }
-}
 
 /// A slow 10 s tool rise of 10 cm from the home pose, solved in `session`.
 async fn long_trajectory(client: &mut Client, session: &TestSession) -> String {
@@ -88,14 +38,6 @@ async fn long_trajectory(client: &mut Client, session: &TestSession) -> String {
 
 async fn executing(client: &mut Client) -> bool {
     support::robot_executing(client).await
-}
-
-/// Waits until the arm stands still; how long that took from `since`.
-async fn until_still(client: &mut Client, since: Instant) -> Duration {
-    while executing(client).await {
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    since.elapsed()
 }
 
 /// The one recording in `dir` with an Execute call, read.
@@ -113,68 +55,14 @@ fn recording_with_execute(dir: &std::path::Path) -> holoplan_recorder::Recording
     found.pop().unwrap()
 }
 
-fn status_of<'r>(
-    recording: &'r holoplan_recorder::Recording,
-    rpc: &str,
-) -> &'r holoplan_recorder::RpcStatusRecord {
-    let call = recording
-        .calls
-        .iter()
-        .find(|c| c.rpc == rpc)
-        .unwrap_or_else(|| panic!("no {rpc} recorded"));
-    call.status
-        .as_ref()
-        .unwrap_or_else(|| panic!("{rpc} has no status"))
-}
-
+/// What must hold is in [`support::faults::frozen_client`] (shared with the bench).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_frozen_http2_client_is_noticed_by_keepalive_and_the_arm_stops() {
-    tokio::time::timeout(BOUND, async {
-        // The defaults: a ping every 1 s, a connection closed after 2 s without its answer.
-        let server = TestServer::start().await;
-        let mut control = server.client().await;
-        let session = TestSession::seeded(&mut control, 41).await;
-        let trajectory = long_trajectory(&mut control, &session).await;
-
-        let frozen = Arc::new(AtomicBool::new(false));
-        let proxy = freezable_proxy(server.addr, frozen.clone()).await;
-        let channel = Channel::from_shared(proxy)
-            .unwrap()
-            .connect()
-            .await
-            .unwrap();
-        let mut headset = HoloPlanClient::new(channel);
-        let mut progress = headset
-            .execute(session.execute(&trajectory))
-            .await
-            .unwrap()
-            .into_inner();
-        progress.next().await.unwrap().unwrap();
-        assert!(executing(&mut control).await);
-
-        frozen.store(true, Ordering::SeqCst);
-        let froze = Instant::now();
-        let stopped_after = until_still(&mut control, froze).await;
-        println!("frozen HTTP/2 client: the arm stood still {stopped_after:?} after the freeze");
-        // The trajectory lasts 10 s: a stop well before its end is the watchdog's.
-        assert!(stopped_after < Duration::from_secs(8), "{stopped_after:?}");
-
-        while session.state(&mut control).await != pb::SessionState::SessionAborted {
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
-        control.close_session(session.close()).await.unwrap();
-        let recording = recording_with_execute(server.sessions_dir.path());
-        let status = status_of(&recording, "Execute");
-        assert_eq!(status.code, Code::Aborted as i32, "{status:?}");
-        assert!(
-            status.message.contains("the client went away"),
-            "the recording says why: {status:?}"
-        );
-        drop(progress);
-        server.shutdown().await;
-    })
-    .await
-    .expect("the frozen-client test finished within its bound");
+    let stopped_after = tokio::time::timeout(BOUND, support::faults::frozen_client())
+        .await
+        .expect("the frozen-client test finished within its bound")
+        .unwrap_or_else(|broken| panic!("a frozen-client promise broke: {broken}"));
+    println!("frozen HTTP/2 client: the arm stood still {stopped_after:?} after the freeze");
 }
 
 /// Execute over gRPC-Web (HTTP/1.1), framed by hand; the whole answer once it ends.

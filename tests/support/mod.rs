@@ -3,8 +3,11 @@
 #![allow(dead_code, unreachable_pub)]
 
 pub mod corpus;
+pub mod disk;
+pub mod faults;
 pub mod load;
 pub mod process;
+pub mod proxy;
 pub mod raw;
 pub mod web;
 
