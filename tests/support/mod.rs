@@ -2,8 +2,14 @@
 //! clients for it.
 #![allow(dead_code, unreachable_pub)]
 
+pub mod corpus;
+pub mod disk;
+pub mod faults;
 pub mod kortex;
 pub mod load;
+pub mod process;
+pub mod proxy;
+pub mod raw;
 pub mod web;
 
 use std::net::SocketAddr;
