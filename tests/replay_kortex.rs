@@ -145,7 +145,7 @@ fn whole_flow<'a>(
             &model.tool_pose(model.home_rad()),
             pb::Frame::Base,
         );
-        let mut goal = start.clone();
+        let mut goal = start;
         if let Some(p) = goal.position_m.as_mut() {
             p.y += 0.15;
             p.z -= 0.05;
@@ -310,7 +310,7 @@ fn automatic_two_cycles<'a>(
             .rev()
             .map(|p| pb::TimedPose {
                 time_s: end_s - p.time_s,
-                pose: p.pose.clone(),
+                pose: p.pose,
             })
             .collect();
         let down = client
