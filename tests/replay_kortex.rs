@@ -409,31 +409,40 @@ async fn a_link_dropped_midway_replays() {
     scenario_replays("link dropped", link_dropped).await;
 }
 
-/// A recorded robot answer altered in the file changes the replayed answer built on it: the
-/// replay takes it from the recording, not from any driver.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_replay_answers_from_the_recorded_robot_not_a_driver() {
-    let file = live_session(0, stopped_midway).await;
+/// Runs a live session of `scenario`, passes each of its recorded robot answers through
+/// `alter`, and replays the altered file.
+async fn replay_altered(
+    scenario: Scenario,
+    mut alter: impl FnMut(&mut pb::RobotFeedback) + Send + 'static,
+) -> Result<holoplan_server::replay::ReplayReport, holoplan_server::replay::ReplayError> {
+    let file = live_session(0, scenario).await;
     let original = std::fs::read(&file).unwrap();
     let _ = std::fs::remove_file(&file);
-    // Every recorded state says the gripper is at 0.125: GetRobotState's answers must say so.
-    let mut altered = 0;
     let bytes = mcap_rewrite::rewrite(&original, &mcap_rewrite::PLAIN, |topic, _, data| {
         if topic != "/holoplan/robot/feedback" {
             return data.to_vec();
         }
         let mut feedback = pb::RobotFeedback::decode(data).unwrap();
-        if let Some(state) = feedback.state.as_mut() {
-            state.gripper_position = 0.125;
-            altered += 1;
-        }
+        alter(&mut feedback);
         feedback.encode_to_vec()
     });
-    assert!(altered > 0);
-    let report = tokio::task::spawn_blocking(move || holoplan_server::replay::replay_bytes(&bytes))
+    tokio::task::spawn_blocking(move || holoplan_server::replay::replay_bytes(&bytes))
         .await
         .unwrap()
-        .unwrap();
+}
+
+/// A recorded robot answer altered in the file changes the replayed answer built on it: the
+/// replay takes it from the recording, not from any driver.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_replay_answers_from_the_recorded_robot_not_a_driver() {
+    // Every recorded state says the gripper is at 0.125: GetRobotState's answers must say so.
+    let report = replay_altered(stopped_midway, |feedback| {
+        if let Some(state) = feedback.state.as_mut() {
+            state.gripper_position = 0.125;
+        }
+    })
+    .await
+    .unwrap();
     let mismatch = report.first_mismatch().expect("the altered answer differs");
     assert_eq!(mismatch.rpc, "GetRobotState", "{report}");
     let difference = mismatch.difference.to_string();
@@ -447,26 +456,20 @@ async fn the_replay_answers_from_the_recorded_robot_not_a_driver() {
 /// (and not an answer from some driver).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_robot_answer_missing_from_the_recording_is_an_error_naming_the_call() {
-    let file = live_session(1, gripper).await;
-    let original = std::fs::read(&file).unwrap();
-    let _ = std::fs::remove_file(&file);
     // The gripper command's record now says it was a clear-faults.
-    let mut gripper_call = None;
-    let bytes = mcap_rewrite::rewrite(&original, &mcap_rewrite::PLAIN, |topic, _, data| {
-        if topic != "/holoplan/robot/feedback" {
-            return data.to_vec();
-        }
-        let mut feedback = pb::RobotFeedback::decode(data).unwrap();
+    let gripper_call = std::sync::Arc::new(std::sync::Mutex::new(None));
+    let seen = gripper_call.clone();
+    let result = replay_altered(gripper, move |feedback| {
         if feedback.op == pb::RobotOp::CommandGripper as i32 {
             feedback.op = pb::RobotOp::ClearFaults as i32;
-            gripper_call = Some(feedback.call);
+            *seen.lock().unwrap() = Some(feedback.call);
         }
-        feedback.encode_to_vec()
-    });
-    let gripper_call = gripper_call.expect("the gripper command is recorded");
-    let result = tokio::task::spawn_blocking(move || holoplan_server::replay::replay_bytes(&bytes))
-        .await
-        .unwrap();
+    })
+    .await;
+    let gripper_call = gripper_call
+        .lock()
+        .unwrap()
+        .expect("the gripper command is recorded");
     match result {
         Err(holoplan_server::replay::ReplayError::Unrecorded(gap)) => {
             assert_eq!(gap.call, Some(gripper_call), "{gap}");

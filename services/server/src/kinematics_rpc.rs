@@ -195,8 +195,9 @@ async fn prepare(
     }
     let start_path = root.field("start_joints_rad");
     let start_rad = if request.start_joints_rad.is_empty() {
-        let joints = state.robot_joints().await?;
-        // The recorded request holds the configuration used, so a replay needs no robot.
+        // The recorded request holds the configuration used, so a replay needs no robot (and
+        // the read is not on the robot tape).
+        let joints = crate::robot_tape::unobserved(state.robot_joints()).await?;
         request.start_joints_rad = joints.clone();
         joints
     } else {

@@ -291,7 +291,8 @@ pub(crate) async fn fill_start_joints(
     request: &mut pb::PlanCandidatesRequest,
 ) -> Result<(), ServiceError> {
     if request.start_joints_rad.is_empty() {
-        request.start_joints_rad = state.robot_joints().await?;
+        // Kept in the effective request, not on the robot tape: a replay never asks for them.
+        request.start_joints_rad = crate::robot_tape::unobserved(state.robot_joints()).await?;
     }
     Ok(())
 }

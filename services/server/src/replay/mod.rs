@@ -366,16 +366,18 @@ pub fn recorded_config(metadata: &SessionMetadata) -> Result<Config, ReplayError
     serde_json::from_value(merged).map_err(|e| bad(&e))
 }
 
-fn feedback(recording: &Recording) -> Result<Vec<pb::RobotFeedback>, ReplayError> {
+fn feedback(recording: &Recording) -> Result<Vec<(pb::RobotFeedback, u64)>, ReplayError> {
     recording
         .robot_feedback
         .iter()
         .enumerate()
         .map(|(index, m)| {
-            pb::RobotFeedback::decode(m.data.as_slice()).map_err(|e| ReplayError::BadFeedback {
-                index,
-                reason: e.to_string(),
-            })
+            pb::RobotFeedback::decode(m.data.as_slice())
+                .map(|f| (f, m.log_time_ns))
+                .map_err(|e| ReplayError::BadFeedback {
+                    index,
+                    reason: e.to_string(),
+                })
         })
         .collect()
 }
@@ -589,7 +591,7 @@ async fn run(
         responses: 0,
         mismatches: Vec::new(),
     };
-    let outcome = feed(recording, metadata, &state, &service, &mut tally).await;
+    let outcome = feed(recording, metadata, &state, &service, &robot, &mut tally).await;
     report.calls = tally.calls;
     report.responses = tally.responses;
     // Streams end in their own order: report the differing calls in call order.
@@ -639,6 +641,7 @@ async fn feed(
     metadata: &SessionMetadata,
     state: &ServerState,
     service: &HoloPlanService,
+    robot: &RecordedRobot,
     tally: &mut Tally<'_>,
 ) -> Result<(), ReplayError> {
     let mut open: Vec<OpenStream<'_>> = Vec::new();
@@ -651,6 +654,8 @@ async fn feed(
         if close_finished(&mut open, tally)? == Next::Stop {
             return Ok(());
         }
+        // Progress recorded before the next call may flow from now on.
+        robot.release_until(next_request_ns.unwrap_or(u64::MAX));
         // The call's driver calls (and those of the work it spawns) are answered from its own
         // recorded ones, whatever other call runs meanwhile.
         let started = crate::robot_tape::replaying(

@@ -11,7 +11,8 @@
 //!   operation, never a silent difference).
 //! * A started motion's progress events are delivered in order, each as long after the motion's
 //!   start on the replay's clock (paused: no real time passes) as it came after it when
-//!   recorded, so a Stop replayed after the same responses meets the same events.
+//!   recorded, and not before the replay has started every call recorded before the event
+//!   ([`RecordedRobot::release_until`]): the event that a Stop caused comes after the Stop.
 //! * WatchRobot's changes are served as recorded; after the last one it waits for ever (the
 //!   recorded stream ended when its client left, which the replay repeats).
 
@@ -50,8 +51,8 @@ impl fmt::Display for Gap {
     }
 }
 
-/// A recorded progress event and its offset from the motion's start.
-type TimedProgress = (Progress, Duration);
+/// A recorded progress event, its offset from the motion's start, and its log time.
+type TimedProgress = (Progress, Duration, u64);
 
 #[derive(Default)]
 struct Tape {
@@ -68,6 +69,8 @@ pub struct RecordedRobot {
     /// What `watch_state` holds: the first recorded state; it never changes (changes are
     /// served by `changed`).
     state: watch::Sender<RobotState>,
+    /// Progress recorded before this log time may be delivered (see the module doc).
+    released: watch::Sender<u64>,
 }
 
 impl fmt::Debug for RecordedRobot {
@@ -98,12 +101,12 @@ fn idle_state() -> RobotState {
 }
 
 impl RecordedRobot {
-    /// A robot serving `feedback` (in recorded order). A record that does not decode is
-    /// refused with its index and why.
-    pub fn new(feedback: &[pb::RobotFeedback]) -> Result<Self, (usize, String)> {
+    /// A robot serving `feedback` (in recorded order, each with its log time). A record that
+    /// does not decode is refused with its index and why.
+    pub fn new(feedback: &[(pb::RobotFeedback, u64)]) -> Result<Self, (usize, String)> {
         let mut tape = Tape::default();
         let mut first_state = None;
-        for (index, record) in feedback.iter().enumerate() {
+        for (index, (record, log_time_ns)) in feedback.iter().enumerate() {
             let bad = |why: String| (index, why);
             match pb::RobotOp::try_from(record.op) {
                 Ok(pb::RobotOp::Progress) => {
@@ -115,7 +118,7 @@ impl RecordedRobot {
                     tape.progress
                         .entry((record.call, record.execution))
                         .or_default()
-                        .push_back((event, Duration::from_nanos(record.offset_ns)));
+                        .push_back((event, Duration::from_nanos(record.offset_ns), *log_time_ns));
                 }
                 Ok(pb::RobotOp::Unspecified) | Err(_) => {
                     return Err(bad(format!("unknown operation {}", record.op)));
@@ -138,7 +141,15 @@ impl RecordedRobot {
         Ok(Self {
             tape: Mutex::new(tape),
             state: watch::Sender::new(first_state.unwrap_or_else(idle_state)),
+            released: watch::Sender::new(u64::MAX),
         })
+    }
+
+    /// Lets progress recorded before `log_time_ns` through (the replay, before it starts a
+    /// call, passes the next call's request log time; u64::MAX after the last). Everything
+    /// flows until the first call.
+    pub fn release_until(&self, log_time_ns: u64) {
+        self.released.send_replace(log_time_ns);
     }
 
     /// The first driver call the recording could not answer, if any.
@@ -246,9 +257,13 @@ impl RobotDriver for RecordedRobot {
         let events = self.progress_of(record.call, record.execution);
         let (tx, rx) = mpsc::unbounded_channel();
         let start = tokio::time::Instant::now();
+        let mut released = self.released.subscribe();
         tokio::spawn(async move {
-            for (event, offset) in events {
+            for (event, offset, log_time_ns) in events {
                 tokio::time::sleep_until(start + offset).await;
+                if released.wait_for(|&r| r > log_time_ns).await.is_err() {
+                    return;
+                }
                 if tx.send(event).is_err() {
                     return;
                 }
@@ -316,6 +331,14 @@ mod tests {
         replaying,
     };
 
+    /// `records` with log times 1, 2, 3, ... ms.
+    fn timed(records: Vec<pb::RobotFeedback>) -> Vec<(pb::RobotFeedback, u64)> {
+        records
+            .into_iter()
+            .zip((1..).map(|ms| ms * 1_000_000))
+            .collect()
+    }
+
     fn joints_record(call: u32, q0: f64) -> pb::RobotFeedback {
         pb::RobotFeedback {
             call,
@@ -355,11 +378,11 @@ mod tests {
 
     #[tokio::test]
     async fn each_call_gets_its_own_answers_in_order_whatever_runs_between() {
-        let robot = RecordedRobot::new(&[
+        let robot = RecordedRobot::new(&timed(vec![
             joints_record(3, 0.5),
             joints_record(5, 0.7),
             joints_record(3, 0.6),
-        ])
+        ]))
         .unwrap();
         let q = |call| {
             let robot = &robot;
@@ -375,7 +398,7 @@ mod tests {
 
     #[tokio::test]
     async fn asking_for_what_was_not_recorded_is_a_gap_that_names_the_call() {
-        let robot = RecordedRobot::new(&[joints_record(3, 0.5)]).unwrap();
+        let robot = RecordedRobot::new(&timed(vec![joints_record(3, 0.5)])).unwrap();
         // Another operation than the one recorded next.
         let stop = replaying(3, robot.stop()).await;
         assert!(stop.is_err());
@@ -405,7 +428,7 @@ mod tests {
             ..idle_state()
         };
         snapshot.state = Some(state_to_wire(&executing));
-        let robot = RecordedRobot::new(&[failed, snapshot]).unwrap();
+        let robot = RecordedRobot::new(&timed(vec![failed, snapshot])).unwrap();
         let error = replaying(4, robot.command_gripper(1.0)).await.unwrap_err();
         assert_eq!(error.class(), holoplan_kortex::ErrorClass::Faulted);
         assert_eq!(error.to_string(), "robot faulted: emergency stop");
@@ -419,13 +442,13 @@ mod tests {
         second.execution = 1;
         let mut late = progress(6, 0, 500, ProgressStatus::Done);
         late.execution = 1;
-        let robot = RecordedRobot::new(&[
+        let robot = RecordedRobot::new(&timed(vec![
             op(6, pb::RobotOp::Execute),
             progress(6, 0, 0, ProgressStatus::Started),
             progress(6, 1, 40, ProgressStatus::Done),
             second,
             late,
-        ])
+        ]))
         .unwrap();
         let trajectory = JointTrajectory { points: vec![] };
         let mut first = replaying(6, robot.execute(trajectory.clone()))
@@ -445,11 +468,40 @@ mod tests {
     }
 
     #[tokio::test(start_paused = true)]
+    async fn progress_recorded_after_a_later_call_waits_for_that_call() {
+        // The Stop (call 8) was recorded at 3 ms; the abort it caused at 4 ms.
+        let robot = RecordedRobot::new(&timed(vec![
+            op(7, pb::RobotOp::Execute),
+            progress(7, 0, 0, ProgressStatus::Started),
+            op(8, pb::RobotOp::Stop),
+            progress(
+                7,
+                1,
+                0,
+                ProgressStatus::Aborted {
+                    reason: holoplan_kortex::AbortReason::Stopped,
+                },
+            ),
+        ]))
+        .unwrap();
+        // Replaying call 7: the next call's request was logged at 3 ms.
+        robot.release_until(3_000_000);
+        let mut events = replaying(7, robot.execute(JointTrajectory { points: vec![] }))
+            .await
+            .unwrap();
+        assert_eq!(events.recv().await.unwrap().status, ProgressStatus::Started);
+        let held = tokio::time::timeout(Duration::from_secs(3600), events.recv()).await;
+        assert!(held.is_err(), "the abort must wait for the Stop");
+        robot.release_until(u64::MAX);
+        assert!(events.recv().await.unwrap().status.is_terminal());
+    }
+
+    #[tokio::test(start_paused = true)]
     async fn changes_are_served_as_recorded_then_none_come() {
-        let robot = RecordedRobot::new(&[
+        let robot = RecordedRobot::new(&timed(vec![
             op(2, pb::RobotOp::StateChanged),
             op(2, pb::RobotOp::StateChanged),
-        ])
+        ]))
         .unwrap();
         let mut watch = robot.watch_state();
         replaying(2, async {
@@ -468,7 +520,8 @@ mod tests {
             connection: "sideways".into(),
             ..Default::default()
         });
-        let (index, why) = RecordedRobot::new(&[joints_record(1, 0.0), bad]).unwrap_err();
+        let (index, why) =
+            RecordedRobot::new(&timed(vec![joints_record(1, 0.0), bad])).unwrap_err();
         assert_eq!(index, 1);
         assert!(why.contains("sideways"), "{why}");
     }

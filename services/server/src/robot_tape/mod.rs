@@ -8,7 +8,9 @@
 //!   recorded for that call, in the order made; progress events of a started motion are
 //!   recorded as they arrive, per motion ([`pb::RobotFeedback::execution`]), with their
 //!   offset from the motion's start. Driver calls made outside any call (the connection
-//!   supervisor, a shutdown) are not recorded: no answer depends on them.
+//!   supervisor, a shutdown) are not recorded: no answer depends on them. Nor are reads whose
+//!   answer the call keeps in its effective request ([`unobserved`]: the joints a plan or a
+//!   SolveIK starts from), which a replay takes from there.
 //! * On replay, [`crate::replay::RecordedRobot`] is the driver: it answers each driver call from
 //!   the recorded ones of the call being replayed ([`replaying`]), and never asks a robot. A
 //!   call that asks for one the recording lacks gets an error, and the replay reports it.
@@ -101,6 +103,12 @@ impl Observer {
 /// recorded). A replay key set around it stays.
 pub(crate) async fn observing<F: Future>(observer: Option<Arc<Observer>>, future: F) -> F::Output {
     OBSERVER.scope(observer, future).await
+}
+
+/// Runs `future` with its driver calls not recorded: for a read whose answer the call records in
+/// its effective request instead (a replay takes it from there and never makes the read).
+pub(crate) async fn unobserved<F: Future>(future: F) -> F::Output {
+    OBSERVER.scope(None, future).await
 }
 
 /// [`observing`] for a handler that is not async (it spawns the work that drives the robot).
