@@ -112,6 +112,11 @@ fn main() -> ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        // A log line that cannot be written is dropped, never escalated: by default the
+        // subscriber reports a failed write with `eprintln!`, which panics when stderr itself is
+        // the failing file (a log file on the same full disk as the recordings), and a panic in
+        // the execution task would leave the arm moving.
+        .log_internal_errors(false)
         .init();
     let cli = Cli::parse();
     match cli.command {

@@ -32,9 +32,8 @@ async fn a_full_sessions_disk_stops_the_arm_and_refuses_motion_but_not_stop() {
     run(SmallDisk::new(4 << 20)).await;
 }
 
+/// Also the case of a log on the full disk: the server's log file is over the limit too.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "fails in full-suite runs (2 of 2: the Execute stream ends without a status at 10%) \
-            but passes alone (7 of 7, also under CPU load); cause not found yet, see the note"]
 async fn a_file_size_limit_fails_the_recording_the_same_way() {
     let figures = run(SmallDisk::file_size_limit()).await;
     assert_eq!(figures.mode, DiskMode::FileSizeLimit);

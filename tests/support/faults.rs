@@ -139,9 +139,16 @@ pub struct DiskFullFigures {
 /// - the failed session's file stays readable up to the failure.
 pub async fn disk_full(disk: SmallDisk) -> Result<DiskFullFigures, String> {
     const BOUND: Duration = Duration::from_secs(30);
+    // The server logs into a file, as under a service manager. Its first 64 KiB are written
+    // now, so that under the file-size limit the log's writes fail too (a log on the full
+    // disk): a server that cannot log must still stop the arm and say why to its client.
+    let log_dir = tempfile::tempdir().map_err(|e| e.to_string())?;
+    let log = log_dir.path().join("serve.log");
+    std::fs::write(&log, "# padding\n".repeat((64 << 10) / 10)).map_err(|e| e.to_string())?;
     let server = ServeProcess::spawn(Spawn {
         sessions_dir: Some(disk.path().to_path_buf()),
         ignore_sigxfsz: true,
+        log_file: Some(log.clone()),
         ..Spawn::default()
     });
     let mut client = server.client().await;
@@ -279,6 +286,16 @@ pub async fn disk_full(disk: SmallDisk) -> Result<DiskFullFigures, String> {
     // The server goes before the disk: a mounted directory in use does not unmount.
     drop(server);
     drop(disk);
+    // A full disk fails every record after it; the log says so once per session, not once per
+    // record (where the log could be written at all: not under the file-size limit).
+    let log = std::fs::read_to_string(&log).map_err(|e| e.to_string())?;
+    let faults_logged = log
+        .lines()
+        .filter(|l| l.contains("ERROR") && l.contains("recording"))
+        .count();
+    ensure(faults_logged <= 3, || {
+        format!("{faults_logged} recording errors logged for at most 3 failed sessions:\n{log}")
+    })?;
     Ok(DiskFullFigures {
         mode,
         failure,

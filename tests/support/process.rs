@@ -31,6 +31,9 @@ pub struct Spawn {
     /// Start with SIGXFSZ ignored, so that a write past RLIMIT_FSIZE fails with EFBIG instead
     /// of killing the server (the disk-full tests lower that limit on the running process).
     pub ignore_sigxfsz: bool,
+    /// Append the server's log (stderr) to this file instead of the test's stderr: a log on a
+    /// disk, as under a service manager, whose writes can fail too.
+    pub log_file: Option<PathBuf>,
 }
 
 /// `holoplan serve` on a free loopback port.
@@ -72,13 +75,23 @@ impl ServeProcess {
         } else {
             Command::new(binary)
         };
+        let stderr = match &spawn.log_file {
+            Some(path) => Stdio::from(
+                std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(path)
+                    .expect("the server's log file opens"),
+            ),
+            None => Stdio::inherit(),
+        };
         let child = command
             .args(["serve", "--listen", &addr.to_string(), "--sessions-dir"])
             .arg(&sessions_dir)
             .args(&spawn.args)
             .env("RUST_LOG", "warn")
             .stdout(Stdio::null())
-            .stderr(Stdio::inherit())
+            .stderr(stderr)
             .spawn()
             .expect("holoplan serve starts");
         Self {

@@ -174,13 +174,18 @@ impl RecorderError {
     }
 }
 
-/// An error with its sources (mcap's I/O error keeps the OS error only as its source).
+/// An error with its sources (some of mcap's errors keep the OS error only as their source),
+/// each said once: a source whose text the chain already ends with (an error that prints its
+/// source in its own text, as mcap's I/O error does) adds nothing.
 pub(crate) fn error_chain(error: &dyn std::error::Error) -> String {
     let mut text = error.to_string();
     let mut source = error.source();
     while let Some(e) = source {
-        text.push_str(": ");
-        text.push_str(&e.to_string());
+        let next = e.to_string();
+        if !text.ends_with(&next) {
+            text.push_str(": ");
+            text.push_str(&next);
+        }
         source = e.source();
     }
     text
@@ -201,4 +206,35 @@ pub enum RecorderFault {
     /// The writer thread is gone (finished, or it stopped).
     #[error("recorder finished")]
     Finished,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::error_chain;
+
+    /// An error that prints its source in its own text and also returns it as its source.
+    #[derive(Debug, thiserror::Error)]
+    #[error("I/O error from writing: {0}")]
+    struct Says(#[source] std::io::Error);
+
+    /// An error that keeps its source out of its own text.
+    #[derive(Debug, thiserror::Error)]
+    #[error("writing the chunk")]
+    struct Keeps(#[source] std::io::Error);
+
+    fn no_space() -> std::io::Error {
+        std::io::Error::from(std::io::ErrorKind::StorageFull)
+    }
+
+    #[test]
+    fn a_source_the_text_already_says_is_said_once() {
+        let text = error_chain(&Says(no_space()));
+        assert_eq!(text, format!("I/O error from writing: {}", no_space()));
+    }
+
+    #[test]
+    fn a_source_kept_out_of_the_text_is_added() {
+        let text = error_chain(&Keeps(no_space()));
+        assert_eq!(text, format!("writing the chunk: {}", no_space()));
+    }
 }

@@ -12,7 +12,7 @@ use std::{
     path::PathBuf,
     sync::{
         Arc, Mutex,
-        atomic::{AtomicU64, Ordering},
+        atomic::{AtomicBool, AtomicU64, Ordering},
     },
 };
 
@@ -48,6 +48,25 @@ pub struct SessionRecording {
     path: PathBuf,
     clock: RecordClock,
     logical_ns: Arc<AtomicU64>,
+    fault_log: FaultLog,
+}
+
+/// Logs a session's recording fault once: after a full disk every record of the session fails
+/// the same way, and a line per record would only fill the log (which may be on that disk).
+/// The later failures go to the debug level; the session reports the fault in any case.
+#[derive(Debug, Clone, Default)]
+struct FaultLog(Arc<AtomicBool>);
+
+impl FaultLog {
+    fn report(&self, what: fmt::Arguments<'_>, error: &dyn fmt::Display) {
+        if self.0.swap(true, Ordering::Relaxed) {
+            tracing::debug!("{what}: {error}");
+        } else {
+            tracing::error!(
+                "{what}: {error} (logged once per session; its later records fail too)"
+            );
+        }
+    }
 }
 
 impl fmt::Debug for SessionRecording {
@@ -129,6 +148,7 @@ impl SessionRecording {
             path,
             clock: config.record_clock,
             logical_ns: Arc::new(AtomicU64::new(0)),
+            fault_log: FaultLog::default(),
         })
     }
 
@@ -145,6 +165,7 @@ impl SessionRecording {
             logical_ns: self.logical_ns.clone(),
             call: u32::try_from(call).unwrap_or(u32::MAX),
             rpc,
+            fault_log: self.fault_log.clone(),
         }
     }
 
@@ -167,7 +188,8 @@ impl SessionRecording {
         let t = self.now_ns();
         let update = foxglove::scene_update(t, scene, candidates, selected);
         if let Err(e) = self.handle.record_foxglove_scene(t, update) {
-            tracing::error!("recording the Foxglove scene: {e}");
+            self.fault_log
+                .report(format_args!("recording the Foxglove scene"), &e);
         }
     }
 
@@ -176,7 +198,8 @@ impl SessionRecording {
         let t = self.now_ns();
         let transform = foxglove::calibration_transform(t, base_from_world);
         if let Err(e) = self.handle.record_foxglove_tf(t, transform) {
-            tracing::error!("recording the Foxglove transform: {e}");
+            self.fault_log
+                .report(format_args!("recording the Foxglove transform"), &e);
         }
     }
 
@@ -196,7 +219,8 @@ impl SessionRecording {
                 &model.tool_pose(&point.positions_rad),
             );
             if let Err(e) = self.handle.record_foxglove_tf(t, transform) {
-                tracing::error!("recording the Foxglove transform: {e}");
+                self.fault_log
+                    .report(format_args!("recording the Foxglove transform"), &e);
                 return;
             }
         }
@@ -277,6 +301,7 @@ pub struct CallRecorder {
     logical_ns: Arc<AtomicU64>,
     call: u32,
     rpc: &'static str,
+    fault_log: FaultLog,
 }
 
 impl CallRecorder {
@@ -295,7 +320,10 @@ impl CallRecorder {
 
     fn report(&self, result: Result<(), holoplan_recorder::RecorderError>) {
         if let Err(e) = result {
-            tracing::error!(call = self.call, rpc = self.rpc, "recording: {e}");
+            self.fault_log.report(
+                format_args!("recording call {} ({})", self.call, self.rpc),
+                &e,
+            );
         }
     }
 

@@ -276,12 +276,53 @@ pub(crate) async fn execute(
         stopped_for: None,
         last: pb::ExecuteProgress::default(),
     };
-    crate::robot_tape::spawn(executor.run(program, first_stream, approach.is_some()));
+    let on_panic = stop_after_a_panic(state.clone(), executor.session.clone(), executor.tx.clone());
+    let work = crate::robot_tape::spawn(executor.run(program, first_stream, approach.is_some()));
+    crate::robot_tape::spawn(supervise(work, on_panic));
     Ok(ProgressReceiver {
         inner: ReceiverStream::new(rx),
         client_left,
         _running: running,
     })
+}
+
+/// Waits for the executor task `work`; should it panic (a bug), runs `on_panic`. Whatever went
+/// wrong, the arm must not go on moving unwatched. A cancelled task (the runtime shutting
+/// down) is not a panic: shutdown stops the arm itself.
+pub(super) async fn supervise<F>(work: tokio::task::JoinHandle<()>, on_panic: F)
+where
+    F: Future<Output = ()>,
+{
+    if let Err(e) = work.await
+        && e.is_panic()
+    {
+        let payload = e.into_panic();
+        let text = payload
+            .downcast_ref::<&str>()
+            .copied()
+            .or_else(|| payload.downcast_ref::<String>().map(String::as_str))
+            .unwrap_or("a non-text payload");
+        // The panic's text is for the operator log only (no panic payload reaches a client).
+        tracing::error!("the execution task panicked ({text}): stopping the robot");
+        on_panic.await;
+    }
+}
+
+/// What [`supervise`] does after the executor panicked: the robot is stopped, the session
+/// ends SESSION_ABORTED, and the client (and the recording) read INTERNAL, not a clean end.
+pub(super) async fn stop_after_a_panic(
+    state: Arc<ServerState>,
+    session: SessionHandle,
+    tx: mpsc::Sender<Result<pb::ExecuteProgress, ServiceError>>,
+) {
+    if let Err(e) = state.robot.stop().await {
+        tracing::error!("stopping the robot after the execution task panicked: {e}");
+    }
+    session.lock().await.state = FlowState::Aborted;
+    let ended = ServiceError::Internal(
+        "the execution failed on an internal error; the robot was stopped".to_owned(),
+    );
+    let _ = tokio::time::timeout(state.config.execution_watchdog, tx.send(Err(ended))).await;
 }
 
 fn starts_with_gripper(program: &Program, approach: bool) -> bool {

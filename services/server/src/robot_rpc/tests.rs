@@ -440,6 +440,56 @@ async fn stop_mid_way_aborts_then_the_session_goes_on() {
     assert_eq!(rig.flow_state(&id).await, FlowState::Done);
 }
 
+/// A panic in the execution task (a bug) must not leave the arm moving unwatched, nor end the
+/// client's stream as if the motion had finished.
+#[tokio::test(start_paused = true)]
+async fn a_panicking_execution_task_stops_the_arm_and_ends_internal() {
+    let rig = rig();
+    let id = rig.session().await;
+    rig.store(&id, &home(), &moved(&home(), 6, 0.2), 1.0).await;
+    let handle = rig.state.sessions.get(&id).unwrap();
+    handle.lock().await.state = FlowState::Executing;
+    let wire = cosine_trajectory(&rig.model, &home(), &moved(&home(), 6, 0.2), 5.0, 25);
+    let _motion = rig.arm.execute(checks::to_kortex(&wire)).await.unwrap();
+    assert!(rig.arm.is_executing());
+
+    let (tx, mut rx) = tokio::sync::mpsc::channel(4);
+    let work = tokio::spawn(async { panic!("an executor bug") });
+    let on_panic = super::execute::stop_after_a_panic(rig.state.clone(), handle.clone(), tx);
+    super::execute::supervise(work, on_panic).await;
+
+    assert!(!rig.arm.is_executing(), "the arm was stopped");
+    assert_eq!(rig.flow_state(&id).await, FlowState::Aborted);
+    let ended = rx
+        .recv()
+        .await
+        .expect("the stream gets an end")
+        .unwrap_err();
+    let status = Status::from(ended);
+    assert_eq!(status.code(), Code::Internal);
+    assert!(
+        !status.message().contains("executor bug"),
+        "{}",
+        status.message()
+    );
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_finished_execution_task_is_left_alone() {
+    let rig = rig();
+    let id = rig.session().await;
+    let handle = rig.state.sessions.get(&id).unwrap();
+    let (tx, mut rx) = tokio::sync::mpsc::channel(4);
+    let work = tokio::spawn(async {});
+    let on_panic = super::execute::stop_after_a_panic(rig.state.clone(), handle, tx);
+    super::execute::supervise(work, on_panic).await;
+    assert!(
+        rx.recv().await.is_none(),
+        "nothing sent: the stream is the executor's"
+    );
+    assert_ne!(rig.flow_state(&id).await, FlowState::Aborted);
+}
+
 #[tokio::test(start_paused = true)]
 async fn one_trajectory_per_robot_a_second_execute_is_aborted() {
     let rig = rig();
