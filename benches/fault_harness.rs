@@ -149,7 +149,7 @@ async fn run(o: &Options) -> bool {
         },
         figures: format!(
             "{:.1} calls/s over {:.1} s; Stop round trip p50 {} p99 {}; call to standstill \
-             p50 {} p99 {}",
+             (bounds arrival to stop commanded) p50 {} p99 {}",
             stops.load_calls_per_s,
             stops.held_s,
             ms(percentile(&stops.round_trips, 0.5)),
@@ -162,9 +162,9 @@ async fn run(o: &Options) -> bool {
     let rounds = o.fault_rounds;
     family(
         &mut rows,
-        "client freeze (HTTP/2, stalled at a proxy) mid-Execute",
+        "client process frozen by SIGSTOP (grpcurl, HTTP/2) mid-Execute",
         rounds,
-        faults::frozen_client,
+        || faults::frozen_client(faults::Freeze::Sigstop),
         |d| {
             format!(
                 "arm still {} after the freeze; recorded ABORTED, why",

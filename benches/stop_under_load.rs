@@ -3,7 +3,9 @@
 //! limit is full; each round starts a motion, sends Stop, and measures
 //!
 //! - the Stop round trip (client to answer), and
-//! - call to standstill (the simulated arm no longer executing),
+//! - call to standstill (the simulated arm no longer executing): from the client's send, so it
+//!   bounds from above the time from the call's arrival at the server to the arm being
+//!   commanded to stop (the goal below), which the server does not timestamp itself,
 //!
 //! then prints p50/p99 of each, the load held (calls answered per second) and how many Stop
 //! calls failed (must be none). Run with `cargo bench --bench stop_under_load` (add

@@ -63,6 +63,10 @@ enum Command {
         /// recordings are data).
         #[arg(long)]
         sessions_rotate: bool,
+        /// The embedded simulated arm's pace: trajectory seconds per second (default 1, real
+        /// time; at most 100), for rehearsals and tests that need not wait out real motions.
+        #[arg(long, value_name = "FACTOR")]
+        sim_speed: Option<f64>,
     },
     /// Serve a simulated Kinova arm over the Kortex TCP protocol, to rehearse without a robot
     /// (`holoplan serve --robot kortex://127.0.0.1:10000`).
@@ -134,6 +138,7 @@ fn main() -> ExitCode {
             heartbeat_timeout_ms,
             sessions_max_bytes,
             sessions_rotate,
+            sim_speed,
         } => serve(RawConfig {
             listen,
             sessions_dir,
@@ -150,6 +155,7 @@ fn main() -> ExitCode {
             heartbeat_timeout_ms,
             sessions_max_bytes,
             sessions_rotate,
+            sim_speed,
         }),
         Command::KortexSim { listen } => kortex_sim(&listen),
         Command::Replay {

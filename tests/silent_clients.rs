@@ -23,7 +23,7 @@ use std::{
 
 use holoplan_proto::pb;
 use prost::Message;
-use support::{Client, TestServer, TestSession, web};
+use support::{Client, TestServer, TestSession, faults::Freeze, web};
 use tokio::time::Instant;
 use tokio_stream::StreamExt;
 use tonic::Code;
@@ -56,13 +56,25 @@ fn recording_with_execute(dir: &std::path::Path) -> holoplan_recorder::Recording
 }
 
 /// What must hold is in [`support::faults::frozen_client`] (shared with the bench).
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_frozen_http2_client_is_noticed_by_keepalive_and_the_arm_stops() {
-    let stopped_after = tokio::time::timeout(BOUND, support::faults::frozen_client())
+async fn frozen(freeze: Freeze) {
+    let stopped_after = tokio::time::timeout(BOUND, support::faults::frozen_client(freeze))
         .await
         .expect("the frozen-client test finished within its bound")
         .unwrap_or_else(|broken| panic!("a frozen-client promise broke: {broken}"));
-    println!("frozen HTTP/2 client: the arm stood still {stopped_after:?} after the freeze");
+    println!(
+        "frozen HTTP/2 client ({freeze:?}): the arm stood still {stopped_after:?} after the freeze"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_frozen_http2_client_is_noticed_by_keepalive_and_the_arm_stops() {
+    frozen(Freeze::Proxy).await;
+}
+
+/// The same with a real client process (grpcurl) frozen by SIGSTOP.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_sigstopped_client_process_is_noticed_and_the_arm_stops() {
+    frozen(Freeze::Sigstop).await;
 }
 
 /// Execute over gRPC-Web (HTTP/1.1), framed by hand; the whole answer once it ends.

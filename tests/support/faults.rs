@@ -145,16 +145,19 @@ pub async fn disk_full(disk: SmallDisk) -> Result<DiskFullFigures, String> {
     let log_dir = tempfile::tempdir().map_err(|e| e.to_string())?;
     let log = log_dir.path().join("serve.log");
     std::fs::write(&log, "# padding\n".repeat((64 << 10) / 10)).map_err(|e| e.to_string())?;
+    // At twice real time (the simulator's time scaling): the 10 s motion takes 5 s, still room
+    // for a slow machine to notice the full disk mid-way.
     let server = ServeProcess::spawn(Spawn {
         sessions_dir: Some(disk.path().to_path_buf()),
         ignore_sigxfsz: true,
         log_file: Some(log.clone()),
-        ..Spawn::default()
+        args: vec!["--sim-speed".to_owned(), "2".to_owned()],
     });
     let mut client = server.client().await;
     let moving = TestSession::seeded(&mut client, 61).await;
     let bystander = TestSession::seeded(&mut client, 62).await;
-    // Slow enough (10 cm over 10 s) that the failure certainly comes mid-way.
+    // Slow enough (10 cm over 10 s of trajectory time) that the failure certainly comes
+    // mid-way.
     let trajectory = super::solved_rise(&mut client, &moving, 0.10, 10.0).await;
     // A quiet 1.5 s: the recorder writes an idle session out within a second, so the calls so
     // far are on disk before it fills (what was not yet written when it does is lost).
@@ -463,36 +466,131 @@ pub async fn robot_link(fault: LinkFault) -> Result<LinkFigures, String> {
     })
 }
 
-/// An HTTP/2 client freezes mid-Execute without closing its connection (a SIGSTOPped headset,
-/// a dead Wi-Fi: its bytes stop at a stalled [`LinkProxy`]); issue 16, point 3:
+/// How the headset of [`frozen_client`] freezes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Freeze {
+    /// Its bytes stop at a stalled [`LinkProxy`] (a dead Wi-Fi: no FIN, no RST).
+    ///
+    /// [`LinkProxy`]: super::proxy::LinkProxy
+    Proxy,
+    /// The client is a real process (grpcurl streaming the Execute) frozen with SIGSTOP: its
+    /// kernel still acknowledges TCP, but nothing answers HTTP/2 pings or reads the stream.
+    Sigstop,
+}
+
+/// The headset's side of a frozen-client run: whatever must live until the end.
+enum Headset {
+    Proxied {
+        _progress: tonic::Streaming<pb::ExecuteProgress>,
+        proxy: super::proxy::LinkProxy,
+    },
+    Process {
+        child: tokio::process::Child,
+        /// Its output, kept open and never read again, as a frozen process leaves it.
+        _output: tokio::io::Lines<tokio::io::BufReader<tokio::process::ChildStdout>>,
+    },
+}
+
+impl Headset {
+    /// Starts the execution through `freeze`'s kind of client; returns once it moves.
+    async fn start(
+        freeze: Freeze,
+        addr: std::net::SocketAddr,
+        request: pb::ExecuteRequest,
+    ) -> Result<Self, String> {
+        match freeze {
+            Freeze::Proxy => {
+                let proxy = super::proxy::LinkProxy::start(addr).await;
+                let channel =
+                    tonic::transport::Channel::from_shared(format!("http://{}", proxy.addr))
+                        .unwrap()
+                        .connect()
+                        .await
+                        .map_err(|e| format!("connecting through the proxy: {e}"))?;
+                let mut headset = pb::holo_plan_client::HoloPlanClient::new(channel);
+                let progress = start_execute(&mut headset, request).await?;
+                Ok(Self::Proxied {
+                    _progress: progress,
+                    proxy,
+                })
+            }
+            Freeze::Sigstop => {
+                use tokio::io::AsyncBufReadExt;
+                let venv = tokio::task::spawn_blocking(super::py_tools)
+                    .await
+                    .map_err(|e| e.to_string())?;
+                let body = format!(
+                    r#"{{"session_id": "{}", "trajectory_id": "{}", "confirm": true}}"#,
+                    request.session_id, request.trajectory_id
+                );
+                let mut child = tokio::process::Command::new(venv.join("bin/grpcurl"))
+                    .args(["-plaintext", "-d", &body, &addr.to_string()])
+                    .arg("holoplan.v1.HoloPlan/Execute")
+                    .stdout(std::process::Stdio::piped())
+                    .stderr(std::process::Stdio::null())
+                    .kill_on_drop(true)
+                    .spawn()
+                    .map_err(|e| format!("grpcurl does not start: {e}"))?;
+                let stdout = child.stdout.take().ok_or("grpcurl has no stdout")?;
+                let mut lines = tokio::io::BufReader::new(stdout).lines();
+                let started = tokio::time::timeout(Duration::from_secs(30), async {
+                    while let Ok(Some(line)) = lines.next_line().await {
+                        if line.contains("EXECUTION_STARTED") {
+                            return true;
+                        }
+                    }
+                    false
+                })
+                .await;
+                ensure(started == Ok(true), || {
+                    "grpcurl's Execute did not start".to_owned()
+                })?;
+                Ok(Self::Process {
+                    child,
+                    _output: lines,
+                })
+            }
+        }
+    }
+
+    /// Freezes the client.
+    fn freeze(&self) -> Result<(), String> {
+        match self {
+            Self::Proxied { proxy, .. } => {
+                proxy.set(super::proxy::LinkMode::Stalled);
+                Ok(())
+            }
+            Self::Process { child, .. } => {
+                let pid = child.id().ok_or("grpcurl already ended")?;
+                let status = std::process::Command::new("kill")
+                    .args(["-STOP", &pid.to_string()])
+                    .status()
+                    .map_err(|e| e.to_string())?;
+                ensure(status.success(), || format!("kill -STOP {pid}: {status}"))
+            }
+        }
+    }
+}
+
+/// A client freezes mid-Execute without closing its connection (a SIGSTOPped headset process,
+/// a dead Wi-Fi); issue 16, point 3:
 ///
 /// - the keepalive notices (a ping every 1 s, closed after 2 s unanswered) and the arm stops,
 ///   well before the trajectory's 10 s end (bound: 8 s);
 /// - the session ends ABORTED, and its recording says the client went away.
 ///
 /// Returns how long after the freeze the arm stood still.
-///
-/// [`LinkProxy`]: super::proxy::LinkProxy
-pub async fn frozen_client() -> Result<Duration, String> {
-    use super::proxy::{LinkMode, LinkProxy};
-
+pub async fn frozen_client(freeze: Freeze) -> Result<Duration, String> {
     let server = super::TestServer::start().await;
     let mut control = server.client().await;
     let session = TestSession::seeded(&mut control, 41).await;
     let trajectory = super::solved_rise(&mut control, &session, 0.10, 10.0).await;
-    let proxy = LinkProxy::start(server.addr).await;
-    let channel = tonic::transport::Channel::from_shared(format!("http://{}", proxy.addr))
-        .unwrap()
-        .connect()
-        .await
-        .map_err(|e| format!("connecting through the proxy: {e}"))?;
-    let mut headset = pb::holo_plan_client::HoloPlanClient::new(channel);
-    let progress = start_execute(&mut headset, session.execute(&trajectory)).await?;
+    let headset = Headset::start(freeze, server.addr, session.execute(&trajectory)).await?;
     ensure(super::robot_executing(&mut control).await, || {
         "the arm is not moving".to_owned()
     })?;
 
-    proxy.set(LinkMode::Stalled);
+    headset.freeze()?;
     let stopped_after = until_still(&mut control, Duration::from_secs(8)).await?;
     let since = Instant::now();
     while session.state(&mut control).await != pb::SessionState::SessionAborted {
@@ -523,8 +621,8 @@ pub async fn frozen_client() -> Result<Duration, String> {
     ensure(status.message.contains("the client went away"), || {
         format!("the recording does not say why: {status:?}")
     })?;
-    drop(progress);
-    drop(proxy);
+    // A frozen process dies by SIGKILL (kill_on_drop), which needs no SIGCONT.
+    drop(headset);
     server.shutdown().await;
     Ok(stopped_after)
 }

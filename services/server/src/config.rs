@@ -117,6 +117,8 @@ pub struct RawConfig {
     pub sessions_max_bytes: Option<u64>,
     /// `--sessions-rotate`: past the quota, delete the oldest closed recordings to make room.
     pub sessions_rotate: bool,
+    /// `--sim-speed`: the embedded simulated arm's trajectory seconds per second (default 1).
+    pub sim_speed: Option<f64>,
 }
 
 /// The server's TLS identity, read from `--tls-cert` and `--tls-key` at start-up so a missing or
@@ -213,6 +215,11 @@ pub struct Config {
     /// default: recordings are data). Not recorded.
     #[serde(skip)]
     pub sessions_rotate: bool,
+    /// The embedded simulated arm's speed: trajectory seconds per elapsed second (1 = real
+    /// time), for rehearsals and tests that need not wait out real motions. Not recorded: a
+    /// replay answers from the recorded robot, whatever its pace was.
+    #[serde(skip, default = "real_time")]
+    pub sim_speed_factor: f64,
     /// Limits on calls in flight and their duration (the tower stack). Not recorded: they shape
     /// load, and a deadline that cut a plan short is recorded as its iteration counts.
     #[serde(skip)]
@@ -258,6 +265,13 @@ pub const DEFAULT_HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(3);
 
 fn default_heartbeat_timeout() -> Duration {
     DEFAULT_HEARTBEAT_TIMEOUT
+}
+
+/// The fastest `--sim-speed`: a rehearsal at 100 times real time still streams progress.
+pub const MAX_SIM_SPEED: f64 = 100.0;
+
+fn real_time() -> f64 {
+    1.0
 }
 
 fn enforced() -> bool {
@@ -309,6 +323,7 @@ impl Config {
             heartbeats_enforced: true,
             sessions_max_bytes: DEFAULT_SESSIONS_MAX_BYTES,
             sessions_rotate: false,
+            sim_speed_factor: 1.0,
             calls: CallLimits::default(),
             session_idle_timeout: Duration::from_secs(30 * 60),
             idle_sweep_period: Duration::from_secs(10),
@@ -407,6 +422,17 @@ impl Config {
                 heartbeat_timeout.as_millis()
             ));
         }
+        let sim_speed_factor = raw.sim_speed.unwrap_or(1.0);
+        if !(sim_speed_factor > 0.0 && sim_speed_factor <= MAX_SIM_SPEED) {
+            errors.push(format!(
+                "sim-speed: must be in (0, {MAX_SIM_SPEED}], got {sim_speed_factor}"
+            ));
+        }
+        if raw.sim_speed.is_some() && !matches!(robot, Some(RobotSpec::Sim)) {
+            errors.push(
+                "sim-speed: applies to the embedded simulated arm (--robot sim) only".to_owned(),
+            );
+        }
         match (listen, robot, kortex_credentials) {
             (Some(listen), Some(robot), Some(kortex_credentials)) if errors.is_empty() => {
                 let mut config = Self::new(listen, sessions_dir);
@@ -420,6 +446,7 @@ impl Config {
                 config.sessions_max_bytes =
                     raw.sessions_max_bytes.unwrap_or(DEFAULT_SESSIONS_MAX_BYTES);
                 config.sessions_rotate = raw.sessions_rotate;
+                config.sim_speed_factor = sim_speed_factor;
                 Ok(config)
             }
             _ => Err(ConfigErrors(errors)),
@@ -493,6 +520,31 @@ pub struct ConfigErrors(pub Vec<String>);
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sim_speed_is_bounded_and_for_the_simulated_arm_only() {
+        let with = |robot: &str, speed: f64| {
+            Config::from_raw(&RawConfig {
+                sim_speed: Some(speed),
+                ..raw("127.0.0.1:50051", "s", robot)
+            })
+        };
+        assert_eq!(
+            with("sim", 4.0).unwrap().sim_speed_factor.to_bits(),
+            4.0f64.to_bits()
+        );
+        let default = Config::from_raw(&raw("127.0.0.1:50051", "s", "sim")).unwrap();
+        assert_eq!(default.sim_speed_factor.to_bits(), 1.0f64.to_bits());
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY, MAX_SIM_SPEED * 2.0] {
+            let e = with("sim", bad).unwrap_err().to_string();
+            assert!(e.contains("sim-speed: must be in (0, 100]"), "{bad}: {e}");
+        }
+        let e = with("kortex://10.0.0.2", 2.0).unwrap_err().to_string();
+        assert!(
+            e.contains("sim-speed: applies to the embedded simulated arm"),
+            "{e}"
+        );
+    }
 
     fn raw(listen: &str, dir: &str, robot: &str) -> RawConfig {
         RawConfig {

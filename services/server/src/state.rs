@@ -4,7 +4,7 @@ use std::sync::{Arc, OnceLock, atomic::AtomicU64};
 
 use holoplan_planner::model::RobotModel;
 
-use holoplan_kortex::{KortexConfig, KortexDriver, RobotDriver, SimArm};
+use holoplan_kortex::{KortexConfig, KortexDriver, RobotDriver, SimArm, SimArmConfig};
 
 use crate::{
     config::{Config, RobotSpec},
@@ -46,7 +46,14 @@ impl ServerState {
     /// State for `config`, with the robot it names (not yet connected).
     pub fn new(config: Config) -> Self {
         let robot: Arc<dyn RobotDriver> = match &config.robot {
-            RobotSpec::Sim => Arc::new(SimArm::gen3()),
+            RobotSpec::Sim => Arc::new(
+                SimArm::new(SimArmConfig {
+                    speed_factor: config.sim_speed_factor,
+                    ..SimArmConfig::default()
+                })
+                // Config::from_raw keeps the factor in (0, MAX_SIM_SPEED]: nothing else varies.
+                .unwrap_or_else(|_| SimArm::gen3()),
+            ),
             RobotSpec::Kortex { host, port } => Arc::new(KortexDriver::new(
                 KortexConfig {
                     address: format!("{host}:{port}"),
