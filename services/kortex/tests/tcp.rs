@@ -6,7 +6,7 @@ use std::net::SocketAddr;
 
 use holoplan_kortex::{
     AbortReason, ArmState, ConnectionState, DriverError, Fault, KortexConfig, KortexDriver,
-    KortexSim, KortexSimConfig, ProgressStatus, RobotDriver, TrajectoryIssue,
+    KortexSim, KortexSimConfig, ProgressStatus, RobotDriver, SimJitter, TrajectoryIssue,
 };
 use tokio::net::TcpListener;
 use tokio::sync::oneshot;
@@ -112,6 +112,50 @@ async fn full_execution_reports_progress_to_done() {
     assert_eq!(
         driver.watch_state().borrow().connection,
         ConnectionState::Idle
+    );
+}
+
+/// With the simulator's jitter (a random delay before every frame it sends, up to 20 ms here),
+/// a motion still reports every event in order to its end, and a Stop still gets through.
+#[tokio::test(start_paused = true)]
+async fn a_jittered_robot_keeps_its_order_and_answers() {
+    let h = start_sim(KortexSimConfig {
+        jitter: Some(SimJitter {
+            seed: 7,
+            max: Duration::from_millis(20),
+        }),
+        ..KortexSimConfig::default()
+    })
+    .await;
+    let driver = connected(&h).await;
+    let trajectory = move_from_here(&driver).await;
+    let events = collect(driver.execute(trajectory).await.unwrap()).await;
+    assert_eq!(
+        events.first().map(|e| &e.status),
+        Some(&ProgressStatus::Started)
+    );
+    assert_eq!(
+        events.last().map(|e| &e.status),
+        Some(&ProgressStatus::Done)
+    );
+    for w in events.windows(2) {
+        assert_eq!(w[0].seq + 1, w[1].seq);
+        assert!(w[0].fraction <= w[1].fraction);
+    }
+    let trajectory = move_from_here(&driver).await;
+    let mut events = driver.execute(trajectory).await.unwrap();
+    events.recv().await.unwrap();
+    timeout(BOUND, driver.stop()).await.unwrap().unwrap();
+    let rest = collect(events).await;
+    assert!(
+        matches!(
+            rest.last().map(|e| &e.status),
+            Some(ProgressStatus::Aborted {
+                reason: AbortReason::Stopped
+            })
+        ),
+        "{:?}",
+        rest.last()
     );
 }
 

@@ -73,6 +73,8 @@ struct Conn {
     subscription: Option<u32>,
     last_rx: Instant,
     inactivity_fired: bool,
+    /// The delays before each frame sent, when the config asks for jitter.
+    jitter: Option<(rand_chacha::ChaCha8Rng, u64)>,
 }
 
 async fn sleep_until_opt(deadline: Option<Instant>) {
@@ -97,7 +99,13 @@ pub(crate) async fn serve(shared: Arc<Shared>, stream: TcpStream, id: u64) {
         subscription: None,
         last_rx: Instant::now(),
         inactivity_fired: false,
+        jitter: None,
     };
+    conn.jitter = conn.shared.config.jitter.map(|j| {
+        use rand_core::SeedableRng;
+        let max_us = u64::try_from(j.max.as_micros()).unwrap_or(u64::MAX);
+        (rand_chacha::ChaCha8Rng::seed_from_u64(j.seed ^ id), max_us)
+    });
     let mut buffer = BytesMut::with_capacity(4096);
     'connection: loop {
         let connection_deadline = conn
@@ -208,6 +216,11 @@ impl Conn {
     }
 
     async fn write(&mut self, bytes: Vec<u8>) -> ControlFlow<()> {
+        if let Some((rng, max_us)) = &mut self.jitter {
+            use rand_core::Rng;
+            let delay_us = rng.next_u64() % max_us.saturating_add(1);
+            tokio::time::sleep(Duration::from_micros(delay_us)).await;
+        }
         match self.writer.write_all(&bytes).await {
             Ok(()) => ControlFlow::Continue(()),
             Err(_) => ControlFlow::Break(()),

@@ -50,6 +50,20 @@ pub struct KortexSimConfig {
     pub username: String,
     /// Accepted password (default `admin`).
     pub password: String,
+    /// Random delays before each frame the robot sends (answers and notifications), as a real
+    /// robot's controller and network add them; none by default.
+    pub jitter: Option<SimJitter>,
+}
+
+/// Seeded timing jitter: before each frame it sends, a connection waits a delay drawn
+/// uniformly from `0..=max` (whole microseconds) from a ChaCha8 stream of `seed` and the
+/// connection's number. Reproducible for a seed; the frames' order within a connection is kept.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SimJitter {
+    /// The stream's seed.
+    pub seed: u64,
+    /// The longest delay.
+    pub max: std::time::Duration,
 }
 
 impl Default for KortexSimConfig {
@@ -58,6 +72,7 @@ impl Default for KortexSimConfig {
             arm: SimArmConfig::default(),
             username: "admin".to_owned(),
             password: "admin".to_owned(),
+            jitter: None,
         }
     }
 }
@@ -68,6 +83,7 @@ impl std::fmt::Debug for KortexSimConfig {
             .field("arm", &self.arm)
             .field("username", &self.username)
             .field("password", &crate::client::REDACTED_TEXT)
+            .field("jitter", &self.jitter)
             .finish()
     }
 }
