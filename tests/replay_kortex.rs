@@ -16,7 +16,7 @@ mod support;
 
 use std::{future::Future, path::PathBuf, pin::Pin};
 
-use holoplan_kortex::{KortexSimConfig, SimArmConfig};
+use holoplan_kortex::{KortexSimConfig, SimArmConfig, SimJitter};
 use holoplan_proto::pb;
 use prost::Message;
 use support::{Client, TestSession, kortex::KortexCell, rise_from_home};
@@ -26,6 +26,9 @@ use tonic::Code;
 /// How long the test's tool rise takes (s, trajectory time): within the Gen3's acceleration
 /// limits with the cosine time law.
 const RISE_S: f64 = 2.0;
+
+/// The cells' heartbeat timeout: a quarter of the fastest rise's real time.
+const HEARTBEAT_TIMEOUT: std::time::Duration = std::time::Duration::from_millis(125);
 
 /// At most this many live sessions at once (each with its own simulator and server).
 const PARALLEL: usize = 4;
@@ -37,16 +40,23 @@ fn sessions_per_scenario() -> usize {
         .unwrap_or(20)
 }
 
-/// Session `i`'s simulator: real time scaled by 2 to 4, progress every 20 to 50 ms.
+/// Session `i`'s simulator: real time scaled by 2 to 4, progress every 20 to 50 ms, and within
+/// the session a random delay of up to 0 to 8 ms before every frame the robot sends (answers
+/// and notifications), from a seed of its own.
 fn jittered(i: usize) -> KortexSimConfig {
     let speeds = [2.0, 2.5, 3.0, 3.5, 4.0];
     let periods = [0.02, 0.03, 0.04, 0.05];
+    let max_delays_ms = [0, 2, 5, 8];
     KortexSimConfig {
         arm: SimArmConfig {
             speed_factor: speeds[i % speeds.len()],
             progress_period_s: periods[i % periods.len()],
             ..SimArmConfig::default()
         },
+        jitter: Some(SimJitter {
+            seed: 0x6a17_7e55 + i as u64,
+            max: std::time::Duration::from_millis(max_delays_ms[(i / 5) % max_delays_ms.len()]),
+        }),
         ..KortexSimConfig::default()
     }
 }
@@ -59,7 +69,12 @@ type Scenario = for<'a> fn(
 
 /// Runs one live session of `scenario` on a fresh cell; the path of its recording.
 async fn live_session(i: usize, scenario: Scenario) -> PathBuf {
-    let cell = KortexCell::start(jittered(i)).await;
+    // A short heartbeat timeout, so that an execution that asks for heartbeats and gets none
+    // is stopped well before its end (the others need none).
+    let cell = KortexCell::start_with(jittered(i), |c| {
+        c.heartbeat_timeout = HEARTBEAT_TIMEOUT;
+    })
+    .await;
     let mut client = cell.server.client().await;
     let session = TestSession::seeded(&mut client, 7_000 + i as u64).await;
     scenario(&cell, &mut client, &session).await;
@@ -206,6 +221,24 @@ fn whole_flow<'a>(
     })
 }
 
+/// Solves the rise and starts `request` (the session's Execute of it, adjusted), once `n`
+/// progress messages came: the motion is under way.
+async fn rising(
+    client: &mut Client,
+    session: &TestSession,
+    n: usize,
+    adjust: impl FnOnce(&mut pb::ExecuteRequest),
+) -> tonic::Streaming<pb::ExecuteProgress> {
+    let solved = solved_rise(client, session).await;
+    let mut request = session.execute(&solved.trajectory_id);
+    adjust(&mut request);
+    let mut progress = client.execute(request).await.unwrap().into_inner();
+    for _ in 0..n {
+        progress.next().await.unwrap().unwrap();
+    }
+    progress
+}
+
 /// An execution stopped mid-way by Stop (naming the session).
 fn stopped_midway<'a>(
     _cell: &'a KortexCell,
@@ -213,15 +246,7 @@ fn stopped_midway<'a>(
     session: &'a TestSession,
 ) -> Pin<Box<dyn Future<Output = ()> + Send + 'a>> {
     Box::pin(async move {
-        let solved = solved_rise(client, session).await;
-        let mut progress = client
-            .execute(session.execute(&solved.trajectory_id))
-            .await
-            .unwrap()
-            .into_inner();
-        for _ in 0..3 {
-            progress.next().await.unwrap().unwrap();
-        }
+        let mut progress = rising(client, session, 3, |_| {}).await;
         let stopped = client
             .stop(pb::StopRequest {
                 session_id: session.id.clone(),
@@ -243,15 +268,7 @@ fn emergency_stop_then_clear<'a>(
     session: &'a TestSession,
 ) -> Pin<Box<dyn Future<Output = ()> + Send + 'a>> {
     Box::pin(async move {
-        let solved = solved_rise(client, session).await;
-        let mut progress = client
-            .execute(session.execute(&solved.trajectory_id))
-            .await
-            .unwrap()
-            .into_inner();
-        for _ in 0..2 {
-            progress.next().await.unwrap().unwrap();
-        }
+        let mut progress = rising(client, session, 2, |_| {}).await;
         client
             .emergency_stop(pb::EmergencyStopRequest::default())
             .await
@@ -362,21 +379,64 @@ fn link_dropped<'a>(
     session: &'a TestSession,
 ) -> Pin<Box<dyn Future<Output = ()> + Send + 'a>> {
     Box::pin(async move {
-        let solved = solved_rise(client, session).await;
-        let mut progress = client
-            .execute(session.execute(&solved.trajectory_id))
-            .await
-            .unwrap()
-            .into_inner();
-        for _ in 0..2 {
-            progress.next().await.unwrap().unwrap();
-        }
+        let mut progress = rising(client, session, 2, |_| {}).await;
         cell.sim.drop_connections();
         let (_, error) = drain(&mut progress).await;
         assert!(error.is_some(), "the execution must not end well");
         support::kortex::until_connected(client).await;
         client.get_robot_state(robot_state(session)).await.unwrap();
     })
+}
+
+/// Waits (bounded) until the session is ABORTED, asking GetSession: the server stopped the
+/// arm on its own account.
+async fn until_aborted(client: &mut Client, session: &TestSession) {
+    for _ in 0..500 {
+        if session.state(client).await == pb::SessionState::SessionAborted {
+            return;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+    }
+    panic!("the session did not end ABORTED");
+}
+
+/// The client drops its Execute stream mid-way: the server's watchdog stops the arm.
+fn client_gone<'a>(
+    _cell: &'a KortexCell,
+    client: &'a mut Client,
+    session: &'a TestSession,
+) -> Pin<Box<dyn Future<Output = ()> + Send + 'a>> {
+    Box::pin(async move {
+        drop(rising(client, session, 2, |_| {}).await);
+        until_aborted(client, session).await;
+        client.get_robot_state(robot_state(session)).await.unwrap();
+    })
+}
+
+/// An execution that asks for heartbeats and gets none: the heartbeat watchdog stops it.
+fn no_heartbeat<'a>(
+    _cell: &'a KortexCell,
+    client: &'a mut Client,
+    session: &'a TestSession,
+) -> Pin<Box<dyn Future<Output = ()> + Send + 'a>> {
+    Box::pin(async move {
+        let mut progress = rising(client, session, 1, |r| r.heartbeat = true).await;
+        let (_, error) = drain(&mut progress).await;
+        let error = error.expect("the execution is stopped");
+        assert_eq!(error.code(), Code::Aborted, "{error:?}");
+        assert!(error.message().contains("no Heartbeat"), "{error:?}");
+        client.get_robot_state(robot_state(session)).await.unwrap();
+    })
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_that_goes_away_replays() {
+    scenario_replays("client gone", client_gone).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_missing_heartbeat_replays() {
+    scenario_replays("no heartbeat", no_heartbeat).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

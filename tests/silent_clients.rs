@@ -55,6 +55,20 @@ fn recording_with_execute(dir: &std::path::Path) -> holoplan_recorder::Recording
     found.pop().unwrap()
 }
 
+/// Every recording in `dir` replays OK.
+async fn replays_ok(dir: &std::path::Path) {
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        let shown = path.display().to_string();
+        let report =
+            tokio::task::spawn_blocking(move || holoplan_server::replay::replay_file(&path))
+                .await
+                .unwrap()
+                .unwrap_or_else(|e| panic!("{shown}: {e}"));
+        assert!(report.is_ok(), "{shown}: {report}");
+    }
+}
+
 /// What must hold is in [`support::faults::frozen_client`] (shared with the bench).
 async fn frozen(freeze: Freeze) {
     let stopped_after = tokio::time::timeout(BOUND, support::faults::frozen_client(freeze))
@@ -198,6 +212,9 @@ async fn a_grpc_web_execute_needs_heartbeats() {
             .filter(|c| c.rpc == "Heartbeat")
             .count();
         assert!(heartbeats >= 3, "every heartbeat is recorded: {heartbeats}");
+        // The heartbeat watchdog's decision is on the tape: the replay, whose clock is not the
+        // recorded one, stops the arm where the live session did and ends the same way.
+        replays_ok(server.sessions_dir.path()).await;
         server.shutdown().await;
     })
     .await

@@ -621,6 +621,13 @@ pub async fn frozen_client(freeze: Freeze) -> Result<Duration, String> {
     ensure(status.message.contains("the client went away"), || {
         format!("the recording does not say why: {status:?}")
     })?;
+    // The watchdog's decision is on the tape: the replay (whose client reads everything, on
+    // its own clock) stops the arm at the same point and ends the same way.
+    let report = tokio::task::spawn_blocking(move || holoplan_server::replay::replay_file(&file))
+        .await
+        .map_err(|e| e.to_string())?
+        .map_err(|e| format!("the replay failed: {e}"))?;
+    ensure(report.is_ok(), || format!("the replay differs: {report}"))?;
     // A frozen process dies by SIGKILL (kill_on_drop), which needs no SIGCONT.
     drop(headset);
     server.shutdown().await;

@@ -24,6 +24,15 @@ impl KortexCell {
     /// Starts a simulator with `config` and a server connected to it (waits for the
     /// connection).
     pub async fn start(config: KortexSimConfig) -> Self {
+        Self::start_with(config, |_| {}).await
+    }
+
+    /// [`KortexCell::start`] with the server's config adjusted by `adjust` (the robot is the
+    /// simulator whatever it does).
+    pub async fn start_with(
+        config: KortexSimConfig,
+        adjust: impl FnOnce(&mut holoplan_server::config::Config),
+    ) -> Self {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let port = listener.local_addr().unwrap().port();
         let sim = KortexSim::new(config).unwrap();
@@ -39,10 +48,11 @@ impl KortexCell {
             }
         });
         let server = TestServer::start_with(|c| {
+            adjust(c);
             c.robot = RobotSpec::Kortex {
                 host: "127.0.0.1".into(),
                 port,
-            }
+            };
         })
         .await;
         until_connected(&mut server.client().await).await;

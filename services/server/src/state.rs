@@ -29,6 +29,9 @@ pub struct ServerState {
     pub stop_epoch: AtomicU64,
     /// The executions running on the arm, reachable without a session lock.
     pub executions: Arc<crate::executions::Executions>,
+    /// In a replay, the recorded robot, whose tape also holds the decisions executions made on
+    /// the recorded server's clock (made again from there, not judged on the replay's clock).
+    pub(crate) replay_tape: Option<Arc<crate::replay::RecordedRobot>>,
     /// The open server streams, capped per session and per connection.
     pub streams: Arc<crate::streams::OpenStreams>,
 }
@@ -77,6 +80,15 @@ impl ServerState {
             stop_epoch: AtomicU64::new(0),
             executions: Arc::default(),
             streams: Arc::default(),
+            replay_tape: None,
+        }
+    }
+
+    /// State for a replay: `config` driving the recorded robot `tape`.
+    pub(crate) fn replaying(config: Config, tape: Arc<crate::replay::RecordedRobot>) -> Self {
+        Self {
+            replay_tape: Some(tape.clone()),
+            ..Self::with_robot(config, tape)
         }
     }
 

@@ -52,15 +52,19 @@ pub use robot::{Gap, RecordedRobot};
 use crate::{config::Config, service::HoloPlanService, state::ServerState};
 use calls::{ByteStream, Started, status_record};
 
+/// A pause on the replay's paused clock before each call: it ends only once every other task
+/// is idle (then the clock moves on by this much), so that the work a call's predecessors
+/// started has done what it would.
+const SETTLE: Duration = Duration::from_millis(1);
+
 /// How long (on the replay's paused clock) a stream may stay silent before the replay gives up
 /// on it: only a stream that diverged from its recording waits that long.
 const STREAM_STALL: Duration = Duration::from_secs(3600);
 
 /// The recorder format versions this build replays (the policy is in recordings/README.md,
-/// "Compatibility"): only the layout it writes, because every layout change so far also changed
-/// what a recorded call holds.
-pub const REPLAYABLE_FORMAT_VERSIONS: RangeInclusive<u32> =
-    holoplan_recorder::FORMAT_VERSION..=holoplan_recorder::FORMAT_VERSION;
+/// "Compatibility"): the layout it writes (3), and 2, which is 3 without executions' recorded
+/// decisions (a version-2 file has none to make, and means what it meant).
+pub const REPLAYABLE_FORMAT_VERSIONS: RangeInclusive<u32> = 2..=holoplan_recorder::FORMAT_VERSION;
 
 /// How far a replay goes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -571,7 +575,7 @@ async fn run(
         RecordedRobot::new(&feedback(recording)?)
             .map_err(|(index, reason)| ReplayError::BadFeedback { index, reason })?,
     );
-    let state = Arc::new(ServerState::with_robot(config, robot.clone()));
+    let state = Arc::new(ServerState::replaying(config, robot.clone()));
     let service = HoloPlanService::new(state.clone());
     let mut report = ReplayReport {
         session_id: metadata.session_id.clone(),
@@ -653,6 +657,13 @@ async fn feed(
         }
         if close_finished(&mut open, tally)? == Next::Stop {
             return Ok(());
+        }
+        // What the robot reported before this call has reached the executions, and they have
+        // acted on it (a session ABORTED, a motion ended), as they had when the call came:
+        // after a wait for late events, every task runs until idle before the (paused) clock
+        // moves on. (No wait, no pause: the clock is where the recording's pace put it.)
+        if robot.delivered_before(expected.request.log_time_ns).await {
+            tokio::time::sleep(SETTLE).await;
         }
         // Progress recorded before the next call may flow from now on.
         robot.release_until(next_request_ns.unwrap_or(u64::MAX));

@@ -13,6 +13,9 @@
 //!   start on the replay's clock (paused: no real time passes) as it came after it when
 //!   recorded, and not before the replay has started every call recorded before the event
 //!   ([`RecordedRobot::release_until`]): the event that a Stop caused comes after the Stop.
+//! * An execution's recorded decisions ([`RecordedRobot::decision`]) are served in their place
+//!   among the call's driver calls, when the execution has seen as many progress events as
+//!   when it made them.
 //! * WatchRobot's changes are served as recorded; after the last one it waits for ever (the
 //!   recorded stream ended when its client left, which the replay repeats).
 
@@ -71,6 +74,9 @@ pub struct RecordedRobot {
     state: watch::Sender<RobotState>,
     /// Progress recorded before this log time may be delivered (see the module doc).
     released: watch::Sender<u64>,
+    /// The log times of started motions' events not delivered yet (with their counts): what
+    /// [`RecordedRobot::delivered_before`] waits on.
+    undelivered: std::sync::Arc<watch::Sender<BTreeMap<u64, u32>>>,
 }
 
 impl fmt::Debug for RecordedRobot {
@@ -123,7 +129,18 @@ impl RecordedRobot {
                 Ok(pb::RobotOp::Unspecified) | Err(_) => {
                     return Err(bad(format!("unknown operation {}", record.op)));
                 }
-                Ok(_) => {
+                Ok(op) => {
+                    if op == pb::RobotOp::Decision {
+                        let known = record.decision.as_ref().is_some_and(|d| {
+                            !matches!(
+                                pb::StopCause::try_from(d.cause),
+                                Ok(pb::StopCause::Unspecified) | Err(_)
+                            )
+                        });
+                        if !known {
+                            return Err(bad("a decision record without a known cause".into()));
+                        }
+                    }
                     if let Some(state) = &record.state {
                         let state = codec::state_from_wire(state).map_err(bad)?;
                         first_state.get_or_insert(state);
@@ -142,7 +159,23 @@ impl RecordedRobot {
             tape: Mutex::new(tape),
             state: watch::Sender::new(first_state.unwrap_or_else(idle_state)),
             released: watch::Sender::new(u64::MAX),
+            undelivered: std::sync::Arc::new(watch::Sender::new(BTreeMap::new())),
         })
+    }
+
+    /// Waits until every progress event of a started motion that was recorded before
+    /// `log_time_ns` has been delivered to its stream (the paused clock runs meanwhile, to the
+    /// events' offsets): the replay calls it before each call, so that an execution's reaction
+    /// to what the robot reported before that call (a motion ended, the session ABORTED) has
+    /// happened by then, as it had when recorded. Whether it had to wait for any.
+    pub async fn delivered_before(&self, log_time_ns: u64) -> bool {
+        let done = |pending: &BTreeMap<u64, u32>| pending.range(..log_time_ns).next().is_none();
+        let mut undelivered = self.undelivered.subscribe();
+        if done(&undelivered.borrow_and_update()) {
+            return false;
+        }
+        let _ = undelivered.wait_for(done).await;
+        true
     }
 
     /// Lets progress recorded before `log_time_ns` through (the replay, before it starts a
@@ -186,6 +219,25 @@ impl RecordedRobot {
         };
         tape.gap.get_or_insert(gap);
         Err(error)
+    }
+
+    /// The decision the call being replayed recorded next, if it was made after
+    /// `after_progress` progress events (then taken): the replayed execution makes it now, as
+    /// the recorded one did at this point. None when the call's next record is anything else.
+    pub fn decision(&self, after_progress: u32) -> Option<pb::RecordedDecision> {
+        let call = current_replay_call()?;
+        let mut tape = self.tape.lock().unwrap_or_else(PoisonError::into_inner);
+        let queue = tape.calls.get_mut(&call)?;
+        let due = queue.front().is_some_and(|f| {
+            f.op == pb::RobotOp::Decision as i32
+                && f.decision
+                    .as_ref()
+                    .is_some_and(|d| d.after_progress == after_progress)
+        });
+        if !due {
+            return None;
+        }
+        queue.pop_front().and_then(|f| f.decision)
     }
 
     /// `take` for a driver call that answers success or the recorded error.
@@ -258,13 +310,34 @@ impl RobotDriver for RecordedRobot {
         let (tx, rx) = mpsc::unbounded_channel();
         let start = tokio::time::Instant::now();
         let mut released = self.released.subscribe();
-        tokio::spawn(async move {
-            for (event, offset, log_time_ns) in events {
-                tokio::time::sleep_until(start + offset).await;
-                if released.wait_for(|&r| r > log_time_ns).await.is_err() {
-                    return;
+        let undelivered = self.undelivered.clone();
+        undelivered.send_modify(|pending| {
+            for (_, _, log_time_ns) in &events {
+                *pending.entry(*log_time_ns).or_default() += 1;
+            }
+        });
+        let delivered = move |log_time_ns: u64| {
+            undelivered.send_modify(|pending| {
+                if let Some(count) = pending.get_mut(&log_time_ns) {
+                    *count -= 1;
+                    if *count == 0 {
+                        pending.remove(&log_time_ns);
+                    }
                 }
-                if tx.send(event).is_err() {
+            });
+        };
+        tokio::spawn(async move {
+            let mut events = events.into_iter();
+            while let Some((event, offset, log_time_ns)) = events.next() {
+                tokio::time::sleep_until(start + offset).await;
+                let sent =
+                    released.wait_for(|&r| r > log_time_ns).await.is_ok() && tx.send(event).is_ok();
+                delivered(log_time_ns);
+                if !sent {
+                    // Nobody waits for the rest: they count as delivered.
+                    for (_, _, later) in events.by_ref() {
+                        delivered(later);
+                    }
                     return;
                 }
             }
@@ -373,6 +446,56 @@ mod tests {
             })),
             offset_ns: offset_ms * 1_000_000,
             ..Default::default()
+        }
+    }
+
+    fn decision(call: u32, cause: pb::StopCause, after_progress: u32) -> pb::RobotFeedback {
+        pb::RobotFeedback {
+            decision: Some(pb::RecordedDecision {
+                cause: cause as i32,
+                after_progress,
+                heartbeat_timeout_ms: 3000,
+                recording_fault: String::new(),
+            }),
+            ..op(call, pb::RobotOp::Decision)
+        }
+    }
+
+    #[tokio::test]
+    async fn a_decision_is_served_at_its_point_and_only_there() {
+        let robot = RecordedRobot::new(&timed(vec![
+            op(3, pb::RobotOp::Execute),
+            decision(3, pb::StopCause::NoHeartbeat, 2),
+            op(3, pb::RobotOp::Stop),
+        ]))
+        .unwrap();
+        replaying(3, async {
+            // Not before the motion started, nor before 2 events were seen.
+            assert!(robot.decision(0).is_none());
+            robot.execute(JointTrajectory::default()).await.unwrap();
+            assert!(robot.decision(1).is_none());
+            let made = robot.decision(2).expect("due after 2 events");
+            assert_eq!(made.cause, pb::StopCause::NoHeartbeat as i32);
+            assert_eq!(made.heartbeat_timeout_ms, 3000);
+            // Taken once; the stop it caused comes next.
+            assert!(robot.decision(2).is_none());
+            robot.stop().await.unwrap();
+        })
+        .await;
+        // Another call never sees it.
+        assert!(replaying(4, async { robot.decision(2) }).await.is_none());
+        assert!(robot.gap().is_none());
+    }
+
+    #[test]
+    fn a_decision_without_a_known_cause_is_refused() {
+        for bad in [
+            op(3, pb::RobotOp::Decision),
+            decision(3, pb::StopCause::Unspecified, 0),
+        ] {
+            let (index, why) = RecordedRobot::new(&timed(vec![bad])).unwrap_err();
+            assert_eq!(index, 0);
+            assert!(why.contains("decision"), "{why}");
         }
     }
 

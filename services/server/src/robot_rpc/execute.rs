@@ -274,6 +274,7 @@ pub(crate) async fn execute(
         client_closed: false,
         started_sent: false,
         stopped_for: None,
+        progress_seen: 0,
         last: pb::ExecuteProgress::default(),
     };
     let on_panic = stop_after_a_panic(state.clone(), executor.session.clone(), executor.tx.clone());
@@ -599,6 +600,9 @@ struct Executor {
     started_sent: bool,
     /// Set once the executor stopped the robot itself, and why.
     stopped_for: Option<StoppedFor>,
+    /// Progress events received from the robot so far, over all motions: where a decision
+    /// was made, for the tape.
+    progress_seen: u32,
     /// The last progress, the base of the final message.
     last: pb::ExecuteProgress,
 }
@@ -684,13 +688,7 @@ impl Executor {
                 describe(phase)
             )));
         }
-        if self.client_gone() {
-            return Err(ServiceError::Aborted(format!(
-                "the client went away: {} was not started",
-                describe(phase)
-            )));
-        }
-        if let Some(why) = self.stopped_for.clone().or_else(|| self.reason_to_stop()) {
+        if let Some(why) = self.stopped_for.clone().or_else(|| self.decide(true)) {
             return Err(ServiceError::Aborted(format!(
                 "{}: {} was not started",
                 stop_text(&why),
@@ -768,6 +766,11 @@ impl Executor {
         let client = self.tx.clone();
         let mut client_left = self.client_left.clone();
         loop {
+            if self.stopped_for.is_none()
+                && let Some(why) = self.recorded_decision()
+            {
+                self.stop_robot(why).await;
+            }
             let idle_deadline = if self.client_closed {
                 self.client_lost_at
             } else {
@@ -777,7 +780,8 @@ impl Executor {
                 .into_iter()
                 .flatten()
                 .min()
-                .filter(|_| self.stopped_for.is_none());
+                // A replay judges no time: its decisions come from the tape (above).
+                .filter(|_| self.stopped_for.is_none() && self.state.replay_tape.is_none());
             tokio::select! {
                 biased;
                 event = stream.recv() => {
@@ -787,6 +791,7 @@ impl Executor {
                             describe(phase)
                         )));
                     };
+                    self.progress_seen = self.progress_seen.saturating_add(1);
                     self.last = self.progress_message(&event, phase);
                     match &event.status {
                         ProgressStatus::Done => return Ok(()),
@@ -806,6 +811,7 @@ impl Executor {
                             let message = self.last.clone();
                             self.deliver(message);
                             if self.stopped_for.is_none()
+                                && self.state.replay_tape.is_none()
                                 && let Some(fault) = self.recorder.as_ref().and_then(CallRecorder::fault)
                             {
                                 self.stop_robot(StoppedFor::Recording(fault)).await;
@@ -828,7 +834,7 @@ impl Executor {
                     if deadline.is_some() =>
                 {
                     // A heartbeat may have moved its deadline since it was read.
-                    if let Some(why) = self.reason_to_stop() {
+                    if let Some(why) = self.live_reason(false) {
                         self.stop_robot(why).await;
                     }
                 }
@@ -836,9 +842,37 @@ impl Executor {
         }
     }
 
-    /// Why the robot must be stopped now, if it must: the client gone (closed, or not reading
-    /// for the watchdog), no heartbeat in time, or a failed recording.
-    fn reason_to_stop(&self) -> Option<StoppedFor> {
+    /// A new reason to stop, between motions (`between_motions`: a client that is gone at all
+    /// counts) or during one: live, judged now ([`Executor::live_reason`]) and recorded; in a
+    /// replay, the decision recorded at this point, if any.
+    fn decide(&self, between_motions: bool) -> Option<StoppedFor> {
+        if self.state.replay_tape.is_some() {
+            return self.recorded_decision();
+        }
+        let why = self.live_reason(between_motions)?;
+        crate::robot_tape::record_decision(decision_to_wire(&why, self.progress_seen));
+        Some(why)
+    }
+
+    /// In a replay, the decision the recorded execution made after as many progress events
+    /// as this one has seen (see [`crate::replay::RecordedRobot::decision`]).
+    fn recorded_decision(&self) -> Option<StoppedFor> {
+        let tape = self.state.replay_tape.as_ref()?;
+        tape.decision(self.progress_seen)
+            .map(|d| decision_from_wire(&d))
+    }
+
+    /// Why the robot must be stopped now on the server's clock, if it must: the client gone
+    /// (closed, or not reading for the watchdog; `between_motions`: gone at all), no heartbeat
+    /// in time, or a failed recording. Never in a replay, whose clock is not the recorded one:
+    /// there the recorded decisions are made again instead.
+    fn live_reason(&self, between_motions: bool) -> Option<StoppedFor> {
+        if self.state.replay_tape.is_some() {
+            return None;
+        }
+        if between_motions && self.client_gone() {
+            return Some(StoppedFor::ClientGone);
+        }
         let now = Instant::now();
         let gone = match self.client_lost_at {
             Some(at) if self.client_closed => at <= now,
@@ -858,8 +892,10 @@ impl Executor {
             .map(StoppedFor::Recording)
     }
 
-    /// Stops the robot on the executor's own account (once); the motion then ends aborted.
+    /// Stops the robot on the executor's own account (once); the motion then ends aborted. The
+    /// decision goes on the tape first, where a replay (or a re-recording) finds it.
     async fn stop_robot(&mut self, why: StoppedFor) {
+        crate::robot_tape::record_decision(decision_to_wire(&why, self.progress_seen));
         tracing::warn!("Execute: {}: stopping the robot", stop_text(&why));
         self.stopped_for = Some(why);
         if let Err(e) = self.state.robot.stop().await {
@@ -953,6 +989,41 @@ impl Executor {
             return;
         }
         let _ = tokio::time::timeout(self.watchdog, self.tx.send(item)).await;
+    }
+}
+
+/// `why`, decided after `after_progress` progress events, for the tape.
+fn decision_to_wire(why: &StoppedFor, after_progress: u32) -> pb::RecordedDecision {
+    let mut decision = pb::RecordedDecision {
+        after_progress,
+        ..Default::default()
+    };
+    match why {
+        StoppedFor::ClientGone => decision.cause = pb::StopCause::ClientGone as i32,
+        StoppedFor::NoHeartbeat(timeout) => {
+            decision.cause = pb::StopCause::NoHeartbeat as i32;
+            decision.heartbeat_timeout_ms = u64::try_from(timeout.as_millis()).unwrap_or(u64::MAX);
+        }
+        StoppedFor::Recording(fault) => {
+            decision.cause = pb::StopCause::RecordingFailed as i32;
+            decision.recording_fault.clone_from(fault);
+        }
+    }
+    decision
+}
+
+/// A recorded decision (its cause checked when the tape was read).
+fn decision_from_wire(decision: &pb::RecordedDecision) -> StoppedFor {
+    match pb::StopCause::try_from(decision.cause) {
+        Ok(pb::StopCause::NoHeartbeat) => {
+            StoppedFor::NoHeartbeat(Duration::from_millis(decision.heartbeat_timeout_ms))
+        }
+        Ok(pb::StopCause::RecordingFailed) => {
+            StoppedFor::Recording(decision.recording_fault.clone())
+        }
+        Ok(pb::StopCause::ClientGone | pb::StopCause::Unspecified) | Err(_) => {
+            StoppedFor::ClientGone
+        }
     }
 }
 

@@ -14,6 +14,9 @@
 //! * On replay, [`crate::replay::RecordedRobot`] is the driver: it answers each driver call from
 //!   the recorded ones of the call being replayed ([`replaying`]), and never asks a robot. A
 //!   call that asks for one the recording lacks gets an error, and the replay reports it.
+//! * An execution's own timed decisions (a watchdog that stopped the arm) are recorded the same
+//!   way ([`record_decision`]), in order with the driver calls; a replay takes them from the
+//!   tape at the point they were made instead of judging time on its own clock.
 //! * Spawned work that drives the robot for a call (an Execute's executor, a WatchRobot stream)
 //!   is spawned with [`spawn`], which carries the call's observer and replay key along.
 
@@ -114,6 +117,19 @@ pub(crate) async fn unobserved<F: Future>(future: F) -> F::Output {
 /// [`observing`] for a handler that is not async (it spawns the work that drives the robot).
 pub(crate) fn observing_sync<R>(observer: Option<Arc<Observer>>, f: impl FnOnce() -> R) -> R {
     OBSERVER.sync_scope(observer, f)
+}
+
+/// Records a decision the running call's execution made on the server's clock (a watchdog
+/// that fired), before the stop it causes: a replay makes it again at the same point
+/// ([`crate::replay::RecordedRobot::decision`]).
+pub(crate) fn record_decision(decision: pb::RecordedDecision) {
+    if let Some(observer) = current_observer() {
+        observer.observe(pb::RobotFeedback {
+            op: pb::RobotOp::Decision as i32,
+            decision: Some(decision),
+            ..Default::default()
+        });
+    }
 }
 
 /// Runs `future` (one replayed call) with its driver calls answered from recorded call `call`.
