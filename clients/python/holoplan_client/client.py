@@ -173,12 +173,16 @@ class HoloplanClient:
 
     # Kinematics and execution
 
-    def solve(self, session_id: str, *, seed: Optional[int] = None,
-              time_optimal: bool = False) -> Any:
-        """Solves the selected candidate from the measured joints (with the paper's cosine time
-        law, or the fastest within the joint limits when ``time_optimal``); returns the
+    def solve(self, session_id: str, *, poses: Sequence[Tuple[float, Any]] = (),
+              seed: Optional[int] = None, time_optimal: bool = False) -> Any:
+        """Solves the selected candidate, or the explicit tool ``poses`` (``(time_s, Pose)``
+        pairs) when given, from the measured joints (with the paper's cosine time law, or the
+        fastest within the joint limits when ``time_optimal``); returns the
         ``SolveIKResponse``."""
-        request = pb.SolveIKRequest(session_id=session_id)
+        request = pb.SolveIKRequest(
+            session_id=session_id,
+            poses=[pb.TimedPose(time_s=t, pose=p) for t, p in poses],
+        )
         if seed is not None:
             request.seed = seed
         if time_optimal:
