@@ -21,7 +21,9 @@ import sys
 from pathlib import Path
 from types import SimpleNamespace
 
-#: The proto files of the v1 API, in import order.
+#: The proto files of the v1 API when this client was written. The stubs of every proto file
+#: are generated and loaded (a file added to ``proto/holoplan/v1`` is picked up), so this is only
+#: the set :func:`load` checks is there.
 PROTO_FILES = (
     "common",
     "session",
@@ -65,10 +67,9 @@ def generate(out_dir: Path | None = None, root: Path | None = None) -> Path:
     if not (src / "holoplan" / "v1" / "holoplan.proto").is_file():
         raise RuntimeError(f"holoplan_client: no holoplan/v1/holoplan.proto under {src}")
     out.mkdir(parents=True, exist_ok=True)
-    files = [str(src / "holoplan" / "v1" / f"{name}.proto") for name in PROTO_FILES]
-    # protoc's own include dir provides nothing we import, but passing it keeps well-known
-    # types available should the API ever use them.
-    args = ["grpc_tools.protoc", f"-I{src}", f"--python_out={out}", f"--grpc_python_out={out}", *files]
+    files = sorted(str(p) for p in (src / "holoplan" / "v1").glob("*.proto"))
+    args = ["grpc_tools.protoc", f"-I{src}", f"--python_out={out}", f"--pyi_out={out}",
+            f"--grpc_python_out={out}", *files]
     code = protoc.main(args)
     if code != 0:
         raise RuntimeError(f"protoc failed with status {code}: {' '.join(args)}")
@@ -86,8 +87,12 @@ def load(directory: Path | None = None) -> SimpleNamespace:
         generate(directory)
     if str(directory) not in sys.path:
         sys.path.insert(0, str(directory))
+    names = sorted(p.name[: -len("_pb2.py")] for p in (directory / "holoplan" / "v1").glob("*_pb2.py"))
+    missing = sorted(set(PROTO_FILES) - set(names))
+    if missing:
+        raise RuntimeError(f"holoplan_client: no stubs of {missing} in {directory}")
     pb = SimpleNamespace()
-    for name in PROTO_FILES:
+    for name in names:
         module = importlib.import_module(f"holoplan.v1.{name}_pb2")
         for attr in dir(module):
             if not attr.startswith("_") and attr[0].isupper():
