@@ -1,6 +1,7 @@
 //! `holoctl demo` end to end against a running server: the paper's pick-and-place flow
 //! (calibrate, plan around a camera-sized obstacle, select, solve, execute on the simulated
-//! arm) runs to EXECUTION_DONE, closes its session, and leaves that session's recording.
+//! arm) runs to EXECUTION_DONE, closes its session, and leaves that session's recording; and a
+//! second demo, which finds the arm where the first left it, runs to EXECUTION_DONE too.
 
 mod support;
 
@@ -36,4 +37,9 @@ fn demo_runs_pick_and_place_to_done_and_records_it() {
         .collect();
     assert_eq!(recordings.len(), 1, "{recordings:?}");
     assert!(std::fs::metadata(&recordings[0]).unwrap().len() > 0);
+
+    // A second demo on the same server starts with the arm at the place pose, where the first
+    // left it: its move to the pick pose must clear the camera too.
+    let again = server.holoctl(&["--json", "demo"]).json();
+    assert_eq!(again["execution"]["status"], "EXECUTION_DONE", "{again}");
 }

@@ -8,9 +8,11 @@
 //!    holograms (WORLD frame), around a camera-sized obstacle: a 0.10 x 0.10 x 0.15 m box
 //!    standing between them (the scene of `examples/pick_place.toml`).
 //! 4. SelectPath: the shortest candidate that is OK and reachable.
-//! 5. The arm goes to the pick pose first: SolveIK of a straight tool move (with SLERP) from its
-//!    measured tool pose (FK of GetRobotState's joints with the default model) to the pick
-//!    pose, then Execute with `confirm`: an explicit-pose trajectory, as an operator would send.
+//! 5. The arm goes to the pick pose first: SolveIK of a tool move (with SLERP) from its measured
+//!    tool pose (FK of GetRobotState's joints with the default model) up to the carry height,
+//!    across and down onto the pick pose (so it clears the camera from wherever a previous demo
+//!    left the arm), then Execute with `confirm`: an explicit-pose trajectory, as an operator
+//!    would send.
 //! 6. SolveIK of the selection from the robot's measured joints (now at the pick pose), timed
 //!    optimally within the joint limits (the cosine law over the plan's own duration can exceed
 //!    the acceleration limits).
@@ -219,24 +221,42 @@ fn step(title: &str, view: &impl Render, json: bool) {
     }
 }
 
-/// Runs the demo.
-/// Samples of the move to the pick pose.
-const MOVE_SAMPLES: u32 = 40;
+/// Samples of the move to the pick pose (evenly spaced along it).
+const MOVE_SAMPLES: u32 = 60;
 
-/// The straight tool move from `from` to `to` (BASE frame), orientation by SLERP, timed 0..1 s
-/// (SolveIK retimes it within the joint limits).
-fn straight_move(
+/// The tool's move from `from` to `to` (BASE frame) over the camera: straight to the carry
+/// height, across to above `to`, down onto it, orientation by SLERP along the way, timed 0..1 s
+/// by distance (SolveIK retimes it within the joint limits). A straight line would do from the
+/// arm's start, but from the place pose (where a first demo leaves the arm) it runs through the
+/// camera.
+fn carry_move(
     from: &holoplan_planner::math::Pose,
     to: &holoplan_planner::math::Pose,
 ) -> Vec<pb::TimedPose> {
+    let (a, b) = (from.translation.vector, to.translation.vector);
+    let corners = [
+        a,
+        nalgebra::Vector3::new(a.x, a.y, CARRY_Z_M),
+        nalgebra::Vector3::new(b.x, b.y, CARRY_Z_M),
+        b,
+    ];
+    let total: f64 = corners.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+    // The point at distance `d` along the corners.
+    let at = |mut d: f64| {
+        for w in corners.windows(2) {
+            let length = (w[1] - w[0]).norm();
+            if d <= length && length > 0.0 {
+                return w[0].lerp(&w[1], d / length);
+            }
+            d -= length;
+        }
+        b
+    };
     (0..=MOVE_SAMPLES)
         .map(|k| {
             let s = f64::from(k) / f64::from(MOVE_SAMPLES);
             let pose = holoplan_planner::math::Pose::from_parts(
-                from.translation
-                    .vector
-                    .lerp(&to.translation.vector, s)
-                    .into(),
+                at(s * total).into(),
                 from.rotation.slerp(&to.rotation, s),
             );
             pb::TimedPose {
@@ -250,7 +270,7 @@ fn straight_move(
         .collect()
 }
 
-/// Moves the arm from where it is to the pick pose: SolveIK of a straight move, then Execute.
+/// Moves the arm from where it is to the pick pose: SolveIK of [`carry_move`], then Execute.
 async fn move_to_pick(client: &mut Client, id: &str, json: bool) -> anyhow::Result<()> {
     let state = client
         .get_robot_state(pb::GetRobotStateRequest {
@@ -277,7 +297,7 @@ async fn move_to_pick(client: &mut Client, id: &str, json: bool) -> anyhow::Resu
     let solved = client
         .solve_ik(pb::SolveIkRequest {
             session_id: id.to_owned(),
-            poses: straight_move(&here, &pick),
+            poses: carry_move(&here, &pick),
             time_law: pb::TimeLaw::TimeOptimal as i32,
             ..Default::default()
         })
@@ -313,6 +333,7 @@ async fn move_to_pick(client: &mut Client, id: &str, json: bool) -> anyhow::Resu
     Ok(())
 }
 
+/// Runs the demo.
 pub(crate) async fn run(client: &mut Client, args: DemoArgs, json: bool) -> anyhow::Result<()> {
     let created = client
         .create_session(pb::CreateSessionRequest {
@@ -478,6 +499,44 @@ mod tests {
         }
         let full: Vec<f64> = CAMERA_HALF_EXTENTS_M.iter().map(|h| 2.0 * h).collect();
         assert!(close(&full, &[0.10, 0.10, 0.15]));
+    }
+
+    #[test]
+    fn the_move_to_the_pick_pose_goes_over_the_camera() {
+        let pose = |[x, y, z]: [f64; 3], [w, qx, qy, qz]: Quat| {
+            holoplan_planner::math::Pose::from_parts(
+                nalgebra::Translation3::new(x, y, z),
+                nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, qx, qy, qz)),
+            )
+        };
+        let pick = pose(PICK_M, TOOL_DOWN);
+        // From the place pose, where a first demo leaves the arm, and from above the pick.
+        for from in [
+            pose(PLACE_M, TOOL_DOWN),
+            pose([0.58, 0.0, 0.43], [0.5, 0.5, 0.5, 0.5]),
+        ] {
+            let moves = carry_move(&from, &pick);
+            assert_eq!(moves.len(), MOVE_SAMPLES as usize + 1);
+            for pair in moves.windows(2) {
+                assert!(pair[1].time_s > pair[0].time_s);
+            }
+            let points: Vec<[f64; 3]> = moves
+                .iter()
+                .map(|m| {
+                    let p = m.pose.unwrap().position_m.unwrap();
+                    [p.x, p.y, p.z]
+                })
+                .collect();
+            let t = from.translation.vector;
+            assert!(close(&points[0], &[t.x, t.y, t.z]));
+            assert!(close(points.last().unwrap(), &PICK_M));
+            // Nothing below the carry height within reach of the camera's footprint.
+            for p in &points {
+                let beside = (0..2)
+                    .any(|i| (p[i] - CAMERA_CENTRE_M[i]).abs() > CAMERA_HALF_EXTENTS_M[i] + 0.15);
+                assert!(beside || p[2] >= CARRY_Z_M - 1e-9, "{p:?}");
+            }
+        }
     }
 
     #[test]
