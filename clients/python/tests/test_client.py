@@ -128,6 +128,21 @@ def scene_and_plan_around_the_camera(client: HoloplanClient) -> None:
 
 
 @test
+def solve_takes_explicit_poses(client: HoloplanClient) -> None:
+    s = client.create_session(seed=4)
+    down = (0.0, 1.0, 0.0, 0.0)
+    above_pick = pose((0.45, -0.25, 0.32), down)
+    e = expect_error("INVALID_ARGUMENT", client.solve, s.session_id,
+                     poses=[(0.0, above_pick), (0.0, above_pick)])
+    assert e.message.startswith("poses[1].time_s"), e.message
+    solved = client.solve(s.session_id, seed=11,
+                          poses=[(0.0, above_pick), (1.0, pose((0.45, -0.25, 0.12), down))])
+    assert solved.seed == 11 and not solved.candidate_id, solved
+    # One sample per pose (the cosine law keeps the given times).
+    assert len(solved.errors) == 2, solved.errors
+
+
+@test
 def pose_helper_builds_wire_poses(_client: HoloplanClient) -> None:
     p = pose((1.0, 2.0, 3.0), (0.0, 1.0, 0.0, 0.0), frame="world")
     assert p.frame == pb.WORLD and p.position_m.z == 3.0 and p.orientation.x == 1.0
