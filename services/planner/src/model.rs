@@ -218,6 +218,49 @@ pub enum BodyShape {
     },
 }
 
+impl BodyShape {
+    /// A capsule's segment as a frame and a half length: the frame centred on the segment's
+    /// midpoint with its local z axis along the segment (the scene's capsule convention, what a
+    /// client draws), and half the segment's length (m). The axis points into z >= 0 (a capsule
+    /// is symmetric, so either direction is the same body); a zero-length segment (a sphere)
+    /// keeps the link's orientation. None for a box.
+    pub fn capsule_frame(&self) -> Option<(Pose, f64)> {
+        let BodyShape::Capsule { a_m, b_m, .. } = self else {
+            return None;
+        };
+        let centre = Point::from((a_m.coords + b_m.coords) * 0.5);
+        let mut along = b_m - a_m;
+        if along.z < 0.0 {
+            along = -along;
+        }
+        let half_length_m = 0.5 * along.norm();
+        let rotation = if half_length_m > 0.0 {
+            // Never anti-parallel to z (along.z >= 0), so the rotation exists.
+            UnitQuaternion::rotation_between(&Vec3::z(), &along).unwrap_or_else(|| {
+                UnitQuaternion::from_axis_angle(&Vec3::x_axis(), std::f64::consts::PI)
+            })
+        } else {
+            UnitQuaternion::identity()
+        };
+        Some((
+            Pose::from_parts(Translation3::from(centre.coords), rotation),
+            half_length_m,
+        ))
+    }
+}
+
+/// How one link of the chain hangs off the previous one: the frames a client needs to redo
+/// forward kinematics (`base_from_link[i] = base_from_link[i - 1] * parent_from_link * R(axis,
+/// q[joint])`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkOrigin {
+    /// The link frame in the previous link's frame at joint position 0 (the URDF joint origin).
+    pub parent_from_link: Pose,
+    /// The actuated joint turning the link (its index in [`RobotModel::joints`]) and its axis
+    /// in the link's frame; None for a fixed joint.
+    pub joint: Option<(usize, Unit<Vec3>)>,
+}
+
 /// One collision body riding on a chain link.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CollisionBody {
@@ -645,6 +688,16 @@ impl RobotModel {
         &self.link_names
     }
 
+    /// How link `link` (an index into [`Self::link_names`]) hangs off the previous one; None
+    /// for the base link (link 0) and past the tip.
+    pub fn link_origin(&self, link: usize) -> Option<LinkOrigin> {
+        let step = self.steps.get(link.checked_sub(1)?)?;
+        Some(LinkOrigin {
+            parent_from_link: step.parent_from_joint,
+            joint: step.actuated,
+        })
+    }
+
     /// Index of a link in [`Self::link_names`].
     pub fn link_index(&self, name: &str) -> Option<usize> {
         self.link_names.iter().position(|n| n == name)
@@ -798,6 +851,72 @@ mod tests {
         let expected = (0.074_225f64.powi(2) + 0.0375f64.powi(2) + 0.122_74f64.powi(2)).sqrt();
         let got = RobotModel::gen3_robotiq_2f85().tool_body_reach_m();
         assert!((got - expected).abs() < 1e-9, "{got} vs {expected}");
+    }
+
+    #[test]
+    fn link_origins_redo_the_link_frames() {
+        let model = RobotModel::gen3_robotiq_2f85();
+        let q = [0.3, -0.4, 1.1, -1.9, 0.2, 0.7, -2.5];
+        let mut frames = vec![Pose::identity(); model.link_names().len()];
+        model.link_frames_into(&q, &mut frames);
+        assert!(model.link_origin(0).is_none());
+        assert!(model.link_origin(frames.len()).is_none());
+        let mut base_from = Pose::identity();
+        let mut joints_seen = 0;
+        for (link, expected) in frames.iter().enumerate().skip(1) {
+            let origin = model.link_origin(link).unwrap();
+            base_from *= origin.parent_from_link;
+            if let Some((joint, axis)) = origin.joint {
+                assert_eq!(joint, joints_seen);
+                joints_seen += 1;
+                base_from *= Pose::from_parts(
+                    Translation3::identity(),
+                    UnitQuaternion::from_axis_angle(&axis, q[joint]),
+                );
+            }
+            let err = (base_from.translation.vector - expected.translation.vector).norm();
+            assert!(err < 1e-12, "link {link}: {err}");
+            assert!(base_from.rotation.angle_to(&expected.rotation) < 1e-12);
+        }
+        assert_eq!(joints_seen, model.dof());
+    }
+
+    #[test]
+    fn capsule_frames_put_the_segment_on_local_z() {
+        let capsule = |a: [f64; 3], b: [f64; 3]| BodyShape::Capsule {
+            a_m: Point::from(Vec3::from(a)),
+            b_m: Point::from(Vec3::from(b)),
+            radius_m: 0.05,
+        };
+        for (a, b) in [
+            ([0.0, 0.0, -0.1], [0.0, 0.0, 0.3]),
+            ([0.1, 0.2, 0.3], [0.1, 0.2, -0.3]),
+            ([0.0, 0.0, 0.0], [0.4, 0.0, 0.0]),
+            ([-0.1, 0.05, 0.2], [0.3, -0.2, 0.1]),
+        ] {
+            let (frame, half) = capsule(a, b).capsule_frame().unwrap();
+            let ends = [
+                frame * Point::new(0.0, 0.0, -half),
+                frame * Point::new(0.0, 0.0, half),
+            ];
+            let (a, b) = (Point::from(Vec3::from(a)), Point::from(Vec3::from(b)));
+            let matches = |p: &Point, q: &Point| (p - q).norm() < 1e-12;
+            assert!(
+                (matches(&ends[0], &a) && matches(&ends[1], &b))
+                    || (matches(&ends[0], &b) && matches(&ends[1], &a)),
+                "{ends:?} vs {a} {b}"
+            );
+        }
+        let (sphere, half) = capsule([0.1, 0.2, 0.3], [0.1, 0.2, 0.3])
+            .capsule_frame()
+            .unwrap();
+        assert_eq!(half, 0.0);
+        assert_eq!(sphere.rotation, UnitQuaternion::identity());
+        let cuboid = BodyShape::Cuboid {
+            link_from_box: Pose::identity(),
+            half_extents_m: Vec3::new(0.1, 0.1, 0.1),
+        };
+        assert!(cuboid.capsule_frame().is_none());
     }
 
     #[test]
