@@ -97,6 +97,7 @@ async fn clients_vanishing_mid_stream_leave_the_server_serving_and_recording() {
                 .watch_robot(pb::WatchRobotRequest {
                     session_id: id.clone(),
                     max_rate_hz: 50,
+                    ..Default::default()
                 })
                 .await
                 .unwrap()

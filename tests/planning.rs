@@ -653,6 +653,7 @@ async fn at_most_64_trajectories_are_stored_per_session() {
             trajectory_id.to_owned(),
         )),
         samples: 2,
+        ..Default::default()
     };
     let dropped = client.preview(preview(&ids[0])).await.unwrap_err();
     assert_eq!(dropped.code(), Code::NotFound, "{}", dropped.message());

@@ -118,6 +118,7 @@ fn last_status(items: &[pb::ExecuteProgress]) -> Option<pb::ExecutionStatus> {
 fn robot_state(session: &TestSession) -> pb::GetRobotStateRequest {
     pb::GetRobotStateRequest {
         session_id: session.id.clone(),
+        ..Default::default()
     }
 }
 
@@ -188,6 +189,7 @@ fn whole_flow<'a>(
             .watch_robot(pb::WatchRobotRequest {
                 session_id: session.id.clone(),
                 max_rate_hz: 50,
+                ..Default::default()
             })
             .await
             .unwrap()

@@ -82,6 +82,7 @@ async fn robot_rpcs_work_without_a_session_on_the_sim() {
     let e = client
         .get_robot_state(pb::GetRobotStateRequest {
             session_id: "unknown".into(),
+            ..Default::default()
         })
         .await
         .unwrap_err();

@@ -67,6 +67,7 @@ fn frames(
                         .collect(),
                 })
                 .collect(),
+            frame: pb::Frame::Base as i32,
         })
         .collect()
 }
@@ -367,6 +368,7 @@ async fn preview_of_a_candidate_gives_k_frames_of_every_link() {
             session_id: id.clone(),
             source: Some(Source::CandidateId(paths[0].0.clone())),
             samples: 12,
+            ..Default::default()
         })
         .await
         .unwrap()
@@ -403,6 +405,7 @@ async fn preview_of_a_candidate_gives_k_frames_of_every_link() {
             session_id: id.clone(),
             source: Some(Source::CandidateId(paths[0].0.clone())),
             samples: 0,
+            ..Default::default()
         })
         .await
         .unwrap()
@@ -433,6 +436,7 @@ async fn batch_and_hologram_limits_at_and_past() {
             candidate_id: paths[1].0.clone(),
             positions_m: vec![pb::Vector3::default(); n],
         }],
+        frame: pb::Frame::Base as i32,
     };
     report(&mut client, &id, vec![one(64, 100.0)])
         .await
@@ -488,6 +492,7 @@ async fn illegal_transitions_are_refused_naming_the_state() {
                 session_id: id.clone(),
                 source: Some(Source::CandidateId("plan-1.c0".into())),
                 samples: 0,
+                ..Default::default()
             })
             .await,
         "SESSION_CREATED",
@@ -519,6 +524,7 @@ async fn illegal_transitions_are_refused_naming_the_state() {
                 session_id: id.clone(),
                 source: Some(Source::CandidateId(candidate.into())),
                 samples: 0,
+                ..Default::default()
             })
             .await
             .unwrap_err();
@@ -529,6 +535,7 @@ async fn illegal_transitions_are_refused_naming_the_state() {
             session_id: id.clone(),
             source: Some(Source::TrajectoryId("traj-1".into())),
             samples: 0,
+            ..Default::default()
         })
         .await
         .unwrap_err();
@@ -605,6 +612,7 @@ async fn a_solved_selection_previews_and_a_new_selection_drops_it() {
         session_id: id.clone(),
         source: Some(Source::TrajectoryId(trajectory.to_owned())),
         samples: 10,
+        ..Default::default()
     };
     let r = client
         .preview(preview(&solved.trajectory_id))
@@ -647,6 +655,7 @@ async fn a_solved_selection_previews_and_a_new_selection_drops_it() {
             session_id: other.clone(),
             source: Some(Source::TrajectoryId(solved.trajectory_id.clone())),
             samples: 10,
+            ..Default::default()
         })
         .await
         .unwrap_err();
@@ -675,6 +684,7 @@ async fn a_solved_selection_previews_and_a_new_selection_drops_it() {
             session_id: other.clone(),
             source: Some(Source::TrajectoryId(theirs.trajectory_id.clone())),
             samples: 10,
+            ..Default::default()
         })
         .await
         .unwrap()

@@ -18,6 +18,7 @@ fn watch_robot(session_id: &str) -> pb::WatchRobotRequest {
     pb::WatchRobotRequest {
         session_id: session_id.to_owned(),
         max_rate_hz: 1,
+        ..Default::default()
     }
 }
 

@@ -112,6 +112,7 @@ impl Rpc {
                             z: 0.3,
                         }],
                     }],
+                    frame: pb::Frame::Base as i32,
                 }],
             }
             .encode_to_vec(),
@@ -144,6 +145,7 @@ impl Rpc {
                 session_id,
                 source: Some(pb::preview_request::Source::CandidateId("plan-1.c0".into())),
                 samples: 50,
+                output_frame: pb::Frame::Base as i32,
             }
             .encode_to_vec(),
             Self::Execute => pb::ExecuteRequest {

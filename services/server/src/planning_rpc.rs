@@ -30,7 +30,7 @@ use holoplan_proto::{
 use crate::{
     call::{Call, StreamSink},
     error::ServiceError,
-    frames::SessionFrames,
+    frames::{OutputFrame, SessionFrames},
     limits::{MAX_MOTION_DURATION_S, MAX_TIME_BUDGET_MS, TOOL_SPEED_RANGE_M_S},
     session::{self, FlowState, Session, StoredCandidate, StoredPlan},
     state::ServerState,
@@ -281,6 +281,8 @@ pub(crate) struct PreparedPlan {
     include_joints: bool,
     /// The anytime budget (`time_budget_ms`), if asked.
     time_budget: Option<Duration>,
+    /// The frame of the answer's waypoints (`output_frame`); the plan is kept in BASE.
+    output: OutputFrame,
 }
 
 /// Fills the effective request's `start_joints_rad` with the robot's measured joints when the
@@ -392,6 +394,7 @@ fn prepare_plan(
         "wait for the execution to end (or Stop it)",
     )?;
     let frames = SessionFrames::of(session);
+    let output = frames.output(&root.field("output_frame"), request.output_frame)?;
     let start_path = root.field("start");
     let start = frames.to_base(
         &start_path,
@@ -625,6 +628,7 @@ fn prepare_plan(
         plan_id: session.scoped_id("plan", session.plans_made),
         include_joints: request.include_joints,
         time_budget,
+        output,
     })
 }
 
@@ -755,10 +759,14 @@ pub(crate) fn candidate_to_wire(
             .iter()
             .map(|w| pb::TimedPose {
                 time_s: w.time_s,
-                pose: Some(convert::pose_to_wire(
-                    &holoplan_planner::math::pose_from_parts(w.position_m.coords, w.orientation),
-                    pb::Frame::Base,
-                )),
+                pose: Some(
+                    prepared
+                        .output
+                        .pose_to_wire(&holoplan_planner::math::pose_from_parts(
+                            w.position_m.coords,
+                            w.orientation,
+                        )),
+                ),
             })
             .collect(),
         length_m: c.length_m,

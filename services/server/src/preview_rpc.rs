@@ -13,7 +13,9 @@
 //!   trajectory's samples are all reachable: SolveIK stores the solved configurations). A sample
 //!   is colliding when [`ArmChecker::check`] finds a contact with the session's scene (obstacles
 //!   within their margin, protection zones) or between the arm's own bodies; `collision` names it.
-//! - Link poses are in the BASE frame, in `link_names` order. A response that would exceed the
+//! - Link poses are in the request's `output_frame` (BASE, or WORLD through the inverse of the
+//!   session's calibration: [`OutputFrame`]; FAILED_PRECONDITION without one, before any
+//!   work), in `link_names` order. A response that would exceed the
 //!   message limit is refused naming `samples` and the largest count that fits.
 
 use holoplan_planner::{
@@ -29,7 +31,13 @@ use holoplan_proto::{
 };
 use prost::Message;
 
-use crate::{call::Call, error::ServiceError, session::Session, state::ServerState};
+use crate::{
+    call::Call,
+    error::ServiceError,
+    frames::{OutputFrame, SessionFrames},
+    session::Session,
+    state::ServerState,
+};
 
 /// Samples of a preview when the request says 0.
 pub(crate) const DEFAULT_PREVIEW_SAMPLES: usize = 30;
@@ -66,6 +74,8 @@ async fn preview_on(
         samples,
         state.config.limits.max_samples,
     )?;
+    let output =
+        SessionFrames::of(session).output(&root.field("output_frame"), request.output_frame)?;
     let model = session.spec.model.as_ref();
     let source = match &request.source {
         None => {
@@ -83,7 +93,7 @@ async fn preview_on(
         .map_err(|e| ServiceError::Internal(format!("the session's scene is invalid: {e}")))?;
     let owned_model = session.spec.model.clone();
     let response = crate::blocking::cpu("preview", move || {
-        sample(&owned_model, &scene, &source, samples)
+        sample(&owned_model, &scene, &source, samples, output)
     })
     .await??;
     let bytes = response.encoded_len();
@@ -225,12 +235,13 @@ fn describe(model: &RobotModel, scene: &PreparedScene, contact: Contact) -> Stri
     }
 }
 
-/// The frames of `path` at `samples` evenly timed samples.
+/// The frames of `path` at `samples` evenly timed samples, link poses in `output`.
 fn sample(
     model: &RobotModel,
     scene: &PreparedScene,
     path: &JointPath,
     samples: usize,
+    output: OutputFrame,
 ) -> Result<pb::PreviewResponse, ServiceError> {
     let dof = model.dof();
     if path.joints_rad.iter().any(|q| q.len() != dof) || path.times_s.len() != path.joints_rad.len()
@@ -259,10 +270,7 @@ fn sample(
         frames.push(pb::PreviewFrame {
             time_s: t - t0,
             joints_rad: q.clone(),
-            link_poses: links
-                .iter()
-                .map(|p| convert::pose_to_wire(p, pb::Frame::Base))
-                .collect(),
+            link_poses: links.iter().map(|p| output.pose_to_wire(p)).collect(),
             reachable: path.reachable[lo] && path.reachable[hi],
             colliding: contact.is_some(),
             collision: contact.map_or_else(String::new, |c| describe(model, scene, c)),
@@ -312,6 +320,7 @@ mod tests {
             session_id: "s".into(),
             source: Some(source),
             samples,
+            output_frame: pb::Frame::Base as i32,
         }
     }
 

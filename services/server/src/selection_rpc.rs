@@ -219,6 +219,7 @@ fn report_hologram_motion_on(
         limits: &state.config.limits,
         selected,
         state_name: session.state.wire_name(),
+        frames: crate::frames::SessionFrames::of(session),
     };
     let (motion, outcome) = session
         .selection_tracker
@@ -513,6 +514,7 @@ pub(crate) mod tests {
                             positions_m: vec![pb::Vector3 { x, y: 0.0, z: 0.0 }],
                         })
                         .collect(),
+                    frame: pb::Frame::Base as i32,
                 })
                 .collect(),
         }

@@ -344,6 +344,7 @@ impl Player {
                         }
                     })
                     .collect(),
+                frame: pb::Frame::Base as i32,
             })
             .collect();
         let moved = self.ok(

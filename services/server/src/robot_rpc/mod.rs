@@ -33,9 +33,10 @@ use tonic::metadata::MetadataMap;
 use crate::{
     call::{Call, SessionGuard},
     error::ServiceError,
+    frames::OutputFrame,
     session::Session,
     state::ServerState,
-    wire::robot::{joint_names, robot_state_to_wire},
+    wire::robot::StateView,
 };
 
 /// A robot RPC's call: its session id may be empty.
@@ -86,35 +87,51 @@ pub(crate) async fn read_robot_state(state: &ServerState) -> RobotState {
     snapshot
 }
 
-/// The robot's state now on the wire, named for the call's session.
-async fn state_now(call: &RobotCall) -> pb::RobotState {
-    let snapshot = read_robot_state(&call.state).await;
-    let names = joint_names(call.session.as_deref(), snapshot.joints.positions_rad.len());
-    robot_state_to_wire(&snapshot, &names, &call.state.config.robot.to_uri())
+/// How `call` reports robot states (its session's model, in `output`).
+fn state_view(call: &RobotCall, output: OutputFrame) -> StateView {
+    StateView::new(
+        call.session.as_deref(),
+        output,
+        call.state.config.robot.to_uri(),
+    )
 }
 
-/// GetRobotState.
+/// The output frame a robot RPC's `output_frame` asks for: WORLD needs a calibrated session.
+fn output_frame(call: &RobotCall, value: i32) -> Result<OutputFrame, ServiceError> {
+    OutputFrame::of_call(
+        call.session.as_deref(),
+        &FieldPath::root().field("output_frame"),
+        value,
+    )
+}
+
+/// The robot's state now on the wire, named for the call's session, its tool pose in `output`.
+async fn state_now(call: &RobotCall, output: OutputFrame) -> pb::RobotState {
+    let snapshot = read_robot_state(&call.state).await;
+    state_view(call, output).to_wire(&snapshot)
+}
+
+/// GetRobotState, its tool pose in the request's output frame.
 pub(crate) async fn get_robot_state(
     call: &mut RobotCall,
-    _request: &mut pb::GetRobotStateRequest,
+    request: &mut pb::GetRobotStateRequest,
 ) -> Result<pb::GetRobotStateResponse, ServiceError> {
+    let output = output_frame(call, request.output_frame)?;
     Ok(pb::GetRobotStateResponse {
-        state: Some(state_now(call).await),
+        state: Some(state_now(call, output).await),
     })
 }
 
 /// WatchRobot: the state now, then at every change, at most `max_rate_hz` a second, until the
-/// client goes away.
+/// client goes away; tool poses in the request's output frame (the calibration of the moment
+/// the stream opened).
 pub(crate) fn watch_robot(
     call: &mut RobotCall,
     request: &mut pb::WatchRobotRequest,
 ) -> Result<ReceiverStream<Result<pb::RobotState, ServiceError>>, ServiceError> {
     let rate = watch_rate_hz(request.max_rate_hz)?;
-    let names = call
-        .session
-        .as_deref()
-        .map(|s| joint_names(Some(s), s.spec.model.dof()));
-    Ok(watch_stream(&call.state, names, rate))
+    let output = output_frame(call, request.output_frame)?;
+    Ok(watch_stream(&call.state, state_view(call, output), rate))
 }
 
 fn watch_rate_hz(max_rate_hz: u32) -> Result<u32, ServiceError> {
@@ -130,13 +147,12 @@ fn watch_rate_hz(max_rate_hz: u32) -> Result<u32, ServiceError> {
 
 fn watch_stream(
     state: &Arc<ServerState>,
-    names: Option<Vec<String>>,
+    view: StateView,
     rate_hz: u32,
 ) -> ReceiverStream<Result<pb::RobotState, ServiceError>> {
     let (tx, rx) = mpsc::channel(4);
     let driver = state.robot.clone();
     let mut watch = driver.watch_state();
-    let robot = state.config.robot.to_uri();
     let period = Duration::from_secs(1) / rate_hz.max(1);
     let mut stopping = state.stopping.subscribe();
     crate::robot_tape::spawn(async move {
@@ -144,11 +160,7 @@ fn watch_stream(
             // Seen before it is read, so that a change while it is sent is not missed.
             watch.borrow_and_update();
             let snapshot = driver.snapshot().await;
-            let names = names
-                .clone()
-                .filter(|n| n.len() == snapshot.joints.positions_rad.len())
-                .unwrap_or_else(|| joint_names(None, snapshot.joints.positions_rad.len()));
-            let wire = robot_state_to_wire(&snapshot, &names, &robot);
+            let wire = view.to_wire(&snapshot);
             if tx.send(Ok(wire)).await.is_err() {
                 return;
             }
@@ -260,7 +272,7 @@ pub(crate) async fn clear_faults(
     require_operator(&call.state, &call.metadata, "ClearFaults")?;
     call.state.robot.clear_faults().await?;
     Ok(pb::ClearFaultsResponse {
-        state: Some(state_now(call).await),
+        state: Some(state_now(call, OutputFrame::BASE).await),
     })
 }
 

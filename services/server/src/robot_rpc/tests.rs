@@ -911,7 +911,10 @@ async fn robot_state_names_joints_by_session_model() {
         let service = rig.service.clone();
         async move {
             service
-                .get_robot_state(Request::new(pb::GetRobotStateRequest { session_id }))
+                .get_robot_state(Request::new(pb::GetRobotStateRequest {
+                    session_id,
+                    ..Default::default()
+                }))
                 .await
         }
     };
@@ -985,6 +988,7 @@ async fn watch_robot_is_rate_limited_and_checks_the_rate() {
                 .watch_robot(Request::new(pb::WatchRobotRequest {
                     session_id: String::new(),
                     max_rate_hz,
+                    ..Default::default()
                 }))
                 .await
         }

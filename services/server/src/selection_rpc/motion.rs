@@ -11,6 +11,10 @@
 //!   candidate present in both gets the sum over its holograms of `|p_now - p_prev|` (same index).
 //!   Exactly one sum above the threshold chooses that candidate; two or more is ambiguous and
 //!   chooses nothing; none changes nothing. The first frame of a plan has no predecessor.
+//! - Positions are compared in the base frame: a frame's `frame` says what they are, BASE taken
+//!   as it is (any fixed frame, the same in every frame, works), WORLD mapped through the
+//!   session's handedness and calibration ([`SessionFrames`]; FAILED_PRECONDITION naming
+//!   `frames[i].frame` without a calibration).
 //! - A choice of the candidate already selected is no event (a drag lasts many frames).
 //! - The whole batch is validated as it is applied; on any error nothing changes (the caller keeps
 //!   the old state). No clock: the same frames after the same previous frame give the same
@@ -22,7 +26,7 @@ use holoplan_proto::{
     pb,
 };
 
-use crate::{error::ServiceError, limits::Limits, session::StoredPlan};
+use crate::{error::ServiceError, frames::SessionFrames, limits::Limits, session::StoredPlan};
 
 /// The highest frame rate the motion rule looks at, Hz.
 pub const MAX_FRAME_RATE_HZ: f64 = 120.0;
@@ -129,6 +133,8 @@ pub struct MotionContext<'a> {
     pub selected: Option<usize>,
     /// The session state's wire name (for FAILED_PRECONDITION messages).
     pub state_name: &'static str,
+    /// The session's frames, for WORLD frames.
+    pub frames: SessionFrames,
 }
 
 impl MotionState {
@@ -180,6 +186,8 @@ impl MotionState {
         for (i, frame) in frames.iter().enumerate() {
             let frame_path = root.field("frames").index(i);
             let time_s = convert::finite(&frame_path.field("time_s"), frame.time_s)?;
+            let frame_field = frame_path.field("frame");
+            let positions_frame = convert::frame(&frame_field, frame.frame)?;
             if let Some(last_s) = next.last_time_s
                 && time_s < last_s
             {
@@ -226,7 +234,12 @@ impl MotionState {
                 let start = current.positions.len();
                 for (k, p) in path.positions_m.iter().enumerate() {
                     let v = convert::vector3(&positions_path.index(k), p)?;
-                    current.positions.push(Point::from(v));
+                    let p = context.frames.point_to_base(
+                        &frame_field,
+                        positions_frame,
+                        Point::from(v),
+                    )?;
+                    current.positions.push(p);
                 }
                 current.paths.push(PathSpan {
                     candidate,
@@ -319,7 +332,10 @@ fn candidate_index(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::selection_rpc::tests::plan_with;
+    use crate::{
+        selection_rpc::tests::{plan_with, session_with},
+        session::FlowState,
+    };
 
     fn frame(time_s: f64, paths: Vec<(&str, Vec<[f64; 3]>)>) -> pb::HologramFrame {
         pb::HologramFrame {
@@ -338,6 +354,7 @@ mod tests {
                         .collect(),
                 })
                 .collect(),
+            frame: pb::Frame::Base as i32,
         }
     }
 
@@ -348,7 +365,46 @@ mod tests {
             limits,
             selected: None,
             state_name: "SESSION_PLANNED",
+            frames: SessionFrames::of(&session_with(FlowState::Planned, None)),
         }
+    }
+
+    #[test]
+    fn world_frames_are_compared_in_base_and_need_a_calibration() {
+        let plan = plan_with(3);
+        let limits = Limits::default();
+        let mut world = drag(20, &["plan-1.c1"], 0.002, 7);
+        for f in &mut world {
+            f.frame = pb::Frame::World as i32;
+        }
+        // Not calibrated: refused, naming the frame's field; nothing applied.
+        let e = MotionState::default()
+            .apply(&context(&plan, &limits), &world)
+            .unwrap_err();
+        assert!(matches!(e, ServiceError::FailedPrecondition { .. }), "{e}");
+        assert!(e.to_string().starts_with("frames[0].frame is WORLD"), "{e}");
+        // A Unity session calibrated with a rotation: the same drag selects the same path at the
+        // same frame (distances survive the rigid map), measured in base.
+        let mut session = session_with(FlowState::Planned, None);
+        session.spec.handedness = crate::session::ClientHandedness::UnityLeftHanded;
+        session.calibration = Some(crate::session::SessionCalibration {
+            version: 1,
+            base_from_world: holoplan_planner::math::Pose::from_parts(
+                nalgebra::Translation3::new(0.3, 0.1, -0.2),
+                nalgebra::UnitQuaternion::from_euler_angles(0.2, 0.1, 1.0),
+            ),
+        });
+        let ctx = MotionContext {
+            frames: SessionFrames::of(&session),
+            ..context(&plan, &limits)
+        };
+        let (_, outcome) = MotionState::default().apply(&ctx, &world).unwrap();
+        assert_eq!(outcome.selected, Some(1));
+        let MotionEvent::Selected { frame_index, .. } = outcome.events[0] else {
+            panic!("{:?}", outcome.events);
+        };
+        assert_eq!(frame_index, 7);
+        assert!((outcome_displacement(&outcome) - 0.006).abs() < 1e-12);
     }
 
     /// Frames at 60 Hz where candidate `dragged` moves by `step_m` in x per frame from
