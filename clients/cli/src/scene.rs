@@ -402,6 +402,7 @@ impl SceneFile {
             start_joints_rad: Vec::new(),
             include_joints: false,
             time_budget_ms: p.time_budget_ms,
+            output_frame: pb::Frame::Base as i32,
         })
     }
 }

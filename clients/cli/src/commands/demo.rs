@@ -255,6 +255,7 @@ async fn move_to_pick(client: &mut Client, id: &str, json: bool) -> anyhow::Resu
     let state = client
         .get_robot_state(pb::GetRobotStateRequest {
             session_id: id.to_owned(),
+            ..Default::default()
         })
         .await
         .with_context(failed("GetRobotState"))?

@@ -140,6 +140,7 @@ pub(crate) async fn watch(
                 .watch_robot(pb::WatchRobotRequest {
                     session_id: session,
                     max_rate_hz: rate_hz,
+                    ..Default::default()
                 })
                 .await
                 .with_context(failed("WatchRobot"))?
