@@ -46,6 +46,7 @@ mod tests {
             "CreateSession",
             "GetSession",
             "CloseSession",
+            "GetRobotModel",
             "Calibrate",
             "ReportAccuracy",
             "UpdateScene",

@@ -99,6 +99,7 @@ macro_rules! session_requests {
 session_requests!(
     pb::GetSessionRequest,
     pb::CloseSessionRequest,
+    pb::GetRobotModelRequest,
     pb::CalibrateRequest,
     pb::ReportAccuracyRequest,
     pb::UpdateSceneRequest,
@@ -687,6 +688,7 @@ plain_answers!(
     pb::CreateSessionResponse,
     pb::GetSessionResponse,
     pb::CloseSessionResponse,
+    pb::GetRobotModelResponse,
     pb::ReportAccuracyResponse,
     pb::PreviewResponse,
     pb::HeartbeatResponse,

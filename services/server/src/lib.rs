@@ -28,6 +28,7 @@ pub mod executions;
 pub mod frames;
 mod kinematics_rpc;
 pub mod limits;
+mod model_rpc;
 mod planning_rpc;
 mod preview_rpc;
 pub mod recording;

@@ -17,7 +17,7 @@ pub use crate::call::ResponseStream;
 use crate::{
     calibration_rpc,
     call::{self, Call},
-    kinematics_rpc, planning_rpc, preview_rpc, robot_rpc,
+    kinematics_rpc, model_rpc, planning_rpc, preview_rpc, robot_rpc,
     robot_tape::{Observer, observing, observing_sync},
     selection_rpc, sessions_rpc,
     state::ServerState,
@@ -104,6 +104,15 @@ impl HoloPlan for HoloPlanService {
     ) -> Result<Response<pb::GetSessionResponse>, Status> {
         let (mut call, mut request) = Call::begin(&self.state, "GetSession", request).await?;
         let result = sessions_rpc::get_session(&mut call, &mut request);
+        call.finish(&request, result)
+    }
+
+    async fn get_robot_model(
+        &self,
+        request: Request<pb::GetRobotModelRequest>,
+    ) -> Result<Response<pb::GetRobotModelResponse>, Status> {
+        let (mut call, mut request) = Call::begin(&self.state, "GetRobotModel", request).await?;
+        let result = model_rpc::get_robot_model(&mut call, &mut request);
         call.finish(&request, result)
     }
 

@@ -73,6 +73,7 @@ pub(crate) async fn start(
         "CreateSession" => unary!(create_session, pb::CreateSessionRequest),
         "GetSession" => unary!(get_session, pb::GetSessionRequest),
         "CloseSession" => unary!(close_session, pb::CloseSessionRequest),
+        "GetRobotModel" => unary!(get_robot_model, pb::GetRobotModelRequest),
         "Calibrate" => unary!(calibrate, pb::CalibrateRequest),
         "ReportAccuracy" => unary!(report_accuracy, pb::ReportAccuracyRequest),
         "UpdateScene" => unary!(update_scene, pb::UpdateSceneRequest),

@@ -2,4 +2,5 @@
 //! the one place where pb meets domain (ARCHITECTURE.md, "Crates"). Checks of what a client
 //! sends name the field by its proto path ([`holoplan_proto::convert::FieldPath`]).
 
+pub(crate) mod model;
 pub(crate) mod robot;
