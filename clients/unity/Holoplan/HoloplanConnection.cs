@@ -5,10 +5,13 @@
 // RPCs and Execute's server stream, both of which gRPC-Web supports.
 //
 // Frames: a UNITY_LEFT_HANDED session sends Unity coordinates as they are (the server converts
-// them on entry). What comes back in the BASE frame (candidate waypoints) is mapped to Unity
-// world coordinates here, through the session's calibration: Calibrate answers base_from_world
-// in the server's right-handed version of the world frame, so
-//   unity = ToUnity(R^-1 * (base - t)),  with right-handed (a, b, c) -> Unity (-b, c, a).
+// them on entry), and asks for answers in the same coordinates: `OutputFrame = Frame.World` on
+// PlanCandidates/StreamCandidates (waypoints), Preview (link poses), GetRobotState and
+// WatchRobot (the tool pose). The server applies the inverse of the calibration and of the
+// handedness map, so a WORLD answer is a Unity world pose as it is (see UnityPose below); no
+// client-side inverse calibration. WORLD needs a calibrated session (FAILED_PRECONDITION
+// otherwise). Only link-local geometry (GetRobotModel's shapes, in the robot's right-handed
+// link frames) needs the fixed handedness map, UnityLocal below.
 // Robot-moving RPCs (Execute, CommandGripper, ClearFaults) need the operator token when the server
 // has one: pass OperatorHeaders as the call's headers, e.g.
 //   connection.Client.Execute(request, headers: connection.OperatorHeaders);
@@ -120,6 +123,17 @@ namespace Holoplan.Unity
             }
         }
 
+        /// <summary>
+        /// The arm's model (link frames and collision shapes) of the session; it never changes in
+        /// a session, so ask once (cache it by its Digest).
+        /// </summary>
+        public async Task<RobotModelInfo> RobotModelAsync(string sessionId)
+        {
+            var answer = await Client.GetRobotModelAsync(new GetRobotModelRequest { SessionId = sessionId })
+                .ResponseAsync.ConfigureAwait(false);
+            return answer.Model;
+        }
+
         /// <summary>A WORLD-frame pose from Unity coordinates (left-handed, y up).</summary>
         public static Pose WorldPose(double x, double y, double z, double qw, double qx, double qy, double qz)
         {
@@ -133,39 +147,65 @@ namespace Holoplan.Unity
     }
 
     /// <summary>
-    /// world_from_base for drawing BASE-frame results in Unity: the inverse of a Calibrate
-    /// answer's base_from_world, composed with the right-handed -> Unity conversion.
+    /// What a Unity client does with the poses a UNITY_LEFT_HANDED session answers in WORLD: they
+    /// are Unity coordinates already (position as is; Unity's Quaternion(x, y, z, w) of the
+    /// quaternion), and the geometry of GetRobotModel, given in the robot's right-handed link
+    /// frames, mapped into the Unity local frames of those links.
     /// </summary>
-    public readonly struct BaseToUnity
+    public static class UnityPose
     {
-        // base_from_world rotation (w, x, y, z) and translation, right-handed.
-        private readonly double w, x, y, z, tx, ty, tz;
-
-        /// <summary>From a Calibrate answer's report.</summary>
-        public BaseToUnity(CalibrationReport report)
+        /// <summary>A WORLD answer's position, Unity coordinates (metres).</summary>
+        public static (float X, float Y, float Z) Position(Pose world)
         {
-            var p = report.BaseFromWorld.PositionM ?? new Vector3();
-            var q = report.BaseFromWorld.Orientation ?? new Quaternion { W = 1 };
-            double n = Math.Sqrt(q.W * q.W + q.X * q.X + q.Y * q.Y + q.Z * q.Z);
-            w = q.W / n; x = q.X / n; y = q.Y / n; z = q.Z / n;
-            tx = p.X; ty = p.Y; tz = p.Z;
+            RequireWorld(world);
+            var p = world.PositionM ?? new Vector3();
+            return ((float)p.X, (float)p.Y, (float)p.Z);
         }
 
-        /// <summary>A BASE-frame point, metres, in Unity world coordinates.</summary>
-        public (float X, float Y, float Z) Point(Vector3 baseM)
+        /// <summary>A WORLD answer's rotation, as Unity's (x, y, z, w).</summary>
+        public static (float X, float Y, float Z, float W) Rotation(Pose world)
         {
-            // world_rh = R^T (base - t): rotate by the conjugate quaternion.
-            double px = baseM.X - tx, py = baseM.Y - ty, pz = baseM.Z - tz;
-            // v' = v + 2 q_v x (q_v x v + w' v), with q' = (w, -x, -y, -z).
-            double qx = -x, qy = -y, qz = -z;
-            double cx = qy * pz - qz * py + w * px;
-            double cy = qz * px - qx * pz + w * py;
-            double cz = qx * py - qy * px + w * pz;
-            double a = px + 2 * (qy * cz - qz * cy);
-            double b = py + 2 * (qz * cx - qx * cz);
-            double c = pz + 2 * (qx * cy - qy * cx);
-            // Right-handed (a, b, c) -> Unity (-b, c, a), the inverse of (x, y, z) -> (z, -x, y).
-            return ((float)-b, (float)c, (float)a);
+            RequireWorld(world);
+            var q = world.Orientation ?? new Quaternion { W = 1 };
+            return ((float)q.X, (float)q.Y, (float)q.Z, (float)q.W);
+        }
+
+        private static void RequireWorld(Pose pose)
+        {
+            if (pose.Frame != Frame.World)
+            {
+                throw new ArgumentException(
+                    $"a {pose.Frame} pose: ask for OutputFrame = Frame.World to get Unity coordinates");
+            }
+        }
+
+        /// <summary>
+        /// A link-local offset (right-handed link frame, metres, e.g. LinkShape.LinkFromShape's
+        /// position) in the Unity local frame of that link's WORLD pose: (x, y, z) -> (-y, z, x),
+        /// the same fixed map the server applies to WORLD poses (no calibration involved).
+        /// </summary>
+        public static (float X, float Y, float Z) LocalPosition(Vector3 link)
+        {
+            return ((float)-link.Y, (float)link.Z, (float)link.X);
+        }
+
+        /// <summary>
+        /// A link-local rotation (w, x, y, z) in the Unity local frame of that link, as Unity's
+        /// (x, y, z, w): (w, x, y, z) -> (w, y, -z, -x).
+        /// </summary>
+        public static (float X, float Y, float Z, float W) LocalRotation(Quaternion link)
+        {
+            var q = link ?? new Quaternion { W = 1 };
+            return ((float)q.Y, (float)-q.Z, (float)-q.X, (float)q.W);
+        }
+
+        /// <summary>
+        /// A box's half extents along its right-handed local (x, y, z) as lengths along its Unity
+        /// local (x, y, z): Unity's x is the box's -y, y its z, z its x.
+        /// </summary>
+        public static (float X, float Y, float Z) LocalHalfExtents(Vector3 halfExtents)
+        {
+            return ((float)halfExtents.Y, (float)halfExtents.Z, (float)halfExtents.X);
         }
     }
 }

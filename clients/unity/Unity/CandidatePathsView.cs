@@ -1,7 +1,9 @@
 // A Unity/HoloLens sample MonoBehaviour: opens a UNITY_LEFT_HANDED session, calibrates from
 // hologram/robot point pairs, sends the start and goal holograms and the obstacle holograms
-// (WORLD frame, Unity coordinates as they are), plans candidates and draws each as a
-// LineRenderer. Attach HologramMotionReporter to let the operator pick a path by dragging it.
+// (WORLD frame, Unity coordinates as they are), plans candidates with their waypoints answered
+// in WORLD too (Unity coordinates: drawn as they come) and draws each as a LineRenderer. Attach
+// HologramMotionReporter to let the operator pick a path by dragging it, and RobotGhostView to
+// see the arm.
 //
 // Needs HoloplanUnity.dll and its dependencies in Assets/Plugins (see README.md).
 
@@ -54,14 +56,17 @@ public sealed class CandidatePathsView : MonoBehaviour
     /// <summary>The drawn paths, by candidate id.</summary>
     public Dictionary<string, LineRenderer> Lines { get; } = new Dictionary<string, LineRenderer>();
 
-    private BaseToUnity baseToUnity;
-
     private async void Start()
     {
         Connection = new HoloplanConnection(serverUrl);
         try
         {
             await OpenAndCalibrate();
+            var ghost = GetComponent<RobotGhostView>();
+            if (ghost != null)
+            {
+                _ = ghost.FollowTool(); // the real tool's pose, WORLD, as the arm moves
+            }
             await PlanAndDraw();
         }
         catch (Grpc.Core.RpcException e)
@@ -107,7 +112,6 @@ public sealed class CandidatePathsView : MonoBehaviour
             });
         }
         var fit = await Connection.Client.CalibrateAsync(request);
-        baseToUnity = new BaseToUnity(fit.Report);
         Debug.Log($"holoplan: calibration v{fit.CalibrationVersion}, rms {fit.Report.RmsM * 1000:F1} mm");
     }
 
@@ -137,6 +141,8 @@ public sealed class CandidatePathsView : MonoBehaviour
             Scene = scene,
             Candidates = (uint)candidates,
             Iterations = (uint)iterations,
+            // Waypoints in Unity coordinates (the server inverts the calibration and handedness).
+            OutputFrame = Frame.World,
         });
         Draw();
     }
@@ -168,8 +174,8 @@ public sealed class CandidatePathsView : MonoBehaviour
             line.positionCount = candidate.Waypoints.Count;
             for (int i = 0; i < candidate.Waypoints.Count; i++)
             {
-                // Waypoints come in the BASE frame.
-                var (x, y, z) = baseToUnity.Point(candidate.Waypoints[i].Pose.PositionM);
+                // Waypoints come in WORLD: Unity world coordinates as they are.
+                var (x, y, z) = UnityPose.Position(candidate.Waypoints[i].Pose);
                 line.SetPosition(i, go.transform.InverseTransformPoint(new UnityEngine.Vector3(x, y, z)));
             }
             Lines[candidate.CandidateId] = line;

@@ -5,7 +5,8 @@
 //
 // The holograms of a path are points sampled along its LineRenderer, whose object the operator
 // grabs and drags (give it a collider and a manipulation handler, e.g. MRTK's ObjectManipulator).
-// Any hologram positions work, in any frame that stays the same across frames.
+// The positions are Unity world coordinates, sent as WORLD frames: the server maps them through
+// the session's handedness and calibration and measures the motion in the robot's base frame.
 
 using System.Collections.Generic;
 using Holoplan.V1;
@@ -35,7 +36,11 @@ public sealed class HologramMotionReporter : MonoBehaviour
         {
             return;
         }
-        var frame = new HologramFrame { TimeS = Time.realtimeSinceStartupAsDouble };
+        var frame = new HologramFrame
+        {
+            TimeS = Time.realtimeSinceStartupAsDouble,
+            Frame = Frame.World, // Unity world coordinates, like the waypoints they were drawn from
+        };
         foreach (var entry in view.Lines)
         {
             var paths = new PathHolograms { CandidateId = entry.Key };
@@ -98,6 +103,11 @@ public sealed class HologramMotionReporter : MonoBehaviour
         {
             line.startColor = line.endColor = selectedColor;
             Debug.Log($"holoplan: selected {candidateId} by dragging it");
+            var ghost = GetComponent<RobotGhostView>();
+            if (ghost != null)
+            {
+                _ = ghost.PlayPreview(candidateId); // the ghost robot along the chosen path
+            }
         }
     }
 }
