@@ -152,10 +152,7 @@ async fn the_tool_pose_is_fk_of_the_joints_and_world_answers_come_back_to_base()
     let joints = base.joints.as_ref().unwrap().positions_rad.clone();
     let model = holoplan_server::state::gen3_robotiq_2f85();
     let fk = convert::pose_to_wire(&model.tool_pose(&joints), pb::Frame::Base);
-    let tool_base = base
-        .tool_pose
-        .clone()
-        .expect("a session's state has a tool pose");
+    let tool_base = base.tool_pose.expect("a session's state has a tool pose");
     assert_eq!(tool_base.encode_to_vec(), fk.encode_to_vec());
     // The default is BASE.
     let default = client
@@ -168,14 +165,14 @@ async fn the_tool_pose_is_fk_of_the_joints_and_world_answers_come_back_to_base()
         .into_inner()
         .state
         .unwrap();
-    assert_eq!(default.tool_pose, Some(tool_base.clone()));
+    assert_eq!(default.tool_pose, Some(tool_base));
     // Without a session there is no model, so no tool pose.
     let anonymous = robot_state(&mut client, "", pb::Frame::Base).await;
     assert_eq!(anonymous.tool_pose, None);
 
     // WORLD: in Unity's coordinates, where the test's own headset transform puts the tool.
     let world = robot_state(&mut client, &session.id, pb::Frame::World).await;
-    let tool_world = world.tool_pose.clone().unwrap();
+    let tool_world = world.tool_pose.unwrap();
     assert_eq!(world.joints, base.joints);
     // The calibration is a least-squares fit of exact pairs: within a micrometre of the truth.
     assert_near(
@@ -197,8 +194,8 @@ async fn the_tool_pose_is_fk_of_the_joints_and_world_answers_come_back_to_base()
             session_id: session.id.clone(),
             samples: vec![
                 pb::AccuracySample {
-                    hologram_tool: Some(tool_world.clone()),
-                    robot_tool: Some(tool_base.clone()),
+                    hologram_tool: Some(tool_world),
+                    robot_tool: Some(tool_base),
                 };
                 2
             ],
@@ -277,24 +274,19 @@ async fn waypoints_and_preview_link_poses_round_trip_base_world_base() {
     // Back in through the server's entry mapping (ReportAccuracy of the WORLD waypoints as
     // holograms against the BASE ones as the robot): the same points, within ROUND_TRIP_M.
     let c = &in_world.candidates[ok[0]];
-    let start_w = c.waypoints.first().unwrap().pose.clone().unwrap();
-    let goal_w = c.waypoints.last().unwrap().pose.clone().unwrap();
+    let start_w = c.waypoints.first().unwrap().pose.unwrap();
+    let goal_w = c.waypoints.last().unwrap().pose.unwrap();
     let accuracy = client
         .report_accuracy(pb::ReportAccuracyRequest {
             session_id: session.id.clone(),
             samples: vec![
                 pb::AccuracySample {
                     hologram_tool: Some(start_w),
-                    robot_tool: in_base.candidates[ok[0]].waypoints[0].pose.clone(),
+                    robot_tool: in_base.candidates[ok[0]].waypoints[0].pose,
                 },
                 pb::AccuracySample {
                     hologram_tool: Some(goal_w),
-                    robot_tool: in_base.candidates[ok[0]]
-                        .waypoints
-                        .last()
-                        .unwrap()
-                        .pose
-                        .clone(),
+                    robot_tool: in_base.candidates[ok[0]].waypoints.last().unwrap().pose,
                 },
             ],
         })
@@ -365,8 +357,8 @@ async fn waypoints_and_preview_link_poses_round_trip_base_world_base() {
         .iter()
         .zip(&base_last.link_poses)
         .map(|(w, b)| pb::AccuracySample {
-            hologram_tool: Some(w.clone()),
-            robot_tool: Some(b.clone()),
+            hologram_tool: Some(*w),
+            robot_tool: Some(*b),
         })
         .collect();
     let accuracy = client
