@@ -133,6 +133,7 @@ fn last_status(items: &[pb::ExecuteProgress]) -> Option<pb::ExecutionStatus> {
 fn robot_state(session: &TestSession) -> pb::GetRobotStateRequest {
     pb::GetRobotStateRequest {
         session_id: session.id.clone(),
+        ..Default::default()
     }
 }
 
@@ -203,6 +204,7 @@ fn whole_flow<'a>(
             .watch_robot(pb::WatchRobotRequest {
                 session_id: session.id.clone(),
                 max_rate_hz: 50,
+                ..Default::default()
             })
             .await
             .unwrap()
