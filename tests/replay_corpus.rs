@@ -330,3 +330,17 @@ fn diff_reports_every_differing_call_with_its_first_difference() {
     let out = holoplan(&["replay".as_ref(), "--diff".as_ref(), ok.as_os_str()]);
     assert!(out.status.success(), "{}", stdout(&out));
 }
+
+/// The compatibility policy (recordings/README.md): version 2 is version 3 without executions'
+/// recorded decisions, so a version-2 file replays as recorded; version 1 is refused.
+#[test]
+fn format_version_2_replays_and_1_is_refused() {
+    let stopped = replay::golden::record_blocking(Script::StoppedExecution).unwrap();
+    let v2 = replay::replay_bytes(&with_metadata(&stopped, "format_version", "2")).unwrap();
+    assert!(v2.is_ok(), "{v2}");
+    let v1 = replay::replay_bytes(&with_metadata(&stopped, "format_version", "1")).unwrap_err();
+    assert!(
+        matches!(v1, replay::ReplayError::Refused(_)),
+        "version 1: {v1}"
+    );
+}
