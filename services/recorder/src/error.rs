@@ -174,15 +174,15 @@ impl RecorderError {
     }
 }
 
-/// An error with its sources (some of mcap's errors keep the OS error only as their source),
-/// each said once: a source whose text the chain already ends with (an error that prints its
-/// source in its own text, as mcap's I/O error does) adds nothing.
+/// An error with its sources (mcap's I/O error keeps the OS error only as its source), each
+/// said once: a source whose text the chain already holds (an error that prints its sources in
+/// its own text, as [`RecorderError::Mcap`] does) adds nothing.
 pub(crate) fn error_chain(error: &dyn std::error::Error) -> String {
     let mut text = error.to_string();
     let mut source = error.source();
     while let Some(e) = source {
         let next = e.to_string();
-        if !text.ends_with(&next) {
+        if !text.contains(&next) {
             text.push_str(": ");
             text.push_str(&next);
         }
@@ -230,6 +230,17 @@ mod tests {
     fn a_source_the_text_already_says_is_said_once() {
         let text = error_chain(&Says(no_space()));
         assert_eq!(text, format!("I/O error from writing: {}", no_space()));
+    }
+
+    /// An error that prints its source's whole chain in its own text (as `RecorderError::Mcap`).
+    #[derive(Debug, thiserror::Error)]
+    #[error("mcap: {}", error_chain(.0))]
+    struct Chains(#[source] Keeps);
+
+    #[test]
+    fn a_chain_the_text_already_holds_is_said_once() {
+        let text = error_chain(&Chains(Keeps(no_space())));
+        assert_eq!(text, format!("mcap: writing the chunk: {}", no_space()));
     }
 
     #[test]
