@@ -19,6 +19,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     let out_dir = PathBuf::from(env::var("OUT_DIR")?);
     fs::write(out_dir.join("holoplan_descriptor.bin"), fds.encode_to_vec())?;
+    // The .proto texts themselves, for clients that parse them at run time (the web console).
+    let mut sources = String::from("&[\n");
+    for file in &files {
+        let path = root.join(file);
+        sources.push_str(&format!(
+            "    ({file:?}, include_str!({:?})),\n",
+            path.display().to_string()
+        ));
+    }
+    sources.push_str("]\n");
+    fs::write(out_dir.join("proto_sources.rs"), sources)?;
 
     tonic_prost_build::configure()
         .build_server(true)

@@ -1,5 +1,5 @@
 //! The transports a headset and an operator use: gRPC-Web over HTTP/1.1 (with CORS), server
-//! reflection (v1 and v1alpha) and gRPC health.
+//! reflection (v1 and v1alpha), gRPC health, and the console's pages on the same port.
 
 mod support;
 
@@ -42,6 +42,54 @@ async fn grpc_web_unary_over_http1() {
         .await
         .unwrap_err();
     assert_eq!(status.code(), tonic::Code::NotFound);
+}
+
+#[tokio::test]
+async fn the_console_is_served_on_the_grpc_port_beside_grpc_web_and_grpc() {
+    use http_body_util::BodyExt;
+    let server = TestServer::start().await;
+    let http1 =
+        Client::builder(TokioExecutor::new()).build_http::<http_body_util::Empty<bytes::Bytes>>();
+    let get = |path: &str| {
+        http1.request(
+            Request::builder()
+                .method(Method::GET)
+                .uri(format!("{}{path}", server.url()))
+                .body(http_body_util::Empty::new())
+                .unwrap(),
+        )
+    };
+    let page = get("/").await.unwrap();
+    assert_eq!(page.status(), http::StatusCode::OK);
+    assert_eq!(
+        page.headers()[header::CONTENT_TYPE],
+        "text/html; charset=utf-8"
+    );
+    assert_eq!(page.headers()[header::X_FRAME_OPTIONS], "DENY");
+    let html = page.into_body().collect().await.unwrap().to_bytes();
+    assert!(String::from_utf8_lossy(&html).contains("/console/app.js"));
+    let info = get("/console/info.json").await.unwrap();
+    let info: serde_json::Value =
+        serde_json::from_slice(&info.into_body().collect().await.unwrap().to_bytes()).unwrap();
+    assert_eq!(info["service"], "holoplan.v1.HoloPlan");
+    assert_eq!(
+        get("/nowhere").await.unwrap().status(),
+        http::StatusCode::NOT_FOUND
+    );
+
+    // The same port still answers gRPC-Web (HTTP/1.1) and gRPC (HTTP/2).
+    let web = tower::ServiceBuilder::new()
+        .layer(tonic_web::GrpcWebClientLayer::new())
+        .service(Client::builder(TokioExecutor::new()).build_http());
+    let mut web = HoloPlanClient::with_origin(web, server.url().parse().unwrap());
+    web.create_session(pb::CreateSessionRequest::default())
+        .await
+        .unwrap();
+    let mut grpc = server.client().await;
+    grpc.create_session(pb::CreateSessionRequest::default())
+        .await
+        .unwrap();
+    server.shutdown().await;
 }
 
 #[tokio::test]

@@ -24,6 +24,10 @@ pub mod pb {
         include_bytes!(concat!(env!("OUT_DIR"), "/holoplan_descriptor.bin"));
 }
 
+/// Every `.proto` file of the package as `(path under proto/, text)`, sorted by path, for
+/// clients that read the schema at run time (the web console parses them with protobuf.js).
+pub const PROTO_SOURCES: &[(&str, &str)] = include!(concat!(env!("OUT_DIR"), "/proto_sources.rs"));
+
 /// The fully qualified service name, as reflection and health report it.
 pub const SERVICE_NAME: &str = "holoplan.v1.HoloPlan";
 
@@ -31,6 +35,20 @@ pub const SERVICE_NAME: &str = "holoplan.v1.HoloPlan";
 mod tests {
     use super::*;
     use prost::Message;
+
+    #[test]
+    fn proto_sources_hold_every_file_of_the_descriptor() {
+        let fds = prost_types::FileDescriptorSet::decode(pb::FILE_DESCRIPTOR_SET).unwrap();
+        let mut described: Vec<&str> = fds.file.iter().map(|f| f.name()).collect();
+        described.sort_unstable();
+        let sources: Vec<&str> = PROTO_SOURCES.iter().map(|(path, _)| *path).collect();
+        assert_eq!(sources, described);
+        let (_, holoplan) = PROTO_SOURCES
+            .iter()
+            .find(|(path, _)| *path == "holoplan/v1/holoplan.proto")
+            .unwrap();
+        assert!(holoplan.contains("service HoloPlan {"));
+    }
 
     #[test]
     fn file_descriptor_set_decodes_and_holds_the_service() {

@@ -23,6 +23,7 @@ mod blocking;
 mod calibration_rpc;
 mod call;
 pub mod config;
+pub mod console;
 pub mod error;
 pub mod executions;
 pub mod frames;
@@ -143,15 +144,23 @@ pub async fn run_with_state(
     if let Some(tls) = &state.config.tls {
         server = server.tls_config(tls.server_config())?;
     }
-    tracing::info!(
-        addr = ?listener.local_addr().ok(),
-        tls = state.config.tls.is_some(),
-        "holoplan serving"
-    );
+    let addr = listener.local_addr().ok();
+    tracing::info!(?addr, tls = state.config.tls.is_some(), "holoplan serving");
+    if let Some(addr) = addr {
+        let scheme = if state.config.tls.is_some() {
+            "https"
+        } else {
+            "http"
+        };
+        tracing::info!("operator console at {scheme}://{addr}/");
+    }
     let result = server
         // gRPC-Web arrives over HTTP/1.1; tonic-web translates it, CORS lets browsers call.
         .accept_http1(true)
         .layer(cors(&state.config))
+        // The browser console's files (GETs) are answered before tonic-web, which refuses any
+        // HTTP/1.1 request that is not gRPC-Web.
+        .layer(console::ConsoleLayer::new(&state.config))
         // Before tonic-web rewrites the content type: Execute must know a gRPC-Web caller.
         .layer(transport::MarkTransportLayer)
         .layer(tonic_web::GrpcWebLayer::new())
