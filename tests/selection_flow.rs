@@ -2,6 +2,8 @@
 //! (the paper's rule), ambiguity, jitter, WatchSelection, Preview, limits, and the state
 //! machine's refusals.
 
+#[path = "support/mcap_rewrite.rs"]
+mod mcap_rewrite;
 mod support;
 
 use holoplan_proto::pb::{self, preview_request::Source};
@@ -691,5 +693,99 @@ async fn a_solved_selection_previews_and_a_new_selection_drops_it() {
         .into_inner();
     let first = &theirs.trajectory.as_ref().unwrap().points[0];
     assert_eq!(preview.frames[0].joints_rad, first.positions_rad);
+    server.shutdown().await;
+}
+
+/// A new plan clears the selection, and a watcher hears it before the planning call's own
+/// records (its effective request is logged when it ends): the replay must not wait for that
+/// event before it replays the call that causes it. Unary and streamed planning both.
+#[tokio::test]
+async fn a_watched_selection_that_a_new_plan_clears_replays() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    let id = create_session(&mut client, 9).await;
+    let mut watch = client
+        .watch_selection(pb::WatchSelectionRequest {
+            session_id: id.clone(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let select = |candidate_id: String| pb::SelectPathRequest {
+        session_id: id.clone(),
+        candidate_id,
+    };
+    let plan = plan_simple(&mut client, &id, 2).await;
+    client
+        .select_path(select(plan.candidates[0].candidate_id.clone()))
+        .await
+        .unwrap();
+    // Planned again (unary): the selection is cleared.
+    let again = plan_simple(&mut client, &id, 2).await;
+    client
+        .select_path(select(again.candidates[1].candidate_id.clone()))
+        .await
+        .unwrap();
+    // And streamed.
+    let mut streamed = client
+        .stream_candidates(pb::PlanCandidatesRequest {
+            session_id: id.clone(),
+            start: Some(support::pose(0.6, -0.2, 0.35)),
+            goal: Some(support::pose(0.6, 0.2, 0.35)),
+            candidates: 2,
+            iterations: 1500,
+            seed: Some(2),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    while streamed.next().await.transpose().unwrap().is_some() {}
+    let kinds: Vec<i32> = (&mut watch)
+        .take(4)
+        .map(|e| e.unwrap().kind)
+        .collect()
+        .await;
+    use pb::SelectionEventKind::{Cleared, Selected};
+    assert_eq!(
+        kinds,
+        [Selected, Cleared, Selected, Cleared].map(|k| k as i32)
+    );
+    client
+        .close_session(pb::CloseSessionRequest {
+            session_id: id.clone(),
+        })
+        .await
+        .unwrap();
+    let file = server.recording_of(&id);
+    let recorded = std::fs::read(&file).unwrap();
+    // The race the console's test met: the watcher's CLEARED logged a moment before the request
+    // record of the plan that caused it. Laid out here on purpose, and as recorded.
+    let planned_ns: Vec<u64> = mcap::MessageStream::new(&recorded)
+        .unwrap()
+        .map(Result::unwrap)
+        .filter(|m| m.channel.topic.ends_with("Candidates/request"))
+        .map(|m| m.log_time)
+        .collect();
+    assert_eq!(planned_ns.len(), 3);
+    let raced = mcap_rewrite::retime(&recorded, |topic, data, log_time| {
+        let cleared = topic.ends_with("/WatchSelection/response")
+            && prost::Message::decode(data)
+                .is_ok_and(|e: pb::SelectionEvent| e.kind == Cleared as i32);
+        // The plan that caused it is the one whose request is logged nearest to it.
+        match planned_ns.iter().min_by_key(|t| t.abs_diff(log_time)) {
+            Some(&request_ns) if cleared => request_ns - 1,
+            _ => log_time,
+        }
+    });
+    for bytes in [recorded, raced] {
+        let bytes: Vec<u8> = bytes;
+        let report =
+            tokio::task::spawn_blocking(move || holoplan_server::replay::replay_bytes(&bytes))
+                .await
+                .unwrap()
+                .unwrap();
+        assert!(report.is_ok(), "{report}");
+    }
     server.shutdown().await;
 }

@@ -33,7 +33,23 @@ pub fn rewrite(
 pub fn rewrite_with_metadata(
     original: &[u8],
     layout: &Layout,
+    alter_metadata: impl FnMut(&mut mcap::records::Metadata),
+    alter: impl FnMut(&str, u32, &[u8]) -> Vec<u8>,
+) -> Vec<u8> {
+    rewrite_all(original, layout, alter_metadata, |_, _, t| t, alter)
+}
+
+/// Re-writes `original` (in [`PLAIN`]) with each message's log time passed through
+/// `time(topic, data, log_time_ns)`: how a test lays out a race the server may record.
+pub fn retime(original: &[u8], time: impl FnMut(&str, &[u8], u64) -> u64) -> Vec<u8> {
+    rewrite_all(original, &PLAIN, |_| {}, time, |_, _, data| data.to_vec())
+}
+
+fn rewrite_all(
+    original: &[u8],
+    layout: &Layout,
     mut alter_metadata: impl FnMut(&mut mcap::records::Metadata),
+    mut time: impl FnMut(&str, &[u8], u64) -> u64,
     mut alter: impl FnMut(&str, u32, &[u8]) -> Vec<u8>,
 ) -> Vec<u8> {
     let summary = mcap::Summary::read(original).unwrap().unwrap();
@@ -78,7 +94,7 @@ pub fn rewrite_with_metadata(
         let header = mcap::records::MessageHeader {
             channel_id: id,
             sequence: message.sequence,
-            log_time: message.log_time,
+            log_time: time(&channel.topic, &message.data, message.log_time),
             publish_time: message.publish_time,
         };
         let data = alter(&channel.topic, message.sequence, &message.data);

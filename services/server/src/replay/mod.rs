@@ -423,10 +423,16 @@ impl OpenStream<'_> {
     /// The end of the stream if it is already there, without letting the paused clock move
     /// (simulated motion would advance with it).
     async fn try_end(&mut self) {
+        self.take_ready().await;
+    }
+
+    /// Takes the next item (or the end) if the stream has already sent it, without letting the
+    /// paused clock move; whether there was one.
+    async fn take_ready(&mut self) -> bool {
         for _ in 0..8 {
             tokio::task::yield_now().await;
             let Some(stream) = &mut self.stream else {
-                return;
+                return false;
             };
             let polled =
                 std::future::poll_fn(|cx| std::task::Poll::Ready(stream.as_mut().poll_next(cx)))
@@ -442,8 +448,18 @@ impl OpenStream<'_> {
             if self.status.is_some() {
                 self.stream = None;
             }
-            return;
+            return true;
         }
+        false
+    }
+
+    /// Whether only calls make this stream send (WatchSelection: a selection, a new plan), never
+    /// time. Before a call, such a stream is given only what it has already sent: its recording
+    /// may log an item that the coming call itself caused before that call's own records (a
+    /// call's effective request is logged when it ends, and a new plan clears the selection
+    /// before), and waiting for it would wait forever.
+    fn event_driven(&self) -> bool {
+        self.expected.rpc == "WatchSelection"
     }
 
     /// Reads the responses recorded before `until_ns` (all of them and the end when None).
@@ -458,7 +474,13 @@ impl OpenStream<'_> {
             None => self.expected.responses.len(),
         };
         while self.status.is_none() && self.got.len() < target {
-            self.next().await;
+            if until_ns.is_some() && self.event_driven() {
+                if !self.take_ready().await {
+                    break;
+                }
+            } else {
+                self.next().await;
+            }
         }
         if self.status.is_some() || self.got.len() < self.expected.responses.len() {
             return;
@@ -694,7 +716,11 @@ async fn feed(
                     got: Vec::new(),
                     status: None,
                 };
-                stream.advance(next_request_ns).await;
+                // A streamed plan is read to its end at once: it holds its session's lock all
+                // along, so no call of the session came in between, and what it causes (a new
+                // plan clears the selection, which watchers hear) is there for the next call.
+                let until = (expected.rpc != "StreamCandidates").then_some(next_request_ns);
+                stream.advance(until.flatten()).await;
                 open.push(stream);
                 if close_finished(&mut open, tally)? == Next::Stop {
                     return Ok(());
