@@ -84,6 +84,15 @@ impl TestServer {
         format!("http://{}", self.addr)
     }
 
+    /// The recording of session `session_id` (`session_<id>.mcap` in the sessions dir), which
+    /// must exist.
+    pub fn recording_of(&self, session_id: &str) -> std::path::PathBuf {
+        let name = holoplan_recorder::session_file_name(session_id).unwrap();
+        let path = self.sessions_dir.path().join(name);
+        assert!(path.exists(), "no recording {}", path.display());
+        path
+    }
+
     /// A connected HTTP/2 gRPC client.
     pub async fn client(&self) -> HoloPlanClient<Channel> {
         HoloPlanClient::new(self.channel().await)
