@@ -106,6 +106,9 @@ async fn scenario_replays(name: &str, scenario: Scenario) {
             tokio::task::spawn_blocking(move || holoplan_server::replay::replay_file(&path))
                 .await
                 .unwrap();
+        if !matches!(&report, Ok(r) if r.is_ok()) {
+            let _ = std::fs::copy(&file, "/work/fail.mcap");
+        }
         let _ = std::fs::remove_file(&file);
         match report {
             Ok(report) => assert!(report.is_ok(), "{name}: {}: {report}", file.display()),
@@ -469,6 +472,76 @@ async fn an_automatic_program_of_two_cycles_replays() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_link_dropped_midway_replays() {
     scenario_replays("link dropped", link_dropped).await;
+}
+
+/// The race the client-gone scenario met under load, laid out on purpose: a GetSession that
+/// read SESSION_EXECUTING is logged after the robot's last event of the execution (the abort
+/// its Stop caused) but before the execution set the session ABORTED. A replay that let the
+/// execution end as soon as that event reached it read ABORTED there; the replay must end it
+/// only after the calls recorded before its end.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_get_session_between_the_last_event_and_the_end_replays() {
+    let file = live_session(0, client_gone).await;
+    let recorded = std::fs::read(&file).unwrap();
+    let _ = std::fs::remove_file(&file);
+    let messages: Vec<_> = mcap::MessageStream::new(&recorded)
+        .unwrap()
+        .map(Result::unwrap)
+        .collect();
+    let feedback = |op: pb::RobotOp| {
+        messages
+            .iter()
+            .filter(|m| m.channel.topic == "/holoplan/robot/feedback")
+            .filter(|m| pb::RobotFeedback::decode(&m.data[..]).unwrap().op == op as i32)
+            .map(|m| m.log_time)
+            .collect::<Vec<_>>()
+    };
+    let last_event_ns = *feedback(pb::RobotOp::Progress).last().unwrap();
+    let [ended_ns] = feedback(pb::RobotOp::ExecutionEnded)[..] else {
+        panic!("one execution, one end")
+    };
+    assert!(
+        ended_ns > last_event_ns + 3,
+        "no room between the event and the end"
+    );
+    // The last GetSession that read EXECUTING: its request, response and status records move
+    // to just after the event, in their order.
+    let get_session: Vec<_> = messages
+        .iter()
+        .filter(|m| m.channel.topic.contains("/GetSession/"))
+        .collect();
+    let executing = get_session
+        .iter()
+        .rposition(|m| {
+            m.channel.topic.ends_with("/response")
+                && pb::GetSessionResponse::decode(&m.data[..])
+                    .unwrap()
+                    .session
+                    .is_some_and(|s| s.state == pb::SessionState::SessionExecuting as i32)
+        })
+        .expect("the scenario polls GetSession while the arm stops");
+    let call: Vec<(String, u64)> = get_session[executing - 1..=executing + 1]
+        .iter()
+        .map(|m| (m.channel.topic.clone(), m.log_time))
+        .collect();
+    assert!(call[0].0.ends_with("/request") && call[2].0.ends_with("/status"));
+    let raced = mcap_rewrite::retime(&recorded, |topic, _, log_time| {
+        match call
+            .iter()
+            .position(|(t, ns)| t == topic && *ns == log_time)
+        {
+            Some(k) => last_event_ns + 1 + k as u64,
+            None => log_time,
+        }
+    });
+    for bytes in [recorded, raced] {
+        let report =
+            tokio::task::spawn_blocking(move || holoplan_server::replay::replay_bytes(&bytes))
+                .await
+                .unwrap()
+                .unwrap();
+        assert!(report.is_ok(), "{report}");
+    }
 }
 
 /// Runs a live session of `scenario`, passes each of its recorded robot answers through

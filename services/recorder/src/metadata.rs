@@ -5,7 +5,7 @@ use crate::error::RecorderError;
 use std::collections::BTreeMap;
 
 /// Version of this recording layout, in the header's library string and the metadata.
-pub const FORMAT_VERSION: u32 = 3;
+pub const FORMAT_VERSION: u32 = 4;
 
 /// Name of the session Metadata record.
 pub const METADATA_NAME: &str = "holoplan";

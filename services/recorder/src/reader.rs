@@ -416,7 +416,7 @@ mod tests {
         let rec = read_session(&scripted_bytes(WriterOptions::default())).unwrap();
         assert!(rec.complete, "{:?}", rec.end_note);
         assert_eq!(rec.end_note, None);
-        assert_eq!(rec.library, "holoplan-recorder/3");
+        assert_eq!(rec.library, "holoplan-recorder/4");
         assert_eq!(rec.metadata, Some(test_api::metadata()));
         let script = scripted_calls();
         assert_eq!(rec.calls.len(), script.len());

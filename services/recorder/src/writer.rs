@@ -508,7 +508,7 @@ mod tests {
         let mcap::records::Record::Header(header) = header else {
             panic!("{header:?}")
         };
-        assert_eq!(header.library, "holoplan-recorder/3");
+        assert_eq!(header.library, "holoplan-recorder/4");
         assert_eq!(header.profile, "");
         // Several chunks: the one-second flushes on the logical clock ended them.
         assert!(

@@ -687,8 +687,10 @@ async fn feed(
         if robot.delivered_before(expected.request.log_time_ns).await {
             tokio::time::sleep(SETTLE).await;
         }
-        // Progress recorded before the next call may flow from now on.
-        robot.release_until(next_request_ns.unwrap_or(u64::MAX));
+        // Until the call has been made, only what was recorded before it happens (a first
+        // call, too): an execution that set its session's final state after this call was
+        // recorded must not do so while the call reads the session.
+        robot.release_until(expected.request.log_time_ns);
         // The call's driver calls (and those of the work it spawns) are answered from its own
         // recorded ones, whatever other call runs meanwhile.
         let started = crate::robot_tape::replaying(
@@ -701,6 +703,9 @@ async fn feed(
             ),
         )
         .await?;
+        // The call has been made (a unary one answered, a stream set up): what was recorded
+        // before the next call may happen from now on (progress, an execution's end).
+        robot.release_until(next_request_ns.unwrap_or(u64::MAX));
         if expected.rpc == "CreateSession" {
             check_robot_model(state, metadata).await?;
         }

@@ -16,6 +16,8 @@
 //! * An execution's recorded decisions ([`RecordedRobot::decision`]) are served in their place
 //!   among the call's driver calls, when the execution has seen as many progress events as
 //!   when it made them.
+//! * An execution sets its session's final state no sooner than the replay has started every
+//!   call recorded before it did ([`RecordedRobot::may_end`]).
 //! * WatchRobot's changes are served as recorded; after the last one it waits for ever (the
 //!   recorded stream ended when its client left, which the replay repeats).
 
@@ -63,6 +65,8 @@ struct Tape {
     calls: BTreeMap<u32, VecDeque<pb::RobotFeedback>>,
     /// Each motion's progress, by (call, execution).
     progress: BTreeMap<(u32, u32), VecDeque<TimedProgress>>,
+    /// When each call's execution set its session's final state (format 4 on).
+    ends: BTreeMap<u32, u64>,
     gap: Option<Gap>,
 }
 
@@ -126,6 +130,11 @@ impl RecordedRobot {
                         .or_default()
                         .push_back((event, Duration::from_nanos(record.offset_ns), *log_time_ns));
                 }
+                Ok(pb::RobotOp::ExecutionEnded) => {
+                    if tape.ends.insert(record.call, *log_time_ns).is_some() {
+                        return Err(bad("a second end of the same call's execution".into()));
+                    }
+                }
                 Ok(pb::RobotOp::Unspecified) | Err(_) => {
                     return Err(bad(format!("unknown operation {}", record.op)));
                 }
@@ -178,9 +187,10 @@ impl RecordedRobot {
         true
     }
 
-    /// Lets progress recorded before `log_time_ns` through (the replay, before it starts a
-    /// call, passes the next call's request log time; u64::MAX after the last). Everything
-    /// flows until the first call.
+    /// Lets what was recorded before `log_time_ns` happen: progress events, and executions'
+    /// ends ([`RecordedRobot::may_end`]). The replay passes a call's own request log time
+    /// while it makes the call, and the next call's once it has been made (u64::MAX after
+    /// the last). Everything flows until the first call.
     pub fn release_until(&self, log_time_ns: u64) {
         self.released.send_replace(log_time_ns);
     }
@@ -238,6 +248,28 @@ impl RecordedRobot {
             return None;
         }
         queue.pop_front().and_then(|f| f.decision)
+    }
+
+    /// Waits until the execution of the call being replayed may set its session's final state:
+    /// until the replay has started every call recorded before it did
+    /// ([`RecordedRobot::release_until`] has passed its log time). At once outside a replayed
+    /// call, or for a recording without that record (format 3 and older), whose executions end
+    /// as soon as the robot's last event has reached them.
+    pub async fn may_end(&self) {
+        let Some(call) = current_replay_call() else {
+            return;
+        };
+        let end = self
+            .tape
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .ends
+            .get(&call)
+            .copied();
+        if let Some(end) = end {
+            let mut released = self.released.subscribe();
+            let _ = released.wait_for(|&r| r > end).await;
+        }
     }
 
     /// `take` for a driver call that answers success or the recorded error.
@@ -617,6 +649,41 @@ mod tests {
         assert!(held.is_err(), "the abort must wait for the Stop");
         robot.release_until(u64::MAX);
         assert!(events.recv().await.unwrap().status.is_terminal());
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn an_execution_ends_only_once_the_calls_recorded_before_its_end_were_made() {
+        // Call 3's execution set its session's final state at 2 ms; another call was logged
+        // at 1 ms (before it) and one at 3 ms (after it).
+        let robot = RecordedRobot::new(&timed(vec![
+            op(3, pb::RobotOp::Execute),
+            op(3, pb::RobotOp::ExecutionEnded),
+        ]))
+        .unwrap();
+        // Making the call logged at 1 ms: not yet. Nor while making one logged at 2 ms.
+        for making in [1_000_000, 2_000_000] {
+            robot.release_until(making);
+            let ended =
+                tokio::time::timeout(Duration::from_secs(3600), replaying(3, robot.may_end()));
+            assert!(
+                ended.await.is_err(),
+                "the end must wait (released {making})"
+            );
+        }
+        // Once that call was made, the next one (at 3 ms) comes after the end.
+        robot.release_until(3_000_000);
+        replaying(3, robot.may_end()).await;
+        // Other calls have no end to wait for, nor does a recording without the record.
+        robot.release_until(0);
+        replaying(4, robot.may_end()).await;
+        robot.may_end().await;
+        let (index, why) = RecordedRobot::new(&timed(vec![
+            op(3, pb::RobotOp::ExecutionEnded),
+            op(3, pb::RobotOp::ExecutionEnded),
+        ]))
+        .unwrap_err();
+        assert_eq!(index, 1);
+        assert!(why.contains("second end"), "{why}");
     }
 
     #[tokio::test(start_paused = true)]

@@ -319,11 +319,25 @@ pub(super) async fn stop_after_a_panic(
     if let Err(e) = state.robot.stop().await {
         tracing::error!("stopping the robot after the execution task panicked: {e}");
     }
-    session.lock().await.state = FlowState::Aborted;
+    end_session_state(&state, &session, FlowState::Aborted).await;
     let ended = ServiceError::Internal(
         "the execution failed on an internal error; the robot was stopped".to_owned(),
     );
     let _ = tokio::time::timeout(state.config.execution_watchdog, tx.send(Err(ended))).await;
+}
+
+/// Sets the session's final state after its execution (DONE or ABORTED) and records that it
+/// did, under the session lock, so the record orders the change exactly among the session's
+/// calls. A replay first waits until every call recorded before the change has been replayed
+/// ([`crate::replay::RecordedRobot::may_end`]): a GetSession recorded as EXECUTING just after
+/// the robot reported the end still reads EXECUTING.
+async fn end_session_state(state: &ServerState, session: &SessionHandle, end: FlowState) {
+    if let Some(tape) = &state.replay_tape {
+        tape.may_end().await;
+    }
+    let mut session = session.lock().await;
+    session.state = end;
+    crate::robot_tape::record_execution_ended();
 }
 
 fn starts_with_gripper(program: &Program, approach: bool) -> bool {
@@ -610,14 +624,16 @@ struct Executor {
 impl Executor {
     async fn run(mut self, program: Program, first: Option<ProgressStream>, approach: bool) {
         let outcome = self.run_program(&program, first, approach).await;
-        {
-            let mut session = self.session.lock().await;
-            session.state = if outcome.is_ok() {
+        end_session_state(
+            &self.state,
+            &self.session,
+            if outcome.is_ok() {
                 FlowState::Done
             } else {
                 FlowState::Aborted
-            };
-        }
+            },
+        )
+        .await;
         let mut last = std::mem::take(&mut self.last);
         match outcome {
             Ok(()) => {

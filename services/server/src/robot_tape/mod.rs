@@ -16,7 +16,9 @@
 //!   call that asks for one the recording lacks gets an error, and the replay reports it.
 //! * An execution's own timed decisions (a watchdog that stopped the arm) are recorded the same
 //!   way ([`record_decision`]), in order with the driver calls; a replay takes them from the
-//!   tape at the point they were made instead of judging time on its own clock.
+//!   tape at the point they were made instead of judging time on its own clock. So is the
+//!   moment an execution set its session's final state ([`record_execution_ended`]), which a
+//!   replay does not let happen before the calls recorded before it have been replayed.
 //! * Spawned work that drives the robot for a call (an Execute's executor, a WatchRobot stream)
 //!   is spawned with [`spawn`], which carries the call's observer and replay key along.
 
@@ -127,6 +129,18 @@ pub(crate) fn record_decision(decision: pb::RecordedDecision) {
         observer.observe(pb::RobotFeedback {
             op: pb::RobotOp::Decision as i32,
             decision: Some(decision),
+            ..Default::default()
+        });
+    }
+}
+
+/// Records that the running call's execution set its session's final state: called with the
+/// session lock held, so the record's log time orders the change exactly among the session's
+/// calls, and a replay makes it at the same place ([`crate::replay::RecordedRobot::may_end`]).
+pub(crate) fn record_execution_ended() {
+    if let Some(observer) = current_observer() {
+        observer.observe(pb::RobotFeedback {
+            op: pb::RobotOp::ExecutionEnded as i32,
             ..Default::default()
         });
     }
