@@ -661,3 +661,71 @@ async fn at_most_64_trajectories_are_stored_per_session() {
         client.preview(preview(kept)).await.unwrap();
     }
 }
+
+/// Every OK candidate, once selected, gives `valid: true` from SolveIK with default options and
+/// the plan's start joints, and its trajectory is the joint path the plan found for it
+/// (`include_joints`), bit for bit: what the human picked is what the arm is asked to do.
+#[tokio::test]
+async fn solve_ik_of_each_ok_candidate_is_valid_and_follows_the_plan_s_joints() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    for seed in [11, 12, 13] {
+        each_ok_candidate_solves_to_the_plan_s_joints(&mut client, seed).await;
+    }
+}
+
+async fn each_ok_candidate_solves_to_the_plan_s_joints(client: &mut support::Client, seed: u64) {
+    let session = support::TestSession::seeded(client, seed).await;
+    let request = pb::PlanCandidatesRequest {
+        include_joints: true,
+        ..plan_request(&session.id)
+    };
+    let plan = client.plan_candidates(request).await.unwrap().into_inner();
+    let ok: Vec<_> = plan
+        .candidates
+        .iter()
+        .filter(|c| c.status == pb::CandidateStatus::Ok as i32)
+        .collect();
+    assert!(!ok.is_empty(), "no OK candidate to check");
+    for candidate in &plan.candidates {
+        let is_ok = candidate.status == pb::CandidateStatus::Ok as i32;
+        assert_eq!(
+            candidate.joints.is_empty(),
+            !is_ok,
+            "{}: joints only for OK candidates",
+            candidate.candidate_id
+        );
+    }
+    for candidate in ok {
+        client
+            .select_path(session.select(&candidate.candidate_id))
+            .await
+            .unwrap();
+        let solved = client
+            .solve_ik(session.solve(Vec::new()))
+            .await
+            .unwrap()
+            .into_inner();
+        assert!(
+            solved.valid,
+            "{}: SolveIK of an OK candidate is invalid: {:?}",
+            candidate.candidate_id, solved.validation_errors
+        );
+        let points = &solved.trajectory.as_ref().unwrap().points;
+        assert_eq!(
+            points.len(),
+            candidate.joints.len(),
+            "{}",
+            candidate.candidate_id
+        );
+        for (k, (got, planned)) in points.iter().zip(&candidate.joints).enumerate() {
+            let bits = |q: &[f64]| q.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                bits(&got.positions_rad),
+                bits(&planned.positions_rad),
+                "{} sample {k}: SolveIK's joints differ from the plan's",
+                candidate.candidate_id
+            );
+        }
+    }
+}
