@@ -1,0 +1,296 @@
+//! OK means executable, checked from outside the planner, over the wire: every OK candidate of
+//! every bench cell (`services/planner/data/cells.json`) has its tool path densified to 1 mm
+//! and solved afresh by SolveIK from explicit poses (not by candidate id) from the plan's start
+//! joints; the test point-checks every configuration SolveIK answers against the whole arm,
+//! the gripper and self pairs. The candidate is then selected and solved by id, and the motion
+//! the simulated arm follows between that trajectory's points (cubic Hermite with the
+//! trajectory's velocities) is sampled every 1 ms and point-checked too.
+//!
+//! `HOLOPLAN_RECHECK_SEEDS` sets the seeds per cell (default 2; the run is 20).
+
+#[path = "../services/planner/tests/support/cells.rs"]
+mod cells;
+mod support;
+
+use holoplan_planner::collision::ArmChecker;
+use holoplan_planner::math::{Pose, Real};
+use holoplan_planner::model::RobotModel;
+use holoplan_proto::pb;
+use nalgebra::{Translation3, UnitQuaternion, Vector3};
+use support::{Client, TestServer, TestSession};
+
+fn seeds() -> u64 {
+    std::env::var("HOLOPLAN_RECHECK_SEEDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(2)
+}
+
+fn v3(v: &Vector3<Real>) -> pb::Vector3 {
+    pb::Vector3 {
+        x: v.x,
+        y: v.y,
+        z: v.z,
+    }
+}
+
+fn pose_to_wire(p: &Pose) -> pb::Pose {
+    let q = p.rotation.quaternion();
+    pb::Pose {
+        position_m: Some(v3(&p.translation.vector)),
+        orientation: Some(pb::Quaternion {
+            w: q.w,
+            x: q.i,
+            y: q.j,
+            z: q.k,
+        }),
+        frame: pb::Frame::Base as i32,
+    }
+}
+
+fn pose_from_wire(p: &pb::Pose) -> Pose {
+    let t = p.position_m.unwrap_or_default();
+    let q = p.orientation.unwrap_or_default();
+    Pose::from_parts(
+        Translation3::new(t.x, t.y, t.z),
+        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z)),
+    )
+}
+
+/// A cell's scene on the wire: its boxes, bounds and margin.
+fn scene_to_wire(cell: &cells::Cell) -> pb::Scene {
+    use holoplan_planner::scene::ObjectShape;
+    let obstacles = cell
+        .scene
+        .obstacles
+        .iter()
+        .map(|o| {
+            let ObjectShape::Box { half_extents_m } = &o.shape else {
+                panic!("{}: the cells hold boxes only", o.id)
+            };
+            pb::Obstacle {
+                id: o.id.clone(),
+                pose: Some(pose_to_wire(&o.base_from_object)),
+                shape: Some(pb::obstacle::Shape::Box(pb::Box {
+                    half_extents: Some(v3(half_extents_m)),
+                })),
+            }
+        })
+        .collect();
+    let bounds = &cell.scene.bounds;
+    pb::Scene {
+        obstacles,
+        protection_zones: vec![],
+        bounds: Some(pb::Bounds {
+            low_m: Some(v3(&bounds.low_m.coords)),
+            high_m: Some(v3(&bounds.high_m.coords)),
+        }),
+        margin_m: Some(cell.scene.margin_m),
+    }
+}
+
+/// The waypoints with poses added every 1 mm of tool travel between them (position linear,
+/// orientation SLERP, time linear).
+fn densified(waypoints: &[pb::TimedPose]) -> Vec<pb::TimedPose> {
+    let mut dense = vec![waypoints[0]];
+    for w in waypoints.windows(2) {
+        let (a, b) = (
+            pose_from_wire(w[0].pose.as_ref().unwrap()),
+            pose_from_wire(w[1].pose.as_ref().unwrap()),
+        );
+        let d = b.translation.vector - a.translation.vector;
+        let pieces = (d.norm() / 1e-3).ceil().max(1.0) as usize;
+        for k in 1..=pieces {
+            let s = k as Real / pieces as Real;
+            let at = Pose::from_parts(
+                Translation3::from(a.translation.vector + d * s),
+                a.rotation.slerp(&b.rotation, s),
+            );
+            dense.push(pb::TimedPose {
+                time_s: w[0].time_s + (w[1].time_s - w[0].time_s) * s,
+                pose: Some(pose_to_wire(&at)),
+            });
+        }
+    }
+    dense
+}
+
+/// The configurations of `trajectory`'s points, then of the arm's cubic Hermite motion between
+/// them every 1 ms: those in contact, as "what: sample".
+fn contacts(
+    model: &RobotModel,
+    checker: &mut ArmChecker<'_>,
+    scene: &holoplan_planner::scene::PreparedScene,
+    trajectory: &pb::JointTrajectory,
+    between_points: bool,
+) -> Vec<String> {
+    let points = &trajectory.points;
+    let mut found = Vec::new();
+    for (k, p) in points.iter().enumerate() {
+        if checker.check(scene, &p.positions_rad).is_some() {
+            found.push(format!("point {k}"));
+        }
+    }
+    if !between_points {
+        return found;
+    }
+    let end_s = points.last().unwrap().time_from_start_s;
+    let (mut i, mut t_ms) = (0, 0u64);
+    loop {
+        let t = (t_ms as Real * 1e-3).min(end_s);
+        while i + 2 < points.len() && points[i + 1].time_from_start_s <= t {
+            i += 1;
+        }
+        let (a, b) = (&points[i], &points[i + 1]);
+        let h = b.time_from_start_s - a.time_from_start_s;
+        let s = ((t - a.time_from_start_s) / h).clamp(0.0, 1.0);
+        let (s2, s3) = (s * s, s * s * s);
+        let c = [
+            2.0 * s3 - 3.0 * s2 + 1.0,
+            s3 - 2.0 * s2 + s,
+            -2.0 * s3 + 3.0 * s2,
+            s3 - s2,
+        ];
+        let q: Vec<Real> = (0..model.dof())
+            .map(|j| {
+                c[0] * a.positions_rad[j]
+                    + c[1] * h * a.velocities_rad_s[j]
+                    + c[2] * b.positions_rad[j]
+                    + c[3] * h * b.velocities_rad_s[j]
+            })
+            .collect();
+        if checker.check(scene, &q).is_some() {
+            found.push(format!("motion at {t:.3} s"));
+        }
+        if t >= end_s {
+            return found;
+        }
+        t_ms += 1;
+    }
+}
+
+/// Re-checks every OK candidate of `cell`'s plan with `seed`; the number checked.
+async fn recheck_cell(
+    client: &mut Client,
+    model: &RobotModel,
+    cell: &cells::Cell,
+    seed: u64,
+) -> usize {
+    let session = TestSession::seeded(client, seed).await;
+    let plan = client
+        .plan_candidates(pb::PlanCandidatesRequest {
+            scene: Some(scene_to_wire(cell)),
+            candidates: 4,
+            start_joints_rad: cell.start_joints_rad.clone(),
+            ..session.plan(pose_to_wire(&cell.start), pose_to_wire(&cell.goal))
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let scene = cell.scene.prepare(256).unwrap();
+    let mut checker = ArmChecker::new(model);
+    let mut checked = 0;
+    for candidate in plan
+        .candidates
+        .iter()
+        .filter(|c| c.status == pb::CandidateStatus::Ok as i32)
+    {
+        let what = format!("{} seed {seed} {}", cell.name, candidate.candidate_id);
+        // Afresh, from explicit poses 1 mm apart.
+        let dense = client
+            .solve_ik(pb::SolveIkRequest {
+                start_joints_rad: cell.start_joints_rad.clone(),
+                ..session.solve(densified(&candidate.waypoints))
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert!(
+            dense.unreachable_samples.is_empty(),
+            "{what}: dense samples unreached: {:?}",
+            dense.unreachable_samples
+        );
+        let trajectory = dense.trajectory.as_ref().unwrap();
+        let found = contacts(model, &mut checker, &scene, trajectory, false);
+        assert!(
+            found.is_empty(),
+            "{what}: the dense solve is in contact at {found:?}"
+        );
+        // By id from the configuration the plan started from, as an operator would execute it
+        // (the arm stands there): the points and the arm's motion between them.
+        client
+            .select_path(session.select(&candidate.candidate_id))
+            .await
+            .unwrap();
+        let by_id = client
+            .solve_ik(pb::SolveIkRequest {
+                start_joints_rad: cell.start_joints_rad.clone(),
+                ..session.solve(Vec::new())
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert!(by_id.valid, "{what}: {:?}", by_id.validation_errors);
+        let found = contacts(
+            model,
+            &mut checker,
+            &scene,
+            by_id.trajectory.as_ref().unwrap(),
+            true,
+        );
+        assert!(
+            found.is_empty(),
+            "{what}: the executed motion is in contact at {found:?}"
+        );
+        checked += 1;
+    }
+    client.close_session(session.close()).await.unwrap();
+    checked
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_ok_candidate_of_every_bench_cell_passes_a_dense_recheck_over_the_wire() {
+    let server = TestServer::start().await;
+    let mut client = server.client().await;
+    let model = RobotModel::gen3_robotiq_2f85();
+    let mut checked = 0;
+    for cell in cells::cells() {
+        for seed in 0..seeds() {
+            checked += recheck_cell(&mut client, &model, &cell, seed).await;
+        }
+    }
+    println!("re-checked {checked} OK candidates over the wire");
+    assert!(checked >= 6, "too few OK candidates to re-check: {checked}");
+    server.shutdown().await;
+}
+
+/// The point check can fail: a box put where the tool stands at a cell's start is found at
+/// every point and along the motion between them.
+#[test]
+fn the_recheck_finds_a_box_at_the_tool() {
+    use holoplan_planner::scene::{ObjectShape, SceneObject};
+    let model = RobotModel::gen3_robotiq_2f85();
+    let mut cell = cells::cells().remove(1);
+    cell.scene.obstacles.push(SceneObject {
+        id: "in_the_way".into(),
+        base_from_object: cell.start,
+        shape: ObjectShape::Box {
+            half_extents_m: Vector3::new(0.01, 0.01, 0.01),
+        },
+    });
+    let scene = cell.scene.prepare(256).unwrap();
+    let still = |t: f64| pb::JointTrajectoryPoint {
+        time_from_start_s: t,
+        positions_rad: cell.start_joints_rad.clone(),
+        velocities_rad_s: vec![0.0; model.dof()],
+        accelerations_rad_s2: vec![0.0; model.dof()],
+    };
+    let trajectory = pb::JointTrajectory {
+        points: vec![still(0.0), still(0.01)],
+        ..Default::default()
+    };
+    let mut checker = ArmChecker::new(&model);
+    let found = contacts(&model, &mut checker, &scene, &trajectory, true);
+    // 2 points, and the motion at 0, 1, ..., 10 ms.
+    assert_eq!(found.len(), 2 + 11, "{found:?}");
+}
