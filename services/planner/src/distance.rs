@@ -143,7 +143,7 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     fn unit(rng: &mut ChaCha8Rng) -> Real {
-        crate::rrt::unit_f64(rng) * 2.0 - 1.0
+        crate::seeds::unit_f64(rng) * 2.0 - 1.0
     }
 
     /// Minimum over a fine grid of the segments' parameters, refined around the best cell: an
@@ -187,12 +187,12 @@ mod tests {
         let mut rng = seeds::rng(11, 0);
         for _ in 0..300 {
             let half = Vec3::new(
-                0.01 + crate::rrt::unit_f64(&mut rng) * 0.3,
-                0.01 + crate::rrt::unit_f64(&mut rng) * 0.3,
-                0.01 + crate::rrt::unit_f64(&mut rng) * 0.3,
+                0.01 + crate::seeds::unit_f64(&mut rng) * 0.3,
+                0.01 + crate::seeds::unit_f64(&mut rng) * 0.3,
+                0.01 + crate::seeds::unit_f64(&mut rng) * 0.3,
             );
             let (a, b) = (point(&mut rng, 0.6), point(&mut rng, 0.6));
-            let r = crate::rrt::unit_f64(&mut rng) * 0.05;
+            let r = crate::seeds::unit_f64(&mut rng) * 0.05;
             let ours = (segment_box(&a, &b, &half) - r).max(0.0);
             let parry = query::distance(
                 &Pose::identity(),
@@ -226,8 +226,8 @@ mod tests {
                 point(&mut rng, 0.5),
             );
             let (r1, r2) = (
-                crate::rrt::unit_f64(&mut rng) * 0.05,
-                crate::rrt::unit_f64(&mut rng) * 0.05,
+                crate::seeds::unit_f64(&mut rng) * 0.05,
+                crate::seeds::unit_f64(&mut rng) * 0.05,
             );
             let reference = brute(|s, t| ((a + (b - a) * s) - (c + (d - c) * t)).norm());
             assert!((segment_segment(&a, &b, &c, &d) - reference).abs() < 1e-9);

@@ -25,10 +25,10 @@ pub mod kdtree;
 
 use crate::math::{Point, Real, Vec3};
 use crate::scene::PreparedScene;
+use crate::seeds::unit_f64;
 use arm::{ArmSteer, ArmSteerSpec, ArmSteerStats};
 use kdtree::KdTree;
 use rand_chacha::ChaCha8Rng;
-use rand_core::Rng;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// RRT* parameters. See [`RrtConfig::default`] for the defaults and why.
@@ -89,11 +89,6 @@ const NONE: u32 = u32::MAX;
 const ARM_PARENT_CHECKS: u32 = 3;
 /// With the arm steering, the most rewires an iteration tries for the arm (in rank order).
 const ARM_REWIRE_CHECKS: u32 = 4;
-
-/// Uniform f64 in [0, 1) from 53 random bits.
-pub(crate) fn unit_f64(rng: &mut ChaCha8Rng) -> Real {
-    (rng.next_u64() >> 11) as Real * (1.0 / (1u64 << 53) as Real)
-}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Edge {

@@ -10,6 +10,13 @@
 use rand_chacha::ChaCha8Rng;
 use rand_core::SeedableRng;
 
+/// A uniform draw in [0, 1) from the top 53 bits of one `next_u64` (every consumer of a stream
+/// draws this way, so a stream's values never depend on who reads it).
+pub(crate) fn unit_f64(rng: &mut ChaCha8Rng) -> f64 {
+    use rand_core::Rng;
+    (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
 /// Stream of RRT* candidate `i` is `RRT_CANDIDATE_BASE + i`.
 pub const RRT_CANDIDATE_BASE: u64 = 0;
 /// Stream for replacement runs of candidates (reruns after no path, arm repairs, diversity

@@ -22,8 +22,8 @@
 //!   tool's linear speed, linear acceleration and angular speed limits.
 
 use crate::math::{Point, Real, Vec3};
-use crate::rrt::unit_f64;
 use crate::scene::PreparedScene;
+use crate::seeds::unit_f64;
 use crate::timing::cosine_progress;
 use nalgebra::UnitQuaternion;
 use rand_chacha::ChaCha8Rng;

@@ -673,20 +673,10 @@ impl Drop for StopGuard {
     }
 }
 
-/// The call's deadline from its `grpc-timeout` header (e.g. `100m`), if any.
+/// The call's deadline from its `grpc-timeout` header (e.g. `100m`), if any: the one parser
+/// the call stack uses too ([`crate::stack::parse_grpc_timeout`]).
 pub(crate) fn grpc_timeout(metadata: &tonic::metadata::MetadataMap) -> Option<Duration> {
-    let text = metadata.get("grpc-timeout")?.to_str().ok()?;
-    let (value, unit) = text.split_at(text.len().checked_sub(1)?);
-    let value: u64 = value.parse().ok()?;
-    Some(match unit {
-        "H" => Duration::from_secs(value.saturating_mul(3600)),
-        "M" => Duration::from_secs(value.saturating_mul(60)),
-        "S" => Duration::from_secs(value),
-        "m" => Duration::from_millis(value),
-        "u" => Duration::from_micros(value),
-        "n" => Duration::from_nanos(value),
-        _ => return None,
-    })
+    crate::stack::parse_grpc_timeout(metadata.as_ref())
 }
 
 /// Runs a prepared plan on the blocking pool, calling `on_candidate` (from that thread) with

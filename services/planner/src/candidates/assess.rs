@@ -34,12 +34,13 @@
 //!   converges collision-free.
 
 use crate::collision::{ArmChecker, ContactWith};
-use crate::ik::{IkMethod, IkOptions, IkSolver, unit_f64};
+use crate::ik::{IkMethod, IkOptions, IkSolver};
 use crate::math::{Point, Pose, Real, pose_from_parts};
 use crate::model::RobotModel;
 use crate::path_ik::{PathIkOptions, PathIkResult, TimedPose, solve_path};
 use crate::scene::PreparedScene;
 use crate::seeds;
+use crate::seeds::unit_f64;
 use crate::smoothing::TimedPath;
 
 /// Samples of the path-IK prefix probe in [`ArmReachability`].

@@ -25,11 +25,11 @@ mod sqp;
 
 use nalgebra::{UnitQuaternion, Vector6};
 use rand_chacha::ChaCha8Rng;
-use rand_core::Rng;
 
 use crate::math::Pose;
+use crate::math::wrap_pi;
 use crate::model::RobotModel;
-use crate::seeds;
+use crate::seeds::{self, unit_f64};
 
 /// Length (m) by which orientation errors (rad) are scaled in the cost, so that a 1e-4 rad
 /// orientation tolerance weighs like a 1e-5 m position tolerance.
@@ -337,18 +337,6 @@ fn check_finite(field: &'static str, values: &[f64]) -> Result<(), IkError> {
     }
 }
 
-/// Wraps an angle to (-pi, pi].
-pub fn wrap_to_pi(x: f64) -> f64 {
-    use std::f64::consts::{PI, TAU};
-    let r = x.rem_euclid(TAU);
-    if r > PI { r - TAU } else { r }
-}
-
-/// A uniform draw in [0, 1).
-pub(crate) fn unit_f64(rng: &mut ChaCha8Rng) -> f64 {
-    (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-}
-
 impl<'m> IkSolver<'m> {
     /// A solver for `model` with validated `options`.
     pub fn new(model: &'m RobotModel, options: IkOptions) -> Result<Self, IkError> {
@@ -440,7 +428,7 @@ impl<'m> IkSolver<'m> {
             .last_rad()
             .iter()
             .zip(self.model.joints())
-            .map(|(&q, j)| if j.is_continuous() { wrap_to_pi(q) } else { q })
+            .map(|(&q, j)| if j.is_continuous() { wrap_pi(q) } else { q })
             .collect();
         Ok(IkSolution {
             joints_rad,

@@ -142,10 +142,10 @@ fn same_seed_same_bits() {
 #[test]
 fn wraps_to_half_open_interval() {
     use std::f64::consts::PI;
-    assert_eq!(wrap_to_pi(PI), PI);
-    assert_eq!(wrap_to_pi(-PI), PI);
-    assert!((wrap_to_pi(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-15);
-    assert_eq!(wrap_to_pi(0.25), 0.25);
+    assert_eq!(wrap_pi(PI), PI);
+    assert_eq!(wrap_pi(-PI), PI);
+    assert!((wrap_pi(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-15);
+    assert_eq!(wrap_pi(0.25), 0.25);
 }
 
 proptest! {
