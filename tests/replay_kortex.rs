@@ -481,10 +481,33 @@ async fn a_link_dropped_midway_replays() {
 /// only after the calls recorded before its end.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_get_session_between_the_last_event_and_the_end_replays() {
-    let file = live_session(0, client_gone).await;
-    let recorded = std::fs::read(&file).unwrap();
-    let _ = std::fs::remove_file(&file);
-    let messages: Vec<_> = mcap::MessageStream::new(&recorded)
+    // A session whose client polled GetSession while the arm stopped (on a loaded machine
+    // the first poll may already read ABORTED: then another session).
+    for i in 0..8 {
+        let file = live_session(i, client_gone).await;
+        let recorded = std::fs::read(&file).unwrap();
+        let _ = std::fs::remove_file(&file);
+        let Some(raced) = get_session_moved_after_the_last_event(&recorded) else {
+            continue;
+        };
+        for bytes in [recorded, raced] {
+            let report =
+                tokio::task::spawn_blocking(move || holoplan_server::replay::replay_bytes(&bytes))
+                    .await
+                    .unwrap()
+                    .unwrap();
+            assert!(report.is_ok(), "{report}");
+        }
+        return;
+    }
+    panic!("no session polled GetSession while the arm stopped");
+}
+
+/// `recorded` with its last GetSession that read EXECUTING moved to just after the robot's
+/// last event (request, response and status in their order, before the execution's end);
+/// None when no GetSession read EXECUTING.
+fn get_session_moved_after_the_last_event(recorded: &[u8]) -> Option<Vec<u8>> {
+    let messages: Vec<_> = mcap::MessageStream::new(recorded)
         .unwrap()
         .map(Result::unwrap)
         .collect();
@@ -504,44 +527,32 @@ async fn a_get_session_between_the_last_event_and_the_end_replays() {
         ended_ns > last_event_ns + 3,
         "no room between the event and the end"
     );
-    // The last GetSession that read EXECUTING: its request, response and status records move
-    // to just after the event, in their order.
     let get_session: Vec<_> = messages
         .iter()
         .filter(|m| m.channel.topic.contains("/GetSession/"))
         .collect();
-    let executing = get_session
-        .iter()
-        .rposition(|m| {
-            m.channel.topic.ends_with("/response")
-                && pb::GetSessionResponse::decode(&m.data[..])
-                    .unwrap()
-                    .session
-                    .is_some_and(|s| s.state == pb::SessionState::SessionExecuting as i32)
-        })
-        .expect("the scenario polls GetSession while the arm stops");
+    let executing = get_session.iter().rposition(|m| {
+        m.channel.topic.ends_with("/response")
+            && pb::GetSessionResponse::decode(&m.data[..])
+                .unwrap()
+                .session
+                .is_some_and(|s| s.state == pb::SessionState::SessionExecuting as i32)
+    })?;
     let call: Vec<(String, u64)> = get_session[executing - 1..=executing + 1]
         .iter()
         .map(|m| (m.channel.topic.clone(), m.log_time))
         .collect();
     assert!(call[0].0.ends_with("/request") && call[2].0.ends_with("/status"));
-    let raced = mcap_rewrite::retime(&recorded, |topic, _, log_time| {
-        match call
+    Some(mcap_rewrite::retime(
+        recorded,
+        |topic, _, log_time| match call
             .iter()
             .position(|(t, ns)| t == topic && *ns == log_time)
         {
             Some(k) => last_event_ns + 1 + k as u64,
             None => log_time,
-        }
-    });
-    for bytes in [recorded, raced] {
-        let report =
-            tokio::task::spawn_blocking(move || holoplan_server::replay::replay_bytes(&bytes))
-                .await
-                .unwrap()
-                .unwrap();
-        assert!(report.is_ok(), "{report}");
-    }
+        },
+    ))
 }
 
 /// Runs a live session of `scenario`, passes each of its recorded robot answers through
