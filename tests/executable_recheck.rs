@@ -115,18 +115,17 @@ fn densified(waypoints: &[pb::TimedPose]) -> Vec<pb::TimedPose> {
     dense
 }
 
-/// The configurations of `trajectory`'s points, then of the arm's cubic Hermite motion between
-/// them every 1 ms: those in contact, as "what: sample".
+/// The configurations of `trajectory`'s points, then (`between_points`) of the motion the
+/// simulated arm follows between them ([`holoplan_kortex::sim_joint_state_at`], its own
+/// interpolation) every 1 ms: those in contact, as "what: sample".
 fn contacts(
-    model: &RobotModel,
     checker: &mut ArmChecker<'_>,
     scene: &holoplan_planner::scene::PreparedScene,
     trajectory: &pb::JointTrajectory,
     between_points: bool,
 ) -> Vec<String> {
-    let points = &trajectory.points;
     let mut found = Vec::new();
-    for (k, p) in points.iter().enumerate() {
+    for (k, p) in trajectory.points.iter().enumerate() {
         if checker.check(scene, &p.positions_rad).is_some() {
             found.push(format!("point {k}"));
         }
@@ -134,32 +133,23 @@ fn contacts(
     if !between_points {
         return found;
     }
-    let end_s = points.last().unwrap().time_from_start_s;
-    let (mut i, mut t_ms) = (0, 0u64);
+    let executed = holoplan_kortex::JointTrajectory {
+        points: trajectory
+            .points
+            .iter()
+            .map(|p| holoplan_kortex::TrajectoryPoint {
+                time_from_start_s: p.time_from_start_s,
+                positions_rad: p.positions_rad.clone(),
+                velocities_rad_s: p.velocities_rad_s.clone(),
+            })
+            .collect(),
+    };
+    let end_s = executed.duration_s();
+    let mut t_ms = 0u64;
     loop {
         let t = (t_ms as Real * 1e-3).min(end_s);
-        while i + 2 < points.len() && points[i + 1].time_from_start_s <= t {
-            i += 1;
-        }
-        let (a, b) = (&points[i], &points[i + 1]);
-        let h = b.time_from_start_s - a.time_from_start_s;
-        let s = ((t - a.time_from_start_s) / h).clamp(0.0, 1.0);
-        let (s2, s3) = (s * s, s * s * s);
-        let c = [
-            2.0 * s3 - 3.0 * s2 + 1.0,
-            s3 - 2.0 * s2 + s,
-            -2.0 * s3 + 3.0 * s2,
-            s3 - s2,
-        ];
-        let q: Vec<Real> = (0..model.dof())
-            .map(|j| {
-                c[0] * a.positions_rad[j]
-                    + c[1] * h * a.velocities_rad_s[j]
-                    + c[2] * b.positions_rad[j]
-                    + c[3] * h * b.velocities_rad_s[j]
-            })
-            .collect();
-        if checker.check(scene, &q).is_some() {
+        let at = holoplan_kortex::sim_joint_state_at(&executed, t);
+        if checker.check(scene, &at.positions_rad).is_some() {
             found.push(format!("motion at {t:.3} s"));
         }
         if t >= end_s {
@@ -211,7 +201,7 @@ async fn recheck_cell(
             dense.unreachable_samples
         );
         let trajectory = dense.trajectory.as_ref().unwrap();
-        let found = contacts(model, &mut checker, &scene, trajectory, false);
+        let found = contacts(&mut checker, &scene, trajectory, false);
         assert!(
             found.is_empty(),
             "{what}: the dense solve is in contact at {found:?}"
@@ -232,7 +222,6 @@ async fn recheck_cell(
             .into_inner();
         assert!(by_id.valid, "{what}: {:?}", by_id.validation_errors);
         let found = contacts(
-            model,
             &mut checker,
             &scene,
             by_id.trajectory.as_ref().unwrap(),
@@ -290,7 +279,7 @@ fn the_recheck_finds_a_box_at_the_tool() {
         ..Default::default()
     };
     let mut checker = ArmChecker::new(&model);
-    let found = contacts(&model, &mut checker, &scene, &trajectory, true);
+    let found = contacts(&mut checker, &scene, &trajectory, true);
     // 2 points, and the motion at 0, 1, ..., 10 ms.
     assert_eq!(found.len(), 2 + 11, "{found:?}");
 }

@@ -491,12 +491,7 @@ async fn a_get_session_between_the_last_event_and_the_end_replays() {
             continue;
         };
         for bytes in [recorded, raced] {
-            let report =
-                tokio::task::spawn_blocking(move || holoplan_server::replay::replay_bytes(&bytes))
-                    .await
-                    .unwrap()
-                    .unwrap();
-            assert!(report.is_ok(), "{report}");
+            support::assert_replays_ok(bytes).await;
         }
         return;
     }

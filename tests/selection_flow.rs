@@ -779,13 +779,7 @@ async fn a_watched_selection_that_a_new_plan_clears_replays() {
         }
     });
     for bytes in [recorded, raced] {
-        let bytes: Vec<u8> = bytes;
-        let report =
-            tokio::task::spawn_blocking(move || holoplan_server::replay::replay_bytes(&bytes))
-                .await
-                .unwrap()
-                .unwrap();
-        assert!(report.is_ok(), "{report}");
+        support::assert_replays_ok(bytes).await;
     }
     server.shutdown().await;
 }

@@ -126,6 +126,16 @@ impl Drop for TestServer {
     }
 }
 
+/// Replays the recording `bytes` (on the blocking pool, as the replay drives its own runtime)
+/// and asserts that every call answered as recorded.
+pub async fn assert_replays_ok(bytes: Vec<u8>) {
+    let report = tokio::task::spawn_blocking(move || holoplan_server::replay::replay_bytes(&bytes))
+        .await
+        .unwrap()
+        .unwrap();
+    assert!(report.is_ok(), "{report}");
+}
+
 /// The venv of Python test tools (grpcurl, grpcio, mcap), created on first use by
 /// `.ci/py-tools` under a file lock, so parallel test binaries install it once.
 pub fn py_tools() -> std::path::PathBuf {

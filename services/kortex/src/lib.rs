@@ -50,7 +50,7 @@ pub use client::{
 pub use driver::RobotDriver;
 pub use error::{DriverError, ErrorClass, TrajectoryIssue};
 pub use scripted::{ScriptedCall, ScriptedDriver, ScriptedReply};
-pub use sim::{SimArm, SimArmConfig, progress_plan};
+pub use sim::{SimArm, SimArmConfig, progress_plan, sample as sim_joint_state_at};
 pub use sim_server::{KortexSim, KortexSimConfig, SimJitter, SimServerError, serve_kortex_sim};
 pub use types::{
     AbortReason, ArmState, ConnectionState, Fault, GATEWAY_ZONE_PREFIX, GripperState, JointLimits,

@@ -32,7 +32,7 @@ use tokio::time::{Duration, Instant};
 
 use motion::PlanCursor;
 pub use motion::progress_plan;
-pub(crate) use motion::sample;
+pub use motion::sample;
 
 use crate::driver::RobotDriver;
 use crate::error::DriverError;

@@ -11,7 +11,9 @@ use crate::types::{JointState, JointTrajectory, Progress, ProgressStatus};
 /// Joint state at trajectory time `t_s`: cubic Hermite between points when both have
 /// velocities, linear otherwise; held at the first point before it and at the last after it.
 /// The trajectory must have passed structure validation (non-empty, consistent counts).
-pub(crate) fn sample(trajectory: &JointTrajectory, t_s: f64) -> JointState {
+/// Public (as `holoplan_kortex::sim_joint_state_at`) so that tests can check the motion the
+/// simulated arm follows between points, not a copy of it.
+pub fn sample(trajectory: &JointTrajectory, t_s: f64) -> JointState {
     let points = &trajectory.points;
     let Some(first) = points.first() else {
         return JointState::default();
