@@ -288,3 +288,105 @@ async fn a_vanished_client_cannot_leave_the_arm_moving_past_the_watchdog() {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
 }
+
+/// A server whose simulated arm starts at `start_rad`, at 8x real time.
+async fn server_at(start_rad: Vec<f64>) -> TestServer {
+    let arm = SimArm::new(SimArmConfig {
+        speed_factor: 8.0,
+        start_positions_rad: start_rad,
+        ..SimArmConfig::default()
+    })
+    .unwrap();
+    TestServer::start_with_robot(|c| c.record_sessions = false, Arc::new(arm)).await
+}
+
+/// Twenty-one timed BASE poses over `duration_s`: the tool poses (FK) of the straight joint-space
+/// line from `from_rad` to `to_rad`.
+fn tool_poses_between(from_rad: &[f64], to_rad: &[f64], duration_s: f64) -> Vec<pb::TimedPose> {
+    let model = holoplan_server::state::gen3_robotiq_2f85();
+    (0..=20)
+        .map(|k| {
+            let s = f64::from(k) / 20.0;
+            let q: Vec<f64> = from_rad
+                .iter()
+                .zip(to_rad)
+                .map(|(a, b)| a + (b - a) * s)
+                .collect();
+            pb::TimedPose {
+                time_s: duration_s * s,
+                pose: Some(holoplan_proto::convert::pose_to_wire(
+                    &model.tool_pose(&q),
+                    pb::Frame::Base,
+                )),
+            }
+        })
+        .collect()
+}
+
+/// SolveIK's `valid` promises Execute: a tool path whose elbow (joint_4) ends near its lower
+/// limit is solved within the usable bounds (the limits less the margin Execute keeps), and a
+/// valid answer runs to DONE. The IK once clamped to the bare limits, so a pose reachable only
+/// inside the margin was answered valid and then refused by Execute (found by the console
+/// test).
+#[tokio::test]
+async fn a_valid_solve_near_a_joint_limit_is_one_execute_takes() {
+    let model = holoplan_server::state::gen3_robotiq_2f85();
+    let elbow = 3;
+    let (lower, _) = model.joints()[elbow].bounds_rad();
+    let (usable_lower, _) = model.joints()[elbow].usable_bounds_rad();
+    for (end_from_limit_rad, must_be_valid) in [(3e-3, true), (4e-4, false), (0.0, false)] {
+        let mut from = model.home_rad().to_vec();
+        from[elbow] = lower + 0.1;
+        let mut to = from.clone();
+        to[elbow] = lower + end_from_limit_rad;
+        to[1] += 0.05;
+        let server = server_at(from.clone()).await;
+        let mut client = server.client().await;
+        let session = TestSession::open(&mut client, Default::default()).await;
+        let solved = client
+            .solve_ik(pb::SolveIkRequest {
+                // Within the velocity limits whatever the redundancy does near the limit.
+                time_law: pb::TimeLaw::TimeOptimal as i32,
+                ..session.solve(tool_poses_between(&from, &to, 3.0))
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        let trajectory = solved.trajectory.clone().unwrap();
+        let reached = trajectory.points.last().unwrap().positions_rad[elbow];
+        eprintln!(
+            "elbow {end_from_limit_rad} rad from its limit: valid {}, ends at {reached} \
+             (usable bound {usable_lower}), {:?}",
+            solved.valid, solved.validation_errors
+        );
+        if must_be_valid {
+            assert!(solved.valid, "{:?}", solved.validation_errors);
+        }
+        if !solved.valid {
+            assert!(!solved.validation_errors.is_empty());
+            server.shutdown().await;
+            continue;
+        }
+        for (i, p) in trajectory.points.iter().enumerate() {
+            for (j, (q, joint)) in p.positions_rad.iter().zip(model.joints()).enumerate() {
+                let (lo, hi) = joint.usable_bounds_rad();
+                assert!(
+                    (lo..=hi).contains(q),
+                    "{end_from_limit_rad}: sample {i} joint {j} at {q} outside [{lo}, {hi}]"
+                );
+            }
+        }
+        let stream = client
+            .execute(session.execute(&solved.trajectory_id))
+            .await
+            .unwrap()
+            .into_inner();
+        let (messages, error) = drain(stream).await;
+        assert!(error.is_none(), "{end_from_limit_rad}: {error:?}");
+        assert_eq!(
+            status_of(messages.last().unwrap()),
+            pb::ExecutionStatus::ExecutionDone
+        );
+        server.shutdown().await;
+    }
+}

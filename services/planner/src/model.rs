@@ -179,6 +179,12 @@ pub struct Joint {
     pub child_link: usize,
 }
 
+/// How far inside its position limits every planned or executed joint position stays (rad).
+/// The IK solves within [`Joint::usable_bounds_rad`], and Execute refuses a point outside them,
+/// so a solution the IK found is one the executor accepts (a solver clamped to the bare limits
+/// could end a hair inside this margin and be refused at Execute).
+pub const POSITION_MARGIN_RAD: f64 = 1e-3;
+
 impl Joint {
     /// Position bounds (rad): the limits, or (-inf, inf) for a continuous joint.
     pub fn bounds_rad(&self) -> (f64, f64) {
@@ -188,6 +194,19 @@ impl Joint {
                 upper_rad,
             } => (lower_rad, upper_rad),
             JointKind::Continuous => (f64::NEG_INFINITY, f64::INFINITY),
+        }
+    }
+
+    /// The bounds every planned and executed position keeps (rad): the limits moved
+    /// [`POSITION_MARGIN_RAD`] inwards, or the middle of a range narrower than twice that
+    /// (so the lower bound never passes the upper one); (-inf, inf) for a continuous joint.
+    pub fn usable_bounds_rad(&self) -> (f64, f64) {
+        let (lower, upper) = self.bounds_rad();
+        if upper - lower >= 2.0 * POSITION_MARGIN_RAD {
+            (lower + POSITION_MARGIN_RAD, upper - POSITION_MARGIN_RAD)
+        } else {
+            let middle = 0.5 * (lower + upper);
+            (middle, middle)
         }
     }
 

@@ -160,7 +160,9 @@ fn print_cell_joints() {
 /// between waypoints) and solved afresh by path IK from `start_rad` with default options, every
 /// configuration point-checked; then the waypoints' own joint path sampled every 1 ms along the
 /// simulated arm's interpolation (cubic Hermite with the finite-difference velocities path IK
-/// gives SolveIK), every sample point-checked. Returns the failures (unreached or in contact).
+/// gives SolveIK), every sample point-checked; the joint path's samples within the usable
+/// bounds, the interpolation within the limits. Returns the failures (unreached, in contact or
+/// past a bound).
 fn recheck(
     model: &RobotModel,
     scene: &holoplan_planner::scene::PreparedScene,
@@ -201,6 +203,20 @@ fn recheck(
     let own: Vec<TimedPose> = waypoints.iter().map(pose).collect();
     let path = solve_path(model, &own, start_rad, &options, 7).unwrap();
     failures += path.unreachable.len();
+    // Every sample within the usable bounds (Execute's margin), every interpolated
+    // configuration within the bare limits (what the arm enforces).
+    let outside = |q: &[Real], usable: bool| {
+        q.iter().zip(model.joints()).any(|(v, j)| {
+            let (lo, hi) = if usable {
+                j.usable_bounds_rad()
+            } else {
+                j.bounds_rad()
+            };
+            !(lo..=hi).contains(v)
+        })
+    };
+    let limit_failures = path.joints_rad.iter().filter(|q| outside(q, true)).count();
+    failures += limit_failures;
     let (q, v) = (&path.joints_rad, &path.velocities_rad_s);
     let end_s = waypoints.last().unwrap().time_s;
     let mut i = 0;
@@ -225,7 +241,7 @@ fn recheck(
                 c[0] * q[i][j] + c[1] * h * v[i][j] + c[2] * q[i + 1][j] + c[3] * h * v[i + 1][j]
             })
             .collect();
-        failures += usize::from(checker.check(scene, &at).is_some());
+        failures += usize::from(checker.check(scene, &at).is_some() || outside(&at, false));
         if t >= end_s {
             break;
         }
@@ -233,10 +249,12 @@ fn recheck(
     }
     if failures > 0 {
         eprintln!(
-            "recheck: dense unreachable {} dense contacts {} executor {}",
+            "recheck: dense unreachable {} dense contacts {} samples past the usable bounds {} \
+             executor {}",
             solved.unreachable.len(),
             dense_failures - solved.unreachable.len(),
-            failures - dense_failures
+            limit_failures,
+            failures - dense_failures - limit_failures
         );
     }
     failures

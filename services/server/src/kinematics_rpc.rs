@@ -4,8 +4,8 @@
 //! joints unless the request gives them; the recorded request holds the values used), under
 //! the cosine law of the path's own times or retimed time-optimally. The result is validated
 //! (reachability, joint velocity and acceleration limits at the speed fraction, whole-arm
-//! collision along the joint path) and stored under a trajectory id that Preview and Execute
-//! take. An unreachable or over-limit path is an OK answer that says so.
+//! collision along the joint path, then Execute's own limit check, so that a valid trajectory
+//! is one Execute takes) and stored under a trajectory id that Preview and Execute take. An unreachable or over-limit path is an OK answer that says so.
 
 use std::sync::Arc;
 
@@ -26,6 +26,7 @@ use crate::{
     error::ServiceError,
     frames::SessionFrames,
     limits::{MAX_MOTION_DURATION_S, MAX_STORED_TRAJECTORIES},
+    robot_rpc::checks,
     session::{FlowState, Session, StoredTrajectory},
     state::ServerState,
 };
@@ -465,6 +466,20 @@ pub(crate) async fn solve_ik(
     }
     validation_errors.extend(solved.collision.clone());
     validation_errors.extend(solved.retime_error.clone());
+    let mut violations = violations;
+    if validation_errors.is_empty()
+        && let Err(problem) = checks::check_limits(model, &trajectory)
+    {
+        // Execute's own limit check, so that `valid` promises Execute will take it (for
+        // example a time-optimal spline that swings past a position bound between IK samples).
+        if let checks::Problem::Limits(found) = &problem {
+            violations.extend(found.iter().map(|v| v.to_wire()));
+        }
+        validation_errors.push(format!(
+            "Execute would refuse it: {}",
+            problem.describe(model)
+        ));
+    }
     let valid = validation_errors.is_empty();
     let trajectory_id = if r.unreachable.is_empty() {
         session.trajectories_made += 1;

@@ -558,7 +558,7 @@ impl Reachability for ArmReachability<'_> {
         let mut q = vec![0.0; self.model.dof()];
         for _ in 0..ENDPOINT_IK_RESTARTS {
             for (qi, j) in q.iter_mut().zip(self.model.joints()) {
-                let (lo, hi) = j.bounds_rad();
+                let (lo, hi) = j.usable_bounds_rad();
                 let (lo, hi) = (lo.max(-std::f64::consts::PI), hi.min(std::f64::consts::PI));
                 *qi = lo + (hi - lo) * unit_f64(&mut rng);
             }

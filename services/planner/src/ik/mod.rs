@@ -382,7 +382,8 @@ impl<'m> IkSolver<'m> {
             }
             None => vec![1.0; n],
         };
-        let (lower, upper) = model.joints().iter().map(|j| j.bounds_rad()).unzip();
+        // The usable bounds, not the bare limits: a solution must pass Execute's margin check.
+        let (lower, upper) = model.joints().iter().map(|j| j.usable_bounds_rad()).unzip();
         Ok(Self {
             model,
             options,

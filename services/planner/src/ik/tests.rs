@@ -171,7 +171,7 @@ proptest! {
         );
         let sol = solve_ik(&m, &target, &options, seed).unwrap();
         for (q, j) in sol.joints_rad.iter().zip(m.joints()) {
-            let (lo, hi) = j.bounds_rad();
+            let (lo, hi) = j.usable_bounds_rad();
             prop_assert!(*q >= lo && *q <= hi);
         }
         let pose = m.tool_pose(&sol.joints_rad);
@@ -197,7 +197,7 @@ fn targets_at_joint_limits_are_solved_within_limits() {
             let sol = solve_ik(&m, &target, &options, 4).unwrap();
             assert!(sol.converged, "{method:?} {q:?}");
             for (v, j) in sol.joints_rad.iter().zip(m.joints()) {
-                let (lo, hi) = j.bounds_rad();
+                let (lo, hi) = j.usable_bounds_rad();
                 assert!(*v >= lo && *v <= hi, "{method:?}: {v} outside [{lo}, {hi}]");
             }
         }

@@ -2,7 +2,9 @@
 //! of the robot model, the scene and the trajectory.
 //!
 //! - Limits ([`check_limits`]): times start at >= 0 and increase; every position stays
-//!   [`POSITION_MARGIN_RAD`] inside its joint's limits; every given velocity and acceleration,
+//!   within its joint's usable bounds (the limits moved
+//!   [`holoplan_planner::model::POSITION_MARGIN_RAD`] inwards, as the
+//!   planner's IK keeps them); every given velocity and acceleration,
 //!   and every segment's average velocity (what the robot's own validation looks at), is within
 //!   the joint's limit (up to a relative [`LIMIT_TOLERANCE`] for rounding). Accelerations are
 //!   the trajectory's own when it carries them, otherwise estimated from the velocities.
@@ -27,8 +29,6 @@ use holoplan_planner::{
 };
 use holoplan_proto::pb;
 
-/// How far inside its limits every joint position must stay, rad.
-pub(crate) const POSITION_MARGIN_RAD: f64 = 1e-3;
 /// Relative slack on velocity and acceleration limits, for rounding only.
 pub(crate) const LIMIT_TOLERANCE: f64 = 1e-9;
 /// The stale-plan guard: how far (per joint) the robot may be from a trajectory's first point.
@@ -286,14 +286,10 @@ pub(crate) fn check_limits(
     };
     for (i, p) in points.iter().enumerate() {
         for (j, joint) in model.joints().iter().enumerate() {
-            let (lower, upper) = joint.bounds_rad();
+            let (lower, upper) = joint.usable_bounds_rad();
             let q = p.positions_rad.get(j).copied().unwrap_or(0.0);
-            if q < lower + POSITION_MARGIN_RAD || q > upper - POSITION_MARGIN_RAD {
-                let limit = if q < lower + POSITION_MARGIN_RAD {
-                    lower + POSITION_MARGIN_RAD
-                } else {
-                    upper - POSITION_MARGIN_RAD
-                };
+            if q < lower || q > upper {
+                let limit = if q < lower { lower } else { upper };
                 push(Violation {
                     sample: i,
                     joint: j,
@@ -552,6 +548,7 @@ mod tests {
     use super::*;
     use holoplan_planner::{
         math::{Point, Pose, Vec3},
+        model::POSITION_MARGIN_RAD,
         scene::{Bounds, ObjectShape, Scene, SceneObject},
     };
     use std::f64::consts::TAU;

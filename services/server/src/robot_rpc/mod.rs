@@ -15,7 +15,7 @@
 //! - The robot-moving RPCs (Execute, CommandGripper, ClearFaults) pass [`require_operator`].
 //! - Heartbeat, like Stop, acts without the session lock and is recorded afterwards.
 
-mod checks;
+pub(crate) mod checks;
 mod execute;
 mod zones;
 
