@@ -183,13 +183,7 @@ async fn the_console_plans_drag_selects_executes_stops_and_replays() {
         "the page sent Stop for Space: {stop_log:?}"
     );
     // The arm stood still after the Stop (the page saw the execution end before this).
-    let state = client
-        .get_robot_state(pb::GetRobotStateRequest::default())
-        .await
-        .unwrap()
-        .into_inner()
-        .state
-        .unwrap();
+    let state = support::robot_state(&mut client).await;
     assert!(!state.executing, "{state:?}");
     driver.expect("done").await;
     drop(driver.stdin);

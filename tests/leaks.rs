@@ -57,13 +57,7 @@ async fn robot_errors_carry_no_robot_address() {
         .await
         .unwrap_err();
     messages.push(solve.message().to_owned());
-    let state = client
-        .get_robot_state(pb::GetRobotStateRequest::default())
-        .await
-        .unwrap()
-        .into_inner()
-        .state
-        .unwrap();
+    let state = support::robot_state(&mut client).await;
     for message in &messages {
         assert!(!message.contains(&address), "{message}");
         assert!(!message.contains("{ "), "a Debug dump: {message}");

@@ -8,7 +8,7 @@ use std::{sync::Arc, time::Duration};
 
 use holoplan_kortex::{SimArm, SimArmConfig};
 use holoplan_proto::pb;
-use support::{Client, TestServer, TestSession};
+use support::{Client, TestServer, TestSession, robot_state};
 use tokio_stream::StreamExt;
 use tonic::{Code, Status};
 
@@ -64,16 +64,6 @@ async fn drain(
 
 fn status_of(m: &pb::ExecuteProgress) -> pb::ExecutionStatus {
     pb::ExecutionStatus::try_from(m.status).unwrap()
-}
-
-async fn robot_state(client: &mut Client) -> pb::RobotState {
-    client
-        .get_robot_state(pb::GetRobotStateRequest::default())
-        .await
-        .unwrap()
-        .into_inner()
-        .state
-        .unwrap()
 }
 
 /// Joint distance modulo 2 pi (the robot measures continuous joints in (-pi, pi]).

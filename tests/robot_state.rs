@@ -5,23 +5,11 @@
 mod support;
 
 use holoplan_kortex::{KortexSim, KortexSimConfig};
-use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
+use holoplan_proto::pb;
 use holoplan_server::RobotSpec;
-use support::{TestServer, kortex::until_connected};
+use support::{TestServer, kortex::until_connected, robot_state};
 use tokio_stream::StreamExt;
-use tonic::{Code, transport::Channel};
-
-type Client = HoloPlanClient<Channel>;
-
-async fn robot_state(client: &mut Client) -> pb::RobotState {
-    client
-        .get_robot_state(pb::GetRobotStateRequest::default())
-        .await
-        .unwrap()
-        .into_inner()
-        .state
-        .unwrap()
-}
+use tonic::Code;
 
 #[tokio::test]
 async fn robot_rpcs_work_without_a_session_on_the_sim() {

@@ -161,13 +161,7 @@ async fn a_grpc_web_execute_needs_heartbeats() {
         assert!(!executing(&mut control).await);
 
         // With a heartbeat every 300 ms from another connection, a short motion runs to its end.
-        let state = control
-            .get_robot_state(pb::GetRobotStateRequest::default())
-            .await
-            .unwrap()
-            .into_inner()
-            .state
-            .unwrap();
+        let state = support::robot_state(&mut control).await;
         let joints = state.joints.unwrap().positions_rad;
         let solved = control
             .solve_ik(session.solve(support::tool_rise(&joints, 0.03, 2.5)))

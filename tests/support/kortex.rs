@@ -80,13 +80,7 @@ impl KortexCell {
 pub async fn until_connected(client: &mut Client) -> pb::RobotState {
     let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
     loop {
-        let state = client
-            .get_robot_state(pb::GetRobotStateRequest::default())
-            .await
-            .unwrap()
-            .into_inner()
-            .state
-            .unwrap();
+        let state = super::robot_state(client).await;
         if state.connection == pb::ConnectionState::Connected as i32 {
             return state;
         }

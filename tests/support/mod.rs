@@ -349,6 +349,11 @@ pub fn rise_from_home(rise_m: f64, duration_s: f64) -> Vec<holoplan_proto::pb::T
 
 /// Whether the robot is executing, as GetRobotState says.
 pub async fn robot_executing(client: &mut Client) -> bool {
+    robot_state(client).await.executing
+}
+
+/// The robot's state, as GetRobotState says (in BASE).
+pub async fn robot_state(client: &mut Client) -> pb::RobotState {
     client
         .get_robot_state(pb::GetRobotStateRequest::default())
         .await
@@ -356,7 +361,6 @@ pub async fn robot_executing(client: &mut Client) -> bool {
         .into_inner()
         .state
         .unwrap()
-        .executing
 }
 
 /// A slow tool rise of `rise_m` over `duration_s` from the home pose, solved in `session`: its
