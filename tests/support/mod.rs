@@ -2,6 +2,9 @@
 //! clients for it.
 #![allow(dead_code, unreachable_pub)]
 
+#[path = "../../services/planner/tests/support/cells.rs"]
+pub mod cells;
+pub mod cells_wire;
 pub mod corpus;
 pub mod disk;
 pub mod faults;
