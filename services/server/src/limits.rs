@@ -38,11 +38,8 @@ pub struct Limits {
     pub default_candidates: u32,
     /// RRT* iterations per candidate.
     pub max_iterations: u32,
-    /// RRT* iterations per candidate when the request says 0. The arm steers the search
-    /// (every tree edge is followed by the arm, IK and whole-arm checks included), so an
-    /// iteration costs about a hundred times a tool-point one: 300 is where the Gen3 bench
-    /// cells that have routes reach an OK candidate in every plan of the planner's `cells`
-    /// bench, at a few hundred milliseconds for the default 4 candidates on 2 cores.
+    /// RRT* iterations per candidate when the request says 0: by default the planner's own
+    /// default (`holoplan_planner::candidates::DEFAULT_ITERATIONS`, which says why 300).
     pub default_iterations: u32,
     /// Obstacles plus protection zones in a scene.
     pub max_scene_objects: usize,
@@ -71,7 +68,7 @@ impl Default for Limits {
             max_candidates: 32,
             default_candidates: 4,
             max_iterations: 100_000,
-            default_iterations: 300,
+            default_iterations: holoplan_planner::candidates::DEFAULT_ITERATIONS,
             max_scene_objects: 256,
             max_vias: 16,
             max_samples: 5_000,

@@ -9,8 +9,12 @@ use crate::smoothing::{SmoothingConfig, ToolLimits};
 
 /// Default number of candidates.
 pub const DEFAULT_CANDIDATES: u32 = 4;
-/// Default RRT* iterations per candidate.
-pub const DEFAULT_ITERATIONS: u32 = 4_000;
+/// Default RRT* iterations per candidate, the server's too (its `limits.default_iterations`).
+/// The arm steers the search (every tree edge is followed by the arm, IK and whole-arm checks
+/// included), so an iteration costs about a hundred times a tool-point one: 300 is where the
+/// Gen3 bench cells that have routes reach an OK candidate in nearly every plan (the planner's
+/// `cells` bench), at tens to hundreds of milliseconds a plan on 2 cores.
+pub const DEFAULT_ITERATIONS: u32 = 300;
 /// Default uniform-time waypoints per path.
 pub const DEFAULT_SAMPLES_PER_PATH: u32 = 100;
 
