@@ -5,7 +5,8 @@
 //! the cosine law of the path's own times or retimed time-optimally. The result is validated
 //! (reachability, joint velocity and acceleration limits at the speed fraction, whole-arm
 //! collision along the joint path, then Execute's own limit check, so that a valid trajectory
-//! is one Execute takes) and stored under a trajectory id that Preview and Execute take. An unreachable or over-limit path is an OK answer that says so.
+//! is one Execute takes) and stored under a trajectory id that Preview and Execute take. An
+//! unreachable or over-limit path is an OK answer that says so.
 
 use std::sync::Arc;
 

@@ -1,12 +1,11 @@
 //! Execute's checks before anything is sent to the robot, and the approach move. Pure functions
 //! of the robot model, the scene and the trajectory.
 //!
-//! - Limits ([`check_limits`]): times start at >= 0 and increase; every position stays
-//!   within its joint's usable bounds (the limits moved
-//!   [`holoplan_planner::model::POSITION_MARGIN_RAD`] inwards, as the
-//!   planner's IK keeps them); every given velocity and acceleration,
-//!   and every segment's average velocity (what the robot's own validation looks at), is within
-//!   the joint's limit (up to a relative [`LIMIT_TOLERANCE`] for rounding). Accelerations are
+//! - Limits ([`check_limits`]): times start at >= 0 and increase; every position stays within
+//!   its joint's usable bounds (the limits moved [`holoplan_planner::model::POSITION_MARGIN_RAD`]
+//!   inwards, as the planner's IK keeps them); every given velocity and acceleration, and every
+//!   segment's average velocity (what the robot's own validation looks at), is within the
+//!   joint's limit (up to a relative [`LIMIT_TOLERANCE`] for rounding). Accelerations are
 //!   the trajectory's own when it carries them, otherwise estimated from the velocities.
 //! - Collision ([`check_collision`]): the whole arm along the joint path, linearly interpolated
 //!   between points, against the scene's obstacles (with their margin) and protection zones,
