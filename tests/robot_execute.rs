@@ -62,6 +62,14 @@ async fn drain(
     }
 }
 
+/// Executes `request` and reads its progress to the end.
+async fn execute_to_end(
+    client: &mut Client,
+    request: pb::ExecuteRequest,
+) -> (Vec<pb::ExecuteProgress>, Option<Status>) {
+    drain(client.execute(request).await.unwrap().into_inner()).await
+}
+
 fn status_of(m: &pb::ExecuteProgress) -> pb::ExecutionStatus {
     pb::ExecutionStatus::try_from(m.status).unwrap()
 }
@@ -82,12 +90,7 @@ async fn solve_then_execute_runs_to_done() {
     let mut client = server.client().await;
     let id = TestSession::open(&mut client, Default::default()).await;
     let solved = solve(&mut client, &id, 0.03).await;
-    let stream = client
-        .execute(id.execute(&solved.trajectory_id))
-        .await
-        .unwrap()
-        .into_inner();
-    let (messages, error) = drain(stream).await;
+    let (messages, error) = execute_to_end(&mut client, id.execute(&solved.trajectory_id)).await;
     assert!(error.is_none(), "{error:?}");
     assert_eq!(
         status_of(&messages[0]),
@@ -366,12 +369,8 @@ async fn a_valid_solve_near_a_joint_limit_is_one_execute_takes() {
                 );
             }
         }
-        let stream = client
-            .execute(session.execute(&solved.trajectory_id))
-            .await
-            .unwrap()
-            .into_inner();
-        let (messages, error) = drain(stream).await;
+        let (messages, error) =
+            execute_to_end(&mut client, session.execute(&solved.trajectory_id)).await;
         assert!(error.is_none(), "{end_from_limit_rad}: {error:?}");
         assert_eq!(
             status_of(messages.last().unwrap()),
