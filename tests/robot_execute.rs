@@ -379,3 +379,46 @@ async fn a_valid_solve_near_a_joint_limit_is_one_execute_takes() {
         server.shutdown().await;
     }
 }
+
+/// An arm standing within the margin of a limit (it tracked to a usable bound and settled a
+/// hair past it) can still be brought to a trajectory by an approach move: the approach starts
+/// where the arm stands, and only the trajectory itself must keep the margin.
+#[tokio::test]
+async fn an_approach_from_inside_the_margin_of_a_limit_is_taken() {
+    let model = holoplan_server::state::gen3_robotiq_2f85();
+    let elbow = 3;
+    let (lower, _) = model.joints()[elbow].bounds_rad();
+    let mut measured = model.home_rad().to_vec();
+    measured[elbow] = lower + 4e-4;
+    let mut from = measured.clone();
+    from[elbow] = lower + 0.05;
+    let mut to = from.clone();
+    to[elbow] += 0.05;
+    let server = server_at(measured).await;
+    let mut client = server.client().await;
+    let session = TestSession::open(&mut client, Default::default()).await;
+    let solved = client
+        .solve_ik(pb::SolveIkRequest {
+            start_joints_rad: from.clone(),
+            time_law: pb::TimeLaw::TimeOptimal as i32,
+            ..session.solve(tool_poses_between(&from, &to, 3.0))
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(solved.valid, "{:?}", solved.validation_errors);
+    let (messages, error) = execute_to_end(
+        &mut client,
+        pb::ExecuteRequest {
+            approach: true,
+            ..session.execute(&solved.trajectory_id)
+        },
+    )
+    .await;
+    assert!(error.is_none(), "{error:?}");
+    assert_eq!(
+        status_of(messages.last().unwrap()),
+        pb::ExecutionStatus::ExecutionDone
+    );
+    server.shutdown().await;
+}

@@ -15,7 +15,9 @@
 //!   unwrap them).
 //! - Approach ([`approach`]): a straight joint-space move from the measured joints to a
 //!   trajectory's first point, on the cosine time law, as slow as [`APPROACH_LIMIT_FRACTION`]
-//!   of the velocity and acceleration limits requires; it ends exactly at the first point.
+//!   of the velocity and acceleration limits requires; it ends exactly at the first point. Its
+//!   limits ([`check_approach_limits`]) let a joint start from where the arm stands when that
+//!   is inside the margin (never past the bare limit): the move only leaves it.
 
 use std::f64::consts::PI;
 
@@ -249,6 +251,44 @@ pub(crate) fn check_limits(
     model: &RobotModel,
     trajectory: &pb::JointTrajectory,
 ) -> Result<(), Problem> {
+    let bounds: Vec<(f64, f64)> = model
+        .joints()
+        .iter()
+        .map(|j| j.usable_bounds_rad())
+        .collect();
+    check_limits_within(model, trajectory, &bounds)
+}
+
+/// [`check_limits`] for an approach move from `measured`: a joint the arm already stands on
+/// within the margin of its limit may move from there (never past the bare limit), so an arm
+/// that tracked to a usable bound and settled a hair beyond it can still be brought back.
+pub(crate) fn check_approach_limits(
+    model: &RobotModel,
+    trajectory: &pb::JointTrajectory,
+    measured: &[f64],
+) -> Result<(), Problem> {
+    let bounds: Vec<(f64, f64)> = model
+        .joints()
+        .iter()
+        .enumerate()
+        .map(|(j, joint)| {
+            let (lower, upper) = joint.usable_bounds_rad();
+            let (bare_lower, bare_upper) = joint.bounds_rad();
+            match measured.get(j).copied().filter(|m| m.is_finite()) {
+                Some(m) => (lower.min(m.max(bare_lower)), upper.max(m.min(bare_upper))),
+                None => (lower, upper),
+            }
+        })
+        .collect();
+    check_limits_within(model, trajectory, &bounds)
+}
+
+/// Shapes, times, `bounds` per joint (rad) and the velocity and acceleration limits.
+fn check_limits_within(
+    model: &RobotModel,
+    trajectory: &pb::JointTrajectory,
+    bounds: &[(f64, f64)],
+) -> Result<(), Problem> {
     let dof = model.dof();
     let points = &trajectory.points;
     if points.is_empty() {
@@ -285,7 +325,7 @@ pub(crate) fn check_limits(
     };
     for (i, p) in points.iter().enumerate() {
         for (j, joint) in model.joints().iter().enumerate() {
-            let (lower, upper) = joint.usable_bounds_rad();
+            let (lower, upper) = bounds.get(j).copied().unwrap_or_else(|| joint.bounds_rad());
             let q = p.positions_rad.get(j).copied().unwrap_or(0.0);
             if q < lower || q > upper {
                 let limit = if q < lower { lower } else { upper };
@@ -748,6 +788,36 @@ mod tests {
         let mut bad = home.clone();
         bad[1] = f64::NAN;
         assert_eq!(start_offset(&m, &home, &bad), Some((1, f64::INFINITY)));
+    }
+
+    #[test]
+    fn an_approach_may_start_where_the_arm_stands_inside_the_margin() {
+        // Joint 2 (limits +-2.24) measured 0.4 mrad from its upper limit, the first point
+        // 0.05 rad inside: the approach from there is taken, one from past the bare limit or
+        // one that goes out farther than the arm stands is not.
+        let m = model();
+        let (_, upper) = m.joints()[1].bounds_rad();
+        let mut measured = m.home_rad().to_vec();
+        measured[1] = upper - 4e-4;
+        let mut first = measured.clone();
+        first[1] = upper - 0.05;
+        let a = approach(&m, &measured, &first);
+        assert!(matches!(check_limits(&m, &a), Err(Problem::Limits(_))));
+        assert_eq!(check_approach_limits(&m, &a, &measured), Ok(()));
+        let mut past = measured.clone();
+        past[1] = upper + 1e-3;
+        let from_past = approach(&m, &past, &first);
+        let Err(Problem::Limits(v)) = check_approach_limits(&m, &from_past, &past) else {
+            panic!("an approach from past the limit passed");
+        };
+        assert_eq!((v[0].sample, v[0].joint, v[0].limit), (0, 1, upper));
+        // The trajectory itself still keeps the margin.
+        let mut outward = a.clone();
+        outward.points[3].positions_rad[1] = upper - 1e-4;
+        let Err(Problem::Limits(v)) = check_approach_limits(&m, &outward, &measured) else {
+            panic!("a point beyond where the arm stands passed");
+        };
+        assert_eq!((v[0].sample, v[0].limit), (3, measured[1]));
     }
 
     #[test]

@@ -207,7 +207,7 @@ pub(crate) async fn execute(
                 ));
             }
             let move_there = checks::approach(&model, &measured, first);
-            checks::check_limits(&model, &move_there)
+            checks::check_approach_limits(&model, &move_there, &measured)
                 .and_then(|()| {
                     checks::check_collision(&model, &prepared, &checks::joint_path(&move_there))
                 })
