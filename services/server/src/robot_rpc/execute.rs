@@ -465,12 +465,30 @@ fn refusal(session: &Session, model: &RobotModel, what: &str, problem: &Problem)
     ServiceError::precondition_with_details(
         format!("Execute refused {what}"),
         session.state.wire_name(),
-        format!(
-            "{}; solve again (SolveIK) with a new scene or a slower speed_fraction",
-            problem.describe(model)
-        ),
+        format!("{}; {}", problem.describe(model), remedy(problem)),
         details,
     )
+}
+
+/// What the operator can do about a refused trajectory, by what was wrong with it.
+fn remedy(problem: &Problem) -> String {
+    match problem {
+        Problem::Limits(violations) => match violations.first().map(|v| v.kind) {
+            Some(checks::LimitKind::Position) => format!(
+                "no point may come within {} rad of a joint limit; solve again (SolveIK) from \
+                 the measured joints",
+                holoplan_planner::model::POSITION_MARGIN_RAD
+            ),
+            _ => "solve again (SolveIK) with a slower speed_fraction, or with TIME_OPTIMAL".into(),
+        },
+        Problem::Collision { .. } => {
+            "solve again (SolveIK) after changing the scene, or select another candidate".into()
+        }
+        Problem::Empty
+        | Problem::Shape { .. }
+        | Problem::NotFinite { .. }
+        | Problem::Time { .. } => "solve again (SolveIK)".into(),
+    }
 }
 
 /// A stored trajectory's own checks: valid, current, from the selection, limits, collision.
@@ -1075,5 +1093,41 @@ fn mid_way(error: holoplan_kortex::DriverError) -> ServiceError {
     match ServiceError::from(error) {
         e @ ServiceError::Unavailable(_) => e,
         other => ServiceError::Aborted(format!("the execution stopped mid-way: {other}")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn violation(kind: checks::LimitKind) -> checks::Violation {
+        checks::Violation {
+            sample: 0,
+            joint: 3,
+            kind,
+            value: -2.5696,
+            limit: -2.569,
+        }
+    }
+
+    #[test]
+    fn a_refusal_names_the_remedy_for_what_was_wrong() {
+        let position = Problem::Limits(vec![violation(checks::LimitKind::Position)]);
+        assert!(
+            remedy(&position).contains("0.001 rad"),
+            "{}",
+            remedy(&position)
+        );
+        assert!(!remedy(&position).contains("speed_fraction"));
+        let velocity = Problem::Limits(vec![violation(checks::LimitKind::Velocity)]);
+        assert!(remedy(&velocity).contains("speed_fraction"));
+        let collision = Problem::Collision {
+            sample: 1,
+            t: 0.5,
+            body: "forearm".into(),
+            with: "post".into(),
+        };
+        assert!(remedy(&collision).contains("scene"));
+        assert_eq!(remedy(&Problem::Empty), "solve again (SolveIK)");
     }
 }
