@@ -21,74 +21,19 @@
 #![allow(missing_docs)]
 
 use holoplan_planner::candidates::{self, NoReachability, PlanLimits, PlanRequest};
-use holoplan_planner::math::{Point, Pose, Real, Vec3};
+use holoplan_planner::math::Point;
 use holoplan_planner::model::RobotModel;
 use holoplan_planner::rrt::{RrtConfig, RrtStar};
-use holoplan_planner::scene::{Bounds, ObjectShape, Scene, SceneObject};
 use holoplan_planner::seeds;
-use serde_json::Value;
+use holoplan_planner::test_util::{self, BenchScene};
 use sha2::{Digest, Sha256};
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
-struct BenchScene {
-    name: String,
-    scene: Scene,
-    start: Point,
-    goal: Point,
-    reference: Real,
-}
-
-fn p3(v: &Value) -> Point {
-    let f = |i: usize| v[i].as_f64().unwrap_or(f64::NAN);
-    Point::new(f(0), f(1), f(2))
-}
-
+/// The scenes of the file at `path` (the committed `data/scenes.json` format).
 fn load(path: &str) -> Vec<BenchScene> {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"));
-    let doc: Value = serde_json::from_str(&text).expect("scenes json");
-    let margin = doc["margin"].as_f64().unwrap_or(0.0);
-    let bounds = Bounds {
-        low_m: p3(&doc["bounds"]["low"]),
-        high_m: p3(&doc["bounds"]["high"]),
-    };
-    let mut out = Vec::new();
-    for s in doc["scenes"].as_array().into_iter().flatten() {
-        let obstacles = s["boxes"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .enumerate()
-            .map(|(i, b)| {
-                let c = p3(&b["center"]);
-                let h = p3(&b["half_extents"]);
-                SceneObject {
-                    id: format!("box{i}"),
-                    base_from_object: Pose::translation(c.x, c.y, c.z),
-                    shape: ObjectShape::Box {
-                        half_extents_m: Vec3::new(h.x + margin, h.y + margin, h.z + margin),
-                    },
-                }
-            })
-            .collect();
-        let reference = s["reference_optimum"]
-            .as_f64()
-            .or_else(|| s["best_known_cost"].as_f64())
-            .unwrap_or(f64::NAN);
-        out.push(BenchScene {
-            name: s["name"].as_str().unwrap_or("?").to_owned(),
-            scene: Scene {
-                obstacles,
-                protection_zones: vec![],
-                bounds,
-                margin_m: 0.0,
-            },
-            start: p3(&s["start"]),
-            goal: p3(&s["goal"]),
-            reference,
-        });
-    }
-    out
+    test_util::bench_scenes_from(&text)
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -119,7 +64,7 @@ fn raw_rrt(s: &BenchScene, seeds_n: u64) {
     for seed in 0..seeds_n {
         let mut rng = seeds::rng(seed, seeds::RRT_CANDIDATE_BASE);
         let t0 = Instant::now();
-        let mut tree = RrtStar::new(&prepared, s.start, s.goal, cfg, 10_000);
+        let mut tree = RrtStar::new(&prepared, s.start_m, s.goal_m, cfg, 10_000);
         let mut got_first = false;
         for it in 1..=10_000u32 {
             tree.step(&mut rng);
@@ -132,14 +77,14 @@ fn raw_rrt(s: &BenchScene, seeds_n: u64) {
                 t2k.push(t0.elapsed().as_secs_f64() * 1e3);
                 if let Some(c) = tree.best_cost() {
                     ok2k += 1;
-                    r2k.push(c / s.reference);
+                    r2k.push(c / s.reference_m);
                 }
             }
         }
         t10k.push(t0.elapsed().as_secs_f64() * 1e3);
         if let Some(c) = tree.best_cost() {
             ok10k += 1;
-            r10k.push(c / s.reference);
+            r10k.push(c / s.reference_m);
         }
     }
     println!(
@@ -167,12 +112,7 @@ fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool, reach:
     let mut distinct = vec![];
     let cpu0 = process_cpu_ms();
     for seed in 0..seeds_n {
-        let mut req = PlanRequest::new(
-            s.scene.clone(),
-            Pose::translation(s.start.x, s.start.y, s.start.z),
-            Pose::translation(s.goal.x, s.goal.y, s.goal.z),
-            seed,
-        );
+        let mut req = PlanRequest::new(s.scene.clone(), s.start_pose(), s.goal_pose(), seed);
         req.candidates = 8;
         req.iterations = vec![iters];
         if let Some(step) = step_override() {
@@ -215,7 +155,7 @@ fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool, reach:
             .candidates
             .iter()
             .filter(|c| c.status == candidates::CandidateStatus::Ok)
-            .map(|c| c.length_m / s.reference)
+            .map(|c| c.length_m / s.reference_m)
             .collect();
         ok += ratios.len();
         tries += out
@@ -255,7 +195,7 @@ fn product(s: &BenchScene, seeds_n: u64, threads: usize, print_all: bool, reach:
                         "#{} {:?} {:.4} it {} tries {} sim {:?} spline {} reach {:?}/{}",
                         c.index,
                         c.status,
-                        c.length_m / s.reference,
+                        c.length_m / s.reference_m,
                         c.iterations_run,
                         c.replacement_tries_run,
                         c.similar_to,
@@ -336,12 +276,8 @@ fn digest(scenes: &[BenchScene], seeds_n: u64, iters: &[u32], threads: usize) {
         for s in scenes {
             let mut h = Sha256::new();
             for seed in 0..seeds_n {
-                let mut req = PlanRequest::new(
-                    s.scene.clone(),
-                    Pose::translation(s.start.x, s.start.y, s.start.z),
-                    Pose::translation(s.goal.x, s.goal.y, s.goal.z),
-                    seed,
-                );
+                let mut req =
+                    PlanRequest::new(s.scene.clone(), s.start_pose(), s.goal_pose(), seed);
                 req.candidates = 8;
                 req.iterations = vec![it];
                 let out = candidates::plan_candidates_streaming(
@@ -370,7 +306,7 @@ fn digest(scenes: &[BenchScene], seeds_n: u64, iters: &[u32], threads: usize) {
         let mut h = Sha256::new();
         for seed in 0..seeds_n {
             let mut rng = seeds::rng(seed, seeds::RRT_CANDIDATE_BASE);
-            let mut tree = RrtStar::new(&prepared, s.start, s.goal, cfg, 3000);
+            let mut tree = RrtStar::new(&prepared, s.start_m, s.goal_m, cfg, 3000);
             tree.grow(&mut rng, 3000, &stop);
             let mut path = Vec::new();
             tree.path_into(&mut path);
@@ -415,14 +351,9 @@ fn phases(s: &BenchScene, seeds_n: u64, iters: u32) {
     ];
     let mut per: Vec<Vec<f64>> = vec![vec![]; names.len()];
     for seed in 0..seeds_n {
-        let req = PlanRequest::new(
-            s.scene.clone(),
-            Pose::translation(s.start.x, s.start.y, s.start.z),
-            Pose::translation(s.goal.x, s.goal.y, s.goal.z),
-            seed,
-        );
+        let req = PlanRequest::new(s.scene.clone(), s.start_pose(), s.goal_pose(), seed);
         let cfg = req.tuning.rrt;
-        let waypoints = [s.start, s.goal];
+        let waypoints = [s.start_m, s.goal_m];
         let orientations = [req.start.rotation, req.goal.rotation];
         let mut acc = [0.0f64; 6];
         for i in 0..8u64 {

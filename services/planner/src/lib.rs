@@ -33,6 +33,7 @@ mod distance;
 pub mod handedness;
 pub mod ik;
 pub mod kinematics;
+pub mod limit;
 pub mod math;
 pub mod model;
 pub mod path_ik;
@@ -40,4 +41,6 @@ pub mod rrt;
 pub mod scene;
 pub mod seeds;
 pub mod smoothing;
+#[cfg(any(test, feature = "test-util"))]
+pub mod test_util;
 pub mod timing;

@@ -827,35 +827,11 @@ impl<'s> LegsPlanner<'s> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::math::Pose;
-    use crate::scene::{Bounds, ObjectShape, Scene, SceneObject};
     use crate::seeds;
 
+    /// The wall with a window (`test_util::wall_gap`), boxes inflated by `margin`.
     fn wall_scene(margin: Real) -> PreparedScene {
-        // A wall with a window, as `wall_gap` in data/scenes.json.
-        let b = |c: [Real; 3], h: [Real; 3], id: &str| SceneObject {
-            id: id.into(),
-            base_from_object: Pose::translation(c[0], c[1], c[2]),
-            shape: ObjectShape::Box {
-                half_extents_m: Vec3::new(h[0] + margin, h[1] + margin, h[2] + margin),
-            },
-        };
-        Scene {
-            obstacles: vec![
-                b([0.0, -0.375, 0.6], [0.02, 0.625, 0.6], "a"),
-                b([0.0, 0.775, 0.6], [0.02, 0.225, 0.6], "b"),
-                b([0.0, 0.4, 0.325], [0.02, 0.15, 0.325], "c"),
-                b([0.0, 0.4, 1.075], [0.02, 0.15, 0.125], "d"),
-            ],
-            protection_zones: vec![],
-            bounds: Bounds {
-                low_m: Point::new(-1.0, -1.0, 0.0),
-                high_m: Point::new(1.0, 1.0, 1.2),
-            },
-            margin_m: 0.0,
-        }
-        .prepare(16)
-        .unwrap()
+        crate::test_util::wall_gap(margin, 0.0).prepare(16).unwrap()
     }
 
     #[test]

@@ -144,12 +144,42 @@ impl fmt::Display for Rule {
     }
 }
 
-/// Why a scene was refused. The `Display` form is the proto field path and the rule, e.g.
-/// `obstacles[3].box.half_extents.x: must be > 0`.
+/// The scene field a [`SceneError`] is about, in the scene's own terms (the server maps it to
+/// its wire path).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SceneField {
+    /// A field of one obstacle or zone, relative to the object (`box.half_extents.x`,
+    /// `pose.position.y`, `id`).
+    Object {
+        /// The list holding the object.
+        list: ObjectList,
+        /// Its index in that list.
+        index: usize,
+        /// The field, relative to the object.
+        field: &'static str,
+    },
+    /// A scene-level field (`bounds.low.x`, `margin`).
+    Scene(&'static str),
+    /// The obstacles and protection zones together (their count).
+    Objects,
+}
+
+impl fmt::Display for SceneField {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SceneField::Object { list, index, field } => write!(f, "{list}[{index}].{field}"),
+            SceneField::Scene(field) => f.write_str(field),
+            SceneField::Objects => f.write_str("obstacles + protection_zones"),
+        }
+    }
+}
+
+/// Why a scene was refused: a [`SceneField`] and the rule it broke. The `Display` form is
+/// the two, e.g. `obstacles[3].box.half_extents.x: must be > 0`.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}: {}", self.field(), self.rule())]
 pub enum SceneError {
     /// A field of one obstacle or zone is invalid.
-    #[error("{list}[{index}].{field}: {rule}")]
     Object {
         /// The list holding the object.
         list: ObjectList,
@@ -161,7 +191,6 @@ pub enum SceneError {
         rule: Rule,
     },
     /// A scene-level field is invalid (`bounds.low.x`, `margin`).
-    #[error("{field}: {rule}")]
     Field {
         /// The field path.
         field: &'static str,
@@ -169,13 +198,33 @@ pub enum SceneError {
         rule: Rule,
     },
     /// More obstacles plus zones than allowed.
-    #[error("obstacles + protection_zones: {count} exceeds the limit of {limit}")]
     TooManyObjects {
         /// How many arrived.
         count: usize,
         /// The limit.
         limit: usize,
     },
+}
+
+impl SceneError {
+    /// The field at fault.
+    pub fn field(&self) -> SceneField {
+        match *self {
+            SceneError::Object {
+                list, index, field, ..
+            } => SceneField::Object { list, index, field },
+            SceneError::Field { field, .. } => SceneField::Scene(field),
+            SceneError::TooManyObjects { .. } => SceneField::Objects,
+        }
+    }
+
+    /// The rule it broke, as the client reads it.
+    pub fn rule(&self) -> String {
+        match self {
+            SceneError::Object { rule, .. } | SceneError::Field { rule, .. } => rule.to_string(),
+            SceneError::TooManyObjects { count, limit } => crate::limit::at_most(*limit, *count),
+        }
+    }
 }
 
 fn check_positive(

@@ -9,56 +9,14 @@ use holoplan_planner::math::{Point, Pose, Vec3};
 use holoplan_planner::model::RobotModel;
 use holoplan_planner::scene::{Bounds, ObjectShape, Scene, SceneObject};
 use holoplan_planner::smoothing::resample_uniform;
-use serde_json::Value;
+use holoplan_planner::test_util;
 use std::sync::atomic::AtomicBool;
 
-fn p3(v: &Value) -> Point {
-    Point::new(
-        v[0].as_f64().unwrap(),
-        v[1].as_f64().unwrap(),
-        v[2].as_f64().unwrap(),
-    )
-}
-
-/// The named scene, boxes inflated L-infinity by the file's margin (its validity rule), tool
-/// margin 0.
+/// The named scene of `data/scenes.json` (boxes inflated by the file's margin, tool margin 0),
+/// its start and its goal.
 fn scene(name: &str) -> (Scene, Point, Point) {
-    let text = include_str!("../data/scenes.json");
-    let doc: Value = serde_json::from_str(text).unwrap();
-    let margin = doc["margin"].as_f64().unwrap();
-    let s = doc["scenes"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|s| s["name"] == name)
-        .unwrap();
-    let obstacles = s["boxes"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .enumerate()
-        .map(|(i, b)| {
-            let c = p3(&b["center"]);
-            let h = p3(&b["half_extents"]);
-            SceneObject {
-                id: format!("box{i}"),
-                base_from_object: Pose::translation(c.x, c.y, c.z),
-                shape: ObjectShape::Box {
-                    half_extents_m: Vec3::new(h.x + margin, h.y + margin, h.z + margin),
-                },
-            }
-        })
-        .collect();
-    let scene = Scene {
-        obstacles,
-        protection_zones: vec![],
-        bounds: Bounds {
-            low_m: p3(&doc["bounds"]["low"]),
-            high_m: p3(&doc["bounds"]["high"]),
-        },
-        margin_m: 0.0,
-    };
-    (scene, p3(&s["start"]), p3(&s["goal"]))
+    let s = test_util::bench_scene(name);
+    (s.scene, s.start_m, s.goal_m)
 }
 
 fn request(name: &str, seed: u64, candidates: u32) -> PlanRequest {

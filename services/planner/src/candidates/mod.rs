@@ -71,7 +71,7 @@ use pool::run_pipeline;
 use request::validate;
 pub use request::{
     DEFAULT_CANDIDATES, DEFAULT_ITERATIONS, DEFAULT_REPLACEMENT_TRIES, DEFAULT_SAMPLES_PER_PATH,
-    DiversityConfig, PlanError, PlanLimits, PlanRequest, PlanTuning,
+    DiversityConfig, PerCandidate, PlanError, PlanField, PlanLimits, PlanRequest, PlanTuning,
 };
 use tries::Shared;
 

@@ -4,7 +4,7 @@
 
 use crate::math::{Pose, Real};
 use crate::rrt::RrtConfig;
-use crate::scene::{DEFAULT_MAX_OBJECTS, Scene, SceneError};
+use crate::scene::{DEFAULT_MAX_OBJECTS, Scene, SceneError, SceneField};
 use crate::smoothing::{SmoothingConfig, ToolLimits};
 
 /// Default number of candidates.
@@ -168,14 +168,63 @@ impl PlanRequest {
     }
 }
 
-/// Why a request was refused (field names are the request's).
+/// The request field a [`PlanError`] is about, in the request's own terms: the server maps it
+/// to its wire path, no string parsing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlanField {
+    /// A field of the scene.
+    Scene(SceneField),
+    /// `candidates`.
+    Candidates,
+    /// The per-candidate iteration budgets, or entry `i` of them.
+    Iterations(Option<usize>),
+    /// The per-candidate replacement tries, or entry `i` of them.
+    ReplacementTries(Option<usize>),
+    /// The vias, or via `i`.
+    Vias(Option<usize>),
+    /// `samples_per_path`.
+    SamplesPerPath,
+    /// A scalar parameter, by its request field name (`step_m`, `goal_bias`, `duration_s`,
+    /// `tool_clearance_m`, `joint_limit_fraction`).
+    Parameter(&'static str),
+    /// The start pose.
+    Start,
+    /// The goal pose.
+    Goal,
+    /// `start_joints_rad`.
+    StartJoints,
+}
+
+impl std::fmt::Display for PlanField {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let list = |f: &mut std::fmt::Formatter<'_>, name: &str, index: &Option<usize>| match index
+        {
+            Some(i) => write!(f, "{name}[{i}]"),
+            None => f.write_str(name),
+        };
+        match self {
+            PlanField::Scene(field) => write!(f, "scene.{field}"),
+            PlanField::Candidates => f.write_str("candidates"),
+            PlanField::Iterations(i) => list(f, "iterations", i),
+            PlanField::ReplacementTries(i) => list(f, "replacement_tries", i),
+            PlanField::Vias(i) => list(f, "vias", i),
+            PlanField::SamplesPerPath => f.write_str("samples_per_path"),
+            PlanField::Parameter(name) => f.write_str(name),
+            PlanField::Start => f.write_str("start"),
+            PlanField::Goal => f.write_str("goal"),
+            PlanField::StartJoints => f.write_str("start_joints_rad"),
+        }
+    }
+}
+
+/// Why a request was refused: a [`PlanField`] and the rule it broke ([`PlanError::field`],
+/// [`PlanError::rule`]); `Display` is the two, `field: rule`.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}: {}", self.field(), self.rule())]
 pub enum PlanError {
     /// The scene is invalid.
-    #[error("scene.{0}")]
     Scene(#[from] SceneError),
     /// `candidates` outside 1..=limit.
-    #[error("candidates: {value} must be in 1..={limit}")]
     Candidates {
         /// What arrived.
         value: u32,
@@ -183,17 +232,15 @@ pub enum PlanError {
         limit: u32,
     },
     /// A per-candidate list has the wrong length.
-    #[error("{field}: has {len} entries, must have 0, 1 or {candidates}")]
     ListLength {
-        /// `iterations` or `replacement_tries`.
-        field: &'static str,
+        /// Which list.
+        field: PerCandidate,
         /// Its length.
         len: usize,
         /// The number of candidates.
         candidates: u32,
     },
     /// An iteration budget is over the limit.
-    #[error("iterations[{index}]: {value} must be in 0..={limit}")]
     Iterations {
         /// Entry index.
         index: usize,
@@ -203,7 +250,6 @@ pub enum PlanError {
         limit: u32,
     },
     /// A replacement-tries entry is over the limit.
-    #[error("replacement_tries[{index}]: {value} must be <= {limit}")]
     ReplacementTries {
         /// Entry index.
         index: usize,
@@ -213,7 +259,6 @@ pub enum PlanError {
         limit: u32,
     },
     /// Too many vias.
-    #[error("vias: {count} exceeds the limit of {limit}")]
     TooManyVias {
         /// How many arrived.
         count: usize,
@@ -221,7 +266,6 @@ pub enum PlanError {
         limit: usize,
     },
     /// `samples_per_path` outside 2..=limit.
-    #[error("samples_per_path: {value} must be in 2..={limit}")]
     Samples {
         /// Value.
         value: u32,
@@ -229,7 +273,6 @@ pub enum PlanError {
         limit: u32,
     },
     /// A scalar parameter is out of range or not finite.
-    #[error("{field}: {value} {rule}")]
     Parameter {
         /// The field (`step_m`, `goal_bias`, `duration_s`).
         field: &'static str,
@@ -238,27 +281,78 @@ pub enum PlanError {
         /// The rule (`must be > 0`, `must be in [0, 1]`).
         rule: &'static str,
     },
-    /// A pose has a non-finite component (`start`, `goal`, `vias[2]` in `index` order).
-    #[error("{field}: must be finite")]
+    /// A pose has a non-finite component.
     Pose {
-        /// `start`, `goal` or `vias`.
-        field: &'static str,
-        /// Via index when `field` is `vias`.
-        index: Option<usize>,
+        /// `start`, `goal` or `vias[i]`.
+        field: PlanField,
     },
     /// `start_joints_rad` has the wrong length or a non-finite value.
-    #[error("start_joints_rad: {reason}")]
     StartJoints {
         /// What is wrong.
         reason: String,
     },
 }
 
+/// The per-candidate lists of a request.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PerCandidate {
+    /// `iterations`.
+    Iterations,
+    /// `replacement_tries`.
+    ReplacementTries,
+}
+
+impl PlanError {
+    /// The field at fault.
+    pub fn field(&self) -> PlanField {
+        match self {
+            PlanError::Scene(e) => PlanField::Scene(e.field()),
+            PlanError::Candidates { .. } => PlanField::Candidates,
+            PlanError::ListLength {
+                field: PerCandidate::Iterations,
+                ..
+            } => PlanField::Iterations(None),
+            PlanError::ListLength {
+                field: PerCandidate::ReplacementTries,
+                ..
+            } => PlanField::ReplacementTries(None),
+            PlanError::Iterations { index, .. } => PlanField::Iterations(Some(*index)),
+            PlanError::ReplacementTries { index, .. } => PlanField::ReplacementTries(Some(*index)),
+            PlanError::TooManyVias { .. } => PlanField::Vias(None),
+            PlanError::Samples { .. } => PlanField::SamplesPerPath,
+            PlanError::Parameter { field, .. } => PlanField::Parameter(field),
+            PlanError::Pose { field } => *field,
+            PlanError::StartJoints { .. } => PlanField::StartJoints,
+        }
+    }
+
+    /// The rule it broke, as the client reads it.
+    pub fn rule(&self) -> String {
+        use crate::limit::{at_least, at_most};
+        match self {
+            PlanError::Scene(e) => e.rule(),
+            PlanError::Candidates { value: 0, .. } => at_least(1, 0),
+            PlanError::Candidates { value, limit } => at_most(limit, value),
+            PlanError::ListLength {
+                len, candidates, ..
+            } => format!("must have 0, 1 or {candidates} entries (one per candidate), got {len}"),
+            PlanError::Iterations { value, limit, .. }
+            | PlanError::ReplacementTries { value, limit, .. } => at_most(limit, value),
+            PlanError::TooManyVias { count, limit } => at_most(limit, count),
+            PlanError::Samples { value, .. } if *value < 2 => at_least(2, value),
+            PlanError::Samples { value, limit } => at_most(limit, value),
+            PlanError::Parameter { value, rule, .. } => format!("{value} {rule}"),
+            PlanError::Pose { .. } => "must be finite".to_owned(),
+            PlanError::StartJoints { reason } => reason.clone(),
+        }
+    }
+}
+
 fn per_candidate(
     list: &[u32],
     n: u32,
     default: u32,
-    field: &'static str,
+    field: PerCandidate,
 ) -> Result<Vec<u32>, PlanError> {
     match list.len() {
         0 => Ok(vec![default; n as usize]),
@@ -293,7 +387,12 @@ pub(super) fn validate(request: &PlanRequest, limits: &PlanLimits) -> Result<Res
             limit: limits.max_candidates,
         });
     }
-    let iterations = per_candidate(&request.iterations, n, DEFAULT_ITERATIONS, "iterations")?;
+    let iterations = per_candidate(
+        &request.iterations,
+        n,
+        DEFAULT_ITERATIONS,
+        PerCandidate::Iterations,
+    )?;
     // 0 is a budget too: only the straight segment is tried. A candidate whose straight
     // segment was free ran 0 iterations, and its replay passes that count back.
     for (index, &value) in iterations.iter().enumerate() {
@@ -309,7 +408,7 @@ pub(super) fn validate(request: &PlanRequest, limits: &PlanLimits) -> Result<Res
         &request.replacement_tries,
         n,
         DEFAULT_REPLACEMENT_TRIES,
-        "replacement_tries",
+        PerCandidate::ReplacementTries,
     )?;
     for (index, &value) in tries.iter().enumerate() {
         if value > limits.max_replacement_tries {
@@ -371,20 +470,17 @@ pub(super) fn validate(request: &PlanRequest, limits: &PlanLimits) -> Result<Res
     }
     if !pose_finite(&request.start) {
         return Err(PlanError::Pose {
-            field: "start",
-            index: None,
+            field: PlanField::Start,
         });
     }
     if !pose_finite(&request.goal) {
         return Err(PlanError::Pose {
-            field: "goal",
-            index: None,
+            field: PlanField::Goal,
         });
     }
     if let Some(i) = request.vias.iter().position(|p| !pose_finite(p)) {
         return Err(PlanError::Pose {
-            field: "vias",
-            index: Some(i),
+            field: PlanField::Vias(Some(i)),
         });
     }
     if let Some(q) = &request.start_joints_rad

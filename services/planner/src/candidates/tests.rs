@@ -3,32 +3,12 @@
 
 use super::diversity::discrete_frechet;
 use super::*;
-use crate::math::{Pose, Vec3};
-use crate::scene::Bounds;
-use crate::scene::{ObjectShape, SceneObject};
+use crate::math::Pose;
+use crate::scene::{ObjectList, ObjectShape, SceneField};
 
+/// The wall with a window, tool margin 5 cm.
 fn wall_gap() -> Scene {
-    let b = |c: [Real; 3], h: [Real; 3], id: &str| SceneObject {
-        id: id.into(),
-        base_from_object: Pose::translation(c[0], c[1], c[2]),
-        shape: ObjectShape::Box {
-            half_extents_m: Vec3::new(h[0], h[1], h[2]),
-        },
-    };
-    Scene {
-        obstacles: vec![
-            b([0.0, -0.375, 0.6], [0.02, 0.625, 0.6], "a"),
-            b([0.0, 0.775, 0.6], [0.02, 0.225, 0.6], "b"),
-            b([0.0, 0.4, 0.325], [0.02, 0.15, 0.325], "c"),
-            b([0.0, 0.4, 1.075], [0.02, 0.15, 0.125], "d"),
-        ],
-        protection_zones: vec![],
-        bounds: Bounds {
-            low_m: Point::new(-1.0, -1.0, 0.0),
-            high_m: Point::new(1.0, 1.0, 1.2),
-        },
-        margin_m: 0.05,
-    }
+    crate::test_util::wall_gap(0.0, 0.05)
 }
 
 fn request(seed: u64) -> PlanRequest {
@@ -110,14 +90,14 @@ fn validation_errors_name_fields() {
         )
         .unwrap_err()
         .to_string(),
-        "candidates: 33 must be in 1..=32"
+        "candidates: at most 32 allowed, got 33"
     );
     let mut r = request(1);
     r.iterations = vec![1, 2];
     assert!(matches!(
         validate(&r, &PlanLimits::default()),
         Err(PlanError::ListLength {
-            field: "iterations",
+            field: PerCandidate::Iterations,
             len: 2,
             ..
         })
@@ -127,6 +107,10 @@ fn validation_errors_name_fields() {
         validate(&r, &PlanLimits::default()),
         Err(PlanError::Iterations { index: 0, .. })
     ));
+    assert_eq!(
+        validate(&r, &PlanLimits::default()).unwrap_err().field(),
+        PlanField::Iterations(Some(0))
+    );
     r.iterations = vec![100_000];
     assert!(validate(&r, &PlanLimits::default()).is_ok());
     r.scene.obstacles[2].shape = ObjectShape::Sphere { radius_m: 0.0 };
@@ -136,15 +120,33 @@ fn validation_errors_name_fields() {
             .to_string(),
         "scene.obstacles[2].sphere.radius: must be > 0"
     );
+    assert_eq!(
+        validate(&r, &PlanLimits::default()).unwrap_err().field(),
+        PlanField::Scene(SceneField::Object {
+            list: ObjectList::Obstacles,
+            index: 2,
+            field: "sphere.radius",
+        })
+    );
     let mut r = request(1);
     r.vias = vec![Pose::identity(); 17];
+    let e = validate(&r, &PlanLimits::default()).unwrap_err();
     assert!(matches!(
-        validate(&r, &PlanLimits::default()),
-        Err(PlanError::TooManyVias {
+        e,
+        PlanError::TooManyVias {
             count: 17,
             limit: 16
-        })
+        }
     ));
+    assert_eq!(e.to_string(), "vias: at most 16 allowed, got 17");
+    r.vias = vec![Pose::identity()];
+    r.vias[0].translation.vector.x = Real::NAN;
+    assert_eq!(
+        validate(&r, &PlanLimits::default())
+            .unwrap_err()
+            .to_string(),
+        "vias[0]: must be finite"
+    );
 }
 
 #[test]
