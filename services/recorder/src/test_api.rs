@@ -9,11 +9,11 @@ pub mod pb {
 
 use crate::foxglove;
 use crate::{
-    CallTimingRecord, FORMAT_VERSION, RpcStatusRecord, SessionMetadata, SessionSchemas,
+    CallTimingRecord, FORMAT_VERSION, RecordSink, RpcStatusRecord, SessionMetadata, SessionSchemas,
     SessionWriter, WriterOptions,
 };
 use prost::Message;
-use std::io::{Cursor, Seek, Write};
+use std::io::Cursor;
 
 pub const DESCRIPTOR_SET: &[u8] =
     include_bytes!(concat!(env!("OUT_DIR"), "/test_api/descriptor.bin"));
@@ -177,7 +177,7 @@ pub fn feedback(i: u32) -> Vec<u8> {
 
 /// Writes the scripted session on a logical clock: call `n` starts at `n` seconds, so the
 /// writer's one-second flushes fall between calls and the file has several chunks.
-pub fn write_scripted<W: Write + Seek>(w: &mut SessionWriter<W>) {
+pub fn write_scripted(w: &mut impl RecordSink) {
     let mut feedback_seq = 0;
     for c in scripted_calls() {
         let t0 = u64::from(c.call) * 1_000_000_000 + 10;

@@ -467,62 +467,10 @@ mod tests {
         }
     }
 
-    /// Replays the scripted session through a handle, as the server would.
+    /// Replays the scripted session through a handle, as the server would: the same records
+    /// as through the sync writer ([`test_api::write_scripted`]), through the queue.
     fn send_scripted(h: &RecorderHandle) {
-        // The same records as test_api::write_scripted, through the queue.
-        let mut feedback_seq = 0;
-        for c in scripted_calls() {
-            let t0 = u64::from(c.call) * 1_000_000_000 + 10;
-            h.record_call_request(t0, c.call, c.rpc, c.request.clone())
-                .unwrap();
-            for (i, r) in c.responses.iter().enumerate() {
-                let t = t0 + 1_000 * (i as u64 + 1);
-                h.record_call_response(t, c.call, c.rpc, r.clone()).unwrap();
-                h.record_robot_feedback(t, feedback_seq, test_api::feedback(feedback_seq))
-                    .unwrap();
-                feedback_seq += 1;
-            }
-            h.record_call_status(t0 + 100_000, c.call, c.rpc, c.status.clone())
-                .unwrap();
-            h.record_timing(
-                t0 + 100_000,
-                CallTimingRecord {
-                    call: c.call,
-                    rpc: c.rpc.into(),
-                    started_ns: t0,
-                    duration_ns: 100_000 + u64::from(c.call),
-                    phases_ns: [("total".to_owned(), 100_000)].into_iter().collect(),
-                },
-            )
-            .unwrap();
-            if c.rpc == "PlanCandidates" {
-                let mut e = foxglove::entity("candidate-0", "base_link", t0);
-                e.lines.push(foxglove::line_strip(
-                    &[[0.0, 0.0, 0.5], [0.3, 0.0, 0.5]],
-                    0.01,
-                    foxglove::color(0.0, 0.5, 1.0, 1.0),
-                ));
-                e.cubes.push(foxglove::cuboid(
-                    [0.5, 0.0, 0.2],
-                    [1.0, 0.0, 0.0, 0.0],
-                    [0.1, 0.1, 0.2],
-                    foxglove::color(1.0, 0.0, 0.0, 0.5),
-                ));
-                h.record_foxglove_scene(t0 + 200_000, foxglove::scene_update([e]))
-                    .unwrap();
-                h.record_foxglove_tf(
-                    t0 + 200_000,
-                    foxglove::frame_transform(
-                        "world",
-                        "base_link",
-                        [0.0; 3],
-                        [1.0, 0.0, 0.0, 0.0],
-                        t0,
-                    ),
-                )
-                .unwrap();
-            }
-        }
+        test_api::write_scripted(&mut h.clone());
     }
 
     #[test]
