@@ -847,18 +847,18 @@ impl RobotDriver for KortexDriver {
         self.inner.state.subscribe()
     }
 
-    /// Reads the robot's zones, deletes those named with [`crate::GATEWAY_ZONE_PREFIX`] (this
+    /// Reads the robot's zones, deletes those named with [`crate::types::GATEWAY_ZONE_PREFIX`] (this
     /// gateway's, from any earlier run too) and creates `zones` under that prefix.
     async fn sync_protection_zones(&self, zones: &[ProtectionZone]) -> Result<(), DriverError> {
         for (identifier, zone) in self.protection_zones().await? {
-            if zone.name.starts_with(crate::GATEWAY_ZONE_PREFIX) {
+            if zone.name.starts_with(crate::types::GATEWAY_ZONE_PREFIX) {
                 self.delete_protection_zone(identifier).await?;
             }
         }
         for zone in zones {
             let mut named = zone.clone();
-            if !named.name.starts_with(crate::GATEWAY_ZONE_PREFIX) {
-                named.name = format!("{}{}", crate::GATEWAY_ZONE_PREFIX, zone.name);
+            if !named.name.starts_with(crate::types::GATEWAY_ZONE_PREFIX) {
+                named.name = format!("{}{}", crate::types::GATEWAY_ZONE_PREFIX, zone.name);
             }
             self.create_protection_zone(&named).await?;
         }
