@@ -7,10 +7,7 @@
 
 use holoplan_planner::{
     accuracy::{self, AccuracyError, AccuracyPair},
-    calibration::{
-        self, CalibrationError, CalibrationOptions, CalibrationReport, PairList, PointPair,
-        PosePair,
-    },
+    calibration::{self, CalibrationError, CalibrationOptions, PointPair, PosePair},
     math::{Point, Pose},
 };
 use holoplan_proto::{
@@ -22,8 +19,8 @@ use prost::Message;
 use crate::{
     call::Call,
     error::ServiceError,
-    frames::SessionFrames,
     session::{FlowState, Session, SessionCalibration},
+    wire,
 };
 
 /// Default outlier threshold of a Calibrate request, metres.
@@ -70,7 +67,7 @@ pub(crate) async fn calibrate(
             ))
             .into());
     }
-    let frames = SessionFrames::of(session);
+    let frames = session.frames();
     let mut points = Vec::with_capacity(request.point_pairs.len());
     for (i, pair) in request.point_pairs.iter_mut().enumerate() {
         let path = root.field("point_pairs").index(i);
@@ -141,62 +138,9 @@ pub(crate) async fn calibrate(
     session.invalidate_and_notify(FlowState::Created, "a new calibration");
     Ok(pb::CalibrateResponse {
         calibration_version: session.calibration_version,
-        report: Some(report_to_wire(&report)),
+        report: Some(wire::calibration::report_to_wire(&report)),
         seed,
     })
-}
-
-/// The wire form of a calibration report.
-pub(crate) fn report_to_wire(report: &CalibrationReport) -> pb::CalibrationReport {
-    pb::CalibrationReport {
-        base_from_world: Some(convert::pose_to_wire(
-            &report.base_from_world,
-            pb::Frame::Base,
-        )),
-        scale_diagnostic: report.scale_diagnostic,
-        residuals_m: report.residuals_m.clone(),
-        rms_m: report.rms_m,
-        max_m: report.max_m,
-        inliers: merged_indices(
-            &report.inliers,
-            &report.pose_inliers,
-            report.residuals_m.len(),
-        ),
-        outliers: merged_indices(
-            &report.outliers,
-            &report.pose_outliers,
-            report.residuals_m.len(),
-        ),
-        singular_values: report.singular_values_m2.to_vec(),
-    }
-}
-
-/// Point indices, then pose indices offset past the points (the wire numbers pairs that way).
-fn merged_indices(points: &[u32], poses: &[u32], point_count: usize) -> Vec<u32> {
-    let offset = u32::try_from(point_count).unwrap_or(u32::MAX);
-    points
-        .iter()
-        .copied()
-        .chain(poses.iter().map(|i| i.saturating_add(offset)))
-        .collect()
-}
-
-fn pair_list_path(list: PairList) -> &'static str {
-    match list {
-        PairList::Points => "point_pairs",
-        PairList::Poses => "pose_pairs",
-    }
-}
-
-/// The proto name of a pair's field as the planner names it.
-fn pair_field_path(field: &str) -> String {
-    field
-        .replace("world_from_x.translation", "world_pose.position_m")
-        .replace("base_from_x.translation", "base_pose.position_m")
-        .replace("world_from_x.rotation", "world_pose.orientation")
-        .replace("base_from_x.rotation", "base_pose.orientation")
-        .replace("world_from_x", "world_pose")
-        .replace("base_from_x", "base_pose")
 }
 
 fn calibration_error(session: &Session, error: CalibrationError) -> ServiceError {
@@ -213,10 +157,7 @@ fn calibration_error(session: &Session, error: CalibrationError) -> ServiceError
             index,
             field,
             problem,
-        } => root
-            .field(pair_list_path(*list))
-            .index(*index)
-            .field(&pair_field_path(field))
+        } => wire::calibration::pair_path(*list, *index, field)
             .error(problem.to_string())
             .into(),
         CalibrationError::InvalidOption { field, problem } => {
@@ -229,7 +170,7 @@ fn calibration_error(session: &Session, error: CalibrationError) -> ServiceError
             ))
             .into(),
         CalibrationError::NoConsensus { .. } | CalibrationError::RmsTooHigh { .. } => {
-            let report = error.report().map(report_to_wire).unwrap_or_default();
+            let report = error.report().map(wire::calibration::report_to_wire).unwrap_or_default();
             ServiceError::precondition_with_details(
                 "Calibrate refused the fit",
                 session.state.wire_name(),
@@ -258,7 +199,7 @@ pub(crate) fn report_accuracy(
         request.samples.len(),
         state.config.limits.max_calibration_pairs,
     )?;
-    let frames = SessionFrames::of(session);
+    let frames = session.frames();
     let mut pairs = Vec::with_capacity(request.samples.len());
     for (i, sample) in request.samples.iter().enumerate() {
         let path = root.field("samples").index(i);

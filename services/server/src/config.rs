@@ -168,7 +168,7 @@ pub struct Config {
     /// Whether sessions are recorded.
     pub record_sessions: bool,
     /// Where recordings' log times come from.
-    pub record_clock: crate::recording::RecordClock,
+    pub record_clock: RecordClock,
     /// Threads for planning candidates in parallel (results never depend on it).
     pub planning_threads: usize,
     /// Fraction of the joint velocity and acceleration limits a solved trajectory may use when
@@ -309,7 +309,7 @@ impl Config {
             sessions_dir,
             forced_session_id: None,
             record_sessions: true,
-            record_clock: crate::recording::RecordClock::Wall,
+            record_clock: RecordClock::Wall,
             planning_threads: std::thread::available_parallelism().map_or(2, |n| n.get()),
             speed_fraction: 0.8,
             robot: RobotSpec::Sim,
@@ -516,6 +516,16 @@ fn read_tls(raw: &RawConfig, errors: &mut Vec<String>) -> Option<TlsIdentity> {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("invalid configuration:\n  {}", .0.join("\n  "))]
 pub struct ConfigErrors(pub Vec<String>);
+
+/// Where log times come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum RecordClock {
+    /// The wall clock (ns since the Unix epoch): what a live server uses.
+    Wall,
+    /// A logical clock: 1 ms per record from 0, so the same scripted session writes the same
+    /// bytes (tests, golden recordings).
+    Logical,
+}
 
 #[cfg(test)]
 mod tests {

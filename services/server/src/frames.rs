@@ -19,10 +19,9 @@ use holoplan_proto::{
     pb,
 };
 
-use crate::{
-    error::ServiceError,
-    session::{ClientHandedness, Session},
-};
+use holoplan_planner::handedness::Handedness as ClientHandedness;
+
+use crate::error::ServiceError;
 
 /// The frames of one session at the time of a request.
 #[derive(Debug, Clone, Copy)]
@@ -33,12 +32,17 @@ pub struct SessionFrames {
 }
 
 impl SessionFrames {
-    /// The frames of `session`.
-    pub fn of(session: &Session) -> Self {
+    /// The frames of a session with `handedness` and calibration `base_from_world`, in the
+    /// flow state named `state` (which a missing calibration's error names).
+    pub fn new(
+        handedness: ClientHandedness,
+        base_from_world: Option<Pose>,
+        state: &'static str,
+    ) -> Self {
         Self {
-            handedness: session.spec.handedness,
-            base_from_world: session.calibration.as_ref().map(|c| c.base_from_world),
-            state: session.state.wire_name(),
+            handedness,
+            base_from_world,
+            state,
         }
     }
 
@@ -124,15 +128,15 @@ impl OutputFrame {
     /// Poses stay in the base frame.
     pub const BASE: Self = Self { world: None };
 
-    /// The output frame of a call with `session`, if any, for the request's `output_frame`
-    /// (at `path`): WORLD needs a calibrated session.
+    /// The output frame of a call with a session's `frames`, if any, for the request's
+    /// `output_frame` (at `path`): WORLD needs a calibrated session.
     pub fn of_call(
-        session: Option<&Session>,
+        frames: Option<SessionFrames>,
         path: &FieldPath,
         value: i32,
     ) -> Result<Self, ServiceError> {
-        match (session, convert::frame(path, value)?) {
-            (Some(session), _) => SessionFrames::of(session).output(path, value),
+        match (frames, convert::frame(path, value)?) {
+            (Some(frames), _) => frames.output(path, value),
             (None, PoseFrame::Base) => Ok(Self::BASE),
             (None, PoseFrame::World) => Err(ServiceError::precondition(
                 format!("{path} is WORLD"),

@@ -25,7 +25,6 @@ use holoplan_proto::{
 use crate::{
     call::Call,
     error::ServiceError,
-    frames::SessionFrames,
     limits::{MAX_MOTION_DURATION_S, MAX_STORED_TRAJECTORIES},
     robot_rpc::checks,
     session::{FlowState, Session, StoredTrajectory},
@@ -155,7 +154,7 @@ async fn prepare(
             Some((plan.id.clone(), candidate.id.clone())),
         )
     } else {
-        let frames = SessionFrames::of(session);
+        let frames = session.frames();
         let mut poses = Vec::with_capacity(request.poses.len());
         let mut previous = f64::NEG_INFINITY;
         for (i, p) in request.poses.iter().enumerate() {

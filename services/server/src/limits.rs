@@ -24,6 +24,7 @@ pub const MAX_TIME_BUDGET_MS: u32 = 10_000;
 /// then answers NOT_FOUND).
 pub const MAX_STORED_TRAJECTORIES: u32 = 64;
 
+use holoplan_planner::candidates::PlanLimits;
 use serde::{Deserialize, Serialize};
 
 /// Limits on what clients may ask for.
@@ -62,22 +63,41 @@ pub struct Limits {
 }
 
 impl Default for Limits {
+    /// The table's values; those the planner enforces too are the planner's own defaults
+    /// ([`PlanLimits`]), so that each number is written once.
     fn default() -> Self {
+        let plan = PlanLimits::default();
         Self {
             max_sessions: 64,
-            max_candidates: 32,
-            default_candidates: 4,
-            max_iterations: 100_000,
+            max_candidates: plan.max_candidates,
+            default_candidates: holoplan_planner::candidates::DEFAULT_CANDIDATES,
+            max_iterations: plan.max_iterations,
             default_iterations: holoplan_planner::candidates::DEFAULT_ITERATIONS,
-            max_scene_objects: 256,
-            max_vias: 16,
-            max_samples: 5_000,
+            max_scene_objects: plan.max_objects,
+            max_vias: plan.max_vias,
+            max_samples: plan.max_samples as usize,
             max_frames_per_batch: 600,
             max_holograms_per_path: 64,
             max_calibration_pairs: 1_000,
             max_message_bytes: 4 * 1024 * 1024,
             max_label_bytes: 256,
             max_urdf_bytes: 1024 * 1024,
+        }
+    }
+}
+
+impl Limits {
+    /// The limits the planner enforces, from this table: the planner checks the request again
+    /// against the same numbers the server validated it with (the replacement tries, which no
+    /// deployment changes, are the planner's).
+    pub fn plan_limits(&self) -> PlanLimits {
+        PlanLimits {
+            max_candidates: self.max_candidates,
+            max_iterations: self.max_iterations,
+            max_vias: self.max_vias,
+            max_samples: u32::try_from(self.max_samples).unwrap_or(u32::MAX),
+            max_objects: self.max_scene_objects,
+            ..PlanLimits::default()
         }
     }
 }

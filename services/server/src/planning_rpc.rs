@@ -17,10 +17,10 @@ use std::{
 };
 
 use holoplan_planner::{
-    candidates::{self, CandidateStatus, PlanLimits, PlanOutcome, PlanRequest},
-    math::{Point, Pose},
+    candidates::{self, PlanLimits, PlanOutcome, PlanRequest},
+    math::Pose,
     path_ik::TimedPose,
-    scene::{self, ObjectShape, Scene, SceneObject},
+    scene::Scene,
 };
 use holoplan_proto::{
     convert::{self, FieldPath},
@@ -30,10 +30,11 @@ use holoplan_proto::{
 use crate::{
     call::{Call, StreamSink},
     error::ServiceError,
-    frames::{OutputFrame, SessionFrames},
+    frames::OutputFrame,
     limits::{MAX_MOTION_DURATION_S, MAX_TIME_BUDGET_MS, TOOL_SPEED_RANGE_M_S},
-    session::{self, FlowState, Session, StoredCandidate, StoredPlan},
+    session::{FlowState, Session, StoredCandidate, StoredPlan},
     state::ServerState,
+    wire::{self, scene::scene_from_wire},
 };
 
 /// Default tool speed limit that sets a path's duration, m/s.
@@ -47,171 +48,6 @@ const MAX_STEP_M: f64 = 1.0;
 /// Largest accepted tool clearance, metres (the scene margin's limit too).
 const MAX_TOOL_CLEARANCE_M: f64 = 0.5;
 
-fn object_shape(
-    path: &FieldPath,
-    shape: Option<&pb::obstacle::Shape>,
-) -> Result<ObjectShape, ServiceError> {
-    use pb::obstacle::Shape;
-    let Some(shape) = shape else {
-        return Err(path
-            .field("shape")
-            .error("is required: one of box, sphere, cylinder, capsule")
-            .into());
-    };
-    Ok(match shape {
-        Shape::Box(b) => {
-            let p = path.field("box").field("half_extents");
-            let h = convert::required_vector3(&p, b.half_extents.as_ref())?;
-            for (axis, v) in ["x", "y", "z"].iter().zip(h.iter()) {
-                convert::positive(&p.field(axis), *v)?;
-            }
-            ObjectShape::Box { half_extents_m: h }
-        }
-        Shape::Sphere(s) => ObjectShape::Sphere {
-            radius_m: convert::positive(&path.field("sphere").field("radius_m"), s.radius_m)?,
-        },
-        Shape::Cylinder(c) => ObjectShape::Cylinder {
-            radius_m: convert::positive(&path.field("cylinder").field("radius_m"), c.radius_m)?,
-            half_height_m: convert::positive(
-                &path.field("cylinder").field("half_height_m"),
-                c.half_height_m,
-            )?,
-        },
-        Shape::Capsule(c) => ObjectShape::Capsule {
-            radius_m: convert::positive(&path.field("capsule").field("radius_m"), c.radius_m)?,
-            half_height_m: convert::non_negative(
-                &path.field("capsule").field("half_height_m"),
-                c.half_height_m,
-            )?,
-        },
-    })
-}
-
-/// The protection-zone shape oneof has the same cases as the obstacle's.
-fn zone_shape(shape: &pb::protection_zone::Shape) -> pb::obstacle::Shape {
-    use pb::{obstacle::Shape as O, protection_zone::Shape as Z};
-    match shape {
-        Z::Box(b) => O::Box(*b),
-        Z::Sphere(s) => O::Sphere(*s),
-        Z::Cylinder(c) => O::Cylinder(*c),
-        Z::Capsule(c) => O::Capsule(*c),
-    }
-}
-
-fn scene_object(
-    frames: &SessionFrames,
-    path: &FieldPath,
-    id: &str,
-    pose: Option<&pb::Pose>,
-    shape: Option<&pb::obstacle::Shape>,
-    max_id_bytes: usize,
-) -> Result<SceneObject, ServiceError> {
-    if id.is_empty() {
-        return Err(path.field("id").error("is required").into());
-    }
-    convert::short_string(&path.field("id"), id, max_id_bytes)?;
-    let pose_path = path.field("pose");
-    let framed = convert::required_pose(&pose_path, pose)?;
-    Ok(SceneObject {
-        id: id.to_owned(),
-        base_from_object: frames.to_base(&pose_path, &framed)?,
-        shape: object_shape(path, shape)?,
-    })
-}
-
-/// Converts a wire scene at `path` into the base frame, validated against the limits.
-pub(crate) fn scene_from_wire(
-    state: &ServerState,
-    frames: &SessionFrames,
-    path: &FieldPath,
-    wire: &pb::Scene,
-) -> Result<Scene, ServiceError> {
-    let limits = &state.config.limits;
-    let count = wire.obstacles.len() + wire.protection_zones.len();
-    if count > limits.max_scene_objects {
-        return Err(path
-            .field("obstacles")
-            .error(format!(
-                "at most {} obstacles + protection zones allowed, got {count}",
-                limits.max_scene_objects
-            ))
-            .into());
-    }
-    let mut obstacles = Vec::with_capacity(wire.obstacles.len());
-    for (i, o) in wire.obstacles.iter().enumerate() {
-        let p = path.field("obstacles").index(i);
-        obstacles.push(scene_object(
-            frames,
-            &p,
-            &o.id,
-            o.pose.as_ref(),
-            o.shape.as_ref(),
-            128,
-        )?);
-    }
-    let mut protection_zones = Vec::with_capacity(wire.protection_zones.len());
-    for (i, z) in wire.protection_zones.iter().enumerate() {
-        let p = path.field("protection_zones").index(i);
-        let shape = z.shape.as_ref().map(zone_shape);
-        protection_zones.push(scene_object(
-            frames,
-            &p,
-            &z.id,
-            z.pose.as_ref(),
-            shape.as_ref(),
-            128,
-        )?);
-    }
-    let bounds = match &wire.bounds {
-        None => session::default_scene().bounds,
-        Some(b) => {
-            let bp = path.field("bounds");
-            let low = convert::required_vector3(&bp.field("low_m"), b.low_m.as_ref())?;
-            let high = convert::required_vector3(&bp.field("high_m"), b.high_m.as_ref())?;
-            for (axis, (l, h)) in ["x", "y", "z"].iter().zip(low.iter().zip(high.iter())) {
-                if l >= h {
-                    return Err(bp
-                        .field("high_m")
-                        .field(axis)
-                        .error(format!("must be > low_m.{axis} ({l})"))
-                        .into());
-                }
-            }
-            scene::Bounds {
-                low_m: Point::from(low),
-                high_m: Point::from(high),
-            }
-        }
-    };
-    let margin_m = match wire.margin_m {
-        None => session::DEFAULT_MARGIN_M,
-        Some(m) => convert::in_range(&path.field("margin_m"), m, 0.0, 0.5)?,
-    };
-    let scene = Scene {
-        obstacles,
-        protection_zones,
-        bounds,
-        margin_m,
-    };
-    // What the conversion does not check itself (unique ids) the planner does.
-    scene
-        .validate(limits.max_scene_objects)
-        .map_err(|e| planner_field_error(&format!("{}.{e}", path)))?;
-    Ok(scene)
-}
-
-/// A planner message `path: rule` as a field error.
-fn planner_field_error(message: &str) -> ServiceError {
-    match message.split_once(": ") {
-        Some((path, rule)) => convert::FieldError {
-            path: path.trim_start_matches('.').to_owned(),
-            rule: rule.to_owned(),
-        }
-        .into(),
-        None => ServiceError::Internal(format!("planner refused the request: {message}")),
-    }
-}
-
 /// UpdateScene.
 pub(crate) fn update_scene(
     call: &mut Call,
@@ -220,8 +56,8 @@ pub(crate) fn update_scene(
     let (state, session) = (&*call.state, &mut *call.session);
     let root = FieldPath::root();
     let wire = convert::required(&root.field("scene"), request.scene.as_ref())?;
-    let frames = SessionFrames::of(session);
-    let scene = scene_from_wire(state, &frames, &root.field("scene"), wire)?;
+    let frames = session.frames();
+    let scene = scene_from_wire(&state.config.limits, &frames, &root.field("scene"), wire)?;
     require_token_for_zones(state, &call.metadata, "UpdateScene", session, &scene)?;
     session.require_state(
         "UpdateScene",
@@ -274,6 +110,8 @@ fn set_scene(session: &mut Session, scene: Scene) {
 pub(crate) struct PreparedPlan {
     request: PlanRequest,
     model: Arc<holoplan_planner::model::RobotModel>,
+    /// The planner's limits, from the server's table.
+    limits: PlanLimits,
     threads: usize,
     calibration_version: u32,
     scene_version: u32,
@@ -283,6 +121,13 @@ pub(crate) struct PreparedPlan {
     time_budget: Option<Duration>,
     /// The frame of the answer's waypoints (`output_frame`); the plan is kept in BASE.
     output: OutputFrame,
+}
+
+impl PreparedPlan {
+    /// The wire form of candidate `c` of plan `plan_id`, in the answer's frame.
+    fn candidate_to_wire(&self, plan_id: &str, c: &candidates::Candidate) -> pb::Candidate {
+        wire::plan::candidate_to_wire(plan_id, c, &self.output, self.include_joints)
+    }
 }
 
 /// Fills the effective request's `start_joints_rad` with the robot's measured joints when the
@@ -346,7 +191,7 @@ pub(crate) async fn stream_candidates(
                 plan_id: plan_id.clone(),
                 seed,
                 total,
-                candidate: Some(candidate_to_wire(&prepared, &plan_id, &c)),
+                candidate: Some(prepared.candidate_to_wire(&plan_id, &c)),
             };
             if !sink.send(message).await && !client_gone {
                 client_gone = true;
@@ -393,7 +238,7 @@ fn prepare_plan(
         ],
         "wait for the execution to end (or Stop it)",
     )?;
-    let frames = SessionFrames::of(session);
+    let frames = session.frames();
     let output = frames.output(&root.field("output_frame"), request.output_frame)?;
     let start_path = root.field("start");
     let start = frames.to_base(
@@ -482,7 +327,7 @@ fn prepare_plan(
     per_candidate(
         "replacement_tries_per_candidate",
         &request.replacement_tries_per_candidate,
-        PlanLimits::default().max_replacement_tries,
+        limits.plan_limits().max_replacement_tries,
     )?;
     let samples_per_path = match request.samples_per_path {
         0 => candidates::DEFAULT_SAMPLES_PER_PATH,
@@ -548,7 +393,12 @@ fn prepare_plan(
         }
     }
     if let Some(wire_scene) = &request.scene {
-        plan.scene = scene_from_wire(state, &frames, &root.field("scene"), wire_scene)?;
+        plan.scene = scene_from_wire(
+            &state.config.limits,
+            &frames,
+            &root.field("scene"),
+            wire_scene,
+        )?;
     }
     if request.step_m != 0.0 {
         plan.step_m = convert::in_range(&root.field("step_m"), request.step_m, 1e-3, MAX_STEP_M)?;
@@ -622,6 +472,7 @@ fn prepare_plan(
     Ok(PreparedPlan {
         request: plan,
         model: session.spec.model.clone(),
+        limits: limits.plan_limits(),
         threads: state.config.planning_threads,
         calibration_version: session.calibration_version,
         scene_version: session.scene_version,
@@ -689,107 +540,19 @@ async fn run_plan(
     let model = prepared.model.clone();
     let request = prepared.request.clone();
     let threads = prepared.threads;
+    let limits = prepared.limits.clone();
     crate::blocking::cpu("planning", move || {
         candidates::plan_candidates_streaming(
             &model,
             &request,
-            &PlanLimits::default(),
+            &limits,
             threads,
             &stop,
             &mut on_candidate,
         )
     })
     .await?
-    .map_err(|e| planner_field_error(&e.to_string()))
-}
-
-/// The id of candidate `index` of plan `plan_id`.
-fn candidate_id(plan_id: &str, index: u32) -> String {
-    format!("{plan_id}.c{index}")
-}
-
-/// The wire form of a candidate of plan `plan_id`.
-pub(crate) fn candidate_to_wire(
-    prepared: &PreparedPlan,
-    plan_id: &str,
-    c: &candidates::Candidate,
-) -> pb::Candidate {
-    let status = match c.status {
-        CandidateStatus::Ok => pb::CandidateStatus::Ok,
-        CandidateStatus::NoPath => pb::CandidateStatus::NoPath,
-        CandidateStatus::StartInCollision => pb::CandidateStatus::StartInCollision,
-        CandidateStatus::GoalInCollision => pb::CandidateStatus::GoalInCollision,
-        CandidateStatus::ViaInCollision => pb::CandidateStatus::ViaInCollision,
-        CandidateStatus::OutOfBounds => pb::CandidateStatus::OutOfBounds,
-        CandidateStatus::ArmBlocked => pb::CandidateStatus::ArmBlocked,
-        CandidateStatus::StartUnreachable => pb::CandidateStatus::StartUnreachable,
-        CandidateStatus::GoalUnreachable => pb::CandidateStatus::GoalUnreachable,
-        CandidateStatus::ViaUnreachable => pb::CandidateStatus::ViaUnreachable,
-    };
-    let r = &c.reachability;
-    let joints = if prepared.include_joints && c.status == CandidateStatus::Ok {
-        c.waypoints
-            .iter()
-            .zip(&r.joints_rad)
-            .map(|(w, q)| pb::JointTrajectoryPoint {
-                time_from_start_s: w.time_s,
-                positions_rad: q.clone(),
-                ..Default::default()
-            })
-            .collect()
-    } else {
-        Vec::new()
-    };
-    pb::Candidate {
-        candidate_id: candidate_id(plan_id, c.index),
-        index: c.index,
-        status: status as i32,
-        waypoints: c
-            .waypoints
-            .iter()
-            .map(|w| pb::TimedPose {
-                time_s: w.time_s,
-                pose: Some(
-                    prepared
-                        .output
-                        .pose_to_wire(&holoplan_planner::math::pose_from_parts(
-                            w.position_m.coords,
-                            w.orientation,
-                        )),
-                ),
-            })
-            .collect(),
-        length_m: c.length_m,
-        min_clearance_m: finite_or_max(c.min_clearance_m),
-        duration_s: c.duration_s,
-        iterations_run: c.iterations_run,
-        tree_size: c.tree_size,
-        reachability: Some(pb::Reachability {
-            ik_reachable: r.checked && r.first_unreachable_sample.is_none(),
-            first_unreachable_sample: r.first_unreachable_sample,
-            arm_clear: r.checked && r.arm_clear,
-            first_colliding_sample: r.first_contact.as_ref().map(|c| c.sample),
-            first_contact: r
-                .first_contact
-                .as_ref()
-                .map(|c| format!("{} ~ {}", c.body, c.with))
-                .unwrap_or_default(),
-            checked: r.checked,
-            arm_min_clearance_m: r.arm_min_clearance_m.map(finite_or_max),
-        }),
-        similar_to: c.similar_to,
-        replacements: c.replacement_tries_run,
-        blocked_by: c.blocked_by.clone().unwrap_or_default(),
-        first_failing_sample: (c.status == CandidateStatus::ArmBlocked)
-            .then(|| r.failure.as_ref().map(|f| f.sample))
-            .flatten(),
-        joints,
-    }
-}
-
-/// JSON has no infinity: an empty scene's clearance is reported as f64::MAX.
-fn finite_or_max(v: f64) -> f64 {
-    if v.is_finite() { v } else { f64::MAX }
+    .map_err(|e| crate::wire::plan::plan_error(&e))
 }
 
 /// Stores a finished plan in the session and fills the effective request's per-candidate
@@ -818,7 +581,7 @@ fn store_plan(
     let wire: Vec<pb::Candidate> = outcome
         .candidates
         .iter()
-        .map(|c| candidate_to_wire(prepared, &plan_id, c))
+        .map(|c| prepared.candidate_to_wire(&plan_id, c))
         .collect();
     let stored = outcome
         .candidates

@@ -32,11 +32,7 @@ use holoplan_proto::{
 use prost::Message;
 
 use crate::{
-    call::Call,
-    error::ServiceError,
-    frames::{OutputFrame, SessionFrames},
-    session::Session,
-    state::ServerState,
+    call::Call, error::ServiceError, frames::OutputFrame, session::Session, state::ServerState,
 };
 
 /// Samples of a preview when the request says 0.
@@ -74,8 +70,9 @@ async fn preview_on(
         samples,
         state.config.limits.max_samples,
     )?;
-    let output =
-        SessionFrames::of(session).output(&root.field("output_frame"), request.output_frame)?;
+    let output = session
+        .frames()
+        .output(&root.field("output_frame"), request.output_frame)?;
     let model = session.spec.model.as_ref();
     let source = match &request.source {
         None => {
@@ -129,7 +126,7 @@ async fn candidate_path(
             .into());
     }
     let candidate = plan.candidate(id)?;
-    crate::selection_rpc::require_selectable(candidate, WHAT, session.state.wire_name())?;
+    candidate.require_selectable(WHAT, session.state.wire_name())?;
     let model = session.spec.model.as_ref();
     let start = state.robot_joints().await?;
     model

@@ -24,22 +24,15 @@ use holoplan_recorder::{
 use prost::Message;
 use tonic::Status;
 
-use crate::{config::Config, error::ServiceError};
+use crate::{
+    config::{Config, RecordClock},
+    error::ServiceError,
+};
 
 pub mod foxglove;
 
 /// The recording format version written into the metadata.
 pub const FORMAT_VERSION: u32 = holoplan_recorder::FORMAT_VERSION;
-
-/// Where log times come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub enum RecordClock {
-    /// The wall clock (ns since the Unix epoch): what a live server uses.
-    Wall,
-    /// A logical clock: 1 ms per record from 0, so the same scripted session writes the same
-    /// bytes (tests, golden recordings).
-    Logical,
-}
 
 /// A session's recording.
 pub struct SessionRecording {
@@ -182,7 +175,7 @@ impl SessionRecording {
     pub fn foxglove_scene(
         &self,
         scene: &holoplan_planner::scene::Scene,
-        candidates: &[crate::session::StoredCandidate],
+        candidates: &[crate::stored::StoredCandidate],
         selected: Option<&str>,
     ) {
         let t = self.now_ns();

@@ -1,6 +1,6 @@
 //! SelectPath, ReportHologramMotion and WatchSelection: the human chooses one candidate of the
 //! session's current plan, by id (a holographic menu) or by dragging that candidate's holograms
-//! ([`motion`], the paper's rule).
+//! ([`crate::selection::motion`], the paper's rule).
 //!
 //! Contract:
 //! - Selecting needs a plan (FAILED_PRECONDITION naming the state otherwise), is refused while
@@ -13,26 +13,20 @@
 //! - WatchSelection streams the events broadcast after it subscribed, until the session closes.
 //!   A watcher too slow to keep up misses the oldest events (the stream goes on).
 
-mod motion;
-
-pub use motion::{
-    FRAME_INTERVAL_TOLERANCE_S, MAX_FRAME_RATE_HZ, MIN_FRAME_INTERVAL_S, MotionContext,
-    MotionEvent, MotionOutcome, MotionState,
+pub use crate::selection::{
+    FRAME_INTERVAL_TOLERANCE_S, MAX_FRAME_RATE_HZ, MIN_FRAME_INTERVAL_S, SELECTION_EVENT_BUFFER,
 };
 
 use holoplan_proto::pb;
-use tokio::sync::broadcast;
 use tokio_stream::{Stream, StreamExt, wrappers::BroadcastStream};
 
 use crate::{
     call::Call,
     error::ServiceError,
-    session::{FlowState, Session, StoredCandidate, StoredPlan},
+    selection::{MotionContext, MotionEvent},
+    session::{FlowState, Session, StoredPlan},
     state::ServerState,
 };
-
-/// Selection events kept for watchers that fall behind.
-pub const SELECTION_EVENT_BUFFER: usize = 256;
 
 /// States in which a candidate may be selected: any with a plan, except while executing.
 const SELECTABLE: [FlowState; 5] = [
@@ -42,40 +36,6 @@ const SELECTABLE: [FlowState; 5] = [
     FlowState::Done,
     FlowState::Aborted,
 ];
-
-/// A session's selection machinery: the hologram-motion state and the event broadcaster.
-#[derive(Debug)]
-pub struct SelectionTracker {
-    /// The hologram-motion rule's memory.
-    pub motion: MotionState,
-    events: broadcast::Sender<pb::SelectionEvent>,
-}
-
-impl Default for SelectionTracker {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-impl SelectionTracker {
-    /// No frames seen, no watchers.
-    pub fn new() -> Self {
-        Self {
-            motion: MotionState::default(),
-            events: broadcast::channel(SELECTION_EVENT_BUFFER).0,
-        }
-    }
-
-    /// A receiver of the events sent from now on.
-    pub fn subscribe(&self) -> broadcast::Receiver<pb::SelectionEvent> {
-        self.events.subscribe()
-    }
-
-    /// Sends `event` to the watchers (none watching is fine).
-    pub fn emit(&self, event: pb::SelectionEvent) {
-        let _ = self.events.send(event);
-    }
-}
 
 impl Session {
     /// [`Session::invalidate_from`], and a CLEARED event (saying `reason`) when that dropped the
@@ -101,26 +61,6 @@ impl Session {
         self.state = FlowState::Selected;
         self.selection_tracker.emit(event);
     }
-}
-
-/// Refuses a candidate without a path (status other than OK), naming `what` and the state.
-pub(crate) fn require_selectable(
-    candidate: &StoredCandidate,
-    what: &str,
-    state_name: &str,
-) -> Result<(), ServiceError> {
-    if candidate.wire.status == pb::CandidateStatus::Ok as i32 && !candidate.path.is_empty() {
-        return Ok(());
-    }
-    let status =
-        pb::CandidateStatus::try_from(candidate.wire.status).map_or("UNKNOWN", |s| s.as_str_name());
-    Err(ServiceError::precondition(
-        format!("{what}: candidate {}", candidate.id),
-        state_name,
-        format!(
-            "the candidate has status {status} (no path to follow); choose a candidate with status OK"
-        ),
-    ))
 }
 
 /// The current plan of a session about to select: FAILED_PRECONDITION without a plan or while
@@ -179,7 +119,7 @@ fn select_path_on(
             .into());
     }
     let candidate = plan.candidate(&request.candidate_id)?;
-    require_selectable(candidate, WHAT, session.state.wire_name())?;
+    candidate.require_selectable(WHAT, session.state.wire_name())?;
     let selection = pb::Selection {
         plan_id: plan.id.clone(),
         candidate_id: candidate.id.clone(),
@@ -219,7 +159,7 @@ fn report_hologram_motion_on(
         limits: &state.config.limits,
         selected,
         state_name: session.state.wire_name(),
-        frames: crate::frames::SessionFrames::of(session),
+        frames: session.frames(),
     };
     let (motion, outcome) = session
         .selection_tracker
@@ -330,7 +270,7 @@ pub(crate) mod tests {
     use super::*;
     use crate::{
         config::Config,
-        session::{ClientHandedness, SessionSpec, StoredTrajectory},
+        session::{ClientHandedness, SessionSpec, StoredCandidate, StoredTrajectory},
     };
 
     /// A plan `plan-1` of `n` OK candidates (`plan-1.c<i>`) with a two-sample path each.

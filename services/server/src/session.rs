@@ -13,6 +13,7 @@ use std::{collections::BTreeMap, sync::Arc};
 use holoplan_planner::{model::RobotModel, seeds};
 use tokio::{sync::Mutex, time::Instant};
 
+pub use crate::stored::{StoredCandidate, StoredPlan, StoredTrajectory};
 use crate::{error::ServiceError, limits::Limits};
 
 /// Where a session is in its flow (ARCHITECTURE.md, "Session flow").
@@ -75,60 +76,6 @@ pub struct SessionSpec {
     pub motion_threshold_m: f64,
 }
 
-/// A candidate of the session's current plan.
-#[derive(Debug, Clone)]
-pub struct StoredCandidate {
-    /// Its id (`<plan id>.c<index>`).
-    pub id: String,
-    /// What the client was sent.
-    pub wire: holoplan_proto::pb::Candidate,
-    /// The timed tool path in the base frame (empty unless the status is OK).
-    pub path: Vec<holoplan_planner::path_ik::TimedPose>,
-}
-
-/// The session's current plan.
-#[derive(Debug, Clone)]
-pub struct StoredPlan {
-    /// Its id (`plan-<n>`).
-    pub id: String,
-    /// The calibration version it was planned under.
-    pub calibration_version: u32,
-    /// The scene version it was planned in.
-    pub scene_version: u32,
-    /// The candidates, in index order.
-    pub candidates: Vec<StoredCandidate>,
-}
-
-impl StoredPlan {
-    /// The candidate `id`, or NOT_FOUND (another session's or an older plan's ids are unknown
-    /// here).
-    pub fn candidate(&self, id: &str) -> Result<&StoredCandidate, ServiceError> {
-        self.candidates
-            .iter()
-            .find(|c| c.id == id)
-            .ok_or_else(|| ServiceError::not_found("candidate", id))
-    }
-}
-
-/// A joint trajectory solved by SolveIK.
-#[derive(Debug, Clone)]
-pub struct StoredTrajectory {
-    /// Its id (`traj-<n>`, [`Session::scoped_id`]).
-    pub id: String,
-    /// The plan and candidate it was solved from (None for explicit poses).
-    pub source: Option<(String, String)>,
-    /// The calibration version in force when it was solved.
-    pub calibration_version: u32,
-    /// The scene version in force when it was solved.
-    pub scene_version: u32,
-    /// What the client was sent.
-    pub wire: holoplan_proto::pb::JointTrajectory,
-    /// Whether it passed validation (limits, reachability, whole-arm collision).
-    pub valid: bool,
-    /// Why not, when not valid.
-    pub validation_errors: Vec<String>,
-}
-
 /// One open session.
 #[derive(Debug)]
 pub struct Session {
@@ -163,7 +110,7 @@ pub struct Session {
     /// When the session was last used (for idle expiry; never recorded).
     pub last_used: Instant,
     /// Hologram-motion state and selection-event broadcaster (SelectPath, WatchSelection).
-    pub selection_tracker: crate::selection_rpc::SelectionTracker,
+    pub selection_tracker: crate::selection::SelectionTracker,
 }
 
 impl Session {
@@ -185,8 +132,17 @@ impl Session {
             trajectories_made: 0,
             recording: None,
             last_used: Instant::now(),
-            selection_tracker: crate::selection_rpc::SelectionTracker::new(),
+            selection_tracker: crate::selection::SelectionTracker::new(),
         }
+    }
+
+    /// The session's frames now: its handedness and calibration, for mapping poses in and out.
+    pub fn frames(&self) -> crate::frames::SessionFrames {
+        crate::frames::SessionFrames::new(
+            self.spec.handedness,
+            self.calibration.as_ref().map(|c| c.base_from_world),
+            self.state.wire_name(),
+        )
     }
 
     /// Counts a request and returns its sequence number in the session (1-based).
@@ -250,26 +206,9 @@ impl Session {
     }
 }
 
-/// Default workspace bounds of the tool point (m, base frame): the Gen3's reach box.
-pub const DEFAULT_BOUNDS_LOW_M: [f64; 3] = [-1.0, -1.0, 0.0];
-/// See [`DEFAULT_BOUNDS_LOW_M`].
-pub const DEFAULT_BOUNDS_HIGH_M: [f64; 3] = [1.0, 1.0, 1.2];
-/// Default safety margin around obstacles (m).
-pub const DEFAULT_MARGIN_M: f64 = 0.05;
-
-/// The scene of a new session: no obstacles, the default bounds and margin.
-pub fn default_scene() -> holoplan_planner::scene::Scene {
-    use holoplan_planner::{math::Point, scene};
-    scene::Scene {
-        obstacles: Vec::new(),
-        protection_zones: Vec::new(),
-        bounds: scene::Bounds {
-            low_m: Point::from(DEFAULT_BOUNDS_LOW_M),
-            high_m: Point::from(DEFAULT_BOUNDS_HIGH_M),
-        },
-        margin_m: DEFAULT_MARGIN_M,
-    }
-}
+pub use crate::wire::scene::{
+    DEFAULT_BOUNDS_HIGH_M, DEFAULT_BOUNDS_LOW_M, DEFAULT_MARGIN_M, default_scene,
+};
 
 /// A shared handle on one session; requests on a session are serialised by its lock.
 pub type SessionHandle = Arc<Mutex<Session>>;

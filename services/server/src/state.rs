@@ -31,7 +31,7 @@ pub struct ServerState {
     pub executions: Arc<crate::executions::Executions>,
     /// In a replay, the recorded robot, whose tape also holds the decisions executions made on
     /// the recorded server's clock (made again from there, not judged on the replay's clock).
-    pub(crate) replay_tape: Option<Arc<crate::replay::RecordedRobot>>,
+    pub(crate) replay_tape: Option<Arc<crate::robot_tape::RecordedRobot>>,
     /// The open server streams, capped per session and per connection.
     pub streams: Arc<crate::streams::OpenStreams>,
 }
@@ -85,7 +85,7 @@ impl ServerState {
     }
 
     /// State for a replay: `config` driving the recorded robot `tape`.
-    pub(crate) fn replaying(config: Config, tape: Arc<crate::replay::RecordedRobot>) -> Self {
+    pub(crate) fn replaying(config: Config, tape: Arc<crate::robot_tape::RecordedRobot>) -> Self {
         Self {
             replay_tape: Some(tape.clone()),
             ..Self::with_robot(config, tape)

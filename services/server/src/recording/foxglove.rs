@@ -9,7 +9,7 @@ use holoplan_planner::{
 };
 use holoplan_recorder::foxglove::{self, Color, SceneEntity, SceneUpdate};
 
-use crate::session::StoredCandidate;
+use crate::stored::StoredCandidate;
 
 /// The frame scene entities are drawn in.
 pub const BASE_FRAME: &str = "base_link";

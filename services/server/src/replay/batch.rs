@@ -24,7 +24,11 @@ use std::{
 
 use holoplan_recorder::Mismatch;
 
-use super::{Refusal, ReplayError, ReplayMode, ReplayReport, mismatch_line};
+use super::{
+    ReplayMode, ReplayReport,
+    error::{Refusal, ReplayError},
+    mismatch_line,
+};
 
 /// What to do with each file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -9,7 +9,7 @@ use prost::Message;
 use tokio_stream::{Stream, StreamExt};
 use tonic::{Request, Status};
 
-use super::ReplayError;
+use super::error::ReplayError;
 pub(crate) use crate::recording::status_record;
 use crate::service::HoloPlanService;
 

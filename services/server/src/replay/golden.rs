@@ -17,8 +17,7 @@ use tokio_stream::StreamExt;
 use tonic::{Code, Request, Status};
 
 use crate::{
-    config::Config,
-    recording::RecordClock,
+    config::{Config, RecordClock},
     service::HoloPlanService,
     state::{self, ServerState},
 };

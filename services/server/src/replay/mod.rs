@@ -26,13 +26,12 @@
 
 pub mod batch;
 mod calls;
+mod error;
 pub mod golden;
-mod robot;
 
 use std::{
     collections::BTreeMap,
     fmt,
-    ops::RangeInclusive,
     path::{Path, PathBuf},
     sync::Arc,
     time::Duration,
@@ -40,17 +39,18 @@ use std::{
 
 use holoplan_proto::pb;
 use holoplan_recorder::{
-    Mismatch, RecordedCall, RecorderError, Recording, RpcStatusRecord, SessionMetadata,
-    compare_calls, read_session,
+    Mismatch, RecordedCall, Recording, RpcStatusRecord, SessionMetadata, compare_calls,
+    read_session,
 };
 use prost::Message;
 use prost_reflect::DescriptorPool;
 use tokio_stream::StreamExt;
 
-pub use robot::{Gap, RecordedRobot};
+pub use crate::robot_tape::{Gap, RecordedRobot};
 
 use crate::{config::Config, service::HoloPlanService, state::ServerState};
 use calls::{ByteStream, Started, status_record};
+pub use error::{REPLAYABLE_FORMAT_VERSIONS, Refusal, ReplayError};
 
 /// A pause on the replay's paused clock before each call: it ends only once every other task
 /// is idle (then the clock moves on by this much), so that the work a call's predecessors
@@ -61,11 +61,6 @@ const SETTLE: Duration = Duration::from_millis(1);
 /// on it: only a stream that diverged from its recording waits that long.
 const STREAM_STALL: Duration = Duration::from_secs(3600);
 
-/// The recorder format versions this build replays (the policy is in recordings/README.md,
-/// "Compatibility"): the layout it writes (3), and 2, which is 3 without executions' recorded
-/// decisions (a version-2 file has none to make, and means what it meant).
-pub const REPLAYABLE_FORMAT_VERSIONS: RangeInclusive<u32> = 2..=holoplan_recorder::FORMAT_VERSION;
-
 /// How far a replay goes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum ReplayMode {
@@ -74,115 +69,6 @@ pub enum ReplayMode {
     FirstDifference,
     /// Run every call and report each differing one (`holoplan replay --diff`).
     AllDifferences,
-}
-
-/// Why this build refuses to replay a recording: it was made by a build whose answers this one
-/// cannot be expected to reproduce, so a comparison would only report that.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum Refusal {
-    /// The recording's layout version is not one this build reads as recorded.
-    #[error(
-        "recorder format version {recorded}; this build replays format versions {}..={}",
-        REPLAYABLE_FORMAT_VERSIONS.start(),
-        REPLAYABLE_FORMAT_VERSIONS.end()
-    )]
-    FormatVersion {
-        /// The recorded `format_version`.
-        recorded: u32,
-    },
-    /// The session's robot model in this build is not the one recorded.
-    #[error(
-        "recorded robot model digest {recorded:?}; this build's model has digest {this_build:?}"
-    )]
-    RobotModel {
-        /// The recorded `robot_model_digest`.
-        recorded: String,
-        /// The digest of the model this build gives the replayed session.
-        this_build: String,
-    },
-}
-
-impl Refusal {
-    /// A short machine-readable name (`format_version`, `robot_model`).
-    pub fn kind(&self) -> &'static str {
-        match self {
-            Self::FormatVersion { .. } => "format_version",
-            Self::RobotModel { .. } => "robot_model",
-        }
-    }
-}
-
-/// Why a recording could not be replayed (a difference is not an error: see [`ReplayReport`]).
-#[derive(Debug, thiserror::Error)]
-pub enum ReplayError {
-    /// The file could not be read or written.
-    #[error("{}: {source}", path.display())]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// What failed.
-        source: std::io::Error,
-    },
-    /// The recording does not read.
-    #[error("reading the recording: {0}")]
-    Read(#[from] RecorderError),
-    /// No `holoplan` metadata record: nothing to configure the service from.
-    #[error("the recording has no `holoplan` metadata record")]
-    NoMetadata,
-    /// Records were lost while recording.
-    #[error("the recording lost {dropped} records while recording: not replayable")]
-    Lossy {
-        /// How many.
-        dropped: u64,
-    },
-    /// The recorded effective config does not describe this server's config.
-    #[error("the recorded config does not apply: {reason}")]
-    Config {
-        /// Why.
-        reason: String,
-    },
-    /// A recorded request does not decode as its RPC's request type.
-    #[error("call {call} {rpc}: the recorded request does not decode: {reason}")]
-    BadRequest {
-        /// Call number.
-        call: u32,
-        /// Method.
-        rpc: String,
-        /// The decode error.
-        reason: String,
-    },
-    /// A call of a method this server does not have.
-    #[error("call {call}: unknown method {rpc:?}")]
-    UnknownRpc {
-        /// Call number.
-        call: u32,
-        /// Method.
-        rpc: String,
-    },
-    /// A robot feedback record does not decode.
-    #[error("robot feedback {index}: {reason}")]
-    BadFeedback {
-        /// Index among the feedback records.
-        index: usize,
-        /// The decode error.
-        reason: String,
-    },
-    /// A replayed call asked the robot for something its recording does not hold: this build
-    /// drives the robot differently from the one that recorded (not a difference in an answer).
-    #[error("unrecorded robot answer: {0}")]
-    Unrecorded(robot::Gap),
-    /// The replay's runtime did not start.
-    #[error("cannot start the replay runtime: {0}")]
-    Runtime(std::io::Error),
-    /// This build does not replay the recording (not a difference: see [`Refusal`]).
-    #[error("refused: {0}")]
-    Refused(#[from] Refusal),
-    /// Re-recording (`--update`) failed.
-    #[error("re-recording: {reason}")]
-    Rerecord {
-        /// Why.
-        reason: String,
-    },
 }
 
 /// The outcome of a replay.

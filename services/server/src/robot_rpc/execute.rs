@@ -46,7 +46,10 @@ use tokio::{
 };
 use tokio_stream::{Stream, wrappers::ReceiverStream};
 
-use super::checks::{self, Problem};
+use super::{
+    checks::{self, Problem},
+    guards,
+};
 use crate::{
     call::Call,
     error::ServiceError,
@@ -147,8 +150,8 @@ pub(crate) async fn execute(
     let metadata = &call.metadata.clone();
     let session = &mut call.session;
     let request = &*request;
-    super::require_operator(state, metadata, "Execute")?;
-    super::require_recording(session, "Execute")?;
+    guards::require_operator(state, metadata, "Execute")?;
+    guards::require_recording(session, "Execute")?;
     let stored = lookup(session, request)?;
     if !request.confirm {
         return Err(ServiceError::precondition(
@@ -329,7 +332,7 @@ pub(super) async fn stop_after_a_panic(
 /// Sets the session's final state after its execution (DONE or ABORTED) and records that it
 /// did, under the session lock, so the record orders the change exactly among the session's
 /// calls. A replay first waits until every call recorded before the change has been replayed
-/// ([`crate::replay::RecordedRobot::may_end`]): a GetSession recorded as EXECUTING just after
+/// ([`crate::robot_tape::RecordedRobot::may_end`]): a GetSession recorded as EXECUTING just after
 /// the robot reported the end still reads EXECUTING.
 async fn end_session_state(state: &ServerState, session: &SessionHandle, end: FlowState) {
     if let Some(tape) = &state.replay_tape {
@@ -405,7 +408,7 @@ fn lookup<'s>(
                 None => Err(path.field("step").error("is required").into()),
                 Some(pb::program_step::Step::TrajectoryId(id)) => find(id).map(Some),
                 Some(pb::program_step::Step::Gripper(command)) => {
-                    super::gripper_position(&path.field("gripper"), Some(*command))?;
+                    guards::gripper_position(&path.field("gripper"), Some(*command))?;
                     Ok(None)
                 }
             }
@@ -889,7 +892,7 @@ impl Executor {
     }
 
     /// In a replay, the decision the recorded execution made after as many progress events
-    /// as this one has seen (see [`crate::replay::RecordedRobot::decision`]).
+    /// as this one has seen (see [`crate::robot_tape::RecordedRobot::decision`]).
     fn recorded_decision(&self) -> Option<StoppedFor> {
         let tape = self.state.replay_tape.as_ref()?;
         tape.decision(self.progress_seen)

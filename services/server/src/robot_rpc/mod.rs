@@ -1,6 +1,6 @@
 //! The robot RPCs: GetRobotState, WatchRobot, Stop, EmergencyStop, ClearFaults, CommandGripper
 //! (here) and Execute ([`execute`], with its pre-send checks in [`checks`] and the zones it has the
-//! robot enforce in [`zones`]).
+//! robot enforce in [`zones`]); the guards both share are in [`guards`].
 //!
 //! Contract:
 //! - Every robot RPC works in any session state, and `session_id` may be empty. A given session
@@ -17,18 +17,15 @@
 
 pub(crate) mod checks;
 mod execute;
+mod guards;
 mod zones;
 
 use std::{sync::Arc, time::Duration};
 
 use holoplan_kortex::{ArmState, ConnectionState, RobotState};
-use holoplan_proto::{
-    convert::{self, FieldPath},
-    pb,
-};
+use holoplan_proto::{convert::FieldPath, pb};
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
-use tonic::metadata::MetadataMap;
 
 use crate::{
     call::{Call, SessionGuard},
@@ -43,37 +40,12 @@ use crate::{
 pub(crate) type RobotCall = Call<Option<SessionGuard>>;
 
 pub(crate) use execute::execute;
+pub(crate) use guards::{gripper_position, require_operator, require_recording};
 
 /// WatchRobot's rate when the request says 0, messages per second.
 pub(crate) const DEFAULT_WATCH_RATE_HZ: u32 = 20;
 /// WatchRobot's highest rate, messages per second.
 pub(crate) const MAX_WATCH_RATE_HZ: u32 = 100;
-
-/// The operator check of the robot-moving RPCs (Execute, CommandGripper, ClearFaults): the
-/// configured operator token, if any ([`crate::auth`]).
-pub(crate) fn require_operator(
-    state: &ServerState,
-    metadata: &MetadataMap,
-    rpc: &str,
-) -> Result<(), ServiceError> {
-    crate::auth::require_operator(state.config.operator_token.as_deref(), metadata, rpc)
-}
-
-/// Refuses robot motion (Execute, CommandGripper) in a session whose recording failed: no
-/// robot motion goes unrecorded. Stop and the other calls go on.
-pub(crate) fn require_recording(session: &Session, rpc: &str) -> Result<(), ServiceError> {
-    match session.recording.as_ref().and_then(|r| r.fault()) {
-        Some(fault) => Err(ServiceError::precondition(
-            rpc,
-            session.state.wire_name(),
-            format!(
-                "the session's recording failed ({fault}) and no robot motion goes unrecorded; \
-                 close this session and open a new one"
-            ),
-        )),
-        None => Ok(()),
-    }
-}
 
 /// The robot's state now: the watched state with freshly measured joints when connected (the
 /// watch may lag a motion by one progress period).
@@ -99,7 +71,7 @@ fn state_view(call: &RobotCall, output: OutputFrame) -> StateView {
 /// The output frame a robot RPC's `output_frame` asks for: WORLD needs a calibrated session.
 fn output_frame(call: &RobotCall, value: i32) -> Result<OutputFrame, ServiceError> {
     OutputFrame::of_call(
-        call.session.as_deref(),
+        call.session.as_deref().map(Session::frames),
         &FieldPath::root().field("output_frame"),
         value,
     )
@@ -290,20 +262,6 @@ pub(crate) async fn command_gripper(
     Ok(pb::CommandGripperResponse {
         position: call.state.robot.snapshot().await.gripper.position,
     })
-}
-
-/// A gripper command's position, checked: `<path>.position` in [0, 1].
-pub(crate) fn gripper_position(
-    path: &FieldPath,
-    command: Option<pb::GripperCommand>,
-) -> Result<f64, ServiceError> {
-    let command = convert::required(path, command.as_ref())?;
-    Ok(convert::in_range(
-        &path.field("position"),
-        command.position,
-        0.0,
-        1.0,
-    )?)
 }
 
 #[cfg(test)]

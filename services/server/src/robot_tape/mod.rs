@@ -11,7 +11,7 @@
 //!   supervisor, a shutdown) are not recorded: no answer depends on them. Nor are reads whose
 //!   answer the call keeps in its effective request ([`unobserved`]: the joints a plan or a
 //!   SolveIK starts from), which a replay takes from there.
-//! * On replay, [`crate::replay::RecordedRobot`] is the driver: it answers each driver call from
+//! * On replay, [`RecordedRobot`] is the driver: it answers each driver call from
 //!   the recorded ones of the call being replayed ([`replaying`]), and never asks a robot. A
 //!   call that asks for one the recording lacks gets an error, and the replay reports it.
 //! * An execution's own timed decisions (a watchdog that stopped the arm) are recorded the same
@@ -23,6 +23,7 @@
 //!   is spawned with [`spawn`], which carries the call's observer and replay key along.
 
 pub(crate) mod codec;
+mod recorded;
 mod taped;
 
 use std::{
@@ -35,6 +36,7 @@ use std::{
 
 use holoplan_proto::pb;
 
+pub use recorded::{Gap, RecordedRobot};
 pub use taped::TapedRobot;
 
 use crate::recording::CallRecorder;
@@ -123,7 +125,7 @@ pub(crate) fn observing_sync<R>(observer: Option<Arc<Observer>>, f: impl FnOnce(
 
 /// Records a decision the running call's execution made on the server's clock (a watchdog
 /// that fired), before the stop it causes: a replay makes it again at the same point
-/// ([`crate::replay::RecordedRobot::decision`]).
+/// ([`RecordedRobot::decision`]).
 pub(crate) fn record_decision(decision: pb::RecordedDecision) {
     if let Some(observer) = current_observer() {
         observer.observe(pb::RobotFeedback {
@@ -136,7 +138,7 @@ pub(crate) fn record_decision(decision: pb::RecordedDecision) {
 
 /// Records that the running call's execution set its session's final state: called with the
 /// session lock held, so the record's log time orders the change exactly among the session's
-/// calls, and a replay makes it at the same place ([`crate::replay::RecordedRobot::may_end`]).
+/// calls, and a replay makes it at the same place ([`RecordedRobot::may_end`]).
 pub(crate) fn record_execution_ended() {
     if let Some(observer) = current_observer() {
         observer.observe(pb::RobotFeedback {

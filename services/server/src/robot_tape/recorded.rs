@@ -1,6 +1,6 @@
 //! `RecordedRobot`: the robot a replay drives. It is no robot at all: every driver call the
 //! replayed service makes is answered from the recording's `/holoplan/robot/feedback` records
-//! of the call being replayed ([`crate::robot_tape`]), so nothing a live session got from its
+//! of the call being replayed ([`super`]), so nothing a live session got from its
 //! robot (simulated or Kortex) is asked of a driver again.
 //!
 //! Contract:
@@ -36,7 +36,7 @@ use holoplan_kortex::{
 use holoplan_proto::pb;
 use tokio::sync::{mpsc, watch};
 
-use crate::robot_tape::{codec, current_replay_call};
+use super::{codec, current_replay_call};
 
 /// A driver call the recording cannot answer.
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -26,7 +26,7 @@ use holoplan_proto::{
     pb,
 };
 
-use crate::{error::ServiceError, frames::SessionFrames, limits::Limits, session::StoredPlan};
+use crate::{error::ServiceError, frames::SessionFrames, limits::Limits, stored::StoredPlan};
 
 /// The highest frame rate the motion rule looks at, Hz.
 pub const MAX_FRAME_RATE_HZ: f64 = 120.0;
@@ -321,11 +321,7 @@ fn candidate_index(
         .candidates
         .get(index)
         .ok_or_else(|| ServiceError::not_found("candidate", id))?;
-    super::require_selectable(
-        candidate,
-        &format!("{path}.candidate_id"),
-        context.state_name,
-    )?;
+    candidate.require_selectable(&format!("{path}.candidate_id"), context.state_name)?;
     Ok(index)
 }
 
@@ -365,7 +361,7 @@ mod tests {
             limits,
             selected: None,
             state_name: "SESSION_PLANNED",
-            frames: SessionFrames::of(&session_with(FlowState::Planned, None)),
+            frames: session_with(FlowState::Planned, None).frames(),
         }
     }
 
@@ -395,7 +391,7 @@ mod tests {
             ),
         });
         let ctx = MotionContext {
-            frames: SessionFrames::of(&session),
+            frames: session.frames(),
             ..context(&plan, &limits)
         };
         let (_, outcome) = MotionState::default().apply(&ctx, &world).unwrap();
