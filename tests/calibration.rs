@@ -6,7 +6,7 @@ mod support;
 
 use holoplan_proto::pb;
 use prost::Message;
-use support::{Client, TestServer, TestSession};
+use support::{Client, TestServer, TestSession, pose};
 use tonic::Code;
 
 /// The headset world frame used in these tests: base_from_world = rotation of 30 degrees about
@@ -53,7 +53,6 @@ async fn calibrate_recovers_the_frame_and_world_poses_map_through_it() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
     let session = session(&mut client, pb::Handedness::RightHanded).await;
-    let id = &session.id;
     let pairs: Vec<pb::CalibrationPointPair> = world_points()
         .into_iter()
         .map(|w| pb::CalibrationPointPair {
@@ -63,10 +62,7 @@ async fn calibrate_recovers_the_frame_and_world_poses_map_through_it() {
         })
         .collect();
     let response = client
-        .calibrate(pb::CalibrateRequest {
-            point_pairs: pairs,
-            ..session.calibrate()
-        })
+        .calibrate(session.calibrate_points(pairs))
         .await
         .unwrap()
         .into_inner();
@@ -80,21 +76,18 @@ async fn calibrate_recovers_the_frame_and_world_poses_map_through_it() {
 
     // A WORLD obstacle now lands where the calibration puts it.
     let scene = client
-        .update_scene(pb::UpdateSceneRequest {
-            session_id: id.clone(),
-            scene: Some(pb::Scene {
-                obstacles: vec![pb::Obstacle {
-                    id: "cup".into(),
-                    pose: Some(pb::Pose {
-                        position_m: v([0.1, 0.2, 0.1]),
-                        orientation: None,
-                        frame: pb::Frame::World as i32,
-                    }),
-                    shape: Some(pb::obstacle::Shape::Sphere(pb::Sphere { radius_m: 0.04 })),
-                }],
-                ..Default::default()
-            }),
-        })
+        .update_scene(session.scene(pb::Scene {
+            obstacles: vec![pb::Obstacle {
+                id: "cup".into(),
+                pose: Some(pb::Pose {
+                    position_m: v([0.1, 0.2, 0.1]),
+                    orientation: None,
+                    frame: pb::Frame::World as i32,
+                }),
+                shape: Some(pb::obstacle::Shape::Sphere(pb::Sphere { radius_m: 0.04 })),
+            }],
+            ..Default::default()
+        }))
         .await
         .unwrap()
         .into_inner();
@@ -112,30 +105,9 @@ async fn calibrate_recovers_the_frame_and_world_poses_map_through_it() {
     // A plan remembers the calibration it used.
     let plan = client
         .plan_candidates(pb::PlanCandidatesRequest {
-            session_id: id.clone(),
-            start: Some(pb::Pose {
-                position_m: v([0.5, -0.2, 0.35]),
-                orientation: Some(pb::Quaternion {
-                    w: 0.5,
-                    x: 0.5,
-                    y: 0.5,
-                    z: 0.5,
-                }),
-                frame: pb::Frame::Base as i32,
-            }),
-            goal: Some(pb::Pose {
-                position_m: v([0.5, 0.2, 0.35]),
-                orientation: Some(pb::Quaternion {
-                    w: 0.5,
-                    x: 0.5,
-                    y: 0.5,
-                    z: 0.5,
-                }),
-                frame: pb::Frame::Base as i32,
-            }),
             candidates: 1,
             iterations: 500,
-            ..Default::default()
+            ..session.plan(pose(0.5, -0.2, 0.35), pose(0.5, 0.2, 0.35))
         })
         .await
         .unwrap()
@@ -148,7 +120,6 @@ async fn unity_left_handed_points_are_converted_on_entry() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
     let session = session(&mut client, pb::Handedness::UnityLeftHanded).await;
-    let id = &session.id;
     // Unity (x, y, z) is right-handed (z, -x, y): send the Unity coordinates of the same points.
     let pairs: Vec<pb::CalibrationPointPair> = world_points()
         .into_iter()
@@ -159,11 +130,7 @@ async fn unity_left_handed_points_are_converted_on_entry() {
         })
         .collect();
     let report = client
-        .calibrate(pb::CalibrateRequest {
-            session_id: id.clone(),
-            point_pairs: pairs,
-            ..Default::default()
-        })
+        .calibrate(session.calibrate_points(pairs))
         .await
         .unwrap()
         .into_inner()
@@ -182,7 +149,6 @@ async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
     let session = session(&mut client, pb::Handedness::RightHanded).await;
-    let id = &session.id;
     // Centimetres sent as metres on one side: the fit is poor and refused.
     let pairs: Vec<pb::CalibrationPointPair> = world_points()
         .into_iter()
@@ -197,9 +163,8 @@ async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
         .collect();
     let status = client
         .calibrate(pb::CalibrateRequest {
-            point_pairs: pairs,
             outlier_threshold_m: Some(0.5),
-            ..session.calibrate()
+            ..session.calibrate_points(pairs)
         })
         .await
         .unwrap_err();
@@ -226,10 +191,7 @@ async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
         })
         .collect();
     let status = client
-        .calibrate(pb::CalibrateRequest {
-            point_pairs: line,
-            ..session.calibrate()
-        })
+        .calibrate(session.calibrate_points(line))
         .await
         .unwrap_err();
     assert_eq!(status.code(), Code::InvalidArgument);
@@ -249,10 +211,7 @@ async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
         })
         .collect();
     let status = client
-        .calibrate(pb::CalibrateRequest {
-            point_pairs: two,
-            ..session.calibrate()
-        })
+        .calibrate(session.calibrate_points(two))
         .await
         .unwrap_err();
     assert_eq!(status.code(), Code::InvalidArgument);
@@ -271,10 +230,7 @@ async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
         3
     ];
     let status = client
-        .calibrate(pb::CalibrateRequest {
-            point_pairs: weighted,
-            ..session.calibrate()
-        })
+        .calibrate(session.calibrate_points(weighted))
         .await
         .unwrap_err();
     assert_eq!(status.message(), "point_pairs[0].weight: must be > 0");
@@ -296,18 +252,11 @@ async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
             .collect()
     };
     client
-        .calibrate(pb::CalibrateRequest {
-            point_pairs: many(1000),
-            ..session.calibrate()
-        })
+        .calibrate(session.calibrate_points(many(1000)))
         .await
         .unwrap();
     let status = client
-        .calibrate(pb::CalibrateRequest {
-            session_id: id.clone(),
-            point_pairs: many(1001),
-            ..Default::default()
-        })
+        .calibrate(session.calibrate_points(many(1001)))
         .await
         .unwrap_err();
     assert_eq!(status.code(), Code::InvalidArgument);
@@ -323,7 +272,6 @@ async fn measured_tool_position_and_accuracy_report() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
     let session = session(&mut client, pb::Handedness::RightHanded).await;
-    let id = &session.id;
     // The simulated arm rests at home: one pair may take its tool position as the base point.
     let mut pairs: Vec<pb::CalibrationPointPair> = world_points()
         .into_iter()
@@ -348,10 +296,7 @@ async fn measured_tool_position_and_accuracy_report() {
         ..Default::default()
     });
     let report = client
-        .calibrate(pb::CalibrateRequest {
-            point_pairs: pairs,
-            ..session.calibrate()
-        })
+        .calibrate(session.calibrate_points(pairs))
         .await
         .unwrap()
         .into_inner()
@@ -361,16 +306,7 @@ async fn measured_tool_position_and_accuracy_report() {
     assert!(report.residuals_m[12] < 0.003, "{}", report.residuals_m[12]);
 
     // Accuracy: holograms 1 mm off along base x, robot tool at home orientation (tool z = base x).
-    let tool = |x: f64| pb::Pose {
-        position_m: v([x, 0.0, 0.4]),
-        orientation: Some(pb::Quaternion {
-            w: 0.5,
-            x: 0.5,
-            y: 0.5,
-            z: 0.5,
-        }),
-        frame: pb::Frame::Base as i32,
-    };
+    let tool = |x: f64| pose(x, 0.0, 0.4);
     let samples = (0..4)
         .map(|i| pb::AccuracySample {
             hologram_tool: Some(tool(0.5 + 0.001 + 0.0005 * i as f64)),
@@ -378,10 +314,7 @@ async fn measured_tool_position_and_accuracy_report() {
         })
         .collect();
     let accuracy = client
-        .report_accuracy(pb::ReportAccuracyRequest {
-            session_id: id.clone(),
-            samples,
-        })
+        .report_accuracy(session.accuracy(samples))
         .await
         .unwrap()
         .into_inner();
@@ -393,13 +326,10 @@ async fn measured_tool_position_and_accuracy_report() {
     assert!(x.mean_m.abs() < 1e-9);
 
     let status = client
-        .report_accuracy(pb::ReportAccuracyRequest {
-            session_id: id.clone(),
-            samples: vec![pb::AccuracySample {
-                hologram_tool: Some(tool(0.5)),
-                robot_tool: Some(tool(0.5)),
-            }],
-        })
+        .report_accuracy(session.accuracy(vec![pb::AccuracySample {
+            hologram_tool: Some(tool(0.5)),
+            robot_tool: Some(tool(0.5)),
+        }]))
         .await
         .unwrap_err();
     assert_eq!(status.code(), Code::InvalidArgument);

@@ -59,10 +59,7 @@ async fn unity_session(client: &mut Client) -> TestSession {
         })
         .collect();
     let calibrated = client
-        .calibrate(pb::CalibrateRequest {
-            point_pairs,
-            ..session.calibrate()
-        })
+        .calibrate(session.calibrate_points(point_pairs))
         .await
         .unwrap()
         .into_inner();
@@ -128,12 +125,10 @@ fn assert_same_rotation(a: [f64; 4], b: [f64; 4], tolerance: f64, what: &str) {
     assert!(d <= tolerance, "{what}: {a:?} vs {b:?}");
 }
 
-async fn robot_state(client: &mut Client, session_id: &str, frame: pb::Frame) -> pb::RobotState {
+/// The robot's state as GetRobotState answers `request`.
+async fn robot_state(client: &mut Client, request: pb::GetRobotStateRequest) -> pb::RobotState {
     client
-        .get_robot_state(pb::GetRobotStateRequest {
-            session_id: session_id.to_owned(),
-            output_frame: frame as i32,
-        })
+        .get_robot_state(request)
         .await
         .unwrap()
         .into_inner()
@@ -148,30 +143,28 @@ async fn the_tool_pose_is_fk_of_the_joints_and_world_answers_come_back_to_base()
     let session = unity_session(&mut client).await;
 
     // BASE: the tool pose is the planner's FK of the reported joints, bit for bit.
-    let base = robot_state(&mut client, &session.id, pb::Frame::Base).await;
+    let base = robot_state(&mut client, session.robot_state(pb::Frame::Base)).await;
     let joints = base.joints.as_ref().unwrap().positions_rad.clone();
     let model = holoplan_server::state::gen3_robotiq_2f85();
     let fk = convert::pose_to_wire(&model.tool_pose(&joints), pb::Frame::Base);
     let tool_base = base.tool_pose.expect("a session's state has a tool pose");
     assert_eq!(tool_base.encode_to_vec(), fk.encode_to_vec());
     // The default is BASE.
-    let default = client
-        .get_robot_state(pb::GetRobotStateRequest {
+    let default = robot_state(
+        &mut client,
+        pb::GetRobotStateRequest {
             session_id: session.id.clone(),
             ..Default::default()
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .state
-        .unwrap();
+        },
+    )
+    .await;
     assert_eq!(default.tool_pose, Some(tool_base));
     // Without a session there is no model, so no tool pose.
-    let anonymous = robot_state(&mut client, "", pb::Frame::Base).await;
+    let anonymous = robot_state(&mut client, pb::GetRobotStateRequest::default()).await;
     assert_eq!(anonymous.tool_pose, None);
 
     // WORLD: in Unity's coordinates, where the test's own headset transform puts the tool.
-    let world = robot_state(&mut client, &session.id, pb::Frame::World).await;
+    let world = robot_state(&mut client, session.robot_state(pb::Frame::World)).await;
     let tool_world = world.tool_pose.unwrap();
     assert_eq!(world.joints, base.joints);
     // The calibration is a least-squares fit of exact pairs: within a micrometre of the truth.
@@ -190,16 +183,13 @@ async fn the_tool_pose_is_fk_of_the_joints_and_world_answers_come_back_to_base()
     // And back through the server's entry mapping (a ReportAccuracy of the WORLD pose as the
     // hologram against the BASE pose as the robot): the same pose.
     let accuracy = client
-        .report_accuracy(pb::ReportAccuracyRequest {
-            session_id: session.id.clone(),
-            samples: vec![
-                pb::AccuracySample {
-                    hologram_tool: Some(tool_world),
-                    robot_tool: Some(tool_base),
-                };
-                2
-            ],
-        })
+        .report_accuracy(session.accuracy(vec![
+            pb::AccuracySample {
+                hologram_tool: Some(tool_world),
+                robot_tool: Some(tool_base),
+            };
+            2
+        ]))
         .await
         .unwrap()
         .into_inner();
@@ -209,9 +199,8 @@ async fn the_tool_pose_is_fk_of_the_joints_and_world_answers_come_back_to_base()
     // WatchRobot answers the same tool pose in the same frame (the robot is idle).
     let mut watch = client
         .watch_robot(pb::WatchRobotRequest {
-            session_id: session.id.clone(),
             max_rate_hz: 10,
-            output_frame: pb::Frame::World as i32,
+            ..session.watch_robot(pb::Frame::World)
         })
         .await
         .unwrap()
@@ -277,19 +266,16 @@ async fn waypoints_and_preview_link_poses_round_trip_base_world_base() {
     let start_w = c.waypoints.first().unwrap().pose.unwrap();
     let goal_w = c.waypoints.last().unwrap().pose.unwrap();
     let accuracy = client
-        .report_accuracy(pb::ReportAccuracyRequest {
-            session_id: session.id.clone(),
-            samples: vec![
-                pb::AccuracySample {
-                    hologram_tool: Some(start_w),
-                    robot_tool: in_base.candidates[ok[0]].waypoints[0].pose,
-                },
-                pb::AccuracySample {
-                    hologram_tool: Some(goal_w),
-                    robot_tool: in_base.candidates[ok[0]].waypoints.last().unwrap().pose,
-                },
-            ],
-        })
+        .report_accuracy(session.accuracy(vec![
+            pb::AccuracySample {
+                hologram_tool: Some(start_w),
+                robot_tool: in_base.candidates[ok[0]].waypoints[0].pose,
+            },
+            pb::AccuracySample {
+                hologram_tool: Some(goal_w),
+                robot_tool: in_base.candidates[ok[0]].waypoints.last().unwrap().pose,
+            },
+        ]))
         .await
         .unwrap()
         .into_inner();
@@ -319,12 +305,8 @@ async fn waypoints_and_preview_link_poses_round_trip_base_world_base() {
     // Preview link poses: WORLD ones map back to the BASE ones.
     let candidate_id = streamed[ok[0]].candidate_id.clone();
     let preview = |frame: pb::Frame| pb::PreviewRequest {
-        session_id: session.id.clone(),
-        source: Some(pb::preview_request::Source::CandidateId(
-            candidate_id.clone(),
-        )),
-        samples: 5,
         output_frame: frame as i32,
+        ..session.preview_candidate(&candidate_id, 5)
     };
     let pb_base = client
         .preview(preview(pb::Frame::Base))
@@ -362,10 +344,7 @@ async fn waypoints_and_preview_link_poses_round_trip_base_world_base() {
         })
         .collect();
     let accuracy = client
-        .report_accuracy(pb::ReportAccuracyRequest {
-            session_id: session.id.clone(),
-            samples,
-        })
+        .report_accuracy(session.accuracy(samples))
         .await
         .unwrap()
         .into_inner();
@@ -403,10 +382,7 @@ async fn world_without_a_calibration_is_failed_precondition_naming_the_field() {
     let world = pb::Frame::World as i32;
     assert_precondition(
         client
-            .get_robot_state(pb::GetRobotStateRequest {
-                session_id: session.id.clone(),
-                output_frame: world,
-            })
+            .get_robot_state(session.robot_state(pb::Frame::World))
             .await,
         "output_frame",
     );
@@ -422,11 +398,7 @@ async fn world_without_a_calibration_is_failed_precondition_naming_the_field() {
     assert!(e.message().contains("session_id"), "{}", e.message());
     assert_precondition(
         client
-            .watch_robot(pb::WatchRobotRequest {
-                session_id: session.id.clone(),
-                output_frame: world,
-                ..Default::default()
-            })
+            .watch_robot(session.watch_robot(pb::Frame::World))
             .await
             .map(|_| ()),
         "output_frame",
@@ -464,12 +436,8 @@ async fn world_without_a_calibration_is_failed_precondition_naming_the_field() {
     assert_precondition(
         client
             .preview(pb::PreviewRequest {
-                session_id: session.id.clone(),
-                source: Some(pb::preview_request::Source::CandidateId(
-                    ok.candidate_id.clone(),
-                )),
-                samples: 3,
                 output_frame: world,
+                ..session.preview_candidate(&ok.candidate_id, 3)
             })
             .await,
         "output_frame",
@@ -477,25 +445,22 @@ async fn world_without_a_calibration_is_failed_precondition_naming_the_field() {
     // Hologram frames in WORLD need the calibration too, named by the frame's field.
     assert_precondition(
         client
-            .report_hologram_motion(pb::ReportHologramMotionRequest {
-                session_id: session.id.clone(),
-                frames: vec![pb::HologramFrame {
-                    time_s: 0.0,
-                    paths: vec![pb::PathHolograms {
-                        candidate_id: ok.candidate_id.clone(),
-                        positions_m: vec![pb::Vector3::default()],
-                    }],
-                    frame: world,
+            .report_hologram_motion(session.report_motion(vec![pb::HologramFrame {
+                time_s: 0.0,
+                paths: vec![pb::PathHolograms {
+                    candidate_id: ok.candidate_id.clone(),
+                    positions_m: vec![pb::Vector3::default()],
                 }],
-            })
+                frame: world,
+            }]))
             .await,
         "frames[0].frame",
     );
     // An unknown frame is bad input, named.
     let e = client
         .get_robot_state(pb::GetRobotStateRequest {
-            session_id: session.id.clone(),
             output_frame: 7,
+            ..session.robot_state(pb::Frame::Base)
         })
         .await
         .unwrap_err();
@@ -554,10 +519,7 @@ async fn dragging_world_holograms_of_world_waypoints_selects_that_path() {
         })
         .collect();
     let moved = client
-        .report_hologram_motion(pb::ReportHologramMotionRequest {
-            session_id: session.id.clone(),
-            frames,
-        })
+        .report_hologram_motion(session.report_motion(frames))
         .await
         .unwrap()
         .into_inner();
@@ -635,14 +597,7 @@ async fn first_preview_frame(client: &mut Client, session: &TestSession) -> pb::
         .into_inner();
     assert!(!solved.trajectory_id.is_empty(), "reachable");
     let preview = client
-        .preview(pb::PreviewRequest {
-            session_id: session.id.clone(),
-            source: Some(pb::preview_request::Source::TrajectoryId(
-                solved.trajectory_id,
-            )),
-            samples: 2,
-            output_frame: pb::Frame::Base as i32,
-        })
+        .preview(session.preview_trajectory(&solved.trajectory_id, 2))
         .await
         .unwrap()
         .into_inner();
@@ -662,9 +617,7 @@ async fn the_model_draws_the_arm_where_fk_and_the_collision_check_put_it() {
         .session
         .unwrap();
     let model = client
-        .get_robot_model(pb::GetRobotModelRequest {
-            session_id: session.id.clone(),
-        })
+        .get_robot_model(session.robot_model())
         .await
         .unwrap()
         .into_inner()
@@ -689,14 +642,7 @@ async fn the_model_draws_the_arm_where_fk_and_the_collision_check_put_it() {
         .unwrap()
         .into_inner();
     let preview = client
-        .preview(pb::PreviewRequest {
-            session_id: session.id.clone(),
-            source: Some(pb::preview_request::Source::TrajectoryId(
-                solved.trajectory_id.clone(),
-            )),
-            samples: 4,
-            output_frame: pb::Frame::Base as i32,
-        })
+        .preview(session.preview_trajectory(&solved.trajectory_id, 4))
         .await
         .unwrap()
         .into_inner();
@@ -822,13 +768,8 @@ async fn a_session_of_world_answers_and_the_model_replays_ok() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
     let session = unity_session(&mut client).await;
-    client
-        .get_robot_model(pb::GetRobotModelRequest {
-            session_id: session.id.clone(),
-        })
-        .await
-        .unwrap();
-    robot_state(&mut client, &session.id, pb::Frame::World).await;
+    client.get_robot_model(session.robot_model()).await.unwrap();
+    robot_state(&mut client, session.robot_state(pb::Frame::World)).await;
     let planned = client
         .plan_candidates(pb::PlanCandidatesRequest {
             candidates: 2,
@@ -847,12 +788,8 @@ async fn a_session_of_world_answers_and_the_model_replays_ok() {
     {
         client
             .preview(pb::PreviewRequest {
-                session_id: session.id.clone(),
-                source: Some(pb::preview_request::Source::CandidateId(
-                    ok.candidate_id.clone(),
-                )),
-                samples: 3,
                 output_frame: pb::Frame::World as i32,
+                ..session.preview_candidate(&ok.candidate_id, 3)
             })
             .await
             .unwrap();
@@ -860,8 +797,8 @@ async fn a_session_of_world_answers_and_the_model_replays_ok() {
     // A refused output frame is recorded too (its status replays).
     let e = client
         .get_robot_state(pb::GetRobotStateRequest {
-            session_id: session.id.clone(),
             output_frame: 7,
+            ..session.robot_state(pb::Frame::Base)
         })
         .await
         .unwrap_err();

@@ -3,7 +3,7 @@
 mod support;
 
 use holoplan_proto::pb;
-use support::{TestServer, create_session, pose};
+use support::{TestServer, TestSession, pose};
 use tokio_stream::StreamExt;
 use tonic::Code;
 
@@ -24,17 +24,15 @@ fn crate_box(id: &str, x: f64, y: f64, z: f64) -> pb::Obstacle {
     }
 }
 
-fn plan_request(session_id: &str) -> pb::PlanCandidatesRequest {
+/// A plan in `session` around a camera box standing between the start and the goal.
+fn plan_request(session: &TestSession) -> pb::PlanCandidatesRequest {
     pb::PlanCandidatesRequest {
-        session_id: session_id.into(),
-        start: Some(pose(0.5, -0.2, 0.35)),
-        goal: Some(pose(0.5, 0.2, 0.35)),
         scene: Some(pb::Scene {
             obstacles: vec![crate_box("camera", 0.5, 0.0, 0.35)],
             ..Default::default()
         }),
         iterations: 1500,
-        ..Default::default()
+        ..session.plan(pose(0.5, -0.2, 0.35), pose(0.5, 0.2, 0.35))
     }
 }
 
@@ -42,7 +40,7 @@ fn plan_request(session_id: &str) -> pb::PlanCandidatesRequest {
 async fn plan_candidates_default_four_deterministic_and_streamed_alike() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let a = create_session(&mut client, 7).await;
+    let a = TestSession::seeded(&mut client, 7).await;
     let plan = client
         .plan_candidates(plan_request(&a))
         .await
@@ -75,7 +73,7 @@ async fn plan_candidates_default_four_deterministic_and_streamed_alike() {
     assert_eq!(plan.tool_clearance_m, 0.0);
 
     // Same session seed, same request sequence: the same bytes.
-    let b = create_session(&mut client, 7).await;
+    let b = TestSession::seeded(&mut client, 7).await;
     let again = client
         .plan_candidates(plan_request(&b))
         .await
@@ -87,7 +85,7 @@ async fn plan_candidates_default_four_deterministic_and_streamed_alike() {
     );
 
     // Streamed: the same candidates, one message each, in candidate order.
-    let c = create_session(&mut client, 7).await;
+    let c = TestSession::seeded(&mut client, 7).await;
     let mut stream = client
         .stream_candidates(plan_request(&c))
         .await
@@ -106,7 +104,10 @@ async fn plan_candidates_default_four_deterministic_and_streamed_alike() {
 /// A wall in the plane y = 0 with a 0.2 m window (0.14 m once the 0.03 m margin is taken off
 /// each side), from y = -0.3 to y = 0.3: the tool point fits through, the gripper's reach does
 /// not.
-fn window_request(session_id: &str, tool_clearance_m: Option<f64>) -> pb::PlanCandidatesRequest {
+fn window_request(
+    session: &TestSession,
+    tool_clearance_m: Option<f64>,
+) -> pb::PlanCandidatesRequest {
     let pane = |id: &str, x: [f64; 2], z: [f64; 2]| pb::Obstacle {
         id: id.into(),
         pose: Some(pb::Pose {
@@ -126,9 +127,6 @@ fn window_request(session_id: &str, tool_clearance_m: Option<f64>) -> pb::PlanCa
         })),
     };
     pb::PlanCandidatesRequest {
-        session_id: session_id.into(),
-        start: Some(pose(0.55, -0.3, 0.45)),
-        goal: Some(pose(0.55, 0.3, 0.45)),
         scene: Some(pb::Scene {
             obstacles: vec![
                 pane("left", [0.2, 0.45], [0.0, 0.8]),
@@ -154,7 +152,7 @@ fn window_request(session_id: &str, tool_clearance_m: Option<f64>) -> pb::PlanCa
         candidates: 3,
         iterations: 1500,
         tool_clearance_m,
-        ..Default::default()
+        ..session.plan(pose(0.55, -0.3, 0.45), pose(0.55, 0.3, 0.45))
     }
 }
 
@@ -162,7 +160,7 @@ fn window_request(session_id: &str, tool_clearance_m: Option<f64>) -> pb::PlanCa
 async fn a_window_narrower_than_the_gripper_has_no_path_whatever_the_tool_clearance() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let s = create_session(&mut client, 3).await;
+    let s = TestSession::seeded(&mut client, 3).await;
     // The arm steers the search, gripper included, so the tool point's clearance decides
     // nothing: the answer says none was kept, asked for or not, and no candidate goes through
     // a window the gripper does not fit (the tool point alone would).
@@ -184,8 +182,8 @@ async fn a_window_narrower_than_the_gripper_has_no_path_whatever_the_tool_cleara
     }
     // The same request in a fresh session with the same seed gives the same candidates whatever
     // the clearance asked.
-    let a = create_session(&mut client, 3).await;
-    let b = create_session(&mut client, 3).await;
+    let a = TestSession::seeded(&mut client, 3).await;
+    let b = TestSession::seeded(&mut client, 3).await;
     let none = client
         .plan_candidates(window_request(&a, None))
         .await
@@ -203,14 +201,8 @@ async fn a_window_narrower_than_the_gripper_has_no_path_whatever_the_tool_cleara
 async fn plan_limits_at_and_one_past() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let session = support::TestSession::seeded(&mut client, 1).await;
-    let id = &session.id;
-    let base = || pb::PlanCandidatesRequest {
-        session_id: id.clone(),
-        start: Some(pose(0.5, -0.2, 0.35)),
-        goal: Some(pose(0.5, 0.2, 0.35)),
-        ..Default::default()
-    };
+    let session = TestSession::seeded(&mut client, 1).await;
+    let base = || session.plan(pose(0.5, -0.2, 0.35), pose(0.5, 0.2, 0.35));
     let cases: Vec<(pb::PlanCandidatesRequest, &str)> = vec![
         (
             pb::PlanCandidatesRequest {
@@ -376,8 +368,7 @@ async fn plan_limits_at_and_one_past() {
 async fn scene_errors_name_the_field_and_limits_hold() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let session = support::TestSession::seeded(&mut client, 1).await;
-    let id = &session.id;
+    let session = TestSession::seeded(&mut client, 1).await;
     let mut bad = crate_box("b", 0.5, 0.0, 0.3);
     bad.shape = Some(pb::obstacle::Shape::Box(pb::Box {
         half_extents: Some(pb::Vector3 {
@@ -386,12 +377,11 @@ async fn scene_errors_name_the_field_and_limits_hold() {
             z: 0.1,
         }),
     }));
-    let scene = |obstacles: Vec<pb::Obstacle>| pb::UpdateSceneRequest {
-        session_id: id.clone(),
-        scene: Some(pb::Scene {
+    let scene = |obstacles: Vec<pb::Obstacle>| {
+        session.scene(pb::Scene {
             obstacles,
             ..Default::default()
-        }),
+        })
     };
     let status = client
         .update_scene(scene(vec![crate_box("a", 0.5, 0.0, 0.3), bad]))
@@ -453,14 +443,10 @@ async fn scene_errors_name_the_field_and_limits_hold() {
 async fn solve_ik_for_explicit_poses_and_before_a_selection() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let session = support::TestSession::seeded(&mut client, 3).await;
-    let id = &session.id;
+    let session = TestSession::seeded(&mut client, 3).await;
     // Nothing selected yet: SolveIK of the selection is refused, naming the state.
     let status = client
-        .solve_ik(pb::SolveIkRequest {
-            session_id: id.clone(),
-            ..Default::default()
-        })
+        .solve_ik(session.solve_selection())
         .await
         .unwrap_err();
     assert_eq!(status.code(), Code::FailedPrecondition);
@@ -483,11 +469,7 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
         })
         .collect();
     let solved = client
-        .solve_ik(pb::SolveIkRequest {
-            session_id: id.clone(),
-            poses: poses.clone(),
-            ..Default::default()
-        })
+        .solve_ik(session.solve(poses.clone()))
         .await
         .unwrap()
         .into_inner();
@@ -510,10 +492,8 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
     // Time-optimal retiming is shorter than the cosine law's 2 s.
     let fast = client
         .solve_ik(pb::SolveIkRequest {
-            session_id: id.clone(),
-            poses,
             time_law: pb::TimeLaw::TimeOptimal as i32,
-            ..Default::default()
+            ..session.solve(poses)
         })
         .await
         .unwrap()
@@ -522,20 +502,16 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
 
     // A pose far outside the workspace: an OK answer naming the sample.
     let far = client
-        .solve_ik(pb::SolveIkRequest {
-            session_id: id.clone(),
-            poses: vec![
-                pb::TimedPose {
-                    time_s: 0.0,
-                    pose: Some(pose(0.55, 0.0, 0.40)),
-                },
-                pb::TimedPose {
-                    time_s: 1.0,
-                    pose: Some(pose(3.0, 0.0, 0.40)),
-                },
-            ],
-            ..Default::default()
-        })
+        .solve_ik(session.solve(vec![
+            pb::TimedPose {
+                time_s: 0.0,
+                pose: Some(pose(0.55, 0.0, 0.40)),
+            },
+            pb::TimedPose {
+                time_s: 1.0,
+                pose: Some(pose(3.0, 0.0, 0.40)),
+            },
+        ]))
         .await
         .unwrap()
         .into_inner();
@@ -545,22 +521,17 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
 
     // Bad input names the field.
     let nan = client
-        .solve_ik(pb::SolveIkRequest {
-            session_id: id.clone(),
-            poses: vec![pb::TimedPose {
-                time_s: f64::NAN,
-                pose: Some(pose(0.55, 0.0, 0.40)),
-            }],
-            ..Default::default()
-        })
+        .solve_ik(session.solve(vec![pb::TimedPose {
+            time_s: f64::NAN,
+            pose: Some(pose(0.55, 0.0, 0.40)),
+        }]))
         .await
         .unwrap_err();
     assert_eq!(nan.code(), Code::InvalidArgument);
     assert_eq!(nan.message(), "poses[0].time_s: must be finite");
     // The pose times span at most 600 s: at the limit a (slow) trajectory, past it refused.
-    let span = |end_s: f64| pb::SolveIkRequest {
-        session_id: id.clone(),
-        poses: vec![
+    let span = |end_s: f64| {
+        session.solve(vec![
             pb::TimedPose {
                 time_s: 1.0,
                 pose: Some(pose(0.55, -0.05, 0.40)),
@@ -569,8 +540,7 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
                 time_s: end_s,
                 pose: Some(pose(0.55, 0.05, 0.40)),
             },
-        ],
-        ..Default::default()
+        ])
     };
     let at = client.solve_ik(span(601.0)).await.unwrap().into_inner();
     assert_eq!(at.duration_s, 600.0);
@@ -598,18 +568,14 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
         crawl.message()
     );
     let zero_q = client
-        .solve_ik(pb::SolveIkRequest {
-            session_id: id.clone(),
-            poses: vec![pb::TimedPose {
-                time_s: 0.0,
-                pose: Some(pb::Pose {
-                    position_m: Some(pb::Vector3::default()),
-                    orientation: Some(pb::Quaternion::default()),
-                    frame: 0,
-                }),
-            }],
-            ..Default::default()
-        })
+        .solve_ik(session.solve(vec![pb::TimedPose {
+            time_s: 0.0,
+            pose: Some(pb::Pose {
+                position_m: Some(pb::Vector3::default()),
+                orientation: Some(pb::Quaternion::default()),
+                frame: 0,
+            }),
+        }]))
         .await
         .unwrap_err();
     assert_eq!(zero_q.code(), Code::InvalidArgument);
@@ -622,7 +588,7 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
 async fn at_most_64_trajectories_are_stored_per_session() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let id = create_session(&mut client, 9).await;
+    let session = TestSession::seeded(&mut client, 9).await;
     let poses = vec![
         pb::TimedPose {
             time_s: 0.0,
@@ -636,25 +602,14 @@ async fn at_most_64_trajectories_are_stored_per_session() {
     let mut ids = Vec::new();
     for _ in 0..65 {
         let solved = client
-            .solve_ik(pb::SolveIkRequest {
-                session_id: id.clone(),
-                poses: poses.clone(),
-                ..Default::default()
-            })
+            .solve_ik(session.solve(poses.clone()))
             .await
             .unwrap()
             .into_inner();
         assert!(!solved.trajectory_id.is_empty());
         ids.push(solved.trajectory_id);
     }
-    let preview = |trajectory_id: &str| pb::PreviewRequest {
-        session_id: id.clone(),
-        source: Some(pb::preview_request::Source::TrajectoryId(
-            trajectory_id.to_owned(),
-        )),
-        samples: 2,
-        ..Default::default()
-    };
+    let preview = |trajectory_id: &str| session.preview_trajectory(trajectory_id, 2);
     let dropped = client.preview(preview(&ids[0])).await.unwrap_err();
     assert_eq!(dropped.code(), Code::NotFound, "{}", dropped.message());
     for kept in [&ids[1], &ids[64]] {
@@ -675,10 +630,10 @@ async fn solve_ik_of_each_ok_candidate_is_valid_and_follows_the_plan_s_joints() 
 }
 
 async fn each_ok_candidate_solves_to_the_plan_s_joints(client: &mut support::Client, seed: u64) {
-    let session = support::TestSession::seeded(client, seed).await;
+    let session = TestSession::seeded(client, seed).await;
     let request = pb::PlanCandidatesRequest {
         include_joints: true,
-        ..plan_request(&session.id)
+        ..plan_request(&session)
     };
     let plan = client.plan_candidates(request).await.unwrap().into_inner();
     let ok: Vec<_> = plan
@@ -702,7 +657,7 @@ async fn each_ok_candidate_solves_to_the_plan_s_joints(client: &mut support::Cli
             .await
             .unwrap();
         let solved = client
-            .solve_ik(session.solve(Vec::new()))
+            .solve_ik(session.solve_selection())
             .await
             .unwrap()
             .into_inner();

@@ -6,12 +6,10 @@
 mod mcap_rewrite;
 mod support;
 
-use holoplan_proto::pb::{self, preview_request::Source};
-use support::{TestServer, create_session, plan_simple};
+use holoplan_proto::pb;
+use support::{Client, TestServer, TestSession, plan_simple};
 use tokio_stream::StreamExt;
-use tonic::{Code, transport::Channel};
-
-type Client = pb::holo_plan_client::HoloPlanClient<Channel>;
+use tonic::Code;
 
 /// Holograms drawn per path: waypoints spread along it.
 const HOLOGRAMS: usize = 8;
@@ -74,56 +72,41 @@ fn frames(
         .collect()
 }
 
+/// ReportHologramMotion of `frames` in `session`: the answer, or the refusal the test checks.
 async fn report(
     client: &mut Client,
-    session_id: &str,
+    session: &TestSession,
     frames: Vec<pb::HologramFrame>,
 ) -> Result<pb::ReportHologramMotionResponse, tonic::Status> {
     client
-        .report_hologram_motion(pb::ReportHologramMotionRequest {
-            session_id: session_id.to_owned(),
-            frames,
-        })
+        .report_hologram_motion(session.report_motion(frames))
         .await
         .map(tonic::Response::into_inner)
-}
-
-async fn session_state(client: &mut Client, session_id: &str) -> i32 {
-    client
-        .get_session(pb::GetSessionRequest {
-            session_id: session_id.to_owned(),
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap()
-        .state
 }
 
 /// A session with a plan of three candidates, and their holograms (at least two OK paths).
 async fn planned(
     client: &mut Client,
 ) -> (
-    String,
+    TestSession,
     pb::PlanCandidatesResponse,
     Vec<(String, Vec<[f64; 3]>)>,
 ) {
-    let id = create_session(client, 11).await;
-    let plan = plan_simple(client, &id, 3).await;
+    let session = TestSession::seeded(client, 11).await;
+    let plan = plan_simple(client, &session.id, 3).await;
     let holograms = holograms_of(&plan);
     assert!(
         holograms.len() >= 2,
         "the simple plan has OK candidates: {plan:?}"
     );
-    (id, plan, holograms)
+    (session, plan, holograms)
 }
 
 #[tokio::test]
 async fn a_scripted_drag_selects_that_path_at_the_expected_frame() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let (id, _, paths) = planned(&mut client).await;
+    let (session, _, paths) = planned(&mut client).await;
     let dragged = 1;
     // From frame 25 on, path 1's holograms move 1 mm per frame in y: 8 holograms x 1 mm = 8 mm
     // per frame > 5 mm. Sent in two batches (20 + 40 frames): frame indices are session-wide.
@@ -135,13 +118,13 @@ async fn a_scripted_drag_selects_that_path_at_the_expected_frame() {
         };
         [0.0, step, 0.0]
     };
-    let first = report(&mut client, &id, frames(&paths, 0, 20, drag))
+    let first = report(&mut client, &session, frames(&paths, 0, 20, drag))
         .await
         .unwrap();
     assert!(first.events.is_empty());
     assert!(first.selection.is_none());
     assert_eq!(first.frames_total, 20);
-    let second = report(&mut client, &id, frames(&paths, 20, 40, drag))
+    let second = report(&mut client, &session, frames(&paths, 20, 40, drag))
         .await
         .unwrap();
     assert_eq!(second.frames_total, 60);
@@ -161,8 +144,8 @@ async fn a_scripted_drag_selects_that_path_at_the_expected_frame() {
     assert_eq!(selection.source, pb::SelectionSource::HologramMotion as i32);
     assert_eq!(selection.frame_index, Some(25));
     assert_eq!(
-        session_state(&mut client, &id).await,
-        pb::SessionState::SessionSelected as i32
+        session.state(&mut client).await,
+        pb::SessionState::SessionSelected
     );
 
     // The same frames in another session with the same plan select the same path at the same
@@ -188,7 +171,7 @@ async fn a_scripted_drag_selects_that_path_at_the_expected_frame() {
 async fn jitter_under_the_threshold_selects_nothing() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let (id, _, paths) = planned(&mut client).await;
+    let (session, _, paths) = planned(&mut client).await;
     // Every hologram of every path trembles within +-0.15 mm per axis: between two frames a
     // hologram moves at most 2 x 0.15 x sqrt(3) mm, a path of 8 at most 4.2 mm < 5 mm.
     let jitter = |c: usize, h: usize, f: usize| {
@@ -200,15 +183,15 @@ async fn jitter_under_the_threshold_selects_nothing() {
             a * (0.7 * phase).sin(),
         ]
     };
-    let r = report(&mut client, &id, frames(&paths, 0, 240, jitter))
+    let r = report(&mut client, &session, frames(&paths, 0, 240, jitter))
         .await
         .unwrap();
     assert!(r.events.is_empty(), "{:?}", r.events);
     assert!(r.selection.is_none());
     assert_eq!(r.frames_total, 240);
     assert_eq!(
-        session_state(&mut client, &id).await,
-        pb::SessionState::SessionPlanned as i32
+        session.state(&mut client).await,
+        pb::SessionState::SessionPlanned
     );
     server.shutdown().await;
 }
@@ -217,11 +200,9 @@ async fn jitter_under_the_threshold_selects_nothing() {
 async fn two_paths_moving_is_ambiguous_and_selects_nothing() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let (id, _, paths) = planned(&mut client).await;
+    let (session, _, paths) = planned(&mut client).await;
     let mut watch = client
-        .watch_selection(pb::WatchSelectionRequest {
-            session_id: id.clone(),
-        })
+        .watch_selection(session.watch())
         .await
         .unwrap()
         .into_inner();
@@ -233,7 +214,7 @@ async fn two_paths_moving_is_ambiguous_and_selects_nothing() {
         };
         [step, 0.0, 0.0]
     };
-    let r = report(&mut client, &id, frames(&paths, 0, 5, both))
+    let r = report(&mut client, &session, frames(&paths, 0, 5, both))
         .await
         .unwrap();
     assert!(r.selection.is_none());
@@ -255,8 +236,8 @@ async fn two_paths_moving_is_ambiguous_and_selects_nothing() {
     let streamed = watch.next().await.unwrap().unwrap();
     assert_eq!(streamed, r.events[0]);
     assert_eq!(
-        session_state(&mut client, &id).await,
-        pb::SessionState::SessionPlanned as i32
+        session.state(&mut client).await,
+        pb::SessionState::SessionPlanned
     );
     server.shutdown().await;
 }
@@ -265,20 +246,15 @@ async fn two_paths_moving_is_ambiguous_and_selects_nothing() {
 async fn select_by_id_is_watched_and_the_stream_ends_with_the_session() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let (id, plan, paths) = planned(&mut client).await;
+    let (session, plan, paths) = planned(&mut client).await;
     let mut watch = client
-        .watch_selection(pb::WatchSelectionRequest {
-            session_id: id.clone(),
-        })
+        .watch_selection(session.watch())
         .await
         .unwrap()
         .into_inner();
     let chosen = paths[0].0.clone();
     let selected = client
-        .select_path(pb::SelectPathRequest {
-            session_id: id.clone(),
-            candidate_id: chosen.clone(),
-        })
+        .select_path(session.select(&chosen))
         .await
         .unwrap()
         .into_inner()
@@ -291,16 +267,13 @@ async fn select_by_id_is_watched_and_the_stream_ends_with_the_session() {
     assert_eq!(event.kind, pb::SelectionEventKind::Selected as i32);
     assert_eq!(event.selection, Some(selected.clone()));
     assert_eq!(
-        session_state(&mut client, &id).await,
-        pb::SessionState::SessionSelected as i32
+        session.state(&mut client).await,
+        pb::SessionState::SessionSelected
     );
 
     // A scene change drops the selection, and the watchers hear it.
     client
-        .update_scene(pb::UpdateSceneRequest {
-            session_id: id.clone(),
-            scene: Some(pb::Scene::default()),
-        })
+        .update_scene(session.scene(pb::Scene::default()))
         .await
         .unwrap();
     let cleared = watch.next().await.unwrap().unwrap();
@@ -312,23 +285,17 @@ async fn select_by_id_is_watched_and_the_stream_ends_with_the_session() {
         cleared.message
     );
     assert_eq!(
-        session_state(&mut client, &id).await,
-        pb::SessionState::SessionCreated as i32
+        session.state(&mut client).await,
+        pb::SessionState::SessionCreated
     );
 
     // So does a new plan over a selection.
-    let replanned = plan_simple(&mut client, &id, 3).await;
+    let replanned = plan_simple(&mut client, &session.id, 3).await;
     let again = replanned.candidates[0].candidate_id.clone();
-    client
-        .select_path(pb::SelectPathRequest {
-            session_id: id.clone(),
-            candidate_id: again.clone(),
-        })
-        .await
-        .unwrap();
+    client.select_path(session.select(&again)).await.unwrap();
     let event = watch.next().await.unwrap().unwrap();
     assert_eq!(event.kind, pb::SelectionEventKind::Selected as i32);
-    plan_simple(&mut client, &id, 3).await;
+    plan_simple(&mut client, &session.id, 3).await;
     let cleared = watch.next().await.unwrap().unwrap();
     assert_eq!(cleared.kind, pb::SelectionEventKind::Cleared as i32);
     assert_eq!(
@@ -342,12 +309,7 @@ async fn select_by_id_is_watched_and_the_stream_ends_with_the_session() {
     );
 
     // Closing the session ends the stream.
-    client
-        .close_session(pb::CloseSessionRequest {
-            session_id: id.clone(),
-        })
-        .await
-        .unwrap();
+    client.close_session(session.close()).await.unwrap();
     let mut rest = Vec::new();
     while let Some(item) = watch.next().await {
         rest.push(item.unwrap());
@@ -364,14 +326,9 @@ async fn select_by_id_is_watched_and_the_stream_ends_with_the_session() {
 async fn preview_of_a_candidate_gives_k_frames_of_every_link() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let (id, _, paths) = planned(&mut client).await;
+    let (session, _, paths) = planned(&mut client).await;
     let r = client
-        .preview(pb::PreviewRequest {
-            session_id: id.clone(),
-            source: Some(Source::CandidateId(paths[0].0.clone())),
-            samples: 12,
-            ..Default::default()
-        })
+        .preview(session.preview_candidate(&paths[0].0, 12))
         .await
         .unwrap()
         .into_inner();
@@ -403,12 +360,7 @@ async fn preview_of_a_candidate_gives_k_frames_of_every_link() {
     }
     // Default K is 30.
     let default = client
-        .preview(pb::PreviewRequest {
-            session_id: id.clone(),
-            source: Some(Source::CandidateId(paths[0].0.clone())),
-            samples: 0,
-            ..Default::default()
-        })
+        .preview(session.preview_candidate(&paths[0].0, 0))
         .await
         .unwrap()
         .into_inner();
@@ -420,15 +372,18 @@ async fn preview_of_a_candidate_gives_k_frames_of_every_link() {
 async fn batch_and_hologram_limits_at_and_past() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let (id, _, paths) = planned(&mut client).await;
+    let (session, _, paths) = planned(&mut client).await;
     let still = |_: usize, _: usize, _: usize| [0.0; 3];
     let at = frames(&paths[..1], 0, 600, still);
     assert_eq!(
-        report(&mut client, &id, at).await.unwrap().frames_total,
+        report(&mut client, &session, at)
+            .await
+            .unwrap()
+            .frames_total,
         600
     );
     let past = frames(&paths[..1], 600, 601, still);
-    let e = report(&mut client, &id, past).await.unwrap_err();
+    let e = report(&mut client, &session, past).await.unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
     assert!(e.message().starts_with("frames:"), "{}", e.message());
 
@@ -440,10 +395,10 @@ async fn batch_and_hologram_limits_at_and_past() {
         }],
         frame: pb::Frame::Base as i32,
     };
-    report(&mut client, &id, vec![one(64, 100.0)])
+    report(&mut client, &session, vec![one(64, 100.0)])
         .await
         .unwrap();
-    let e = report(&mut client, &id, vec![one(65, 101.0)])
+    let e = report(&mut client, &session, vec![one(65, 101.0)])
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
@@ -453,7 +408,7 @@ async fn batch_and_hologram_limits_at_and_past() {
         e.message()
     );
     // A changed hologram count for a path names the field.
-    let e = report(&mut client, &id, vec![one(3, 102.0)])
+    let e = report(&mut client, &session, vec![one(3, 102.0)])
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
@@ -472,85 +427,61 @@ fn assert_precondition(result: Result<impl std::fmt::Debug, tonic::Status>, stat
 async fn illegal_transitions_are_refused_naming_the_state() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let id = create_session(&mut client, 5).await;
+    let session = TestSession::seeded(&mut client, 5).await;
 
     // Before a plan.
     assert_precondition(
-        client
-            .select_path(pb::SelectPathRequest {
-                session_id: id.clone(),
-                candidate_id: "plan-1.c0".into(),
-            })
-            .await,
+        client.select_path(session.select("plan-1.c0")).await,
         "SESSION_CREATED",
     );
     assert_precondition(
-        report(&mut client, &id, Vec::new()).await,
+        report(&mut client, &session, Vec::new()).await,
         "SESSION_CREATED",
     );
     assert_precondition(
         client
-            .preview(pb::PreviewRequest {
-                session_id: id.clone(),
-                source: Some(Source::CandidateId("plan-1.c0".into())),
-                samples: 0,
-                ..Default::default()
-            })
+            .preview(session.preview_candidate("plan-1.c0", 0))
             .await,
         "SESSION_CREATED",
     );
 
     // SolveIK of the selection before a plan, and before a selection.
-    let solve = |session_id: &str| pb::SolveIkRequest {
-        session_id: session_id.to_owned(),
-        ..Default::default()
-    };
-    assert_precondition(client.solve_ik(solve(&id)).await, "SESSION_CREATED");
+    assert_precondition(
+        client.solve_ik(session.solve_selection()).await,
+        "SESSION_CREATED",
+    );
 
     // With a plan: unknown ids, and another session's, are NOT_FOUND.
-    plan_simple(&mut client, &id, 2).await;
-    assert_precondition(client.solve_ik(solve(&id)).await, "SESSION_PLANNED");
-    let other = create_session(&mut client, 6).await;
-    plan_simple(&mut client, &other, 2).await;
+    plan_simple(&mut client, &session.id, 2).await;
+    assert_precondition(
+        client.solve_ik(session.solve_selection()).await,
+        "SESSION_PLANNED",
+    );
+    let other = TestSession::seeded(&mut client, 6).await;
+    plan_simple(&mut client, &other.id, 2).await;
     for candidate in ["plan-1.c9", "nope"] {
         let e = client
-            .select_path(pb::SelectPathRequest {
-                session_id: id.clone(),
-                candidate_id: candidate.into(),
-            })
+            .select_path(session.select(candidate))
             .await
             .unwrap_err();
         assert_eq!(e.code(), Code::NotFound, "{e:?}");
         let e = client
-            .preview(pb::PreviewRequest {
-                session_id: id.clone(),
-                source: Some(Source::CandidateId(candidate.into())),
-                samples: 0,
-                ..Default::default()
-            })
+            .preview(session.preview_candidate(candidate, 0))
             .await
             .unwrap_err();
         assert_eq!(e.code(), Code::NotFound, "{e:?}");
     }
     let e = client
-        .preview(pb::PreviewRequest {
-            session_id: id.clone(),
-            source: Some(Source::TrajectoryId("traj-1".into())),
-            samples: 0,
-            ..Default::default()
-        })
+        .preview(session.preview_trajectory("traj-1", 0))
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::NotFound, "{e:?}");
     // The other session's second plan has ids this session never handed out.
-    let other_plan = plan_simple(&mut client, &other, 2).await;
+    let other_plan = plan_simple(&mut client, &other.id, 2).await;
     let foreign = &other_plan.candidates[0].candidate_id;
     assert!(foreign.starts_with(&other_plan.plan_id));
     let e = client
-        .select_path(pb::SelectPathRequest {
-            session_id: id.clone(),
-            candidate_id: foreign.clone(),
-        })
+        .select_path(session.select(foreign))
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::NotFound, "{e:?}");
@@ -561,7 +492,7 @@ async fn illegal_transitions_are_refused_naming_the_state() {
 async fn a_solved_selection_previews_and_a_new_selection_drops_it() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let (id, plan, mut paths) = planned(&mut client).await;
+    let (session, plan, mut paths) = planned(&mut client).await;
     // Solve a candidate the plan itself reports reachable (the operator would not pick another).
     let reachable = plan
         .candidates
@@ -575,17 +506,11 @@ async fn a_solved_selection_previews_and_a_new_selection_drops_it() {
     let at = paths.iter().position(|(c, _)| *c == reachable).unwrap();
     paths.swap(0, at);
     client
-        .select_path(pb::SelectPathRequest {
-            session_id: id.clone(),
-            candidate_id: paths[0].0.clone(),
-        })
+        .select_path(session.select(&paths[0].0))
         .await
         .unwrap();
     let solved = client
-        .solve_ik(pb::SolveIkRequest {
-            session_id: id.clone(),
-            ..Default::default()
-        })
+        .solve_ik(session.solve_selection())
         .await
         .unwrap()
         .into_inner();
@@ -610,14 +535,8 @@ async fn a_solved_selection_previews_and_a_new_selection_drops_it() {
             assert!((a - b).abs() < 0.1, "joint jump {a} -> {b}");
         }
     }
-    let preview = |trajectory: &str| pb::PreviewRequest {
-        session_id: id.clone(),
-        source: Some(Source::TrajectoryId(trajectory.to_owned())),
-        samples: 10,
-        ..Default::default()
-    };
     let r = client
-        .preview(preview(&solved.trajectory_id))
+        .preview(session.preview_trajectory(&solved.trajectory_id, 10))
         .await
         .unwrap()
         .into_inner();
@@ -633,47 +552,33 @@ async fn a_solved_selection_previews_and_a_new_selection_drops_it() {
 
     // Selecting another candidate drops the solved trajectory.
     client
-        .select_path(pb::SelectPathRequest {
-            session_id: id.clone(),
-            candidate_id: paths[1].0.clone(),
-        })
+        .select_path(session.select(&paths[1].0))
         .await
         .unwrap();
     let e = client
-        .preview(preview(&solved.trajectory_id))
+        .preview(session.preview_trajectory(&solved.trajectory_id, 10))
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::NotFound, "{e:?}");
     assert_eq!(
-        session_state(&mut client, &id).await,
-        pb::SessionState::SessionSelected as i32
+        session.state(&mut client).await,
+        pb::SessionState::SessionSelected
     );
 
     // Another session that solved no trajectory does not know this one's id; once it solved
     // one, that id names its own trajectory.
     let (other, other_plan, _) = planned(&mut client).await;
     let e = client
-        .preview(pb::PreviewRequest {
-            session_id: other.clone(),
-            source: Some(Source::TrajectoryId(solved.trajectory_id.clone())),
-            samples: 10,
-            ..Default::default()
-        })
+        .preview(other.preview_trajectory(&solved.trajectory_id, 10))
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::NotFound, "{e:?}");
     client
-        .select_path(pb::SelectPathRequest {
-            session_id: other.clone(),
-            candidate_id: other_plan.candidates[0].candidate_id.clone(),
-        })
+        .select_path(other.select(&other_plan.candidates[0].candidate_id))
         .await
         .unwrap();
     let theirs = client
-        .solve_ik(pb::SolveIkRequest {
-            session_id: other.clone(),
-            ..Default::default()
-        })
+        .solve_ik(other.solve_selection())
         .await
         .unwrap()
         .into_inner();
@@ -682,12 +587,7 @@ async fn a_solved_selection_previews_and_a_new_selection_drops_it() {
         "per-session counters"
     );
     let preview = client
-        .preview(pb::PreviewRequest {
-            session_id: other.clone(),
-            source: Some(Source::TrajectoryId(theirs.trajectory_id.clone())),
-            samples: 10,
-            ..Default::default()
-        })
+        .preview(other.preview_trajectory(&theirs.trajectory_id, 10))
         .await
         .unwrap()
         .into_inner();
@@ -703,39 +603,33 @@ async fn a_solved_selection_previews_and_a_new_selection_drops_it() {
 async fn a_watched_selection_that_a_new_plan_clears_replays() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let id = create_session(&mut client, 9).await;
+    let session = TestSession::seeded(&mut client, 9).await;
     let mut watch = client
-        .watch_selection(pb::WatchSelectionRequest {
-            session_id: id.clone(),
-        })
+        .watch_selection(session.watch())
         .await
         .unwrap()
         .into_inner();
-    let select = |candidate_id: String| pb::SelectPathRequest {
-        session_id: id.clone(),
-        candidate_id,
-    };
-    let plan = plan_simple(&mut client, &id, 2).await;
+    let plan = plan_simple(&mut client, &session.id, 2).await;
     client
-        .select_path(select(plan.candidates[0].candidate_id.clone()))
+        .select_path(session.select(&plan.candidates[0].candidate_id))
         .await
         .unwrap();
     // Planned again (unary): the selection is cleared.
-    let again = plan_simple(&mut client, &id, 2).await;
+    let again = plan_simple(&mut client, &session.id, 2).await;
     client
-        .select_path(select(again.candidates[1].candidate_id.clone()))
+        .select_path(session.select(&again.candidates[1].candidate_id))
         .await
         .unwrap();
     // And streamed.
     let mut streamed = client
         .stream_candidates(pb::PlanCandidatesRequest {
-            session_id: id.clone(),
-            start: Some(support::pose(0.6, -0.2, 0.35)),
-            goal: Some(support::pose(0.6, 0.2, 0.35)),
             candidates: 2,
             iterations: 1500,
             seed: Some(2),
-            ..Default::default()
+            ..session.plan(
+                support::pose(0.6, -0.2, 0.35),
+                support::pose(0.6, 0.2, 0.35),
+            )
         })
         .await
         .unwrap()
@@ -751,13 +645,8 @@ async fn a_watched_selection_that_a_new_plan_clears_replays() {
         kinds,
         [Selected, Cleared, Selected, Cleared].map(|k| k as i32)
     );
-    client
-        .close_session(pb::CloseSessionRequest {
-            session_id: id.clone(),
-        })
-        .await
-        .unwrap();
-    let file = server.recording_of(&id);
+    client.close_session(session.close()).await.unwrap();
+    let file = server.recording_of(&session.id);
     let recorded = std::fs::read(&file).unwrap();
     // The race the console's test met: the watcher's CLEARED logged a moment before the request
     // record of the plan that caused it. Laid out here on purpose, and as recorded.

@@ -6,9 +6,9 @@ mod support;
 
 use std::time::Duration;
 
-use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
+use holoplan_proto::pb::holo_plan_client::HoloPlanClient;
 use holoplan_server::config::TlsIdentity;
-use support::TestServer;
+use support::{TestServer, TestSession};
 use tonic::transport::{Certificate, Channel, ClientTlsConfig};
 use tonic_health::pb::{
     HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
@@ -40,17 +40,15 @@ async fn tls_serves_a_trusting_client_and_refuses_plaintext() {
             .await
             .expect("a client trusting the certificate connects over TLS");
         let mut client = HoloPlanClient::new(channel.clone());
-        let id = support::create_session(&mut client, 11).await;
+        let session = TestSession::seeded(&mut client, 11).await;
         let info = client
-            .get_session(pb::GetSessionRequest {
-                session_id: id.clone(),
-            })
+            .get_session(session.get())
             .await
             .unwrap()
             .into_inner()
             .session
             .unwrap();
-        assert_eq!(info.session_id, id);
+        assert_eq!(info.session_id, session.id);
         assert_eq!(info.seed, 11);
         let health = HealthClient::new(channel)
             .check(HealthCheckRequest::default())
@@ -66,9 +64,7 @@ async fn tls_serves_a_trusting_client_and_refuses_plaintext() {
                 .connect()
                 .await?;
             HoloPlanClient::new(channel)
-                .get_session(pb::GetSessionRequest {
-                    session_id: id.clone(),
-                })
+                .get_session(session.get())
                 .await
                 .map_err(|s| Box::new(s) as Box<dyn std::error::Error>)?;
             Ok::<_, Box<dyn std::error::Error>>(())
@@ -93,9 +89,7 @@ async fn tls_serves_a_trusting_client_and_refuses_plaintext() {
         assert!(refused.is_err(), "an untrusted certificate was accepted");
 
         // The server kept serving its trusting client through both refusals.
-        let again = client
-            .get_session(pb::GetSessionRequest { session_id: id })
-            .await;
+        let again = client.get_session(session.get()).await;
         assert!(again.is_ok(), "{again:?}");
         server.shutdown().await;
     })

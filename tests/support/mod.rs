@@ -253,6 +253,17 @@ impl TestSession {
         }
     }
 
+    /// Calibrate on `point_pairs`, the server's defaults otherwise.
+    pub fn calibrate_points(
+        &self,
+        point_pairs: Vec<pb::CalibrationPointPair>,
+    ) -> pb::CalibrateRequest {
+        pb::CalibrateRequest {
+            point_pairs,
+            ..self.calibrate()
+        }
+    }
+
     /// PlanCandidates from `start` to `goal`, the server's defaults otherwise.
     pub fn plan(&self, start: pb::Pose, goal: pb::Pose) -> pb::PlanCandidatesRequest {
         pb::PlanCandidatesRequest {
@@ -277,6 +288,76 @@ impl TestSession {
             session_id: self.id.clone(),
             poses,
             ..Default::default()
+        }
+    }
+
+    /// SolveIK with no explicit poses, so the server solves the selected candidate's waypoints.
+    pub fn solve_selection(&self) -> pb::SolveIkRequest {
+        pb::SolveIkRequest {
+            session_id: self.id.clone(),
+            ..Default::default()
+        }
+    }
+
+    /// ReportHologramMotion of `frames`.
+    pub fn report_motion(&self, frames: Vec<pb::HologramFrame>) -> pb::ReportHologramMotionRequest {
+        pb::ReportHologramMotionRequest {
+            session_id: self.id.clone(),
+            frames,
+        }
+    }
+
+    /// Preview of `source` in `samples` samples (0: the server's default), in BASE.
+    pub fn preview(&self, source: pb::preview_request::Source, samples: u32) -> pb::PreviewRequest {
+        pb::PreviewRequest {
+            session_id: self.id.clone(),
+            source: Some(source),
+            samples,
+            ..Default::default()
+        }
+    }
+
+    /// [`Self::preview`] of the plan's candidate `candidate_id`.
+    pub fn preview_candidate(&self, candidate_id: &str, samples: u32) -> pb::PreviewRequest {
+        let source = pb::preview_request::Source::CandidateId(candidate_id.to_owned());
+        self.preview(source, samples)
+    }
+
+    /// [`Self::preview`] of the solved trajectory `trajectory_id`.
+    pub fn preview_trajectory(&self, trajectory_id: &str, samples: u32) -> pb::PreviewRequest {
+        let source = pb::preview_request::Source::TrajectoryId(trajectory_id.to_owned());
+        self.preview(source, samples)
+    }
+
+    /// GetRobotState with its poses in `frame`.
+    pub fn robot_state(&self, frame: pb::Frame) -> pb::GetRobotStateRequest {
+        pb::GetRobotStateRequest {
+            session_id: self.id.clone(),
+            output_frame: frame as i32,
+        }
+    }
+
+    /// WatchRobot with its poses in `frame`, at the server's default rate.
+    pub fn watch_robot(&self, frame: pb::Frame) -> pb::WatchRobotRequest {
+        pb::WatchRobotRequest {
+            session_id: self.id.clone(),
+            output_frame: frame as i32,
+            ..Default::default()
+        }
+    }
+
+    /// GetRobotModel of the session's arm.
+    pub fn robot_model(&self) -> pb::GetRobotModelRequest {
+        pb::GetRobotModelRequest {
+            session_id: self.id.clone(),
+        }
+    }
+
+    /// ReportAccuracy of `samples`.
+    pub fn accuracy(&self, samples: Vec<pb::AccuracySample>) -> pb::ReportAccuracyRequest {
+        pb::ReportAccuracyRequest {
+            session_id: self.id.clone(),
+            samples,
         }
     }
 
