@@ -12,7 +12,7 @@ use crate::error::ServiceError;
 
 /// Refuses with UNAUTHENTICATED unless `metadata` carries the configured operator token (when
 /// one is configured).
-pub fn require_operator(
+pub(crate) fn require_operator(
     expected: Option<&str>,
     metadata: &MetadataMap,
     rpc: &str,
@@ -22,7 +22,7 @@ pub fn require_operator(
 
 /// [`require_operator`] for a call that needs the token for `why` (a sentence naming the call:
 /// "UpdateScene changes the protection zones").
-pub fn require_operator_for(
+pub(crate) fn require_operator_for(
     expected: Option<&str>,
     metadata: &MetadataMap,
     rpc: &str,

@@ -131,7 +131,6 @@ pub(crate) async fn calibrate(
 
     session.calibration_version += 1;
     session.calibration = Some(SessionCalibration {
-        version: session.calibration_version,
         base_from_world: report.base_from_world,
     });
     // Poses already mapped through the old calibration are stale: back to the start of the flow.
@@ -206,7 +205,7 @@ pub(crate) fn report_accuracy(
         let pose_at = |name: &str, p: Option<&pb::Pose>| -> Result<Pose, ServiceError> {
             let path = path.field(name);
             let framed = convert::required_pose(&path, p)?;
-            frames.to_base(&path, &framed)
+            frames.pose_in_base(&path, &framed)
         };
         pairs.push(AccuracyPair {
             base_from_hologram_tool: pose_at("hologram_tool", sample.hologram_tool.as_ref())?,

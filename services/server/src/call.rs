@@ -41,7 +41,7 @@ use crate::{
 };
 
 /// A server-streaming response.
-pub type ResponseStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send + 'static>>;
+pub(crate) type ResponseStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send + 'static>>;
 
 /// A session locked for the length of a call.
 pub(crate) type SessionGuard = OwnedMutexGuard<Session>;
@@ -135,7 +135,7 @@ pub(crate) fn session_id(id: &str) -> Result<&str, ServiceError> {
 /// Counts a call on a locked session.
 fn counted(mut session: SessionGuard) -> (SessionGuard, u64) {
     let sequence = session.next_sequence();
-    session.last_used = tokio::time::Instant::now();
+    session.touch();
     (session, sequence)
 }
 

@@ -29,7 +29,7 @@ use crate::config::Config;
 /// The most server streams the console keeps open at once (WatchRobot, WatchSelection, and one
 /// of StreamCandidates or Execute). Browsers allow six HTTP/1.1 connections per origin; the page
 /// also caps its unary calls at two, so a Stop never waits for a connection.
-pub const MAX_CONSOLE_STREAMS: usize = 3;
+pub(crate) const MAX_CONSOLE_STREAMS: usize = 3;
 
 /// One embedded file.
 struct Asset {
@@ -90,13 +90,13 @@ const INFO: &str = "/console/info.json";
 
 /// Serves the console in front of `inner` (see the module's contract).
 #[derive(Debug, Clone)]
-pub struct ConsoleLayer {
+pub(crate) struct ConsoleLayer {
     info: Bytes,
 }
 
 impl ConsoleLayer {
     /// The console of a server configured by `config`.
-    pub fn new(config: &Config) -> Self {
+    pub(crate) fn new(config: &Config) -> Self {
         let info = serde_json::json!({
             "service": holoplan_proto::SERVICE_NAME,
             "version": env!("CARGO_PKG_VERSION"),
@@ -123,7 +123,7 @@ impl<S> tower::Layer<S> for ConsoleLayer {
 
 /// The service of [`ConsoleLayer`].
 #[derive(Debug, Clone)]
-pub struct Console<S> {
+pub(crate) struct Console<S> {
     inner: S,
     info: Bytes,
 }

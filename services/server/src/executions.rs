@@ -32,7 +32,7 @@ use tokio::{
 
 /// The registry of running executions.
 #[derive(Debug)]
-pub struct Executions {
+pub(crate) struct Executions {
     running: Mutex<BTreeMap<u64, Entry>>,
     next_id: AtomicU64,
     /// Bumped whenever an execution ends, so that waiters look again.
@@ -59,7 +59,7 @@ impl Default for Executions {
 
 /// One running execution; it ends when the last clone is dropped.
 #[derive(Debug, Clone)]
-pub struct RunningExecution {
+pub(crate) struct RunningExecution {
     inner: Arc<Registration>,
 }
 
@@ -86,7 +86,7 @@ impl Executions {
 
     /// Registers an execution of `session_id`, needing a heartbeat at least every
     /// `heartbeat_timeout` when that is given (counted from now).
-    pub fn begin(
+    pub(crate) fn begin(
         self: &Arc<Self>,
         session_id: &str,
         heartbeat_timeout: Option<Duration>,
@@ -109,7 +109,7 @@ impl Executions {
     }
 
     /// A heartbeat for `session_id`: refreshes its running executions; whether it had one.
-    pub fn beat(&self, session_id: &str) -> bool {
+    pub(crate) fn beat(&self, session_id: &str) -> bool {
         let now = Instant::now();
         let mut found = false;
         for entry in self
@@ -124,7 +124,7 @@ impl Executions {
     }
 
     /// The sessions with an execution running now, each once, in id order.
-    pub fn sessions(&self) -> Vec<String> {
+    pub(crate) fn sessions(&self) -> Vec<String> {
         let mut ids: Vec<String> = self
             .table()
             .values()
@@ -136,12 +136,12 @@ impl Executions {
     }
 
     /// Whether `session_id` has an execution running.
-    pub fn is_running(&self, session_id: &str) -> bool {
+    pub(crate) fn is_running(&self, session_id: &str) -> bool {
         self.table().values().any(|e| e.session_id == session_id)
     }
 
     /// Waits until `session_id` has no execution running.
-    pub async fn ended(&self, session_id: &str) {
+    pub(crate) async fn ended(&self, session_id: &str) {
         let mut ended = self.ended_tx.subscribe();
         while self.is_running(session_id) {
             if ended.changed().await.is_err() {
@@ -153,14 +153,14 @@ impl Executions {
 
 impl RunningExecution {
     /// When the arm must be stopped for want of a heartbeat; None when none is needed.
-    pub fn heartbeat_deadline(&self) -> Option<Instant> {
+    pub(crate) fn heartbeat_deadline(&self) -> Option<Instant> {
         let table = self.inner.registry.table();
         let entry = table.get(&self.inner.id)?;
         Some(entry.last_heartbeat + entry.heartbeat_timeout?)
     }
 
     /// The heartbeat timeout, when the execution needs heartbeats.
-    pub fn heartbeat_timeout(&self) -> Option<Duration> {
+    pub(crate) fn heartbeat_timeout(&self) -> Option<Duration> {
         self.inner
             .registry
             .table()

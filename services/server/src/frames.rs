@@ -25,7 +25,7 @@ use crate::error::ServiceError;
 
 /// The frames of one session at the time of a request.
 #[derive(Debug, Clone, Copy)]
-pub struct SessionFrames {
+pub(crate) struct SessionFrames {
     handedness: ClientHandedness,
     base_from_world: Option<Pose>,
     state: &'static str,
@@ -34,7 +34,7 @@ pub struct SessionFrames {
 impl SessionFrames {
     /// The frames of a session with `handedness` and calibration `base_from_world`, in the
     /// flow state named `state` (which a missing calibration's error names).
-    pub fn new(
+    pub(crate) fn new(
         handedness: ClientHandedness,
         base_from_world: Option<Pose>,
         state: &'static str,
@@ -47,12 +47,12 @@ impl SessionFrames {
     }
 
     /// A world-frame point in client coordinates, made right-handed (no calibration applied).
-    pub fn world_point_right_handed(&self, p: Point) -> Point {
+    pub(crate) fn world_point_right_handed(&self, p: Point) -> Point {
         self.handedness.point_to_right_handed(p)
     }
 
     /// A world-frame pose in client coordinates, made right-handed (no calibration applied).
-    pub fn world_pose_right_handed(&self, pose: &Pose) -> Pose {
+    pub(crate) fn world_pose_right_handed(&self, pose: &Pose) -> Pose {
         self.handedness.pose_to_right_handed(pose)
     }
 
@@ -68,7 +68,11 @@ impl SessionFrames {
     }
 
     /// `pose` (given at `path`) in the base frame.
-    pub fn to_base(&self, path: &FieldPath, pose: &FramedPose) -> Result<Pose, ServiceError> {
+    pub(crate) fn pose_in_base(
+        &self,
+        path: &FieldPath,
+        pose: &FramedPose,
+    ) -> Result<Pose, ServiceError> {
         match pose.frame {
             PoseFrame::Base => Ok(pose.pose),
             PoseFrame::World => {
@@ -79,7 +83,7 @@ impl SessionFrames {
     }
 
     /// A point (given at `path`, in `frame`) in the base frame.
-    pub fn point_to_base(
+    pub(crate) fn point_to_base(
         &self,
         path: &FieldPath,
         frame: PoseFrame,
@@ -95,7 +99,7 @@ impl SessionFrames {
     }
 
     /// The output frame a request's `output_frame` field (at `path`) asks for.
-    pub fn output(&self, path: &FieldPath, value: i32) -> Result<OutputFrame, ServiceError> {
+    pub(crate) fn output(&self, path: &FieldPath, value: i32) -> Result<OutputFrame, ServiceError> {
         match convert::frame(path, value)? {
             PoseFrame::Base => Ok(OutputFrame::BASE),
             PoseFrame::World => {
@@ -114,7 +118,7 @@ impl SessionFrames {
 /// The frame an answer's poses are given in: BASE, or the client's WORLD (the inverse of the
 /// entry mapping). Copied into streams, so a stream keeps the calibration it opened with.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct OutputFrame {
+pub(crate) struct OutputFrame {
     world: Option<WorldOutput>,
 }
 
@@ -126,11 +130,11 @@ struct WorldOutput {
 
 impl OutputFrame {
     /// Poses stay in the base frame.
-    pub const BASE: Self = Self { world: None };
+    pub(crate) const BASE: Self = Self { world: None };
 
     /// The output frame of a call with a session's `frames`, if any, for the request's
     /// `output_frame` (at `path`): WORLD needs a calibrated session.
-    pub fn of_call(
+    pub(crate) fn of_call(
         frames: Option<SessionFrames>,
         path: &FieldPath,
         value: i32,
@@ -147,7 +151,7 @@ impl OutputFrame {
     }
 
     /// The wire frame these poses say.
-    pub fn wire_frame(&self) -> pb::Frame {
+    pub(crate) fn wire_frame(&self) -> pb::Frame {
         match self.world {
             None => pb::Frame::Base,
             Some(_) => pb::Frame::World,
@@ -155,7 +159,7 @@ impl OutputFrame {
     }
 
     /// `base_from_x` in this frame, in the client's coordinates.
-    pub fn pose(&self, base_from_x: &Pose) -> Pose {
+    pub(crate) fn pose(&self, base_from_x: &Pose) -> Pose {
         match &self.world {
             None => *base_from_x,
             Some(w) => w
@@ -165,7 +169,7 @@ impl OutputFrame {
     }
 
     /// `base_from_x` on the wire in this frame (orientation with w >= 0, saying its frame).
-    pub fn pose_to_wire(&self, base_from_x: &Pose) -> pb::Pose {
+    pub(crate) fn pose_to_wire(&self, base_from_x: &Pose) -> pb::Pose {
         convert::pose_to_wire(&self.pose(base_from_x), self.wire_frame())
     }
 }
@@ -228,7 +232,7 @@ mod tests {
             assert_eq!(wire.frame, pb::Frame::World as i32);
             // Back in through the wire, as a client would send it.
             let framed = convert::pose(&FieldPath::root(), &wire).unwrap();
-            let back = f.to_base(&FieldPath::root(), &framed).unwrap();
+            let back = f.pose_in_base(&FieldPath::root(), &framed).unwrap();
             let dt = (back.translation.vector - base.translation.vector).norm();
             assert!(dt < 1e-12, "{handedness:?}: {dt} m");
             let dr = back.rotation.angle_to(&base.rotation);

@@ -25,7 +25,7 @@ use holoplan_proto::{
 use crate::{
     call::Call,
     error::ServiceError,
-    limits::{MAX_MOTION_DURATION_S, MAX_STORED_TRAJECTORIES},
+    limits::MAX_MOTION_DURATION_S,
     robot_rpc::checks,
     session::{FlowState, Session, StoredTrajectory},
     state::ServerState,
@@ -182,7 +182,7 @@ async fn prepare(
             let framed = convert::required_pose(&pose_path, p.pose.as_ref())?;
             poses.push(TimedPose {
                 time_s,
-                base_from_tool: frames.to_base(&pose_path, &framed)?,
+                base_from_tool: frames.pose_in_base(&pose_path, &framed)?,
             });
         }
         (poses, None)
@@ -482,16 +482,7 @@ pub(crate) async fn solve_ik(
     }
     let valid = validation_errors.is_empty();
     let trajectory_id = if r.unreachable.is_empty() {
-        session.trajectories_made += 1;
-        let id = session.scoped_id("traj", session.trajectories_made);
-        // Bounded: the oldest of the last MAX_STORED_TRAJECTORIES + 1 goes (ids are counters).
-        if let Some(oldest) = session
-            .trajectories_made
-            .checked_sub(MAX_STORED_TRAJECTORIES)
-        {
-            let dropped = session.scoped_id("traj", oldest);
-            session.trajectories.remove(&dropped);
-        }
+        let id = session.next_trajectory_id();
         session.trajectories.insert(
             id.clone(),
             StoredTrajectory {

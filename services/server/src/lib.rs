@@ -18,34 +18,34 @@
 //! - [`recording`] / [`replay`]: session recordings and their bit-for-bit replay.
 #![forbid(unsafe_code)]
 
-pub mod auth;
+mod auth;
 mod blocking;
 mod calibration_rpc;
 mod call;
 pub mod config;
-pub mod console;
-pub mod error;
-pub mod executions;
-pub mod frames;
+mod console;
+mod error;
+mod executions;
+mod frames;
 mod kinematics_rpc;
 pub mod limits;
 mod model_rpc;
 mod planning_rpc;
 mod preview_rpc;
-pub mod recording;
+mod recording;
 pub mod replay;
 mod robot_rpc;
-pub mod robot_tape;
-pub mod selection;
-pub mod selection_rpc;
-pub mod service;
-pub mod session;
+mod robot_tape;
+mod selection;
+mod selection_rpc;
+mod service;
+mod session;
 mod sessions_rpc;
 pub mod stack;
 pub mod state;
-pub mod stored;
-pub mod streams;
-pub mod transport;
+mod stored;
+mod streams;
+mod transport;
 mod wire;
 
 use std::{future::Future, sync::Arc};

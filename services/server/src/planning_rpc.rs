@@ -241,12 +241,12 @@ fn prepare_plan(
     let frames = session.frames();
     let output = frames.output(&root.field("output_frame"), request.output_frame)?;
     let start_path = root.field("start");
-    let start = frames.to_base(
+    let start = frames.pose_in_base(
         &start_path,
         &convert::required_pose(&start_path, request.start.as_ref())?,
     )?;
     let goal_path = root.field("goal");
-    let goal = frames.to_base(
+    let goal = frames.pose_in_base(
         &goal_path,
         &convert::required_pose(&goal_path, request.goal.as_ref())?,
     )?;
@@ -257,7 +257,7 @@ fn prepare_plan(
         .enumerate()
         .map(|(i, v)| {
             let p = root.field("vias").index(i);
-            frames.to_base(&p, &convert::pose(&p, v)?)
+            frames.pose_in_base(&p, &convert::pose(&p, v)?)
         })
         .collect::<Result<Vec<Pose>, ServiceError>>()?;
 
@@ -468,7 +468,7 @@ fn prepare_plan(
     request.step_m = plan.step_m;
     request.goal_bias = Some(plan.goal_bias);
     request.max_tool_speed_m_s = plan.tuning.tool_limits.max_speed_m_s;
-    session.plans_made += 1;
+    let plan_id = session.next_plan_id();
     Ok(PreparedPlan {
         request: plan,
         model: session.spec.model.clone(),
@@ -476,7 +476,7 @@ fn prepare_plan(
         threads: state.config.planning_threads,
         calibration_version: session.calibration_version,
         scene_version: session.scene_version,
-        plan_id: session.scoped_id("plan", session.plans_made),
+        plan_id,
         include_joints: request.include_joints,
         time_budget,
         output,
@@ -540,7 +540,7 @@ async fn run_plan(
     let model = prepared.model.clone();
     let request = prepared.request.clone();
     let threads = prepared.threads;
-    let limits = prepared.limits.clone();
+    let limits = prepared.limits;
     crate::blocking::cpu("planning", move || {
         candidates::plan_candidates_streaming(
             &model,
@@ -606,8 +606,6 @@ fn store_plan(
     session.invalidate_and_notify(FlowState::Created, "a new plan");
     session.plan = Some(StoredPlan {
         id: plan_id.clone(),
-        calibration_version: prepared.calibration_version,
-        scene_version: prepared.scene_version,
         candidates: stored,
     });
     session.state = FlowState::Planned;

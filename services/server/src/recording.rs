@@ -29,13 +29,13 @@ use crate::{
     error::ServiceError,
 };
 
-pub mod foxglove;
+pub(crate) mod foxglove;
 
 /// The recording format version written into the metadata.
-pub const FORMAT_VERSION: u32 = holoplan_recorder::FORMAT_VERSION;
+pub(crate) const FORMAT_VERSION: u32 = holoplan_recorder::FORMAT_VERSION;
 
 /// A session's recording.
-pub struct SessionRecording {
+pub(crate) struct SessionRecording {
     handle: RecorderHandle,
     recorder: Arc<Mutex<Option<Recorder>>>,
     path: PathBuf,
@@ -72,18 +72,18 @@ impl fmt::Debug for SessionRecording {
 }
 
 /// The recorder's identification of this server build.
-pub fn server_version() -> String {
+pub(crate) fn server_version() -> String {
     format!("holoplan {}", env!("CARGO_PKG_VERSION"))
 }
 
 /// The git commit this server was built from (`unknown` outside a checkout).
-pub fn git_commit() -> &'static str {
+pub(crate) fn git_commit() -> &'static str {
     env!("HOLOPLAN_GIT_COMMIT")
 }
 
 impl SessionRecording {
     /// Starts recording session `session_id` into the configured sessions directory.
-    pub fn start(
+    pub(crate) fn start(
         config: &Config,
         session_id: &str,
         session_seed: u64,
@@ -145,13 +145,8 @@ impl SessionRecording {
         })
     }
 
-    /// The file being written.
-    pub fn path(&self) -> &PathBuf {
-        &self.path
-    }
-
     /// A handle that streams can keep after the session lock is released.
-    pub fn call(&self, call: u64, rpc: &'static str) -> CallRecorder {
+    pub(crate) fn call(&self, call: u64, rpc: &'static str) -> CallRecorder {
         CallRecorder {
             handle: self.handle.clone(),
             clock: self.clock,
@@ -172,7 +167,7 @@ impl SessionRecording {
     /// Records the Foxglove picture of the session's planning state on `/foxglove/scene`: the
     /// scene, the plan's candidate paths and the selected one (see [`foxglove::scene_update`]).
     /// Call it after UpdateScene, PlanCandidates and SelectPath.
-    pub fn foxglove_scene(
+    pub(crate) fn foxglove_scene(
         &self,
         scene: &holoplan_planner::scene::Scene,
         candidates: &[crate::stored::StoredCandidate],
@@ -187,7 +182,7 @@ impl SessionRecording {
     }
 
     /// Records a calibration as the transform `world -> base_link` on `/foxglove/tf`.
-    pub fn foxglove_calibration(&self, base_from_world: &holoplan_planner::math::Pose) {
+    pub(crate) fn foxglove_calibration(&self, base_from_world: &holoplan_planner::math::Pose) {
         let t = self.now_ns();
         let transform = foxglove::calibration_transform(t, base_from_world);
         if let Err(e) = self.handle.record_foxglove_tf(t, transform) {
@@ -199,7 +194,7 @@ impl SessionRecording {
     /// Records the tool's motion along a solved trajectory on `/foxglove/tf`: one transform
     /// `base_link -> tool_frame` per point (FK of its joints), stamped now plus its time from
     /// start, so Foxglove plays the planned motion.
-    pub fn foxglove_tool_path(
+    pub(crate) fn foxglove_tool_path(
         &self,
         model: &holoplan_planner::model::RobotModel,
         trajectory: &pb::JointTrajectory,
@@ -220,17 +215,17 @@ impl SessionRecording {
     }
 
     /// A fault of the recording (queue full, disk full), if any.
-    pub fn fault(&self) -> Option<String> {
+    pub(crate) fn fault(&self) -> Option<String> {
         self.handle.fault().map(|f| f.to_string())
     }
 
     /// Finishes the file (idempotent).
-    pub fn finish(&self) -> Result<(), ServiceError> {
+    pub(crate) fn finish(&self) -> Result<(), ServiceError> {
         self.finish_handle().finish()
     }
 
     /// Something that finishes the file after the session is released.
-    pub fn finish_handle(&self) -> RecordingFinisher {
+    pub(crate) fn finish_handle(&self) -> RecordingFinisher {
         RecordingFinisher {
             recorder: self.recorder.clone(),
             path: self.path.clone(),
@@ -248,7 +243,7 @@ impl Drop for SessionRecording {
 
 /// Finishes a session's recording file.
 #[derive(Clone)]
-pub struct RecordingFinisher {
+pub(crate) struct RecordingFinisher {
     recorder: Arc<Mutex<Option<Recorder>>>,
     path: PathBuf,
 }
@@ -264,7 +259,7 @@ impl fmt::Debug for RecordingFinisher {
 impl RecordingFinisher {
     /// Finishes the file (idempotent): every queued record is written, then the summary, and
     /// the file is synced to disk.
-    pub fn finish(&self) -> Result<(), ServiceError> {
+    pub(crate) fn finish(&self) -> Result<(), ServiceError> {
         let recorder = self
             .recorder
             .lock()
@@ -288,7 +283,7 @@ impl RecordingFinisher {
 
 /// Records one call: its request, its responses, its status.
 #[derive(Debug, Clone)]
-pub struct CallRecorder {
+pub(crate) struct CallRecorder {
     handle: RecorderHandle,
     clock: RecordClock,
     logical_ns: Arc<AtomicU64>,
@@ -300,7 +295,7 @@ pub struct CallRecorder {
 impl CallRecorder {
     /// A fault of the recording this call writes to (queue full, disk full, finished), if any:
     /// records of this call may be lost from then on.
-    pub fn fault(&self) -> Option<String> {
+    pub(crate) fn fault(&self) -> Option<String> {
         self.handle.fault().map(|f| f.to_string())
     }
 
@@ -321,7 +316,7 @@ impl CallRecorder {
     }
 
     /// Records the effective request.
-    pub fn request(&self, request: &impl Message) {
+    pub(crate) fn request(&self, request: &impl Message) {
         let t = self.now_ns();
         self.report(self.handle.record_call_request(
             t,
@@ -332,7 +327,7 @@ impl CallRecorder {
     }
 
     /// Records one response.
-    pub fn response(&self, response: &impl Message) {
+    pub(crate) fn response(&self, response: &impl Message) {
         let t = self.now_ns();
         self.report(self.handle.record_call_response(
             t,
@@ -343,7 +338,7 @@ impl CallRecorder {
     }
 
     /// Records the final status (OK when `status` is None).
-    pub fn status(&self, status: Option<&Status>) {
+    pub(crate) fn status(&self, status: Option<&Status>) {
         let record = status_record(status);
         let t = self.now_ns();
         self.report(
@@ -353,7 +348,7 @@ impl CallRecorder {
     }
 
     /// Records one driver call made for this call (see [`crate::robot_tape`]).
-    pub fn robot_feedback(&self, mut feedback: pb::RobotFeedback) {
+    pub(crate) fn robot_feedback(&self, mut feedback: pb::RobotFeedback) {
         feedback.call = self.call;
         let t = self.now_ns();
         self.report(

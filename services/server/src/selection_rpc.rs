@@ -13,10 +13,6 @@
 //! - WatchSelection streams the events broadcast after it subscribed, until the session closes.
 //!   A watcher too slow to keep up misses the oldest events (the stream goes on).
 
-pub use crate::selection::{
-    FRAME_INTERVAL_TOLERANCE_S, MAX_FRAME_RATE_HZ, MIN_FRAME_INTERVAL_S, SELECTION_EVENT_BUFFER,
-};
-
 use holoplan_proto::pb;
 use tokio_stream::{Stream, StreamExt, wrappers::BroadcastStream};
 
@@ -40,7 +36,7 @@ const SELECTABLE: [FlowState; 5] = [
 impl Session {
     /// [`Session::invalidate_from`], and a CLEARED event (saying `reason`) when that dropped the
     /// selection. Calibrate, UpdateScene and PlanCandidates call this.
-    pub fn invalidate_and_notify(&mut self, state: FlowState, reason: &str) {
+    pub(crate) fn invalidate_and_notify(&mut self, state: FlowState, reason: &str) {
         let before = self.selection.clone();
         self.invalidate_from(state);
         if let (Some(old), None) = (before, &self.selection) {
@@ -277,8 +273,6 @@ pub(crate) mod tests {
     pub(crate) fn plan_with(n: usize) -> StoredPlan {
         StoredPlan {
             id: "plan-1".into(),
-            calibration_version: 0,
-            scene_version: 0,
             candidates: (0..n)
                 .map(|i| StoredCandidate {
                     id: format!("plan-1.c{i}"),
@@ -317,7 +311,7 @@ pub(crate) mod tests {
         );
         session.state = state;
         session.plan = plan;
-        session.plans_made = 1;
+        session.next_plan_id();
         session
     }
 

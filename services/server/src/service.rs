@@ -13,7 +13,7 @@ use tonic::{Request, Response, Status};
 /// The longest CloseSession waits for the session's streams to end before it closes anyway.
 const STREAMS_END_WAIT: Duration = Duration::from_secs(2);
 
-pub use crate::call::ResponseStream;
+pub(crate) use crate::call::ResponseStream;
 use crate::{
     calibration_rpc,
     call::{self, Call},

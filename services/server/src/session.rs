@@ -13,12 +13,15 @@ use std::{collections::BTreeMap, sync::Arc};
 use holoplan_planner::{model::RobotModel, seeds};
 use tokio::{sync::Mutex, time::Instant};
 
-pub use crate::stored::{StoredCandidate, StoredPlan, StoredTrajectory};
-use crate::{error::ServiceError, limits::Limits};
+pub(crate) use crate::stored::{StoredCandidate, StoredPlan, StoredTrajectory};
+use crate::{
+    error::ServiceError,
+    limits::{Limits, MAX_STORED_TRAJECTORIES},
+};
 
 /// Where a session is in its flow (ARCHITECTURE.md, "Session flow").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-pub enum FlowState {
+pub(crate) enum FlowState {
     /// Nothing planned yet.
     Created,
     /// Candidates planned, none selected.
@@ -37,7 +40,7 @@ pub enum FlowState {
 
 impl FlowState {
     /// The wire name (`SESSION_PLANNED`), used in FAILED_PRECONDITION messages.
-    pub fn wire_name(self) -> &'static str {
+    pub(crate) fn wire_name(self) -> &'static str {
         match self {
             Self::Created => "SESSION_CREATED",
             Self::Planned => "SESSION_PLANNED",
@@ -50,20 +53,19 @@ impl FlowState {
     }
 }
 
-pub use holoplan_planner::handedness::Handedness as ClientHandedness;
+pub(crate) use holoplan_planner::handedness::Handedness as ClientHandedness;
 
-/// A session's calibration: the fitted transform and its version.
+/// A session's calibration: the fitted transform (its version is the session's
+/// `calibration_version`).
 #[derive(Debug, Clone)]
-pub struct SessionCalibration {
-    /// 1, 2, ... (0 is "none" on the wire).
-    pub version: u32,
+pub(crate) struct SessionCalibration {
     /// The world frame's pose in the base frame.
     pub base_from_world: holoplan_planner::math::Pose,
 }
 
 /// What CreateSession asked for, validated.
 #[derive(Debug, Clone)]
-pub struct SessionSpec {
+pub(crate) struct SessionSpec {
     /// Operator's label.
     pub label: String,
     /// Session seed (already drawn if the client gave none).
@@ -78,7 +80,7 @@ pub struct SessionSpec {
 
 /// One open session.
 #[derive(Debug)]
-pub struct Session {
+pub(crate) struct Session {
     /// The session id.
     pub id: String,
     /// What it was created with.
@@ -86,7 +88,7 @@ pub struct Session {
     /// Where it is in its flow.
     pub state: FlowState,
     /// Requests seen so far; the next request gets `request_count + 1`.
-    pub request_count: u64,
+    request_count: u64,
     /// Current calibration version (0 = none).
     pub calibration_version: u32,
     /// The current calibration, if any.
@@ -98,24 +100,24 @@ pub struct Session {
     /// The current plan, if any.
     pub plan: Option<StoredPlan>,
     /// Plans made so far (for plan ids).
-    pub plans_made: u32,
+    plans_made: u32,
     /// The current selection, if any.
     pub selection: Option<holoplan_proto::pb::Selection>,
     /// Trajectories solved in this session, by id.
     pub trajectories: BTreeMap<String, StoredTrajectory>,
     /// Trajectories solved so far (for trajectory ids).
-    pub trajectories_made: u32,
+    trajectories_made: u32,
     /// The session's recording, if recording is on.
     pub recording: Option<crate::recording::SessionRecording>,
     /// When the session was last used (for idle expiry; never recorded).
-    pub last_used: Instant,
+    last_used: Instant,
     /// Hologram-motion state and selection-event broadcaster (SelectPath, WatchSelection).
     pub selection_tracker: crate::selection::SelectionTracker,
 }
 
 impl Session {
     /// A new session `id`: nothing planned, no calibration, the default scene.
-    pub fn new(id: String, spec: SessionSpec) -> Self {
+    pub(crate) fn new(id: String, spec: SessionSpec) -> Self {
         Self {
             id,
             spec,
@@ -137,7 +139,7 @@ impl Session {
     }
 
     /// The session's frames now: its handedness and calibration, for mapping poses in and out.
-    pub fn frames(&self) -> crate::frames::SessionFrames {
+    pub(crate) fn frames(&self) -> crate::frames::SessionFrames {
         crate::frames::SessionFrames::new(
             self.spec.handedness,
             self.calibration.as_ref().map(|c| c.base_from_world),
@@ -146,26 +148,54 @@ impl Session {
     }
 
     /// Counts a request and returns its sequence number in the session (1-based).
-    pub fn next_sequence(&mut self) -> u64 {
+    pub(crate) fn next_sequence(&mut self) -> u64 {
         self.request_count += 1;
         self.request_count
     }
 
     /// The seed of a request: the one it carries, or derived from the session seed and the
     /// request's sequence number.
-    pub fn request_seed(&self, given: Option<u64>, sequence: u64) -> u64 {
+    pub(crate) fn request_seed(&self, given: Option<u64>, sequence: u64) -> u64 {
         given.unwrap_or_else(|| seeds::derive_request_seed(self.spec.seed, sequence))
     }
 
+    /// Requests seen so far.
+    pub(crate) fn request_count(&self) -> u64 {
+        self.request_count
+    }
+
+    /// Marks the session used now (the idle reaper spares it).
+    pub(crate) fn touch(&mut self) {
+        self.last_used = Instant::now();
+    }
+
+    /// The id of the session's next plan (`plan-<n>`), counted.
+    pub(crate) fn next_plan_id(&mut self) -> String {
+        self.plans_made += 1;
+        self.scoped_id("plan", self.plans_made)
+    }
+
+    /// The id of the session's next stored trajectory (`traj-<n>`), counted; the oldest stored
+    /// trajectory past [`MAX_STORED_TRAJECTORIES`] is dropped (its id then answers NOT_FOUND),
+    /// so the store stays bounded.
+    pub(crate) fn next_trajectory_id(&mut self) -> String {
+        self.trajectories_made += 1;
+        if let Some(oldest) = self.trajectories_made.checked_sub(MAX_STORED_TRAJECTORIES) {
+            let dropped = self.scoped_id("traj", oldest);
+            self.trajectories.remove(&dropped);
+        }
+        self.scoped_id("traj", self.trajectories_made)
+    }
+
     /// The `n`-th id of `kind` in this session: `<kind>-<n>`.
-    pub fn scoped_id(&self, kind: &str, n: u32) -> String {
+    pub(crate) fn scoped_id(&self, kind: &str, n: u32) -> String {
         format!("{kind}-{n}")
     }
 
     /// Invalidates every stage after `state`: a new plan, scene or calibration makes the later
     /// stages stale (the plan, the selection and the trajectories go with them). Never moves a
     /// session forward.
-    pub fn invalidate_from(&mut self, state: FlowState) {
+    pub(crate) fn invalidate_from(&mut self, state: FlowState) {
         if state < FlowState::Planned {
             self.plan = None;
         }
@@ -181,14 +211,14 @@ impl Session {
     }
 
     /// The current plan, or FAILED_PRECONDITION naming the state.
-    pub fn current_plan(&self, what: &str) -> Result<&StoredPlan, ServiceError> {
+    pub(crate) fn current_plan(&self, what: &str) -> Result<&StoredPlan, ServiceError> {
         self.plan.as_ref().ok_or_else(|| {
             ServiceError::precondition(what, self.state.wire_name(), "plan first (PlanCandidates)")
         })
     }
 
     /// Refuses unless the session is in one of `allowed`, naming the current state and `needed`.
-    pub fn require_state(
+    pub(crate) fn require_state(
         &self,
         what: &str,
         allowed: &[FlowState],
@@ -206,23 +236,21 @@ impl Session {
     }
 }
 
-pub use crate::wire::scene::{
-    DEFAULT_BOUNDS_HIGH_M, DEFAULT_BOUNDS_LOW_M, DEFAULT_MARGIN_M, default_scene,
-};
+pub(crate) use crate::wire::scene::default_scene;
 
 /// A shared handle on one session; requests on a session are serialised by its lock.
-pub type SessionHandle = Arc<Mutex<Session>>;
+pub(crate) type SessionHandle = Arc<Mutex<Session>>;
 
 /// The open sessions.
 #[derive(Debug)]
-pub struct Sessions {
+pub(crate) struct Sessions {
     open: std::sync::Mutex<BTreeMap<String, SessionHandle>>,
     limits: Limits,
 }
 
 impl Sessions {
     /// An empty table.
-    pub fn new(limits: Limits) -> Self {
+    pub(crate) fn new(limits: Limits) -> Self {
         Self {
             open: std::sync::Mutex::new(BTreeMap::new()),
             limits,
@@ -236,7 +264,11 @@ impl Sessions {
     }
 
     /// Opens a session with `id`, refusing past the session limit.
-    pub fn open(&self, id: String, spec: SessionSpec) -> Result<SessionHandle, ServiceError> {
+    pub(crate) fn open(
+        &self,
+        id: String,
+        spec: SessionSpec,
+    ) -> Result<SessionHandle, ServiceError> {
         let mut open = self.table();
         if open.len() >= self.limits.max_sessions {
             return Err(ServiceError::ResourceExhausted {
@@ -255,7 +287,7 @@ impl Sessions {
     }
 
     /// The session `id`, or NOT_FOUND.
-    pub fn get(&self, id: &str) -> Result<SessionHandle, ServiceError> {
+    pub(crate) fn get(&self, id: &str) -> Result<SessionHandle, ServiceError> {
         self.table()
             .get(id)
             .cloned()
@@ -263,35 +295,25 @@ impl Sessions {
     }
 
     /// Removes the session `id`, or NOT_FOUND.
-    pub fn remove(&self, id: &str) -> Result<SessionHandle, ServiceError> {
+    pub(crate) fn remove(&self, id: &str) -> Result<SessionHandle, ServiceError> {
         self.table()
             .remove(id)
             .ok_or_else(|| ServiceError::not_found("session", id))
     }
 
-    /// Number of open sessions.
-    pub fn len(&self) -> usize {
-        self.table().len()
-    }
-
-    /// Whether no session is open.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
     /// The ids of the open sessions, in order.
-    pub fn ids(&self) -> Vec<String> {
+    pub(crate) fn ids(&self) -> Vec<String> {
         self.table().keys().cloned().collect()
     }
 
     /// Removes and returns every open session (shutdown).
-    pub fn take_all(&self) -> Vec<SessionHandle> {
+    pub(crate) fn take_all(&self) -> Vec<SessionHandle> {
         std::mem::take(&mut *self.table()).into_values().collect()
     }
 
     /// Removes and returns the sessions unused since before `cutoff`. A session busy with a
     /// request (its lock held) or executing is in use, so it is kept.
-    pub fn take_idle(&self, cutoff: Instant) -> Vec<SessionHandle> {
+    pub(crate) fn take_idle(&self, cutoff: Instant) -> Vec<SessionHandle> {
         let mut open = self.table();
         let idle: Vec<String> = open
             .iter()
@@ -307,7 +329,7 @@ impl Sessions {
 }
 
 /// A fresh random session id (128 bits from OS entropy, hex).
-pub fn random_session_id() -> Result<String, ServiceError> {
+pub(crate) fn random_session_id() -> Result<String, ServiceError> {
     let mut bytes = [0u8; 16];
     getrandom::fill(&mut bytes)
         .map_err(|e| ServiceError::Internal(format!("OS entropy unavailable: {e}")))?;
@@ -315,7 +337,7 @@ pub fn random_session_id() -> Result<String, ServiceError> {
 }
 
 /// A fresh session seed from OS entropy.
-pub fn random_seed() -> Result<u64, ServiceError> {
+pub(crate) fn random_seed() -> Result<u64, ServiceError> {
     let mut bytes = [0u8; 8];
     getrandom::fill(&mut bytes)
         .map_err(|e| ServiceError::Internal(format!("OS entropy unavailable: {e}")))?;
@@ -377,7 +399,7 @@ mod tests {
         assert_eq!(taken.len(), 1, "only the unlocked idle session goes");
         drop(held);
         assert_eq!(sessions.take_idle(Instant::now()).len(), 1);
-        assert!(sessions.is_empty());
+        assert!(sessions.ids().is_empty());
     }
 
     #[test]

@@ -144,7 +144,7 @@ pub(crate) fn session_info(session: &Session) -> pb::SessionInfo {
         state: wire_state(session.state) as i32,
         calibration_version: session.calibration_version,
         scene_version: session.scene_version,
-        request_count: session.request_count,
+        request_count: session.request_count(),
         motion_threshold_m: session.spec.motion_threshold_m,
         recording: Some(recording_info(session)),
     }

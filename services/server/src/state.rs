@@ -18,22 +18,22 @@ pub struct ServerState {
     /// The validated configuration.
     pub config: Config,
     /// The open sessions.
-    pub sessions: Sessions,
+    pub(crate) sessions: Sessions,
     /// The robot (one per server: every session drives the same arm).
-    pub robot: Arc<dyn RobotDriver>,
+    pub(crate) robot: Arc<dyn RobotDriver>,
     /// Turns true when the server shuts down, so server streams (which would otherwise keep
     /// graceful shutdown waiting forever) end.
-    pub stopping: tokio::sync::watch::Sender<bool>,
+    pub(crate) stopping: tokio::sync::watch::Sender<bool>,
     /// Bumped by every Stop and EmergencyStop, so that an execution of several motions (an
     /// approach, a program) sees a stop that arrived between two of them.
-    pub stop_epoch: AtomicU64,
+    pub(crate) stop_epoch: AtomicU64,
     /// The executions running on the arm, reachable without a session lock.
-    pub executions: Arc<crate::executions::Executions>,
+    pub(crate) executions: Arc<crate::executions::Executions>,
     /// In a replay, the recorded robot, whose tape also holds the decisions executions made on
     /// the recorded server's clock (made again from there, not judged on the replay's clock).
     pub(crate) replay_tape: Option<Arc<crate::robot_tape::RecordedRobot>>,
     /// The open server streams, capped per session and per connection.
-    pub streams: Arc<crate::streams::OpenStreams>,
+    pub(crate) streams: Arc<crate::streams::OpenStreams>,
 }
 
 impl std::fmt::Debug for ServerState {

@@ -8,7 +8,7 @@ use holoplan_proto::pb;
 
 /// A candidate of the session's current plan.
 #[derive(Debug, Clone)]
-pub struct StoredCandidate {
+pub(crate) struct StoredCandidate {
     /// Its id (`<plan id>.c<index>`).
     pub id: String,
     /// What the client was sent.
@@ -42,13 +42,9 @@ impl StoredCandidate {
 
 /// The session's current plan.
 #[derive(Debug, Clone)]
-pub struct StoredPlan {
+pub(crate) struct StoredPlan {
     /// Its id (`plan-<n>`).
     pub id: String,
-    /// The calibration version it was planned under.
-    pub calibration_version: u32,
-    /// The scene version it was planned in.
-    pub scene_version: u32,
     /// The candidates, in index order.
     pub candidates: Vec<StoredCandidate>,
 }
@@ -56,7 +52,7 @@ pub struct StoredPlan {
 impl StoredPlan {
     /// The candidate `id`, or NOT_FOUND (another session's or an older plan's ids are unknown
     /// here).
-    pub fn candidate(&self, id: &str) -> Result<&StoredCandidate, ServiceError> {
+    pub(crate) fn candidate(&self, id: &str) -> Result<&StoredCandidate, ServiceError> {
         self.candidates
             .iter()
             .find(|c| c.id == id)
@@ -66,7 +62,7 @@ impl StoredPlan {
 
 /// A joint trajectory solved by SolveIK.
 #[derive(Debug, Clone)]
-pub struct StoredTrajectory {
+pub(crate) struct StoredTrajectory {
     /// Its id (`traj-<n>`, [`crate::session::Session::scoped_id`]).
     pub id: String,
     /// The plan and candidate it was solved from (None for explicit poses).

@@ -24,10 +24,10 @@ use tokio::sync::watch;
 use crate::error::ServiceError;
 
 /// The most open streams of one streaming RPC per session, and per connection.
-pub const MAX_STREAMS_PER_SCOPE: usize = 8;
+pub(crate) const MAX_STREAMS_PER_SCOPE: usize = 8;
 
 /// The streaming RPCs.
-pub const STREAMING_RPCS: [&str; 4] = [
+pub(crate) const STREAMING_RPCS: [&str; 4] = [
     "StreamCandidates",
     "WatchSelection",
     "Execute",
@@ -42,7 +42,7 @@ enum Scope {
 
 /// The registry of open streams.
 #[derive(Debug, Default)]
-pub struct OpenStreams {
+pub(crate) struct OpenStreams {
     inner: Mutex<Inner>,
 }
 
@@ -55,7 +55,7 @@ struct Inner {
 
 /// One admitted stream's places; released when dropped.
 #[derive(Debug)]
-pub struct StreamPermit {
+pub(crate) struct StreamPermit {
     registry: Arc<OpenStreams>,
     keys: Vec<(Scope, &'static str)>,
     session_closed: Option<watch::Receiver<bool>>,
@@ -68,7 +68,7 @@ impl OpenStreams {
     }
 
     /// Admits a stream of `rpc` for `session` and `peer` (either may be unknown).
-    pub fn open(
+    pub(crate) fn open(
         self: &Arc<Self>,
         rpc: &'static str,
         session: Option<&str>,
@@ -108,14 +108,14 @@ impl OpenStreams {
     }
 
     /// Tells the streams of session `id` that it closed.
-    pub fn close_session(&self, id: &str) {
+    pub(crate) fn close_session(&self, id: &str) {
         if let Some(closed) = self.lock().closed.get(id) {
             closed.send_replace(true);
         }
     }
 
     /// How many streams of session `id` are open.
-    pub fn open_in_session(&self, id: &str) -> usize {
+    pub(crate) fn open_in_session(&self, id: &str) -> usize {
         let inner = self.lock();
         STREAMING_RPCS
             .iter()
@@ -130,7 +130,7 @@ impl OpenStreams {
     }
 
     /// Waits until session `id` has no stream open.
-    pub async fn drained(&self, id: &str) {
+    pub(crate) async fn drained(&self, id: &str) {
         let Some(mut closed) = self.lock().closed.get(id).map(watch::Sender::subscribe) else {
             return;
         };
@@ -145,7 +145,7 @@ impl OpenStreams {
 
 impl StreamPermit {
     /// Resolves when the stream's session closes; never for a stream without a session.
-    pub async fn session_closed(&mut self) {
+    pub(crate) async fn session_closed(&mut self) {
         match &mut self.session_closed {
             Some(closed) => {
                 let _ = closed.wait_for(|c| *c).await;

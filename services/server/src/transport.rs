@@ -14,12 +14,12 @@ use std::task::{Context, Poll};
 use tonic::metadata::MetadataMap;
 
 /// The header that carries the transport to the handlers.
-pub const TRANSPORT_HEADER: &str = "x-holoplan-transport";
+pub(crate) const TRANSPORT_HEADER: &str = "x-holoplan-transport";
 /// Its value for a gRPC-Web call.
-pub const GRPC_WEB: &str = "grpc-web";
+pub(crate) const GRPC_WEB: &str = "grpc-web";
 
 /// Whether the call whose metadata this is came over gRPC-Web.
-pub fn is_grpc_web(metadata: &MetadataMap) -> bool {
+pub(crate) fn is_grpc_web(metadata: &MetadataMap) -> bool {
     metadata
         .get(TRANSPORT_HEADER)
         .is_some_and(|v| v.as_bytes() == GRPC_WEB.as_bytes())
@@ -27,7 +27,7 @@ pub fn is_grpc_web(metadata: &MetadataMap) -> bool {
 
 /// Marks gRPC-Web requests (see the module's contract).
 #[derive(Debug, Clone, Copy, Default)]
-pub struct MarkTransportLayer;
+pub(crate) struct MarkTransportLayer;
 
 impl<S> tower::Layer<S> for MarkTransportLayer {
     type Service = MarkTransport<S>;
@@ -39,7 +39,7 @@ impl<S> tower::Layer<S> for MarkTransportLayer {
 
 /// The service of [`MarkTransportLayer`].
 #[derive(Debug, Clone)]
-pub struct MarkTransport<S> {
+pub(crate) struct MarkTransport<S> {
     inner: S,
 }
 

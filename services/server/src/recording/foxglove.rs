@@ -12,11 +12,11 @@ use holoplan_recorder::foxglove::{self, Color, SceneEntity, SceneUpdate};
 use crate::stored::StoredCandidate;
 
 /// The frame scene entities are drawn in.
-pub const BASE_FRAME: &str = "base_link";
+pub(crate) const BASE_FRAME: &str = "base_link";
 /// The headset's world frame.
-pub const WORLD_FRAME: &str = "world";
+pub(crate) const WORLD_FRAME: &str = "world";
 /// The tool frame's name (the URDF's tip frame).
-pub const TOOL_FRAME: &str = "tool_frame";
+pub(crate) const TOOL_FRAME: &str = "tool_frame";
 
 fn obstacle_color() -> Color {
     foxglove::color(0.55, 0.55, 0.6, 0.9)
@@ -96,7 +96,7 @@ fn draw(entity: &mut SceneEntity, object: &SceneObject, color: Color) {
 
 /// The scene update showing `scene` and `candidates` (`selected` highlighted) at `time_ns`. It
 /// first deletes everything drawn before, so an older plan's paths do not linger.
-pub fn scene_update(
+pub(crate) fn scene_update(
     time_ns: u64,
     scene: &Scene,
     candidates: &[StoredCandidate],
@@ -131,7 +131,10 @@ pub fn scene_update(
 
 /// The transform `world -> base_link` of a calibration (`base_from_world`) at `time_ns`:
 /// Foxglove wants the child's pose in the parent, i.e. `world_from_base`.
-pub fn calibration_transform(time_ns: u64, base_from_world: &Pose) -> foxglove::FrameTransform {
+pub(crate) fn calibration_transform(
+    time_ns: u64,
+    base_from_world: &Pose,
+) -> foxglove::FrameTransform {
     let world_from_base = base_from_world.inverse();
     foxglove::frame_transform(
         WORLD_FRAME,
@@ -143,7 +146,7 @@ pub fn calibration_transform(time_ns: u64, base_from_world: &Pose) -> foxglove::
 }
 
 /// The transform `base_link -> tool_frame` of a tool pose (`base_from_tool`) at `time_ns`.
-pub fn tool_transform(time_ns: u64, base_from_tool: &Pose) -> foxglove::FrameTransform {
+pub(crate) fn tool_transform(time_ns: u64, base_from_tool: &Pose) -> foxglove::FrameTransform {
     foxglove::frame_transform(
         BASE_FRAME,
         TOOL_FRAME,

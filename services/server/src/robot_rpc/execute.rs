@@ -734,7 +734,7 @@ impl Executor {
         }
         // A long program keeps its session from expiring as idle.
         if let Ok(mut session) = self.session.try_lock() {
-            session.last_used = Instant::now();
+            session.touch();
         }
         Ok(())
     }

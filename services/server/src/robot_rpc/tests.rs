@@ -81,9 +81,8 @@ impl Rig {
     ) -> String {
         let handle = self.state.sessions.get(id).unwrap();
         let mut session = handle.lock().await;
-        session.trajectories_made += 1;
         let mut stored = StoredTrajectory {
-            id: format!("traj-{}", session.trajectories_made),
+            id: session.next_trajectory_id(),
             source: None,
             calibration_version: session.calibration_version,
             scene_version: session.scene_version,
@@ -1092,7 +1091,7 @@ async fn stop_needs_no_session_and_records_in_a_known_one() {
         .unwrap()
         .lock()
         .await
-        .request_count;
+        .request_count();
     rig.service
         .stop(Request::new(pb::StopRequest {
             session_id: id.clone(),
@@ -1106,7 +1105,7 @@ async fn stop_needs_no_session_and_records_in_a_known_one() {
         .unwrap()
         .lock()
         .await
-        .request_count;
+        .request_count();
     assert_eq!(after, before + 1);
     // With the session busy in another call, Stop answers at once and counts later.
     let handle = rig.state.sessions.get(&id).unwrap();
@@ -1141,7 +1140,7 @@ async fn stop_needs_no_session_and_records_in_a_known_one() {
         .unwrap()
         .lock()
         .await
-        .request_count;
+        .request_count();
     while counted < after + 1 {
         tokio::task::yield_now().await;
         counted = rig
@@ -1151,7 +1150,7 @@ async fn stop_needs_no_session_and_records_in_a_known_one() {
             .unwrap()
             .lock()
             .await
-            .request_count;
+            .request_count();
     }
     assert_eq!(counted, after + 1);
 }

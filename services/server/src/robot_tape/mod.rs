@@ -37,7 +37,7 @@ use std::{
 use holoplan_proto::pb;
 
 pub use recorded::{Gap, RecordedRobot};
-pub use taped::TapedRobot;
+pub(crate) use taped::TapedRobot;
 
 use crate::recording::CallRecorder;
 

@@ -14,7 +14,7 @@ use tokio::sync::{mpsc, watch};
 use super::{Observer, codec, current_observer};
 
 /// A driver whose answers are recorded for the calls they are made for.
-pub struct TapedRobot {
+pub(crate) struct TapedRobot {
     inner: Arc<dyn RobotDriver>,
 }
 
@@ -26,7 +26,7 @@ impl std::fmt::Debug for TapedRobot {
 
 impl TapedRobot {
     /// Records what `inner` answers.
-    pub fn new(inner: Arc<dyn RobotDriver>) -> Self {
+    pub(crate) fn new(inner: Arc<dyn RobotDriver>) -> Self {
         Self { inner }
     }
 }

@@ -3,22 +3,19 @@
 //! WatchSelection streams. The session owns one [`SelectionTracker`]; nothing here looks at the
 //! session itself, so the session can hold it without a cycle.
 
-pub mod motion;
+pub(crate) mod motion;
 
-pub use motion::{
-    FRAME_INTERVAL_TOLERANCE_S, MAX_FRAME_RATE_HZ, MIN_FRAME_INTERVAL_S, MotionContext,
-    MotionEvent, MotionOutcome, MotionState,
-};
+pub(crate) use motion::{MotionContext, MotionEvent, MotionState};
 
 use holoplan_proto::pb;
 use tokio::sync::broadcast;
 
 /// Selection events kept for watchers that fall behind.
-pub const SELECTION_EVENT_BUFFER: usize = 256;
+pub(crate) const SELECTION_EVENT_BUFFER: usize = 256;
 
 /// A session's selection machinery: the hologram-motion state and the event broadcaster.
 #[derive(Debug)]
-pub struct SelectionTracker {
+pub(crate) struct SelectionTracker {
     /// The hologram-motion rule's memory.
     pub motion: MotionState,
     events: broadcast::Sender<pb::SelectionEvent>,
@@ -32,7 +29,7 @@ impl Default for SelectionTracker {
 
 impl SelectionTracker {
     /// No frames seen, no watchers.
-    pub fn new() -> Self {
+    pub(crate) fn new() -> Self {
         Self {
             motion: MotionState::default(),
             events: broadcast::channel(SELECTION_EVENT_BUFFER).0,
@@ -40,12 +37,12 @@ impl SelectionTracker {
     }
 
     /// A receiver of the events sent from now on.
-    pub fn subscribe(&self) -> broadcast::Receiver<pb::SelectionEvent> {
+    pub(crate) fn subscribe(&self) -> broadcast::Receiver<pb::SelectionEvent> {
         self.events.subscribe()
     }
 
     /// Sends `event` to the watchers (none watching is fine).
-    pub fn emit(&self, event: pb::SelectionEvent) {
+    pub(crate) fn emit(&self, event: pb::SelectionEvent) {
         let _ = self.events.send(event);
     }
 }

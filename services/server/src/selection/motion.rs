@@ -29,12 +29,12 @@ use holoplan_proto::{
 use crate::{error::ServiceError, frames::SessionFrames, limits::Limits, stored::StoredPlan};
 
 /// The highest frame rate the motion rule looks at, Hz.
-pub const MAX_FRAME_RATE_HZ: f64 = 120.0;
+pub(crate) const MAX_FRAME_RATE_HZ: f64 = 120.0;
 /// Frames closer than this (s) after the previous accepted frame are skipped.
-pub const MIN_FRAME_INTERVAL_S: f64 = 1.0 / MAX_FRAME_RATE_HZ;
+pub(crate) const MIN_FRAME_INTERVAL_S: f64 = 1.0 / MAX_FRAME_RATE_HZ;
 /// Timestamp jitter tolerated at the frame-rate limit (s), so that a headset at exactly
 /// [`MAX_FRAME_RATE_HZ`] is not skipped by rounding.
-pub const FRAME_INTERVAL_TOLERANCE_S: f64 = 1e-6;
+pub(crate) const FRAME_INTERVAL_TOLERANCE_S: f64 = 1e-6;
 
 /// One path's holograms inside a [`TrackedFrame`]'s flat position list.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -77,7 +77,7 @@ impl TrackedFrame {
 
 /// What the motion rule remembers between batches.
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct MotionState {
+pub(crate) struct MotionState {
     /// The plan the remembered frame belongs to.
     plan_id: Option<String>,
     /// Frames received in the session (the next frame's index).
@@ -92,7 +92,7 @@ pub struct MotionState {
 
 /// Something a frame caused.
 #[derive(Debug, Clone, PartialEq)]
-pub enum MotionEvent {
+pub(crate) enum MotionEvent {
     /// Exactly one path moved beyond the threshold and it was not already selected.
     Selected {
         /// The frame.
@@ -113,7 +113,7 @@ pub enum MotionEvent {
 
 /// The result of one batch.
 #[derive(Debug, Clone, PartialEq)]
-pub struct MotionOutcome {
+pub(crate) struct MotionOutcome {
     /// Events in frame order.
     pub events: Vec<MotionEvent>,
     /// The selected candidate (index in the plan) after the batch.
@@ -122,7 +122,7 @@ pub struct MotionOutcome {
 
 /// What a batch is checked against.
 #[derive(Debug, Clone, Copy)]
-pub struct MotionContext<'a> {
+pub(crate) struct MotionContext<'a> {
     /// The session's current plan.
     pub plan: &'a StoredPlan,
     /// A path moving more than this (m) between frames is chosen.
@@ -139,23 +139,18 @@ pub struct MotionContext<'a> {
 
 impl MotionState {
     /// Frames received in the session so far.
-    pub fn frames_total(&self) -> u64 {
+    pub(crate) fn frames_total(&self) -> u64 {
         self.frames_total
     }
 
     /// Frames skipped by the frame-rate limit so far.
-    pub fn frames_skipped(&self) -> u64 {
+    pub(crate) fn frames_skipped(&self) -> u64 {
         self.frames_skipped
-    }
-
-    /// The plan the remembered frame belongs to.
-    pub fn plan_id(&self) -> Option<&str> {
-        self.plan_id.as_deref()
     }
 
     /// Applies `frames` after this state: the new state and what happened, or the first problem
     /// (and then this state stays as it was).
-    pub fn apply(
+    pub(crate) fn apply(
         &self,
         context: &MotionContext<'_>,
         frames: &[pb::HologramFrame],
@@ -384,7 +379,6 @@ mod tests {
         let mut session = session_with(FlowState::Planned, None);
         session.spec.handedness = crate::session::ClientHandedness::UnityLeftHanded;
         session.calibration = Some(crate::session::SessionCalibration {
-            version: 1,
             base_from_world: holoplan_planner::math::Pose::from_parts(
                 nalgebra::Translation3::new(0.3, 0.1, -0.2),
                 nalgebra::UnitQuaternion::from_euler_angles(0.2, 0.1, 1.0),
@@ -557,7 +551,7 @@ mod tests {
             .unwrap();
         assert!(outcome.events.is_empty());
         assert_eq!(state.frames_total(), 2, "frame indices are session-wide");
-        assert_eq!(state.plan_id(), Some("plan-2"));
+        assert_eq!(state.plan_id.as_deref(), Some("plan-2"));
         // And the old plan's ids are unknown now.
         let e = state
             .apply(

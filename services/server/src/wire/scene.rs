@@ -16,14 +16,14 @@ use holoplan_proto::{
 use crate::{error::ServiceError, frames::SessionFrames, limits::Limits};
 
 /// Default workspace bounds of the tool point (m, base frame): the Gen3's reach box.
-pub const DEFAULT_BOUNDS_LOW_M: [f64; 3] = [-1.0, -1.0, 0.0];
+pub(crate) const DEFAULT_BOUNDS_LOW_M: [f64; 3] = [-1.0, -1.0, 0.0];
 /// See [`DEFAULT_BOUNDS_LOW_M`].
-pub const DEFAULT_BOUNDS_HIGH_M: [f64; 3] = [1.0, 1.0, 1.2];
+pub(crate) const DEFAULT_BOUNDS_HIGH_M: [f64; 3] = [1.0, 1.0, 1.2];
 /// Default safety margin around obstacles (m).
-pub const DEFAULT_MARGIN_M: f64 = 0.05;
+pub(crate) const DEFAULT_MARGIN_M: f64 = 0.05;
 
 /// The scene of a new session: no obstacles, the default bounds and margin.
-pub fn default_scene() -> Scene {
+pub(crate) fn default_scene() -> Scene {
     Scene {
         obstacles: Vec::new(),
         protection_zones: Vec::new(),
@@ -102,7 +102,7 @@ fn scene_object(
     let framed = convert::required_pose(&pose_path, pose)?;
     Ok(SceneObject {
         id: id.to_owned(),
-        base_from_object: frames.to_base(&pose_path, &framed)?,
+        base_from_object: frames.pose_in_base(&pose_path, &framed)?,
         shape: object_shape(path, shape)?,
     })
 }
@@ -274,7 +274,6 @@ mod tests {
                 ..Default::default()
             }),
             shape: Some(pb::obstacle::Shape::Sphere(pb::Sphere { radius_m: 0.1 })),
-            ..Default::default()
         };
         let wire = pb::Scene {
             obstacles: vec![sphere("a"), sphere("a")],
