@@ -1,8 +1,9 @@
 //! [`RecordSink`]: what a session's records go into. The file writer ([`SessionWriter`])
 //! writes them at once; the threaded recorder's handle ([`RecorderHandle`]) queues them for its
-//! writer thread. Code that produces a session's records (the scripted test session, a tool
-//! that rewrites a recording) is written once against the trait and runs through either; the
-//! server's hot path calls the handle's own methods, which take owned buffers and copy nothing.
+//! writer thread. Code that produces a session's records is written once against the trait and
+//! runs through either (today that is the scripted test session, which the writer's and the
+//! thread's tests both replay); the server's hot path calls the handle's own methods, which
+//! take owned buffers and copy nothing, where this trait's borrowed ones would copy each record.
 //!
 //! Each method has the contract of the writer's method of the same name; through the handle,
 //! an error is the recorder's fault (the thread failed or the queue overflowed) rather than
