@@ -10,8 +10,8 @@
 //! (mean, then centred squares) in input order, so the result is deterministic and does not lose
 //! precision when the spread is small against the mean.
 
-use crate::calibration::Problem;
-use crate::math::{Pose, QUATERNION_NORM_TOLERANCE, Real, Vec3};
+use crate::calibration::{PairField, PairPart, Problem, check_pose};
+use crate::math::{Pose, Real, Vec3};
 
 /// One accuracy measurement: where the hologram put the tool, and where the robot tool got to.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -72,8 +72,8 @@ pub enum AccuracyError {
     InvalidPair {
         /// Index of the pair.
         index: usize,
-        /// Field path inside the pair.
-        field: &'static str,
+        /// The field inside the pair.
+        field: PairField,
         /// What is wrong.
         problem: Problem,
     },
@@ -93,26 +93,8 @@ pub fn accuracy(pairs: &[AccuracyPair]) -> Result<AccuracyReport, AccuracyError>
             field,
             problem,
         };
-        check_pose(
-            &pair.base_from_hologram_tool,
-            [
-                "base_from_hologram_tool.translation.x",
-                "base_from_hologram_tool.translation.y",
-                "base_from_hologram_tool.translation.z",
-                "base_from_hologram_tool.rotation",
-            ],
-        )
-        .map_err(bad)?;
-        check_pose(
-            &pair.base_from_robot_tool,
-            [
-                "base_from_robot_tool.translation.x",
-                "base_from_robot_tool.translation.y",
-                "base_from_robot_tool.translation.z",
-                "base_from_robot_tool.rotation",
-            ],
-        )
-        .map_err(bad)?;
+        check_pose(&pair.base_from_hologram_tool, PairPart::HologramToolPose).map_err(bad)?;
+        check_pose(&pair.base_from_robot_tool, PairPart::RobotToolPose).map_err(bad)?;
     }
     let errors_tool_m: Vec<Vec3> = pairs
         .iter()
@@ -162,36 +144,6 @@ fn stats<I: Iterator<Item = Real> + Clone>(values: I) -> Stats {
         min,
         max,
     }
-}
-
-/// Largest accepted coordinate magnitude (m), as for calibration: bounds every square.
-const MAX_COORDINATE_M: Real = crate::calibration::MAX_COORDINATE_M;
-
-fn check_pose(pose: &Pose, fields: [&'static str; 4]) -> Result<(), (&'static str, Problem)> {
-    let [x, y, z, rotation] = fields;
-    for (value, field) in pose.translation.vector.iter().zip([x, y, z]) {
-        if !value.is_finite() {
-            return Err((field, Problem::NonFinite));
-        }
-        if value.abs() > MAX_COORDINATE_M {
-            return Err((
-                field,
-                Problem::OutOfRange {
-                    min: -MAX_COORDINATE_M,
-                    max: MAX_COORDINATE_M,
-                },
-            ));
-        }
-    }
-    let q = pose.rotation.quaternion();
-    if !q.coords.iter().all(|c| c.is_finite()) {
-        return Err((rotation, Problem::NonFinite));
-    }
-    let norm = q.norm();
-    if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
-        return Err((rotation, Problem::NotUnitQuaternion { norm }));
-    }
-    Ok(())
 }
 
 #[cfg(test)]
@@ -341,7 +293,10 @@ mod tests {
             accuracy(&[bad, p]),
             Err(AccuracyError::InvalidPair {
                 index: 0,
-                field: "base_from_hologram_tool.rotation",
+                field: PairField {
+                    part: PairPart::HologramToolPose,
+                    component: Some(crate::calibration::Component::Rotation),
+                },
                 problem: Problem::NotUnitQuaternion { .. }
             })
         ));

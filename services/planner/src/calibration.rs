@@ -33,6 +33,7 @@
 //! The planner does not refuse a fit on its RMS; [`check_rms`] is the server's gate (default
 //! limit [`DEFAULT_MAX_RMS_M`]), returning the full report inside the error.
 
+mod fields;
 mod kabsch;
 mod ransac;
 #[cfg(test)]
@@ -46,11 +47,11 @@ use nalgebra::UnitQuaternion;
 
 use kabsch::{Correspondence, RigidFit, fit_selection};
 
-use crate::math::{Point, Pose, QUATERNION_NORM_TOLERANCE, Real, Vec3};
+pub(crate) use fields::check_pose;
+pub use fields::{Component, MAX_COORDINATE_M, PairField, PairPart, Problem};
+use fields::{check_point, check_weight};
 
-/// Largest accepted coordinate magnitude (m). A headset world spans metres; anything beyond this
-/// is a unit or serialisation bug, and bounding it keeps every squared sum finite.
-pub const MAX_COORDINATE_M: Real = 1.0e4;
+use crate::math::{Point, Pose, Real};
 /// Default RMS limit (m) above which the server refuses a calibration ([`check_rms`]).
 pub const DEFAULT_MAX_RMS_M: Real = 0.010;
 /// Bound on refit/reclassify rounds after RANSAC; the inlier set is normally stable after one or
@@ -189,42 +190,6 @@ impl fmt::Display for PairList {
     }
 }
 
-/// What is wrong with a value.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Problem {
-    /// NaN or infinite.
-    NonFinite,
-    /// Must be > 0.
-    NotPositive,
-    /// Outside `[min, max]`.
-    OutOfRange {
-        /// Smallest allowed value.
-        min: Real,
-        /// Largest allowed value.
-        max: Real,
-    },
-    /// A rotation whose quaternion is not of norm 1 (within
-    /// [`QUATERNION_NORM_TOLERANCE`]).
-    NotUnitQuaternion {
-        /// The norm found.
-        norm: Real,
-    },
-}
-
-impl fmt::Display for Problem {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Self::NonFinite => f.write_str("must be finite"),
-            Self::NotPositive => f.write_str("must be > 0"),
-            Self::OutOfRange { min, max } => write!(f, "must be within [{min}, {max}]"),
-            Self::NotUnitQuaternion { norm } => write!(
-                f,
-                "must be a unit quaternion (norm {norm}, tolerance {QUATERNION_NORM_TOLERANCE})"
-            ),
-        }
-    }
-}
-
 /// Which set was found degenerate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PairSet {
@@ -282,8 +247,8 @@ pub enum CalibrationError {
         list: PairList,
         /// Index in the list.
         index: usize,
-        /// Field path inside the pair (`weight`, `world_m.x`, `base_from_x.rotation`).
-        field: &'static str,
+        /// The field inside the pair (printed `weight`, `world_m.x`, `base_from_x.rotation`).
+        field: PairField,
         /// What is wrong.
         problem: Problem,
     },
@@ -597,47 +562,27 @@ fn correspondences(
 ) -> Result<Vec<Correspondence>, CalibrationError> {
     let mut max_weight: Real = 0.0;
     for (index, p) in points.iter().enumerate() {
-        let bad = |field, problem| CalibrationError::InvalidPair {
+        let bad = |(field, problem)| CalibrationError::InvalidPair {
             list: PairList::Points,
             index,
             field,
             problem,
         };
-        check_vector(&p.world_m.coords, ["world_m.x", "world_m.y", "world_m.z"])
-            .map_err(|(f, pr)| bad(f, pr))?;
-        check_vector(&p.base_m.coords, ["base_m.x", "base_m.y", "base_m.z"])
-            .map_err(|(f, pr)| bad(f, pr))?;
-        check_weight(p.weight).map_err(|pr| bad("weight", pr))?;
+        check_point(&p.world_m, PairPart::WorldPoint).map_err(bad)?;
+        check_point(&p.base_m, PairPart::BasePoint).map_err(bad)?;
+        check_weight(p.weight).map_err(bad)?;
         max_weight = max_weight.max(p.weight);
     }
     for (index, p) in poses.iter().enumerate() {
-        let bad = |field, problem| CalibrationError::InvalidPair {
+        let bad = |(field, problem)| CalibrationError::InvalidPair {
             list: PairList::Poses,
             index,
             field,
             problem,
         };
-        check_pose(
-            &p.world_from_x,
-            [
-                "world_from_x.translation.x",
-                "world_from_x.translation.y",
-                "world_from_x.translation.z",
-                "world_from_x.rotation",
-            ],
-        )
-        .map_err(|(f, pr)| bad(f, pr))?;
-        check_pose(
-            &p.base_from_x,
-            [
-                "base_from_x.translation.x",
-                "base_from_x.translation.y",
-                "base_from_x.translation.z",
-                "base_from_x.rotation",
-            ],
-        )
-        .map_err(|(f, pr)| bad(f, pr))?;
-        check_weight(p.weight).map_err(|pr| bad("weight", pr))?;
+        check_pose(&p.world_from_x, PairPart::WorldPose).map_err(bad)?;
+        check_pose(&p.base_from_x, PairPart::BasePose).map_err(bad)?;
+        check_weight(p.weight).map_err(bad)?;
         max_weight = max_weight.max(p.weight);
     }
     let mut out = Vec::with_capacity(points.len() + poses.len());
@@ -663,47 +608,4 @@ fn renormalised(pose: &Pose) -> Pose {
         pose.translation,
         UnitQuaternion::new_normalize(*pose.rotation.quaternion()),
     )
-}
-
-fn check_weight(weight: Real) -> Result<(), Problem> {
-    if !weight.is_finite() {
-        Err(Problem::NonFinite)
-    } else if weight <= 0.0 {
-        Err(Problem::NotPositive)
-    } else {
-        Ok(())
-    }
-}
-
-fn check_vector(v: &Vec3, fields: [&'static str; 3]) -> Result<(), (&'static str, Problem)> {
-    for (value, field) in v.iter().zip(fields) {
-        if !value.is_finite() {
-            return Err((field, Problem::NonFinite));
-        }
-        if value.abs() > MAX_COORDINATE_M {
-            return Err((
-                field,
-                Problem::OutOfRange {
-                    min: -MAX_COORDINATE_M,
-                    max: MAX_COORDINATE_M,
-                },
-            ));
-        }
-    }
-    Ok(())
-}
-
-fn check_pose(pose: &Pose, fields: [&'static str; 4]) -> Result<(), (&'static str, Problem)> {
-    let [x, y, z, rotation] = fields;
-    check_vector(&pose.translation.vector, [x, y, z])?;
-    let q = pose.rotation.quaternion();
-    if !q.coords.iter().all(|c| c.is_finite()) {
-        return Err((rotation, Problem::NonFinite));
-    }
-    // A `UnitQuaternion` built unchecked may not be unit; the fit's rotations would then scale.
-    let norm = q.norm();
-    if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
-        return Err((rotation, Problem::NotUnitQuaternion { norm }));
-    }
-    Ok(())
 }

@@ -156,7 +156,7 @@ fn calibration_error(session: &Session, error: CalibrationError) -> ServiceError
             index,
             field,
             problem,
-        } => wire::calibration::pair_path(*list, *index, field)
+        } => wire::calibration::pair_path(*list, *index, *field)
             .error(problem.to_string())
             .into(),
         CalibrationError::InvalidOption { field, problem } => {
@@ -212,12 +212,20 @@ pub(crate) fn report_accuracy(
             base_from_robot_tool: pose_at("robot_tool", sample.robot_tool.as_ref())?,
         });
     }
-    let report = accuracy::accuracy(&pairs).map_err(|e| match e {
-        AccuracyError::NotEnoughPairs { got, need } => root
-            .field("samples")
-            .error(format!("need at least {need} samples, got {got}"))
-            .into(),
-        other => ServiceError::from(root.field("samples").error(other.to_string())),
+    let report = accuracy::accuracy(&pairs).map_err(|e| -> ServiceError {
+        match e {
+            AccuracyError::NotEnoughPairs { got, need } => root
+                .field("samples")
+                .error(format!("need at least {need} samples, got {got}"))
+                .into(),
+            AccuracyError::InvalidPair {
+                index,
+                field,
+                problem,
+            } => wire::calibration::pair_field_path(root.field("samples").index(index), field)
+                .error(problem.to_string())
+                .into(),
+        }
     })?;
     let stats = |s: &accuracy::Stats| pb::ErrorStatistics {
         mean_m: s.mean,

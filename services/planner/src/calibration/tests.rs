@@ -19,6 +19,7 @@ use proptest::prelude::*;
 use super::synthetic::{Noise, SIGMA_M, point_pairs, pose_pair};
 use super::*;
 use crate::handedness::Handedness;
+use crate::math::Vec3;
 
 fn no_rejection() -> CalibrationOptions {
     CalibrationOptions {
@@ -652,7 +653,7 @@ fn invalid_pairs_name_the_index_and_field() {
         CalibrationError::InvalidPair {
             list: PairList::Points,
             index: 4,
-            field: "base_m.z",
+            field: PairField::of(PairPart::BasePoint, Component::Z),
             problem: Problem::OutOfRange {
                 min: -MAX_COORDINATE_M,
                 max: MAX_COORDINATE_M
