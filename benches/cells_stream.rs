@@ -18,53 +18,36 @@ mod support;
 
 use std::time::{Duration, Instant};
 
+use clap::{ArgAction, Parser};
 use holoplan_proto::pb;
 use support::cells_wire::{pose_to_wire, scene_to_wire};
 use support::{Client, TestServer, TestSession, cells, load::percentile};
 use tokio_stream::StreamExt;
 
+/// The bench's options (`-- --help` lists them).
+#[derive(Parser, Debug)]
 struct Options {
+    /// Plans (one session each) per cell.
+    #[arg(long, default_value_t = 20)]
     seeds: u64,
+    /// Candidates per plan.
+    #[arg(long, default_value_t = 8)]
     candidates: u32,
+    /// RRT* iterations per candidate; 0 is the server's default budget.
+    #[arg(long, default_value_t = 0)]
     iterations: u32,
+    /// Planner threads.
+    #[arg(long, default_value_t = 2)]
     threads: usize,
+    /// Only this cell.
+    #[arg(long)]
     cell: Option<String>,
+    /// Serve without recording.
+    #[arg(long = "no-record", action = ArgAction::SetFalse)]
     record: bool,
-}
-
-fn options() -> Options {
-    let mut o = Options {
-        seeds: 20,
-        candidates: 8,
-        iterations: 0,
-        threads: 2,
-        cell: None,
-        record: true,
-    };
-    let args: Vec<String> = std::env::args().collect();
-    let mut i = 1;
-    while i < args.len() {
-        let value = args.get(i + 1).cloned().unwrap_or_default();
-        match args[i].as_str() {
-            "--seeds" => o.seeds = value.parse().unwrap_or(o.seeds),
-            "--candidates" => o.candidates = value.parse().unwrap_or(o.candidates),
-            "--iterations" => o.iterations = value.parse().unwrap_or(o.iterations),
-            "--threads" => o.threads = value.parse().unwrap_or(o.threads),
-            "--cell" => o.cell = Some(value),
-            "--no-record" => {
-                o.record = false;
-                i += 1;
-                continue;
-            }
-            _ => {
-                // cargo bench passes `--bench`; anything else unknown is ignored too.
-                i += 1;
-                continue;
-            }
-        }
-        i += 2;
-    }
-    o
+    /// Passed by `cargo bench`; ignored.
+    #[arg(long, hide = true)]
+    bench: bool,
 }
 
 fn ms(d: Duration) -> f64 {
@@ -113,7 +96,7 @@ async fn stream_plan(client: &mut Client, cell: &cells::Cell, seed: u64, o: &Opt
 }
 
 fn main() {
-    let o = options();
+    let o = Options::parse();
     let runtime = tokio::runtime::Runtime::new().expect("a runtime");
     println!(
         "StreamCandidates over loopback, recording {}, {} candidates, iterations {}, {} planning \

@@ -23,6 +23,7 @@ mod support;
 
 use std::{sync::Arc, time::Duration};
 
+use clap::Parser;
 use holoplan_kortex::{RobotDriver, SimArm, SimArmConfig};
 use support::{
     TestServer,
@@ -31,41 +32,27 @@ use support::{
     load::{percentile, stop_rounds},
 };
 
+/// The harness's options (`-- --help` lists them).
+#[derive(Parser, Debug)]
 struct Options {
+    /// Stop-latency rounds.
+    #[arg(long, default_value_t = 20, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     rounds: usize,
+    /// SolveIK calls (of unreachable poses: CPU-heavy) held in flight.
+    #[arg(long, default_value_t = 127)]
     calls: usize,
+    /// Unreachable poses per SolveIK call of the load.
+    #[arg(long, default_value_t = 2_000)]
     poses: usize,
+    /// Times each fault family runs.
+    #[arg(long, default_value_t = 1, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     fault_rounds: usize,
+    /// Bad requests sent.
+    #[arg(long, default_value_t = 1_000)]
     bad_inputs: usize,
-}
-
-fn options() -> Options {
-    let mut o = Options {
-        rounds: 20,
-        calls: 127,
-        poses: 2_000,
-        fault_rounds: 1,
-        bad_inputs: 1_000,
-    };
-    let args: Vec<String> = std::env::args().collect();
-    let mut i = 1;
-    while i < args.len() {
-        let value = args.get(i + 1).and_then(|v| v.parse::<usize>().ok());
-        match (args[i].as_str(), value) {
-            ("--rounds", Some(v)) => o.rounds = v.max(1),
-            ("--calls", Some(v)) => o.calls = v,
-            ("--poses", Some(v)) => o.poses = v,
-            ("--fault-rounds", Some(v)) => o.fault_rounds = v.max(1),
-            ("--bad-inputs", Some(v)) => o.bad_inputs = v,
-            _ => {
-                // cargo bench passes `--bench`; anything else unknown is ignored too.
-                i += 1;
-                continue;
-            }
-        }
-        i += 2;
-    }
-    o
+    /// Passed by `cargo bench`; ignored.
+    #[arg(long, hide = true)]
+    bench: bool,
 }
 
 /// One line of the table.
@@ -269,7 +256,7 @@ async fn run(o: &Options) -> bool {
 }
 
 fn main() -> std::process::ExitCode {
-    let o = options();
+    let o = Options::parse();
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

@@ -18,41 +18,28 @@ mod support;
 
 use std::{sync::Arc, time::Duration};
 
+use clap::Parser;
 use holoplan_kortex::{RobotDriver, SimArm, SimArmConfig};
 use support::{
     TestServer,
     load::{percentile, stop_rounds},
 };
 
+/// The bench's options (`-- --help` lists them).
+#[derive(Parser, Debug)]
 struct Options {
+    /// Stop-latency rounds.
+    #[arg(long, default_value_t = 20)]
     rounds: usize,
+    /// SolveIK calls (of unreachable poses: CPU-heavy) held in flight.
+    #[arg(long, default_value_t = 127)]
     calls: usize,
+    /// Unreachable poses per SolveIK call of the load.
+    #[arg(long, default_value_t = 5_000)]
     poses: usize,
-}
-
-fn options() -> Options {
-    let mut o = Options {
-        rounds: 20,
-        calls: 127,
-        poses: 5_000,
-    };
-    let args: Vec<String> = std::env::args().collect();
-    let mut i = 1;
-    while i < args.len() {
-        let value = args.get(i + 1).and_then(|v| v.parse::<usize>().ok());
-        match (args[i].as_str(), value) {
-            ("--rounds", Some(v)) => o.rounds = v,
-            ("--calls", Some(v)) => o.calls = v,
-            ("--poses", Some(v)) => o.poses = v,
-            _ => {
-                // cargo bench passes `--bench`; anything else unknown is ignored too.
-                i += 1;
-                continue;
-            }
-        }
-        i += 2;
-    }
-    o
+    /// Passed by `cargo bench`; ignored.
+    #[arg(long, hide = true)]
+    bench: bool,
 }
 
 async fn run(o: &Options) {
@@ -93,7 +80,7 @@ async fn run(o: &Options) {
 }
 
 fn main() {
-    let o = options();
+    let o = Options::parse();
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

@@ -18,6 +18,7 @@
 mod cells;
 
 use cells::Cell;
+use clap::Parser;
 use holoplan_planner::candidates::{
     self, ArmReachability, CandidateStatus, NoReachability, PlanLimits, PlanRequest, Reachability,
 };
@@ -51,15 +52,36 @@ fn request(cell: &Cell, seed: u64, candidates: u32, iters: Option<u32>) -> PlanR
     r
 }
 
+/// The bench's options (`-- --help` lists them).
+#[derive(Parser, Debug)]
 struct Args {
+    /// Plans per cell.
+    #[arg(long, default_value_t = 100)]
     seeds: u64,
+    /// Candidates per plan.
+    #[arg(long, default_value_t = 8)]
     candidates: u32,
+    /// RRT* iterations per candidate; without it the planner's default budget.
+    #[arg(long)]
     iters: Option<u32>,
+    /// Planner threads.
+    #[arg(long, default_value_t = 2)]
     threads: usize,
+    /// Only this cell (empty: all).
+    #[arg(long, default_value = "")]
     cell: String,
+    /// Only this part: floors, blind, reference or assess (empty: all but reference).
+    #[arg(long, default_value = "")]
     only: String,
+    /// Candidates of the reference run.
+    #[arg(long, default_value_t = 32)]
     ref_candidates: u32,
+    /// Iterations per candidate of the reference run.
+    #[arg(long, default_value_t = 100_000)]
     ref_iters: u32,
+    /// Passed by `cargo bench`; ignored.
+    #[arg(long, hide = true)]
+    bench: bool,
 }
 
 fn floors(cell: &Cell, a: &Args) {
@@ -291,36 +313,7 @@ fn assess_cost(cell: &Cell, a: &Args) {
 }
 
 fn main() {
-    let mut a = Args {
-        seeds: 100,
-        candidates: 8,
-        iters: None,
-        threads: 2,
-        cell: String::new(),
-        only: String::new(),
-        ref_candidates: 32,
-        ref_iters: 100_000,
-    };
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let mut i = 0;
-    while i < args.len() {
-        let next = args.get(i + 1).cloned().unwrap_or_default();
-        match args[i].as_str() {
-            "--seeds" => a.seeds = next.parse().unwrap_or(a.seeds),
-            "--candidates" => a.candidates = next.parse().unwrap_or(a.candidates),
-            "--iters" => a.iters = next.parse().ok(),
-            "--threads" => a.threads = next.parse().unwrap_or(a.threads),
-            "--cell" => a.cell = next,
-            "--only" => a.only = next,
-            "--ref-candidates" => a.ref_candidates = next.parse().unwrap_or(a.ref_candidates),
-            "--ref-iters" => a.ref_iters = next.parse().unwrap_or(a.ref_iters),
-            _ => {
-                i += 1;
-                continue;
-            }
-        }
-        i += 2;
-    }
+    let a = Args::parse();
     let all = cells::cells();
     let chosen: Vec<&Cell> = all
         .iter()

@@ -20,6 +20,7 @@
 #![allow(clippy::disallowed_types, clippy::disallowed_methods)]
 #![allow(missing_docs)]
 
+use clap::Parser;
 use holoplan_planner::candidates::{self, NoReachability, PlanLimits, PlanRequest};
 use holoplan_planner::math::Point;
 use holoplan_planner::model::RobotModel;
@@ -438,52 +439,46 @@ fn step_override() -> Option<f64> {
         .and_then(|v| v.parse().ok())
 }
 
+/// The bench's options (`-- --help` lists them).
+#[derive(Parser, Debug)]
+struct Args {
+    /// The scenes file.
+    #[arg(default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/data/scenes.json"))]
+    path: String,
+    /// Seeds of the raw RRT* runs.
+    #[arg(long, default_value_t = 100)]
+    seeds: u64,
+    /// Seeds of the product runs.
+    #[arg(long, default_value_t = 20)]
+    product_seeds: u64,
+    /// Budgets of the product runs, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [candidates::DEFAULT_ITERATIONS, 1000, 500])]
+    product_iters: Vec<u32>,
+    /// Product and digest planner threads.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Only this scene (empty: all).
+    #[arg(long, default_value = "")]
+    scene: String,
+    /// Only this part: raw, product, digest or phases (empty: raw and product).
+    #[arg(long, default_value = "")]
+    only: String,
+    /// Passed by `cargo bench`; ignored.
+    #[arg(long, hide = true)]
+    bench: bool,
+}
+
 fn main() {
-    let mut path = concat!(env!("CARGO_MANIFEST_DIR"), "/data/scenes.json").to_owned();
-    let mut seeds_n = 100;
-    let mut product_seeds = 20;
-    let mut only = String::new();
-    let mut scene_filter = String::new();
-    let mut threads = 2;
-    let mut product_iters: Vec<u32> = vec![candidates::DEFAULT_ITERATIONS, 1000, 500];
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let mut i = 0;
-    while i < args.len() {
-        match args[i].as_str() {
-            "--seeds" => {
-                i += 1;
-                seeds_n = args.get(i).and_then(|v| v.parse().ok()).unwrap_or(seeds_n);
-            }
-            "--product-seeds" => {
-                i += 1;
-                product_seeds = args
-                    .get(i)
-                    .and_then(|v| v.parse().ok())
-                    .unwrap_or(product_seeds);
-            }
-            "--product-iters" => {
-                i += 1;
-                if let Some(v) = args.get(i) {
-                    product_iters = v.split(',').filter_map(|x| x.parse().ok()).collect();
-                }
-            }
-            "--threads" => {
-                i += 1;
-                threads = args.get(i).and_then(|v| v.parse().ok()).unwrap_or(threads);
-            }
-            "--scene" => {
-                i += 1;
-                scene_filter = args.get(i).cloned().unwrap_or_default();
-            }
-            "--only" => {
-                i += 1;
-                only = args.get(i).cloned().unwrap_or_default();
-            }
-            a if a.starts_with("--") => {} // cargo's --bench and friends
-            a => path = a.to_owned(),
-        }
-        i += 1;
-    }
+    let Args {
+        path,
+        seeds: seeds_n,
+        product_seeds,
+        product_iters,
+        threads,
+        scene: scene_filter,
+        only,
+        bench: _,
+    } = Args::parse();
     let mut scenes = load(&path);
     if !scene_filter.is_empty() {
         scenes.retain(|s| s.name == scene_filter);

@@ -13,6 +13,7 @@
 
 use std::time::{Duration, Instant};
 
+use clap::{ArgAction, Parser};
 use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
 use holoplan_server::Config;
 use serde_json::Value;
@@ -21,50 +22,30 @@ use tonic::transport::Channel;
 mod support;
 use support::{open_session, percentile};
 
+/// The bench's options (`-- --help` lists them).
+#[derive(Parser, Debug)]
 struct Options {
+    /// Round trips per scene and budget.
+    #[arg(long, default_value_t = 100)]
     requests: u64,
+    /// Candidates per plan.
+    #[arg(long, default_value_t = 8)]
     candidates: u32,
+    /// RRT* budgets to measure, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [500u32, 4000])]
     iterations: Vec<u32>,
+    /// Planner threads.
+    #[arg(long, default_value_t = 2)]
     threads: usize,
+    /// The request's gripper clearance (m); without it the server's default.
+    #[arg(long = "tool-clearance")]
     tool_clearance_m: Option<f64>,
+    /// Serve without recording.
+    #[arg(long = "no-record", action = ArgAction::SetFalse)]
     record: bool,
-}
-
-fn options() -> Options {
-    let mut o = Options {
-        requests: 100,
-        candidates: 8,
-        iterations: vec![500, 4000],
-        threads: 2,
-        tool_clearance_m: None,
-        record: true,
-    };
-    let args: Vec<String> = std::env::args().collect();
-    let mut i = 1;
-    while i < args.len() {
-        let value = args.get(i + 1).cloned().unwrap_or_default();
-        match args[i].as_str() {
-            "--requests" => o.requests = value.parse().unwrap_or(o.requests),
-            "--candidates" => o.candidates = value.parse().unwrap_or(o.candidates),
-            "--threads" => o.threads = value.parse().unwrap_or(o.threads),
-            "--tool-clearance" => o.tool_clearance_m = value.parse().ok(),
-            "--no-record" => {
-                o.record = false;
-                i += 1;
-                continue;
-            }
-            "--iterations" => {
-                o.iterations = value.split(',').filter_map(|v| v.parse().ok()).collect()
-            }
-            _ => {
-                // cargo bench passes `--bench`; anything else unknown is ignored too.
-                i += 1;
-                continue;
-            }
-        }
-        i += 2;
-    }
-    o
+    /// Passed by `cargo bench`; ignored.
+    #[arg(long, hide = true)]
+    bench: bool,
 }
 
 struct BenchScene {
@@ -205,7 +186,7 @@ async fn run_scene(
 }
 
 fn main() {
-    let o = options();
+    let o = Options::parse();
     let runtime = tokio::runtime::Runtime::new().unwrap();
     let scenes = scenes();
     println!(

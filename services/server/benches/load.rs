@@ -10,6 +10,7 @@
 
 use std::time::{Duration, Instant};
 
+use clap::Parser;
 use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
 use holoplan_server::Config;
 use tonic::transport::Channel;
@@ -17,39 +18,21 @@ use tonic::transport::Channel;
 mod support;
 use support::{open_session, percentile};
 
-#[derive(Debug, Clone, Copy)]
+/// The generator's options (`-- --help` lists them).
+#[derive(Parser, Debug, Clone, Copy)]
 struct Options {
     /// Requests per configuration, split evenly between the clients.
+    #[arg(long, default_value_t = 64)]
     requests: usize,
     /// RRT* iterations per candidate.
+    #[arg(long, default_value_t = 1500)]
     iterations: u32,
     /// Candidates per plan.
+    #[arg(long, default_value_t = 4)]
     candidates: u32,
-}
-
-fn options() -> Options {
-    let mut o = Options {
-        requests: 64,
-        iterations: 1500,
-        candidates: 4,
-    };
-    let args: Vec<String> = std::env::args().collect();
-    let mut i = 1;
-    while i < args.len() {
-        let value = args.get(i + 1).and_then(|v| v.parse::<u64>().ok());
-        match (args[i].as_str(), value) {
-            ("--requests", Some(v)) => o.requests = v as usize,
-            ("--iterations", Some(v)) => o.iterations = v as u32,
-            ("--candidates", Some(v)) => o.candidates = v as u32,
-            _ => {
-                // cargo bench passes `--bench`; anything else unknown is ignored too.
-                i += 1;
-                continue;
-            }
-        }
-        i += 2;
-    }
-    o
+    /// Passed by `cargo bench`; ignored.
+    #[arg(long, hide = true)]
+    bench: bool,
 }
 
 fn pose(x: f64, y: f64, z: f64) -> pb::Pose {
@@ -154,7 +137,7 @@ async fn run(clients: usize, record: bool, o: &Options) {
 }
 
 fn main() {
-    let o = options();
+    let o = Options::parse();
     let runtime = tokio::runtime::Runtime::new().unwrap();
     println!(
         "PlanCandidates over loopback: {} candidates x {} iterations around a box, {} requests per row",
