@@ -19,10 +19,10 @@ use std::time::Instant;
 use holoplan_planner::ik::{IkMethod, IkOptions, IkSolver};
 use holoplan_planner::math::Pose;
 use holoplan_planner::model::RobotModel;
-use holoplan_planner::path_ik::{PathIkOptions, TimedPose, solve_path};
+use holoplan_planner::path_ik::{PathIkOptions, solve_path};
 use holoplan_planner::seeds;
-use holoplan_planner::timing::{RetimeOptions, TimeLaw, cosine_progress, retime};
-use nalgebra::Translation3;
+use holoplan_planner::test_util::tool_line;
+use holoplan_planner::timing::{RetimeOptions, TimeLaw, retime};
 use rand_core::Rng;
 
 fn unit(rng: &mut rand_chacha::ChaCha8Rng) -> f64 {
@@ -105,30 +105,6 @@ fn single_pose(
     }
 }
 
-/// A straight tool path with SLERP on the cosine law between the FK of two configurations.
-fn tool_path(
-    model: &RobotModel,
-    qa: &[f64],
-    qb: &[f64],
-    duration_s: f64,
-    n: usize,
-) -> Vec<TimedPose> {
-    let (a, b) = (model.tool_pose(qa), model.tool_pose(qb));
-    (0..n)
-        .map(|i| {
-            let u = i as f64 / (n - 1) as f64;
-            let s = cosine_progress(u);
-            TimedPose {
-                time_s: u * duration_s,
-                base_from_tool: Pose::from_parts(
-                    Translation3::from(a.translation.vector.lerp(&b.translation.vector, s)),
-                    a.rotation.slerp(&b.rotation, s),
-                ),
-            }
-        })
-        .collect()
-}
-
 fn path_bench(model: &RobotModel) -> Vec<Vec<f64>> {
     let mut rng = seeds::rng(2, 7);
     let options = PathIkOptions::default();
@@ -148,7 +124,7 @@ fn path_bench(model: &RobotModel) -> Vec<Vec<f64>> {
                 (q + 0.6 * (unit(&mut rng) - 0.5)).clamp(lo, hi)
             })
             .collect();
-        let poses = tool_path(model, &qa, &qb, 8.0, 200);
+        let poses = tool_line(model, &qa, &qb, 8.0, 200);
         let t0 = Instant::now();
         let r = solve_path(model, &poses, &qa, &options, p).expect("valid path");
         let us = t0.elapsed().as_secs_f64() * 1e6;

@@ -403,31 +403,9 @@ fn differentiate(times: &[f64], q: &[Vec<f64>], n: usize) -> (Vec<Vec<f64>>, Vec
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::timing::cosine_progress;
-    use nalgebra::{Translation3, UnitQuaternion};
+    use nalgebra::UnitQuaternion;
 
-    /// A smooth tool path from `a` to `b` (straight line + SLERP) on the cosine law.
-    fn path(
-        model: &RobotModel,
-        qa: &[f64],
-        qb: &[f64],
-        duration_s: f64,
-        n: usize,
-    ) -> Vec<TimedPose> {
-        let (a, b) = (model.tool_pose(qa), model.tool_pose(qb));
-        (0..n)
-            .map(|i| {
-                let u = i as f64 / (n - 1) as f64;
-                let s = cosine_progress(u);
-                let p = a.translation.vector.lerp(&b.translation.vector, s);
-                let r = a.rotation.slerp(&b.rotation, s);
-                TimedPose {
-                    time_s: u * duration_s,
-                    base_from_tool: Pose::from_parts(Translation3::from(p), r),
-                }
-            })
-            .collect()
-    }
+    use crate::test_util::tool_line as path;
 
     const QA: [f64; 7] = [0.0, 0.26, 3.1, -2.27, 0.0, 0.96, 1.5];
     const QB: [f64; 7] = [0.6, 0.5, 3.0, -1.8, 0.3, 1.2, 1.2];

@@ -1,12 +1,19 @@
-//! Scenes that the planner's tests and benches share (feature `test-util`; always in the
-//! crate's own unit tests): the tool-point benchmark scenes of `data/scenes.json` and the wall
-//! with a window that many tests plan through. Test support, not product: a malformed scenes
-//! file panics with what is wrong.
+//! What the planner's tests and benches share (feature `test-util`; always in the crate's own
+//! unit tests): the tool-point benchmark scenes of `data/scenes.json`, the wall with a window
+//! that many tests plan through, a tool-point plan call, a straight tool line as timed poses,
+//! and random configurations within the limits. Test support, not product: a malformed scenes file or a refused plan
+//! panics with what is wrong.
+
+use std::sync::atomic::AtomicBool;
 
 use serde_json::Value;
 
+use crate::candidates::{Candidate, NoReachability, PlanLimits, PlanOutcome, PlanRequest};
 use crate::math::{Point, Pose, Real, Vec3};
+use crate::model::RobotModel;
+use crate::path_ik::TimedPose;
 use crate::scene::{Bounds, ObjectShape, Scene, SceneObject};
+use crate::timing::cosine_progress;
 
 /// The committed benchmark scenes of the tool-point RRT* (`data/scenes.json`).
 pub const BENCH_SCENES_JSON: &str = include_str!("../data/scenes.json");
@@ -132,6 +139,67 @@ pub fn wall_gap(inflate_m: Real, margin_m: Real) -> Scene {
         },
         margin_m,
     }
+}
+
+/// A tool-point plan (no arm: [`NoReachability`]) at the default limits on `threads` threads,
+/// never stopped, telling `on_candidate` each candidate as it is decided.
+pub fn plan_tool_point_with(
+    request: &PlanRequest,
+    threads: usize,
+    on_candidate: &mut dyn FnMut(&Candidate),
+) -> PlanOutcome {
+    crate::candidates::plan_candidates_with(
+        request,
+        &PlanLimits::default(),
+        threads,
+        &AtomicBool::new(false),
+        &NoReachability,
+        on_candidate,
+    )
+    .unwrap_or_else(|e| panic!("the plan was refused: {e}"))
+}
+
+/// [`plan_tool_point_with`], nobody told of the candidates.
+pub fn plan_tool_point(request: &PlanRequest, threads: usize) -> PlanOutcome {
+    plan_tool_point_with(request, threads, &mut |_| {})
+}
+
+/// `n >= 2` timed tool poses from the FK of `qa` to that of `qb` over `duration_s`: positions on
+/// the straight line, orientations by SLERP, both on the cosine time law.
+pub fn tool_line(
+    model: &RobotModel,
+    qa: &[f64],
+    qb: &[f64],
+    duration_s: f64,
+    n: usize,
+) -> Vec<TimedPose> {
+    let (a, b) = (model.tool_pose(qa), model.tool_pose(qb));
+    (0..n)
+        .map(|i| {
+            let u = i as f64 / (n - 1) as f64;
+            let s = cosine_progress(u);
+            let p = a.translation.vector.lerp(&b.translation.vector, s);
+            let r = a.rotation.slerp(&b.rotation, s);
+            TimedPose {
+                time_s: u * duration_s,
+                base_from_tool: Pose::from_parts(p.into(), r),
+            }
+        })
+        .collect()
+}
+
+/// A configuration drawn uniformly within the joint limits, continuous joints within
+/// [-pi, pi], one [`crate::seeds`] draw per joint in joint order.
+pub fn random_joints_rad(model: &RobotModel, rng: &mut rand_chacha::ChaCha8Rng) -> Vec<f64> {
+    model
+        .joints()
+        .iter()
+        .map(|j| {
+            let (lo, hi) = j.bounds_rad();
+            let (lo, hi) = (lo.max(-std::f64::consts::PI), hi.min(std::f64::consts::PI));
+            lo + (hi - lo) * crate::seeds::unit_f64(rng)
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -3,7 +3,7 @@
 //! reachability included, and valid paths.
 
 use holoplan_planner::candidates::{
-    self, CandidateStatus, DiversityConfig, NoReachability, PlanLimits, PlanOutcome, PlanRequest,
+    self, CandidateStatus, DiversityConfig, PlanOutcome, PlanRequest,
 };
 use holoplan_planner::math::{Point, Pose, Vec3};
 use holoplan_planner::model::RobotModel;
@@ -79,19 +79,10 @@ fn assert_valid(o: &PlanOutcome, name: &str) {
 
 #[test]
 fn wall_gap_and_cluttered20_give_three_distinct_routes() {
-    let stop = AtomicBool::new(false);
     let threshold = DiversityConfig::default().threshold_m;
     for name in ["wall_gap", "cluttered20"] {
         let r = request(name, 7, 4);
-        let o = candidates::plan_candidates_with(
-            &r,
-            &PlanLimits::default(),
-            2,
-            &stop,
-            &NoReachability,
-            &mut |_| {},
-        )
-        .unwrap();
+        let o = test_util::plan_tool_point(&r, 2);
         assert_valid(&o, name);
         let n = mutually_distinct(&o, threshold);
         assert!(n >= 3, "{name}: only {n} mutually distinct candidates");

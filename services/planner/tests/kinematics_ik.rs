@@ -4,7 +4,6 @@
 use holoplan_planner::ik::{IkMethod, IkOptions, IkSolver};
 use holoplan_planner::math::{Pose, Vec3, pose_from_parts, unit_quaternion_wxyz};
 use holoplan_planner::model::RobotModel;
-use rand_core::Rng;
 
 const TARGETS: &str = include_str!("../data/ik_targets_1000.json");
 
@@ -101,16 +100,7 @@ fn generate_ik_targets() {
     let mut rng = holoplan_planner::seeds::rng(20261213, 0);
     let mut out = Vec::new();
     for _ in 0..1000 {
-        let q: Vec<f64> = model
-            .joints()
-            .iter()
-            .map(|j| {
-                let (lo, hi) = j.bounds_rad();
-                let (lo, hi) = (lo.max(-std::f64::consts::PI), hi.min(std::f64::consts::PI));
-                let u = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-                lo + (hi - lo) * u
-            })
-            .collect();
+        let q = holoplan_planner::test_util::random_joints_rad(&model, &mut rng);
         let pose = model.tool_pose(&q);
         let t = pose.translation.vector;
         out.push(serde_json::json!({

@@ -6,7 +6,6 @@ use holoplan_planner::math::Pose;
 use holoplan_planner::model::{BodyShape, RobotModel};
 use parry3d_f64::query;
 use parry3d_f64::shape::{Capsule, Cuboid, SharedShape};
-use rand_core::Rng;
 
 fn shapes(model: &RobotModel) -> Vec<(usize, Pose, SharedShape)> {
     model
@@ -65,16 +64,7 @@ fn no_pair_touches_everywhere() {
     let n = 300;
     let mut counts = vec![0usize; model.self_collision_pairs().len()];
     for _ in 0..n {
-        let q: Vec<f64> = model
-            .joints()
-            .iter()
-            .map(|j| {
-                let (lo, hi) = j.bounds_rad();
-                let (lo, hi) = (lo.max(-std::f64::consts::PI), hi.min(std::f64::consts::PI));
-                let u = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-                lo + (hi - lo) * u
-            })
-            .collect();
+        let q = holoplan_planner::test_util::random_joints_rad(&model, &mut rng);
         for k in colliding_pairs(&model, &q) {
             counts[k] += 1;
         }

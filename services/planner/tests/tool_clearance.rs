@@ -5,10 +5,7 @@
 //! cannot keep falls back to the margin. With the arm steering the search (a model-backed
 //! plan) the clearance decides nothing: the gripper is in the search itself.
 
-use holoplan_planner::candidates::{
-    CandidateStatus, NoReachability, PlanLimits, PlanOutcome, PlanRequest, plan_candidates,
-    plan_candidates_with,
-};
+use holoplan_planner::candidates::{CandidateStatus, PlanOutcome, PlanRequest, plan_candidates};
 use holoplan_planner::math::{Point, Pose, Vec3};
 use holoplan_planner::model::RobotModel;
 use holoplan_planner::scene::{Bounds, ObjectShape, Scene, SceneObject};
@@ -42,15 +39,7 @@ fn request(model: &RobotModel, tool_clearance_m: f64) -> PlanRequest {
 
 /// A tool-point plan: no arm in the search or the assessment.
 fn tool_only(request: &PlanRequest) -> PlanOutcome {
-    plan_candidates_with(
-        request,
-        &PlanLimits::default(),
-        2,
-        &AtomicBool::new(false),
-        &NoReachability,
-        &mut |_| {},
-    )
-    .unwrap()
+    holoplan_planner::test_util::plan_tool_point(request, 2)
 }
 
 fn plan(model: &RobotModel, tool_clearance_m: f64) -> PlanOutcome {

@@ -5,6 +5,7 @@ use super::diversity::discrete_frechet;
 use super::*;
 use crate::math::Pose;
 use crate::scene::{ObjectList, ObjectShape, SceneField};
+use crate::test_util::{plan_tool_point, plan_tool_point_with};
 
 /// The wall with a window, tool margin 5 cm.
 fn wall_gap() -> Scene {
@@ -40,7 +41,6 @@ fn bits(o: &PlanOutcome) -> Vec<u64> {
 
 #[test]
 fn degenerate_requests_do_not_panic() {
-    let stop = AtomicBool::new(false);
     // Start == goal, a via equal to the start, and a pure rotation.
     let mut r = request(2);
     r.candidates = 2;
@@ -49,15 +49,7 @@ fn degenerate_requests_do_not_panic() {
         nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, 1.0),
     );
     r.vias = vec![r.start];
-    let o = plan_candidates_with(
-        &r,
-        &PlanLimits::default(),
-        2,
-        &stop,
-        &NoReachability,
-        &mut |_| {},
-    )
-    .unwrap();
+    let o = plan_tool_point(&r, 2);
     for c in &o.candidates {
         assert_eq!(c.status, CandidateStatus::Ok);
         assert_eq!(c.length_m, 0.0);
@@ -151,18 +143,9 @@ fn validation_errors_name_fields() {
 
 #[test]
 fn endpoint_statuses_are_results() {
-    let stop = AtomicBool::new(false);
     let mut r = request(1);
     r.goal = Pose::translation(0.0, -0.3, 0.4);
-    let o = plan_candidates_with(
-        &r,
-        &PlanLimits::default(),
-        1,
-        &stop,
-        &NoReachability,
-        &mut |_| {},
-    )
-    .unwrap();
+    let o = plan_tool_point(&r, 1);
     assert!(
         o.candidates
             .iter()
@@ -170,56 +153,23 @@ fn endpoint_statuses_are_results() {
     );
     assert_eq!(o.candidates[0].blocked_by.as_deref(), Some("a"));
     r.goal = Pose::translation(0.6, -0.3, 1.4);
-    let o = plan_candidates_with(
-        &r,
-        &PlanLimits::default(),
-        1,
-        &stop,
-        &NoReachability,
-        &mut |_| {},
-    )
-    .unwrap();
+    let o = plan_tool_point(&r, 1);
     assert_eq!(o.candidates[0].status, CandidateStatus::OutOfBounds);
     let mut r = request(1);
     r.start = Pose::translation(0.01, -0.3, 0.4);
-    let o = plan_candidates_with(
-        &r,
-        &PlanLimits::default(),
-        1,
-        &stop,
-        &NoReachability,
-        &mut |_| {},
-    )
-    .unwrap();
+    let o = plan_tool_point(&r, 1);
     assert_eq!(o.candidates[0].status, CandidateStatus::StartInCollision);
 }
 
 #[test]
 fn results_do_not_depend_on_thread_count() {
-    let stop = AtomicBool::new(false);
     let mut r = request(11);
     r.candidates = 5;
     r.iterations = vec![4000];
     let mut order1 = Vec::new();
-    let o1 = plan_candidates_with(
-        &r,
-        &PlanLimits::default(),
-        1,
-        &stop,
-        &NoReachability,
-        &mut |c| order1.push(c.index),
-    )
-    .unwrap();
+    let o1 = plan_tool_point_with(&r, 1, &mut |c| order1.push(c.index));
     let mut order3 = Vec::new();
-    let o3 = plan_candidates_with(
-        &r,
-        &PlanLimits::default(),
-        3,
-        &stop,
-        &NoReachability,
-        &mut |c| order3.push(c.index),
-    )
-    .unwrap();
+    let o3 = plan_tool_point_with(&r, 3, &mut |c| order3.push(c.index));
     assert_eq!(order1, vec![0, 1, 2, 3, 4]);
     assert_eq!(order1, order3);
     assert_eq!(bits(&o1), bits(&o3));
@@ -235,7 +185,6 @@ fn replacement_tries_run_ahead_without_changing_results() {
     // 300 iterations on the wall gap: primaries often find nothing (no-path reruns) and
     // routes through the one gap resemble each other (diversity tries), so spare threads
     // run tries ahead, guess wrong and get cancelled. None of it may reach a result.
-    let stop = AtomicBool::new(false);
     let (mut tries, mut replaced, mut flagged) = (0, 0, 0);
     for seed in 0..4 {
         let mut r = request(seed);
@@ -243,15 +192,7 @@ fn replacement_tries_run_ahead_without_changing_results() {
         r.iterations = vec![300];
         let plan = |threads| {
             let mut order = Vec::new();
-            let o = plan_candidates_with(
-                &r,
-                &PlanLimits::default(),
-                threads,
-                &stop,
-                &NoReachability,
-                &mut |c| order.push(c.index),
-            )
-            .unwrap();
+            let o = plan_tool_point_with(&r, threads, &mut |c| order.push(c.index));
             assert_eq!(order, (0..8).collect::<Vec<_>>(), "{threads} threads");
             o
         };
@@ -294,19 +235,10 @@ fn stopped_run_replays_from_reported_counts() {
             .all(|c| c.stopped && c.iterations_run == 0)
     );
     // A partial stop: replay with the reported counts equals the original.
-    let stop = AtomicBool::new(false);
     let mut r = request(4);
     r.candidates = 2;
     r.iterations = vec![700, 900];
-    let o = plan_candidates_with(
-        &r,
-        &PlanLimits::default(),
-        2,
-        &stop,
-        &NoReachability,
-        &mut |_| {},
-    )
-    .unwrap();
+    let o = plan_tool_point(&r, 2);
     let mut replay = r.clone();
     replay.iterations = o.candidates.iter().map(|c| c.iterations_run).collect();
     replay.replacement_tries = o
@@ -314,14 +246,6 @@ fn stopped_run_replays_from_reported_counts() {
         .iter()
         .map(|c| c.replacement_tries_run)
         .collect();
-    let o2 = plan_candidates_with(
-        &replay,
-        &PlanLimits::default(),
-        1,
-        &stop,
-        &NoReachability,
-        &mut |_| {},
-    )
-    .unwrap();
+    let o2 = plan_tool_point(&replay, 1);
     assert_eq!(bits(&o), bits(&o2));
 }

@@ -22,11 +22,7 @@ pub(crate) fn run(problem: &Problem<'_>, sc: &mut Scratch, max_iterations: u32) 
     let mut progress = Progress::default();
     for iteration in 0..max_iterations {
         if problem.converged(&ev) {
-            return Attempt {
-                converged: true,
-                iterations: iteration,
-                eval: ev,
-            };
+            return Attempt::ended(problem, iteration, ev);
         }
         let lambda = mu * ev.cost + DAMPING_BIAS;
         let mut a = Matrix6::from_diagonal_element(lambda);
@@ -52,24 +48,12 @@ pub(crate) fn run(problem: &Problem<'_>, sc: &mut Scratch, max_iterations: u32) 
         } else {
             mu *= 8.0;
             if mu > MU_MAX {
-                return Attempt {
-                    converged: false,
-                    iterations: iteration + 1,
-                    eval: ev,
-                };
+                return Attempt::gave_up(iteration + 1, ev);
             }
         }
         if progress.stalled(before, ev.cost) {
-            return Attempt {
-                converged: problem.converged(&ev),
-                iterations: iteration + 1,
-                eval: ev,
-            };
+            return Attempt::ended(problem, iteration + 1, ev);
         }
     }
-    Attempt {
-        converged: problem.converged(&ev),
-        iterations: max_iterations,
-        eval: ev,
-    }
+    Attempt::ended(problem, max_iterations, ev)
 }

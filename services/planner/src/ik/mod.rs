@@ -161,6 +161,26 @@ pub(crate) struct Attempt {
     pub(crate) eval: Eval,
 }
 
+impl Attempt {
+    /// An attempt that stopped after `iterations`, converged if `problem` says `eval` is.
+    pub(crate) fn ended(problem: &Problem<'_>, iterations: u32, eval: Eval) -> Self {
+        Attempt {
+            converged: problem.converged(&eval),
+            iterations,
+            eval,
+        }
+    }
+
+    /// An attempt that gave up after `iterations` (its step could make no progress).
+    pub(crate) fn gave_up(iterations: u32, eval: Eval) -> Self {
+        Attempt {
+            converged: false,
+            iterations,
+            eval,
+        }
+    }
+}
+
 /// Error of one configuration.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Eval {

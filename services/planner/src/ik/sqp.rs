@@ -45,11 +45,7 @@ pub(crate) fn run(problem: &Problem<'_>, sc: &mut Scratch, max_iterations: u32) 
     let mut progress = Progress::default();
     for iteration in 0..max_iterations {
         if problem.converged(&ev) {
-            return Attempt {
-                converged: true,
-                iterations: iteration,
-                eval: ev,
-            };
+            return Attempt::ended(problem, iteration, ev);
         }
         sc.free.clear();
         for i in 0..n {
@@ -139,24 +135,12 @@ pub(crate) fn run(problem: &Problem<'_>, sc: &mut Scratch, max_iterations: u32) 
                 fresh_hessian = true;
             }
             None => {
-                return Attempt {
-                    converged: false,
-                    iterations: iteration + 1,
-                    eval: ev,
-                };
+                return Attempt::gave_up(iteration + 1, ev);
             }
         }
         if progress.stalled(before, ev.cost) {
-            return Attempt {
-                converged: problem.converged(&ev),
-                iterations: iteration + 1,
-                eval: ev,
-            };
+            return Attempt::ended(problem, iteration + 1, ev);
         }
     }
-    Attempt {
-        converged: problem.converged(&ev),
-        iterations: max_iterations,
-        eval: ev,
-    }
+    Attempt::ended(problem, max_iterations, ev)
 }
