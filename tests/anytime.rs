@@ -69,13 +69,8 @@ async fn a_time_budget_ends_the_search_and_the_recording_replays_it_exactly() {
     );
     client.close_session(session.close()).await.unwrap();
 
-    let file = std::fs::read_dir(server.sessions_dir.path())
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
-        .expect("the session was recorded");
-    let bytes = std::fs::read(&file).unwrap();
-    let recording = holoplan_recorder::read_session(&bytes).unwrap();
+    let file = server.recording_of(&session.id);
+    let recording = server.read_recording(&session.id);
     let planned = recording
         .calls
         .iter()

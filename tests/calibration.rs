@@ -93,13 +93,7 @@ async fn calibrate_recovers_the_frame_and_world_poses_map_through_it() {
         .into_inner();
     assert_eq!(scene.obstacle_count, 1);
 
-    let info = client
-        .get_session(session.get())
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap();
+    let info = session.info(&mut client).await;
     assert_eq!(info.calibration_version, 1);
 
     // A plan remembers the calibration it used.

@@ -7,11 +7,9 @@ mod support;
 use std::time::Duration;
 
 use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
-use support::{TestServer, home_oriented_pose};
-use tonic::{Code, transport::Channel};
-use tonic_health::pb::{
-    HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
-};
+use support::{TestServer, health_status, home_oriented_pose};
+use tonic::Code;
+use tonic_health::pb::health_check_response::ServingStatus;
 
 /// One generous bound per test, so a hang fails instead of blocking CI.
 const BOUND: Duration = Duration::from_secs(120);
@@ -30,15 +28,6 @@ fn long_plan(session_id: &str) -> pb::PlanCandidatesRequest {
         seed: Some(3),
         ..Default::default()
     }
-}
-
-async fn serving(channel: Channel) -> i32 {
-    HealthClient::new(channel)
-        .check(HealthCheckRequest::default())
-        .await
-        .unwrap()
-        .into_inner()
-        .status
 }
 
 fn get(session_id: &str) -> pb::GetSessionRequest {
@@ -76,7 +65,7 @@ async fn over_the_concurrency_limit_calls_are_shed_and_health_serves() {
         assert_eq!(shed.code(), Code::ResourceExhausted, "{shed:?}");
         assert!(shed.message().contains("concurrent calls"), "{shed:?}");
         assert_eq!(
-            serving(channel.clone()).await,
+            health_status(channel.clone()).await,
             ServingStatus::Serving as i32
         );
 
@@ -87,7 +76,7 @@ async fn over_the_concurrency_limit_calls_are_shed_and_health_serves() {
             assert_eq!(status.code(), Code::ResourceExhausted, "{status:?}");
             tokio::time::sleep(Duration::from_millis(10)).await;
         }
-        assert_eq!(serving(channel).await, ServingStatus::Serving as i32);
+        assert_eq!(health_status(channel).await, ServingStatus::Serving as i32);
     })
     .await
     .expect("the shedding test finished within its bound");
@@ -119,7 +108,7 @@ async fn a_call_past_its_deadline_answers_deadline_exceeded() {
         assert_eq!(expired.code(), Code::DeadlineExceeded, "{expired:?}");
         assert!(expired.message().contains("grpc-timeout"), "{expired:?}");
         assert_eq!(
-            serving(channel.clone()).await,
+            health_status(channel.clone()).await,
             ServingStatus::Serving as i32
         );
         long.abort();

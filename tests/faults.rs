@@ -11,26 +11,14 @@ use holoplan_kortex::{SimArm, SimArmConfig};
 use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
 use prost::Message;
 use support::{
-    TestServer, home_oriented_pose,
+    TestServer, health_status, home_oriented_pose,
     web::{web_call, web_frames},
 };
 use tokio_stream::StreamExt;
-use tonic::transport::Channel;
-use tonic_health::pb::{
-    HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
-};
+use tonic_health::pb::health_check_response::ServingStatus;
 
 /// One generous bound per test, so a hang fails instead of blocking CI.
 const BOUND: Duration = Duration::from_secs(120);
-
-async fn serving(channel: Channel) -> i32 {
-    HealthClient::new(channel)
-        .check(HealthCheckRequest::default())
-        .await
-        .unwrap()
-        .into_inner()
-        .status
-}
 
 fn plan_request(session_id: &str, candidates: u32) -> pb::PlanCandidatesRequest {
     pb::PlanCandidatesRequest {
@@ -95,9 +83,8 @@ async fn clients_vanishing_mid_stream_leave_the_server_serving_and_recording() {
             let mut vanishing = server.client().await;
             let mut stream = vanishing
                 .watch_robot(pb::WatchRobotRequest {
-                    session_id: id.clone(),
                     max_rate_hz: 50,
-                    ..Default::default()
+                    ..session.watch_robot(pb::Frame::Base)
                 })
                 .await
                 .unwrap()
@@ -107,10 +94,8 @@ async fn clients_vanishing_mid_stream_leave_the_server_serving_and_recording() {
         // Execute: the first progress read, then the client is gone with the arm moving.
         let solved = client
             .solve_ik(pb::SolveIkRequest {
-                session_id: id.clone(),
-                poses: poses_from_home(),
                 time_law: pb::TimeLaw::TimeOptimal as i32,
-                ..Default::default()
+                ..session.solve(poses_from_home())
             })
             .await
             .unwrap()
@@ -119,12 +104,7 @@ async fn clients_vanishing_mid_stream_leave_the_server_serving_and_recording() {
         {
             let mut vanishing = server.client().await;
             let mut stream = vanishing
-                .execute(pb::ExecuteRequest {
-                    session_id: id.clone(),
-                    trajectory_id: solved.trajectory_id.clone(),
-                    confirm: true,
-                    ..Default::default()
-                })
+                .execute(session.execute(&solved.trajectory_id))
                 .await
                 .unwrap()
                 .into_inner();
@@ -133,7 +113,7 @@ async fn clients_vanishing_mid_stream_leave_the_server_serving_and_recording() {
 
         // The server keeps serving: health, the same session, a new session's plan.
         assert_eq!(
-            serving(channel.clone()).await,
+            health_status(channel.clone()).await,
             ServingStatus::Serving as i32
         );
         let other = support::create_session(&mut client, 22).await;
@@ -141,14 +121,7 @@ async fn clients_vanishing_mid_stream_leave_the_server_serving_and_recording() {
         assert_eq!(plan.candidates.len(), 2);
         // The watchdog stops the arm its client left moving (the session turns aborted).
         loop {
-            let state = client
-                .get_session(session.get())
-                .await
-                .unwrap()
-                .into_inner()
-                .session
-                .unwrap()
-                .state;
+            let state = session.info(&mut client).await.state;
             if state == pb::SessionState::SessionAborted as i32 {
                 break;
             }
@@ -160,7 +133,7 @@ async fn clients_vanishing_mid_stream_leave_the_server_serving_and_recording() {
                 .await
                 .unwrap();
         }
-        assert_eq!(serving(channel).await, ServingStatus::Serving as i32);
+        assert_eq!(health_status(channel).await, ServingStatus::Serving as i32);
 
         // The vanished clients' session left a complete recording: every call has its status,
         // the streams' included.
@@ -304,16 +277,12 @@ async fn a_unary_call_its_client_abandons_is_still_recorded_and_replays() {
         client.get_session(session.get()).await.unwrap();
         client.close_session(session.close()).await.unwrap();
         assert_eq!(
-            serving(server.channel().await).await,
+            health_status(server.channel().await).await,
             ServingStatus::Serving as i32
         );
 
-        let path = std::fs::read_dir(server.sessions_dir.path())
-            .unwrap()
-            .map(|e| e.unwrap().path())
-            .find(|p| p.extension().is_some_and(|e| e == "mcap"))
-            .unwrap();
-        let recording = holoplan_recorder::read_session(&std::fs::read(&path).unwrap()).unwrap();
+        let path = server.recording_of(&session.id);
+        let recording = server.read_recording(&session.id);
         let rpcs: Vec<(u32, &str)> = recording
             .calls
             .iter()

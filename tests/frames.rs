@@ -609,13 +609,7 @@ async fn the_model_draws_the_arm_where_fk_and_the_collision_check_put_it() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
     let session = TestSession::seeded(&mut client, 9).await;
-    let info = client
-        .get_session(session.get())
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap();
+    let info = session.info(&mut client).await;
     let model = client
         .get_robot_model(session.robot_model())
         .await
@@ -804,13 +798,8 @@ async fn a_session_of_world_answers_and_the_model_replays_ok() {
         .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
     client.close_session(session.close()).await.unwrap();
-    let file = std::fs::read_dir(server.sessions_dir.path())
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
-        .expect("the session was recorded");
-    let bytes = std::fs::read(&file).unwrap();
-    let recording = holoplan_recorder::read_session(&bytes).unwrap();
+    let file = server.recording_of(&session.id);
+    let recording = server.read_recording(&session.id);
     let rpcs: Vec<&str> = recording.calls.iter().map(|c| c.rpc.as_str()).collect();
     assert!(rpcs.contains(&"GetRobotModel"), "{rpcs:?}");
     let planned_call = recording

@@ -303,9 +303,7 @@ fn refused_naming(status: &Status, field: &str) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn malformed_bytes_over_a_real_channel_are_invalid_arguments_and_health_serves() {
-    use tonic_health::pb::{
-        HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
-    };
+    use tonic_health::pb::health_check_response::ServingStatus;
     tokio::time::timeout(std::time::Duration::from_secs(60), async {
         // Small enough to pass cheaply, large enough for a one-candidate plan's answer.
         const MAX_MESSAGE_BYTES: usize = 64 * 1024;
@@ -315,14 +313,8 @@ async fn malformed_bytes_over_a_real_channel_are_invalid_arguments_and_health_se
         let channel = server.channel().await;
         let mut client = server.client().await;
         let session = support::create_session(&mut client, 3).await;
-        let mut health = HealthClient::new(channel.clone());
-        let mut still_serving = async || {
-            let status = health
-                .check(HealthCheckRequest::default())
-                .await
-                .unwrap()
-                .into_inner()
-                .status;
+        let still_serving = async || {
+            let status = support::health_status(channel.clone()).await;
             assert_eq!(status, ServingStatus::Serving as i32);
         };
 

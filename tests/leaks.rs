@@ -5,7 +5,6 @@
 mod support;
 
 use holoplan_proto::pb;
-use holoplan_server::RobotSpec;
 use support::TestServer;
 
 #[tokio::test]
@@ -15,13 +14,7 @@ async fn robot_errors_carry_no_robot_address() {
     let port = closed.local_addr().unwrap().port();
     drop(closed);
     let address = format!("127.0.0.1:{port}");
-    let server = TestServer::start_with(|c| {
-        c.robot = RobotSpec::Kortex {
-            host: "127.0.0.1".into(),
-            port,
-        }
-    })
-    .await;
+    let server = TestServer::start_with_kortex(port).await;
     let mut client = server.client().await;
     let id = support::create_session(&mut client, 5).await;
     let mut messages = Vec::new();

@@ -7,9 +7,7 @@ use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
 use prost::Message;
 use support::{TestServer, create_session, pose};
 use tonic::transport::Channel;
-use tonic_health::pb::{
-    HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
-};
+use tonic_health::pb::health_check_response::ServingStatus;
 
 const SESSIONS: u64 = 32;
 
@@ -62,15 +60,7 @@ async fn scripted(mut client: HoloPlanClient<Channel>, seed: u64) -> Vec<Vec<u8>
             .solve_ik(pb::SolveIkRequest {
                 session_id: id.clone(),
                 poses: path,
-                start_joints_rad: vec![
-                    0.0,
-                    0.2617993877991494,
-                    std::f64::consts::PI,
-                    -2.2689280275926285,
-                    0.0,
-                    0.9599310885968813,
-                    std::f64::consts::FRAC_PI_2,
-                ],
+                start_joints_rad: holoplan_planner::model::GEN3_HOME_RAD.to_vec(),
                 ..Default::default()
             })
             .await
@@ -89,17 +79,11 @@ async fn scripted(mut client: HoloPlanClient<Channel>, seed: u64) -> Vec<Vec<u8>
 async fn concurrent_sessions_answer_as_if_alone() {
     let server = TestServer::start().await;
     let channel = server.channel().await;
-    let mut health = HealthClient::new(channel.clone());
 
     let concurrent: Vec<_> = (0..SESSIONS)
         .map(|seed| tokio::spawn(scripted(HoloPlanClient::new(channel.clone()), seed)))
         .collect();
-    let status = health
-        .check(HealthCheckRequest::default())
-        .await
-        .unwrap()
-        .into_inner()
-        .status;
+    let status = support::health_status(channel.clone()).await;
     assert_eq!(status, ServingStatus::Serving as i32, "health under load");
     let mut together = Vec::new();
     for task in concurrent {
@@ -127,11 +111,6 @@ async fn concurrent_sessions_answer_as_if_alone() {
         assert!(recording.calls.len() >= 3, "{}", file.display());
         assert!(recording.calls.iter().all(|c| c.status.is_some()));
     }
-    let status = health
-        .check(HealthCheckRequest::default())
-        .await
-        .unwrap()
-        .into_inner()
-        .status;
+    let status = support::health_status(channel.clone()).await;
     assert_eq!(status, ServingStatus::Serving as i32);
 }

@@ -6,7 +6,6 @@ mod support;
 
 use holoplan_kortex::{KortexSim, KortexSimConfig};
 use holoplan_proto::pb;
-use holoplan_server::RobotSpec;
 use support::{TestServer, kortex::until_connected, robot_state};
 use tokio_stream::StreamExt;
 use tonic::Code;
@@ -90,13 +89,7 @@ async fn the_server_drives_a_kortex_simulator_over_tcp() {
             let _ = sim_stopped.await;
         },
     ));
-    let server = TestServer::start_with(|c| {
-        c.robot = RobotSpec::Kortex {
-            host: "127.0.0.1".into(),
-            port,
-        }
-    })
-    .await;
+    let server = TestServer::start_with_kortex(port).await;
     let mut client = server.client().await;
     let state = until_connected(&mut client).await;
     assert_eq!(state.robot, format!("kortex://127.0.0.1:{port}"));
@@ -121,58 +114,41 @@ async fn execute_on_a_kortex_robot_installs_the_sessions_protection_zones() {
             let _ = sim_stopped.await;
         },
     ));
-    let server = TestServer::start_with(|c| {
-        c.robot = RobotSpec::Kortex {
-            host: "127.0.0.1".into(),
-            port: addr.port(),
-        }
-    })
-    .await;
+    let server = TestServer::start_with_kortex(addr.port()).await;
     let mut client = server.client().await;
     let state = until_connected(&mut client).await;
     let session = support::TestSession::seeded(&mut client, 3).await;
-    let id = &session.id;
     let v = |x, y, z| Some(pb::Vector3 { x, y, z });
     client
-        .update_scene(pb::UpdateSceneRequest {
-            session_id: id.clone(),
-            scene: Some(pb::Scene {
-                protection_zones: vec![pb::ProtectionZone {
-                    id: "cart".into(),
-                    pose: Some(pb::Pose {
-                        position_m: v(0.0, -0.625, 0.25),
-                        orientation: None,
-                        frame: pb::Frame::Base as i32,
-                    }),
-                    shape: Some(pb::protection_zone::Shape::Sphere(pb::Sphere {
-                        radius_m: 0.125,
-                    })),
-                }],
-                ..Default::default()
-            }),
-        })
+        .update_scene(session.scene(pb::Scene {
+            protection_zones: vec![pb::ProtectionZone {
+                id: "cart".into(),
+                pose: Some(pb::Pose {
+                    position_m: v(0.0, -0.625, 0.25),
+                    orientation: None,
+                    frame: pb::Frame::Base as i32,
+                }),
+                shape: Some(pb::protection_zone::Shape::Sphere(pb::Sphere {
+                    radius_m: 0.125,
+                })),
+            }],
+            ..Default::default()
+        }))
         .await
         .unwrap();
     // A 2 cm rise of the tool from where the arm is, solved from its measured joints.
     let poses = support::tool_rise(&state.joints.unwrap().positions_rad, 0.02, 1.0);
     let solved = client
         .solve_ik(pb::SolveIkRequest {
-            session_id: id.clone(),
-            poses,
             time_law: pb::TimeLaw::TimeOptimal as i32,
-            ..Default::default()
+            ..session.solve(poses)
         })
         .await
         .unwrap()
         .into_inner();
     assert!(solved.valid, "{:?}", solved.validation_errors);
     let mut progress = client
-        .execute(pb::ExecuteRequest {
-            session_id: id.clone(),
-            trajectory_id: solved.trajectory_id.clone(),
-            confirm: true,
-            ..Default::default()
-        })
+        .execute(session.execute(&solved.trajectory_id))
         .await
         .unwrap()
         .into_inner();
@@ -214,13 +190,7 @@ async fn an_unreachable_kortex_robot_does_not_stop_the_server() {
     // A listener that accepts nothing yet: connecting times out until the simulator serves it.
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let port = listener.local_addr().unwrap().port();
-    let server = TestServer::start_with(|c| {
-        c.robot = RobotSpec::Kortex {
-            host: "127.0.0.1".into(),
-            port,
-        }
-    })
-    .await;
+    let server = TestServer::start_with_kortex(port).await;
     let mut client = server.client().await;
     let state = robot_state(&mut client).await;
     assert_ne!(state.connection, pb::ConnectionState::Connected as i32);

@@ -41,13 +41,7 @@ async fn tls_serves_a_trusting_client_and_refuses_plaintext() {
             .expect("a client trusting the certificate connects over TLS");
         let mut client = HoloPlanClient::new(channel.clone());
         let session = TestSession::seeded(&mut client, 11).await;
-        let info = client
-            .get_session(session.get())
-            .await
-            .unwrap()
-            .into_inner()
-            .session
-            .unwrap();
+        let info = session.info(&mut client).await;
         assert_eq!(info.session_id, session.id);
         assert_eq!(info.seed, 11);
         let health = HealthClient::new(channel)

@@ -56,6 +56,17 @@ impl TestServer {
         .await
     }
 
+    /// Starts a server whose robot is the Kortex arm listening on loopback `port`.
+    pub async fn start_with_kortex(port: u16) -> Self {
+        Self::start_with(|c| {
+            c.robot = holoplan_server::RobotSpec::Kortex {
+                host: "127.0.0.1".into(),
+                port,
+            }
+        })
+        .await
+    }
+
     /// Starts a server over the state `state` makes of the adjusted configuration.
     async fn start_on(
         adjust: impl FnOnce(&mut Config),
@@ -94,6 +105,12 @@ impl TestServer {
         let path = self.sessions_dir.path().join(name);
         assert!(path.exists(), "no recording {}", path.display());
         path
+    }
+
+    /// The recording of session `session_id`, read (it must exist and be readable).
+    pub fn read_recording(&self, session_id: &str) -> holoplan_recorder::Recording {
+        let bytes = std::fs::read(self.recording_of(session_id)).unwrap();
+        holoplan_recorder::read_session(&bytes).expect("a readable recording")
     }
 
     /// A connected HTTP/2 gRPC client.
@@ -217,10 +234,17 @@ impl TestSession {
         }
     }
 
+    /// What GetSession says of the session now.
+    pub async fn info(&self, client: &mut Client) -> pb::SessionInfo {
+        let response = client.get_session(self.get()).await.unwrap().into_inner();
+        response
+            .session
+            .expect("GetSession answers with the session")
+    }
+
     /// The session's flow state now.
     pub async fn state(&self, client: &mut Client) -> pb::SessionState {
-        let info = client.get_session(self.get()).await.unwrap().into_inner();
-        info.session.unwrap().state()
+        self.info(client).await.state()
     }
 
     /// CloseSession.
@@ -370,6 +394,13 @@ impl TestSession {
             ..Default::default()
         }
     }
+}
+
+/// What the health service says of the whole server (a `ServingStatus` as i32).
+pub async fn health_status(channel: Channel) -> i32 {
+    let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+    let request = tonic_health::pb::HealthCheckRequest::default();
+    health.check(request).await.unwrap().into_inner().status
 }
 
 /// Creates a session with `seed` and returns its id.
