@@ -4,60 +4,26 @@
 //! whose answer is lost (the motion started; the client cannot know). Over real TCP on 127.0.0.1
 //! under tokio's paused clock, so timeouts run on virtual time and the tests are fast.
 
-use std::net::SocketAddr;
-
 use holoplan_kortex::{
     AbortReason, ConnectionState, DriverError, Fault, JointTrajectory, KortexConfig, KortexDriver,
     KortexSim, KortexSimConfig, ProgressStatus, RobotDriver, SimArmConfig, TrajectoryPoint,
 };
 use tokio::net::{TcpListener, TcpSocket};
-use tokio::sync::oneshot;
 use tokio::time::{Duration, Instant, timeout};
 
-/// Virtual-time bound on anything a test waits for (a hang fails instead of blocking).
 mod support;
-use support::{BOUND, collect, move_from_here};
-
-struct Harness {
-    sim: KortexSim,
-    addr: SocketAddr,
-    _shutdown: oneshot::Sender<()>,
-}
-
-async fn serve(sim: KortexSim, listener: TcpListener) -> Harness {
-    let addr = listener.local_addr().unwrap();
-    let (tx, rx) = oneshot::channel::<()>();
-    let server = sim.clone();
-    tokio::spawn(async move {
-        server
-            .serve(listener, async {
-                let _ = rx.await;
-            })
-            .await
-            .unwrap();
-    });
-    Harness {
-        sim,
-        addr,
-        _shutdown: tx,
-    }
-}
+use support::{BOUND, Harness, collect, driver_config, move_from_here, serve};
 
 async fn start_sim(arm: SimArmConfig) -> Harness {
-    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let sim = KortexSim::new(KortexSimConfig {
+    support::start_sim(KortexSimConfig {
         arm,
         ..KortexSimConfig::default()
     })
-    .unwrap();
-    serve(sim, listener).await
+    .await
 }
 
 fn config(h: &Harness) -> KortexConfig {
-    KortexConfig {
-        address: h.addr.to_string(),
-        ..KortexConfig::default()
-    }
+    driver_config(h.addr)
 }
 
 async fn connected(config: KortexConfig) -> KortexDriver {

@@ -2,53 +2,14 @@
 //! tokio's paused clock (timeouts, keep-alives and loss detection run on virtual time, so the
 //! assertions about them are exact and independent of machine load).
 
-use std::net::SocketAddr;
-
 use holoplan_kortex::{
     AbortReason, ArmState, ConnectionState, DriverError, Fault, KortexConfig, KortexDriver,
-    KortexSim, KortexSimConfig, ProgressStatus, RobotDriver, SimJitter, TrajectoryIssue,
+    KortexSimConfig, ProgressStatus, RobotDriver, SimJitter, TrajectoryIssue,
 };
-use tokio::net::TcpListener;
-use tokio::sync::oneshot;
 use tokio::time::{Duration, Instant, timeout};
 
-/// Virtual-time bound on anything a test waits for (a hang fails instead of blocking).
 mod support;
-use support::{BOUND, collect, move_from_here};
-
-struct Harness {
-    sim: KortexSim,
-    addr: SocketAddr,
-    _shutdown: oneshot::Sender<()>,
-}
-
-async fn start_sim(config: KortexSimConfig) -> Harness {
-    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let sim = KortexSim::new(config).unwrap();
-    let (tx, rx) = oneshot::channel::<()>();
-    let server = sim.clone();
-    tokio::spawn(async move {
-        server
-            .serve(listener, async {
-                let _ = rx.await;
-            })
-            .await
-            .unwrap();
-    });
-    Harness {
-        sim,
-        addr,
-        _shutdown: tx,
-    }
-}
-
-fn driver_config(addr: SocketAddr) -> KortexConfig {
-    KortexConfig {
-        address: addr.to_string(),
-        ..KortexConfig::default()
-    }
-}
+use support::{BOUND, Harness, collect, driver_config, move_from_here, start_sim};
 
 async fn connected(h: &Harness) -> KortexDriver {
     let driver = KortexDriver::new(driver_config(h.addr));

@@ -1,14 +1,61 @@
 //! Helpers shared by the Kortex client's integration tests (`tcp.rs`, `link_faults.rs`): the
-//! bound on every wait, a small joint move from where the arm stands, and a progress collector.
+//! bound on every wait, a simulator served on loopback, a small joint move from where the arm
+//! stands, and a progress collector.
 #![allow(dead_code, reason = "each test file uses its own subset")]
 
+use std::net::SocketAddr;
+
 use holoplan_kortex::{
-    JointTrajectory, KortexDriver, Progress, ProgressStream, RobotDriver, TrajectoryPoint,
+    JointTrajectory, KortexConfig, KortexDriver, KortexSim, KortexSimConfig, Progress,
+    ProgressStream, RobotDriver, TrajectoryPoint,
 };
+use tokio::net::TcpListener;
+use tokio::sync::oneshot;
 use tokio::time::{Duration, timeout};
 
 /// The longest any test waits for one event (on the paused clock, virtual time).
 pub(crate) const BOUND: Duration = Duration::from_secs(60);
+
+/// A simulator serving on loopback until the harness is dropped.
+pub(crate) struct Harness {
+    pub(crate) sim: KortexSim,
+    pub(crate) addr: SocketAddr,
+    _shutdown: oneshot::Sender<()>,
+}
+
+/// Serves `sim` on `listener` until the harness is dropped.
+pub(crate) async fn serve(sim: KortexSim, listener: TcpListener) -> Harness {
+    let addr = listener.local_addr().unwrap();
+    let (tx, rx) = oneshot::channel::<()>();
+    let server = sim.clone();
+    tokio::spawn(async move {
+        server
+            .serve(listener, async {
+                let _ = rx.await;
+            })
+            .await
+            .unwrap();
+    });
+    Harness {
+        sim,
+        addr,
+        _shutdown: tx,
+    }
+}
+
+/// A simulator of `config` serving on a port-0 loopback listener.
+pub(crate) async fn start_sim(config: KortexSimConfig) -> Harness {
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    serve(KortexSim::new(config).unwrap(), listener).await
+}
+
+/// The client's default configuration, aimed at `addr`.
+pub(crate) fn driver_config(addr: SocketAddr) -> KortexConfig {
+    KortexConfig {
+        address: addr.to_string(),
+        ..KortexConfig::default()
+    }
+}
 
 /// From the measured position, joint 1 +0.2 rad over 1 s with a midpoint.
 pub(crate) async fn move_from_here(driver: &KortexDriver) -> JointTrajectory {
