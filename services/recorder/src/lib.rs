@@ -35,7 +35,7 @@ pub use diff::{FieldDifference, first_difference};
 pub use error::{RecorderError, RecorderFault};
 pub use metadata::{FAULT_METADATA_NAME, FORMAT_VERSION, METADATA_NAME, SessionMetadata};
 pub use reader::{RecordedCall, RecordedMessage, Recording, read_session};
-pub use sink::RecordSink;
+pub use sink::{Record, RecordSink};
 pub use summary::{PlanSummary, RpcStats, Summary, summarize};
 pub use threaded::{
     Recorder, RecorderHandle, RecorderOptions, session_file_name, session_file_path,

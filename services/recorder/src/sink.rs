@@ -5,182 +5,111 @@
 //! thread's tests both replay); the server's hot path calls the handle's own methods, which
 //! take owned buffers and copy nothing, where this trait's borrowed ones would copy each record.
 //!
-//! Each method has the contract of the writer's method of the same name; through the handle,
-//! an error is the recorder's fault (the thread failed or the queue overflowed) rather than
-//! this record's.
+//! Each kind of [`Record`] has the contract of the writer's method of the same name
+//! (`Record::CallRequest`, `SessionWriter::record_call_request`); through the handle, an error
+//! is the recorder's fault (the thread failed or the queue overflowed) rather than this
+//! record's.
 
 use crate::{
     CallTimingRecord, RecorderError, RecorderHandle, RpcStatusRecord, SessionWriter, foxglove,
 };
 use std::io::{Seek, Write};
 
+/// One record of a session, borrowed from its producer.
+#[derive(Debug, Clone, Copy)]
+pub enum Record<'a> {
+    /// A call's request.
+    CallRequest {
+        /// The per-session call number.
+        call: u32,
+        /// The RPC's name.
+        rpc: &'a str,
+        /// The encoded (effective) request.
+        request: &'a [u8],
+    },
+    /// One response of a call.
+    CallResponse {
+        /// The per-session call number.
+        call: u32,
+        /// The RPC's name.
+        rpc: &'a str,
+        /// The encoded response.
+        response: &'a [u8],
+    },
+    /// A call's final status.
+    CallStatus {
+        /// The per-session call number.
+        call: u32,
+        /// The RPC's name.
+        rpc: &'a str,
+        /// The status.
+        status: &'a RpcStatusRecord,
+    },
+    /// A call's timing.
+    Timing(&'a CallTimingRecord),
+    /// One robot feedback message.
+    RobotFeedback {
+        /// The feedback's sequence number.
+        sequence: u32,
+        /// The encoded feedback.
+        feedback: &'a [u8],
+    },
+    /// A Foxglove scene update.
+    FoxgloveScene(&'a foxglove::SceneUpdate),
+    /// A Foxglove transform.
+    FoxgloveTf(&'a foxglove::FrameTransform),
+}
+
 /// A destination for one session's records, in log-time order.
 pub trait RecordSink {
-    /// A call's request (`call` is the per-session call number).
-    fn record_call_request(
-        &mut self,
-        log_time_ns: u64,
-        call: u32,
-        rpc: &str,
-        request: &[u8],
-    ) -> Result<(), RecorderError>;
-    /// One response of a call.
-    fn record_call_response(
-        &mut self,
-        log_time_ns: u64,
-        call: u32,
-        rpc: &str,
-        response: &[u8],
-    ) -> Result<(), RecorderError>;
-    /// A call's final status.
-    fn record_call_status(
-        &mut self,
-        log_time_ns: u64,
-        call: u32,
-        rpc: &str,
-        status: &RpcStatusRecord,
-    ) -> Result<(), RecorderError>;
-    /// A call's timing.
-    fn record_timing(
-        &mut self,
-        log_time_ns: u64,
-        timing: &CallTimingRecord,
-    ) -> Result<(), RecorderError>;
-    /// One robot feedback message.
-    fn record_robot_feedback(
-        &mut self,
-        log_time_ns: u64,
-        sequence: u32,
-        feedback: &[u8],
-    ) -> Result<(), RecorderError>;
-    /// A Foxglove scene update.
-    fn record_foxglove_scene(
-        &mut self,
-        log_time_ns: u64,
-        update: &foxglove::SceneUpdate,
-    ) -> Result<(), RecorderError>;
-    /// A Foxglove transform.
-    fn record_foxglove_tf(
-        &mut self,
-        log_time_ns: u64,
-        transform: &foxglove::FrameTransform,
-    ) -> Result<(), RecorderError>;
+    /// Takes `record`, logged at `log_time_ns`.
+    fn record(&mut self, log_time_ns: u64, record: Record<'_>) -> Result<(), RecorderError>;
 }
 
 impl<W: Write + Seek> RecordSink for SessionWriter<W> {
-    fn record_call_request(
-        &mut self,
-        log_time_ns: u64,
-        call: u32,
-        rpc: &str,
-        request: &[u8],
-    ) -> Result<(), RecorderError> {
-        SessionWriter::record_call_request(self, log_time_ns, call, rpc, request)
-    }
-    fn record_call_response(
-        &mut self,
-        log_time_ns: u64,
-        call: u32,
-        rpc: &str,
-        response: &[u8],
-    ) -> Result<(), RecorderError> {
-        SessionWriter::record_call_response(self, log_time_ns, call, rpc, response)
-    }
-    fn record_call_status(
-        &mut self,
-        log_time_ns: u64,
-        call: u32,
-        rpc: &str,
-        status: &RpcStatusRecord,
-    ) -> Result<(), RecorderError> {
-        SessionWriter::record_call_status(self, log_time_ns, call, rpc, status)
-    }
-    fn record_timing(
-        &mut self,
-        log_time_ns: u64,
-        timing: &CallTimingRecord,
-    ) -> Result<(), RecorderError> {
-        SessionWriter::record_timing(self, log_time_ns, timing)
-    }
-    fn record_robot_feedback(
-        &mut self,
-        log_time_ns: u64,
-        sequence: u32,
-        feedback: &[u8],
-    ) -> Result<(), RecorderError> {
-        SessionWriter::record_robot_feedback(self, log_time_ns, sequence, feedback)
-    }
-    fn record_foxglove_scene(
-        &mut self,
-        log_time_ns: u64,
-        update: &foxglove::SceneUpdate,
-    ) -> Result<(), RecorderError> {
-        SessionWriter::record_foxglove_scene(self, log_time_ns, update)
-    }
-    fn record_foxglove_tf(
-        &mut self,
-        log_time_ns: u64,
-        transform: &foxglove::FrameTransform,
-    ) -> Result<(), RecorderError> {
-        SessionWriter::record_foxglove_tf(self, log_time_ns, transform)
+    fn record(&mut self, t: u64, record: Record<'_>) -> Result<(), RecorderError> {
+        match record {
+            Record::CallRequest { call, rpc, request } => {
+                self.record_call_request(t, call, rpc, request)
+            }
+            Record::CallResponse {
+                call,
+                rpc,
+                response,
+            } => self.record_call_response(t, call, rpc, response),
+            Record::CallStatus { call, rpc, status } => {
+                self.record_call_status(t, call, rpc, status)
+            }
+            Record::Timing(timing) => self.record_timing(t, timing),
+            Record::RobotFeedback { sequence, feedback } => {
+                self.record_robot_feedback(t, sequence, feedback)
+            }
+            Record::FoxgloveScene(update) => self.record_foxglove_scene(t, update),
+            Record::FoxgloveTf(transform) => self.record_foxglove_tf(t, transform),
+        }
     }
 }
 
 impl RecordSink for RecorderHandle {
-    fn record_call_request(
-        &mut self,
-        log_time_ns: u64,
-        call: u32,
-        rpc: &str,
-        request: &[u8],
-    ) -> Result<(), RecorderError> {
-        RecorderHandle::record_call_request(self, log_time_ns, call, rpc, request.to_vec())
-    }
-    fn record_call_response(
-        &mut self,
-        log_time_ns: u64,
-        call: u32,
-        rpc: &str,
-        response: &[u8],
-    ) -> Result<(), RecorderError> {
-        RecorderHandle::record_call_response(self, log_time_ns, call, rpc, response.to_vec())
-    }
-    fn record_call_status(
-        &mut self,
-        log_time_ns: u64,
-        call: u32,
-        rpc: &str,
-        status: &RpcStatusRecord,
-    ) -> Result<(), RecorderError> {
-        RecorderHandle::record_call_status(self, log_time_ns, call, rpc, status.clone())
-    }
-    fn record_timing(
-        &mut self,
-        log_time_ns: u64,
-        timing: &CallTimingRecord,
-    ) -> Result<(), RecorderError> {
-        RecorderHandle::record_timing(self, log_time_ns, timing.clone())
-    }
-    fn record_robot_feedback(
-        &mut self,
-        log_time_ns: u64,
-        sequence: u32,
-        feedback: &[u8],
-    ) -> Result<(), RecorderError> {
-        RecorderHandle::record_robot_feedback(self, log_time_ns, sequence, feedback.to_vec())
-    }
-    fn record_foxglove_scene(
-        &mut self,
-        log_time_ns: u64,
-        update: &foxglove::SceneUpdate,
-    ) -> Result<(), RecorderError> {
-        RecorderHandle::record_foxglove_scene(self, log_time_ns, update.clone())
-    }
-    fn record_foxglove_tf(
-        &mut self,
-        log_time_ns: u64,
-        transform: &foxglove::FrameTransform,
-    ) -> Result<(), RecorderError> {
-        RecorderHandle::record_foxglove_tf(self, log_time_ns, transform.clone())
+    fn record(&mut self, t: u64, record: Record<'_>) -> Result<(), RecorderError> {
+        match record {
+            Record::CallRequest { call, rpc, request } => {
+                self.record_call_request(t, call, rpc, request.to_vec())
+            }
+            Record::CallResponse {
+                call,
+                rpc,
+                response,
+            } => self.record_call_response(t, call, rpc, response.to_vec()),
+            Record::CallStatus { call, rpc, status } => {
+                self.record_call_status(t, call, rpc, status.clone())
+            }
+            Record::Timing(timing) => self.record_timing(t, timing.clone()),
+            Record::RobotFeedback { sequence, feedback } => {
+                self.record_robot_feedback(t, sequence, feedback.to_vec())
+            }
+            Record::FoxgloveScene(update) => self.record_foxglove_scene(t, update.clone()),
+            Record::FoxgloveTf(transform) => self.record_foxglove_tf(t, transform.clone()),
+        }
     }
 }

@@ -9,8 +9,8 @@ pub mod pb {
 
 use crate::foxglove;
 use crate::{
-    CallTimingRecord, FORMAT_VERSION, RecordSink, RpcStatusRecord, SessionMetadata, SessionSchemas,
-    SessionWriter, WriterOptions,
+    CallTimingRecord, FORMAT_VERSION, Record, RecordSink, RpcStatusRecord, SessionMetadata,
+    SessionSchemas, SessionWriter, WriterOptions,
 };
 use prost::Message;
 use std::io::Cursor;
@@ -181,26 +181,41 @@ pub fn write_scripted(w: &mut impl RecordSink) {
     let mut feedback_seq = 0;
     for c in scripted_calls() {
         let t0 = u64::from(c.call) * 1_000_000_000 + 10;
-        w.record_call_request(t0, c.call, c.rpc, &c.request)
+        let (call, rpc) = (c.call, c.rpc);
+        let request = &c.request;
+        w.record(t0, Record::CallRequest { call, rpc, request })
             .unwrap();
         for (i, r) in c.responses.iter().enumerate() {
             let t = t0 + 1_000 * (i as u64 + 1);
-            w.record_call_response(t, c.call, c.rpc, r).unwrap();
-            w.record_robot_feedback(t, feedback_seq, &feedback(feedback_seq))
-                .unwrap();
+            w.record(
+                t,
+                Record::CallResponse {
+                    call,
+                    rpc,
+                    response: r,
+                },
+            )
+            .unwrap();
+            let bytes = feedback(feedback_seq);
+            let record = Record::RobotFeedback {
+                sequence: feedback_seq,
+                feedback: &bytes,
+            };
+            w.record(t, record).unwrap();
             feedback_seq += 1;
         }
-        w.record_call_status(t0 + 100_000, c.call, c.rpc, &c.status)
+        let status = &c.status;
+        w.record(t0 + 100_000, Record::CallStatus { call, rpc, status })
             .unwrap();
-        w.record_timing(
+        w.record(
             t0 + 100_000,
-            &CallTimingRecord {
+            Record::Timing(&CallTimingRecord {
                 call: c.call,
                 rpc: c.rpc.into(),
                 started_ns: t0,
                 duration_ns: 100_000 + u64::from(c.call),
                 phases_ns: [("total".to_owned(), 100_000)].into_iter().collect(),
-            },
+            }),
         )
         .unwrap();
         if c.rpc == "PlanCandidates" {
@@ -216,19 +231,12 @@ pub fn write_scripted(w: &mut impl RecordSink) {
                 [0.1, 0.1, 0.2],
                 foxglove::color(1.0, 0.0, 0.0, 0.5),
             ));
-            w.record_foxglove_scene(t0 + 200_000, &foxglove::scene_update([e]))
+            let scene = foxglove::scene_update([e]);
+            w.record(t0 + 200_000, Record::FoxgloveScene(&scene))
                 .unwrap();
-            w.record_foxglove_tf(
-                t0 + 200_000,
-                &foxglove::frame_transform(
-                    "world",
-                    "base_link",
-                    [0.0; 3],
-                    [1.0, 0.0, 0.0, 0.0],
-                    t0,
-                ),
-            )
-            .unwrap();
+            let tf =
+                foxglove::frame_transform("world", "base_link", [0.0; 3], [1.0, 0.0, 0.0, 0.0], t0);
+            w.record(t0 + 200_000, Record::FoxgloveTf(&tf)).unwrap();
         }
     }
 }
