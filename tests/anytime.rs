@@ -69,7 +69,6 @@ async fn a_time_budget_ends_the_search_and_the_recording_replays_it_exactly() {
     );
     client.close_session(session.close()).await.unwrap();
 
-    let file = server.recording_of(&session.id);
     let recording = server.read_recording(&session.id);
     let planned = recording
         .calls
@@ -86,11 +85,7 @@ async fn a_time_budget_ends_the_search_and_the_recording_replays_it_exactly() {
     assert_eq!(effective.iterations_per_candidate, ran);
     // Replaying runs the recorded counts, not the clock: every answer byte for byte. (Replay
     // runs its own paused runtime, so off this one.)
-    let report = tokio::task::spawn_blocking(move || holoplan_server::replay::replay_file(&file))
-        .await
-        .unwrap()
-        .unwrap();
-    assert!(report.is_ok(), "{report}");
+    server.assert_session_replays(&session.id).await;
     server.shutdown().await;
 }
 

@@ -281,7 +281,6 @@ async fn a_unary_call_its_client_abandons_is_still_recorded_and_replays() {
             ServingStatus::Serving as i32
         );
 
-        let path = server.recording_of(&session.id);
         let recording = server.read_recording(&session.id);
         let rpcs: Vec<(u32, &str)> = recording
             .calls
@@ -303,12 +302,7 @@ async fn a_unary_call_its_client_abandons_is_still_recorded_and_replays() {
         assert_eq!(plan.status.as_ref().map(|s| s.code), Some(0));
         assert_eq!(plan.responses.len(), 1);
         // (replay runs its own paused runtime, so off this one)
-        let report =
-            tokio::task::spawn_blocking(move || holoplan_server::replay::replay_file(&path))
-                .await
-                .unwrap()
-                .unwrap();
-        assert!(report.is_ok(), "{report}");
+        server.assert_session_replays(&session.id).await;
         server.shutdown().await;
     })
     .await

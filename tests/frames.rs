@@ -798,7 +798,6 @@ async fn a_session_of_world_answers_and_the_model_replays_ok() {
         .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
     client.close_session(session.close()).await.unwrap();
-    let file = server.recording_of(&session.id);
     let recording = server.read_recording(&session.id);
     let rpcs: Vec<&str> = recording.calls.iter().map(|c| c.rpc.as_str()).collect();
     assert!(rpcs.contains(&"GetRobotModel"), "{rpcs:?}");
@@ -810,10 +809,6 @@ async fn a_session_of_world_answers_and_the_model_replays_ok() {
     let effective: pb::PlanCandidatesRequest =
         Message::decode(planned_call.request.data.as_slice()).unwrap();
     assert_eq!(effective.output_frame, pb::Frame::World as i32);
-    let report = tokio::task::spawn_blocking(move || holoplan_server::replay::replay_file(&file))
-        .await
-        .unwrap()
-        .unwrap();
-    assert!(report.is_ok(), "{report}");
+    server.assert_session_replays(&session.id).await;
     server.shutdown().await;
 }

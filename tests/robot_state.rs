@@ -6,7 +6,11 @@ mod support;
 
 use holoplan_kortex::{KortexSim, KortexSimConfig};
 use holoplan_proto::pb;
-use support::{TestServer, kortex::until_connected, robot_state};
+use support::{
+    TestServer,
+    kortex::{ServedSim, until_connected},
+    robot_state,
+};
 use tokio_stream::StreamExt;
 use tonic::Code;
 
@@ -79,16 +83,8 @@ async fn robot_rpcs_work_without_a_session_on_the_sim() {
 
 #[tokio::test]
 async fn the_server_drives_a_kortex_simulator_over_tcp() {
-    let sim_listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let port = sim_listener.local_addr().unwrap().port();
-    let (sim_stop, sim_stopped) = tokio::sync::oneshot::channel::<()>();
-    let sim = tokio::spawn(holoplan_kortex::serve_kortex_sim(
-        sim_listener,
-        KortexSimConfig::default(),
-        async move {
-            let _ = sim_stopped.await;
-        },
-    ));
+    let sim = ServedSim::start(KortexSimConfig::default()).await;
+    let port = sim.addr.port();
     let server = TestServer::start_with_kortex(port).await;
     let mut client = server.client().await;
     let state = until_connected(&mut client).await;
@@ -98,22 +94,13 @@ async fn the_server_drives_a_kortex_simulator_over_tcp() {
     let stopped = client.stop(pb::StopRequest::default()).await.unwrap();
     assert!(!stopped.into_inner().was_moving);
     server.shutdown().await;
-    let _ = sim_stop.send(());
-    sim.await.unwrap().unwrap();
+    sim.stop().await.unwrap();
 }
 
 #[tokio::test]
 async fn execute_on_a_kortex_robot_installs_the_sessions_protection_zones() {
-    let sim_listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = sim_listener.local_addr().unwrap();
-    let (sim_stop, sim_stopped) = tokio::sync::oneshot::channel::<()>();
-    let sim = tokio::spawn(holoplan_kortex::serve_kortex_sim(
-        sim_listener,
-        KortexSimConfig::default(),
-        async move {
-            let _ = sim_stopped.await;
-        },
-    ));
+    let sim = ServedSim::start(KortexSimConfig::default()).await;
+    let addr = sim.addr;
     let server = TestServer::start_with_kortex(addr.port()).await;
     let mut client = server.client().await;
     let state = until_connected(&mut client).await;
@@ -181,8 +168,7 @@ async fn execute_on_a_kortex_robot_installs_the_sessions_protection_zones() {
     assert_eq!(zone.base_from_zone_origin_m, [0.0, -0.625, 0.25]);
     let _ = holoplan_kortex::RobotDriver::disconnect(&inspector).await;
     server.shutdown().await;
-    let _ = sim_stop.send(());
-    sim.await.unwrap().unwrap();
+    sim.stop().await.unwrap();
 }
 
 #[tokio::test]
@@ -197,20 +183,12 @@ async fn an_unreachable_kortex_robot_does_not_stop_the_server() {
     let e = client.stop(pb::StopRequest::default()).await.unwrap_err();
     assert_eq!(e.code(), Code::Unavailable, "{}", e.message());
     // The robot comes up: the server connects in the background.
-    let sim = KortexSim::new(KortexSimConfig::default()).unwrap();
-    let (sim_stop, sim_stopped) = tokio::sync::oneshot::channel::<()>();
-    let serving = tokio::spawn({
-        let sim = sim.clone();
-        async move {
-            sim.serve(listener, async move {
-                let _ = sim_stopped.await;
-            })
-            .await
-        }
-    });
+    let sim = ServedSim::serve(
+        KortexSim::new(KortexSimConfig::default()).unwrap(),
+        listener,
+    );
     until_connected(&mut client).await;
     client.stop(pb::StopRequest::default()).await.unwrap();
     server.shutdown().await;
-    let _ = sim_stop.send(());
-    serving.await.unwrap().unwrap();
+    sim.stop().await.unwrap();
 }

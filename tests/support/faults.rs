@@ -369,17 +369,8 @@ pub async fn robot_link(fault: LinkFault) -> Result<LinkFigures, String> {
 
     let sim = KortexSim::new(KortexSimConfig::default()).map_err(|e| e.to_string())?;
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let sim_addr = listener.local_addr().unwrap();
-    let (sim_stop, sim_stopped) = tokio::sync::oneshot::channel::<()>();
-    let serving = tokio::spawn({
-        let sim = sim.clone();
-        async move {
-            sim.serve(listener, async move {
-                let _ = sim_stopped.await;
-            })
-            .await
-        }
-    });
+    let served = super::kortex::ServedSim::serve(sim.clone(), listener);
+    let sim_addr = served.addr;
     let proxy = LinkProxy::start(sim_addr).await;
     let driver = KortexDriver::new(KortexConfig {
         address: proxy.addr.to_string(),
@@ -458,8 +449,7 @@ pub async fn robot_link(fault: LinkFault) -> Result<LinkFigures, String> {
     until_connected(&mut client, Duration::from_secs(10)).await?;
     server.shutdown().await;
     drop(proxy);
-    let _ = sim_stop.send(());
-    let _ = serving.await;
+    let _ = served.stop().await;
     Ok(LinkFigures {
         noticed_after,
         stopped_after,

@@ -1,14 +1,62 @@
 //! A cell with a Kortex arm: the project's Kortex-protocol simulator on a loopback port, in real
-//! time, and a test server driving it over TCP (`--robot kortex://127.0.0.1:PORT`).
+//! time ([`ServedSim`]), and a test server driving it over TCP (`--robot
+//! kortex://127.0.0.1:PORT`, [`KortexCell`]).
 
+use std::net::SocketAddr;
 use std::time::Duration;
 
-use holoplan_kortex::{KortexSim, KortexSimConfig};
+use holoplan_kortex::{KortexSim, KortexSimConfig, SimServerError};
 use holoplan_proto::pb;
 use holoplan_server::RobotSpec;
 use tokio::sync::oneshot;
 
 use super::{Client, TestServer};
+
+/// A Kortex-protocol simulator serving a listener until [`ServedSim::stop`] (or the drop of
+/// the value, which ends it the same way).
+pub struct ServedSim {
+    /// The simulator (its fault controls: `drop_connections`, ...).
+    pub sim: KortexSim,
+    /// Where it listens.
+    pub addr: SocketAddr,
+    stop: oneshot::Sender<()>,
+    task: tokio::task::JoinHandle<Result<(), SimServerError>>,
+}
+
+impl ServedSim {
+    /// Serves `sim` on `listener`.
+    pub fn serve(sim: KortexSim, listener: tokio::net::TcpListener) -> Self {
+        let addr = listener.local_addr().unwrap();
+        let (stop, stopped) = oneshot::channel::<()>();
+        let task = tokio::spawn({
+            let sim = sim.clone();
+            async move {
+                sim.serve(listener, async move {
+                    let _ = stopped.await;
+                })
+                .await
+            }
+        });
+        Self {
+            sim,
+            addr,
+            stop,
+            task,
+        }
+    }
+
+    /// A simulator of `config` serving a port-0 loopback listener.
+    pub async fn start(config: KortexSimConfig) -> Self {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        Self::serve(KortexSim::new(config).unwrap(), listener)
+    }
+
+    /// Stops serving; how the serve loop ended.
+    pub async fn stop(self) -> Result<(), SimServerError> {
+        let _ = self.stop.send(());
+        self.task.await.expect("the simulator's task did not panic")
+    }
+}
 
 /// The simulator and the server that drives it.
 pub struct KortexCell {
@@ -16,8 +64,7 @@ pub struct KortexCell {
     pub sim: KortexSim,
     /// The server.
     pub server: TestServer,
-    sim_stop: Option<oneshot::Sender<()>>,
-    sim_task: Option<tokio::task::JoinHandle<()>>,
+    served: Option<ServedSim>,
 }
 
 impl KortexCell {
@@ -33,20 +80,8 @@ impl KortexCell {
         config: KortexSimConfig,
         adjust: impl FnOnce(&mut holoplan_server::config::Config),
     ) -> Self {
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let port = listener.local_addr().unwrap().port();
-        let sim = KortexSim::new(config).unwrap();
-        let (sim_stop, stopped) = oneshot::channel::<()>();
-        let sim_task = tokio::spawn({
-            let sim = sim.clone();
-            async move {
-                let _ = sim
-                    .serve(listener, async move {
-                        let _ = stopped.await;
-                    })
-                    .await;
-            }
-        });
+        let served = ServedSim::start(config).await;
+        let port = served.addr.port();
         let server = TestServer::start_with(|c| {
             adjust(c);
             c.robot = RobotSpec::Kortex {
@@ -57,21 +92,17 @@ impl KortexCell {
         .await;
         until_connected(&mut server.client().await).await;
         Self {
-            sim,
+            sim: served.sim.clone(),
             server,
-            sim_stop: Some(sim_stop),
-            sim_task: Some(sim_task),
+            served: Some(served),
         }
     }
 
     /// Stops the server, then the simulator.
     pub async fn shutdown(mut self) {
         self.server.shutdown().await;
-        if let Some(stop) = self.sim_stop.take() {
-            let _ = stop.send(());
-        }
-        if let Some(task) = self.sim_task.take() {
-            let _ = task.await;
+        if let Some(served) = self.served.take() {
+            let _ = served.stop().await;
         }
     }
 }

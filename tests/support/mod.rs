@@ -113,6 +113,12 @@ impl TestServer {
         holoplan_recorder::read_session(&bytes).expect("a readable recording")
     }
 
+    /// Replays the recording of session `session_id` and asserts that every call answered as
+    /// recorded.
+    pub async fn assert_session_replays(&self, session_id: &str) {
+        assert_replays_ok(std::fs::read(self.recording_of(session_id)).unwrap()).await;
+    }
+
     /// A connected HTTP/2 gRPC client.
     pub async fn client(&self) -> HoloPlanClient<Channel> {
         HoloPlanClient::new(self.channel().await)
