@@ -188,12 +188,7 @@ async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
         .calibrate(session.calibrate_points(line))
         .await
         .unwrap_err();
-    assert_eq!(status.code(), Code::InvalidArgument);
-    assert!(
-        status.message().contains("collinear"),
-        "{}",
-        status.message()
-    );
+    support::assert_refused(&status, Code::InvalidArgument, "collinear");
 
     // Too few pairs, a bad weight, and the pair limit at and one past it.
     let two = world_points()[..2]
@@ -208,12 +203,7 @@ async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
         .calibrate(session.calibrate_points(two))
         .await
         .unwrap_err();
-    assert_eq!(status.code(), Code::InvalidArgument);
-    assert!(
-        status.message().starts_with("point_pairs:"),
-        "{}",
-        status.message()
-    );
+    support::assert_refused_at(&status, Code::InvalidArgument, "point_pairs:");
     let weighted = vec![
         pb::CalibrationPointPair {
             world_m: v([0.0; 3]),
@@ -253,12 +243,7 @@ async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
         .calibrate(session.calibrate_points(many(1001)))
         .await
         .unwrap_err();
-    assert_eq!(status.code(), Code::InvalidArgument);
-    assert!(
-        status.message().contains("at most 1000"),
-        "{}",
-        status.message()
-    );
+    support::assert_refused(&status, Code::InvalidArgument, "at most 1000");
 }
 
 #[tokio::test]
@@ -326,10 +311,5 @@ async fn measured_tool_position_and_accuracy_report() {
         }]))
         .await
         .unwrap_err();
-    assert_eq!(status.code(), Code::InvalidArgument);
-    assert!(
-        status.message().starts_with("samples:"),
-        "{}",
-        status.message()
-    );
+    support::assert_refused_at(&status, Code::InvalidArgument, "samples:");
 }

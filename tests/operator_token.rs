@@ -16,12 +16,7 @@ async fn robot_moving_rpcs_need_the_token_stop_never_does() {
         command: Some(pb::GripperCommand { position: 1.0 }),
     };
     let refused = client.command_gripper(gripper()).await.unwrap_err();
-    assert_eq!(refused.code(), Code::Unauthenticated);
-    assert!(
-        refused.message().contains("Bearer"),
-        "{}",
-        refused.message()
-    );
+    support::assert_refused(&refused, Code::Unauthenticated, "Bearer");
 
     let mut wrong = Request::new(gripper());
     wrong
@@ -102,11 +97,10 @@ async fn changing_protection_zones_needs_the_token_other_scene_changes_do_not() 
         .update_scene(session.scene(zoned_scene(0.125)))
         .await
         .unwrap_err();
-    assert_eq!(refused.code(), Code::Unauthenticated);
-    assert!(
-        refused.message().contains("changes the protection zones"),
-        "{}",
-        refused.message()
+    support::assert_refused(
+        &refused,
+        Code::Unauthenticated,
+        "changes the protection zones",
     );
     // With the token it is taken.
     client
@@ -129,11 +123,6 @@ async fn changing_protection_zones_needs_the_token_other_scene_changes_do_not() 
         )
     };
     let refused = client.plan_candidates(plan.clone()).await.unwrap_err();
-    assert_eq!(refused.code(), Code::Unauthenticated);
-    assert!(
-        refused.message().contains("PlanCandidates"),
-        "{}",
-        refused.message()
-    );
+    support::assert_refused(&refused, Code::Unauthenticated, "PlanCandidates");
     client.plan_candidates(with_token(plan)).await.unwrap();
 }

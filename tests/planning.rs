@@ -340,12 +340,7 @@ async fn plan_limits_at_and_one_past() {
         })
         .await
         .unwrap_err();
-    assert_eq!(too_big.code(), Code::InvalidArgument);
-    assert!(
-        too_big.message().contains("StreamCandidates"),
-        "{}",
-        too_big.message()
-    );
+    support::assert_refused(&too_big, Code::InvalidArgument, "StreamCandidates");
     // ...while the stream, one candidate per message, takes the full limits.
     let mut stream = client
         .stream_candidates(pb::PlanCandidatesRequest {
@@ -399,12 +394,7 @@ async fn scene_errors_name_the_field_and_limits_hold() {
         ]))
         .await
         .unwrap_err();
-    assert_eq!(dup.code(), Code::InvalidArgument);
-    assert!(
-        dup.message().starts_with("scene.obstacles[1].id"),
-        "{}",
-        dup.message()
-    );
+    support::assert_refused_at(&dup, Code::InvalidArgument, "scene.obstacles[1].id");
 
     let many = |n: usize| {
         (0..n)
@@ -419,19 +409,13 @@ async fn scene_errors_name_the_field_and_limits_hold() {
     assert_eq!(ok.obstacle_count, 256);
     assert_eq!(ok.scene_version, 1);
     let over = client.update_scene(scene(many(257))).await.unwrap_err();
-    assert_eq!(over.code(), Code::InvalidArgument);
-    assert!(over.message().contains("at most 256"), "{}", over.message());
+    support::assert_refused(&over, Code::InvalidArgument, "at most 256");
 
     // WORLD poses need a calibration.
     let mut world = crate_box("w", 0.5, 0.0, 0.3);
     world.pose.as_mut().unwrap().frame = pb::Frame::World as i32;
     let status = client.update_scene(scene(vec![world])).await.unwrap_err();
-    assert_eq!(status.code(), Code::FailedPrecondition);
-    assert!(
-        status.message().contains("scene.obstacles[0].pose"),
-        "{}",
-        status.message()
-    );
+    support::assert_refused(&status, Code::FailedPrecondition, "scene.obstacles[0].pose");
     assert!(
         status.message().contains("Calibrate"),
         "{}",
@@ -449,12 +433,7 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
         .solve_ik(session.solve_selection())
         .await
         .unwrap_err();
-    assert_eq!(status.code(), Code::FailedPrecondition);
-    assert!(
-        status.message().contains("SESSION_CREATED"),
-        "{}",
-        status.message()
-    );
+    support::assert_refused(&status, Code::FailedPrecondition, "SESSION_CREATED");
 
     // A 2 s straight line from near the home tool pose, 120 samples, cosine-timed.
     let n = 120;

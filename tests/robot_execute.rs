@@ -123,8 +123,7 @@ async fn execute_without_confirm_or_with_another_sessions_trajectory_is_refused(
         })
         .await
         .unwrap_err();
-    assert_eq!(e.code(), Code::FailedPrecondition);
-    assert!(e.message().contains("confirm"), "{}", e.message());
+    support::assert_refused(&e, Code::FailedPrecondition, "confirm");
     let e = client
         .execute(b.execute(&solved.trajectory_id))
         .await

@@ -34,12 +34,7 @@ async fn robot_rpcs_work_without_a_session_on_the_sim() {
         })
         .await
         .unwrap_err();
-    assert_eq!(e.code(), Code::InvalidArgument);
-    assert!(
-        e.message().starts_with("command.position:"),
-        "{}",
-        e.message()
-    );
+    support::assert_refused_at(&e, Code::InvalidArgument, "command.position:");
     let closed = client
         .command_gripper(pb::CommandGripperRequest {
             session_id: String::new(),

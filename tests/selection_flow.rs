@@ -384,8 +384,7 @@ async fn batch_and_hologram_limits_at_and_past() {
     );
     let past = frames(&paths[..1], 600, 601, still);
     let e = report(&mut client, &session, past).await.unwrap_err();
-    assert_eq!(e.code(), Code::InvalidArgument);
-    assert!(e.message().starts_with("frames:"), "{}", e.message());
+    support::assert_refused_at(&e, Code::InvalidArgument, "frames:");
 
     let one = |n: usize, t: f64| pb::HologramFrame {
         time_s: t,
@@ -401,18 +400,12 @@ async fn batch_and_hologram_limits_at_and_past() {
     let e = report(&mut client, &session, vec![one(65, 101.0)])
         .await
         .unwrap_err();
-    assert_eq!(e.code(), Code::InvalidArgument);
-    assert!(
-        e.message().starts_with("frames[0].paths[0].positions_m:"),
-        "{}",
-        e.message()
-    );
+    support::assert_refused_at(&e, Code::InvalidArgument, "frames[0].paths[0].positions_m:");
     // A changed hologram count for a path names the field.
     let e = report(&mut client, &session, vec![one(3, 102.0)])
         .await
         .unwrap_err();
-    assert_eq!(e.code(), Code::InvalidArgument);
-    assert!(e.message().contains("had 64 holograms"), "{}", e.message());
+    support::assert_refused(&e, Code::InvalidArgument, "had 64 holograms");
     server.shutdown().await;
 }
 

@@ -159,8 +159,7 @@ async fn session_limit_at_and_one_past() {
         .create_session(pb::CreateSessionRequest::default())
         .await
         .unwrap_err();
-    assert_eq!(status.code(), Code::ResourceExhausted);
-    assert!(status.message().contains('3'), "{}", status.message());
+    support::assert_refused(&status, Code::ResourceExhausted, "3");
 }
 
 #[tokio::test]

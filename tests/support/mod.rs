@@ -402,6 +402,25 @@ impl TestSession {
     }
 }
 
+/// Asserts that `status` has `code` and that its message contains `part`, showing the message
+/// when it does not.
+pub fn assert_refused(status: &tonic::Status, code: tonic::Code, part: &str) {
+    let message = status.message();
+    assert_eq!(status.code(), code, "{message}");
+    assert!(message.contains(part), "{part:?} not in {message:?}");
+}
+
+/// Asserts that `status` has `code` and that its message starts with `field` (the field path
+/// the refusal names).
+pub fn assert_refused_at(status: &tonic::Status, code: tonic::Code, field: &str) {
+    let message = status.message();
+    assert_eq!(status.code(), code, "{message}");
+    assert!(
+        message.starts_with(field),
+        "{field:?} does not start {message:?}"
+    );
+}
+
 /// What the health service says of the whole server (a `ServingStatus` as i32).
 pub async fn health_status(channel: Channel) -> i32 {
     let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
