@@ -37,6 +37,7 @@ pub mod limit;
 pub mod math;
 pub mod model;
 pub mod path_ik;
+pub mod posture;
 pub mod rrt;
 pub mod scene;
 pub mod seeds;

@@ -6,10 +6,13 @@ mod support;
 
 use holoplan_planner::candidates::{ArmReachability, Reachability};
 use holoplan_planner::collision::ArmChecker;
-use holoplan_planner::math::Real;
+use holoplan_planner::ik::{IkMethod, IkOptions, IkSolver};
+use holoplan_planner::math::{Pose, Real};
 use holoplan_planner::model::RobotModel;
 use holoplan_planner::path_ik::PathIkOptions;
+use holoplan_planner::posture::{Posture, PostureOptions};
 use holoplan_planner::smoothing::{TimedPath, TimedWaypoint};
+use std::f64::consts::TAU;
 use support::cells::cells;
 
 /// The straight tool line of a cell: positions evenly spaced, orientation by SLERP.
@@ -100,6 +103,81 @@ fn straight_tool_line_is_blocked_for_the_whole_arm() {
             cell.name
         );
     }
+}
+
+/// The arm along a cell's straight tool line (400 poses), each solved by a warm local solve
+/// from the previous configuration, with or without the posture resolver: the samples whose
+/// configuration touches something and the largest joint step (rad).
+fn warm_line(cell: &support::cells::Cell, with_posture: bool) -> (usize, Real) {
+    let model = RobotModel::gen3_robotiq_2f85();
+    let scene = cell.scene.prepare(256).unwrap();
+    let path_options = PathIkOptions::default();
+    let mut posture = Posture::new(
+        &model,
+        &path_options.ik,
+        path_options.warm_iterations,
+        PostureOptions::default(),
+    )
+    .unwrap();
+    let mut solver = IkSolver::new(
+        &model,
+        IkOptions {
+            max_iterations: path_options.warm_iterations,
+            max_restarts: 0,
+            method: IkMethod::Lm,
+            ..path_options.ik.clone()
+        },
+    )
+    .unwrap();
+    let mut checker = ArmChecker::new(&model);
+    let line = straight_line(cell, 400);
+    let mut q = cell.start_joints_rad.clone();
+    let (mut touching, mut worst_step) = (0, 0.0 as Real);
+    for w in &line.waypoints {
+        let target = Pose::from_parts(w.position_m.coords.into(), w.orientation);
+        let solved = solver.solve_from(&target, &q, 0).unwrap();
+        assert!(
+            solved.converged,
+            "{}: a pose of the line is not reached",
+            cell.name
+        );
+        let mut next: Vec<Real> = solved
+            .joints_rad
+            .iter()
+            .zip(&q)
+            .map(|(&v, &prev)| v + TAU * ((prev - v) / TAU).round())
+            .collect();
+        if with_posture {
+            posture.clear(&scene, &target, &mut next);
+        }
+        let step = next
+            .iter()
+            .zip(&q)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, Real::max);
+        worst_step = worst_step.max(step);
+        if checker.check(&scene, &next).is_some() {
+            touching += 1;
+        }
+        q = next;
+    }
+    (touching, worst_step)
+}
+
+/// Beside the elbow, the smallest-joint-change rule puts the upper arm through the wall along
+/// the straight tool line; moving the elbow in the self-motion as the wall comes near keeps
+/// the whole line clear, without a joint jump.
+#[test]
+fn posture_keeps_the_elbow_off_the_wall_beside_it() {
+    let cell = cells()
+        .into_iter()
+        .find(|c| c.name == "wall_beside_elbow")
+        .unwrap();
+    let (plain, _) = warm_line(&cell, false);
+    assert!(plain > 0, "the wall no longer stands beside the elbow");
+    let (with_posture, worst_step) = warm_line(&cell, true);
+    assert_eq!(with_posture, 0, "the elbow still touches the wall");
+    assert!(worst_step < 0.35, "a joint jumped by {worst_step} rad");
 }
 
 /// Prints start/goal joints for the cells (run with `--ignored --nocapture` and paste them into

@@ -1,0 +1,324 @@
+//! Posture: the self-motion of an arm with one redundant joint, used to move the arm away from
+//! obstacles without moving the tool.
+//!
+//! Contract:
+//! - [`Posture::null_direction`]: for an arm of exactly 7 joints, the unit joint-space direction
+//!   along which the tool pose does not change to first order (the null space of the 6 x 7
+//!   geometric Jacobian, by cofactors: `n_k = (-1)^k det(J without column k)`, allocation-free
+//!   and exact up to rounding). Its sign is fixed (largest component positive), so the result
+//!   depends on the configuration only. `None` for other arms, and at a singular configuration
+//!   (the cofactors vanish: the self-motion is not one direction there).
+//! - [`Posture::clear`]: from a configuration that reaches `target`, while the arm's clearance
+//!   (nearest distance of any body to any object, [`ArmChecker::clearance`]) is below
+//!   [`PostureOptions::activation_m`], steps `±step_rad` along the null direction, re-solves
+//!   the pose from there with a warm local solve (no restarts), and keeps the clearer of the
+//!   two if it is clearer than the current one; at most [`PostureOptions::max_rounds`] rounds.
+//!   A configuration already clear by `activation_m` is returned unchanged, bit for bit, so a
+//!   path far from everything is solved exactly as without posture. Continuous joints stay
+//!   within pi of the input (no wrap jumps).
+//! - Clearance measures separation only: in contact it is 0 and no trial can show progress, so
+//!   the resolver is for use before contact, as a path comes near an obstacle.
+//! - Deterministic: no randomness, a fixed order of trials, bounded work (at most `2 *
+//!   max_rounds` warm solves and clearance queries).
+//!
+//! Why: a local IK from the previous configuration resolves the redundancy by the smallest
+//! joint change, so along a tool path the elbow goes where that rule takes it; an obstacle
+//! beside the elbow (the `wall_beside_elbow` bench cell) is then hit whatever the tool path.
+//! Path IK, SolveIK and the search's arm steering do not use it yet: wiring it into all three
+//! at once (so that SolveIK still reproduces what the planner judged) is the next step.
+
+use nalgebra::Matrix6;
+
+use crate::collision::ArmChecker;
+use crate::ik::{IkError, IkMethod, IkOptions, IkSolver};
+use crate::math::{Pose, Real};
+use crate::model::RobotModel;
+use crate::scene::PreparedScene;
+use std::f64::consts::TAU;
+
+/// Clearance (m) below which [`Posture::clear`] moves the arm.
+pub const DEFAULT_ACTIVATION_M: Real = 0.06;
+/// Joint-space step (rad, along the unit null direction) of one trial.
+pub const DEFAULT_STEP_RAD: Real = 0.04;
+/// Rounds of trials per configuration.
+pub const DEFAULT_MAX_ROUNDS: u32 = 6;
+
+/// Tuning of [`Posture::clear`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PostureOptions {
+    /// See [`DEFAULT_ACTIVATION_M`].
+    pub activation_m: Real,
+    /// See [`DEFAULT_STEP_RAD`].
+    pub step_rad: Real,
+    /// See [`DEFAULT_MAX_ROUNDS`].
+    pub max_rounds: u32,
+}
+
+impl Default for PostureOptions {
+    fn default() -> Self {
+        PostureOptions {
+            activation_m: DEFAULT_ACTIVATION_M,
+            step_rad: DEFAULT_STEP_RAD,
+            max_rounds: DEFAULT_MAX_ROUNDS,
+        }
+    }
+}
+
+/// What [`Posture::clear`] did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PostureOutcome {
+    /// The arm's clearance (m) at the returned configuration.
+    pub clearance_m: Real,
+    /// Trials that were kept.
+    pub steps: u32,
+}
+
+/// The posture resolver of one model (buffers sized at construction).
+#[derive(Debug, Clone)]
+pub struct Posture<'m> {
+    model: &'m RobotModel,
+    solver: IkSolver<'m>,
+    checker: ArmChecker<'m>,
+    options: PostureOptions,
+    continuous: Vec<bool>,
+    jacobian: Vec<Real>,
+    direction: Vec<Real>,
+    trial: Vec<Real>,
+    best: Vec<Real>,
+}
+
+impl<'m> Posture<'m> {
+    /// A resolver whose warm solves use `ik`'s tolerances and weights with `warm_iterations`
+    /// iterations and no restarts.
+    pub fn new(
+        model: &'m RobotModel,
+        ik: &IkOptions,
+        warm_iterations: u32,
+        options: PostureOptions,
+    ) -> Result<Self, IkError> {
+        let solver = IkSolver::new(
+            model,
+            IkOptions {
+                max_iterations: warm_iterations.max(1),
+                max_restarts: 0,
+                method: IkMethod::Lm,
+                seed_rad: None,
+                ..ik.clone()
+            },
+        )?;
+        let dof = model.dof();
+        Ok(Posture {
+            model,
+            solver,
+            checker: ArmChecker::new(model),
+            options,
+            continuous: model.joints().iter().map(|j| j.is_continuous()).collect(),
+            jacobian: vec![0.0; 6 * dof],
+            direction: vec![0.0; dof],
+            trial: vec![0.0; dof],
+            best: vec![0.0; dof],
+        })
+    }
+
+    /// The unit self-motion direction at `q` (see the module contract).
+    pub fn null_direction(&mut self, q: &[Real]) -> Option<&[Real]> {
+        if self.model.dof() != 7 || q.len() != 7 {
+            return None;
+        }
+        self.model.tool_pose_and_jacobian(q, &mut self.jacobian);
+        let mut norm2 = 0.0;
+        for k in 0..7 {
+            let mut minor = Matrix6::<Real>::zeros();
+            for (c, col) in (0..7).filter(|&c| c != k).enumerate() {
+                for r in 0..6 {
+                    minor[(r, c)] = self.jacobian[col * 6 + r];
+                }
+            }
+            let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+            self.direction[k] = sign * minor.determinant();
+            norm2 += self.direction[k] * self.direction[k];
+        }
+        let norm = norm2.sqrt();
+        // Singular (or NaN from a NaN configuration): no single self-motion direction.
+        if norm.is_nan() || norm <= 1e-12 {
+            return None;
+        }
+        let largest = self
+            .direction
+            .iter()
+            .copied()
+            .fold(0.0, |m: Real, v| if v.abs() > m.abs() { v } else { m });
+        let scale = largest.signum() / norm;
+        for v in &mut self.direction {
+            *v *= scale;
+        }
+        Some(&self.direction)
+    }
+
+    /// Moves `q` (which reaches `target`) along the self-motion until the arm is clear by the
+    /// activation distance or no trial is clearer (see the module contract).
+    pub fn clear(
+        &mut self,
+        scene: &PreparedScene,
+        target: &Pose,
+        q: &mut [Real],
+    ) -> PostureOutcome {
+        let mut clearance_m = self.checker.clearance(scene, q);
+        let mut steps = 0;
+        for _ in 0..self.options.max_rounds {
+            if clearance_m >= self.options.activation_m || self.null_direction(q).is_none() {
+                break;
+            }
+            let mut best_m = clearance_m;
+            for side in [1.0, -1.0] {
+                for (t, (&qj, &dj)) in self.trial.iter_mut().zip(q.iter().zip(&self.direction)) {
+                    *t = qj + side * self.options.step_rad * dj;
+                }
+                let out = self.solver.solve_raw(target, &self.trial, 0, 0);
+                if !out.converged {
+                    continue;
+                }
+                for (j, (t, &solved)) in self
+                    .trial
+                    .iter_mut()
+                    .zip(self.solver.last_rad())
+                    .enumerate()
+                {
+                    *t = if self.continuous[j] {
+                        solved + TAU * ((q[j] - solved) / TAU).round()
+                    } else {
+                        solved
+                    };
+                }
+                let trial_m = self.checker.clearance(scene, &self.trial);
+                if trial_m > best_m {
+                    best_m = trial_m;
+                    self.best.copy_from_slice(&self.trial);
+                }
+            }
+            if best_m <= clearance_m {
+                break;
+            }
+            q.copy_from_slice(&self.best);
+            clearance_m = best_m;
+            steps += 1;
+        }
+        PostureOutcome { clearance_m, steps }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::{Point, Vec3};
+    use crate::scene::{Bounds, ObjectShape, Scene, SceneObject};
+
+    fn posture(model: &RobotModel) -> Posture<'_> {
+        Posture::new(model, &IkOptions::default(), 30, PostureOptions::default()).unwrap()
+    }
+
+    fn scene_with_box(center: Point, half: Vec3) -> PreparedScene {
+        PreparedScene::new_unchecked(&Scene {
+            obstacles: vec![SceneObject {
+                id: "box".into(),
+                base_from_object: Pose::translation(center.x, center.y, center.z),
+                shape: ObjectShape::Box {
+                    half_extents_m: half,
+                },
+            }],
+            protection_zones: vec![],
+            bounds: Bounds {
+                low_m: Point::new(-1.5, -1.5, -0.5),
+                high_m: Point::new(1.5, 1.5, 1.5),
+            },
+            margin_m: 0.0,
+        })
+    }
+
+    #[test]
+    fn the_null_direction_leaves_the_tool_where_it_is() {
+        let model = RobotModel::gen3_robotiq_2f85();
+        let mut p = posture(&model);
+        let q = model.home_rad().to_vec();
+        let n = p.null_direction(&q).unwrap().to_vec();
+        assert!((n.iter().map(|v| v * v).sum::<Real>().sqrt() - 1.0).abs() < 1e-12);
+        let eps = 1e-5;
+        let moved: Vec<Real> = q.iter().zip(&n).map(|(a, d)| a + eps * d).collect();
+        let (a, b) = (model.tool_pose(&q), model.tool_pose(&moved));
+        // First order: the tool moves by O(eps^2) while the joints move by eps.
+        assert!((b.translation.vector - a.translation.vector).norm() < 1e-8);
+        assert!(a.rotation.angle_to(&b.rotation) < 1e-8);
+        // Fixed sign, so the same configuration gives the same direction.
+        let again = p.null_direction(&q).unwrap().to_vec();
+        assert_eq!(
+            n.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            again.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
+    }
+
+    #[test]
+    fn a_configuration_of_the_wrong_length_has_no_direction() {
+        let model = RobotModel::gen3_robotiq_2f85();
+        let mut q = model.home_rad().to_vec();
+        q.truncate(6);
+        assert!(posture(&model).null_direction(&q).is_none());
+    }
+
+    #[test]
+    fn a_clear_arm_is_left_alone_bit_for_bit() {
+        let model = RobotModel::gen3_robotiq_2f85();
+        let scene = scene_with_box(Point::new(-1.0, -1.0, 1.2), Vec3::new(0.05, 0.05, 0.05));
+        let mut p = posture(&model);
+        let q0 = model.home_rad().to_vec();
+        let mut q = q0.clone();
+        let out = p.clear(&scene, &model.tool_pose(&q0), &mut q);
+        assert_eq!(out.steps, 0);
+        assert!(out.clearance_m >= DEFAULT_ACTIVATION_M);
+        assert_eq!(
+            q.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            q0.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
+    }
+
+    #[test]
+    fn an_obstacle_at_the_elbow_is_moved_away_from_with_the_tool_kept() {
+        let model = RobotModel::gen3_robotiq_2f85();
+        let q0 = model.home_rad().to_vec();
+        let target = model.tool_pose(&q0);
+        // A box near (not touching) the elbow, the forearm link's origin, at home.
+        let mut frames = vec![Pose::identity(); model.link_names().len()];
+        model.link_frames_into(&q0, &mut frames);
+        let elbow = model.link_index("forearm_link").unwrap();
+        let e = frames[elbow].translation.vector;
+        let scene = scene_with_box(
+            Point::new(e.x, e.y + 0.13, e.z),
+            Vec3::new(0.03, 0.03, 0.03),
+        );
+        let mut p = posture(&model);
+        let mut checker = ArmChecker::new(&model);
+        let before = checker.clearance(&scene, &q0);
+        assert!(
+            before < DEFAULT_ACTIVATION_M,
+            "the box is not near: {before}"
+        );
+        let mut q = q0.clone();
+        let out = p.clear(&scene, &target, &mut q);
+        assert!(out.steps > 0, "before {before}, after {}", out.clearance_m);
+        assert!(out.clearance_m > before, "{} <= {before}", out.clearance_m);
+        assert_eq!(out.clearance_m, checker.clearance(&scene, &q));
+        let reached = model.tool_pose(&q);
+        let ik = IkOptions::default();
+        assert!(
+            (reached.translation.vector - target.translation.vector).norm()
+                <= ik.position_tolerance_m
+        );
+        assert!(reached.rotation.angle_to(&target.rotation) <= ik.orientation_tolerance_rad);
+        // Deterministic.
+        let mut again = q0.clone();
+        posture(&model).clear(&scene, &target, &mut again);
+        assert_eq!(
+            q.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            again.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
+    }
+}
