@@ -9,13 +9,14 @@
 //!   depends on the configuration only. `None` for other arms, and at a singular configuration
 //!   (the cofactors vanish: the self-motion is not one direction there).
 //! - [`Posture::clear`]: from a configuration that reaches `target`, while the arm's clearance
-//!   (nearest distance of any body to any object, [`ArmChecker::clearance`]) is below
-//!   [`PostureOptions::activation_m`], steps `±step_rad` along the null direction, re-solves
-//!   the pose from there with a warm local solve (no restarts), and keeps the clearer of the
-//!   two if it is clearer than the current one; at most [`PostureOptions::max_rounds`] rounds.
-//!   A configuration already clear by `activation_m` is returned unchanged, bit for bit, so a
-//!   path far from everything is solved exactly as without posture. Continuous joints stay
-//!   within pi of the input (no wrap jumps).
+//!   (nearest distance of any body to any object, [`ArmChecker::clearance`]) is below the
+//!   scene's margin plus [`PostureOptions::activation_m`], steps `±step_rad` along the null
+//!   direction, re-solves the pose from there with a warm local solve (no restarts), and keeps
+//!   the clearer of the two if it is clearer than the current one and brings no joint within
+//!   [`LIMIT_MARGIN_RAD`] of its usable limit (closer than it was); at most
+//!   [`PostureOptions::max_rounds`] rounds. A configuration already that clear is returned
+//!   unchanged, bit for bit, so a path far from everything is solved exactly as without
+//!   posture. Continuous joints stay within pi of the input (no wrap jumps).
 //! - Clearance measures separation only: in contact it is 0 and no trial can show progress, so
 //!   the resolver is for use before contact, as a path comes near an obstacle.
 //! - Deterministic: no randomness, a fixed order of trials, bounded work (at most `2 *
@@ -36,12 +37,16 @@ use crate::model::RobotModel;
 use crate::scene::PreparedScene;
 use std::f64::consts::TAU;
 
-/// Clearance (m) below which [`Posture::clear`] moves the arm.
+/// Clearance (m) beyond the scene's margin below which [`Posture::clear`] moves the arm.
 pub const DEFAULT_ACTIVATION_M: Real = 0.06;
 /// Joint-space step (rad, along the unit null direction) of one trial.
 pub const DEFAULT_STEP_RAD: Real = 0.04;
 /// Rounds of trials per configuration.
 pub const DEFAULT_MAX_ROUNDS: u32 = 6;
+/// Distance (rad) from a joint's usable limit that a trial may not come within (nor closer
+/// than the configuration it starts from already is): the executor's cubic between two
+/// samples held at a limit overshoots it.
+pub const LIMIT_MARGIN_RAD: Real = 0.1;
 
 /// Tuning of [`Posture::clear`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -81,6 +86,8 @@ pub struct Posture<'m> {
     checker: ArmChecker<'m>,
     options: PostureOptions,
     continuous: Vec<bool>,
+    /// Usable limits per joint (infinite for continuous joints).
+    bounds: Vec<(Real, Real)>,
     jacobian: Vec<Real>,
     direction: Vec<Real>,
     trial: Vec<Real>,
@@ -113,6 +120,17 @@ impl<'m> Posture<'m> {
             checker: ArmChecker::new(model),
             options,
             continuous: model.joints().iter().map(|j| j.is_continuous()).collect(),
+            bounds: model
+                .joints()
+                .iter()
+                .map(|j| {
+                    if j.is_continuous() {
+                        (Real::NEG_INFINITY, Real::INFINITY)
+                    } else {
+                        j.usable_bounds_rad()
+                    }
+                })
+                .collect(),
             jacobian: vec![0.0; 6 * dof],
             direction: vec![0.0; dof],
             trial: vec![0.0; dof],
@@ -165,8 +183,9 @@ impl<'m> Posture<'m> {
     ) -> PostureOutcome {
         let mut clearance_m = self.checker.clearance(scene, q);
         let mut steps = 0;
+        let activation_m = scene.margin_m() + self.options.activation_m;
         for _ in 0..self.options.max_rounds {
-            if clearance_m >= self.options.activation_m || self.null_direction(q).is_none() {
+            if clearance_m >= activation_m || self.null_direction(q).is_none() {
                 break;
             }
             let mut best_m = clearance_m;
@@ -190,6 +209,9 @@ impl<'m> Posture<'m> {
                         solved
                     };
                 }
+                if self.nears_a_limit(q) {
+                    continue;
+                }
                 let trial_m = self.checker.clearance(scene, &self.trial);
                 if trial_m > best_m {
                     best_m = trial_m;
@@ -204,6 +226,17 @@ impl<'m> Posture<'m> {
             steps += 1;
         }
         PostureOutcome { clearance_m, steps }
+    }
+
+    /// Whether the trial brings a joint within [`LIMIT_MARGIN_RAD`] of a limit, closer than
+    /// `from` is.
+    fn nears_a_limit(&self, from: &[Real]) -> bool {
+        let room = |q: Real, (lo, hi): (Real, Real)| (q - lo).min(hi - q);
+        self.trial
+            .iter()
+            .zip(from)
+            .zip(&self.bounds)
+            .any(|((&t, &f), &b)| room(t, b) < LIMIT_MARGIN_RAD.min(room(f, b)))
     }
 }
 

@@ -23,7 +23,8 @@
 //!   of the pieces' chords (a bound from the cubic's second derivative and the checker's
 //!   motion bound), and the chords are checked by conservative advancement keeping that
 //!   tolerance as extra clearance ([`ArmChecker::check_path_keeping`]): obstacles by the
-//!   scene's margin, protection zones and self pairs by 0.
+//!   scene's margin, protection zones and self pairs by 0. The same configurations must stay
+//!   within the joint position limits (a cubic between two samples at a limit can overshoot).
 //! - Dense re-solve: the tool path cut into [`DENSE_STEP_M`] pieces (positions linear,
 //!   orientations SLERP between waypoints) and solved by path IK from `start_rad` must reach
 //!   every pose and leave every configuration clear: SolveIK given those poses finds them.
@@ -73,6 +74,12 @@ pub enum ArmFailureKind {
     },
     /// A continuous joint turned more than pi beyond the start-to-goal difference.
     JointTurn {
+        /// The joint index.
+        joint: usize,
+    },
+    /// The executor's interpolation between two samples leaves a joint's position limits
+    /// (the samples are within them; the cubic between them overshoots).
+    PositionLimit {
         /// The joint index.
         joint: usize,
     },
@@ -241,22 +248,25 @@ fn tool_at(path: &TimedPath, sample: usize) -> Point {
 }
 
 /// The executor's Hermite motion between samples as chords (see the module contract): the
-/// configurations to check, and for each the index of the sample whose segment it lies on.
+/// configurations to check, for each the index of the sample whose segment it lies on, and
+/// the clearance the chords must keep: [`HERMITE_CHORD_TOLERANCE_M`], or more where a
+/// segment would need more than [`MAX_HERMITE_PIECES`] pieces to stay within it.
 fn hermite_pieces(
     checker: &ArmChecker<'_>,
     times_s: &[Real],
     q: &[Vec<Real>],
     v: &[Vec<Real>],
-) -> (Vec<Vec<Real>>, Vec<usize>) {
+) -> (Vec<Vec<Real>>, Vec<usize>, Real) {
     let n = q.first().map_or(0, Vec::len);
     let mut out = Vec::with_capacity(q.len() * 2);
     let mut segment = Vec::with_capacity(q.len() * 2);
     let Some(first) = q.first() else {
-        return (out, segment);
+        return (out, segment, HERMITE_CHORD_TOLERANCE_M);
     };
     out.push(first.clone());
     segment.push(0);
     let mut dev = vec![0.0; n];
+    let mut tolerance_m = HERMITE_CHORD_TOLERANCE_M;
     for i in 0..q.len().saturating_sub(1) {
         let h = times_s[i + 1] - times_s[i];
         let (q0, q1, v0, v1) = (&q[i], &q[i + 1], &v[i], &v[i + 1]);
@@ -272,6 +282,8 @@ fn hermite_pieces(
         while m < MAX_HERMITE_PIECES && bound_m / (m * m) as Real > HERMITE_CHORD_TOLERANCE_M {
             m += 1;
         }
+        // A segment that needs more pieces than the cap keeps its own bound as clearance.
+        tolerance_m = tolerance_m.max(bound_m / (m * m) as Real);
         for k in 1..=m {
             if k == m {
                 out.push(q1.clone());
@@ -291,7 +303,21 @@ fn hermite_pieces(
             segment.push(i);
         }
     }
-    (out, segment)
+    (out, segment, tolerance_m)
+}
+
+/// The first configuration (and its joint) outside a joint's position limits, the bare URDF
+/// limits the arm enforces.
+fn first_past_limits(model: &RobotModel, configs: &[Vec<Real>]) -> Option<(usize, usize)> {
+    configs.iter().enumerate().find_map(|(k, q)| {
+        q.iter()
+            .zip(model.joints())
+            .position(|(&v, j)| {
+                let (lo, hi) = j.bounds_rad();
+                !(lo..=hi).contains(&v)
+            })
+            .map(|joint| (k, joint))
+    })
 }
 
 impl ArmReachability<'_> {
@@ -455,13 +481,13 @@ impl Reachability for ArmReachability<'_> {
         }
         let times: Vec<Real> = poses.iter().map(|p| p.time_s).collect();
         let mut checker = ArmChecker::new(self.model);
-        let (configs, segment) = hermite_pieces(
+        let (configs, segment, tolerance_m) = hermite_pieces(
             &checker,
             &times,
             &solved.joints_rad,
             &solved.velocities_rad_s,
         );
-        let check = checker.check_path_keeping(scene, &configs, HERMITE_CHORD_TOLERANCE_M);
+        let check = checker.check_path_keeping(scene, &configs, tolerance_m);
         report.arm_min_clearance_m = Some(check.min_clearance_m);
         report.arm_clear = check.first_contact.is_none();
         if let Some(c) = check.first_contact {
@@ -480,6 +506,16 @@ impl Reachability for ArmReachability<'_> {
                 sample: sample as u32,
                 tool_position_m: tool_at(path, sample),
                 kind: ArmFailureKind::Contact { body, with, object },
+            });
+        }
+        if report.failure.is_none()
+            && let Some((k, joint)) = first_past_limits(self.model, &configs)
+        {
+            let sample = segment.get(k).copied().unwrap_or(0);
+            report.failure = Some(ArmFailure {
+                sample: sample as u32,
+                tool_position_m: tool_at(path, sample),
+                kind: ArmFailureKind::PositionLimit { joint },
             });
         }
         if report.failure.is_none()
@@ -570,5 +606,54 @@ impl Reachability for ArmReachability<'_> {
             }
         }
         Some(EndpointFailure { blocked_by })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cubic_overshooting_a_limit_is_found_between_samples_within_it() {
+        let model = RobotModel::gen3_robotiq_2f85();
+        let checker = ArmChecker::new(&model);
+        // Joint 2 (index 1, limited) held at its upper limit at both samples, with velocity
+        // into the limit at the first: the cubic between them passes beyond it.
+        let (_, hi) = model.joints()[1].bounds_rad();
+        let mut q0 = model.home_rad().to_vec();
+        q0[1] = hi;
+        let q1 = q0.clone();
+        let mut v0 = vec![0.0; 7];
+        v0[1] = 0.5;
+        let v1 = vec![0.0; 7];
+        let (configs, segment, _) =
+            hermite_pieces(&checker, &[0.0, 1.0], &[q0.clone(), q1], &[v0, v1]);
+        assert!(first_past_limits(&model, &[q0.clone()]).is_none());
+        let (k, joint) = first_past_limits(&model, &configs).expect("the overshoot");
+        assert_eq!(joint, 1);
+        assert_eq!(segment[k], 0);
+    }
+
+    #[test]
+    fn a_segment_past_the_piece_cap_keeps_its_own_bound_as_clearance() {
+        let model = RobotModel::gen3_robotiq_2f85();
+        let checker = ArmChecker::new(&model);
+        let q0 = model.home_rad().to_vec();
+        let q1 = q0.clone();
+        // A small loop: within the cap, the chords stay within the default tolerance.
+        let small = vec![0.01; 7];
+        let (_, _, tolerance_m) = hermite_pieces(
+            &checker,
+            &[0.0, 1.0],
+            &[q0.clone(), q1.clone()],
+            &[small.clone(), small],
+        );
+        assert_eq!(tolerance_m, HERMITE_CHORD_TOLERANCE_M);
+        // A wild one: 64 pieces are not enough, so the clearance kept grows to the bound.
+        let wild = vec![50.0; 7];
+        let (configs, _, tolerance_m) =
+            hermite_pieces(&checker, &[0.0, 1.0], &[q0, q1], &[wild.clone(), wild]);
+        assert_eq!(configs.len(), MAX_HERMITE_PIECES + 1);
+        assert!(tolerance_m > HERMITE_CHORD_TOLERANCE_M);
     }
 }
