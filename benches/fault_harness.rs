@@ -21,15 +21,13 @@
 #[path = "../tests/support/mod.rs"]
 mod support;
 
-use std::{sync::Arc, time::Duration};
+use std::time::Duration;
 
 use clap::Parser;
-use holoplan_kortex::{RobotDriver, SimArm, SimArmConfig};
 use support::{
-    TestServer,
     disk::SmallDisk,
     faults::{self, LinkFault},
-    load::{percentile, stop_rounds},
+    load::{percentile, stop_rounds_on_a_fresh_server},
 };
 
 /// The harness's options (`-- --help` lists them).
@@ -115,14 +113,7 @@ async fn run(o: &Options) -> bool {
     let mut rows = Vec::new();
 
     eprintln!("fault_harness: load and Stop ...");
-    let arm = SimArm::new(SimArmConfig::default()).unwrap();
-    let server = TestServer::start_with_robot(
-        |c| c.limits.max_sessions = o.calls + 8,
-        Arc::new(arm.clone()) as Arc<dyn RobotDriver>,
-    )
-    .await;
-    let stops = stop_rounds(&server, &arm, o.calls, o.poses, o.rounds).await;
-    server.shutdown().await;
+    let stops = stop_rounds_on_a_fresh_server(o.calls, o.poses, o.rounds).await;
     rows.push(Row {
         family: format!(
             "load held: {} SolveIK calls of {} unreachable poses in flight, Stop",

@@ -16,14 +16,10 @@
 #[path = "../tests/support/mod.rs"]
 mod support;
 
-use std::{sync::Arc, time::Duration};
+use std::time::Duration;
 
 use clap::Parser;
-use holoplan_kortex::{RobotDriver, SimArm, SimArmConfig};
-use support::{
-    TestServer,
-    load::{percentile, stop_rounds},
-};
+use support::load::{percentile, stop_rounds_on_a_fresh_server};
 
 /// The bench's options (`-- --help` lists them).
 #[derive(Parser, Debug)]
@@ -43,14 +39,7 @@ struct Options {
 }
 
 async fn run(o: &Options) {
-    let arm = SimArm::new(SimArmConfig::default()).unwrap();
-    let server = TestServer::start_with_robot(
-        |c| c.limits.max_sessions = o.calls + 8,
-        Arc::new(arm.clone()) as Arc<dyn RobotDriver>,
-    )
-    .await;
-    let figures = stop_rounds(&server, &arm, o.calls, o.poses, o.rounds).await;
-    server.shutdown().await;
+    let figures = stop_rounds_on_a_fresh_server(o.calls, o.poses, o.rounds).await;
 
     let ms = |d: Duration| d.as_secs_f64() * 1e3;
     println!(

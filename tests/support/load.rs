@@ -100,6 +100,25 @@ pub fn percentile(sorted: &[std::time::Duration], p: f64) -> std::time::Duration
     sorted[rank - 1]
 }
 
+/// [`stop_rounds`] on a fresh server driving a default simulated arm (room for `calls`
+/// sessions), shut down afterwards.
+pub async fn stop_rounds_on_a_fresh_server(
+    calls: usize,
+    poses: usize,
+    rounds: usize,
+) -> StopFigures {
+    use std::sync::Arc;
+    let arm = holoplan_kortex::SimArm::new(holoplan_kortex::SimArmConfig::default()).unwrap();
+    let server = TestServer::start_with_robot(
+        |c| c.limits.max_sessions = calls + 8,
+        Arc::new(arm.clone()) as Arc<dyn holoplan_kortex::RobotDriver>,
+    )
+    .await;
+    let figures = stop_rounds(&server, &arm, calls, poses, rounds).await;
+    server.shutdown().await;
+    figures
+}
+
 /// Holds `calls` SolveIK calls of `poses` unreachable poses in flight against `server` (whose
 /// robot is `arm`) and, `rounds` times, starts a slow motion, sends Stop after 300 ms and
 /// measures the Stop's round trip and the time to standstill (issue 16, points 1 and 10).

@@ -21,24 +21,12 @@ use holoplan_planner::math::Pose;
 use holoplan_planner::model::RobotModel;
 use holoplan_planner::path_ik::{PathIkOptions, solve_path};
 use holoplan_planner::seeds;
-use holoplan_planner::test_util::tool_line;
+use holoplan_planner::test_util::{random_joints_rad, tool_line};
 use holoplan_planner::timing::{RetimeOptions, TimeLaw, retime};
 use rand_core::Rng;
 
 fn unit(rng: &mut rand_chacha::ChaCha8Rng) -> f64 {
     (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-}
-
-fn random_q(model: &RobotModel, rng: &mut rand_chacha::ChaCha8Rng) -> Vec<f64> {
-    model
-        .joints()
-        .iter()
-        .map(|j| {
-            let (lo, hi) = j.bounds_rad();
-            let (lo, hi) = (lo.max(-std::f64::consts::PI), hi.min(std::f64::consts::PI));
-            lo + (hi - lo) * unit(rng)
-        })
-        .collect()
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -60,7 +48,7 @@ fn single_pose(
 ) {
     let mut rng = seeds::rng(1, 7);
     let targets: Vec<Pose> = (0..n)
-        .map(|_| model.tool_pose(&random_q(model, &mut rng)))
+        .map(|_| model.tool_pose(&random_joints_rad(model, &mut rng)))
         .collect();
     let start = if zero_start { "from zero" } else { "from home" };
     for method in [IkMethod::Lm, IkMethod::SqpBfgs] {
@@ -115,7 +103,7 @@ fn path_bench(model: &RobotModel) -> Vec<Vec<f64>> {
     let mut restarted = 0usize;
     let mut keep = Vec::new();
     for p in 0..100 {
-        let qa = random_q(model, &mut rng);
+        let qa = random_joints_rad(model, &mut rng);
         let qb: Vec<f64> = qa
             .iter()
             .zip(model.joints())
