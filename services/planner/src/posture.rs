@@ -123,13 +123,7 @@ impl<'m> Posture<'m> {
             bounds: model
                 .joints()
                 .iter()
-                .map(|j| {
-                    if j.is_continuous() {
-                        (Real::NEG_INFINITY, Real::INFINITY)
-                    } else {
-                        j.usable_bounds_rad()
-                    }
-                })
+                .map(|j| j.usable_bounds_rad())
                 .collect(),
             jacobian: vec![0.0; 6 * dof],
             direction: vec![0.0; dof],
