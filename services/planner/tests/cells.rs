@@ -166,13 +166,17 @@ fn warm_line(cell: &support::cells::Cell, with_posture: bool) -> (usize, Real) {
 
 /// Beside the elbow, the smallest-joint-change rule puts the upper arm through the wall along
 /// the straight tool line; moving the elbow in the self-motion as the wall comes near keeps
-/// the whole line clear, without a joint jump.
+/// the whole line clear, without a joint jump. (The cell's box, which blocks the line for the
+/// gripper, is left out: this is about the wall.)
 #[test]
 fn posture_keeps_the_elbow_off_the_wall_beside_it() {
-    let cell = cells()
+    let mut cell = cells()
         .into_iter()
         .find(|c| c.name == "wall_beside_elbow")
         .unwrap();
+    let before = cell.scene.obstacles.len();
+    cell.scene.obstacles.retain(|o| o.id != "box");
+    assert_eq!(cell.scene.obstacles.len(), before - 1, "the cell has a box");
     let (plain, _) = warm_line(&cell, false);
     assert!(plain > 0, "the wall no longer stands beside the elbow");
     let (with_posture, worst_step) = warm_line(&cell, true);
