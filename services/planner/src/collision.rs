@@ -335,6 +335,13 @@ impl<'m> ArmChecker<'m> {
         self.clearances(scene, 0.0, 0.0, 0.0).2
     }
 
+    /// Whether, at `q`, some body comes within the required clearance plus `keep_m` of an
+    /// object or of another body: a contact check with a wider margin, as cheap as one.
+    pub fn is_within(&mut self, scene: &PreparedScene, q: &[Real], keep_m: Real) -> bool {
+        self.place(q);
+        self.clearances(scene, 0.0, 0.0, keep_m).2.is_some()
+    }
+
     /// Minimum distance of any body to any raw object at `q` (capped at
     /// [`CLEARANCE_REPORT_CAP_M`]).
     pub fn clearance(&mut self, scene: &PreparedScene, q: &[Real]) -> Real {

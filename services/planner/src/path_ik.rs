@@ -9,6 +9,11 @@
 //!   solution nearest the previous configuration); a sample that still does not converge is reported in
 //!   `unreachable` (its best configuration is kept, and the next sample warm-starts from the last
 //!   converged one).
+//! - In a scene ([`solve_path_in`]), a converged sample near an obstacle is then moved along
+//!   the arm's self-motion away from it ([`crate::posture`]; the tool pose is kept within the
+//!   tolerances, and the next sample warm-starts from the moved configuration). The first
+//!   sample never moves (a trajectory starts at the arm's own configuration). Far from every
+//!   obstacle, and without a scene, nothing moves.
 //! - Continuous joints are unwrapped along the path: each value is the 2*pi representative
 //!   nearest the previous sample's (continuity wins over wrapping; sample 0 is nearest the start).
 //! - Velocities and accelerations are the second-order finite differences on the given (possibly
@@ -23,6 +28,8 @@
 use crate::ik::{IkError, IkMethod, IkOptions, IkSolver, validate_target};
 use crate::math::Pose;
 use crate::model::RobotModel;
+use crate::posture::{Posture, PostureOptions};
+use crate::scene::PreparedScene;
 use crate::seeds::splitmix64;
 
 /// Restart solves compared for a sample whose warm start failed.
@@ -191,9 +198,25 @@ fn fraction(field: &'static str, value: f64) -> Result<(), PathIkError> {
     }
 }
 
-/// Solves IK along `poses` from `start_rad` (see the module contract).
+/// Solves IK along `poses` from `start_rad` (see the module contract), with no scene: the
+/// redundancy is resolved by the smallest joint change alone.
 pub fn solve_path(
     model: &RobotModel,
+    poses: &[TimedPose],
+    start_rad: &[f64],
+    options: &PathIkOptions,
+    seed: u64,
+) -> Result<PathIkResult, PathIkError> {
+    solve_path_in(model, None, poses, start_rad, options, seed)
+}
+
+/// [`solve_path`] in `scene`: each converged sample is also moved along the arm's self-motion
+/// while it is near an obstacle ([`crate::posture`]), so the elbow keeps clear where the
+/// smallest joint change would take it into something. Samples clear of everything by the
+/// posture's activation distance are solved exactly as by [`solve_path`].
+pub fn solve_path_in(
+    model: &RobotModel,
+    scene: Option<&PreparedScene>,
     poses: &[TimedPose],
     start_rad: &[f64],
     options: &PathIkOptions,
@@ -252,6 +275,19 @@ pub fn solve_path(
         },
     )
     .map_err(PathIkError::Ik)?;
+    let mut posture = match scene {
+        Some(scene) => Some((
+            scene,
+            Posture::new(
+                model,
+                &options.ik,
+                options.warm_iterations,
+                PostureOptions::default(),
+            )
+            .map_err(PathIkError::Ik)?,
+        )),
+        None => None,
+    };
 
     let n = model.dof();
     let mut joints_rad = Vec::with_capacity(poses.len());
@@ -308,6 +344,18 @@ pub fn solve_path(
                     break;
                 }
             }
+        }
+        // Sample 0 stays where the warm solve from the start puts it: the trajectory begins at
+        // the arm's own configuration, which Execute compares with the measured joints.
+        if outcome.converged
+            && index > 0
+            && let Some((scene, posture)) = posture.as_mut()
+            && posture.clear(scene, target, &mut q).steps > 0
+        {
+            let reached = model.tool_pose(&q);
+            outcome.position_error_m =
+                (reached.translation.vector - target.translation.vector).norm();
+            outcome.orientation_error_rad = reached.rotation.angle_to(&target.rotation);
         }
         if outcome.converged {
             anchor.copy_from_slice(&q);
@@ -409,6 +457,49 @@ mod tests {
 
     const QA: [f64; 7] = [0.0, 0.26, 3.1, -2.27, 0.0, 0.96, 1.5];
     const QB: [f64; 7] = [0.6, 0.5, 3.0, -1.8, 0.3, 1.2, 1.2];
+
+    /// Near an obstacle the elbow moves, except at sample 0: the trajectory begins at the start
+    /// configuration, as Execute demands of the measured joints.
+    #[test]
+    fn in_a_scene_the_elbow_moves_but_the_first_sample_stays_at_the_start() {
+        use crate::math::{Point, Vec3};
+        let model = RobotModel::gen3_robotiq_2f85();
+        let home = model.home_rad().to_vec();
+        let mut frames = vec![Pose::identity(); model.link_names().len()];
+        model.link_frames_into(&home, &mut frames);
+        let e = frames[model.link_index("forearm_link").unwrap()]
+            .translation
+            .vector;
+        // Near (not touching) the elbow at home, so posture acts from the first sample on.
+        let scene = crate::test_util::box_scene(
+            Point::new(e.x, e.y + 0.13, e.z),
+            Vec3::new(0.03, 0.03, 0.03),
+        );
+        let mut goal = home.clone();
+        goal[0] += 0.05;
+        let poses = path(&model, &home, &goal, 2.0, 20);
+        let options = PathIkOptions::default();
+        let plain = solve_path(&model, &poses, &home, &options, 3).unwrap();
+        let moved = solve_path_in(&model, Some(&scene), &poses, &home, &options, 3).unwrap();
+        assert!(moved.unreachable.is_empty());
+        let bits = |q: &[f64]| q.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&moved.joints_rad[0]), bits(&plain.joints_rad[0]));
+        assert!(
+            moved.joints_rad[0]
+                .iter()
+                .zip(&home)
+                .all(|(a, b)| (a - b).abs() < 1e-6),
+            "sample 0 is not at the start"
+        );
+        assert_ne!(bits(&moved.joints_rad[1]), bits(&plain.joints_rad[1]));
+        assert!(moved.worst_position_error_m <= options.ik.position_tolerance_m);
+        // Without a scene, exactly solve_path.
+        let none = solve_path_in(&model, None, &poses, &home, &options, 3).unwrap();
+        assert_eq!(
+            none.joints_rad.iter().map(|q| bits(q)).collect::<Vec<_>>(),
+            plain.joints_rad.iter().map(|q| bits(q)).collect::<Vec<_>>()
+        );
+    }
 
     #[test]
     fn smooth_path_is_continuous_and_starts_and_ends_at_rest() {

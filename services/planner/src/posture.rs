@@ -25,8 +25,8 @@
 //! Why: a local IK from the previous configuration resolves the redundancy by the smallest
 //! joint change, so along a tool path the elbow goes where that rule takes it; an obstacle
 //! beside the elbow (the `wall_beside_elbow` bench cell) is then hit whatever the tool path.
-//! Path IK, SolveIK and the search's arm steering do not use it yet: wiring it into all three
-//! at once (so that SolveIK still reproduces what the planner judged) is the next step.
+//! Path IK ([`crate::path_ik::solve_path_in`], so SolveIK and the candidates' assessment) and
+//! the search's arm steering use it alike, so SolveIK reproduces what the planner judged.
 
 use nalgebra::Matrix6;
 
@@ -42,7 +42,7 @@ pub const DEFAULT_ACTIVATION_M: Real = 0.06;
 /// Joint-space step (rad, along the unit null direction) of one trial.
 pub const DEFAULT_STEP_RAD: Real = 0.04;
 /// Rounds of trials per configuration.
-pub const DEFAULT_MAX_ROUNDS: u32 = 6;
+pub const DEFAULT_MAX_ROUNDS: u32 = 1;
 /// Distance (rad) from a joint's usable limit that a trial may not come within (nor closer
 /// than the configuration it starts from already is): the executor's cubic between two
 /// samples held at a limit overshoots it.
@@ -72,7 +72,8 @@ impl Default for PostureOptions {
 /// What [`Posture::clear`] did.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PostureOutcome {
-    /// The arm's clearance (m) at the returned configuration.
+    /// The arm's clearance (m) at the returned configuration; when nothing was near, the
+    /// activation distance (a lower bound).
     pub clearance_m: Real,
     /// Trials that were kept.
     pub steps: u32,
@@ -84,6 +85,8 @@ pub struct Posture<'m> {
     model: &'m RobotModel,
     solver: IkSolver<'m>,
     checker: ArmChecker<'m>,
+    /// Verdicts only (no clearance measured): the cheap "is anything near" test.
+    near: ArmChecker<'m>,
     options: PostureOptions,
     continuous: Vec<bool>,
     /// Usable limits per joint (infinite for continuous joints).
@@ -118,6 +121,11 @@ impl<'m> Posture<'m> {
             model,
             solver,
             checker: ArmChecker::new(model),
+            near: {
+                let mut near = ArmChecker::new(model);
+                near.set_report_clearance(false);
+                near
+            },
             options,
             continuous: model.joints().iter().map(|j| j.is_continuous()).collect(),
             bounds: model
@@ -175,9 +183,17 @@ impl<'m> Posture<'m> {
         target: &Pose,
         q: &mut [Real],
     ) -> PostureOutcome {
+        let activation_m = scene.margin_m() + self.options.activation_m;
+        // Most configurations are far from everything: a contact check with the activation
+        // distance as extra margin settles them without measuring the clearance.
+        if !self.near.is_within(scene, q, self.options.activation_m) {
+            return PostureOutcome {
+                clearance_m: activation_m,
+                steps: 0,
+            };
+        }
         let mut clearance_m = self.checker.clearance(scene, q);
         let mut steps = 0;
-        let activation_m = scene.margin_m() + self.options.activation_m;
         for _ in 0..self.options.max_rounds {
             if clearance_m >= activation_m || self.null_direction(q).is_none() {
                 break;
@@ -238,28 +254,10 @@ impl<'m> Posture<'m> {
 mod tests {
     use super::*;
     use crate::math::{Point, Vec3};
-    use crate::scene::{Bounds, ObjectShape, Scene, SceneObject};
+    use crate::test_util::box_scene;
 
     fn posture(model: &RobotModel) -> Posture<'_> {
         Posture::new(model, &IkOptions::default(), 30, PostureOptions::default()).unwrap()
-    }
-
-    fn scene_with_box(center: Point, half: Vec3) -> PreparedScene {
-        PreparedScene::new_unchecked(&Scene {
-            obstacles: vec![SceneObject {
-                id: "box".into(),
-                base_from_object: Pose::translation(center.x, center.y, center.z),
-                shape: ObjectShape::Box {
-                    half_extents_m: half,
-                },
-            }],
-            protection_zones: vec![],
-            bounds: Bounds {
-                low_m: Point::new(-1.5, -1.5, -0.5),
-                high_m: Point::new(1.5, 1.5, 1.5),
-            },
-            margin_m: 0.0,
-        })
     }
 
     #[test]
@@ -294,7 +292,7 @@ mod tests {
     #[test]
     fn a_clear_arm_is_left_alone_bit_for_bit() {
         let model = RobotModel::gen3_robotiq_2f85();
-        let scene = scene_with_box(Point::new(-1.0, -1.0, 1.2), Vec3::new(0.05, 0.05, 0.05));
+        let scene = box_scene(Point::new(-1.0, -1.0, 1.2), Vec3::new(0.05, 0.05, 0.05));
         let mut p = posture(&model);
         let q0 = model.home_rad().to_vec();
         let mut q = q0.clone();
@@ -317,7 +315,7 @@ mod tests {
         model.link_frames_into(&q0, &mut frames);
         let elbow = model.link_index("forearm_link").unwrap();
         let e = frames[elbow].translation.vector;
-        let scene = scene_with_box(
+        let scene = box_scene(
             Point::new(e.x, e.y + 0.13, e.z),
             Vec3::new(0.03, 0.03, 0.03),
         );

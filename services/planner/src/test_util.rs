@@ -1,7 +1,7 @@
 //! What the planner's tests and benches share (feature `test-util`; always in the crate's own
 //! unit tests): the tool-point benchmark scenes of `data/scenes.json`, the wall with a window
-//! that many tests plan through, a tool-point plan call, a straight tool line as timed poses,
-//! and random configurations within the limits. Test support, not product: a malformed scenes file or a refused plan
+//! that many tests plan through, one box near the arm, a tool-point plan call, a straight tool
+//! line as timed poses, and random configurations within the limits. Test support, not product: a malformed scenes file or a refused plan
 //! panics with what is wrong.
 
 use std::sync::atomic::AtomicBool;
@@ -12,7 +12,7 @@ use crate::candidates::{Candidate, NoReachability, PlanLimits, PlanOutcome, Plan
 use crate::math::{Point, Pose, Real, Vec3};
 use crate::model::RobotModel;
 use crate::path_ik::TimedPose;
-use crate::scene::{Bounds, ObjectShape, Scene, SceneObject};
+use crate::scene::{Bounds, ObjectShape, PreparedScene, Scene, SceneObject};
 use crate::timing::cosine_progress;
 
 /// The committed benchmark scenes of the tool-point RRT* (`data/scenes.json`).
@@ -139,6 +139,26 @@ pub fn wall_gap(inflate_m: Real, margin_m: Real) -> Scene {
         },
         margin_m,
     }
+}
+
+/// A scene of one box `id` ("box") centred at `center` (base frame, m) with half extents `half`
+/// (m), no margin, bounds of 1.5 m around the base.
+pub fn box_scene(center: Point, half: Vec3) -> PreparedScene {
+    PreparedScene::new_unchecked(&Scene {
+        obstacles: vec![SceneObject {
+            id: "box".into(),
+            base_from_object: Pose::translation(center.x, center.y, center.z),
+            shape: ObjectShape::Box {
+                half_extents_m: half,
+            },
+        }],
+        protection_zones: vec![],
+        bounds: Bounds {
+            low_m: Point::new(-1.5, -1.5, -0.5),
+            high_m: Point::new(1.5, 1.5, 1.5),
+        },
+        margin_m: 0.0,
+    })
 }
 
 /// A tool-point plan (no arm: [`NoReachability`]) at the default limits on `threads` threads,

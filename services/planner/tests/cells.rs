@@ -239,7 +239,8 @@ fn print_cell_joints() {
 
 /// Re-checks a tool path as the executor will follow it, independently of the planner's own
 /// assessment: the path densified to 1 mm (positions linear, orientations SLERP, times linear
-/// between waypoints) and solved afresh by path IK from `start_rad` with default options, every
+/// between waypoints) and solved afresh by path IK from `start_rad` with default options in the
+/// scene (as SolveIK solves it), every
 /// configuration point-checked; then the waypoints' own joint path sampled every 1 ms along the
 /// simulated arm's interpolation (cubic Hermite with the finite-difference velocities path IK
 /// gives SolveIK), every sample point-checked; the joint path's samples within the usable
@@ -252,7 +253,7 @@ fn recheck(
     waypoints: &[TimedWaypoint],
 ) -> usize {
     use holoplan_planner::math::pose_from_parts;
-    use holoplan_planner::path_ik::{TimedPose, solve_path};
+    use holoplan_planner::path_ik::{TimedPose, solve_path_in};
     let mut checker = ArmChecker::new(model);
     let mut failures = 0;
     let pose = |w: &TimedWaypoint| TimedPose {
@@ -276,14 +277,14 @@ fn recheck(
         }
     }
     let options = PathIkOptions::default();
-    let solved = solve_path(model, &dense, start_rad, &options, 7).unwrap();
+    let solved = solve_path_in(model, Some(scene), &dense, start_rad, &options, 7).unwrap();
     failures += solved.unreachable.len();
     for q in &solved.joints_rad {
         failures += usize::from(checker.check(scene, q).is_some());
     }
     let dense_failures = failures;
     let own: Vec<TimedPose> = waypoints.iter().map(pose).collect();
-    let path = solve_path(model, &own, start_rad, &options, 7).unwrap();
+    let path = solve_path_in(model, Some(scene), &own, start_rad, &options, 7).unwrap();
     failures += path.unreachable.len();
     // Every sample within the usable bounds (Execute's margin), every interpolated
     // configuration within the bare limits (what the arm enforces).

@@ -1,7 +1,9 @@
 //! SolveIK: the selected candidate (or explicit timed poses) into a joint trajectory.
 //!
 //! IK runs along the path warm-started from the start configuration (the robot's measured
-//! joints unless the request gives them; the recorded request holds the values used), under
+//! joints unless the request gives them; the recorded request holds the values used), in the
+//! session's scene (near an obstacle the elbow moves along the arm's self-motion, as in the
+//! planner's assessment of its candidates), under
 //! the cosine law of the path's own times or retimed time-optimally. The result is validated
 //! (reachability, joint velocity and acceleration limits at the speed fraction, whole-arm
 //! collision along the joint path, then Execute's own limit check, so that a valid trajectory
@@ -272,8 +274,14 @@ fn run(
     max_objects: usize,
 ) -> Result<Solved, ServiceError> {
     let root = FieldPath::root();
-    let result = path_ik::solve_path(
+    let prepared = scene
+        .prepare(max_objects)
+        .map_err(|e| ServiceError::Internal(format!("session scene invalid: {e}")))?;
+    // In the session's scene, as the planner assessed its candidates: near an obstacle the
+    // elbow moves along the arm's self-motion.
+    let result = path_ik::solve_path_in(
         &solve.model,
+        Some(&prepared),
         &solve.poses,
         &solve.start_rad,
         &solve.options,
@@ -319,9 +327,6 @@ fn run(
         }
     }
     let collision = if result.unreachable.is_empty() {
-        let prepared = scene
-            .prepare(max_objects)
-            .map_err(|e| ServiceError::Internal(format!("session scene invalid: {e}")))?;
         let mut checker = ArmChecker::new(&solve.model);
         let check = checker.check_path(&prepared, &positions);
         check.first_contact.map(|c| {

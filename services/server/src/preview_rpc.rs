@@ -3,10 +3,10 @@
 //!
 //! Contract:
 //! - A candidate (of the current plan, status OK) is solved on the fly along its whole timed path
-//!   ([`solve_path`], default options) from the robot's measured joints (UNAVAILABLE when the robot
-//!   cannot be read; the joints read are recorded as the call's robot feedback), with the request
-//!   seed derived from the session seed and the call's sequence number. A trajectory is taken as
-//!   SolveIK stored it.
+//!   ([`solve_path_in`], default options, in the session's scene) from the robot's measured
+//!   joints (UNAVAILABLE when the robot cannot be read; the joints read are recorded as the
+//!   call's robot feedback), with the request seed derived from the session seed and the call's
+//!   sequence number. A trajectory is taken as SolveIK stored it.
 //! - Sample k of K is at `t0 + (t1 - t0) k / (K - 1)` over the source's time span (K = 1: `t0`);
 //!   joint positions are interpolated linearly in time between the bracketing points.
 //! - A sample is reachable when IK converged at the path points bracketing it (a stored
@@ -22,7 +22,7 @@ use holoplan_planner::{
     collision::{ArmChecker, Contact, ContactWith},
     math::Pose,
     model::RobotModel,
-    path_ik::{PathIkOptions, solve_path},
+    path_ik::{PathIkOptions, solve_path_in},
     scene::{ObjectList, PreparedScene},
 };
 use holoplan_proto::{
@@ -134,8 +134,14 @@ async fn candidate_path(
         .map_err(|e| ServiceError::Internal(format!("the robot reported unusable joints: {e}")))?;
     let seed = session.request_seed(None, sequence);
     let (owned_model, path) = (session.spec.model.clone(), candidate.path.clone());
+    // In the session's scene, as SolveIK solves the selection.
+    let scene = session
+        .scene
+        .prepare(state.config.limits.max_scene_objects)
+        .map_err(|e| ServiceError::Internal(format!("the session's scene is invalid: {e}")))?;
     let solved = crate::blocking::cpu("preview IK", move || {
-        solve_path(&owned_model, &path, &start, &PathIkOptions::default(), seed)
+        let options = PathIkOptions::default();
+        solve_path_in(&owned_model, Some(&scene), &path, &start, &options, seed)
     })
     .await?
     .map_err(|e| ServiceError::Internal(format!("candidate {id}'s path: {e}")))?;

@@ -5,11 +5,12 @@
 //!
 //! Contract (what an executable path is; a candidate is OK only if its path is):
 //! - Joints: IK along the path from `start_rad`, each sample warm-started from the previous
-//!   solution ([`crate::path_ik::solve_path`]). A sample the warm solve cannot reach, or that
-//!   needed a random restart, fails the path at that sample: a restart lands on another branch
-//!   (a jump the executor cannot follow), and without restarts the joint path depends on the
-//!   poses, the start and the options only, not on the seed, so SolveIK from the same start
-//!   reproduces it bit for bit.
+//!   solution, in the scene, so near an obstacle the elbow moves along the arm's self-motion
+//!   ([`crate::path_ik::solve_path_in`], as SolveIK does). A sample the warm solve cannot
+//!   reach, or that needed a random restart, fails the path at that sample: a restart lands on
+//!   another branch (a jump the executor cannot follow), and without restarts the joint path
+//!   depends on the poses, the scene, the start and the options only, not on the seed, so
+//!   SolveIK from the same start in the same scene reproduces it bit for bit.
 //! - Turns: no continuous joint strays more than pi beyond the start-to-goal difference
 //!   (`max |q_j(s) - q_j(0)| <= |q_j(end) - q_j(0)| + pi`).
 //! - Limits: velocities and accelerations (second-order finite differences, as SolveIK)
@@ -38,7 +39,7 @@ use crate::collision::{ArmChecker, ContactWith};
 use crate::ik::{IkMethod, IkOptions, IkSolver};
 use crate::math::{Point, Pose, Real, pose_from_parts};
 use crate::model::RobotModel;
-use crate::path_ik::{PathIkOptions, PathIkResult, TimedPose, solve_path};
+use crate::path_ik::{PathIkOptions, PathIkResult, TimedPose, solve_path_in};
 use crate::scene::PreparedScene;
 use crate::seeds;
 use crate::seeds::unit_f64;
@@ -358,7 +359,15 @@ impl ArmReachability<'_> {
                 segment.push(i as u32);
             }
         }
-        let solved = solve_path(self.model, &dense, &self.start_rad, &self.options, seed).ok()?;
+        let solved = solve_path_in(
+            self.model,
+            Some(scene),
+            &dense,
+            &self.start_rad,
+            &self.options,
+            seed,
+        )
+        .ok()?;
         if let Some(&k) = solved.unreachable.first() {
             return Some((segment[k], ArmFailureKind::Unreachable));
         }
@@ -407,8 +416,9 @@ impl Reachability for ArmReachability<'_> {
         // reach cheaply.
         for probe in [1, REACH_PROBE_SAMPLES] {
             if probe < poses.len()
-                && let Ok(r) = solve_path(
+                && let Ok(r) = solve_path_in(
                     self.model,
+                    Some(scene),
                     &poses[..probe],
                     &self.start_rad,
                     &self.options,
@@ -419,8 +429,15 @@ impl Reachability for ArmReachability<'_> {
                 return self.unreachable_at(path, first);
             }
         }
-        let mut solved = match solve_path(self.model, &poses, &self.start_rad, &self.options, seed)
-        {
+        let solved = solve_path_in(
+            self.model,
+            Some(scene),
+            &poses,
+            &self.start_rad,
+            &self.options,
+            seed,
+        );
+        let mut solved = match solved {
             Ok(r) => r,
             // Our own waypoints are finite and strictly timed; an error here means the start
             // configuration is unusable, so nothing is reachable from it.

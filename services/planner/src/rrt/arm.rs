@@ -5,7 +5,9 @@
 //! - The root carries the leg's start joints. A new vertex's joints come from its parent's: the
 //!   tool segment is cut into pieces of at most [`ArmSteerSpec::piece_m`]; each piece end is
 //!   solved by a warm-started IK from the previous piece's joints (no random restarts: a
-//!   restart lands on another branch, a jump the arm cannot follow), and must converge within
+//!   restart lands on another branch, a jump the arm cannot follow), moved along the arm's
+//!   self-motion where it is near an obstacle ([`crate::posture`], as path IK does), and must
+//!   converge within
 //!   the path-IK tolerances, turn no joint more than [`ArmSteerSpec::max_joint_step_rad`], and
 //!   leave the whole arm, the gripper and self pairs clear along the joint-space chord from the
 //!   previous piece ([`ArmChecker::check_path`]: obstacles by the scene's margin, protection
@@ -27,6 +29,7 @@ use crate::ik::{IkMethod, IkOptions, IkSolver};
 use crate::math::{Point, Pose, Real, pose_from_parts};
 use crate::model::RobotModel;
 use crate::path_ik::PathIkOptions;
+use crate::posture::{Posture, PostureOptions};
 use crate::scene::PreparedScene;
 use crate::smoothing::slerp_shortest;
 use nalgebra::UnitQuaternion;
@@ -111,6 +114,7 @@ pub struct ArmSteer<'s> {
     scene: &'s PreparedScene,
     solver: IkSolver<'s>,
     checker: ArmChecker<'s>,
+    posture: Posture<'s>,
     continuous: Vec<bool>,
     dof: usize,
     start_orientation: UnitQuaternion<Real>,
@@ -149,10 +153,18 @@ impl<'s> ArmSteer<'s> {
         let solver = IkSolver::new(spec.model, warm_options(&spec.options)).ok()?;
         let mut checker = ArmChecker::new(spec.model);
         checker.set_report_clearance(false);
+        let posture = Posture::new(
+            spec.model,
+            &spec.options.ik,
+            spec.options.warm_iterations,
+            PostureOptions::default(),
+        )
+        .ok()?;
         let mut steer = ArmSteer {
             scene: spec.scene,
             solver,
             checker,
+            posture,
             continuous: spec
                 .model
                 .joints()
@@ -247,7 +259,6 @@ impl<'s> ArmSteer<'s> {
                 return false;
             }
             let solved = self.solver.last_rad();
-            let mut worst: Real = 0.0;
             let (prev, next) = self.chord.split_at_mut(1);
             for (j, (&solved_j, out)) in solved.iter().zip(next[0].iter_mut()).enumerate() {
                 let prev_j = prev[0][j];
@@ -255,9 +266,15 @@ impl<'s> ArmSteer<'s> {
                 if self.continuous[j] {
                     v += TAU * ((prev_j - v) / TAU).round();
                 }
-                worst = worst.max((v - prev_j).abs());
                 *out = v;
             }
+            // As path IK does: near an obstacle, the elbow moves along the self-motion.
+            self.posture.clear(self.scene, &target, &mut next[0]);
+            let worst = prev[0]
+                .iter()
+                .zip(&next[0])
+                .map(|(a, b)| (b - a).abs())
+                .fold(0.0, Real::max);
             if worst > self.max_joint_step_rad {
                 self.stats.jumps += 1;
                 return false;
