@@ -59,6 +59,12 @@ fn there_are_the_six_required_cells() {
     );
 }
 
+/// How far (in margins) a cell's start and goal configurations keep from every object. The
+/// arm anchor inflates each box into a larger box, whose edges and corners reach up to
+/// sqrt(3) margins out, where this checker keeps the Euclidean margin: at sqrt(3) margins both
+/// call the endpoints valid, so the anchor runs on the same cells.
+const ENDPOINT_CLEARANCE_MARGINS: Real = 1.732_050_807_568_877_2;
+
 #[test]
 fn cell_joints_reach_their_poses_collision_free() {
     let model = RobotModel::gen3_robotiq_2f85();
@@ -80,6 +86,12 @@ fn cell_joints_reach_their_poses_collision_free() {
                 cell.name
             );
             assert_eq!(checker.check(&scene, joints), None, "{} {what}", cell.name);
+            let clearance_m = checker.clearance(&scene, joints);
+            assert!(
+                clearance_m >= ENDPOINT_CLEARANCE_MARGINS * cell.scene.margin_m,
+                "{} {what}: {clearance_m} m from an object",
+                cell.name
+            );
         }
     }
 }
@@ -187,7 +199,7 @@ fn posture_keeps_the_elbow_off_the_wall_beside_it() {
 /// Prints start/goal joints for the cells (run with `--ignored --nocapture` and paste them into
 /// `data/cells.json`): the start from the Gen3 home turned to the target's azimuth, the goal
 /// from the start turned by the azimuth difference, each by a local solve, checked
-/// collision-free (falling back to seeded restarts).
+/// collision-free and [`ENDPOINT_CLEARANCE_MARGINS`] clear (falling back to seeded restarts).
 #[test]
 #[ignore = "a generator for data/cells.json, not a check"]
 fn print_cell_joints() {
@@ -223,7 +235,11 @@ fn print_cell_joints() {
                         .collect()
                 };
                 let s = solver.solve_from(pose, &from, attempt * 2 + k).unwrap();
-                if s.converged && checker.check(&scene, &s.joints_rad).is_none() {
+                if s.converged
+                    && checker.check(&scene, &s.joints_rad).is_none()
+                    && checker.clearance(&scene, &s.joints_rad)
+                        >= ENDPOINT_CLEARANCE_MARGINS * cell.scene.margin_m
+                {
                     found = Some(s.joints_rad);
                     break;
                 }
@@ -455,15 +471,29 @@ fn print_steered_tree_stats() {
 }
 
 /// Diagnostic for the cross-check with the anchor's FCL model: prints, as the anchor's
-/// `--check` reads them, every 4th configuration of the joint paths of the OK candidates of
-/// every cell (seeds 0 to 4, 4 candidates, 300 iterations).
+/// `--check` reads them (one JSON line per configuration after `CHECK `, with this checker's
+/// verdict as `ours`), every 4th configuration of the joint paths of the OK candidates of
+/// every cell (seeds 0 to 4, 4 candidates, 300 iterations), and every 4th configuration of
+/// the cell's straight tool line solved by the smallest joint change alone (no scene), which
+/// runs the arm into the cell's obstacles: so the sample holds both verdicts.
 #[test]
 #[ignore = "diagnostic print, run by hand"]
-fn print_ok_configurations_for_the_anchor_check() {
+fn print_configurations_for_the_anchor_check() {
     use holoplan_planner::candidates::{CandidateStatus, PlanRequest, plan_candidates};
+    use holoplan_planner::math::pose_from_parts;
+    use holoplan_planner::path_ik::{TimedPose, solve_path};
     use std::sync::atomic::AtomicBool;
     let model = RobotModel::gen3_robotiq_2f85();
+    let mut checker = ArmChecker::new(&model);
     for cell in cells() {
+        let scene = cell.scene.prepare(256).unwrap();
+        let mut print = |q: &[Real]| {
+            let ours = checker.check(&scene, q).is_none();
+            println!(
+                "CHECK {{\"cell\":\"{}\",\"q\":{q:?},\"ours\":{ours}}}",
+                cell.name
+            );
+        };
         for seed in 0..5 {
             let mut r = PlanRequest::new(cell.scene.clone(), cell.start, cell.goal, seed);
             r.candidates = 4;
@@ -475,10 +505,29 @@ fn print_ok_configurations_for_the_anchor_check() {
                 .iter()
                 .filter(|c| c.status == CandidateStatus::Ok)
             {
-                for q in c.reachability.joints_rad.iter().step_by(4) {
-                    println!("CHECK {{\"cell\":\"{}\",\"q\":{:?}}}", cell.name, q);
-                }
+                c.reachability
+                    .joints_rad
+                    .iter()
+                    .step_by(4)
+                    .for_each(|q| print(q));
             }
         }
+        let line: Vec<TimedPose> = straight_line(&cell, 400)
+            .waypoints
+            .iter()
+            .map(|w| TimedPose {
+                time_s: w.time_s,
+                base_from_tool: pose_from_parts(w.position_m.coords, w.orientation),
+            })
+            .collect();
+        let solved = solve_path(
+            &model,
+            &line,
+            &cell.start_joints_rad,
+            &PathIkOptions::default(),
+            1,
+        )
+        .unwrap();
+        solved.joints_rad.iter().step_by(4).for_each(|q| print(q));
     }
 }
