@@ -26,11 +26,12 @@
 //!   [`PathIkError`] naming the field; unreachable poses are a result.
 
 use crate::ik::{IkError, IkMethod, IkOptions, IkSolver, validate_target};
-use crate::math::Pose;
+use crate::math::{Pose, pose_from_parts};
 use crate::model::RobotModel;
 use crate::posture::{Posture, PostureOptions};
 use crate::scene::PreparedScene;
 use crate::seeds::splitmix64;
+use crate::smoothing::TimedWaypoint;
 
 /// Restart solves compared for a sample whose warm start failed.
 const RESTART_CANDIDATES: u64 = 4;
@@ -42,6 +43,16 @@ pub struct TimedPose {
     pub time_s: f64,
     /// The tool pose in the base frame.
     pub base_from_tool: Pose,
+}
+
+impl From<&TimedWaypoint> for TimedPose {
+    /// A planned waypoint as the pose path IK solves.
+    fn from(w: &TimedWaypoint) -> Self {
+        TimedPose {
+            time_s: w.time_s,
+            base_from_tool: pose_from_parts(w.position_m.coords, w.orientation),
+        }
+    }
 }
 
 /// Options of [`solve_path`].

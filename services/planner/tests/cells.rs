@@ -272,11 +272,7 @@ fn recheck(
     use holoplan_planner::path_ik::{TimedPose, solve_path_in};
     let mut checker = ArmChecker::new(model);
     let mut failures = 0;
-    let pose = |w: &TimedWaypoint| TimedPose {
-        time_s: w.time_s,
-        base_from_tool: pose_from_parts(w.position_m.coords, w.orientation),
-    };
-    let mut dense = vec![pose(&waypoints[0])];
+    let mut dense = vec![TimedPose::from(&waypoints[0])];
     for w in waypoints.windows(2) {
         let pieces = ((w[1].position_m - w[0].position_m).norm() / 1e-3)
             .ceil()
@@ -299,7 +295,7 @@ fn recheck(
         failures += usize::from(checker.check(scene, q).is_some());
     }
     let dense_failures = failures;
-    let own: Vec<TimedPose> = waypoints.iter().map(pose).collect();
+    let own: Vec<TimedPose> = waypoints.iter().map(TimedPose::from).collect();
     let path = solve_path_in(model, Some(scene), &own, start_rad, &options, 7).unwrap();
     failures += path.unreachable.len();
     // Every sample within the usable bounds (Execute's margin), every interpolated
@@ -480,7 +476,6 @@ fn print_steered_tree_stats() {
 #[ignore = "diagnostic print, run by hand"]
 fn print_configurations_for_the_anchor_check() {
     use holoplan_planner::candidates::{CandidateStatus, PlanRequest, plan_candidates};
-    use holoplan_planner::math::pose_from_parts;
     use holoplan_planner::path_ik::{TimedPose, solve_path};
     use std::sync::atomic::AtomicBool;
     let model = RobotModel::gen3_robotiq_2f85();
@@ -515,10 +510,7 @@ fn print_configurations_for_the_anchor_check() {
         let line: Vec<TimedPose> = straight_line(&cell, 400)
             .waypoints
             .iter()
-            .map(|w| TimedPose {
-                time_s: w.time_s,
-                base_from_tool: pose_from_parts(w.position_m.coords, w.orientation),
-            })
+            .map(TimedPose::from)
             .collect();
         let solved = solve_path(
             &model,

@@ -337,10 +337,7 @@ impl ArmReachability<'_> {
     ) -> Option<(u32, ArmFailureKind)> {
         let w = &path.waypoints;
         let first = w.first()?;
-        let mut dense = vec![TimedPose {
-            time_s: first.time_s,
-            base_from_tool: pose_from_parts(first.position_m.coords, first.orientation),
-        }];
+        let mut dense = vec![TimedPose::from(first)];
         let mut segment = vec![0u32];
         for (i, pair) in w.windows(2).enumerate() {
             let (a, b) = (&pair[0], &pair[1]);
@@ -403,14 +400,7 @@ impl Reachability for ArmReachability<'_> {
         seed: u64,
         fixed_duration: bool,
     ) -> ReachabilityReport {
-        let mut poses: Vec<TimedPose> = path
-            .waypoints
-            .iter()
-            .map(|w| TimedPose {
-                time_s: w.time_s,
-                base_from_tool: pose_from_parts(w.position_m.coords, w.orientation),
-            })
-            .collect();
+        let mut poses: Vec<TimedPose> = path.waypoints.iter().map(TimedPose::from).collect();
         // Path IK warm-starts sample by sample, so a prefix solves exactly as in the full run:
         // probe the first sample, then a short prefix, which settles paths that start out of
         // reach cheaply.
