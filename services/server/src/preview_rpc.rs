@@ -30,6 +30,7 @@ use holoplan_proto::{
     pb::{self, preview_request::Source},
 };
 use prost::Message;
+use std::sync::Arc;
 
 use crate::{
     call::Call, error::ServiceError, frames::OutputFrame, session::Session, state::ServerState,
@@ -74,6 +75,13 @@ async fn preview_on(
         .frames()
         .output(&root.field("output_frame"), request.output_frame)?;
     let model = session.spec.model.as_ref();
+    // Prepared once: a candidate's path is solved in it, and every sample is checked in it.
+    let scene = Arc::new(
+        session
+            .scene
+            .prepare(state.config.limits.max_scene_objects)
+            .map_err(|e| ServiceError::Internal(format!("the session's scene is invalid: {e}")))?,
+    );
     let source = match &request.source {
         None => {
             return Err(root
@@ -81,13 +89,11 @@ async fn preview_on(
                 .error("candidate_id or trajectory_id is required")
                 .into());
         }
-        Some(Source::CandidateId(id)) => candidate_path(state, session, sequence, id).await?,
+        Some(Source::CandidateId(id)) => {
+            candidate_path(state, session, &scene, sequence, id).await?
+        }
         Some(Source::TrajectoryId(id)) => trajectory_path(session, id)?,
     };
-    let scene = session
-        .scene
-        .prepare(state.config.limits.max_scene_objects)
-        .map_err(|e| ServiceError::Internal(format!("the session's scene is invalid: {e}")))?;
     let owned_model = session.spec.model.clone();
     let response = crate::blocking::cpu("preview", move || {
         sample(&owned_model, &scene, &source, samples, output)
@@ -114,6 +120,7 @@ async fn preview_on(
 async fn candidate_path(
     state: &ServerState,
     session: &Session,
+    scene: &Arc<PreparedScene>,
     sequence: u64,
     id: &str,
 ) -> Result<JointPath, ServiceError> {
@@ -135,10 +142,7 @@ async fn candidate_path(
     let seed = session.request_seed(None, sequence);
     let (owned_model, path) = (session.spec.model.clone(), candidate.path.clone());
     // In the session's scene, as SolveIK solves the selection.
-    let scene = session
-        .scene
-        .prepare(state.config.limits.max_scene_objects)
-        .map_err(|e| ServiceError::Internal(format!("the session's scene is invalid: {e}")))?;
+    let scene = Arc::clone(scene);
     let solved = crate::blocking::cpu("preview IK", move || {
         let options = PathIkOptions::default();
         solve_path_in(&owned_model, Some(&scene), &path, &start, &options, seed)
