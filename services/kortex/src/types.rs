@@ -36,6 +36,17 @@ pub struct TrajectoryPoint {
     pub velocities_rad_s: Vec<f64>,
 }
 
+impl TrajectoryPoint {
+    /// A point at `time_from_start_s` through `positions_rad` with no velocities given.
+    pub fn without_velocities(time_from_start_s: f64, positions_rad: Vec<f64>) -> Self {
+        Self {
+            time_from_start_s,
+            positions_rad,
+            velocities_rad_s: Vec::new(),
+        }
+    }
+}
+
 /// A timed joint trajectory.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct JointTrajectory {

@@ -190,11 +190,7 @@ mod tests {
     use crate::types::TrajectoryPoint;
 
     fn point(t: f64, q: Vec<f64>) -> TrajectoryPoint {
-        TrajectoryPoint {
-            time_from_start_s: t,
-            positions_rad: q,
-            velocities_rad_s: Vec::new(),
-        }
+        TrajectoryPoint::without_velocities(t, q)
     }
 
     fn limits2() -> JointLimits {

@@ -590,14 +590,23 @@ mod tests {
         mid[0] += 0.1;
         let mut end = home.clone();
         end[0] += 0.2;
-        let point = |t: f64, q: Vec<f64>| TrajectoryPoint {
-            time_from_start_s: t,
-            positions_rad: q,
-            velocities_rad_s: Vec::new(),
-        };
         JointTrajectory {
             points: vec![point(0.0, home), point(0.5, mid), point(1.0, end)],
         }
+    }
+
+    /// A 600 s move of joint 1 by 1 rad from home.
+    fn long_move() -> JointTrajectory {
+        let home = GEN3_HOME_RAD.to_vec();
+        let mut far = home.clone();
+        far[0] += 1.0;
+        JointTrajectory {
+            points: vec![point(0.0, home), point(600.0, far)],
+        }
+    }
+
+    fn point(t: f64, q: Vec<f64>) -> TrajectoryPoint {
+        TrajectoryPoint::without_velocities(t, q)
     }
 
     async fn collect(mut rx: ProgressStream) -> Vec<Progress> {
@@ -688,11 +697,7 @@ mod tests {
         );
         assert_eq!(arm.watch_state().borrow().arm, ArmState::Faulted);
         let back = JointTrajectory {
-            points: vec![TrajectoryPoint {
-                time_from_start_s: 0.0,
-                positions_rad: arm.joint_state().await.unwrap().positions_rad,
-                velocities_rad_s: Vec::new(),
-            }],
+            points: vec![point(0.0, arm.joint_state().await.unwrap().positions_rad)],
         };
         assert_eq!(
             arm.execute(back.clone()).await.unwrap_err(),
@@ -711,17 +716,7 @@ mod tests {
     #[tokio::test(start_paused = true)]
     async fn a_600_s_trajectory_stops_at_once() {
         let arm = SimArm::new(SimArmConfig::default()).unwrap();
-        let home = GEN3_HOME_RAD.to_vec();
-        let mut far = home.clone();
-        far[0] += 1.0;
-        let point = |t: f64, q: Vec<f64>| TrajectoryPoint {
-            time_from_start_s: t,
-            positions_rad: q,
-            velocities_rad_s: Vec::new(),
-        };
-        let long = JointTrajectory {
-            points: vec![point(0.0, home), point(600.0, far)],
-        };
+        let long = long_move();
         let before = Instant::now();
         let rx = arm.execute(long).await.unwrap();
         assert!(arm.is_executing());
@@ -746,17 +741,7 @@ mod tests {
     #[tokio::test(start_paused = true)]
     async fn emergency_stop_mid_way_through_a_long_trajectory() {
         let arm = SimArm::new(SimArmConfig::default()).unwrap();
-        let home = GEN3_HOME_RAD.to_vec();
-        let mut far = home.clone();
-        far[0] += 1.0;
-        let point = |t: f64, q: Vec<f64>| TrajectoryPoint {
-            time_from_start_s: t,
-            positions_rad: q,
-            velocities_rad_s: Vec::new(),
-        };
-        let long = JointTrajectory {
-            points: vec![point(0.0, home), point(600.0, far)],
-        };
+        let long = long_move();
         let mut rx = arm.execute(long.clone()).await.unwrap();
         tokio::time::sleep(Duration::from_secs(300)).await;
         arm.emergency_stop().await.unwrap();
@@ -856,11 +841,6 @@ mod tests {
         let home = GEN3_HOME_RAD.to_vec();
         let mut past_pi = home.clone();
         past_pi[2] = 3.4; // joint 3 (continuous) from π past π
-        let point = |t: f64, q: Vec<f64>| TrajectoryPoint {
-            time_from_start_s: t,
-            positions_rad: q,
-            velocities_rad_s: Vec::new(),
-        };
         let out = JointTrajectory {
             points: vec![point(0.0, home.clone()), point(1.0, past_pi.clone())],
         };

@@ -536,11 +536,7 @@ impl Conn {
             .map_err(|e| element(TrajectoryErrorType::Unspecified, 0, 0, e.to_string()))?
             .positions_rad;
         let mut points = Vec::with_capacity(list.waypoints.len() + 1);
-        points.push(TrajectoryPoint {
-            time_from_start_s: 0.0,
-            positions_rad: current.clone(),
-            velocities_rad_s: Vec::new(),
-        });
+        points.push(TrajectoryPoint::without_velocities(0.0, current.clone()));
         let mut previous = current;
         let mut t_s = 0.0;
         for (k, waypoint) in (0u32..).zip(&list.waypoints) {
@@ -589,11 +585,7 @@ impl Conn {
                 })
                 .collect();
             previous.clone_from(&positions_rad);
-            points.push(TrajectoryPoint {
-                time_from_start_s: t_s,
-                positions_rad,
-                velocities_rad_s: Vec::new(),
-            });
+            points.push(TrajectoryPoint::without_velocities(t_s, positions_rad));
         }
         Ok(JointTrajectory { points })
     }
