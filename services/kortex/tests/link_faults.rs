@@ -6,46 +6,46 @@
 
 use holoplan_kortex::{
     AbortReason, ConnectionState, DriverError, Fault, JointTrajectory, KortexConfig, KortexDriver,
-    KortexSim, KortexSimConfig, ProgressStatus, RobotDriver, SimArmConfig, TrajectoryPoint,
+    KortexSim, KortexSimConfig, ProgressStatus, ProgressStream, RobotDriver, SimArmConfig,
+    TrajectoryPoint,
 };
 use tokio::net::{TcpListener, TcpSocket};
+use tokio::task::JoinHandle;
 use tokio::time::{Duration, Instant, timeout};
 
 mod support;
-use support::{BOUND, Harness, collect, driver_config, move_from_here, serve};
-
-async fn start_sim(arm: SimArmConfig) -> Harness {
-    support::start_sim(KortexSimConfig {
-        arm,
-        ..KortexSimConfig::default()
-    })
-    .await
-}
+use support::{
+    BOUND, Harness, collect, connected, driver_config, move_from_here, serve, start_sim_of_arm,
+    wait_disconnected,
+};
 
 fn config(h: &Harness) -> KortexConfig {
     driver_config(h.addr)
 }
 
-async fn connected(config: KortexConfig) -> KortexDriver {
-    let driver = KortexDriver::new(config);
-    timeout(BOUND, driver.connect()).await.unwrap().unwrap();
-    driver
+/// An arm at quarter speed: the 1.5 s move takes 6 s.
+fn quarter_speed() -> SimArmConfig {
+    SimArmConfig {
+        speed_factor: 0.25,
+        ..SimArmConfig::default()
+    }
 }
 
-async fn wait_disconnected(driver: &KortexDriver) -> String {
-    let mut watch = driver.watch_state();
-    let state = timeout(
-        BOUND,
-        watch.wait_for(|s| matches!(s.connection, ConnectionState::Disconnected { .. })),
-    )
-    .await
-    .unwrap()
-    .unwrap()
-    .clone();
-    match state.connection {
-        ConnectionState::Disconnected { reason } => reason,
-        _ => unreachable!(),
-    }
+/// Starts a move from here whose ExecuteWaypointTrajectory answer the robot withholds, and
+/// waits until the robot moves; the execute call is left running.
+async fn execute_with_its_answer_lost(
+    h: &Harness,
+    driver: &KortexDriver,
+) -> JoinHandle<Result<ProgressStream, DriverError>> {
+    h.sim.set_execute_answer(false);
+    let trajectory = move_from_here(driver).await;
+    let executing = {
+        let driver = driver.clone();
+        tokio::spawn(async move { driver.execute(trajectory).await })
+    };
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    assert!(h.sim.arm().is_executing(), "the robot started the motion");
+    executing
 }
 
 /// The robot answers keep-alives but never reports the end of the motion: the execution ends
@@ -53,11 +53,7 @@ async fn wait_disconnected(driver: &KortexDriver) -> String {
 /// half-speed arm was still moving then).
 #[tokio::test(start_paused = true)]
 async fn missing_action_end_times_out_and_stops_the_arm() {
-    let h = start_sim(SimArmConfig {
-        speed_factor: 0.25,
-        ..SimArmConfig::default()
-    })
-    .await;
+    let h = start_sim_of_arm(quarter_speed()).await;
     h.sim.set_action_end(false);
     let driver = connected(KortexConfig {
         completion_margin: Duration::from_secs(1),
@@ -108,11 +104,7 @@ fn small_buffer_listener() -> TcpListener {
 /// robot that does not read.
 fn huge_trajectory(here: &[f64]) -> JointTrajectory {
     let points = (0..160_000u32)
-        .map(|i| TrajectoryPoint {
-            time_from_start_s: f64::from(i) * 0.01,
-            positions_rad: here.to_vec(),
-            velocities_rad_s: Vec::new(),
-        })
+        .map(|i| TrajectoryPoint::without_velocities(f64::from(i) * 0.01, here.to_vec()))
         .collect();
     JointTrajectory { points }
 }
@@ -161,7 +153,7 @@ async fn robot_that_stops_reading_cannot_wedge_the_link_or_stop() {
 /// the motion it interrupted is stopped as soon as the link is back.
 #[tokio::test(start_paused = true)]
 async fn oversized_frame_closes_the_link_and_reconnect_stops_the_motion() {
-    let h = start_sim(SimArmConfig::default()).await;
+    let h = start_sim_of_arm(SimArmConfig::default()).await;
     let driver = connected(config(&h)).await;
     let trajectory = move_from_here(&driver).await;
     let rx = driver.execute(trajectory).await.unwrap();
@@ -189,7 +181,7 @@ async fn oversized_frame_closes_the_link_and_reconnect_stops_the_motion() {
 /// stream is not flooded, and the execution still ends `Done`.
 #[tokio::test(start_paused = true)]
 async fn notification_flood_is_survived() {
-    let h = start_sim(SimArmConfig::default()).await;
+    let h = start_sim_of_arm(SimArmConfig::default()).await;
     let driver = connected(config(&h)).await;
     let trajectory = move_from_here(&driver).await;
     let mut rx = driver.execute(trajectory).await.unwrap();
@@ -211,7 +203,7 @@ async fn notification_flood_is_survived() {
 /// cleared behind the driver's back) gets it applied again on reconnect.
 #[tokio::test(start_paused = true)]
 async fn emergency_stop_latch_survives_a_reconnect() {
-    let h = start_sim(SimArmConfig::default()).await;
+    let h = start_sim_of_arm(SimArmConfig::default()).await;
     let driver = connected(config(&h)).await;
     driver.emergency_stop().await.unwrap();
     h.sim.drop_connections();
@@ -252,25 +244,13 @@ async fn emergency_stop_latch_survives_a_reconnect() {
 #[tokio::test(start_paused = true)]
 async fn an_execute_whose_answer_is_lost_is_followed_by_stop() {
     // Quarter speed: the 1.5 s move takes 6 s, far longer than the 300 ms request timeout.
-    let h = start_sim(SimArmConfig {
-        speed_factor: 0.25,
-        ..SimArmConfig::default()
-    })
-    .await;
+    let h = start_sim_of_arm(quarter_speed()).await;
     let driver = connected(KortexConfig {
         rpc_timeout: Duration::from_millis(300),
         ..config(&h)
     })
     .await;
-    h.sim.set_execute_answer(false);
-    let trajectory = move_from_here(&driver).await;
-    let executing = {
-        let driver = driver.clone();
-        let trajectory = trajectory.clone();
-        tokio::spawn(async move { driver.execute(trajectory).await })
-    };
-    tokio::time::sleep(Duration::from_millis(100)).await;
-    assert!(h.sim.arm().is_executing(), "the robot started the motion");
+    let executing = execute_with_its_answer_lost(&h, &driver).await;
     let result = timeout(BOUND, executing).await.unwrap().unwrap();
     assert!(
         matches!(result, Err(DriverError::Timeout { .. })),
@@ -290,24 +270,13 @@ async fn an_execute_whose_answer_is_lost_is_followed_by_stop() {
 /// so only the client's Stop can have stopped it.
 #[tokio::test(start_paused = true)]
 async fn an_execute_whose_answer_is_lost_with_the_link_is_stopped_on_reconnect() {
-    let h = start_sim(SimArmConfig {
-        speed_factor: 0.25,
-        ..SimArmConfig::default()
-    })
-    .await;
+    let h = start_sim_of_arm(quarter_speed()).await;
     let driver = connected(KortexConfig {
         connection_inactivity_timeout_ms: 60_000,
         ..config(&h)
     })
     .await;
-    h.sim.set_execute_answer(false);
-    let trajectory = move_from_here(&driver).await;
-    let executing = {
-        let driver = driver.clone();
-        tokio::spawn(async move { driver.execute(trajectory).await })
-    };
-    tokio::time::sleep(Duration::from_millis(100)).await;
-    assert!(h.sim.arm().is_executing(), "the robot started the motion");
+    let executing = execute_with_its_answer_lost(&h, &driver).await;
     h.sim.drop_connections();
     let result = timeout(BOUND, executing).await.unwrap().unwrap();
     assert!(
@@ -328,7 +297,7 @@ async fn an_execute_whose_answer_is_lost_with_the_link_is_stopped_on_reconnect()
 /// A failed connect names neither the robot's address nor the credentials.
 #[tokio::test(start_paused = true)]
 async fn connect_errors_and_debug_output_keep_secrets() {
-    let h = start_sim(SimArmConfig::default()).await;
+    let h = start_sim_of_arm(SimArmConfig::default()).await;
     let config = KortexConfig {
         password: "hunter2".to_owned(),
         ..config(&h)

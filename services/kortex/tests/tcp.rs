@@ -9,12 +9,13 @@ use holoplan_kortex::{
 use tokio::time::{Duration, Instant, timeout};
 
 mod support;
-use support::{BOUND, Harness, collect, driver_config, move_from_here, start_sim};
+use support::{
+    BOUND, Harness, collect, driver_config, move_from_here, start_sim, start_sim_of_arm,
+    wait_disconnected,
+};
 
 async fn connected(h: &Harness) -> KortexDriver {
-    let driver = KortexDriver::new(driver_config(h.addr));
-    timeout(BOUND, driver.connect()).await.unwrap().unwrap();
-    driver
+    support::connected(driver_config(h.addr)).await
 }
 
 async fn wait_for_state(
@@ -203,10 +204,7 @@ async fn dropped_socket_is_reported_disconnected_within_a_second() {
     tokio::time::sleep(Duration::from_millis(300)).await;
     let dropped_at = Instant::now();
     h.sim.drop_connections();
-    wait_for_state(&driver, |s| {
-        matches!(s.connection, ConnectionState::Disconnected { .. })
-    })
-    .await;
+    wait_disconnected(&driver).await;
     assert!(Instant::now() - dropped_at < Duration::from_secs(1));
     let events = collect(rx).await;
     assert_eq!(
@@ -228,11 +226,11 @@ async fn dropped_socket_is_reported_disconnected_within_a_second() {
 async fn silent_robot_is_noticed_within_a_second() {
     let h = start_sim(KortexSimConfig::default()).await;
     // No polling: the keep-alive alone must notice the silence.
-    let driver = KortexDriver::new(KortexConfig {
+    let driver = support::connected(KortexConfig {
         state_poll_period: None,
         ..driver_config(h.addr)
-    });
-    timeout(BOUND, driver.connect()).await.unwrap().unwrap();
+    })
+    .await;
     tokio::time::sleep(Duration::from_millis(500)).await;
     assert_eq!(
         driver.watch_state().borrow().connection,
@@ -240,10 +238,7 @@ async fn silent_robot_is_noticed_within_a_second() {
     );
     let hung_at = Instant::now();
     h.sim.set_responsive(false);
-    wait_for_state(&driver, |s| {
-        matches!(s.connection, ConnectionState::Disconnected { .. })
-    })
-    .await;
+    wait_disconnected(&driver).await;
     let noticed = Instant::now() - hung_at;
     assert!(noticed < Duration::from_secs(1), "{noticed:?}");
 }
@@ -252,14 +247,14 @@ async fn silent_robot_is_noticed_within_a_second() {
 async fn session_timeouts_stop_motion_then_close_the_session() {
     let h = start_sim(KortexSimConfig::default()).await;
     // A client that goes quiet: no keep-alive, no polling.
-    let driver = KortexDriver::new(KortexConfig {
+    let driver = support::connected(KortexConfig {
         keepalive_interval: None,
         state_poll_period: None,
         connection_inactivity_timeout_ms: 200,
         session_inactivity_timeout_ms: 800,
         ..driver_config(h.addr)
-    });
-    timeout(BOUND, driver.connect()).await.unwrap().unwrap();
+    })
+    .await;
     let trajectory = move_from_here(&driver).await;
     let started = Instant::now();
     let events = collect(driver.execute(trajectory).await.unwrap()).await;
@@ -272,10 +267,7 @@ async fn session_timeouts_stop_motion_then_close_the_session() {
     // Stopped by the inactivity timeout, long before the 1.5 s trajectory's end.
     assert!(Instant::now() - started < Duration::from_millis(1000));
     assert!(!h.sim.arm().is_executing());
-    wait_for_state(&driver, |s| {
-        matches!(s.connection, ConnectionState::Disconnected { .. })
-    })
-    .await;
+    wait_disconnected(&driver).await;
 }
 
 #[tokio::test(start_paused = true)]
@@ -419,13 +411,13 @@ async fn syncing_zones_replaces_the_gateways_own_and_keeps_the_rest() {
 async fn keepalive_keeps_a_quiet_client_in_control() {
     let h = start_sim(KortexSimConfig::default()).await;
     // No polling, short robot-side timeouts: only the 150 ms keep-alive holds the session.
-    let driver = KortexDriver::new(KortexConfig {
+    let driver = support::connected(KortexConfig {
         state_poll_period: None,
         connection_inactivity_timeout_ms: 300,
         session_inactivity_timeout_ms: 600,
         ..driver_config(h.addr)
-    });
-    timeout(BOUND, driver.connect()).await.unwrap().unwrap();
+    })
+    .await;
     let trajectory = move_from_here(&driver).await;
     let events = collect(driver.execute(trajectory).await.unwrap()).await;
     assert_eq!(events.last().unwrap().status, ProgressStatus::Done);
@@ -440,13 +432,13 @@ async fn keepalive_keeps_a_quiet_client_in_control() {
 #[tokio::test(start_paused = true)]
 async fn unanswered_request_times_out_when_loss_detection_is_slower() {
     let h = start_sim(KortexSimConfig::default()).await;
-    let driver = KortexDriver::new(KortexConfig {
+    let driver = support::connected(KortexConfig {
         state_poll_period: None,
         rpc_timeout: Duration::from_millis(300),
         loss_timeout: Duration::from_secs(5),
         ..driver_config(h.addr)
-    });
-    timeout(BOUND, driver.connect()).await.unwrap().unwrap();
+    })
+    .await;
     h.sim.set_responsive(false);
     assert!(matches!(
         driver.joint_state().await.unwrap_err(),
@@ -461,13 +453,9 @@ async fn unanswered_request_times_out_when_loss_detection_is_slower() {
 /// paused clock). The only wall-clock bound is the generous overall timeout.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn real_clock_execution_and_stop() {
-    let arm = holoplan_kortex::SimArmConfig {
+    let h = start_sim_of_arm(holoplan_kortex::SimArmConfig {
         speed_factor: 4.0,
         ..holoplan_kortex::SimArmConfig::default()
-    };
-    let h = start_sim(KortexSimConfig {
-        arm,
-        ..KortexSimConfig::default()
     })
     .await;
     let run = async {

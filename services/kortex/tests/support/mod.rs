@@ -1,13 +1,13 @@
 //! Helpers shared by the Kortex client's integration tests (`tcp.rs`, `link_faults.rs`): the
-//! bound on every wait, a simulator served on loopback, a small joint move from where the arm
-//! stands, and a progress collector.
+//! bound on every wait, a simulator served on loopback, a connected driver and the wait for its
+//! link to drop, a small joint move from where the arm stands, and a progress collector.
 #![allow(dead_code, reason = "each test file uses its own subset")]
 
 use std::net::SocketAddr;
 
 use holoplan_kortex::{
-    JointTrajectory, KortexConfig, KortexDriver, KortexSim, KortexSimConfig, Progress,
-    ProgressStream, RobotDriver, TrajectoryPoint,
+    ConnectionState, JointTrajectory, KortexConfig, KortexDriver, KortexSim, KortexSimConfig,
+    Progress, ProgressStream, RobotDriver, SimArmConfig, TrajectoryPoint,
 };
 use tokio::net::TcpListener;
 use tokio::sync::oneshot;
@@ -49,11 +49,44 @@ pub(crate) async fn start_sim(config: KortexSimConfig) -> Harness {
     serve(KortexSim::new(config).unwrap(), listener).await
 }
 
+/// A simulator of an `arm` (the rest of its configuration default) serving on loopback.
+pub(crate) async fn start_sim_of_arm(arm: SimArmConfig) -> Harness {
+    start_sim(KortexSimConfig {
+        arm,
+        ..KortexSimConfig::default()
+    })
+    .await
+}
+
 /// The client's default configuration, aimed at `addr`.
 pub(crate) fn driver_config(addr: SocketAddr) -> KortexConfig {
     KortexConfig {
         address: addr.to_string(),
         ..KortexConfig::default()
+    }
+}
+
+/// A driver of `config`, connected (within [`BOUND`]).
+pub(crate) async fn connected(config: KortexConfig) -> KortexDriver {
+    let driver = KortexDriver::new(config);
+    timeout(BOUND, driver.connect()).await.unwrap().unwrap();
+    driver
+}
+
+/// Waits until the driver reports its link lost; returns the reason it reports.
+pub(crate) async fn wait_disconnected(driver: &KortexDriver) -> String {
+    let mut watch = driver.watch_state();
+    let state = timeout(
+        BOUND,
+        watch.wait_for(|s| matches!(s.connection, ConnectionState::Disconnected { .. })),
+    )
+    .await
+    .unwrap()
+    .unwrap()
+    .clone();
+    match state.connection {
+        ConnectionState::Disconnected { reason } => reason,
+        _ => unreachable!(),
     }
 }
 
@@ -64,11 +97,7 @@ pub(crate) async fn move_from_here(driver: &KortexDriver) -> JointTrajectory {
     mid[0] += 0.1;
     let mut end = here.clone();
     end[0] += 0.2;
-    let point = |t: f64, q: Vec<f64>| TrajectoryPoint {
-        time_from_start_s: t,
-        positions_rad: q,
-        velocities_rad_s: Vec::new(),
-    };
+    let point = TrajectoryPoint::without_velocities;
     JointTrajectory {
         points: vec![point(0.0, here), point(0.5, mid), point(1.0, end)],
     }
