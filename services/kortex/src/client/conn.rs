@@ -454,17 +454,28 @@ mod tests {
     use tokio::io::AsyncWriteExt;
     use tokio::net::TcpListener;
 
-    fn hex(s: &str) -> Vec<u8> {
-        s.split_whitespace()
-            .map(|b| u8::from_str_radix(b, 16).unwrap())
-            .collect()
-    }
+    use crate::client::wire::tests::hex;
 
     fn prefixed(frame: &[u8]) -> Vec<u8> {
         let mut out = wire::MAGIC.to_vec();
         out.extend_from_slice(&u32::try_from(frame.len()).unwrap().to_be_bytes());
         out.extend_from_slice(frame);
         out
+    }
+
+    /// The TCP bytes of a response frame with these header words and no payload.
+    fn payloadless_reply(frame_info: u32, message_info: u32) -> Vec<u8> {
+        let frame = Frame {
+            header: Some(crate::pb::kinova::api::Header {
+                frame_info,
+                message_info,
+                service_info: 0,
+                payload_info: 0,
+            }),
+            payload: Vec::new(),
+        }
+        .encode_to_vec();
+        prefixed(&frame)
     }
 
     fn timing() -> LinkTiming {
@@ -520,17 +531,11 @@ mod tests {
             // Header-only error (no payload): codes from the header.
             let third = wire::read_frame(&mut socket).await.unwrap();
             let h = wire::parse_header(&third.header.unwrap());
-            let frame = Frame {
-                header: Some(crate::pb::kinova::api::Header {
-                    frame_info: (1 << 28) | (3 << 24) | (1 << 12) | 12,
-                    message_info: (5 << 16) | u32::from(h.message_id),
-                    service_info: 0,
-                    payload_info: 0,
-                }),
-                payload: Vec::new(),
-            }
-            .encode_to_vec();
-            socket.write_all(&prefixed(&frame)).await.unwrap();
+            let reply = payloadless_reply(
+                (1 << 28) | (3 << 24) | (1 << 12) | 12,
+                (5 << 16) | u32::from(h.message_id),
+            );
+            socket.write_all(&reply).await.unwrap();
             socket
         });
         let stream = TcpStream::connect(addr).await.unwrap();
@@ -570,17 +575,8 @@ mod tests {
                 let frame = wire::read_frame(&mut socket).await.unwrap();
                 let h = wire::parse_header(&frame.header.unwrap());
                 ids.push(h.message_id);
-                let reply = Frame {
-                    header: Some(crate::pb::kinova::api::Header {
-                        frame_info: (1 << 28) | (3 << 24),
-                        message_info: u32::from(h.message_id),
-                        service_info: 0,
-                        payload_info: 0,
-                    }),
-                    payload: Vec::new(),
-                }
-                .encode_to_vec();
-                socket.write_all(&prefixed(&reply)).await.unwrap();
+                let reply = payloadless_reply((1 << 28) | (3 << 24), u32::from(h.message_id));
+                socket.write_all(&reply).await.unwrap();
             }
             ids
         });

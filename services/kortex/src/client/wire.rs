@@ -171,11 +171,12 @@ pub(crate) async fn read_frame<R: AsyncRead + Unpin>(reader: &mut R) -> Result<F
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::pb::kinova::api::session::CreateSessionInfo;
 
-    fn hex(s: &str) -> Vec<u8> {
+    /// The bytes of a hex dump written as in the protocol notes (`"0a 05 61"`).
+    pub(crate) fn hex(s: &str) -> Vec<u8> {
         s.split_whitespace()
             .map(|b| u8::from_str_radix(b, 16).unwrap())
             .collect()
