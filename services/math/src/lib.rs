@@ -1,6 +1,8 @@
 //! holoplan's scalar and pose types, shared by the core (`holoplan-planner`), the wire
 //! (`holoplan-proto`) and the driver (`holoplan-kortex`), the validation of quaternions on entry,
-//! and angle wrapping. A leaf: it depends on nalgebra alone.
+//! angle wrapping, and the Gen3 home configuration (here so that the planner's model and the
+//! driver's simulated arm, which must not depend on each other, start from the same one). A leaf:
+//! it depends on nalgebra alone.
 //!
 //! Every pose is an `Isometry3<f64>` named `<to>_from_<from>` (so `base_from_tool * p_tool` is
 //! `p_base`). Quaternions are Hamilton (w, x, y, z). A quaternion arriving from outside is
@@ -20,6 +22,18 @@ pub type Pose = Isometry3<Real>;
 pub type Point = Point3<Real>;
 /// A vector in some frame.
 pub type Vec3 = Vector3<Real>;
+
+/// Gen3 home configuration (rad): Kinova's 0, 15, 180, 230, 0, 55, 90 degrees, joint 4 written as
+/// -130 degrees (the only representative inside its limit).
+pub const GEN3_HOME_RAD: [Real; 7] = [
+    0.0,
+    0.2617993877991494,
+    PI,
+    -2.2689280275926285,
+    0.0,
+    0.9599310885968813,
+    std::f64::consts::FRAC_PI_2,
+];
 
 /// How far from 1 the norm of an incoming quaternion may be before it is rejected.
 pub const QUATERNION_NORM_TOLERANCE: Real = 1e-3;

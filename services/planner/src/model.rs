@@ -37,17 +37,8 @@ pub const GEN3_ROBOTIQ_2F85_URDF: &str = include_str!("../data/gen3_robotiq_2f85
 /// (ros_kortex `joint_limits.yaml`): 1.0 for the large actuators, 10.0 for the small ones.
 pub const GEN3_ACCELERATION_LIMITS_RAD_S2: [f64; 7] = [1.0, 1.0, 1.0, 1.0, 10.0, 10.0, 10.0];
 
-/// Gen3 home configuration (rad): Kinova's 0, 15, 180, 230, 0, 55, 90 degrees, joint 4 written as
-/// -130 degrees (the only representative inside its limit).
-pub const GEN3_HOME_RAD: [f64; 7] = [
-    0.0,
-    0.2617993877991494,
-    std::f64::consts::PI,
-    -2.2689280275926285,
-    0.0,
-    0.9599310885968813,
-    std::f64::consts::FRAC_PI_2,
-];
+// Defined in the leaf the driver's simulator shares, so that both start from the same home.
+pub use holoplan_math::GEN3_HOME_RAD;
 
 /// Link pairs of the Gen3 that Kinova's MoveIt configuration never checks (sampled with the
 /// meshes), beyond the adjacent ones.

@@ -27,6 +27,7 @@ mod motion;
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use async_trait::async_trait;
+use holoplan_math::GEN3_HOME_RAD;
 use tokio::sync::{mpsc, oneshot, watch};
 use tokio::time::{Duration, Instant};
 
@@ -41,17 +42,6 @@ use crate::types::{
     JointTrajectory, Progress, ProgressStatus, ProgressStream, RobotState,
 };
 use crate::validate;
-
-/// Gen3 home position (rad), the default start of the simulated arm.
-const GEN3_HOME_RAD: [f64; 7] = [
-    0.0,
-    0.2617993877991494,
-    std::f64::consts::PI,
-    -2.2689280275926285,
-    0.0,
-    0.9599310885968813,
-    std::f64::consts::FRAC_PI_2,
-];
 
 /// Configuration of a [`SimArm`].
 #[derive(Clone, Debug, PartialEq)]
