@@ -37,13 +37,25 @@ fn percentile(v: &mut [f64], p: f64) -> f64 {
     v[k]
 }
 
+/// The arm the cell's plans are assessed on: from the cell's start, at 0.8 of the velocity and
+/// acceleration limits.
+fn arm_from_start<'m>(cell: &Cell, model: &'m RobotModel) -> ArmReachability<'m> {
+    ArmReachability {
+        model,
+        start_rad: cell.start_joints_rad.clone(),
+        options: PathIkOptions {
+            velocity_scale: 0.8,
+            acceleration_scale: 0.8,
+            ..PathIkOptions::default()
+        },
+    }
+}
+
 fn request(cell: &Cell, seed: u64, candidates: u32, iters: Option<u32>) -> PlanRequest {
-    let mut r = PlanRequest::new(cell.scene.clone(), cell.start, cell.goal, seed);
-    r.candidates = candidates;
+    let mut r = cell.request(seed, candidates);
     if let Some(i) = iters {
         r.iterations = vec![i];
     }
-    r.start_joints_rad = Some(cell.start_joints_rad.clone());
     // What the server asks by default.
     let model = RobotModel::gen3_robotiq_2f85();
     r.tool_clearance_m = model.tool_body_reach_m();
@@ -162,15 +174,7 @@ fn floors(cell: &Cell, a: &Args) {
 fn blind(cell: &Cell, a: &Args) {
     let model = RobotModel::gen3_robotiq_2f85();
     let stop = AtomicBool::new(false);
-    let reach = ArmReachability {
-        model: &model,
-        start_rad: cell.start_joints_rad.clone(),
-        options: PathIkOptions {
-            velocity_scale: 0.8,
-            acceleration_scale: 0.8,
-            ..PathIkOptions::default()
-        },
-    };
+    let reach = arm_from_start(cell, &model);
     let scene = cell.scene.prepare(256).expect("scene");
     let (mut steered_ok, mut blind_ok) = (0u64, 0u64);
     for seed in 0..a.seeds {
@@ -264,15 +268,7 @@ fn reference(cell: &Cell, a: &Args) {
 fn assess_cost(cell: &Cell, a: &Args) {
     let model = RobotModel::gen3_robotiq_2f85();
     let stop = AtomicBool::new(false);
-    let reach = ArmReachability {
-        model: &model,
-        start_rad: cell.start_joints_rad.clone(),
-        options: PathIkOptions {
-            velocity_scale: 0.8,
-            acceleration_scale: 0.8,
-            ..PathIkOptions::default()
-        },
-    };
+    let reach = arm_from_start(cell, &model);
     let scene = cell.scene.prepare(256).expect("scene");
     let (mut per_path_us, mut per_segment_us) = (Vec::new(), Vec::new());
     for seed in 0..a.seeds.min(10) {

@@ -356,7 +356,7 @@ fn recheck(
 }
 
 fn recheck_cells(seeds: u64, candidates: u32) -> (usize, usize) {
-    use holoplan_planner::candidates::{CandidateStatus, PlanRequest, plan_candidates};
+    use holoplan_planner::candidates::{CandidateStatus, plan_candidates};
     use std::sync::atomic::AtomicBool;
     let model = RobotModel::gen3_robotiq_2f85();
     let (mut checked, mut failures) = (0, 0);
@@ -370,11 +370,9 @@ fn recheck_cells(seeds: u64, candidates: u32) -> (usize, usize) {
     for cell in cells().into_iter().chain(opened) {
         let scene = cell.scene.prepare(256).unwrap();
         for seed in 0..seeds {
-            let mut r = PlanRequest::new(cell.scene.clone(), cell.start, cell.goal, seed);
-            r.candidates = candidates;
+            let mut r = cell.request(seed, candidates);
             // The server's default budget.
             r.iterations = vec![300];
-            r.start_joints_rad = Some(cell.start_joints_rad.clone());
             let out = plan_candidates(&model, &r, 2, &AtomicBool::new(false)).unwrap();
             for c in out
                 .candidates
@@ -475,7 +473,7 @@ fn print_steered_tree_stats() {
 #[test]
 #[ignore = "diagnostic print, run by hand"]
 fn print_configurations_for_the_anchor_check() {
-    use holoplan_planner::candidates::{CandidateStatus, PlanRequest, plan_candidates};
+    use holoplan_planner::candidates::{CandidateStatus, plan_candidates};
     use holoplan_planner::path_ik::{TimedPose, solve_path};
     use std::sync::atomic::AtomicBool;
     let model = RobotModel::gen3_robotiq_2f85();
@@ -490,10 +488,8 @@ fn print_configurations_for_the_anchor_check() {
             );
         };
         for seed in 0..5 {
-            let mut r = PlanRequest::new(cell.scene.clone(), cell.start, cell.goal, seed);
-            r.candidates = 4;
+            let mut r = cell.request(seed, 4);
             r.iterations = vec![300];
-            r.start_joints_rad = Some(cell.start_joints_rad.clone());
             let out = plan_candidates(&model, &r, 2, &AtomicBool::new(false)).unwrap();
             for c in out
                 .candidates

@@ -5,6 +5,7 @@
 
 #![allow(dead_code)]
 
+use holoplan_planner::candidates::PlanRequest;
 use holoplan_planner::math::{Point, Pose, Real, Vec3};
 use holoplan_planner::scene::{Bounds, ObjectShape, Scene, SceneObject};
 use nalgebra::{Quaternion, Translation3, UnitQuaternion};
@@ -38,6 +39,17 @@ pub(crate) struct Cell {
     pub(crate) goal_joints_rad: Vec<Real>,
     /// Reference tool-path length (m) from a named long run, when committed.
     pub(crate) reference_tool_path_m: Option<Real>,
+}
+
+impl Cell {
+    /// A request for `candidates` plans of `seed` from the cell's start pose and joints to its
+    /// goal pose (the request's default iterations).
+    pub(crate) fn request(&self, seed: u64, candidates: u32) -> PlanRequest {
+        let mut r = PlanRequest::new(self.scene.clone(), self.start, self.goal, seed);
+        r.candidates = candidates;
+        r.start_joints_rad = Some(self.start_joints_rad.clone());
+        r
+    }
 }
 
 fn f(v: &Value) -> Real {
