@@ -107,6 +107,24 @@ fn difference(path: String, expected: String, actual: String) -> Option<FieldDif
     })
 }
 
+/// Two floats whose bits differ, each given as (`Debug` text, hex bits): the texts, with the
+/// bits added when the texts alone read the same (NaNs with different payloads).
+fn float_difference(
+    path: String,
+    (expected, expected_bits): (String, String),
+    (actual, actual_bits): (String, String),
+) -> Option<FieldDifference> {
+    if expected == actual {
+        difference(
+            path,
+            format!("{expected} (bits {expected_bits})"),
+            format!("{actual} (bits {actual_bits})"),
+        )
+    } else {
+        difference(path, expected, actual)
+    }
+}
+
 fn diff_message(
     path: &str,
     expected: &DynamicMessage,
@@ -206,30 +224,16 @@ fn diff_single(
         (Value::Message(e), Value::Message(a)) => diff_message(&path, e, a),
         (Value::F64(e), Value::F64(a)) if e.to_bits() == a.to_bits() => None,
         (Value::F32(e), Value::F32(a)) if e.to_bits() == a.to_bits() => None,
-        (Value::F64(e), Value::F64(a)) => {
-            let (es, as_) = (format!("{e:?}"), format!("{a:?}"));
-            if es == as_ {
-                difference(
-                    path,
-                    format!("{es} (bits {:#018x})", e.to_bits()),
-                    format!("{as_} (bits {:#018x})", a.to_bits()),
-                )
-            } else {
-                difference(path, es, as_)
-            }
-        }
-        (Value::F32(e), Value::F32(a)) => {
-            let (es, as_) = (format!("{e:?}"), format!("{a:?}"));
-            if es == as_ {
-                difference(
-                    path,
-                    format!("{es} (bits {:#010x})", e.to_bits()),
-                    format!("{as_} (bits {:#010x})", a.to_bits()),
-                )
-            } else {
-                difference(path, es, as_)
-            }
-        }
+        (Value::F64(e), Value::F64(a)) => float_difference(
+            path,
+            (format!("{e:?}"), format!("{:#018x}", e.to_bits())),
+            (format!("{a:?}"), format!("{:#018x}", a.to_bits())),
+        ),
+        (Value::F32(e), Value::F32(a)) => float_difference(
+            path,
+            (format!("{e:?}"), format!("{:#010x}", e.to_bits())),
+            (format!("{a:?}"), format!("{:#010x}", a.to_bits())),
+        ),
         (e, a) if e == a => None,
         (e, a) => difference(path, render(e, field), render(a, field)),
     }
