@@ -270,6 +270,73 @@ fn carry_move(
         .collect()
 }
 
+/// How one of the demo's two motions is named in its output and its errors.
+struct Motion {
+    /// The SolveIK call, as a failed call names it.
+    solve_rpc: &'static str,
+    /// The heading of the solve step.
+    solve_title: &'static str,
+    /// What is not executable when the solve refuses it.
+    what: &'static str,
+    /// The heading of the confirmed execution.
+    execute_title: &'static str,
+}
+
+/// Step 5: the move to the pick pose.
+const TO_PICK: Motion = Motion {
+    solve_rpc: "SolveIK (the move to the pick pose)",
+    solve_title: "solve the move to the pick pose",
+    what: "the move to the pick pose",
+    execute_title: "move to the pick pose",
+};
+
+/// Steps 6 and 7: the selected candidate.
+const SELECTION: Motion = Motion {
+    solve_rpc: "SolveIK",
+    solve_title: "solve",
+    what: "the selected candidate's trajectory",
+    execute_title: "execute",
+};
+
+/// SolveIK of `request`, refused unless executable, then Execute of its trajectory with
+/// `confirm` (both motions of the demo go through these same checks).
+async fn solve_and_execute(
+    client: &mut Client,
+    id: &str,
+    request: pb::SolveIkRequest,
+    motion: &Motion,
+    json: bool,
+) -> anyhow::Result<(SolveView, ExecutionView)> {
+    let solved = client
+        .solve_ik(request)
+        .await
+        .with_context(failed(motion.solve_rpc))?
+        .into_inner();
+    let solve = SolveView::new(&solved);
+    step(motion.solve_title, &solve, json);
+    anyhow::ensure!(
+        solve.valid && !solve.trajectory_id.is_empty(),
+        "{} is not executable: {}",
+        motion.what,
+        solve.validation_errors.join("; ")
+    );
+    if !json {
+        println!("== {} (confirmed)", motion.execute_title);
+    }
+    let execution = super::execute::run_execution(
+        client,
+        pb::ExecuteRequest {
+            session_id: id.to_owned(),
+            trajectory_id: solve.trajectory_id.clone(),
+            confirm: true,
+            ..Default::default()
+        },
+        json,
+    )
+    .await?;
+    Ok((solve, execution))
+}
+
 /// Moves the arm from where it is to the pick pose: SolveIK of [`carry_move`], then Execute.
 async fn move_to_pick(client: &mut Client, id: &str, json: bool) -> anyhow::Result<()> {
     let state = client
@@ -295,37 +362,13 @@ async fn move_to_pick(client: &mut Client, id: &str, json: bool) -> anyhow::Resu
         nalgebra::Translation3::new(PICK_M[0], PICK_M[1], PICK_M[2]),
         nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)),
     );
-    let solved = client
-        .solve_ik(pb::SolveIkRequest {
-            session_id: id.to_owned(),
-            poses: carry_move(&here, &pick),
-            time_law: pb::TimeLaw::TimeOptimal as i32,
-            ..Default::default()
-        })
-        .await
-        .with_context(failed("SolveIK (the move to the pick pose)"))?
-        .into_inner();
-    let solve = SolveView::new(&solved);
-    step("solve the move to the pick pose", &solve, json);
-    anyhow::ensure!(
-        solve.valid && !solve.trajectory_id.is_empty(),
-        "the move to the pick pose is not executable: {}",
-        solve.validation_errors.join("; ")
-    );
-    if !json {
-        println!("== move to the pick pose (confirmed)");
-    }
-    let moved = super::execute::run_execution(
-        client,
-        pb::ExecuteRequest {
-            session_id: id.to_owned(),
-            trajectory_id: solve.trajectory_id.clone(),
-            confirm: true,
-            ..Default::default()
-        },
-        json,
-    )
-    .await?;
+    let request = pb::SolveIkRequest {
+        session_id: id.to_owned(),
+        poses: carry_move(&here, &pick),
+        time_law: pb::TimeLaw::TimeOptimal as i32,
+        ..Default::default()
+    };
+    let (_, moved) = solve_and_execute(client, id, request, &TO_PICK, json).await?;
     anyhow::ensure!(
         moved.status == pb::ExecutionStatus::ExecutionDone.as_str_name(),
         "the move to the pick pose ended {}",
@@ -391,37 +434,12 @@ pub(crate) async fn run(client: &mut Client, args: DemoArgs, json: bool) -> anyh
 
     move_to_pick(client, &id, json).await?;
 
-    let solved = client
-        .solve_ik(pb::SolveIkRequest {
-            session_id: id.clone(),
-            time_law: pb::TimeLaw::TimeOptimal as i32,
-            ..Default::default()
-        })
-        .await
-        .with_context(failed("SolveIK"))?
-        .into_inner();
-    let solve = SolveView::new(&solved);
-    step("solve", &solve, json);
-    anyhow::ensure!(
-        solve.valid && !solve.trajectory_id.is_empty(),
-        "the selected candidate's trajectory is not executable: {}",
-        solve.validation_errors.join("; ")
-    );
-
-    if !json {
-        println!("== execute (confirmed)");
-    }
-    let execution = super::execute::run_execution(
-        client,
-        pb::ExecuteRequest {
-            session_id: id.clone(),
-            trajectory_id: solve.trajectory_id.clone(),
-            confirm: true,
-            ..Default::default()
-        },
-        json,
-    )
-    .await?;
+    let request = pb::SolveIkRequest {
+        session_id: id.clone(),
+        time_law: pb::TimeLaw::TimeOptimal as i32,
+        ..Default::default()
+    };
+    let (solve, execution) = solve_and_execute(client, &id, request, &SELECTION, json).await?;
     if !json {
         print!("{}", execution.text());
     }
