@@ -596,26 +596,25 @@ fn centimetres_given_as_metres_show_in_the_scale_diagnostic() {
     assert!(!report.reflection_fixed);
 }
 
+/// `pairs` with each world point mapped through `f`.
+fn with_world_points(pairs: &[PointPair], f: impl Fn(Point) -> Point) -> Vec<PointPair> {
+    pairs
+        .iter()
+        .map(|p| PointPair {
+            world_m: f(p.world_m),
+            ..*p
+        })
+        .collect()
+}
+
 #[test]
 fn unity_points_fit_after_conversion_and_look_mirrored_without_it() {
     let mut noise = Noise::new(17);
     let truth = noise.transform();
     let pairs = point_pairs(&mut noise, &truth, 10, 0.0);
     let unity = Handedness::UnityLeftHanded;
-    let as_sent: Vec<PointPair> = pairs
-        .iter()
-        .map(|p| PointPair {
-            world_m: unity.point_from_right_handed(p.world_m),
-            ..*p
-        })
-        .collect();
-    let converted: Vec<PointPair> = as_sent
-        .iter()
-        .map(|p| PointPair {
-            world_m: unity.point_to_right_handed(p.world_m),
-            ..*p
-        })
-        .collect();
+    let as_sent = with_world_points(&pairs, |p| unity.point_from_right_handed(p));
+    let converted = with_world_points(&as_sent, |p| unity.point_to_right_handed(p));
     let report = fit(&converted, &[], &CalibrationOptions::default(), 0).unwrap();
     assert!(rotation_error_rad(&report, &truth) < 1e-9);
     assert!(report.max_m < 1e-9);
