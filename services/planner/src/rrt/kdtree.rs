@@ -50,6 +50,22 @@ struct Inner {
     axis: u8,
 }
 
+impl Inner {
+    /// The split axis, `q`'s signed offset from the split plane along it, and the child on
+    /// `q`'s side of the plane and the other one (as insertion descends: below the split goes
+    /// left). The one descent step of every query.
+    #[inline]
+    fn sides(&self, q: &[Real; 3]) -> (usize, Real, u32, u32) {
+        let a = self.axis as usize;
+        let diff = q[a] - self.split;
+        if diff < 0.0 {
+            (a, diff, self.left, self.right)
+        } else {
+            (a, diff, self.right, self.left)
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 struct Leaf {
     x: [Real; BUCKET],
@@ -494,14 +510,7 @@ impl KdTree {
             }
             return;
         }
-        let n = self.inner[r as usize];
-        let a = n.axis as usize;
-        let diff = q[a] - n.split;
-        let (near, far) = if diff < 0.0 {
-            (n.left, n.right)
-        } else {
-            (n.right, n.left)
-        };
+        let (a, diff, near, far) = self.inner[r as usize].sides(q);
         self.nearest_in(near, q, off, best);
         let old = off[a];
         off[a] = diff * diff;
@@ -571,14 +580,7 @@ impl KdTree {
         let mut off = [0.0; 3];
         loop {
             while !is_leaf(node) {
-                let n = &self.inner[node as usize];
-                let a = n.axis as usize;
-                let diff = q[a] - n.split;
-                let (near, far) = if diff < 0.0 {
-                    (n.left, n.right)
-                } else {
-                    (n.right, n.left)
-                };
+                let (a, diff, near, far) = self.inner[node as usize].sides(q);
                 let mut far_off = off;
                 far_off[a] = diff * diff;
                 // Same summation order as a point's squared distance: never above it.
@@ -639,14 +641,7 @@ impl KdTree {
             }
             return;
         }
-        let n = self.inner[r as usize];
-        let a = n.axis as usize;
-        let diff = q[a] - n.split;
-        let (near, far) = if diff < 0.0 {
-            (n.left, n.right)
-        } else {
-            (n.right, n.left)
-        };
+        let (a, diff, near, far) = self.inner[r as usize].sides(q);
         self.within_in(near, q, off, r2, out);
         let old = off[a];
         off[a] = diff * diff;
