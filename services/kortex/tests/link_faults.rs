@@ -5,9 +5,8 @@
 //! under tokio's paused clock, so timeouts run on virtual time and the tests are fast.
 
 use holoplan_kortex::{
-    AbortReason, ConnectionState, DriverError, Fault, JointTrajectory, KortexConfig, KortexDriver,
-    KortexSim, KortexSimConfig, ProgressStatus, ProgressStream, RobotDriver, SimArmConfig,
-    TrajectoryPoint,
+    AbortReason, DriverError, Fault, JointTrajectory, KortexConfig, KortexDriver, KortexSim,
+    KortexSimConfig, ProgressStatus, ProgressStream, RobotDriver, SimArmConfig, TrajectoryPoint,
 };
 use tokio::net::{TcpListener, TcpSocket};
 use tokio::task::JoinHandle;
@@ -15,12 +14,21 @@ use tokio::time::{Duration, Instant, timeout};
 
 mod support;
 use support::{
-    BOUND, Harness, collect, connected, driver_config, move_from_here, serve, start_sim_of_arm,
-    wait_disconnected,
+    BOUND, Harness, assert_link_up, collect, connected, driver_config, move_from_here, serve,
+    start_sim_of_arm, wait_disconnected,
 };
 
 fn config(h: &Harness) -> KortexConfig {
     driver_config(h.addr)
+}
+
+/// Reconnects, and checks that the Stop the driver owed the robot went out first thing.
+async fn reconnect_and_check_the_arm_stopped(h: &Harness, driver: &KortexDriver) {
+    timeout(BOUND, driver.connect()).await.unwrap().unwrap();
+    assert!(
+        !h.sim.arm().is_executing(),
+        "reconnect did not stop the arm"
+    );
 }
 
 /// An arm at quarter speed: the 1.5 s move takes 6 s.
@@ -170,11 +178,7 @@ async fn oversized_frame_closes_the_link_and_reconnect_stops_the_motion() {
     assert!(reason.contains("1048576-byte limit"), "{reason}");
     // The robot never heard of the loss yet (its inactivity timeout is 2 s): still moving.
     assert!(h.sim.arm().is_executing());
-    timeout(BOUND, driver.connect()).await.unwrap().unwrap();
-    assert!(
-        !h.sim.arm().is_executing(),
-        "reconnect did not stop the arm"
-    );
+    reconnect_and_check_the_arm_stopped(&h, &driver).await;
 }
 
 /// 100,000 notifications at once: the link stays up, the queues stay bounded, the progress
@@ -192,11 +196,7 @@ async fn notification_flood_is_survived() {
     assert_eq!(events.last().unwrap().status, ProgressStatus::Done);
     // 1.5 s at one Moving per 50 ms, two waypoints, the end: nothing from the flood.
     assert!(events.len() < 60, "{} events", events.len());
-    assert_eq!(
-        driver.watch_state().borrow().connection,
-        ConnectionState::Connected
-    );
-    assert!(driver.joint_state().await.is_ok());
+    assert_link_up(&driver).await;
 }
 
 /// The e-stop latch survives a reconnect until ClearFaults, and a robot that forgot it (here:
@@ -287,11 +287,7 @@ async fn an_execute_whose_answer_is_lost_with_the_link_is_stopped_on_reconnect()
     wait_disconnected(&driver).await;
     assert!(h.sim.arm().is_executing(), "nothing reached the robot yet");
     h.sim.set_execute_answer(true);
-    timeout(BOUND, driver.connect()).await.unwrap().unwrap();
-    assert!(
-        !h.sim.arm().is_executing(),
-        "reconnect did not stop the arm"
-    );
+    reconnect_and_check_the_arm_stopped(&h, &driver).await;
 }
 
 /// A failed connect names neither the robot's address nor the credentials.

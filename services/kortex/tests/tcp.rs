@@ -10,8 +10,8 @@ use tokio::time::{Duration, Instant, timeout};
 
 mod support;
 use support::{
-    BOUND, Harness, collect, driver_config, move_from_here, start_sim, start_sim_of_arm,
-    wait_disconnected,
+    BOUND, Harness, assert_link_up, collect, driver_config, move_from_here, start_sim,
+    start_sim_of_arm, wait_disconnected,
 };
 
 async fn connected(h: &Harness) -> KortexDriver {
@@ -422,11 +422,7 @@ async fn keepalive_keeps_a_quiet_client_in_control() {
     let events = collect(driver.execute(trajectory).await.unwrap()).await;
     assert_eq!(events.last().unwrap().status, ProgressStatus::Done);
     tokio::time::sleep(Duration::from_secs(2)).await;
-    assert_eq!(
-        driver.watch_state().borrow().connection,
-        ConnectionState::Connected
-    );
-    assert!(driver.joint_state().await.is_ok());
+    assert_link_up(&driver).await;
 }
 
 #[tokio::test(start_paused = true)]

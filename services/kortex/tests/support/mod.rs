@@ -1,6 +1,7 @@
 //! Helpers shared by the Kortex client's integration tests (`tcp.rs`, `link_faults.rs`): the
-//! bound on every wait, a simulator served on loopback, a connected driver and the wait for its
-//! link to drop, a small joint move from where the arm stands, and a progress collector.
+//! bound on every wait, a simulator served on loopback, a connected driver, the wait for its
+//! link to drop and the check that it is up, a small joint move from where the arm stands, and a
+//! progress collector.
 #![allow(dead_code, reason = "each test file uses its own subset")]
 
 use std::net::SocketAddr;
@@ -88,6 +89,15 @@ pub(crate) async fn wait_disconnected(driver: &KortexDriver) -> String {
         ConnectionState::Disconnected { reason } => reason,
         _ => unreachable!(),
     }
+}
+
+/// The link is up and answers: the driver reports it connected and reads the joints.
+pub(crate) async fn assert_link_up(driver: &KortexDriver) {
+    assert_eq!(
+        driver.watch_state().borrow().connection,
+        ConnectionState::Connected
+    );
+    assert!(driver.joint_state().await.is_ok());
 }
 
 /// From the measured position, joint 1 +0.2 rad over 1 s with a midpoint.
