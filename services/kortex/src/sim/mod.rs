@@ -595,6 +595,15 @@ mod tests {
         }
     }
 
+    /// An arm of the default configuration running at `speed_factor`.
+    pub(crate) fn arm_at_speed(speed_factor: f64) -> SimArm {
+        SimArm::new(SimArmConfig {
+            speed_factor,
+            ..SimArmConfig::default()
+        })
+        .unwrap()
+    }
+
     fn point(t: f64, q: Vec<f64>) -> TrajectoryPoint {
         TrajectoryPoint::without_velocities(t, q)
     }
@@ -626,11 +635,7 @@ mod tests {
 
     #[tokio::test(start_paused = true)]
     async fn speed_factor_scales_time_not_content() {
-        let config = SimArmConfig {
-            speed_factor: 4.0,
-            ..SimArmConfig::default()
-        };
-        let arm = SimArm::new(config).unwrap();
+        let arm = arm_at_speed(4.0);
         let started = Instant::now();
         let events = collect(arm.execute(home_move()).await.unwrap()).await;
         assert_eq!(events, progress_plan(&home_move(), 0.04));
@@ -884,11 +889,7 @@ mod wall_clock_tests {
 
     #[tokio::test]
     async fn content_is_independent_of_wall_clock_jitter() {
-        let config = SimArmConfig {
-            speed_factor: 10.0,
-            ..SimArmConfig::default()
-        };
-        let arm = SimArm::new(config).unwrap();
+        let arm = tests::arm_at_speed(10.0);
         let trajectory = tests::home_move();
         let mut rx = arm.execute(trajectory.clone()).await.unwrap();
         let mut events = Vec::new();
