@@ -4,7 +4,9 @@
 
 mod support;
 
-use holoplan_planner::candidates::{ArmReachability, Reachability};
+use holoplan_planner::candidates::{
+    ArmReachability, Candidate, CandidateStatus, Reachability, plan_candidates,
+};
 use holoplan_planner::collision::ArmChecker;
 use holoplan_planner::ik::{IkMethod, IkOptions, IkSolver};
 use holoplan_planner::math::{Pose, Real};
@@ -13,6 +15,7 @@ use holoplan_planner::path_ik::PathIkOptions;
 use holoplan_planner::posture::{Posture, PostureOptions};
 use holoplan_planner::smoothing::{TimedPath, TimedWaypoint};
 use std::f64::consts::TAU;
+use std::sync::atomic::AtomicBool;
 use support::cells::cells;
 
 /// The straight tool line of a cell: positions evenly spaced, orientation by SLERP.
@@ -355,9 +358,24 @@ fn recheck(
     failures
 }
 
+/// The OK candidates of `candidates` plans of `seed` on the cell, at the server's default
+/// budget (300 iterations), on 2 threads.
+fn ok_candidates(
+    model: &RobotModel,
+    cell: &support::cells::Cell,
+    seed: u64,
+    candidates: u32,
+) -> Vec<Candidate> {
+    let mut r = cell.request(seed, candidates);
+    r.iterations = vec![300];
+    let out = plan_candidates(model, &r, 2, &AtomicBool::new(false)).unwrap();
+    out.candidates
+        .into_iter()
+        .filter(|c| c.status == CandidateStatus::Ok)
+        .collect()
+}
+
 fn recheck_cells(seeds: u64, candidates: u32) -> (usize, usize) {
-    use holoplan_planner::candidates::{CandidateStatus, plan_candidates};
-    use std::sync::atomic::AtomicBool;
     let model = RobotModel::gen3_robotiq_2f85();
     let (mut checked, mut failures) = (0, 0);
     // Each cell as it is, and opened (only the table left), so that the re-check also sees
@@ -370,15 +388,7 @@ fn recheck_cells(seeds: u64, candidates: u32) -> (usize, usize) {
     for cell in cells().into_iter().chain(opened) {
         let scene = cell.scene.prepare(256).unwrap();
         for seed in 0..seeds {
-            let mut r = cell.request(seed, candidates);
-            // The server's default budget.
-            r.iterations = vec![300];
-            let out = plan_candidates(&model, &r, 2, &AtomicBool::new(false)).unwrap();
-            for c in out
-                .candidates
-                .iter()
-                .filter(|c| c.status == CandidateStatus::Ok)
-            {
+            for c in ok_candidates(&model, &cell, seed, candidates) {
                 let f = recheck(&model, &scene, &cell.start_joints_rad, &c.waypoints);
                 assert_eq!(
                     f, 0,
@@ -429,7 +439,6 @@ fn print_steered_tree_stats() {
     use holoplan_planner::rrt::arm::ArmSteerSpec;
     use holoplan_planner::rrt::{RrtConfig, RrtStar};
     use holoplan_planner::scene::PreparedScene;
-    use std::sync::atomic::AtomicBool;
     let model = RobotModel::gen3_robotiq_2f85();
     for cell in cells() {
         let scene = PreparedScene::new_unchecked(&cell.scene);
@@ -473,9 +482,7 @@ fn print_steered_tree_stats() {
 #[test]
 #[ignore = "diagnostic print, run by hand"]
 fn print_configurations_for_the_anchor_check() {
-    use holoplan_planner::candidates::{CandidateStatus, plan_candidates};
     use holoplan_planner::path_ik::{TimedPose, solve_path};
-    use std::sync::atomic::AtomicBool;
     let model = RobotModel::gen3_robotiq_2f85();
     let mut checker = ArmChecker::new(&model);
     for cell in cells() {
@@ -488,14 +495,7 @@ fn print_configurations_for_the_anchor_check() {
             );
         };
         for seed in 0..5 {
-            let mut r = cell.request(seed, 4);
-            r.iterations = vec![300];
-            let out = plan_candidates(&model, &r, 2, &AtomicBool::new(false)).unwrap();
-            for c in out
-                .candidates
-                .iter()
-                .filter(|c| c.status == CandidateStatus::Ok)
-            {
+            for c in ok_candidates(&model, &cell, seed, 4) {
                 c.reachability
                     .joints_rad
                     .iter()
