@@ -14,8 +14,8 @@ use tokio::time::{Duration, Instant, timeout};
 
 mod support;
 use support::{
-    BOUND, Harness, assert_link_up, collect, connected, driver_config, move_from_here, serve,
-    start_sim_of_arm, wait_disconnected,
+    BOUND, Harness, assert_a_move_from_here_is_done, assert_link_up, collect, connected,
+    driver_config, move_from_here, serve, start_sim_of_arm, wait_disconnected,
 };
 
 fn config(h: &Harness) -> KortexConfig {
@@ -152,9 +152,7 @@ async fn robot_that_stops_reading_cannot_wedge_the_link_or_stop() {
     assert!(reason.contains("stopped reading"), "{reason}");
     h.sim.set_reading(true);
     timeout(BOUND, driver.connect()).await.unwrap().unwrap();
-    let trajectory = move_from_here(&driver).await;
-    let events = collect(driver.execute(trajectory).await.unwrap()).await;
-    assert_eq!(events.last().unwrap().status, ProgressStatus::Done);
+    assert_a_move_from_here_is_done(&driver).await;
 }
 
 /// A frame header announcing 2 MiB closes the link with an error (no allocation follows);
@@ -260,9 +258,7 @@ async fn an_execute_whose_answer_is_lost_is_followed_by_stop() {
     assert!(!h.sim.arm().is_executing(), "the robot was left moving");
     // Not left busy: with answers again, the next motion runs to its end.
     h.sim.set_execute_answer(true);
-    let again = move_from_here(&driver).await;
-    let events = collect(driver.execute(again).await.unwrap()).await;
-    assert_eq!(events.last().unwrap().status, ProgressStatus::Done);
+    assert_a_move_from_here_is_done(&driver).await;
 }
 
 /// The same with the link lost before the answer: the Stop cannot go out on that link, so it

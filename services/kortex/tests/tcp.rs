@@ -10,8 +10,8 @@ use tokio::time::{Duration, Instant, timeout};
 
 mod support;
 use support::{
-    BOUND, Harness, assert_link_up, collect, driver_config, move_from_here, start_sim,
-    start_sim_of_arm, wait_disconnected,
+    BOUND, Harness, assert_a_move_from_here_is_done, assert_link_up, collect, driver_config,
+    move_from_here, start_sim, start_sim_of_arm, wait_disconnected,
 };
 
 async fn connected(h: &Harness) -> KortexDriver {
@@ -157,9 +157,7 @@ async fn stop_mid_way_is_a_typed_abort() {
     );
     assert!(!h.sim.arm().is_executing());
     // The arm stayed where it stopped; a new trajectory from there runs.
-    let again = move_from_here(&driver).await;
-    let events = collect(driver.execute(again).await.unwrap()).await;
-    assert_eq!(events.last().unwrap().status, ProgressStatus::Done);
+    assert_a_move_from_here_is_done(&driver).await;
 }
 
 #[tokio::test(start_paused = true)]
@@ -418,9 +416,7 @@ async fn keepalive_keeps_a_quiet_client_in_control() {
         ..driver_config(h.addr)
     })
     .await;
-    let trajectory = move_from_here(&driver).await;
-    let events = collect(driver.execute(trajectory).await.unwrap()).await;
-    assert_eq!(events.last().unwrap().status, ProgressStatus::Done);
+    assert_a_move_from_here_is_done(&driver).await;
     tokio::time::sleep(Duration::from_secs(2)).await;
     assert_link_up(&driver).await;
 }

@@ -1,14 +1,14 @@
 //! Helpers shared by the Kortex client's integration tests (`tcp.rs`, `link_faults.rs`): the
 //! bound on every wait, a simulator served on loopback, a connected driver, the wait for its
-//! link to drop and the check that it is up, a small joint move from where the arm stands, and a
-//! progress collector.
+//! link to drop and the check that it is up, a small joint move from where the arm stands (and
+//! the check that it runs to its end), and a progress collector.
 #![allow(dead_code, reason = "each test file uses its own subset")]
 
 use std::net::SocketAddr;
 
 use holoplan_kortex::{
     ConnectionState, JointTrajectory, KortexConfig, KortexDriver, KortexSim, KortexSimConfig,
-    Progress, ProgressStream, RobotDriver, SimArmConfig, TrajectoryPoint,
+    Progress, ProgressStatus, ProgressStream, RobotDriver, SimArmConfig, TrajectoryPoint,
 };
 use tokio::net::TcpListener;
 use tokio::sync::oneshot;
@@ -111,6 +111,13 @@ pub(crate) async fn move_from_here(driver: &KortexDriver) -> JointTrajectory {
     JointTrajectory {
         points: vec![point(0.0, here), point(0.5, mid), point(1.0, end)],
     }
+}
+
+/// A move from where the arm stands runs to its end (`Done`).
+pub(crate) async fn assert_a_move_from_here_is_done(driver: &KortexDriver) {
+    let trajectory = move_from_here(driver).await;
+    let events = collect(driver.execute(trajectory).await.unwrap()).await;
+    assert_eq!(events.last().unwrap().status, ProgressStatus::Done);
 }
 
 /// Every progress message of an execution, until its stream ends.
