@@ -6,7 +6,7 @@
 mod support;
 
 use holoplan_proto::pb;
-use support::{TestServer, TestSession, home_oriented_pose};
+use support::{TestServer, TestSession, answer, home_oriented_pose, refusal};
 
 /// A post between start and goal, so the search needs a tree (the straight line is blocked).
 fn post_scene() -> pb::Scene {
@@ -38,19 +38,16 @@ async fn a_time_budget_ends_the_search_and_the_recording_replays_it_exactly() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
     let session = TestSession::seeded(&mut client, 5).await;
-    let plan = client
-        .plan_candidates(pb::PlanCandidatesRequest {
-            candidates: 2,
-            scene: Some(post_scene()),
-            time_budget_ms: Some(150),
-            ..session.plan(
-                home_oriented_pose(0.6, -0.2, 0.35),
-                home_oriented_pose(0.6, 0.2, 0.35),
-            )
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let plan = answer(client.plan_candidates(pb::PlanCandidatesRequest {
+        candidates: 2,
+        scene: Some(post_scene()),
+        time_budget_ms: Some(150),
+        ..session.plan(
+            home_oriented_pose(0.6, -0.2, 0.35),
+            home_oriented_pose(0.6, 0.2, 0.35),
+        )
+    }))
+    .await;
     assert_eq!(plan.candidates.len(), 2);
     // The budget, not the (absent) iteration count, ended the search: no candidate ran the
     // most iterations allowed, and each says how far it got.
@@ -95,16 +92,14 @@ async fn out_of_range_budgets_name_the_field() {
     let mut client = server.client().await;
     let session = TestSession::seeded(&mut client, 5).await;
     for ms in [0, 10_001, u32::MAX] {
-        let err = client
-            .plan_candidates(pb::PlanCandidatesRequest {
-                time_budget_ms: Some(ms),
-                ..session.plan(
-                    home_oriented_pose(0.6, -0.2, 0.35),
-                    home_oriented_pose(0.6, 0.2, 0.35),
-                )
-            })
-            .await
-            .unwrap_err();
+        let err = refusal(client.plan_candidates(pb::PlanCandidatesRequest {
+            time_budget_ms: Some(ms),
+            ..session.plan(
+                home_oriented_pose(0.6, -0.2, 0.35),
+                home_oriented_pose(0.6, 0.2, 0.35),
+            )
+        }))
+        .await;
         assert_eq!(err.code(), tonic::Code::InvalidArgument, "{ms}");
         assert!(
             err.message().contains("time_budget_ms"),

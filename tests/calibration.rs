@@ -6,7 +6,7 @@ mod support;
 
 use holoplan_proto::pb;
 use prost::Message;
-use support::{Client, TestServer, TestSession, pose};
+use support::{Client, TestServer, TestSession, answer, point_pair, pose, refusal, vector3 as v};
 use tonic::Code;
 
 /// The headset world frame used in these tests: base_from_world = rotation of 30 degrees about
@@ -20,8 +20,9 @@ fn base_from_world(p: [f64; 3]) -> [f64; 3] {
     ]
 }
 
-fn v([x, y, z]: [f64; 3]) -> Option<pb::Vector3> {
-    Some(pb::Vector3 { x, y, z })
+/// The exact pair of a hologram at `world_m`: the robot point [`base_from_world`] puts there.
+fn pair(world_m: [f64; 3]) -> pb::CalibrationPointPair {
+    point_pair(world_m, base_from_world(world_m))
 }
 
 /// Points spread over a 0.6 m cube, with a deterministic sub-millimetre "placement noise".
@@ -53,19 +54,8 @@ async fn calibrate_recovers_the_frame_and_world_poses_map_through_it() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
     let session = session(&mut client, pb::Handedness::RightHanded).await;
-    let pairs: Vec<pb::CalibrationPointPair> = world_points()
-        .into_iter()
-        .map(|w| pb::CalibrationPointPair {
-            world_m: v(w),
-            base_m: v(base_from_world(w)),
-            ..Default::default()
-        })
-        .collect();
-    let response = client
-        .calibrate(session.calibrate_points(pairs))
-        .await
-        .unwrap()
-        .into_inner();
+    let pairs = world_points().into_iter().map(pair).collect();
+    let response = answer(client.calibrate(session.calibrate_points(pairs))).await;
     assert_eq!(response.calibration_version, 1);
     let report = response.report.unwrap();
     assert!(report.rms_m < 0.002, "rms {}", report.rms_m);
@@ -75,37 +65,31 @@ async fn calibrate_recovers_the_frame_and_world_poses_map_through_it() {
     assert!((t.x - 0.4).abs() < 0.003 && (t.y + 0.1).abs() < 0.003 && (t.z - 0.2).abs() < 0.003);
 
     // A WORLD obstacle now lands where the calibration puts it.
-    let scene = client
-        .update_scene(session.scene(pb::Scene {
-            obstacles: vec![pb::Obstacle {
-                id: "cup".into(),
-                pose: Some(pb::Pose {
-                    position_m: v([0.1, 0.2, 0.1]),
-                    orientation: None,
-                    frame: pb::Frame::World as i32,
-                }),
-                shape: Some(pb::obstacle::Shape::Sphere(pb::Sphere { radius_m: 0.04 })),
-            }],
-            ..Default::default()
-        }))
-        .await
-        .unwrap()
-        .into_inner();
+    let scene = answer(client.update_scene(session.scene(pb::Scene {
+        obstacles: vec![pb::Obstacle {
+            id: "cup".into(),
+            pose: Some(pb::Pose {
+                position_m: v([0.1, 0.2, 0.1]),
+                orientation: None,
+                frame: pb::Frame::World as i32,
+            }),
+            shape: Some(pb::obstacle::Shape::Sphere(pb::Sphere { radius_m: 0.04 })),
+        }],
+        ..Default::default()
+    })))
+    .await;
     assert_eq!(scene.obstacle_count, 1);
 
     let info = session.info(&mut client).await;
     assert_eq!(info.calibration_version, 1);
 
     // A plan remembers the calibration it used.
-    let plan = client
-        .plan_candidates(pb::PlanCandidatesRequest {
-            candidates: 1,
-            iterations: 500,
-            ..session.plan(pose(0.5, -0.2, 0.35), pose(0.5, 0.2, 0.35))
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let plan = answer(client.plan_candidates(pb::PlanCandidatesRequest {
+        candidates: 1,
+        iterations: 500,
+        ..session.plan(pose(0.5, -0.2, 0.35), pose(0.5, 0.2, 0.35))
+    }))
+    .await;
     assert_eq!(plan.calibration_version, 1);
 }
 
@@ -117,17 +101,10 @@ async fn unity_left_handed_points_are_converted_on_entry() {
     // Unity (x, y, z) is right-handed (z, -x, y): send the Unity coordinates of the same points.
     let pairs: Vec<pb::CalibrationPointPair> = world_points()
         .into_iter()
-        .map(|w| pb::CalibrationPointPair {
-            world_m: v([-w[1], w[2], w[0]]),
-            base_m: v(base_from_world(w)),
-            ..Default::default()
-        })
+        .map(|w| point_pair([-w[1], w[2], w[0]], base_from_world(w)))
         .collect();
-    let report = client
-        .calibrate(session.calibrate_points(pairs))
+    let report = answer(client.calibrate(session.calibrate_points(pairs)))
         .await
-        .unwrap()
-        .into_inner()
         .report
         .unwrap();
     assert!(report.rms_m < 0.002, "rms {}", report.rms_m);
@@ -148,20 +125,14 @@ async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
         .into_iter()
         .map(|w| {
             let b = base_from_world(w);
-            pb::CalibrationPointPair {
-                world_m: v(w),
-                base_m: v([b[0] * 1.3, b[1] * 1.3, b[2] * 1.3]),
-                ..Default::default()
-            }
+            point_pair(w, [b[0] * 1.3, b[1] * 1.3, b[2] * 1.3])
         })
         .collect();
-    let status = client
-        .calibrate(pb::CalibrateRequest {
-            outlier_threshold_m: Some(0.5),
-            ..session.calibrate_points(pairs)
-        })
-        .await
-        .unwrap_err();
+    let status = refusal(client.calibrate(pb::CalibrateRequest {
+        outlier_threshold_m: Some(0.5),
+        ..session.calibrate_points(pairs)
+    }))
+    .await;
     assert_eq!(status.code(), Code::FailedPrecondition, "{status:?}");
     let details = tonic_types::pb::Status::decode(status.details()).unwrap();
     let report = details
@@ -174,35 +145,13 @@ async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
     assert_eq!(report.residuals_m.len(), 12);
 
     // Collinear points: INVALID_ARGUMENT saying why.
-    let line: Vec<pb::CalibrationPointPair> = (0..5)
-        .map(|i| {
-            let w = [0.1 * i as f64, 0.0, 0.0];
-            pb::CalibrationPointPair {
-                world_m: v(w),
-                base_m: v(base_from_world(w)),
-                ..Default::default()
-            }
-        })
-        .collect();
-    let status = client
-        .calibrate(session.calibrate_points(line))
-        .await
-        .unwrap_err();
+    let line = (0..5).map(|i| pair([0.1 * i as f64, 0.0, 0.0])).collect();
+    let status = refusal(client.calibrate(session.calibrate_points(line))).await;
     support::assert_refused(&status, Code::InvalidArgument, "collinear");
 
     // Too few pairs, a bad weight, and the pair limit at and one past it.
-    let two = world_points()[..2]
-        .iter()
-        .map(|w| pb::CalibrationPointPair {
-            world_m: v(*w),
-            base_m: v(base_from_world(*w)),
-            ..Default::default()
-        })
-        .collect();
-    let status = client
-        .calibrate(session.calibrate_points(two))
-        .await
-        .unwrap_err();
+    let two = world_points()[..2].iter().copied().map(pair).collect();
+    let status = refusal(client.calibrate(session.calibrate_points(two))).await;
     support::assert_refused_at(&status, Code::InvalidArgument, "point_pairs:");
     let weighted = vec![
         pb::CalibrationPointPair {
@@ -213,25 +162,17 @@ async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
         };
         3
     ];
-    let status = client
-        .calibrate(session.calibrate_points(weighted))
-        .await
-        .unwrap_err();
+    let status = refusal(client.calibrate(session.calibrate_points(weighted))).await;
     assert_eq!(status.message(), "point_pairs[0].weight: must be > 0");
     let many = |n: usize| -> Vec<pb::CalibrationPointPair> {
         (0..n)
             .map(|i| {
                 let f = i as f64;
-                let w = [
+                pair([
                     (f * 0.37).sin() * 0.4,
                     (f * 0.71).cos() * 0.4,
                     (f * 0.13).sin() * 0.3,
-                ];
-                pb::CalibrationPointPair {
-                    world_m: v(w),
-                    base_m: v(base_from_world(w)),
-                    ..Default::default()
-                }
+                ])
             })
             .collect()
     };
@@ -239,10 +180,7 @@ async fn bad_fits_are_refused_with_the_report_and_degenerate_sets_named() {
         .calibrate(session.calibrate_points(many(1000)))
         .await
         .unwrap();
-    let status = client
-        .calibrate(session.calibrate_points(many(1001)))
-        .await
-        .unwrap_err();
+    let status = refusal(client.calibrate(session.calibrate_points(many(1001)))).await;
     support::assert_refused(&status, Code::InvalidArgument, "at most 1000");
 }
 
@@ -252,14 +190,7 @@ async fn measured_tool_position_and_accuracy_report() {
     let mut client = server.client().await;
     let session = session(&mut client, pb::Handedness::RightHanded).await;
     // The simulated arm rests at home: one pair may take its tool position as the base point.
-    let mut pairs: Vec<pb::CalibrationPointPair> = world_points()
-        .into_iter()
-        .map(|w| pb::CalibrationPointPair {
-            world_m: v(w),
-            base_m: v(base_from_world(w)),
-            ..Default::default()
-        })
-        .collect();
+    let mut pairs: Vec<pb::CalibrationPointPair> = world_points().into_iter().map(pair).collect();
     // The home tool point of the Gen3 with 2F-85, from FK.
     let home_tool = [
         0.576_665_171_470_817,
@@ -274,11 +205,8 @@ async fn measured_tool_position_and_accuracy_report() {
         use_measured_tool_position: true,
         ..Default::default()
     });
-    let report = client
-        .calibrate(session.calibrate_points(pairs))
+    let report = answer(client.calibrate(session.calibrate_points(pairs)))
         .await
-        .unwrap()
-        .into_inner()
         .report
         .unwrap();
     assert!(report.rms_m < 0.002, "rms {}", report.rms_m);
@@ -292,11 +220,7 @@ async fn measured_tool_position_and_accuracy_report() {
             robot_tool: Some(tool(0.5)),
         })
         .collect();
-    let accuracy = client
-        .report_accuracy(session.accuracy(samples))
-        .await
-        .unwrap()
-        .into_inner();
+    let accuracy = answer(client.report_accuracy(session.accuracy(samples))).await;
     assert_eq!(accuracy.count, 4);
     let z = accuracy.z.unwrap();
     assert!((z.mean_m - 0.00175).abs() < 1e-9, "{}", z.mean_m);
@@ -304,12 +228,12 @@ async fn measured_tool_position_and_accuracy_report() {
     let x = accuracy.x.unwrap();
     assert!(x.mean_m.abs() < 1e-9);
 
-    let status = client
-        .report_accuracy(session.accuracy(vec![pb::AccuracySample {
+    let status = refusal(
+        client.report_accuracy(session.accuracy(vec![pb::AccuracySample {
             hologram_tool: Some(tool(0.5)),
             robot_tool: Some(tool(0.5)),
-        }]))
-        .await
-        .unwrap_err();
+        }])),
+    )
+    .await;
     support::assert_refused_at(&status, Code::InvalidArgument, "samples:");
 }

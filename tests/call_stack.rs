@@ -7,7 +7,7 @@ mod support;
 use std::time::Duration;
 
 use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
-use support::{TestServer, health_status, home_oriented_pose};
+use support::{TestServer, answer, health_status, home_oriented_pose};
 use tonic::Code;
 use tonic_health::pb::health_check_response::ServingStatus;
 
@@ -152,7 +152,7 @@ async fn the_request_timeout_reaches_the_planner_which_answers_early() {
             }
         }
         // The session is usable again once the stopped plan let go of it.
-        let info = client.get_session(get(&id)).await.unwrap().into_inner();
+        let info = answer(client.get_session(get(&id))).await;
         assert_eq!(info.session.unwrap().session_id, id);
         server.shutdown().await;
     })

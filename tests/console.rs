@@ -16,7 +16,7 @@ mod support;
 use std::{path::PathBuf, process::Stdio, time::Duration};
 
 use holoplan_proto::pb;
-use support::TestServer;
+use support::{TestServer, answer};
 use tokio::{
     io::{AsyncBufReadExt, AsyncWriteExt, BufReader},
     process::Command,
@@ -122,13 +122,10 @@ async fn the_console_plans_drag_selects_executes_stops_and_replays() {
     let ready = driver.expect("ready").await;
     let session_id = ready["session_id"].as_str().unwrap().to_owned();
     // The service's own account of the selection, on a stream of the test's.
-    let mut selections = client
-        .watch_selection(pb::WatchSelectionRequest {
-            session_id: session_id.clone(),
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let mut selections = answer(client.watch_selection(pb::WatchSelectionRequest {
+        session_id: session_id.clone(),
+    }))
+    .await;
     driver.go().await;
 
     let invalid = driver.expect("invalid").await;

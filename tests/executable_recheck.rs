@@ -16,7 +16,7 @@ use holoplan_planner::model::RobotModel;
 use holoplan_proto::pb;
 use nalgebra::{Translation3, Vector3};
 use support::cells_wire::{pose_from_wire, pose_to_wire, scene_to_wire};
-use support::{Client, TestServer, TestSession, cells};
+use support::{Client, TestServer, TestSession, answer, cells};
 
 fn seeds() -> u64 {
     std::env::var("HOLOPLAN_RECHECK_SEEDS")
@@ -103,16 +103,13 @@ async fn recheck_cell(
     seed: u64,
 ) -> usize {
     let session = TestSession::seeded(client, seed).await;
-    let plan = client
-        .plan_candidates(pb::PlanCandidatesRequest {
-            scene: Some(scene_to_wire(cell)),
-            candidates: 4,
-            start_joints_rad: cell.start_joints_rad.clone(),
-            ..session.plan(pose_to_wire(&cell.start), pose_to_wire(&cell.goal))
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let plan = answer(client.plan_candidates(pb::PlanCandidatesRequest {
+        scene: Some(scene_to_wire(cell)),
+        candidates: 4,
+        start_joints_rad: cell.start_joints_rad.clone(),
+        ..session.plan(pose_to_wire(&cell.start), pose_to_wire(&cell.goal))
+    }))
+    .await;
     let scene = cell.scene.prepare(256).unwrap();
     let mut checker = ArmChecker::new(model);
     let mut checked = 0;
@@ -123,14 +120,11 @@ async fn recheck_cell(
     {
         let what = format!("{} seed {seed} {}", cell.name, candidate.candidate_id);
         // Afresh, from explicit poses 1 mm apart.
-        let dense = client
-            .solve_ik(pb::SolveIkRequest {
-                start_joints_rad: cell.start_joints_rad.clone(),
-                ..session.solve(densified(&candidate.waypoints))
-            })
-            .await
-            .unwrap()
-            .into_inner();
+        let dense = answer(client.solve_ik(pb::SolveIkRequest {
+            start_joints_rad: cell.start_joints_rad.clone(),
+            ..session.solve(densified(&candidate.waypoints))
+        }))
+        .await;
         assert!(
             dense.unreachable_samples.is_empty(),
             "{what}: dense samples unreached: {:?}",
@@ -148,14 +142,11 @@ async fn recheck_cell(
             .select_path(session.select(&candidate.candidate_id))
             .await
             .unwrap();
-        let by_id = client
-            .solve_ik(pb::SolveIkRequest {
-                start_joints_rad: cell.start_joints_rad.clone(),
-                ..session.solve(Vec::new())
-            })
-            .await
-            .unwrap()
-            .into_inner();
+        let by_id = answer(client.solve_ik(pb::SolveIkRequest {
+            start_joints_rad: cell.start_joints_rad.clone(),
+            ..session.solve(Vec::new())
+        }))
+        .await;
         assert!(by_id.valid, "{what}: {:?}", by_id.validation_errors);
         let found = contacts(
             &mut checker,

@@ -11,7 +11,7 @@ use holoplan_kortex::{SimArm, SimArmConfig};
 use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
 use prost::Message;
 use support::{
-    TestServer, health_status, home_oriented_pose,
+    TestServer, answer, health_status, home_oriented_pose,
     web::{web_call, web_frames},
 };
 use tokio_stream::StreamExt;
@@ -60,54 +60,37 @@ async fn clients_vanishing_mid_stream_leave_the_server_serving_and_recording() {
         // StreamCandidates: one candidate read, then the client is gone.
         {
             let mut vanishing = server.client().await;
-            let mut stream = vanishing
-                .stream_candidates(plan_request(id, 4))
-                .await
-                .unwrap()
-                .into_inner();
+            let mut stream = answer(vanishing.stream_candidates(plan_request(id, 4))).await;
             let first = stream.next().await.unwrap().unwrap();
             assert_eq!(first.total, 4);
         }
         // WatchSelection: opened, then dropped before any event.
         {
             let mut vanishing = server.client().await;
-            let stream = vanishing
-                .watch_selection(session.watch())
-                .await
-                .unwrap()
-                .into_inner();
+            let stream = answer(vanishing.watch_selection(session.watch())).await;
             drop(stream);
         }
         // WatchRobot: the current state read (more come only as it changes), then dropped.
         {
             let mut vanishing = server.client().await;
-            let mut stream = vanishing
-                .watch_robot(pb::WatchRobotRequest {
-                    max_rate_hz: 50,
-                    ..session.watch_robot(pb::Frame::Base)
-                })
-                .await
-                .unwrap()
-                .into_inner();
+            let mut stream = answer(vanishing.watch_robot(pb::WatchRobotRequest {
+                max_rate_hz: 50,
+                ..session.watch_robot(pb::Frame::Base)
+            }))
+            .await;
             stream.next().await.unwrap().unwrap();
         }
         // Execute: the first progress read, then the client is gone with the arm moving.
-        let solved = client
-            .solve_ik(pb::SolveIkRequest {
-                time_law: pb::TimeLaw::TimeOptimal as i32,
-                ..session.solve(poses_from_home())
-            })
-            .await
-            .unwrap()
-            .into_inner();
+        let solved = answer(client.solve_ik(pb::SolveIkRequest {
+            time_law: pb::TimeLaw::TimeOptimal as i32,
+            ..session.solve(poses_from_home())
+        }))
+        .await;
         assert!(solved.valid, "{:?}", solved.validation_errors);
         {
             let mut vanishing = server.client().await;
-            let mut stream = vanishing
-                .execute(session.execute(&solved.trajectory_id))
-                .await
-                .unwrap()
-                .into_inner();
+            let mut stream =
+                answer(vanishing.execute(session.execute(&solved.trajectory_id))).await;
             stream.next().await.unwrap().unwrap();
         }
 

@@ -15,7 +15,10 @@ use holoplan_proto::{
     pb,
 };
 use prost::Message;
-use support::{Client, TestServer, TestSession, pose, rise_from_home};
+use support::{
+    Client, TestServer, TestSession, answer, ok_candidates, point_pair, pose, refusal,
+    rise_from_home, vector3 as v,
+};
 use tokio_stream::StreamExt;
 use tonic::Code;
 
@@ -30,10 +33,6 @@ fn base_from_unity(p: [f64; 3]) -> [f64; 3] {
     let [x, y, z] = [p[2], -p[0], p[1]];
     let (s, c) = 30f64.to_radians().sin_cos();
     [c * x - s * y + 0.4, s * x + c * y - 0.1, z + 0.2]
-}
-
-fn v([x, y, z]: [f64; 3]) -> Option<pb::Vector3> {
-    Some(pb::Vector3 { x, y, z })
 }
 
 /// A UNITY_LEFT_HANDED session calibrated on exact point pairs of [`base_from_unity`].
@@ -51,18 +50,10 @@ async fn unity_session(client: &mut Client) -> TestSession {
         .map(|i| {
             let f = f64::from(i);
             let w = [0.3 * (f * 0.9).cos(), 0.05 * f, 0.3 * (f * 1.3).sin()];
-            pb::CalibrationPointPair {
-                world_m: v(w),
-                base_m: v(base_from_unity(w)),
-                ..Default::default()
-            }
+            point_pair(w, base_from_unity(w))
         })
         .collect();
-    let calibrated = client
-        .calibrate(session.calibrate_points(point_pairs))
-        .await
-        .unwrap()
-        .into_inner();
+    let calibrated = answer(client.calibrate(session.calibrate_points(point_pairs))).await;
     assert_eq!(calibrated.calibration_version, 1);
     session
 }
@@ -126,14 +117,26 @@ fn assert_same_rotation(a: [f64; 4], b: [f64; 4], tolerance: f64, what: &str) {
 }
 
 /// The robot's state as GetRobotState answers `request`.
+/// PlanCandidates of `candidates` at `iterations` and `seed` across the arm's front, from
+/// (0.6, -0.2, 0.35) to (0.6, 0.2, 0.35) m in BASE, answered in `frame`.
+fn plan_across(
+    session: &TestSession,
+    candidates: u32,
+    iterations: u32,
+    seed: u64,
+    frame: pb::Frame,
+) -> pb::PlanCandidatesRequest {
+    pb::PlanCandidatesRequest {
+        candidates,
+        iterations,
+        seed: Some(seed),
+        output_frame: frame as i32,
+        ..session.plan(pose(0.6, -0.2, 0.35), pose(0.6, 0.2, 0.35))
+    }
+}
+
 async fn robot_state(client: &mut Client, request: pb::GetRobotStateRequest) -> pb::RobotState {
-    client
-        .get_robot_state(request)
-        .await
-        .unwrap()
-        .into_inner()
-        .state
-        .unwrap()
+    answer(client.get_robot_state(request)).await.state.unwrap()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -182,29 +185,23 @@ async fn the_tool_pose_is_fk_of_the_joints_and_world_answers_come_back_to_base()
     );
     // And back through the server's entry mapping (a ReportAccuracy of the WORLD pose as the
     // hologram against the BASE pose as the robot): the same pose.
-    let accuracy = client
-        .report_accuracy(session.accuracy(vec![
-            pb::AccuracySample {
-                hologram_tool: Some(tool_world),
-                robot_tool: Some(tool_base),
-            };
-            2
-        ]))
-        .await
-        .unwrap()
-        .into_inner();
+    let accuracy = answer(client.report_accuracy(session.accuracy(vec![
+        pb::AccuracySample {
+            hologram_tool: Some(tool_world),
+            robot_tool: Some(tool_base),
+        };
+        2
+    ])))
+    .await;
     let norm = accuracy.norm.unwrap();
     assert!(norm.mean_m <= ROUND_TRIP_M, "{} m", norm.mean_m);
 
     // WatchRobot answers the same tool pose in the same frame (the robot is idle).
-    let mut watch = client
-        .watch_robot(pb::WatchRobotRequest {
-            max_rate_hz: 10,
-            ..session.watch_robot(pb::Frame::World)
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let mut watch = answer(client.watch_robot(pb::WatchRobotRequest {
+        max_rate_hz: 10,
+        ..session.watch_robot(pb::Frame::World)
+    }))
+    .await;
     let first = watch.next().await.unwrap().unwrap();
     assert_eq!(first.tool_pose, Some(tool_world));
     drop(watch);
@@ -216,29 +213,11 @@ async fn waypoints_and_preview_link_poses_round_trip_base_world_base() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
     let session = unity_session(&mut client).await;
-    let plan = |frame: pb::Frame| pb::PlanCandidatesRequest {
-        candidates: 2,
-        iterations: 400,
-        seed: Some(3),
-        output_frame: frame as i32,
-        ..session.plan(pose(0.6, -0.2, 0.35), pose(0.6, 0.2, 0.35))
-    };
-    let in_base = client
-        .plan_candidates(plan(pb::Frame::Base))
-        .await
-        .unwrap()
-        .into_inner();
-    let in_world = client
-        .plan_candidates(plan(pb::Frame::World))
-        .await
-        .unwrap()
-        .into_inner();
-    let ok: Vec<usize> = in_base
-        .candidates
-        .iter()
-        .enumerate()
-        .filter(|(_, c)| c.status == pb::CandidateStatus::Ok as i32)
-        .map(|(i, _)| i)
+    let plan = |frame: pb::Frame| plan_across(&session, 2, 400, 3, frame);
+    let in_base = answer(client.plan_candidates(plan(pb::Frame::Base))).await;
+    let in_world = answer(client.plan_candidates(plan(pb::Frame::World))).await;
+    let ok: Vec<usize> = ok_candidates(&in_base)
+        .map(|c| in_base.candidates.iter().position(|d| d == c).unwrap())
         .collect();
     assert!(!ok.is_empty(), "a path in the empty scene");
     for &i in &ok {
@@ -265,31 +244,24 @@ async fn waypoints_and_preview_link_poses_round_trip_base_world_base() {
     let c = &in_world.candidates[ok[0]];
     let start_w = c.waypoints.first().unwrap().pose.unwrap();
     let goal_w = c.waypoints.last().unwrap().pose.unwrap();
-    let accuracy = client
-        .report_accuracy(session.accuracy(vec![
-            pb::AccuracySample {
-                hologram_tool: Some(start_w),
-                robot_tool: in_base.candidates[ok[0]].waypoints[0].pose,
-            },
-            pb::AccuracySample {
-                hologram_tool: Some(goal_w),
-                robot_tool: in_base.candidates[ok[0]].waypoints.last().unwrap().pose,
-            },
-        ]))
-        .await
-        .unwrap()
-        .into_inner();
+    let accuracy = answer(client.report_accuracy(session.accuracy(vec![
+        pb::AccuracySample {
+            hologram_tool: Some(start_w),
+            robot_tool: in_base.candidates[ok[0]].waypoints[0].pose,
+        },
+        pb::AccuracySample {
+            hologram_tool: Some(goal_w),
+            robot_tool: in_base.candidates[ok[0]].waypoints.last().unwrap().pose,
+        },
+    ])))
+    .await;
     assert!(
         accuracy.norm.unwrap().mean_m <= ROUND_TRIP_M,
         "WORLD waypoints mapped back to BASE"
     );
 
     // StreamCandidates answers the same WORLD waypoints as PlanCandidates, bit for bit.
-    let mut stream = client
-        .stream_candidates(plan(pb::Frame::World))
-        .await
-        .unwrap()
-        .into_inner();
+    let mut stream = answer(client.stream_candidates(plan(pb::Frame::World))).await;
     let mut streamed = Vec::new();
     while let Some(item) = stream.next().await {
         streamed.push(item.unwrap().candidate.unwrap());
@@ -308,16 +280,8 @@ async fn waypoints_and_preview_link_poses_round_trip_base_world_base() {
         output_frame: frame as i32,
         ..session.preview_candidate(&candidate_id, 5)
     };
-    let pb_base = client
-        .preview(preview(pb::Frame::Base))
-        .await
-        .unwrap()
-        .into_inner();
-    let pw = client
-        .preview(preview(pb::Frame::World))
-        .await
-        .unwrap()
-        .into_inner();
+    let pb_base = answer(client.preview(preview(pb::Frame::Base))).await;
+    let pw = answer(client.preview(preview(pb::Frame::World))).await;
     assert_eq!(pb_base.link_names, pw.link_names);
     for (fb, fw) in pb_base.frames.iter().zip(&pw.frames) {
         assert_eq!(fb.joints_rad, fw.joints_rad);
@@ -343,11 +307,7 @@ async fn waypoints_and_preview_link_poses_round_trip_base_world_base() {
             robot_tool: Some(*b),
         })
         .collect();
-    let accuracy = client
-        .report_accuracy(session.accuracy(samples))
-        .await
-        .unwrap()
-        .into_inner();
+    let accuracy = answer(client.report_accuracy(session.accuracy(samples))).await;
     let norm = accuracy.norm.unwrap();
     assert!(norm.mean_m <= ROUND_TRIP_M, "{} m", norm.mean_m);
     server.shutdown().await;
@@ -387,13 +347,11 @@ async fn world_without_a_calibration_is_failed_precondition_naming_the_field() {
         "output_frame",
     );
     // Without a session there is no calibration to use either.
-    let e = client
-        .get_robot_state(pb::GetRobotStateRequest {
-            session_id: String::new(),
-            output_frame: world,
-        })
-        .await
-        .unwrap_err();
+    let e = refusal(client.get_robot_state(pb::GetRobotStateRequest {
+        session_id: String::new(),
+        output_frame: world,
+    }))
+    .await;
     assert_eq!(e.code(), Code::FailedPrecondition, "{e:?}");
     assert!(e.message().contains("session_id"), "{}", e.message());
     assert_precondition(
@@ -403,13 +361,7 @@ async fn world_without_a_calibration_is_failed_precondition_naming_the_field() {
             .map(|_| ()),
         "output_frame",
     );
-    let plan = pb::PlanCandidatesRequest {
-        candidates: 2,
-        iterations: 300,
-        seed: Some(1),
-        output_frame: world,
-        ..session.plan(pose(0.6, -0.2, 0.35), pose(0.6, 0.2, 0.35))
-    };
+    let plan = plan_across(&session, 2, 300, 1, pb::Frame::World);
     assert_precondition(client.plan_candidates(plan.clone()).await, "output_frame");
     assert_precondition(
         client.stream_candidates(plan.clone()).await.map(|_| ()),
@@ -420,19 +372,12 @@ async fn world_without_a_calibration_is_failed_precondition_naming_the_field() {
         session.state(&mut client).await,
         pb::SessionState::SessionCreated
     );
-    let planned = client
-        .plan_candidates(pb::PlanCandidatesRequest {
-            output_frame: pb::Frame::Base as i32,
-            ..plan
-        })
-        .await
-        .unwrap()
-        .into_inner();
-    let ok = planned
-        .candidates
-        .iter()
-        .find(|c| c.status == pb::CandidateStatus::Ok as i32)
-        .expect("a path");
+    let planned = answer(client.plan_candidates(pb::PlanCandidatesRequest {
+        output_frame: pb::Frame::Base as i32,
+        ..plan
+    }))
+    .await;
+    let ok = ok_candidates(&planned).next().expect("a path");
     assert_precondition(
         client
             .preview(pb::PreviewRequest {
@@ -457,13 +402,11 @@ async fn world_without_a_calibration_is_failed_precondition_naming_the_field() {
         "frames[0].frame",
     );
     // An unknown frame is bad input, named.
-    let e = client
-        .get_robot_state(pb::GetRobotStateRequest {
-            output_frame: 7,
-            ..session.robot_state(pb::Frame::Base)
-        })
-        .await
-        .unwrap_err();
+    let e = refusal(client.get_robot_state(pb::GetRobotStateRequest {
+        output_frame: 7,
+        ..session.robot_state(pb::Frame::Base)
+    }))
+    .await;
     assert_eq!(e.code(), Code::InvalidArgument, "{e:?}");
     assert!(e.message().starts_with("output_frame:"), "{}", e.message());
     server.shutdown().await;
@@ -474,22 +417,9 @@ async fn dragging_world_holograms_of_world_waypoints_selects_that_path() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
     let session = unity_session(&mut client).await;
-    let planned = client
-        .plan_candidates(pb::PlanCandidatesRequest {
-            candidates: 3,
-            iterations: 400,
-            seed: Some(2),
-            output_frame: pb::Frame::World as i32,
-            ..session.plan(pose(0.6, -0.2, 0.35), pose(0.6, 0.2, 0.35))
-        })
-        .await
-        .unwrap()
-        .into_inner();
-    let ok: Vec<&pb::Candidate> = planned
-        .candidates
-        .iter()
-        .filter(|c| c.status == pb::CandidateStatus::Ok as i32)
-        .collect();
+    let planned =
+        answer(client.plan_candidates(plan_across(&session, 3, 400, 2, pb::Frame::World))).await;
+    let ok: Vec<&pb::Candidate> = ok_candidates(&planned).collect();
     assert!(ok.len() >= 2, "two OK candidates to choose between");
     // Holograms at every 20th WORLD waypoint, as a Unity client draws them; the second OK
     // path's dragged 2 mm per frame along Unity's up (y) from frame 5 on.
@@ -518,11 +448,7 @@ async fn dragging_world_holograms_of_world_waypoints_selects_that_path() {
             frame: pb::Frame::World as i32,
         })
         .collect();
-    let moved = client
-        .report_hologram_motion(session.report_motion(frames))
-        .await
-        .unwrap()
-        .into_inner();
+    let moved = answer(client.report_hologram_motion(session.report_motion(frames))).await;
     assert_eq!(
         moved.selection.map(|s| s.candidate_id),
         Some(dragged.clone())
@@ -586,21 +512,15 @@ fn probe_scene(at: [f64; 3], radius_m: f64) -> pb::Scene {
 /// session's current scene.
 async fn first_preview_frame(client: &mut Client, session: &TestSession) -> pb::PreviewFrame {
     let model = holoplan_server::state::gen3_robotiq_2f85();
-    let solved = client
-        .solve_ik(pb::SolveIkRequest {
-            start_joints_rad: model.home_rad().to_vec(),
-            seed: Some(1),
-            ..session.solve(rise_from_home(0.05, 2.0))
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let solved = answer(client.solve_ik(pb::SolveIkRequest {
+        start_joints_rad: model.home_rad().to_vec(),
+        seed: Some(1),
+        ..session.solve(rise_from_home(0.05, 2.0))
+    }))
+    .await;
     assert!(!solved.trajectory_id.is_empty(), "reachable");
-    let preview = client
-        .preview(session.preview_trajectory(&solved.trajectory_id, 2))
-        .await
-        .unwrap()
-        .into_inner();
+    let preview =
+        answer(client.preview(session.preview_trajectory(&solved.trajectory_id, 2))).await;
     preview.frames[0].clone()
 }
 
@@ -610,11 +530,8 @@ async fn the_model_draws_the_arm_where_fk_and_the_collision_check_put_it() {
     let mut client = server.client().await;
     let session = TestSession::seeded(&mut client, 9).await;
     let info = session.info(&mut client).await;
-    let model = client
-        .get_robot_model(session.robot_model())
+    let model = answer(client.get_robot_model(session.robot_model()))
         .await
-        .unwrap()
-        .into_inner()
         .model
         .unwrap();
     assert_eq!(model.digest, info.robot_model_digest);
@@ -630,16 +547,9 @@ async fn the_model_draws_the_arm_where_fk_and_the_collision_check_put_it() {
     assert_eq!(joint_names, session_joints);
 
     // The links are Preview's, and their frames redo Preview's link poses.
-    let solved = client
-        .solve_ik(session.solve(rise_from_home(0.05, 2.0)))
-        .await
-        .unwrap()
-        .into_inner();
-    let preview = client
-        .preview(session.preview_trajectory(&solved.trajectory_id, 4))
-        .await
-        .unwrap()
-        .into_inner();
+    let solved = answer(client.solve_ik(session.solve(rise_from_home(0.05, 2.0)))).await;
+    let preview =
+        answer(client.preview(session.preview_trajectory(&solved.trajectory_id, 4))).await;
     let names: Vec<&str> = model.links.iter().map(|l| l.name.as_str()).collect();
     assert_eq!(names, preview.link_names);
     for frame in &preview.frames {
@@ -681,16 +591,7 @@ async fn the_model_draws_the_arm_where_fk_and_the_collision_check_put_it() {
         .translation
         .vector;
     let centre = base_from_box.translation.vector;
-    let z_axis = base_from_box.rotation
-        * convert::vector3(
-            &FieldPath::root(),
-            &pb::Vector3 {
-                x: 0.0,
-                y: 0.0,
-                z: 1.0,
-            },
-        )
-        .unwrap();
+    let z_axis = base_from_box.rotation * nalgebra::Vector3::z();
     // The face away from the wrist.
     let away = if (centre + z_axis - wrist).norm() > (centre - z_axis - wrist).norm() {
         z_axis
@@ -730,16 +631,7 @@ async fn the_model_draws_the_arm_where_fk_and_the_collision_check_put_it() {
     };
     let base_from_capsule = read(&frame0.link_poses[forearm]).pose
         * read(capsule.link_from_shape.as_ref().unwrap()).pose;
-    let side = base_from_capsule.rotation
-        * convert::vector3(
-            &FieldPath::root(),
-            &pb::Vector3 {
-                x: 1.0,
-                y: 0.0,
-                z: 0.0,
-            },
-        )
-        .unwrap();
+    let side = base_from_capsule.rotation * nalgebra::Vector3::x();
     let mid = base_from_capsule.translation.vector;
     let forearm_body = format!("{} touches obstacle \"probe\"", capsule.name);
     for (depth_m, touches) in [(-0.01, false), (0.01, true)] {
@@ -764,22 +656,9 @@ async fn a_session_of_world_answers_and_the_model_replays_ok() {
     let session = unity_session(&mut client).await;
     client.get_robot_model(session.robot_model()).await.unwrap();
     robot_state(&mut client, session.robot_state(pb::Frame::World)).await;
-    let planned = client
-        .plan_candidates(pb::PlanCandidatesRequest {
-            candidates: 2,
-            iterations: 300,
-            seed: Some(5),
-            output_frame: pb::Frame::World as i32,
-            ..session.plan(pose(0.6, -0.2, 0.35), pose(0.6, 0.2, 0.35))
-        })
-        .await
-        .unwrap()
-        .into_inner();
-    if let Some(ok) = planned
-        .candidates
-        .iter()
-        .find(|c| c.status == pb::CandidateStatus::Ok as i32)
-    {
+    let planned =
+        answer(client.plan_candidates(plan_across(&session, 2, 300, 5, pb::Frame::World))).await;
+    if let Some(ok) = ok_candidates(&planned).next() {
         client
             .preview(pb::PreviewRequest {
                 output_frame: pb::Frame::World as i32,
@@ -789,13 +668,11 @@ async fn a_session_of_world_answers_and_the_model_replays_ok() {
             .unwrap();
     }
     // A refused output frame is recorded too (its status replays).
-    let e = client
-        .get_robot_state(pb::GetRobotStateRequest {
-            output_frame: 7,
-            ..session.robot_state(pb::Frame::Base)
-        })
-        .await
-        .unwrap_err();
+    let e = refusal(client.get_robot_state(pb::GetRobotStateRequest {
+        output_frame: 7,
+        ..session.robot_state(pb::Frame::Base)
+    }))
+    .await;
     assert_eq!(e.code(), Code::InvalidArgument);
     client.close_session(session.close()).await.unwrap();
     let recording = server.read_recording(&session.id);

@@ -16,6 +16,7 @@ use holoplan_server::{Config, HoloPlanService, ServerState};
 use proptest::prelude::*;
 use prost::Message;
 use support::{
+    answer,
     corpus::{RPCS, Rpc, mutate},
     home_oriented_pose, raw,
 };
@@ -99,17 +100,16 @@ where
 {
     let (runtime, service) = harness();
     runtime.block_on(async {
-        let session = service
-            .create_session(Request::new(pb::CreateSessionRequest {
+        let session = answer(
+            service.create_session(Request::new(pb::CreateSessionRequest {
                 seed: Some(1),
                 ..Default::default()
-            }))
-            .await
-            .unwrap()
-            .into_inner()
-            .session
-            .unwrap()
-            .session_id;
+            })),
+        )
+        .await
+        .session
+        .unwrap()
+        .session_id;
         let result = call(service, session.clone()).await;
         service
             .close_session(Request::new(pb::CloseSessionRequest {

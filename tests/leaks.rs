@@ -5,7 +5,7 @@
 mod support;
 
 use holoplan_proto::pb;
-use support::TestServer;
+use support::{TestServer, refusal};
 
 #[tokio::test]
 async fn robot_errors_carry_no_robot_address() {
@@ -32,23 +32,19 @@ async fn robot_errors_carry_no_robot_address() {
             .map(|_| String::new())
             .unwrap_or_else(|s| s.message().to_owned()),
     );
-    let gripper = client
-        .command_gripper(pb::CommandGripperRequest {
-            session_id: id.clone(),
-            command: Some(pb::GripperCommand { position: 0.5 }),
-        })
-        .await
-        .unwrap_err();
+    let gripper = refusal(client.command_gripper(pb::CommandGripperRequest {
+        session_id: id.clone(),
+        command: Some(pb::GripperCommand { position: 0.5 }),
+    }))
+    .await;
     assert_eq!(gripper.code(), tonic::Code::Unavailable, "{gripper:?}");
     messages.push(gripper.message().to_owned());
-    let solve = client
-        .solve_ik(pb::SolveIkRequest {
-            session_id: id,
-            poses: support::rise_from_home(0.05, 0.5),
-            ..Default::default()
-        })
-        .await
-        .unwrap_err();
+    let solve = refusal(client.solve_ik(pb::SolveIkRequest {
+        session_id: id,
+        poses: support::rise_from_home(0.05, 0.5),
+        ..Default::default()
+    }))
+    .await;
     messages.push(solve.message().to_owned());
     let state = support::robot_state(&mut client).await;
     for message in &messages {

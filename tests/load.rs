@@ -5,7 +5,7 @@ mod support;
 
 use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
 use prost::Message;
-use support::{TestServer, create_session, pose};
+use support::{TestServer, answer, create_session, pose};
 use tonic::transport::Channel;
 use tonic_health::pb::health_check_response::ServingStatus;
 
@@ -15,39 +15,36 @@ const SESSIONS: u64 = 32;
 /// as explicit poses, close. Returns the encoded answers (without the random session id).
 async fn scripted(mut client: HoloPlanClient<Channel>, seed: u64) -> Vec<Vec<u8>> {
     let id = create_session(&mut client, seed).await;
-    let plan = client
-        .plan_candidates(pb::PlanCandidatesRequest {
-            session_id: id.clone(),
-            start: Some(pose(0.5, -0.2, 0.35)),
-            goal: Some(pose(0.5, 0.2, 0.35)),
-            scene: Some(pb::Scene {
-                obstacles: vec![pb::Obstacle {
-                    id: "box".into(),
-                    pose: Some(pb::Pose {
-                        position_m: Some(pb::Vector3 {
-                            x: 0.5,
-                            y: 0.0,
-                            z: 0.35,
-                        }),
-                        ..Default::default()
+    let plan = answer(client.plan_candidates(pb::PlanCandidatesRequest {
+        session_id: id.clone(),
+        start: Some(pose(0.5, -0.2, 0.35)),
+        goal: Some(pose(0.5, 0.2, 0.35)),
+        scene: Some(pb::Scene {
+            obstacles: vec![pb::Obstacle {
+                id: "box".into(),
+                pose: Some(pb::Pose {
+                    position_m: Some(pb::Vector3 {
+                        x: 0.5,
+                        y: 0.0,
+                        z: 0.35,
                     }),
-                    shape: Some(pb::obstacle::Shape::Box(pb::Box {
-                        half_extents: Some(pb::Vector3 {
-                            x: 0.03,
-                            y: 0.03,
-                            z: 0.08,
-                        }),
-                    })),
-                }],
-                ..Default::default()
-            }),
-            candidates: 2,
-            iterations: 800,
+                    ..Default::default()
+                }),
+                shape: Some(pb::obstacle::Shape::Box(pb::Box {
+                    half_extents: Some(pb::Vector3 {
+                        x: 0.03,
+                        y: 0.03,
+                        z: 0.08,
+                    }),
+                })),
+            }],
             ..Default::default()
-        })
-        .await
-        .unwrap()
-        .into_inner();
+        }),
+        candidates: 2,
+        iterations: 800,
+        ..Default::default()
+    }))
+    .await;
     let mut answers = vec![plan.encode_to_vec()];
     let path = plan
         .candidates
@@ -56,16 +53,13 @@ async fn scripted(mut client: HoloPlanClient<Channel>, seed: u64) -> Vec<Vec<u8>
         .map(|c| c.waypoints.clone())
         .unwrap_or_default();
     if !path.is_empty() {
-        let solved = client
-            .solve_ik(pb::SolveIkRequest {
-                session_id: id.clone(),
-                poses: path,
-                start_joints_rad: holoplan_planner::model::GEN3_HOME_RAD.to_vec(),
-                ..Default::default()
-            })
-            .await
-            .unwrap()
-            .into_inner();
+        let solved = answer(client.solve_ik(pb::SolveIkRequest {
+            session_id: id.clone(),
+            poses: path,
+            start_joints_rad: holoplan_planner::model::GEN3_HOME_RAD.to_vec(),
+            ..Default::default()
+        }))
+        .await;
         answers.push(solved.encode_to_vec());
     }
     client

@@ -3,7 +3,7 @@
 mod support;
 
 use holoplan_proto::pb;
-use support::TestServer;
+use support::{TestServer, answer, refusal};
 use tonic::{Code, Request};
 
 #[tokio::test]
@@ -15,7 +15,7 @@ async fn robot_moving_rpcs_need_the_token_stop_never_does() {
         session_id: String::new(),
         command: Some(pb::GripperCommand { position: 1.0 }),
     };
-    let refused = client.command_gripper(gripper()).await.unwrap_err();
+    let refused = refusal(client.command_gripper(gripper())).await;
     support::assert_refused(&refused, Code::Unauthenticated, "Bearer");
 
     let mut wrong = Request::new(gripper());
@@ -23,7 +23,7 @@ async fn robot_moving_rpcs_need_the_token_stop_never_does() {
         .metadata_mut()
         .insert("authorization", "Bearer nope".parse().unwrap());
     assert_eq!(
-        client.command_gripper(wrong).await.unwrap_err().code(),
+        refusal(client.command_gripper(wrong)).await.code(),
         Code::Unauthenticated
     );
 
@@ -33,16 +33,10 @@ async fn robot_moving_rpcs_need_the_token_stop_never_does() {
         .insert("authorization", "Bearer op-secret".parse().unwrap());
     client.command_gripper(right).await.unwrap();
 
-    let clear = client
-        .clear_faults(pb::ClearFaultsRequest::default())
-        .await
-        .unwrap_err();
+    let clear = refusal(client.clear_faults(pb::ClearFaultsRequest::default())).await;
     assert_eq!(clear.code(), Code::Unauthenticated);
-    let session_id = client
-        .create_session(pb::CreateSessionRequest::default())
+    let session_id = answer(client.create_session(pb::CreateSessionRequest::default()))
         .await
-        .unwrap()
-        .into_inner()
         .session
         .unwrap()
         .session_id;
@@ -93,10 +87,7 @@ async fn changing_protection_zones_needs_the_token_other_scene_changes_do_not() 
     let session = support::TestSession::seeded(&mut client, 9).await;
 
     // A zone added without the token: refused, saying why.
-    let refused = client
-        .update_scene(session.scene(zoned_scene(0.125)))
-        .await
-        .unwrap_err();
+    let refused = refusal(client.update_scene(session.scene(zoned_scene(0.125)))).await;
     support::assert_refused(
         &refused,
         Code::Unauthenticated,
@@ -122,7 +113,7 @@ async fn changing_protection_zones_needs_the_token_other_scene_changes_do_not() 
             support::home_oriented_pose(0.45, 0.2, 0.35),
         )
     };
-    let refused = client.plan_candidates(plan.clone()).await.unwrap_err();
+    let refused = refusal(client.plan_candidates(plan.clone())).await;
     support::assert_refused(&refused, Code::Unauthenticated, "PlanCandidates");
     client.plan_candidates(with_token(plan)).await.unwrap();
 }

@@ -3,7 +3,7 @@
 mod support;
 
 use holoplan_proto::pb;
-use support::{TestServer, TestSession, pose};
+use support::{TestServer, TestSession, answer, pose, refusal};
 use tokio_stream::StreamExt;
 use tonic::Code;
 
@@ -41,11 +41,7 @@ async fn plan_candidates_default_four_deterministic_and_streamed_alike() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
     let a = TestSession::seeded(&mut client, 7).await;
-    let plan = client
-        .plan_candidates(plan_request(&a))
-        .await
-        .unwrap()
-        .into_inner();
+    let plan = answer(client.plan_candidates(plan_request(&a))).await;
     assert_eq!(plan.candidates.len(), 4);
     assert_eq!(plan.plan_id, "plan-1");
     let ok: Vec<_> = plan
@@ -74,11 +70,7 @@ async fn plan_candidates_default_four_deterministic_and_streamed_alike() {
 
     // Same session seed, same request sequence: the same bytes.
     let b = TestSession::seeded(&mut client, 7).await;
-    let again = client
-        .plan_candidates(plan_request(&b))
-        .await
-        .unwrap()
-        .into_inner();
+    let again = answer(client.plan_candidates(plan_request(&b))).await;
     assert_eq!(
         prost::Message::encode_to_vec(&again),
         prost::Message::encode_to_vec(&plan)
@@ -86,11 +78,7 @@ async fn plan_candidates_default_four_deterministic_and_streamed_alike() {
 
     // Streamed: the same candidates, one message each, in candidate order.
     let c = TestSession::seeded(&mut client, 7).await;
-    let mut stream = client
-        .stream_candidates(plan_request(&c))
-        .await
-        .unwrap()
-        .into_inner();
+    let mut stream = answer(client.stream_candidates(plan_request(&c))).await;
     let mut streamed = Vec::new();
     while let Some(m) = stream.next().await {
         let m = m.unwrap();
@@ -165,11 +153,7 @@ async fn a_window_narrower_than_the_gripper_has_no_path_whatever_the_tool_cleara
     // nothing: the answer says none was kept, asked for or not, and no candidate goes through
     // a window the gripper does not fit (the tool point alone would).
     for asked in [None, Some(0.148), Some(0.0)] {
-        let plan = client
-            .plan_candidates(window_request(&s, asked))
-            .await
-            .unwrap()
-            .into_inner();
+        let plan = answer(client.plan_candidates(window_request(&s, asked))).await;
         assert_eq!(plan.tool_clearance_m, 0.0, "{asked:?}");
         for c in &plan.candidates {
             assert_ne!(
@@ -184,16 +168,8 @@ async fn a_window_narrower_than_the_gripper_has_no_path_whatever_the_tool_cleara
     // the clearance asked.
     let a = TestSession::seeded(&mut client, 3).await;
     let b = TestSession::seeded(&mut client, 3).await;
-    let none = client
-        .plan_candidates(window_request(&a, None))
-        .await
-        .unwrap()
-        .into_inner();
-    let some = client
-        .plan_candidates(window_request(&b, Some(0.148)))
-        .await
-        .unwrap()
-        .into_inner();
+    let none = answer(client.plan_candidates(window_request(&a, None))).await;
+    let some = answer(client.plan_candidates(window_request(&b, Some(0.148)))).await;
     assert_eq!(none.candidates, some.candidates);
 }
 
@@ -283,22 +259,19 @@ async fn plan_limits_at_and_one_past() {
         ),
     ];
     for (request, message) in cases {
-        let status = client.plan_candidates(request).await.unwrap_err();
+        let status = refusal(client.plan_candidates(request)).await;
         assert_eq!(status.code(), Code::InvalidArgument, "{message}");
         assert_eq!(status.message(), message);
     }
     // At the limits (an obstacle-free straight line needs no iterations, so this is quick).
-    let at = client
-        .plan_candidates(pb::PlanCandidatesRequest {
-            candidates: 32,
-            iterations: 100,
-            vias: vec![pose(0.5, 0.0, 0.4); 16],
-            samples_per_path: 1_250,
-            ..base()
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let at = answer(client.plan_candidates(pb::PlanCandidatesRequest {
+        candidates: 32,
+        iterations: 100,
+        vias: vec![pose(0.5, 0.0, 0.4); 16],
+        samples_per_path: 1_250,
+        ..base()
+    }))
+    .await;
     assert_eq!(at.candidates.len(), 32);
     // The motion bounds at their limits: 600 s, 0.001 m/s and 1 m/s are accepted.
     for request in [
@@ -318,39 +291,31 @@ async fn plan_limits_at_and_one_past() {
             ..base()
         },
     ] {
-        let answer = client.plan_candidates(request).await.unwrap().into_inner();
+        let answer = answer(client.plan_candidates(request)).await;
         assert_eq!(answer.candidates.len(), 1);
     }
-    let one_long = client
-        .plan_candidates(pb::PlanCandidatesRequest {
-            candidates: 1,
-            samples_per_path: 5_000,
-            ..base()
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let one_long = answer(client.plan_candidates(pb::PlanCandidatesRequest {
+        candidates: 1,
+        samples_per_path: 5_000,
+        ..base()
+    }))
+    .await;
     assert!(one_long.candidates[0].waypoints.len() >= 5_000);
     // One answer must fit the message limit: past it, the request is refused up front...
-    let too_big = client
-        .plan_candidates(pb::PlanCandidatesRequest {
-            candidates: 32,
-            samples_per_path: 5_000,
-            ..base()
-        })
-        .await
-        .unwrap_err();
+    let too_big = refusal(client.plan_candidates(pb::PlanCandidatesRequest {
+        candidates: 32,
+        samples_per_path: 5_000,
+        ..base()
+    }))
+    .await;
     support::assert_refused(&too_big, Code::InvalidArgument, "StreamCandidates");
     // ...while the stream, one candidate per message, takes the full limits.
-    let mut stream = client
-        .stream_candidates(pb::PlanCandidatesRequest {
-            candidates: 32,
-            samples_per_path: 5_000,
-            ..base()
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let mut stream = answer(client.stream_candidates(pb::PlanCandidatesRequest {
+        candidates: 32,
+        samples_per_path: 5_000,
+        ..base()
+    }))
+    .await;
     let mut n = 0;
     while let Some(m) = stream.next().await {
         assert!(m.unwrap().candidate.unwrap().waypoints.len() >= 5_000);
@@ -378,22 +343,18 @@ async fn scene_errors_name_the_field_and_limits_hold() {
             ..Default::default()
         })
     };
-    let status = client
-        .update_scene(scene(vec![crate_box("a", 0.5, 0.0, 0.3), bad]))
-        .await
-        .unwrap_err();
+    let status =
+        refusal(client.update_scene(scene(vec![crate_box("a", 0.5, 0.0, 0.3), bad]))).await;
     assert_eq!(status.code(), Code::InvalidArgument);
     assert_eq!(
         status.message(),
         "scene.obstacles[1].box.half_extents.x: must be > 0"
     );
-    let dup = client
-        .update_scene(scene(vec![
-            crate_box("a", 0.5, 0.0, 0.3),
-            crate_box("a", -0.5, 0.0, 0.3),
-        ]))
-        .await
-        .unwrap_err();
+    let dup = refusal(client.update_scene(scene(vec![
+        crate_box("a", 0.5, 0.0, 0.3),
+        crate_box("a", -0.5, 0.0, 0.3),
+    ])))
+    .await;
     support::assert_refused_at(&dup, Code::InvalidArgument, "scene.obstacles[1].id");
 
     let many = |n: usize| {
@@ -401,20 +362,16 @@ async fn scene_errors_name_the_field_and_limits_hold() {
             .map(|i| crate_box(&format!("o{i}"), -0.9 + 0.005 * i as f64, -0.9, 1.0))
             .collect::<Vec<_>>()
     };
-    let ok = client
-        .update_scene(scene(many(256)))
-        .await
-        .unwrap()
-        .into_inner();
+    let ok = answer(client.update_scene(scene(many(256)))).await;
     assert_eq!(ok.obstacle_count, 256);
     assert_eq!(ok.scene_version, 1);
-    let over = client.update_scene(scene(many(257))).await.unwrap_err();
+    let over = refusal(client.update_scene(scene(many(257)))).await;
     support::assert_refused(&over, Code::InvalidArgument, "at most 256");
 
     // WORLD poses need a calibration.
     let mut world = crate_box("w", 0.5, 0.0, 0.3);
     world.pose.as_mut().unwrap().frame = pb::Frame::World as i32;
-    let status = client.update_scene(scene(vec![world])).await.unwrap_err();
+    let status = refusal(client.update_scene(scene(vec![world]))).await;
     support::assert_refused(&status, Code::FailedPrecondition, "scene.obstacles[0].pose");
     assert!(
         status.message().contains("Calibrate"),
@@ -429,10 +386,7 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
     let mut client = server.client().await;
     let session = TestSession::seeded(&mut client, 3).await;
     // Nothing selected yet: SolveIK of the selection is refused, naming the state.
-    let status = client
-        .solve_ik(session.solve_selection())
-        .await
-        .unwrap_err();
+    let status = refusal(client.solve_ik(session.solve_selection())).await;
     support::assert_refused(&status, Code::FailedPrecondition, "SESSION_CREATED");
 
     // A 2 s straight line from near the home tool pose, 120 samples, cosine-timed.
@@ -447,11 +401,7 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
             }
         })
         .collect();
-    let solved = client
-        .solve_ik(session.solve(poses.clone()))
-        .await
-        .unwrap()
-        .into_inner();
+    let solved = answer(client.solve_ik(session.solve(poses.clone()))).await;
     assert!(solved.unreachable_samples.is_empty());
     assert!(!solved.trajectory_id.is_empty());
     let trajectory = solved.trajectory.unwrap();
@@ -469,43 +419,35 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
     assert!(solved.valid, "{:?}", solved.validation_errors);
 
     // Time-optimal retiming is shorter than the cosine law's 2 s.
-    let fast = client
-        .solve_ik(pb::SolveIkRequest {
-            time_law: pb::TimeLaw::TimeOptimal as i32,
-            ..session.solve(poses)
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let fast = answer(client.solve_ik(pb::SolveIkRequest {
+        time_law: pb::TimeLaw::TimeOptimal as i32,
+        ..session.solve(poses)
+    }))
+    .await;
     assert!(fast.duration_s < 2.0, "{}", fast.duration_s);
 
     // A pose far outside the workspace: an OK answer naming the sample.
-    let far = client
-        .solve_ik(session.solve(vec![
-            pb::TimedPose {
-                time_s: 0.0,
-                pose: Some(pose(0.55, 0.0, 0.40)),
-            },
-            pb::TimedPose {
-                time_s: 1.0,
-                pose: Some(pose(3.0, 0.0, 0.40)),
-            },
-        ]))
-        .await
-        .unwrap()
-        .into_inner();
+    let far = answer(client.solve_ik(session.solve(vec![
+        pb::TimedPose {
+            time_s: 0.0,
+            pose: Some(pose(0.55, 0.0, 0.40)),
+        },
+        pb::TimedPose {
+            time_s: 1.0,
+            pose: Some(pose(3.0, 0.0, 0.40)),
+        },
+    ])))
+    .await;
     assert_eq!(far.unreachable_samples, vec![1]);
     assert!(far.trajectory_id.is_empty());
     assert!(!far.valid);
 
     // Bad input names the field.
-    let nan = client
-        .solve_ik(session.solve(vec![pb::TimedPose {
-            time_s: f64::NAN,
-            pose: Some(pose(0.55, 0.0, 0.40)),
-        }]))
-        .await
-        .unwrap_err();
+    let nan = refusal(client.solve_ik(session.solve(vec![pb::TimedPose {
+        time_s: f64::NAN,
+        pose: Some(pose(0.55, 0.0, 0.40)),
+    }])))
+    .await;
     assert_eq!(nan.code(), Code::InvalidArgument);
     assert_eq!(nan.message(), "poses[0].time_s: must be finite");
     // The pose times span at most 600 s: at the limit a (slow) trajectory, past it refused.
@@ -521,23 +463,21 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
             },
         ])
     };
-    let at = client.solve_ik(span(601.0)).await.unwrap().into_inner();
+    let at = answer(client.solve_ik(span(601.0))).await;
     assert_eq!(at.duration_s, 600.0);
-    let past = client.solve_ik(span(601.5)).await.unwrap_err();
+    let past = refusal(client.solve_ik(span(601.5))).await;
     assert_eq!(past.code(), Code::InvalidArgument);
     assert_eq!(
         past.message(),
         "poses[1].time_s: the pose times must span at most 600 s, got 600.5 s"
     );
     // A time-optimal trajectory over 600 s (a crawl) is refused naming the speed fraction.
-    let crawl = client
-        .solve_ik(pb::SolveIkRequest {
-            time_law: pb::TimeLaw::TimeOptimal as i32,
-            speed_fraction: 1e-6,
-            ..span(2.0)
-        })
-        .await
-        .unwrap_err();
+    let crawl = refusal(client.solve_ik(pb::SolveIkRequest {
+        time_law: pb::TimeLaw::TimeOptimal as i32,
+        speed_fraction: 1e-6,
+        ..span(2.0)
+    }))
+    .await;
     assert_eq!(crawl.code(), Code::InvalidArgument);
     assert!(
         crawl
@@ -546,17 +486,15 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
         "{}",
         crawl.message()
     );
-    let zero_q = client
-        .solve_ik(session.solve(vec![pb::TimedPose {
-            time_s: 0.0,
-            pose: Some(pb::Pose {
-                position_m: Some(pb::Vector3::default()),
-                orientation: Some(pb::Quaternion::default()),
-                frame: 0,
-            }),
-        }]))
-        .await
-        .unwrap_err();
+    let zero_q = refusal(client.solve_ik(session.solve(vec![pb::TimedPose {
+        time_s: 0.0,
+        pose: Some(pb::Pose {
+            position_m: Some(pb::Vector3::default()),
+            orientation: Some(pb::Quaternion::default()),
+            frame: 0,
+        }),
+    }])))
+    .await;
     assert_eq!(zero_q.code(), Code::InvalidArgument);
     assert!(zero_q.message().starts_with("poses[0].pose.orientation:"));
 }
@@ -580,16 +518,12 @@ async fn at_most_64_trajectories_are_stored_per_session() {
     ];
     let mut ids = Vec::new();
     for _ in 0..65 {
-        let solved = client
-            .solve_ik(session.solve(poses.clone()))
-            .await
-            .unwrap()
-            .into_inner();
+        let solved = answer(client.solve_ik(session.solve(poses.clone()))).await;
         assert!(!solved.trajectory_id.is_empty());
         ids.push(solved.trajectory_id);
     }
     let preview = |trajectory_id: &str| session.preview_trajectory(trajectory_id, 2);
-    let dropped = client.preview(preview(&ids[0])).await.unwrap_err();
+    let dropped = refusal(client.preview(preview(&ids[0]))).await;
     assert_eq!(dropped.code(), Code::NotFound, "{}", dropped.message());
     for kept in [&ids[1], &ids[64]] {
         client.preview(preview(kept)).await.unwrap();
@@ -614,7 +548,7 @@ async fn each_ok_candidate_solves_to_the_plan_s_joints(client: &mut support::Cli
         include_joints: true,
         ..plan_request(&session)
     };
-    let plan = client.plan_candidates(request).await.unwrap().into_inner();
+    let plan = answer(client.plan_candidates(request)).await;
     let ok: Vec<_> = plan
         .candidates
         .iter()
@@ -635,11 +569,7 @@ async fn each_ok_candidate_solves_to_the_plan_s_joints(client: &mut support::Cli
             .select_path(session.select(&candidate.candidate_id))
             .await
             .unwrap();
-        let solved = client
-            .solve_ik(session.solve_selection())
-            .await
-            .unwrap()
-            .into_inner();
+        let solved = answer(client.solve_ik(session.solve_selection())).await;
         assert!(
             solved.valid,
             "{}: SolveIK of an OK candidate is invalid: {:?}",

@@ -13,7 +13,7 @@ use std::{process::Command, time::Duration};
 
 use holoplan_proto::pb;
 use support::{
-    TestSession,
+    TestSession, answer,
     process::{ServeProcess, inspect},
 };
 use tokio_stream::StreamExt;
@@ -29,11 +29,7 @@ async fn sigterm_while_the_arm_moves_stops_it_and_finishes_the_recording() {
         let mut client = server.client().await;
         let session = TestSession::seeded(&mut client, 51).await;
         let trajectory = support::solved_rise(&mut client, &session, 0.10, 10.0).await;
-        let mut progress = client
-            .execute(session.execute(&trajectory))
-            .await
-            .unwrap()
-            .into_inner();
+        let mut progress = answer(client.execute(session.execute(&trajectory))).await;
         progress.next().await.unwrap().unwrap();
 
         server.signal("-TERM");

@@ -5,7 +5,7 @@
 mod support;
 
 use holoplan_proto::pb;
-use support::TestServer;
+use support::{TestServer, answer, refusal};
 use tonic::Code;
 
 fn recordings(dir: &std::path::Path) -> usize {
@@ -24,10 +24,7 @@ async fn a_refused_create_session_leaves_no_file() {
         .create_session(pb::CreateSessionRequest::default())
         .await
         .unwrap();
-    let refused = client
-        .create_session(pb::CreateSessionRequest::default())
-        .await
-        .unwrap_err();
+    let refused = refusal(client.create_session(pb::CreateSessionRequest::default())).await;
     assert_eq!(refused.code(), Code::ResourceExhausted);
     assert_eq!(recordings(server.sessions_dir.path()), 1);
 }
@@ -37,11 +34,8 @@ async fn past_the_sessions_quota_create_session_is_resource_exhausted() {
     // 1 byte: an empty directory is under it, the first recording puts it over.
     let server = TestServer::start_with(|c| c.sessions_max_bytes = 1).await;
     let mut client = server.client().await;
-    let first = client
-        .create_session(pb::CreateSessionRequest::default())
+    let first = answer(client.create_session(pb::CreateSessionRequest::default()))
         .await
-        .unwrap()
-        .into_inner()
         .session
         .unwrap();
     // The recording's header is on disk once the session is closed (finished).
@@ -51,10 +45,7 @@ async fn past_the_sessions_quota_create_session_is_resource_exhausted() {
         })
         .await
         .unwrap();
-    let refused = client
-        .create_session(pb::CreateSessionRequest::default())
-        .await
-        .unwrap_err();
+    let refused = refusal(client.create_session(pb::CreateSessionRequest::default())).await;
     assert_eq!(refused.code(), Code::ResourceExhausted);
     let dir = server.sessions_dir.path();
     let name = dir.file_name().unwrap().to_string_lossy().into_owned();
@@ -95,10 +86,7 @@ async fn sessions_rotate_deletes_the_oldest_closed_recordings_only() {
     // An open session's recording is never deleted: once its first chunk is on disk (the
     // recorder flushes an idle session within a second), nothing can make room.
     tokio::time::sleep(std::time::Duration::from_millis(1500)).await;
-    let refused = client
-        .create_session(pb::CreateSessionRequest::default())
-        .await
-        .unwrap_err();
+    let refused = refusal(client.create_session(pb::CreateSessionRequest::default())).await;
     assert_eq!(refused.code(), Code::ResourceExhausted, "{refused:?}");
     assert!(file(&second).exists());
     client.close_session(second.close()).await.unwrap();

@@ -19,7 +19,7 @@ use std::{future::Future, path::PathBuf, pin::Pin};
 use holoplan_kortex::{KortexSimConfig, SimArmConfig, SimJitter};
 use holoplan_proto::pb;
 use prost::Message;
-use support::{Client, TestSession, kortex::KortexCell, rise_from_home};
+use support::{Client, TestSession, answer, kortex::KortexCell, rise_from_home};
 use tokio_stream::StreamExt;
 use tonic::Code;
 
@@ -142,11 +142,7 @@ fn robot_state(session: &TestSession) -> pb::GetRobotStateRequest {
 
 /// A rise of 5 cm from the home tool pose over [`RISE_S`], solved from the measured joints.
 async fn solved_rise(client: &mut Client, session: &TestSession) -> pb::SolveIkResponse {
-    let solved = client
-        .solve_ik(session.solve(rise_from_home(0.05, RISE_S)))
-        .await
-        .unwrap()
-        .into_inner();
+    let solved = answer(client.solve_ik(session.solve(rise_from_home(0.05, RISE_S)))).await;
     assert!(solved.valid, "{:?}", solved.validation_errors);
     solved
 }
@@ -169,14 +165,11 @@ fn whole_flow<'a>(
             p.y += 0.15;
             p.z -= 0.05;
         }
-        let plan = client
-            .plan_candidates(pb::PlanCandidatesRequest {
-                candidates: 2,
-                ..session.plan(start, goal)
-            })
-            .await
-            .unwrap()
-            .into_inner();
+        let plan = answer(client.plan_candidates(pb::PlanCandidatesRequest {
+            candidates: 2,
+            ..session.plan(start, goal)
+        }))
+        .await;
         let ok = plan
             .candidates
             .iter()
@@ -186,32 +179,22 @@ fn whole_flow<'a>(
             .select_path(session.select(&ok.candidate_id))
             .await
             .unwrap();
-        let solved = client
-            .solve_ik(pb::SolveIkRequest {
-                session_id: session.id.clone(),
-                time_law: pb::TimeLaw::TimeOptimal as i32,
-                ..Default::default()
-            })
-            .await
-            .unwrap()
-            .into_inner();
+        let solved = answer(client.solve_ik(pb::SolveIkRequest {
+            session_id: session.id.clone(),
+            time_law: pb::TimeLaw::TimeOptimal as i32,
+            ..Default::default()
+        }))
+        .await;
         assert!(solved.valid, "{:?}", solved.validation_errors);
-        let mut progress = client
-            .execute(session.execute(&solved.trajectory_id))
-            .await
-            .unwrap()
-            .into_inner();
+        let mut progress = answer(client.execute(session.execute(&solved.trajectory_id))).await;
         progress.next().await.unwrap().unwrap();
         client.get_robot_state(robot_state(session)).await.unwrap();
-        let mut watch = client
-            .watch_robot(pb::WatchRobotRequest {
-                session_id: session.id.clone(),
-                max_rate_hz: 50,
-                ..Default::default()
-            })
-            .await
-            .unwrap()
-            .into_inner();
+        let mut watch = answer(client.watch_robot(pb::WatchRobotRequest {
+            session_id: session.id.clone(),
+            max_rate_hz: 50,
+            ..Default::default()
+        }))
+        .await;
         for _ in 0..2 {
             watch.next().await.unwrap().unwrap();
         }
@@ -237,7 +220,7 @@ async fn rising(
     let solved = solved_rise(client, session).await;
     let mut request = session.execute(&solved.trajectory_id);
     adjust(&mut request);
-    let mut progress = client.execute(request).await.unwrap().into_inner();
+    let mut progress = answer(client.execute(request)).await;
     for _ in 0..n {
         progress.next().await.unwrap().unwrap();
     }
@@ -252,13 +235,10 @@ fn stopped_midway<'a>(
 ) -> Pin<Box<dyn Future<Output = ()> + Send + 'a>> {
     Box::pin(async move {
         let mut progress = rising(client, session, 3, |_| {}).await;
-        let stopped = client
-            .stop(pb::StopRequest {
-                session_id: session.id.clone(),
-            })
-            .await
-            .unwrap()
-            .into_inner();
+        let stopped = answer(client.stop(pb::StopRequest {
+            session_id: session.id.clone(),
+        }))
+        .await;
         assert!(stopped.was_moving);
         let (_, error) = drain(&mut progress).await;
         assert_eq!(error.map(|e| e.code()), Some(Code::Aborted));
@@ -282,13 +262,10 @@ fn emergency_stop_then_clear<'a>(
         assert!(error.is_some());
         let state = client.get_robot_state(robot_state(session)).await.unwrap();
         assert!(state.into_inner().state.unwrap().faulted);
-        let cleared = client
-            .clear_faults(pb::ClearFaultsRequest {
-                session_id: session.id.clone(),
-            })
-            .await
-            .unwrap()
-            .into_inner();
+        let cleared = answer(client.clear_faults(pb::ClearFaultsRequest {
+            session_id: session.id.clone(),
+        }))
+        .await;
         assert!(!cleared.state.unwrap().faulted);
     })
 }
@@ -335,14 +312,11 @@ fn automatic_two_cycles<'a>(
                 pose: p.pose,
             })
             .collect();
-        let down = client
-            .solve_ik(pb::SolveIkRequest {
-                start_joints_rad: top,
-                ..session.solve(descent)
-            })
-            .await
-            .unwrap()
-            .into_inner();
+        let down = answer(client.solve_ik(pb::SolveIkRequest {
+            start_joints_rad: top,
+            ..session.solve(descent)
+        }))
+        .await;
         assert!(down.valid, "{:?}", down.validation_errors);
         let motion = |id: &str| pb::ProgramStep {
             step: Some(pb::program_step::Step::TrajectoryId(id.to_owned())),
@@ -352,22 +326,19 @@ fn automatic_two_cycles<'a>(
                 position,
             })),
         };
-        let mut progress = client
-            .execute(pb::ExecuteRequest {
-                session_id: session.id.clone(),
-                confirm: true,
-                program: vec![
-                    motion(&up.trajectory_id),
-                    grip(1.0),
-                    motion(&down.trajectory_id),
-                    grip(0.0),
-                ],
-                cycles: 2,
-                ..Default::default()
-            })
-            .await
-            .unwrap()
-            .into_inner();
+        let mut progress = answer(client.execute(pb::ExecuteRequest {
+            session_id: session.id.clone(),
+            confirm: true,
+            program: vec![
+                motion(&up.trajectory_id),
+                grip(1.0),
+                motion(&down.trajectory_id),
+                grip(0.0),
+            ],
+            cycles: 2,
+            ..Default::default()
+        }))
+        .await;
         let (items, error) = drain(&mut progress).await;
         assert!(error.is_none(), "{error:?}");
         assert_eq!(

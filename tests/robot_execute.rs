@@ -8,7 +8,7 @@ use std::{sync::Arc, time::Duration};
 
 use holoplan_kortex::{SimArm, SimArmConfig};
 use holoplan_proto::pb;
-use support::{Client, TestServer, TestSession, robot_state};
+use support::{Client, TestServer, TestSession, answer, refusal, robot_state};
 use tokio_stream::StreamExt;
 use tonic::{Code, Status};
 
@@ -35,15 +35,12 @@ fn poses_from_home(rise_m: f64) -> Vec<pb::TimedPose> {
 }
 
 async fn solve(client: &mut Client, session: &TestSession, rise_m: f64) -> pb::SolveIkResponse {
-    let solved = client
-        .solve_ik(pb::SolveIkRequest {
-            // Retimed within the joint limits (the poses' own 0.5 s is too quick for them).
-            time_law: pb::TimeLaw::TimeOptimal as i32,
-            ..session.solve(poses_from_home(rise_m))
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let solved = answer(client.solve_ik(pb::SolveIkRequest {
+        // Retimed within the joint limits (the poses' own 0.5 s is too quick for them).
+        time_law: pb::TimeLaw::TimeOptimal as i32,
+        ..session.solve(poses_from_home(rise_m))
+    }))
+    .await;
     assert!(solved.valid, "{:?}", solved.validation_errors);
     assert!(!solved.trajectory_id.is_empty());
     solved
@@ -67,7 +64,7 @@ async fn execute_to_end(
     client: &mut Client,
     request: pb::ExecuteRequest,
 ) -> (Vec<pb::ExecuteProgress>, Option<Status>) {
-    drain(client.execute(request).await.unwrap().into_inner()).await
+    drain(answer(client.execute(request)).await).await
 }
 
 fn status_of(m: &pb::ExecuteProgress) -> pb::ExecutionStatus {
@@ -116,18 +113,13 @@ async fn execute_without_confirm_or_with_another_sessions_trajectory_is_refused(
     let a = TestSession::open(&mut client, Default::default()).await;
     let b = TestSession::open(&mut client, Default::default()).await;
     let solved = solve(&mut client, &a, 0.03).await;
-    let e = client
-        .execute(pb::ExecuteRequest {
-            confirm: false,
-            ..a.execute(&solved.trajectory_id)
-        })
-        .await
-        .unwrap_err();
+    let e = refusal(client.execute(pb::ExecuteRequest {
+        confirm: false,
+        ..a.execute(&solved.trajectory_id)
+    }))
+    .await;
     support::assert_refused(&e, Code::FailedPrecondition, "confirm");
-    let e = client
-        .execute(b.execute(&solved.trajectory_id))
-        .await
-        .unwrap_err();
+    let e = refusal(client.execute(b.execute(&solved.trajectory_id))).await;
     assert_eq!(e.code(), Code::NotFound);
     assert!(!robot_state(&mut client).await.executing);
 }
@@ -139,11 +131,7 @@ async fn stop_mid_way_aborts_then_clear_faults_and_execute_again() {
     let mut client = server.client().await;
     let id = TestSession::open(&mut client, Default::default()).await;
     let solved = solve(&mut client, &id, 0.05).await;
-    let mut stream = client
-        .execute(id.execute(&solved.trajectory_id))
-        .await
-        .unwrap()
-        .into_inner();
+    let mut stream = answer(client.execute(id.execute(&solved.trajectory_id))).await;
     let first = stream.next().await.unwrap().unwrap();
     assert_eq!(status_of(&first), pb::ExecutionStatus::ExecutionStarted);
     assert_eq!(
@@ -153,11 +141,7 @@ async fn stop_mid_way_aborts_then_clear_faults_and_execute_again() {
     );
     // Stop from another client with no session at all.
     let mut other = server.client().await;
-    let stopped = other
-        .stop(pb::StopRequest::default())
-        .await
-        .unwrap()
-        .into_inner();
+    let stopped = answer(other.stop(pb::StopRequest::default())).await;
     assert!(stopped.was_moving);
     let (messages, error) = drain(stream).await;
     let error = error.expect("ends with a status");
@@ -176,14 +160,11 @@ async fn stop_mid_way_aborts_then_clear_faults_and_execute_again() {
         })
         .await
         .unwrap();
-    let again = client
-        .execute(pb::ExecuteRequest {
-            approach: true,
-            ..id.execute(&solved.trajectory_id)
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let again = answer(client.execute(pb::ExecuteRequest {
+        approach: true,
+        ..id.execute(&solved.trajectory_id)
+    }))
+    .await;
     let (messages, error) = drain(again).await;
     assert!(error.is_none(), "{error:?}");
     assert_eq!(
@@ -200,16 +181,9 @@ async fn a_second_execute_while_one_runs_is_aborted() {
     let b = TestSession::open(&mut client, Default::default()).await;
     let ta = solve(&mut client, &a, 0.05).await;
     let tb = solve(&mut client, &b, 0.05).await;
-    let mut running = client
-        .execute(a.execute(&ta.trajectory_id))
-        .await
-        .unwrap()
-        .into_inner();
+    let mut running = answer(client.execute(a.execute(&ta.trajectory_id))).await;
     running.next().await.unwrap().unwrap();
-    let e = client
-        .execute(b.execute(&tb.trajectory_id))
-        .await
-        .unwrap_err();
+    let e = refusal(client.execute(b.execute(&tb.trajectory_id))).await;
     assert_eq!(e.code(), Code::Aborted, "{}", e.message());
     let (_, error) = drain(running).await;
     assert!(error.is_none(), "{error:?}");
@@ -222,18 +196,11 @@ async fn a_plan_from_before_the_robot_moved_is_stale() {
     let id = TestSession::open(&mut client, Default::default()).await;
     let first = solve(&mut client, &id, 0.03).await;
     let old = solve(&mut client, &id, 0.02).await;
-    let stream = client
-        .execute(id.execute(&first.trajectory_id))
-        .await
-        .unwrap()
-        .into_inner();
+    let stream = answer(client.execute(id.execute(&first.trajectory_id))).await;
     let (_, error) = drain(stream).await;
     assert!(error.is_none(), "{error:?}");
     // The robot is now at the end of `first`; `old` starts at home.
-    let e = client
-        .execute(id.execute(&old.trajectory_id))
-        .await
-        .unwrap_err();
+    let e = refusal(client.execute(id.execute(&old.trajectory_id))).await;
     assert_eq!(e.code(), Code::FailedPrecondition);
     assert!(
         e.message()
@@ -250,11 +217,7 @@ async fn a_vanished_client_cannot_leave_the_arm_moving_past_the_watchdog() {
     let solved = solve(&mut client, &id, 0.05).await;
     {
         let mut vanishing = server.client().await;
-        let mut stream = vanishing
-            .execute(id.execute(&solved.trajectory_id))
-            .await
-            .unwrap()
-            .into_inner();
+        let mut stream = answer(vanishing.execute(id.execute(&solved.trajectory_id))).await;
         stream.next().await.unwrap().unwrap();
         // The client goes away: its stream and channel are dropped here.
     }
@@ -335,15 +298,12 @@ async fn a_valid_solve_near_a_joint_limit_is_one_execute_takes() {
         let server = server_at(from.clone()).await;
         let mut client = server.client().await;
         let session = TestSession::open(&mut client, Default::default()).await;
-        let solved = client
-            .solve_ik(pb::SolveIkRequest {
-                // Within the velocity limits whatever the redundancy does near the limit.
-                time_law: pb::TimeLaw::TimeOptimal as i32,
-                ..session.solve(tool_poses_between(&from, &to, 3.0))
-            })
-            .await
-            .unwrap()
-            .into_inner();
+        let solved = answer(client.solve_ik(pb::SolveIkRequest {
+            // Within the velocity limits whatever the redundancy does near the limit.
+            time_law: pb::TimeLaw::TimeOptimal as i32,
+            ..session.solve(tool_poses_between(&from, &to, 3.0))
+        }))
+        .await;
         let trajectory = solved.trajectory.clone().unwrap();
         let reached = trajectory.points.last().unwrap().positions_rad[elbow];
         eprintln!(
@@ -396,15 +356,12 @@ async fn an_approach_from_inside_the_margin_of_a_limit_is_taken() {
     let server = server_at(measured).await;
     let mut client = server.client().await;
     let session = TestSession::open(&mut client, Default::default()).await;
-    let solved = client
-        .solve_ik(pb::SolveIkRequest {
-            start_joints_rad: from.clone(),
-            time_law: pb::TimeLaw::TimeOptimal as i32,
-            ..session.solve(tool_poses_between(&from, &to, 3.0))
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let solved = answer(client.solve_ik(pb::SolveIkRequest {
+        start_joints_rad: from.clone(),
+        time_law: pb::TimeLaw::TimeOptimal as i32,
+        ..session.solve(tool_poses_between(&from, &to, 3.0))
+    }))
+    .await;
     assert!(solved.valid, "{:?}", solved.validation_errors);
     let (messages, error) = execute_to_end(
         &mut client,

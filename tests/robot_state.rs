@@ -7,9 +7,9 @@ mod support;
 use holoplan_kortex::{KortexSim, KortexSimConfig};
 use holoplan_proto::pb;
 use support::{
-    TestServer,
+    TestServer, answer,
     kortex::{ServedSim, until_connected},
-    robot_state,
+    refusal, robot_state,
 };
 use tokio_stream::StreamExt;
 use tonic::Code;
@@ -27,29 +27,20 @@ async fn robot_rpcs_work_without_a_session_on_the_sim() {
     let stopped = client.stop(pb::StopRequest::default()).await.unwrap();
     assert!(!stopped.into_inner().was_moving);
 
-    let e = client
-        .command_gripper(pb::CommandGripperRequest {
-            session_id: String::new(),
-            command: Some(pb::GripperCommand { position: 1.5 }),
-        })
-        .await
-        .unwrap_err();
+    let e = refusal(client.command_gripper(pb::CommandGripperRequest {
+        session_id: String::new(),
+        command: Some(pb::GripperCommand { position: 1.5 }),
+    }))
+    .await;
     support::assert_refused_at(&e, Code::InvalidArgument, "command.position:");
-    let closed = client
-        .command_gripper(pb::CommandGripperRequest {
-            session_id: String::new(),
-            command: Some(pb::GripperCommand { position: 1.0 }),
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let closed = answer(client.command_gripper(pb::CommandGripperRequest {
+        session_id: String::new(),
+        command: Some(pb::GripperCommand { position: 1.0 }),
+    }))
+    .await;
     assert_eq!(closed.position, 1.0);
 
-    let mut watch = client
-        .watch_robot(pb::WatchRobotRequest::default())
-        .await
-        .unwrap()
-        .into_inner();
+    let mut watch = answer(client.watch_robot(pb::WatchRobotRequest::default())).await;
     let first = watch.next().await.unwrap().unwrap();
     assert_eq!(first.gripper_position, 1.0);
     drop(watch);
@@ -59,19 +50,13 @@ async fn robot_rpcs_work_without_a_session_on_the_sim() {
         .await
         .unwrap();
     assert!(robot_state(&mut client).await.faulted);
-    let cleared = client
-        .clear_faults(pb::ClearFaultsRequest::default())
-        .await
-        .unwrap()
-        .into_inner();
+    let cleared = answer(client.clear_faults(pb::ClearFaultsRequest::default())).await;
     assert!(!cleared.state.unwrap().faulted);
-    let e = client
-        .get_robot_state(pb::GetRobotStateRequest {
-            session_id: "unknown".into(),
-            ..Default::default()
-        })
-        .await
-        .unwrap_err();
+    let e = refusal(client.get_robot_state(pb::GetRobotStateRequest {
+        session_id: "unknown".into(),
+        ..Default::default()
+    }))
+    .await;
     assert_eq!(e.code(), Code::NotFound);
     server.shutdown().await;
 }
@@ -120,20 +105,13 @@ async fn execute_on_a_kortex_robot_installs_the_sessions_protection_zones() {
         .unwrap();
     // A 2 cm rise of the tool from where the arm is, solved from its measured joints.
     let poses = support::tool_rise(&state.joints.unwrap().positions_rad, 0.02, 1.0);
-    let solved = client
-        .solve_ik(pb::SolveIkRequest {
-            time_law: pb::TimeLaw::TimeOptimal as i32,
-            ..session.solve(poses)
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let solved = answer(client.solve_ik(pb::SolveIkRequest {
+        time_law: pb::TimeLaw::TimeOptimal as i32,
+        ..session.solve(poses)
+    }))
+    .await;
     assert!(solved.valid, "{:?}", solved.validation_errors);
-    let mut progress = client
-        .execute(session.execute(&solved.trajectory_id))
-        .await
-        .unwrap()
-        .into_inner();
+    let mut progress = answer(client.execute(session.execute(&solved.trajectory_id))).await;
     let mut last = None;
     while let Some(item) = progress.next().await {
         last = Some(item.unwrap().status);
@@ -175,7 +153,7 @@ async fn an_unreachable_kortex_robot_does_not_stop_the_server() {
     let mut client = server.client().await;
     let state = robot_state(&mut client).await;
     assert_ne!(state.connection, pb::ConnectionState::Connected as i32);
-    let e = client.stop(pb::StopRequest::default()).await.unwrap_err();
+    let e = refusal(client.stop(pb::StopRequest::default())).await;
     assert_eq!(e.code(), Code::Unavailable, "{}", e.message());
     // The robot comes up: the server connects in the background.
     let sim = ServedSim::serve(

@@ -7,7 +7,7 @@ mod mcap_rewrite;
 mod support;
 
 use holoplan_proto::pb;
-use support::{Client, TestServer, TestSession, plan_simple};
+use support::{Client, TestServer, TestSession, answer, plan_simple, refusal};
 use tokio_stream::StreamExt;
 use tonic::Code;
 
@@ -201,11 +201,7 @@ async fn two_paths_moving_is_ambiguous_and_selects_nothing() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
     let (session, _, paths) = planned(&mut client).await;
-    let mut watch = client
-        .watch_selection(session.watch())
-        .await
-        .unwrap()
-        .into_inner();
+    let mut watch = answer(client.watch_selection(session.watch())).await;
     let both = |c: usize, _h: usize, f: usize| {
         let step = if c < 2 && f >= 3 {
             0.002 * (f - 2) as f64
@@ -247,17 +243,10 @@ async fn select_by_id_is_watched_and_the_stream_ends_with_the_session() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
     let (session, plan, paths) = planned(&mut client).await;
-    let mut watch = client
-        .watch_selection(session.watch())
-        .await
-        .unwrap()
-        .into_inner();
+    let mut watch = answer(client.watch_selection(session.watch())).await;
     let chosen = paths[0].0.clone();
-    let selected = client
-        .select_path(session.select(&chosen))
+    let selected = answer(client.select_path(session.select(&chosen)))
         .await
-        .unwrap()
-        .into_inner()
         .selection
         .unwrap();
     assert_eq!(selected.candidate_id, chosen);
@@ -327,11 +316,7 @@ async fn preview_of_a_candidate_gives_k_frames_of_every_link() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
     let (session, _, paths) = planned(&mut client).await;
-    let r = client
-        .preview(session.preview_candidate(&paths[0].0, 12))
-        .await
-        .unwrap()
-        .into_inner();
+    let r = answer(client.preview(session.preview_candidate(&paths[0].0, 12))).await;
     assert_eq!(r.frames.len(), 12);
     assert!(r.link_names.len() >= 9, "{:?}", r.link_names);
     assert!(r.link_names.iter().any(|n| n == "tool_frame"));
@@ -359,11 +344,7 @@ async fn preview_of_a_candidate_gives_k_frames_of_every_link() {
         assert!(d < 1e-3, "tool {p:?} vs goal {goal:?}");
     }
     // Default K is 30.
-    let default = client
-        .preview(session.preview_candidate(&paths[0].0, 0))
-        .await
-        .unwrap()
-        .into_inner();
+    let default = answer(client.preview(session.preview_candidate(&paths[0].0, 0))).await;
     assert_eq!(default.frames.len(), 30);
     server.shutdown().await;
 }
@@ -453,30 +434,18 @@ async fn illegal_transitions_are_refused_naming_the_state() {
     let other = TestSession::seeded(&mut client, 6).await;
     plan_simple(&mut client, &other.id, 2).await;
     for candidate in ["plan-1.c9", "nope"] {
-        let e = client
-            .select_path(session.select(candidate))
-            .await
-            .unwrap_err();
+        let e = refusal(client.select_path(session.select(candidate))).await;
         assert_eq!(e.code(), Code::NotFound, "{e:?}");
-        let e = client
-            .preview(session.preview_candidate(candidate, 0))
-            .await
-            .unwrap_err();
+        let e = refusal(client.preview(session.preview_candidate(candidate, 0))).await;
         assert_eq!(e.code(), Code::NotFound, "{e:?}");
     }
-    let e = client
-        .preview(session.preview_trajectory("traj-1", 0))
-        .await
-        .unwrap_err();
+    let e = refusal(client.preview(session.preview_trajectory("traj-1", 0))).await;
     assert_eq!(e.code(), Code::NotFound, "{e:?}");
     // The other session's second plan has ids this session never handed out.
     let other_plan = plan_simple(&mut client, &other.id, 2).await;
     let foreign = &other_plan.candidates[0].candidate_id;
     assert!(foreign.starts_with(&other_plan.plan_id));
-    let e = client
-        .select_path(session.select(foreign))
-        .await
-        .unwrap_err();
+    let e = refusal(client.select_path(session.select(foreign))).await;
     assert_eq!(e.code(), Code::NotFound, "{e:?}");
     server.shutdown().await;
 }
@@ -502,11 +471,7 @@ async fn a_solved_selection_previews_and_a_new_selection_drops_it() {
         .select_path(session.select(&paths[0].0))
         .await
         .unwrap();
-    let solved = client
-        .solve_ik(session.solve_selection())
-        .await
-        .unwrap()
-        .into_inner();
+    let solved = answer(client.solve_ik(session.solve_selection())).await;
     assert_eq!(solved.candidate_id, paths[0].0);
     // SolveIK on the selected candidate: every waypoint solved within the default tolerances,
     // a stored, valid trajectory, no joint jumps between neighbours.
@@ -528,11 +493,7 @@ async fn a_solved_selection_previews_and_a_new_selection_drops_it() {
             assert!((a - b).abs() < 0.1, "joint jump {a} -> {b}");
         }
     }
-    let r = client
-        .preview(session.preview_trajectory(&solved.trajectory_id, 10))
-        .await
-        .unwrap()
-        .into_inner();
+    let r = answer(client.preview(session.preview_trajectory(&solved.trajectory_id, 10))).await;
     assert_eq!(r.frames.len(), 10);
     let duration_s = solved.duration_s;
     assert!((r.frames.last().unwrap().time_s - duration_s).abs() < 1e-9);
@@ -548,10 +509,7 @@ async fn a_solved_selection_previews_and_a_new_selection_drops_it() {
         .select_path(session.select(&paths[1].0))
         .await
         .unwrap();
-    let e = client
-        .preview(session.preview_trajectory(&solved.trajectory_id, 10))
-        .await
-        .unwrap_err();
+    let e = refusal(client.preview(session.preview_trajectory(&solved.trajectory_id, 10))).await;
     assert_eq!(e.code(), Code::NotFound, "{e:?}");
     assert_eq!(
         session.state(&mut client).await,
@@ -561,29 +519,18 @@ async fn a_solved_selection_previews_and_a_new_selection_drops_it() {
     // Another session that solved no trajectory does not know this one's id; once it solved
     // one, that id names its own trajectory.
     let (other, other_plan, _) = planned(&mut client).await;
-    let e = client
-        .preview(other.preview_trajectory(&solved.trajectory_id, 10))
-        .await
-        .unwrap_err();
+    let e = refusal(client.preview(other.preview_trajectory(&solved.trajectory_id, 10))).await;
     assert_eq!(e.code(), Code::NotFound, "{e:?}");
     client
         .select_path(other.select(&other_plan.candidates[0].candidate_id))
         .await
         .unwrap();
-    let theirs = client
-        .solve_ik(other.solve_selection())
-        .await
-        .unwrap()
-        .into_inner();
+    let theirs = answer(client.solve_ik(other.solve_selection())).await;
     assert_eq!(
         theirs.trajectory_id, solved.trajectory_id,
         "per-session counters"
     );
-    let preview = client
-        .preview(other.preview_trajectory(&theirs.trajectory_id, 10))
-        .await
-        .unwrap()
-        .into_inner();
+    let preview = answer(client.preview(other.preview_trajectory(&theirs.trajectory_id, 10))).await;
     let first = &theirs.trajectory.as_ref().unwrap().points[0];
     assert_eq!(preview.frames[0].joints_rad, first.positions_rad);
     server.shutdown().await;
@@ -597,11 +544,7 @@ async fn a_watched_selection_that_a_new_plan_clears_replays() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
     let session = TestSession::seeded(&mut client, 9).await;
-    let mut watch = client
-        .watch_selection(session.watch())
-        .await
-        .unwrap()
-        .into_inner();
+    let mut watch = answer(client.watch_selection(session.watch())).await;
     let plan = plan_simple(&mut client, &session.id, 2).await;
     client
         .select_path(session.select(&plan.candidates[0].candidate_id))
@@ -614,19 +557,16 @@ async fn a_watched_selection_that_a_new_plan_clears_replays() {
         .await
         .unwrap();
     // And streamed.
-    let mut streamed = client
-        .stream_candidates(pb::PlanCandidatesRequest {
-            candidates: 2,
-            iterations: 1500,
-            seed: Some(2),
-            ..session.plan(
-                support::pose(0.6, -0.2, 0.35),
-                support::pose(0.6, 0.2, 0.35),
-            )
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let mut streamed = answer(client.stream_candidates(pb::PlanCandidatesRequest {
+        candidates: 2,
+        iterations: 1500,
+        seed: Some(2),
+        ..session.plan(
+            support::pose(0.6, -0.2, 0.35),
+            support::pose(0.6, 0.2, 0.35),
+        )
+    }))
+    .await;
     while streamed.next().await.transpose().unwrap().is_some() {}
     let kinds: Vec<i32> = (&mut watch)
         .take(4)

@@ -3,18 +3,15 @@
 mod support;
 
 use holoplan_proto::pb;
-use support::TestServer;
+use support::{TestServer, answer, refusal};
 use tonic::Code;
 
 #[tokio::test]
 async fn create_session_with_defaults_then_get_and_close() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let created = client
-        .create_session(pb::CreateSessionRequest::default())
+    let created = answer(client.create_session(pb::CreateSessionRequest::default()))
         .await
-        .unwrap()
-        .into_inner()
         .session
         .unwrap();
     assert_eq!(created.session_id.len(), 32);
@@ -23,15 +20,12 @@ async fn create_session_with_defaults_then_get_and_close() {
     assert_eq!(created.robot_model_digest.len(), 64);
     assert_eq!(created.motion_threshold_m, 0.005);
 
-    let got = client
-        .get_session(pb::GetSessionRequest {
-            session_id: created.session_id.clone(),
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap();
+    let got = answer(client.get_session(pb::GetSessionRequest {
+        session_id: created.session_id.clone(),
+    }))
+    .await
+    .session
+    .unwrap();
     assert_eq!(got.seed, created.seed);
     assert_eq!(got.request_count, 2);
 
@@ -41,12 +35,10 @@ async fn create_session_with_defaults_then_get_and_close() {
         })
         .await
         .unwrap();
-    let gone = client
-        .get_session(pb::GetSessionRequest {
-            session_id: created.session_id,
-        })
-        .await
-        .unwrap_err();
+    let gone = refusal(client.get_session(pb::GetSessionRequest {
+        session_id: created.session_id,
+    }))
+    .await;
     assert_eq!(gone.code(), Code::NotFound);
     server.shutdown().await;
 }
@@ -56,16 +48,13 @@ async fn given_seed_is_kept_including_zero() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
     for seed in [0u64, 42, u64::MAX] {
-        let s = client
-            .create_session(pb::CreateSessionRequest {
-                seed: Some(seed),
-                ..Default::default()
-            })
-            .await
-            .unwrap()
-            .into_inner()
-            .session
-            .unwrap();
+        let s = answer(client.create_session(pb::CreateSessionRequest {
+            seed: Some(seed),
+            ..Default::default()
+        }))
+        .await
+        .session
+        .unwrap();
         assert_eq!(s.seed, seed);
     }
 }
@@ -127,7 +116,7 @@ async fn bad_input_gets_invalid_argument_naming_the_field() {
         ),
     ];
     for (request, field) in cases {
-        let status = client.create_session(request).await.unwrap_err();
+        let status = refusal(client.create_session(request)).await;
         assert_eq!(status.code(), Code::InvalidArgument, "{status:?}");
         assert!(
             status.message().starts_with(&format!("{field}:")),
@@ -155,10 +144,7 @@ async fn session_limit_at_and_one_past() {
             .await
             .unwrap();
     }
-    let status = client
-        .create_session(pb::CreateSessionRequest::default())
-        .await
-        .unwrap_err();
+    let status = refusal(client.create_session(pb::CreateSessionRequest::default())).await;
     support::assert_refused(&status, Code::ResourceExhausted, "3");
 }
 
@@ -166,18 +152,13 @@ async fn session_limit_at_and_one_past() {
 async fn missing_session_id_is_invalid_unknown_is_not_found() {
     let server = TestServer::start().await;
     let mut client = server.client().await;
-    let missing = client
-        .get_session(pb::GetSessionRequest::default())
-        .await
-        .unwrap_err();
+    let missing = refusal(client.get_session(pb::GetSessionRequest::default())).await;
     assert_eq!(missing.code(), Code::InvalidArgument);
     assert!(missing.message().starts_with("session_id:"));
-    let unknown = client
-        .get_session(pb::GetSessionRequest {
-            session_id: "0123".into(),
-        })
-        .await
-        .unwrap_err();
+    let unknown = refusal(client.get_session(pb::GetSessionRequest {
+        session_id: "0123".into(),
+    }))
+    .await;
     assert_eq!(unknown.code(), Code::NotFound);
 }
 
@@ -194,20 +175,17 @@ async fn a_custom_urdf_model_is_accepted() {
     <origin xyz="0.2 0 0" rpy="0 0 0"/><axis xyz="0 1 0"/>
     <limit velocity="2" effort="1"/></joint>
 </robot>"#;
-    let s = client
-        .create_session(pb::CreateSessionRequest {
-            robot_model: Some(pb::RobotModelSpec {
-                model: Some(pb::robot_model_spec::Model::Urdf(urdf.into())),
-                base_link: "base".into(),
-                tip_link: "tip".into(),
-            }),
-            ..Default::default()
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap();
+    let s = answer(client.create_session(pb::CreateSessionRequest {
+        robot_model: Some(pb::RobotModelSpec {
+            model: Some(pb::robot_model_spec::Model::Urdf(urdf.into())),
+            base_link: "base".into(),
+            tip_link: "tip".into(),
+        }),
+        ..Default::default()
+    }))
+    .await
+    .session
+    .unwrap();
     assert_eq!(s.robot_model_name, "two_link");
     assert_eq!(s.joints.len(), 2);
     assert_eq!(s.joints[0].upper_rad, Some(1.0));
@@ -244,13 +222,9 @@ async fn a_custom_urdf_has_at_most_16_movable_joints() {
         }),
         ..Default::default()
     };
-    let at = client
-        .create_session(create(16))
-        .await
-        .unwrap()
-        .into_inner();
+    let at = answer(client.create_session(create(16))).await;
     assert_eq!(at.session.unwrap().joints.len(), 16);
-    let past = client.create_session(create(17)).await.unwrap_err();
+    let past = refusal(client.create_session(create(17))).await;
     assert_eq!(past.code(), tonic::Code::InvalidArgument);
     assert_eq!(
         past.message(),

@@ -23,7 +23,7 @@ use std::{
 
 use holoplan_proto::pb;
 use prost::Message;
-use support::{Client, TestServer, TestSession, faults::Freeze, web};
+use support::{Client, TestServer, TestSession, answer, faults::Freeze, web};
 use tokio::time::Instant;
 use tokio_stream::StreamExt;
 use tonic::Code;
@@ -163,11 +163,8 @@ async fn a_grpc_web_execute_needs_heartbeats() {
         // With a heartbeat every 300 ms from another connection, a short motion runs to its end.
         let state = support::robot_state(&mut control).await;
         let joints = state.joints.unwrap().positions_rad;
-        let solved = control
-            .solve_ik(session.solve(support::tool_rise(&joints, 0.03, 2.5)))
-            .await
-            .unwrap()
-            .into_inner();
+        let solved =
+            answer(control.solve_ik(session.solve(support::tool_rise(&joints, 0.03, 2.5)))).await;
         assert!(solved.valid, "{:?}", solved.validation_errors);
         let beating = Arc::new(AtomicBool::new(true));
         let beats = tokio::spawn({
@@ -177,13 +174,10 @@ async fn a_grpc_web_execute_needs_heartbeats() {
             async move {
                 let mut sent = 0u32;
                 while beating.load(Ordering::SeqCst) {
-                    let answer = client
-                        .heartbeat(pb::HeartbeatRequest {
-                            session_id: session_id.clone(),
-                        })
-                        .await
-                        .unwrap()
-                        .into_inner();
+                    let answer = answer(client.heartbeat(pb::HeartbeatRequest {
+                        session_id: session_id.clone(),
+                    }))
+                    .await;
                     assert_eq!(answer.timeout_ms, 1000);
                     sent += 1;
                     tokio::time::sleep(Duration::from_millis(300)).await;
@@ -222,19 +216,11 @@ async fn a_stop_without_a_session_is_recorded_in_the_executing_one() {
         let mut control = server.client().await;
         let session = TestSession::seeded(&mut control, 43).await;
         let trajectory = long_trajectory(&mut control, &session).await;
-        let mut progress = control
-            .execute(session.execute(&trajectory))
-            .await
-            .unwrap()
-            .into_inner();
+        let mut progress = answer(control.execute(session.execute(&trajectory))).await;
         progress.next().await.unwrap().unwrap();
         // An operator's Stop from grpcurl: no session id.
         let mut operator = server.client().await;
-        let stopped = operator
-            .stop(pb::StopRequest::default())
-            .await
-            .unwrap()
-            .into_inner();
+        let stopped = answer(operator.stop(pb::StopRequest::default())).await;
         assert!(stopped.was_moving);
         let mut end = None;
         while let Some(item) = progress.next().await {

@@ -10,7 +10,7 @@ use std::{sync::Arc, time::Duration};
 
 use holoplan_kortex::{RobotDriver, SimArm, SimArmConfig};
 use holoplan_proto::pb;
-use support::{TestServer, TestSession, load::CpuLoad};
+use support::{TestServer, TestSession, answer, load::CpuLoad};
 use tokio::time::Instant;
 use tokio_stream::StreamExt;
 
@@ -29,11 +29,7 @@ async fn stop_and_emergency_stop_get_through_128_cpu_heavy_calls() {
         let mut control = server.client().await;
         let session = TestSession::seeded(&mut control, 71).await;
         let trajectory = support::solved_rise(&mut control, &session, 0.10, 30.0).await;
-        let mut progress = control
-            .execute(session.execute(&trajectory))
-            .await
-            .unwrap()
-            .into_inner();
+        let mut progress = answer(control.execute(session.execute(&trajectory))).await;
         progress.next().await.unwrap().unwrap();
         let started = Instant::now();
         // The headset reads its progress throughout (one that does not is stopped).

@@ -7,7 +7,7 @@ mod support;
 use std::time::Duration;
 
 use holoplan_proto::pb;
-use support::{TestServer, TestSession};
+use support::{TestServer, TestSession, answer, refusal};
 use tokio_stream::StreamExt;
 use tonic::Code;
 
@@ -30,15 +30,11 @@ async fn eight_streams_per_connection_and_session_then_resource_exhausted() {
         let mut client = server.client().await;
         let mut open = Vec::new();
         for _ in 0..8 {
-            let mut stream = client
-                .watch_robot(watch_robot(""))
-                .await
-                .unwrap()
-                .into_inner();
+            let mut stream = answer(client.watch_robot(watch_robot(""))).await;
             stream.next().await.unwrap().unwrap();
             open.push(stream);
         }
-        let refused = client.watch_robot(watch_robot("")).await.unwrap_err();
+        let refused = refusal(client.watch_robot(watch_robot(""))).await;
         assert_eq!(refused.code(), Code::ResourceExhausted);
         assert!(
             refused
@@ -72,15 +68,10 @@ async fn eight_streams_per_connection_and_session_then_resource_exhausted() {
         let mut held = Vec::new();
         for _ in 0..8 {
             let mut c = server.client().await;
-            held.push(
-                c.watch_selection(session.watch())
-                    .await
-                    .unwrap()
-                    .into_inner(),
-            );
+            held.push(answer(c.watch_selection(session.watch())).await);
         }
         let mut ninth = server.client().await;
-        let refused = ninth.watch_selection(session.watch()).await.unwrap_err();
+        let refused = refusal(ninth.watch_selection(session.watch())).await;
         assert_eq!(refused.code(), Code::ResourceExhausted);
         assert!(
             refused

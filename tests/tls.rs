@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use holoplan_proto::pb::holo_plan_client::HoloPlanClient;
 use holoplan_server::config::TlsIdentity;
-use support::{TestServer, TestSession};
+use support::{TestServer, TestSession, answer};
 use tonic::transport::{Certificate, Channel, ClientTlsConfig};
 use tonic_health::pb::{
     HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
@@ -44,11 +44,7 @@ async fn tls_serves_a_trusting_client_and_refuses_plaintext() {
         let info = session.info(&mut client).await;
         assert_eq!(info.session_id, session.id);
         assert_eq!(info.seed, 11);
-        let health = HealthClient::new(channel)
-            .check(HealthCheckRequest::default())
-            .await
-            .unwrap()
-            .into_inner();
+        let health = answer(HealthClient::new(channel).check(HealthCheckRequest::default())).await;
         assert_eq!(health.status, ServingStatus::Serving as i32);
 
         // Plaintext HTTP/2 to the TLS port: the handshake is not TLS, so no call gets through.

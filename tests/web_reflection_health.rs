@@ -6,7 +6,7 @@ mod support;
 use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
 use http::{Method, Request, header};
 use hyper_util::{client::legacy::Client, rt::TokioExecutor};
-use support::TestServer;
+use support::{TestServer, answer, refusal};
 use tokio_stream::StreamExt;
 use tonic_health::pb::{
     HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
@@ -21,26 +21,21 @@ async fn grpc_web_unary_over_http1() {
         .layer(tonic_web::GrpcWebClientLayer::new())
         .service(http1);
     let mut client = HoloPlanClient::with_origin(web, server.url().parse().unwrap());
-    let session = client
-        .create_session(pb::CreateSessionRequest {
-            label: "headset".into(),
-            handedness: pb::Handedness::UnityLeftHanded as i32,
-            ..Default::default()
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap();
+    let session = answer(client.create_session(pb::CreateSessionRequest {
+        label: "headset".into(),
+        handedness: pb::Handedness::UnityLeftHanded as i32,
+        ..Default::default()
+    }))
+    .await
+    .session
+    .unwrap();
     assert_eq!(session.label, "headset");
     assert_eq!(session.handedness, pb::Handedness::UnityLeftHanded as i32);
     // Errors travel in gRPC-Web trailers too.
-    let status = client
-        .get_session(pb::GetSessionRequest {
-            session_id: "nope".into(),
-        })
-        .await
-        .unwrap_err();
+    let status = refusal(client.get_session(pb::GetSessionRequest {
+        session_id: "nope".into(),
+    }))
+    .await;
     assert_eq!(status.code(), tonic::Code::NotFound);
 }
 
@@ -134,11 +129,7 @@ async fn reflection_lists_the_service_in_both_versions() {
         host: String::new(),
         message_request: Some(MessageRequest::ListServices(String::new())),
     };
-    let mut responses = v1
-        .server_reflection_info(tokio_stream::iter([request]))
-        .await
-        .unwrap()
-        .into_inner();
+    let mut responses = answer(v1.server_reflection_info(tokio_stream::iter([request]))).await;
     let response = responses.next().await.unwrap().unwrap();
     let Some(MessageResponse::ListServicesResponse(list)) = response.message_response else {
         panic!("unexpected reflection answer {response:?}");
@@ -167,11 +158,7 @@ async fn reflection_lists_the_service_in_both_versions() {
             "holoplan.v1.HoloPlan".into(),
         )),
     };
-    let mut responses = alpha
-        .server_reflection_info(tokio_stream::iter([request]))
-        .await
-        .unwrap()
-        .into_inner();
+    let mut responses = answer(alpha.server_reflection_info(tokio_stream::iter([request]))).await;
     let response = responses.next().await.unwrap().unwrap();
     assert!(
         matches!(
@@ -187,14 +174,11 @@ async fn health_reports_serving() {
     let server = TestServer::start().await;
     let mut health = HealthClient::new(server.channel().await);
     for service in ["", holoplan_proto::SERVICE_NAME] {
-        let status = health
-            .check(HealthCheckRequest {
-                service: service.into(),
-            })
-            .await
-            .unwrap()
-            .into_inner()
-            .status;
+        let status = answer(health.check(HealthCheckRequest {
+            service: service.into(),
+        }))
+        .await
+        .status;
         assert_eq!(status, ServingStatus::Serving as i32, "service {service:?}");
     }
 }

@@ -201,6 +201,50 @@ pub fn pose(x: f64, y: f64, z: f64) -> pb::Pose {
     home_oriented_pose(x, y, z)
 }
 
+/// The answer of a call that must succeed: `answer(client.get_session(request)).await`. A
+/// refusal panics, showing its status.
+pub async fn answer<T>(
+    call: impl std::future::Future<Output = Result<tonic::Response<T>, tonic::Status>>,
+) -> T {
+    match call.await {
+        Ok(response) => response.into_inner(),
+        Err(status) => panic!("the call was refused: {status:?}"),
+    }
+}
+
+/// The refusal of a call that must fail: `refusal(client.get_session(request)).await`. An
+/// answer panics, showing it.
+pub async fn refusal<T: std::fmt::Debug>(
+    call: impl std::future::Future<Output = Result<tonic::Response<T>, tonic::Status>>,
+) -> tonic::Status {
+    match call.await {
+        Ok(response) => panic!("the call was answered: {:?}", response.get_ref()),
+        Err(status) => status,
+    }
+}
+
+/// A wire vector of `[x, y, z]` (metres where a position).
+pub fn vector3([x, y, z]: [f64; 3]) -> Option<pb::Vector3> {
+    Some(pb::Vector3 { x, y, z })
+}
+
+/// A calibration point pair of a hologram at `world_m` (the session's headset coordinates)
+/// and the robot point `base_m`, weight and measured tool position left at their defaults.
+pub fn point_pair(world_m: [f64; 3], base_m: [f64; 3]) -> pb::CalibrationPointPair {
+    pb::CalibrationPointPair {
+        world_m: vector3(world_m),
+        base_m: vector3(base_m),
+        ..Default::default()
+    }
+}
+
+/// The OK candidates of a plan, in the plan's order.
+pub fn ok_candidates(plan: &pb::PlanCandidatesResponse) -> impl Iterator<Item = &pb::Candidate> {
+    plan.candidates
+        .iter()
+        .filter(|c| c.status == pb::CandidateStatus::Ok as i32)
+}
+
 /// An open session of a test server, and builders of requests that name it: fill in what a
 /// test is about with struct update syntax (`pb::PlanCandidatesRequest { iterations: 1500,
 /// ..session.plan(start, goal) }`).
@@ -213,11 +257,8 @@ pub struct TestSession {
 impl TestSession {
     /// Opens a session with `request`.
     pub async fn open(client: &mut Client, request: pb::CreateSessionRequest) -> Self {
-        let id = client
-            .create_session(request)
+        let id = answer(client.create_session(request))
             .await
-            .unwrap()
-            .into_inner()
             .session
             .unwrap()
             .session_id;
@@ -242,7 +283,7 @@ impl TestSession {
 
     /// What GetSession says of the session now.
     pub async fn info(&self, client: &mut Client) -> pb::SessionInfo {
-        let response = client.get_session(self.get()).await.unwrap().into_inner();
+        let response = answer(client.get_session(self.get())).await;
         response
             .session
             .expect("GetSession answers with the session")
@@ -425,7 +466,7 @@ pub fn assert_refused_at(status: &tonic::Status, code: tonic::Code, field: &str)
 pub async fn health_status(channel: Channel) -> i32 {
     let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
     let request = tonic_health::pb::HealthCheckRequest::default();
-    health.check(request).await.unwrap().into_inner().status
+    answer(health.check(request)).await.status
 }
 
 /// Creates a session with `seed` and returns its id.
@@ -440,8 +481,8 @@ pub async fn plan_simple(
     session_id: &str,
     candidates: u32,
 ) -> holoplan_proto::pb::PlanCandidatesResponse {
-    client
-        .plan_candidates(holoplan_proto::pb::PlanCandidatesRequest {
+    answer(
+        client.plan_candidates(holoplan_proto::pb::PlanCandidatesRequest {
             session_id: session_id.to_owned(),
             start: Some(home_oriented_pose(0.6, -0.2, 0.35)),
             goal: Some(home_oriented_pose(0.6, 0.2, 0.35)),
@@ -449,10 +490,9 @@ pub async fn plan_simple(
             iterations: 1500,
             seed: Some(1),
             ..Default::default()
-        })
-        .await
-        .unwrap()
-        .into_inner()
+        }),
+    )
+    .await
 }
 
 /// Eleven timed BASE poses of a straight tool rise: from the Gen3 + 2F-85 tool pose at
@@ -494,11 +534,8 @@ pub async fn robot_executing(client: &mut Client) -> bool {
 
 /// The robot's state, as GetRobotState says (in BASE).
 pub async fn robot_state(client: &mut Client) -> pb::RobotState {
-    client
-        .get_robot_state(pb::GetRobotStateRequest::default())
+    answer(client.get_robot_state(pb::GetRobotStateRequest::default()))
         .await
-        .unwrap()
-        .into_inner()
         .state
         .unwrap()
 }
@@ -511,11 +548,7 @@ pub async fn solved_rise(
     rise_m: f64,
     duration_s: f64,
 ) -> String {
-    let solved = client
-        .solve_ik(session.solve(rise_from_home(rise_m, duration_s)))
-        .await
-        .unwrap()
-        .into_inner();
+    let solved = answer(client.solve_ik(session.solve(rise_from_home(rise_m, duration_s)))).await;
     assert!(solved.valid, "{:?}", solved.validation_errors);
     solved.trajectory_id
 }
