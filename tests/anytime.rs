@@ -6,31 +6,17 @@
 mod support;
 
 use holoplan_proto::pb;
-use support::{TestServer, TestSession, answer, home_oriented_pose, refusal};
+use support::{
+    TestServer, TestSession, answer, at, box_obstacle, home_oriented_pose, refusal, scene_of,
+};
 
 /// A post between start and goal, so the search needs a tree (the straight line is blocked).
 fn post_scene() -> pb::Scene {
-    pb::Scene {
-        obstacles: vec![pb::Obstacle {
-            id: "post".into(),
-            pose: Some(pb::Pose {
-                position_m: Some(pb::Vector3 {
-                    x: 0.6,
-                    y: 0.0,
-                    z: 0.3,
-                }),
-                ..Default::default()
-            }),
-            shape: Some(pb::obstacle::Shape::Box(pb::Box {
-                half_extents: Some(pb::Vector3 {
-                    x: 0.03,
-                    y: 0.03,
-                    z: 0.3,
-                }),
-            })),
-        }],
-        ..Default::default()
-    }
+    scene_of(vec![box_obstacle(
+        "post",
+        at([0.6, 0.0, 0.3]),
+        [0.03, 0.03, 0.3],
+    )])
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -11,7 +11,7 @@ use holoplan_kortex::{SimArm, SimArmConfig};
 use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
 use prost::Message;
 use support::{
-    TestServer, answer, health_status, home_oriented_pose,
+    TestServer, answer, box_obstacle, health_status, home_oriented_pose, scene_of,
     web::{web_call, web_frames},
 };
 use tokio_stream::StreamExt;
@@ -237,20 +237,11 @@ async fn a_unary_call_its_client_abandons_is_still_recorded_and_replays() {
         let mut big = plan_request(id, 8);
         big.iterations = 1_500;
         // A box across the straight line, so that RRT* has to run.
-        big.scene = Some(pb::Scene {
-            obstacles: vec![pb::Obstacle {
-                id: "box".into(),
-                pose: Some(home_oriented_pose(0.45, 0.0, 0.35)),
-                shape: Some(pb::obstacle::Shape::Box(pb::Box {
-                    half_extents: Some(pb::Vector3 {
-                        x: 0.05,
-                        y: 0.05,
-                        z: 0.05,
-                    }),
-                })),
-            }],
-            ..Default::default()
-        });
+        big.scene = Some(scene_of(vec![box_obstacle(
+            "box",
+            home_oriented_pose(0.45, 0.0, 0.35),
+            [0.05; 3],
+        )]));
         let _ = tokio::time::timeout(
             Duration::from_millis(50),
             client.clone().plan_candidates(big),

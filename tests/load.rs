@@ -5,7 +5,7 @@ mod support;
 
 use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
 use prost::Message;
-use support::{TestServer, answer, create_session, pose};
+use support::{TestServer, answer, at, box_obstacle, create_session, pose, scene_of};
 use tonic::transport::Channel;
 use tonic_health::pb::health_check_response::ServingStatus;
 
@@ -19,27 +19,11 @@ async fn scripted(mut client: HoloPlanClient<Channel>, seed: u64) -> Vec<Vec<u8>
         session_id: id.clone(),
         start: Some(pose(0.5, -0.2, 0.35)),
         goal: Some(pose(0.5, 0.2, 0.35)),
-        scene: Some(pb::Scene {
-            obstacles: vec![pb::Obstacle {
-                id: "box".into(),
-                pose: Some(pb::Pose {
-                    position_m: Some(pb::Vector3 {
-                        x: 0.5,
-                        y: 0.0,
-                        z: 0.35,
-                    }),
-                    ..Default::default()
-                }),
-                shape: Some(pb::obstacle::Shape::Box(pb::Box {
-                    half_extents: Some(pb::Vector3 {
-                        x: 0.03,
-                        y: 0.03,
-                        z: 0.08,
-                    }),
-                })),
-            }],
-            ..Default::default()
-        }),
+        scene: Some(scene_of(vec![box_obstacle(
+            "box",
+            at([0.5, 0.0, 0.35]),
+            [0.03, 0.03, 0.08],
+        )])),
         candidates: 2,
         iterations: 800,
         ..Default::default()

@@ -3,34 +3,21 @@
 mod support;
 
 use holoplan_proto::pb;
-use support::{TestServer, TestSession, answer, pose, refusal};
+use support::{
+    TestServer, TestSession, answer, at, box_obstacle, pose, refusal, scene_of, vector3,
+};
 use tokio_stream::StreamExt;
 use tonic::Code;
 
+/// A 6 x 6 x 16 cm box `id` (a camera, a crate) standing at (x, y, z) m, axis-aligned.
 fn crate_box(id: &str, x: f64, y: f64, z: f64) -> pb::Obstacle {
-    pb::Obstacle {
-        id: id.into(),
-        pose: Some(pb::Pose {
-            position_m: Some(pb::Vector3 { x, y, z }),
-            ..Default::default()
-        }),
-        shape: Some(pb::obstacle::Shape::Box(pb::Box {
-            half_extents: Some(pb::Vector3 {
-                x: 0.03,
-                y: 0.03,
-                z: 0.08,
-            }),
-        })),
-    }
+    box_obstacle(id, at([x, y, z]), [0.03, 0.03, 0.08])
 }
 
 /// A plan in `session` around a camera box standing between the start and the goal.
 fn plan_request(session: &TestSession) -> pb::PlanCandidatesRequest {
     pb::PlanCandidatesRequest {
-        scene: Some(pb::Scene {
-            obstacles: vec![crate_box("camera", 0.5, 0.0, 0.35)],
-            ..Default::default()
-        }),
+        scene: Some(scene_of(vec![crate_box("camera", 0.5, 0.0, 0.35)])),
         iterations: 1500,
         ..session.plan(pose(0.5, -0.2, 0.35), pose(0.5, 0.2, 0.35))
     }
@@ -331,18 +318,9 @@ async fn scene_errors_name_the_field_and_limits_hold() {
     let session = TestSession::seeded(&mut client, 1).await;
     let mut bad = crate_box("b", 0.5, 0.0, 0.3);
     bad.shape = Some(pb::obstacle::Shape::Box(pb::Box {
-        half_extents: Some(pb::Vector3 {
-            x: 0.0,
-            y: 0.1,
-            z: 0.1,
-        }),
+        half_extents: vector3([0.0, 0.1, 0.1]),
     }));
-    let scene = |obstacles: Vec<pb::Obstacle>| {
-        session.scene(pb::Scene {
-            obstacles,
-            ..Default::default()
-        })
-    };
+    let scene = |obstacles: Vec<pb::Obstacle>| session.scene(scene_of(obstacles));
     let status =
         refusal(client.update_scene(scene(vec![crate_box("a", 0.5, 0.0, 0.3), bad]))).await;
     assert_eq!(status.code(), Code::InvalidArgument);

@@ -11,7 +11,7 @@
 use holoplan_proto::pb;
 use prost::Message;
 
-use super::home_oriented_pose;
+use super::{box_obstacle, home_oriented_pose, scene_of};
 
 #[derive(Debug, Clone, Copy)]
 pub enum Rpc {
@@ -166,20 +166,11 @@ impl Rpc {
 }
 
 pub fn scene() -> pb::Scene {
-    pb::Scene {
-        obstacles: vec![pb::Obstacle {
-            id: "box".into(),
-            pose: Some(home_oriented_pose(0.5, 0.0, 0.35)),
-            shape: Some(pb::obstacle::Shape::Box(pb::Box {
-                half_extents: Some(pb::Vector3 {
-                    x: 0.03,
-                    y: 0.03,
-                    z: 0.08,
-                }),
-            })),
-        }],
-        ..Default::default()
-    }
+    scene_of(vec![box_obstacle(
+        "box",
+        home_oriented_pose(0.5, 0.0, 0.35),
+        [0.03, 0.03, 0.08],
+    )])
 }
 
 /// `bytes` with byte edits applied (mostly overwrites, which keep protobuf's lengths intact so

@@ -14,6 +14,11 @@ pub mod process;
 pub mod proxy;
 pub mod raw;
 pub mod web;
+pub mod wire;
+
+// Each test binary uses some of these; the others are not dead, only unused there.
+#[allow(unused_imports)]
+pub use wire::{at, box_obstacle, create_session, home_oriented_pose, scene_of, vector3};
 
 use std::net::SocketAddr;
 
@@ -181,21 +186,6 @@ pub fn py_tools() -> std::path::PathBuf {
     venv
 }
 
-/// A BASE-frame pose with the Gen3 home tool orientation (w, x, y, z) = (0.5, 0.5, 0.5, 0.5).
-pub fn home_oriented_pose(x: f64, y: f64, z: f64) -> holoplan_proto::pb::Pose {
-    use holoplan_proto::pb;
-    pb::Pose {
-        position_m: Some(pb::Vector3 { x, y, z }),
-        orientation: Some(pb::Quaternion {
-            w: 0.5,
-            x: 0.5,
-            y: 0.5,
-            z: 0.5,
-        }),
-        frame: pb::Frame::Base as i32,
-    }
-}
-
 /// [`home_oriented_pose`]: the pose most tests plan between.
 pub fn pose(x: f64, y: f64, z: f64) -> pb::Pose {
     home_oriented_pose(x, y, z)
@@ -221,11 +211,6 @@ pub async fn refusal<T: std::fmt::Debug>(
         Ok(response) => panic!("the call was answered: {:?}", response.get_ref()),
         Err(status) => status,
     }
-}
-
-/// A wire vector of `[x, y, z]` (metres where a position).
-pub fn vector3([x, y, z]: [f64; 3]) -> Option<pb::Vector3> {
-    Some(pb::Vector3 { x, y, z })
 }
 
 /// A calibration point pair of a hologram at `world_m` (the session's headset coordinates)
@@ -267,11 +252,9 @@ impl TestSession {
 
     /// Opens a session with `seed`.
     pub async fn seeded(client: &mut Client, seed: u64) -> Self {
-        let request = pb::CreateSessionRequest {
-            seed: Some(seed),
-            ..Default::default()
-        };
-        Self::open(client, request).await
+        Self {
+            id: create_session(client, seed).await,
+        }
     }
 
     /// GetSession.
@@ -467,11 +450,6 @@ pub async fn health_status(channel: Channel) -> i32 {
     let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
     let request = tonic_health::pb::HealthCheckRequest::default();
     answer(health.check(request)).await.status
-}
-
-/// Creates a session with `seed` and returns its id.
-pub async fn create_session(client: &mut Client, seed: u64) -> String {
-    TestSession::seeded(client, seed).await.id
 }
 
 /// Plans `candidates` candidates in the empty scene from (0.6, -0.2, 0.35) to (0.6, 0.2, 0.35)

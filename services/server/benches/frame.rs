@@ -20,7 +20,10 @@ use serde_json::Value;
 use tonic::transport::Channel;
 
 mod support;
-use support::{open_session, percentile};
+use support::{
+    percentile,
+    wire::{at, box_obstacle, create_session, vector3 as vector},
+};
 
 /// The bench's options (`-- --help` lists them).
 #[derive(Parser, Debug)]
@@ -60,14 +63,6 @@ fn v3(v: &Value) -> [f64; 3] {
     [0, 1, 2].map(|i| v[i].as_f64().unwrap_or(f64::NAN))
 }
 
-fn vector(p: [f64; 3]) -> Option<pb::Vector3> {
-    Some(pb::Vector3 {
-        x: p[0],
-        y: p[1],
-        z: p[2],
-    })
-}
-
 fn scenes() -> Vec<BenchScene> {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../planner/data/scenes.json");
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"));
@@ -84,15 +79,12 @@ fn scenes() -> Vec<BenchScene> {
             .into_iter()
             .flatten()
             .enumerate()
-            .map(|(i, b)| pb::Obstacle {
-                id: format!("box{i}"),
-                pose: Some(pb::Pose {
-                    position_m: vector(v3(&b["center"])),
-                    ..Default::default()
-                }),
-                shape: Some(pb::obstacle::Shape::Box(pb::Box {
-                    half_extents: vector(v3(&b["half_extents"]).map(|h| h + margin)),
-                })),
+            .map(|(i, b)| {
+                box_obstacle(
+                    &format!("box{i}"),
+                    at(v3(&b["center"])),
+                    v3(&b["half_extents"]).map(|h| h + margin),
+                )
             })
             .collect();
         out.push(BenchScene {
@@ -119,10 +111,7 @@ fn ms(d: Duration) -> f64 {
 }
 
 fn pose(p: [f64; 3]) -> Option<pb::Pose> {
-    Some(pb::Pose {
-        position_m: vector(p),
-        ..Default::default()
-    })
+    Some(at(p))
 }
 
 async fn run_scene(
@@ -131,7 +120,7 @@ async fn run_scene(
     iterations: u32,
     o: &Options,
 ) {
-    let session_id = open_session(client, 1).await;
+    let session_id = create_session(client, 1).await;
     let mut latencies = Vec::new();
     let (mut ok, mut total) = (0, 0);
     let mut best = Vec::new();

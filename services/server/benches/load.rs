@@ -16,7 +16,10 @@ use holoplan_server::Config;
 use tonic::transport::Channel;
 
 mod support;
-use support::{open_session, percentile};
+use support::{
+    percentile,
+    wire::{box_obstacle, create_session, home_oriented_pose as pose, scene_of},
+};
 
 /// The generator's options (`-- --help` lists them).
 #[derive(Parser, Debug, Clone, Copy)]
@@ -35,38 +38,16 @@ struct Options {
     bench: bool,
 }
 
-fn pose(x: f64, y: f64, z: f64) -> pb::Pose {
-    pb::Pose {
-        position_m: Some(pb::Vector3 { x, y, z }),
-        orientation: Some(pb::Quaternion {
-            w: 0.5,
-            x: 0.5,
-            y: 0.5,
-            z: 0.5,
-        }),
-        frame: pb::Frame::Base as i32,
-    }
-}
-
 fn plan(session_id: &str, o: &Options) -> pb::PlanCandidatesRequest {
     pb::PlanCandidatesRequest {
         session_id: session_id.to_owned(),
         start: Some(pose(0.5, -0.2, 0.35)),
         goal: Some(pose(0.5, 0.2, 0.35)),
-        scene: Some(pb::Scene {
-            obstacles: vec![pb::Obstacle {
-                id: "camera".into(),
-                pose: Some(pose(0.5, 0.0, 0.35)),
-                shape: Some(pb::obstacle::Shape::Box(pb::Box {
-                    half_extents: Some(pb::Vector3 {
-                        x: 0.03,
-                        y: 0.03,
-                        z: 0.08,
-                    }),
-                })),
-            }],
-            ..Default::default()
-        }),
+        scene: Some(scene_of(vec![box_obstacle(
+            "camera",
+            pose(0.5, 0.0, 0.35),
+            [0.03, 0.03, 0.08],
+        )])),
         candidates: o.candidates,
         iterations: o.iterations,
         seed: Some(1),
@@ -78,7 +59,7 @@ fn plan(session_id: &str, o: &Options) -> pb::PlanCandidatesRequest {
 async fn client(url: String, count: usize, o: &Options) -> Vec<Duration> {
     let channel = Channel::from_shared(url).unwrap().connect().await.unwrap();
     let mut client = HoloPlanClient::new(channel);
-    let session_id = open_session(&mut client, 1).await;
+    let session_id = create_session(&mut client, 1).await;
     let mut latencies = Vec::with_capacity(count);
     for _ in 0..count {
         let request = plan(&session_id, o);
