@@ -33,6 +33,25 @@ pub struct ExecuteEnd {
 }
 
 /// Reads an Execute's progress stream to its end, within `bound`.
+/// The recording that `file` holds.
+pub fn read_recording(file: &std::path::Path) -> Result<holoplan_recorder::Recording, String> {
+    let bytes = std::fs::read(file).map_err(|e| format!("{}: {e}", file.display()))?;
+    holoplan_recorder::read_session(&bytes).map_err(|e| format!("{}: {e}", file.display()))
+}
+
+/// Closes `session`, then reads its recording from `file`.
+pub async fn close_and_read(
+    client: &mut Client,
+    session: &TestSession,
+    file: &std::path::Path,
+) -> Result<holoplan_recorder::Recording, String> {
+    client
+        .close_session(session.close())
+        .await
+        .map_err(|e| format!("CloseSession: {e:?}"))?;
+    read_recording(file)
+}
+
 pub async fn drain_execute(
     mut stream: tonic::Streaming<pb::ExecuteProgress>,
     bound: Duration,
@@ -266,20 +285,15 @@ pub async fn disk_full(disk: SmallDisk) -> Result<DiskFullFigures, String> {
     ensure(info.state() == pb::RecordingState::RecordingOk, || {
         format!("a new session's recording after the disk was freed: {info:?}")
     })?;
-    client
-        .close_session(fresh.close())
+    let recording = close_and_read(&mut client, &fresh, &server.recording_of(&fresh.id))
         .await
-        .map_err(|e| format!("CloseSession: {e:?}"))?;
-    let bytes = std::fs::read(server.recording_of(&fresh.id)).map_err(|e| e.to_string())?;
-    let recording = holoplan_recorder::read_session(&bytes)
         .map_err(|e| format!("the new session's recording: {e}"))?;
     ensure(recording.complete, || {
         "the new session's recording is not finished".to_owned()
     })?;
 
     // The failed session's file holds what was written before the failure.
-    let bytes = std::fs::read(server.recording_of(&moving.id)).map_err(|e| e.to_string())?;
-    let recording = holoplan_recorder::read_session(&bytes)
+    let recording = read_recording(&server.recording_of(&moving.id))
         .map_err(|e| format!("the failed session's recording is unreadable: {e}"))?;
     let rpcs: Vec<&str> = recording.calls.iter().map(|c| c.rpc.as_str()).collect();
     ensure(rpcs.starts_with(&["CreateSession", "SolveIK"]), || {
@@ -589,16 +603,8 @@ pub async fn frozen_client(freeze: Freeze) -> Result<Duration, String> {
         })?;
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
-    control
-        .close_session(session.close())
-        .await
-        .map_err(|e| format!("CloseSession: {e:?}"))?;
-    let file = server
-        .sessions_dir
-        .path()
-        .join(format!("session_{}.mcap", session.id));
-    let bytes = std::fs::read(&file).map_err(|e| e.to_string())?;
-    let recording = holoplan_recorder::read_session(&bytes).map_err(|e| e.to_string())?;
+    let file = server.recording_of(&session.id);
+    let recording = close_and_read(&mut control, &session, &file).await?;
     let status = recording
         .calls
         .iter()
@@ -664,9 +670,8 @@ pub async fn kill9_then_read(calls_for: Duration) -> Result<KillFigures, String>
     ensure(!status.success(), || format!("not killed: {status}"))?;
 
     let file = server.recording();
-    let bytes = std::fs::read(&file).map_err(|e| e.to_string())?;
-    let recording = holoplan_recorder::read_session(&bytes)
-        .map_err(|e| format!("the killed recording is unreadable: {e}"))?;
+    let recording =
+        read_recording(&file).map_err(|e| format!("the killed recording is unreadable: {e}"))?;
     ensure(!recording.complete, || {
         "a summary was written: it was not killed".to_owned()
     })?;
@@ -792,16 +797,8 @@ pub async fn bad_inputs(count: usize, seed: u64) -> Result<BadInputFigures, Stri
     ensure(info.state() == pb::RecordingState::RecordingOk, || {
         format!("the recording after the bad inputs: {info:?}")
     })?;
-    client
-        .close_session(session.close())
-        .await
-        .map_err(|e| format!("CloseSession: {e:?}"))?;
-    let file = server
-        .sessions_dir
-        .path()
-        .join(format!("session_{}.mcap", session.id));
-    let bytes = std::fs::read(&file).map_err(|e| e.to_string())?;
-    let recording = holoplan_recorder::read_session(&bytes).map_err(|e| e.to_string())?;
+    let recording =
+        close_and_read(&mut client, &session, &server.recording_of(&session.id)).await?;
     ensure(recording.complete, || {
         "the recording is not finished".to_owned()
     })?;
