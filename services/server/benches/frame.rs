@@ -1,6 +1,6 @@
 //! Re-planning within a headset frame, as the headset sees it: PlanCandidates round trips over
 //! loopback gRPC (recording on, as the service runs by default) on the benchmark scenes of
-//! `services/planner/data/scenes.json` (boxes inflated by the file's margin, the scene margin
+//! `services/planner/data/scenes.json` (read by the planner's `test_util`: boxes inflated by the file's margin, the scene margin
 //! 0, as the file's validity rule says), one client, one new seed per request.
 //!
 //! Prints, per scene and budget: round-trip p50/p90/p99, candidate success, and the best
@@ -14,9 +14,9 @@
 use std::time::{Duration, Instant};
 
 use clap::{ArgAction, Parser};
+use holoplan_planner::{scene::ObjectShape, test_util};
 use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
 use holoplan_server::Config;
-use serde_json::Value;
 use tonic::transport::Channel;
 
 mod support;
@@ -59,51 +59,46 @@ struct BenchScene {
     reference_m: f64,
 }
 
-fn v3(v: &Value) -> [f64; 3] {
-    [0, 1, 2].map(|i| v[i].as_f64().unwrap_or(f64::NAN))
+fn xyz(p: &nalgebra::Vector3<f64>) -> [f64; 3] {
+    [p.x, p.y, p.z]
 }
 
+/// The planner's benchmark scenes (read by its own `test_util`, boxes inflated by the file's
+/// margin), as a client sends them.
 fn scenes() -> Vec<BenchScene> {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../planner/data/scenes.json");
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"));
-    let doc: Value = serde_json::from_str(&text).expect("scenes json");
-    let margin = doc["margin"].as_f64().unwrap_or(0.0);
-    let bounds = pb::Bounds {
-        low_m: vector(v3(&doc["bounds"]["low"])),
-        high_m: vector(v3(&doc["bounds"]["high"])),
-    };
-    let mut out = Vec::new();
-    for s in doc["scenes"].as_array().into_iter().flatten() {
-        let obstacles = s["boxes"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .enumerate()
-            .map(|(i, b)| {
-                box_obstacle(
-                    &format!("box{i}"),
-                    at(v3(&b["center"])),
-                    v3(&b["half_extents"]).map(|h| h + margin),
-                )
-            })
-            .collect();
-        out.push(BenchScene {
-            name: s["name"].as_str().unwrap_or("?").to_owned(),
-            scene: pb::Scene {
-                obstacles,
-                protection_zones: Vec::new(),
-                bounds: Some(bounds),
-                margin_m: Some(0.0),
-            },
-            start: v3(&s["start"]),
-            goal: v3(&s["goal"]),
-            reference_m: s["reference_optimum"]
-                .as_f64()
-                .or_else(|| s["best_known_cost"].as_f64())
-                .unwrap_or(f64::NAN),
-        });
-    }
-    out
+    test_util::bench_scenes_from(test_util::BENCH_SCENES_JSON)
+        .into_iter()
+        .map(|s| {
+            let obstacles = s
+                .scene
+                .obstacles
+                .iter()
+                .map(|o| {
+                    let ObjectShape::Box { half_extents_m } = o.shape else {
+                        panic!("{}: the bench scenes hold boxes only", o.id)
+                    };
+                    let centre = o.base_from_object.translation.vector;
+                    box_obstacle(&o.id, at(xyz(&centre)), xyz(&half_extents_m))
+                })
+                .collect();
+            let bounds = s.scene.bounds;
+            BenchScene {
+                scene: pb::Scene {
+                    obstacles,
+                    protection_zones: Vec::new(),
+                    bounds: Some(pb::Bounds {
+                        low_m: vector(xyz(&bounds.low_m.coords)),
+                        high_m: vector(xyz(&bounds.high_m.coords)),
+                    }),
+                    margin_m: Some(s.scene.margin_m),
+                },
+                start: xyz(&s.start_m.coords),
+                goal: xyz(&s.goal_m.coords),
+                reference_m: s.reference_m,
+                name: s.name,
+            }
+        })
+        .collect()
 }
 
 fn ms(d: Duration) -> f64 {
