@@ -39,25 +39,7 @@ fn tools_or_skip() -> Option<PathBuf> {
 /// parallel); None, with the reason, when they cannot be.
 fn console_tools() -> Result<PathBuf, String> {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let tools = std::env::var_os("HOLOPLAN_CONSOLE_TOOLS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root.join("target/console-tools"));
-    std::fs::create_dir_all(root.join("target")).unwrap();
-    let lock = std::fs::File::create(root.join("target/console-tools.lock")).unwrap();
-    lock.lock().unwrap();
-    let output = std::process::Command::new("bash")
-        .arg(root.join(".ci/console-tools"))
-        .env("HOLOPLAN_CONSOLE_TOOLS", &tools)
-        .output()
-        .map_err(|e| format!("bash .ci/console-tools: {e}"))?;
-    if !output.status.success() {
-        return Err(format!(
-            ".ci/console-tools failed ({}): {}",
-            output.status,
-            String::from_utf8_lossy(&output.stderr)
-        ));
-    }
-    Ok(tools)
+    support::ci_tools::ready(root, "console-tools", "HOLOPLAN_CONSOLE_TOOLS")
 }
 
 struct Driver {

@@ -5,6 +5,7 @@
 #[path = "../../services/planner/tests/support/cells.rs"]
 pub mod cells;
 pub mod cells_wire;
+pub mod ci_tools;
 pub mod corpus;
 pub mod disk;
 pub mod faults;
@@ -171,19 +172,7 @@ pub async fn assert_replays_ok(bytes: Vec<u8>) {
 /// `.ci/py-tools` under a file lock, so parallel test binaries install it once.
 pub fn py_tools() -> std::path::PathBuf {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let venv = std::env::var_os("HOLOPLAN_PY_TOOLS")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| root.join("target/py-tools"));
-    std::fs::create_dir_all(root.join("target")).unwrap();
-    let lock = std::fs::File::create(root.join("target/py-tools.lock")).unwrap();
-    lock.lock().unwrap();
-    let status = std::process::Command::new("bash")
-        .arg(root.join(".ci/py-tools"))
-        .env("HOLOPLAN_PY_TOOLS", &venv)
-        .status()
-        .expect("bash runs .ci/py-tools");
-    assert!(status.success(), ".ci/py-tools failed: {status}");
-    venv
+    ci_tools::ready(root, "py-tools", "HOLOPLAN_PY_TOOLS").unwrap_or_else(|why| panic!("{why}"))
 }
 
 /// [`home_oriented_pose`]: the pose most tests plan between.

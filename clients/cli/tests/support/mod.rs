@@ -3,6 +3,9 @@
 //! binary run against it.
 #![allow(dead_code, unreachable_pub)]
 
+#[path = "../../../../tests/support/ci_tools.rs"]
+mod ci_tools;
+
 use std::{
     net::SocketAddr,
     path::{Path, PathBuf},
@@ -127,18 +130,6 @@ pub fn repo_root() -> PathBuf {
 /// The venv of Python test tools (grpcio, grpcio-tools), created on first use by
 /// `.ci/py-tools` under a file lock, so parallel test binaries install it once.
 pub fn py_tools() -> PathBuf {
-    let root = repo_root();
-    let venv = std::env::var_os("HOLOPLAN_PY_TOOLS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root.join("target/py-tools"));
-    std::fs::create_dir_all(root.join("target")).unwrap();
-    let lock = std::fs::File::create(root.join("target/py-tools.lock")).unwrap();
-    lock.lock().unwrap();
-    let status = Command::new("bash")
-        .arg(root.join(".ci/py-tools"))
-        .env("HOLOPLAN_PY_TOOLS", &venv)
-        .status()
-        .expect("bash runs .ci/py-tools");
-    assert!(status.success(), ".ci/py-tools failed: {status}");
-    venv
+    ci_tools::ready(&repo_root(), "py-tools", "HOLOPLAN_PY_TOOLS")
+        .unwrap_or_else(|why| panic!("{why}"))
 }
