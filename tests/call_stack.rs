@@ -7,7 +7,7 @@ mod support;
 use std::time::Duration;
 
 use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
-use support::{TestServer, answer, health_status, home_oriented_pose};
+use support::{TestServer, answer, health_status, home_oriented_pose, within};
 use tonic::Code;
 use tonic_health::pb::health_check_response::ServingStatus;
 
@@ -38,7 +38,7 @@ fn get(session_id: &str) -> pb::GetSessionRequest {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn over_the_concurrency_limit_calls_are_shed_and_health_serves() {
-    tokio::time::timeout(BOUND, async {
+    within(BOUND, async {
         let server = TestServer::start_with(|c| {
             c.calls.max_concurrent_calls = 1;
             c.record_sessions = false;
@@ -78,13 +78,12 @@ async fn over_the_concurrency_limit_calls_are_shed_and_health_serves() {
         }
         assert_eq!(health_status(channel).await, ServingStatus::Serving as i32);
     })
-    .await
-    .expect("the shedding test finished within its bound");
+    .await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_call_past_its_deadline_answers_deadline_exceeded() {
-    tokio::time::timeout(BOUND, async {
+    within(BOUND, async {
         let server = TestServer::start().await;
         let channel = server.channel().await;
         let mut client = HoloPlanClient::new(channel.clone());
@@ -115,13 +114,12 @@ async fn a_call_past_its_deadline_answers_deadline_exceeded() {
         let _ = long.await;
         server.shutdown().await;
     })
-    .await
-    .expect("the deadline test finished within its bound");
+    .await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_request_timeout_reaches_the_planner_which_answers_early() {
-    tokio::time::timeout(BOUND, async {
+    within(BOUND, async {
         let server =
             TestServer::start_with(|c| c.calls.request_timeout = Duration::from_secs(3)).await;
         let mut client = server.client().await;
@@ -156,6 +154,5 @@ async fn the_request_timeout_reaches_the_planner_which_answers_early() {
         assert_eq!(info.session.unwrap().session_id, id);
         server.shutdown().await;
     })
-    .await
-    .expect("the request-timeout test finished within its bound");
+    .await;
 }

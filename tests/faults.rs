@@ -13,6 +13,7 @@ use prost::Message;
 use support::{
     TestServer, answer, box_obstacle, health_status, home_oriented_pose, scene_of,
     web::{web_call, web_frames},
+    within,
 };
 use tokio_stream::StreamExt;
 use tonic_health::pb::health_check_response::ServingStatus;
@@ -39,7 +40,7 @@ fn poses_from_home() -> Vec<pb::TimedPose> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn clients_vanishing_mid_stream_leave_the_server_serving_and_recording() {
-    tokio::time::timeout(BOUND, async {
+    within(BOUND, async {
         // A slow arm (a twentieth of real time), so Execute is mid-way when its client goes;
         // the watchdog then stops it.
         let arm = SimArm::new(SimArmConfig {
@@ -153,13 +154,12 @@ async fn clients_vanishing_mid_stream_leave_the_server_serving_and_recording() {
         assert!(found, "no recording of the vanished clients' session");
         server.shutdown().await;
     })
-    .await
-    .expect("the vanishing-clients test finished within its bound");
+    .await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_server_stream_over_grpc_web_framed_by_hand() {
-    tokio::time::timeout(BOUND, async {
+    within(BOUND, async {
         let server = TestServer::start().await;
         let mut client = server.client().await;
         let session = support::TestSession::seeded(&mut client, 31).await;
@@ -218,8 +218,7 @@ async fn a_server_stream_over_grpc_web_framed_by_hand() {
         );
         server.shutdown().await;
     })
-    .await
-    .expect("the gRPC-Web streaming test finished within its bound");
+    .await;
 }
 
 /// A unary call whose client gives up is not cut off half-way: the handler runs to its end, so
@@ -227,7 +226,7 @@ async fn a_server_stream_over_grpc_web_framed_by_hand() {
 /// contiguous, and the recording replays bit for bit.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_unary_call_its_client_abandons_is_still_recorded_and_replays() {
-    tokio::time::timeout(BOUND, async {
+    within(BOUND, async {
         let server = TestServer::start().await;
         let mut client = server.client().await;
         let session = support::TestSession::seeded(&mut client, 21).await;
@@ -279,6 +278,5 @@ async fn a_unary_call_its_client_abandons_is_still_recorded_and_replays() {
         server.assert_session_replays(&session.id).await;
         server.shutdown().await;
     })
-    .await
-    .unwrap();
+    .await;
 }

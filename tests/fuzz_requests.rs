@@ -18,7 +18,7 @@ use prost::Message;
 use support::{
     answer,
     corpus::{RPCS, Rpc, mutate},
-    home_oriented_pose, raw,
+    home_oriented_pose, raw, within,
 };
 use tonic::{Code, Request, Status};
 use tonic_types::StatusExt;
@@ -304,7 +304,7 @@ fn refused_naming(status: &Status, field: &str) {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn malformed_bytes_over_a_real_channel_are_invalid_arguments_and_health_serves() {
     use tonic_health::pb::health_check_response::ServingStatus;
-    tokio::time::timeout(std::time::Duration::from_secs(60), async {
+    within(std::time::Duration::from_secs(60), async {
         // Small enough to pass cheaply, large enough for a one-candidate plan's answer.
         const MAX_MESSAGE_BYTES: usize = 64 * 1024;
         let server =
@@ -363,6 +363,5 @@ async fn malformed_bytes_over_a_real_channel_are_invalid_arguments_and_health_se
         assert_eq!(plan.candidates.len(), 1);
         server.shutdown().await;
     })
-    .await
-    .expect("the malformed-bytes test finished within its bound");
+    .await;
 }

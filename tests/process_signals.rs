@@ -15,6 +15,7 @@ use holoplan_proto::pb;
 use support::{
     TestSession, answer,
     process::{ServeProcess, inspect},
+    within,
 };
 use tokio_stream::StreamExt;
 use tonic::Code;
@@ -24,7 +25,7 @@ const BOUND: Duration = Duration::from_secs(120);
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_while_the_arm_moves_stops_it_and_finishes_the_recording() {
-    tokio::time::timeout(BOUND, async {
+    within(BOUND, async {
         let mut server = ServeProcess::start();
         let mut client = server.client().await;
         let session = TestSession::seeded(&mut client, 51).await;
@@ -57,13 +58,12 @@ async fn sigterm_while_the_arm_moves_stops_it_and_finishes_the_recording() {
         assert_eq!(recorded.code, Code::Aborted as i32, "{recorded:?}");
         assert!(inspect(&file).contains("Execute"));
     })
-    .await
-    .expect("the SIGTERM test finished within its bound");
+    .await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn after_sigkill_the_recording_is_readable_and_loses_at_most_the_last_second() {
-    tokio::time::timeout(BOUND, async {
+    within(BOUND, async {
         let mut server = ServeProcess::start();
         let mut client = server.client().await;
         let session = TestSession::seeded(&mut client, 52).await;
@@ -127,8 +127,7 @@ print(n)
             "{messages} messages for {rpcs:?}"
         );
     })
-    .await
-    .expect("the SIGKILL test finished within its bound");
+    .await;
 }
 
 /// The kill comes while a client keeps calling: nothing answered more than a second before it

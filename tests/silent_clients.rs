@@ -23,7 +23,7 @@ use std::{
 
 use holoplan_proto::pb;
 use prost::Message;
-use support::{Client, TestServer, TestSession, answer, faults::Freeze, web};
+use support::{Client, TestServer, TestSession, answer, faults::Freeze, web, within};
 use tokio::time::Instant;
 use tokio_stream::StreamExt;
 use tonic::Code;
@@ -142,7 +142,7 @@ fn percent_decode(text: &str) -> String {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_grpc_web_execute_needs_heartbeats() {
-    tokio::time::timeout(BOUND, async {
+    within(BOUND, async {
         let server = TestServer::start_with(|c| c.heartbeat_timeout = Duration::from_secs(1)).await;
         let mut control = server.client().await;
         let session = TestSession::seeded(&mut control, 42).await;
@@ -205,13 +205,12 @@ async fn a_grpc_web_execute_needs_heartbeats() {
         replays_ok(server.sessions_dir.path()).await;
         server.shutdown().await;
     })
-    .await
-    .expect("the gRPC-Web heartbeat test finished within its bound");
+    .await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_stop_without_a_session_is_recorded_in_the_executing_one() {
-    tokio::time::timeout(BOUND, async {
+    within(BOUND, async {
         let server = TestServer::start().await;
         let mut control = server.client().await;
         let session = TestSession::seeded(&mut control, 43).await;
@@ -242,6 +241,5 @@ async fn a_stop_without_a_session_is_recorded_in_the_executing_one() {
         assert!(response.was_moving);
         server.shutdown().await;
     })
-    .await
-    .expect("the stop-recording test finished within its bound");
+    .await;
 }

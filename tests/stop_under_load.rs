@@ -10,7 +10,7 @@ use std::{sync::Arc, time::Duration};
 
 use holoplan_kortex::{RobotDriver, SimArm, SimArmConfig};
 use holoplan_proto::pb;
-use support::{TestServer, TestSession, answer, load::CpuLoad};
+use support::{TestServer, TestSession, answer, load::CpuLoad, within};
 use tokio::time::Instant;
 use tokio_stream::StreamExt;
 
@@ -19,7 +19,7 @@ const BOUND: Duration = Duration::from_secs(180);
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn stop_and_emergency_stop_get_through_128_cpu_heavy_calls() {
-    tokio::time::timeout(BOUND, async {
+    within(BOUND, async {
         let arm = SimArm::new(SimArmConfig::default()).unwrap();
         let server = TestServer::start_with_robot(
             |c| c.limits.max_sessions = 256,
@@ -97,6 +97,5 @@ async fn stop_and_emergency_stop_get_through_128_cpu_heavy_calls() {
             .unwrap();
         server.shutdown().await;
     })
-    .await
-    .expect("the stop-under-load test finished within its bound");
+    .await;
 }

@@ -7,7 +7,7 @@ mod support;
 use std::time::Duration;
 
 use holoplan_proto::pb;
-use support::{TestServer, TestSession, answer, refusal};
+use support::{TestServer, TestSession, answer, refusal, within};
 use tokio_stream::StreamExt;
 use tonic::Code;
 
@@ -24,7 +24,7 @@ fn watch_robot(session_id: &str) -> pb::WatchRobotRequest {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn eight_streams_per_connection_and_session_then_resource_exhausted() {
-    tokio::time::timeout(BOUND, async {
+    within(BOUND, async {
         let server = TestServer::start().await;
         // One connection: its ninth WatchRobot (no session) is refused.
         let mut client = server.client().await;
@@ -116,6 +116,5 @@ async fn eight_streams_per_connection_and_session_then_resource_exhausted() {
         );
         server.shutdown().await;
     })
-    .await
-    .expect("the stream-caps test finished within its bound");
+    .await;
 }

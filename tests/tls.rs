@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use holoplan_proto::pb::holo_plan_client::HoloPlanClient;
 use holoplan_server::config::TlsIdentity;
-use support::{TestServer, TestSession, answer};
+use support::{TestServer, TestSession, answer, within};
 use tonic::transport::{Certificate, Channel, ClientTlsConfig};
 use tonic_health::pb::{
     HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
@@ -19,7 +19,7 @@ const BOUND: Duration = Duration::from_secs(60);
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn tls_serves_a_trusting_client_and_refuses_plaintext() {
-    tokio::time::timeout(BOUND, async {
+    within(BOUND, async {
         let made = rcgen::generate_simple_self_signed(vec!["localhost".to_owned()]).unwrap();
         let cert_pem = made.cert.pem();
         let identity = TlsIdentity {
@@ -83,6 +83,5 @@ async fn tls_serves_a_trusting_client_and_refuses_plaintext() {
         assert!(again.is_ok(), "{again:?}");
         server.shutdown().await;
     })
-    .await
-    .expect("the TLS test finished within its bound");
+    .await;
 }

@@ -180,6 +180,17 @@ pub fn pose(x: f64, y: f64, z: f64) -> pb::Pose {
     home_oriented_pose(x, y, z)
 }
 
+/// Runs `test` to its end, failing it when that takes longer than `bound` (a test that hangs
+/// is a failure, not a CI timeout).
+pub async fn within<T>(
+    bound: std::time::Duration,
+    test: impl std::future::Future<Output = T>,
+) -> T {
+    tokio::time::timeout(bound, test)
+        .await
+        .unwrap_or_else(|_| panic!("the test did not finish within {bound:?}"))
+}
+
 /// The answer of a call that must succeed: `answer(client.get_session(request)).await`. A
 /// refusal panics, showing its status.
 pub async fn answer<T>(
