@@ -248,11 +248,7 @@ async fn run(o: &Options) -> bool {
 
 fn main() -> std::process::ExitCode {
     let o = Options::parse();
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let runtime = support::runtime(2);
     if runtime.block_on(run(&o)) {
         std::process::ExitCode::SUCCESS
     } else {

@@ -70,10 +70,6 @@ async fn run(o: &Options) {
 
 fn main() {
     let o = Options::parse();
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let runtime = support::runtime(2);
     runtime.block_on(run(&o));
 }

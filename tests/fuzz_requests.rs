@@ -27,11 +27,7 @@ use tonic_types::StatusExt;
 fn harness() -> &'static (tokio::runtime::Runtime, HoloPlanService) {
     static HARNESS: OnceLock<(tokio::runtime::Runtime, HoloPlanService)> = OnceLock::new();
     HARNESS.get_or_init(|| {
-        let runtime = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(1)
-            .enable_all()
-            .build()
-            .unwrap();
+        let runtime = support::runtime(1);
         let service = runtime.block_on(async {
             let mut config = Config::new(
                 "127.0.0.1:0".parse().unwrap(),

@@ -180,6 +180,16 @@ pub fn pose(x: f64, y: f64, z: f64) -> pb::Pose {
     home_oriented_pose(x, y, z)
 }
 
+/// A multi-threaded tokio runtime of `workers` threads with IO and time, for the harnesses that
+/// drive the server from a plain `main` or a proptest.
+pub fn runtime(workers: usize) -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(workers)
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
 /// Runs `test` to its end, failing it when that takes longer than `bound` (a test that hangs
 /// is a failure, not a CI timeout).
 pub async fn within<T>(
