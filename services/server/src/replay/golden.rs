@@ -128,11 +128,7 @@ impl Player {
         r: Result<tonic::Response<T>, Status>,
     ) -> Result<T, GoldenError> {
         r.map(tonic::Response::into_inner)
-            .map_err(|s| GoldenError::Step {
-                script: self.script,
-                step,
-                reason: format!("{:?}: {}", s.code(), s.message()),
-            })
+            .map_err(|s| self.status_error(step, &s))
     }
 
     fn refused<T>(
@@ -143,7 +139,7 @@ impl Player {
     ) -> Result<(), GoldenError> {
         match r {
             Err(s) if s.code() == code => Ok(()),
-            Err(s) => Err(self.step_error(step, format!("{:?}: {}", s.code(), s.message()))),
+            Err(s) => Err(self.status_error(step, &s)),
             Ok(_) => Err(self.step_error(step, format!("answered OK, expected {code:?}"))),
         }
     }
@@ -154,6 +150,11 @@ impl Player {
             step,
             reason,
         }
+    }
+
+    /// The step's error for an answer `status` the script does not expect.
+    fn status_error(&self, step: &'static str, status: &Status) -> GoldenError {
+        self.step_error(step, format!("{:?}: {}", status.code(), status.message()))
     }
 
     async fn create(&self) -> Result<String, GoldenError> {
@@ -175,21 +176,18 @@ impl Player {
     }
 
     async fn get_and_close(&self, id: &str) -> Result<(), GoldenError> {
+        let session_id = id.to_owned();
+        let get = pb::GetSessionRequest {
+            session_id: session_id.clone(),
+        };
         self.ok(
             "GetSession",
-            self.service
-                .get_session(Request::new(pb::GetSessionRequest {
-                    session_id: id.to_owned(),
-                }))
-                .await,
+            self.service.get_session(Request::new(get)).await,
         )?;
+        let close = pb::CloseSessionRequest { session_id };
         self.ok(
             "CloseSession",
-            self.service
-                .close_session(Request::new(pb::CloseSessionRequest {
-                    session_id: id.to_owned(),
-                }))
-                .await,
+            self.service.close_session(Request::new(close)).await,
         )?;
         Ok(())
     }
@@ -212,24 +210,40 @@ impl Player {
     async fn calibrate(&self, id: &str) -> Result<(), GoldenError> {
         let tool = self.tool_pose("Calibrate").await?;
         let tool_m = tool.position_m.map_or([0.0; 3], |v| [v.x, v.y, v.z]);
-        let mut pairs: Vec<_> = CALIBRATION_WORLD_M
-            .iter()
-            .map(|&w| point_pair(w, base_from_world(w)))
-            .collect();
+        let mut pairs = calibration_pairs();
         // The operator touches the tool: the recorded request holds where it was.
         let mut touched = point_pair(world_from_base(tool_m), [0.0; 3]);
         touched.base_m = None;
         touched.use_measured_tool_position = true;
         pairs.push(touched);
+        self.ok("Calibrate", self.calibrate_with(id, pairs).await)?;
+        Ok(())
+    }
+
+    /// Calibrate of session `id` from `point_pairs`, as the service answers it.
+    async fn calibrate_with(
+        &self,
+        id: &str,
+        point_pairs: Vec<pb::CalibrationPointPair>,
+    ) -> Result<tonic::Response<pb::CalibrateResponse>, Status> {
+        self.service
+            .calibrate(Request::new(pb::CalibrateRequest {
+                session_id: id.to_owned(),
+                point_pairs,
+                ..Default::default()
+            }))
+            .await
+    }
+
+    /// UpdateScene of session `id` to `scene`.
+    async fn update_scene(&self, id: &str, scene: pb::Scene) -> Result<(), GoldenError> {
+        let request = pb::UpdateSceneRequest {
+            session_id: id.to_owned(),
+            scene: Some(scene),
+        };
         self.ok(
-            "Calibrate",
-            self.service
-                .calibrate(Request::new(pb::CalibrateRequest {
-                    session_id: id.to_owned(),
-                    point_pairs: pairs,
-                    ..Default::default()
-                }))
-                .await,
+            "UpdateScene",
+            self.service.update_scene(Request::new(request)).await,
         )?;
         Ok(())
     }
@@ -261,17 +275,18 @@ impl Player {
         )
     }
 
-    async fn select(&self, id: &str, candidate_id: &str) -> Result<(), GoldenError> {
-        self.ok(
-            "SelectPath",
-            self.service
-                .select_path(Request::new(pb::SelectPathRequest {
-                    session_id: id.to_owned(),
-                    candidate_id: candidate_id.to_owned(),
-                }))
-                .await,
-        )?;
-        Ok(())
+    /// SelectPath of `candidate_id` in session `id`, as the service answers it.
+    async fn select_path(
+        &self,
+        id: &str,
+        candidate_id: &str,
+    ) -> Result<tonic::Response<pb::SelectPathResponse>, Status> {
+        self.service
+            .select_path(Request::new(pb::SelectPathRequest {
+                session_id: id.to_owned(),
+                candidate_id: candidate_id.to_owned(),
+            }))
+            .await
     }
 
     /// SolveIK of the selected candidate from the robot's measured joints, retimed within the
@@ -306,17 +321,20 @@ impl Player {
             .map(tonic::Response::into_inner)
     }
 
+    /// Starts Execute of `trajectory_id`, confirmed, where the script expects it to start.
+    async fn start_execute(
+        &self,
+        id: &str,
+        trajectory_id: &str,
+    ) -> Result<crate::service::ResponseStream<pb::ExecuteProgress>, GoldenError> {
+        self.execute(id, trajectory_id)
+            .await
+            .map_err(|s| self.step_error("Execute", s.message().to_owned()))
+    }
+
     async fn full(&self, id: &str) -> Result<(), GoldenError> {
         self.calibrate(id).await?;
-        self.ok(
-            "UpdateScene",
-            self.service
-                .update_scene(Request::new(pb::UpdateSceneRequest {
-                    session_id: id.to_owned(),
-                    scene: Some(full_scene()),
-                }))
-                .await,
-        )?;
+        self.update_scene(id, full_scene()).await?;
         let plan = self.plan(id, FULL_GOAL_M, 4).await?;
         let holograms = holograms_of(&plan);
         let Some(dragged) = holograms.get(1).map(|(c, _)| c.clone()) else {
@@ -368,10 +386,7 @@ impl Player {
                 format!("not a valid trajectory: {:?}", solved.validation_errors),
             ));
         }
-        let mut progress = self
-            .execute(id, &solved.trajectory_id)
-            .await
-            .map_err(|s| self.step_error("Execute", s.message().to_owned()))?;
+        let mut progress = self.start_execute(id, &solved.trajectory_id).await?;
         let mut last = None;
         while let Some(item) = progress.next().await {
             let item = item.map_err(|s| self.step_error("Execute", s.message().to_owned()))?;
@@ -385,21 +400,14 @@ impl Player {
 
     async fn unreachable_goal(&self, id: &str) -> Result<(), GoldenError> {
         // Bounds larger than the default 1 m, so the far goal is in bounds.
-        self.ok(
-            "UpdateScene",
-            self.service
-                .update_scene(Request::new(pb::UpdateSceneRequest {
-                    session_id: id.to_owned(),
-                    scene: Some(pb::Scene {
-                        bounds: Some(pb::Bounds {
-                            low_m: Some(vector([-1.6, -1.6, 0.0])),
-                            high_m: Some(vector([1.6, 1.6, 1.2])),
-                        }),
-                        ..Default::default()
-                    }),
-                }))
-                .await,
-        )?;
+        let wide = pb::Scene {
+            bounds: Some(pb::Bounds {
+                low_m: Some(vector([-1.6, -1.6, 0.0])),
+                high_m: Some(vector([1.6, 1.6, 1.2])),
+            }),
+            ..Default::default()
+        };
+        self.update_scene(id, wide).await?;
         let plan = self.plan(id, UNREACHABLE_GOAL_M, 2).await?;
         // OK means executable: a goal no configuration reaches is a status of every
         // candidate, and no candidate can be selected.
@@ -411,16 +419,11 @@ impl Player {
                 format!("expected every candidate GOAL_UNREACHABLE, got {statuses:?}"),
             ));
         }
-        let first = plan.candidates[0].candidate_id.clone();
+        let first = &plan.candidates[0].candidate_id;
         self.refused(
             "SelectPath",
             Code::FailedPrecondition,
-            self.service
-                .select_path(Request::new(pb::SelectPathRequest {
-                    session_id: id.to_owned(),
-                    candidate_id: first,
-                }))
-                .await,
+            self.select_path(id, first).await,
         )?;
         self.refused(
             "Execute",
@@ -434,15 +437,15 @@ impl Player {
         let Some(first) = plan.candidates.first() else {
             return Err(self.step_error("PlanCandidates", "no candidate".into()));
         };
-        self.select(id, &first.candidate_id.clone()).await?;
+        self.ok(
+            "SelectPath",
+            self.select_path(id, &first.candidate_id).await,
+        )?;
         let solved = self.solve(id).await?;
         if !solved.valid {
             return Err(self.step_error("SolveIK", format!("{:?}", solved.validation_errors)));
         }
-        let mut progress = self
-            .execute(id, &solved.trajectory_id)
-            .await
-            .map_err(|s| self.step_error("Execute", s.message().to_owned()))?;
+        let mut progress = self.start_execute(id, &solved.trajectory_id).await?;
         for _ in 0..4 {
             if progress.next().await.is_none() {
                 return Err(self.step_error("Execute", "ended before the Stop".into()));
@@ -499,37 +502,18 @@ impl Player {
             Script::UnreachableGoal => self.unreachable_goal(&id).await?,
             Script::StoppedExecution => self.stopped_execution(&id).await?,
             Script::InvalidRequest => {
-                let mut pairs: Vec<_> = CALIBRATION_WORLD_M
-                    .iter()
-                    .map(|&w| point_pair(w, base_from_world(w)))
-                    .collect();
+                let mut pairs = calibration_pairs();
                 if let Some(pair) = pairs.get_mut(1) {
                     pair.weight = Some(-1.0);
                 }
-                let request = pb::CalibrateRequest {
-                    session_id: id.clone(),
-                    point_pairs: pairs.clone(),
-                    ..Default::default()
-                };
-                self.refused(
-                    "Calibrate",
-                    Code::InvalidArgument,
-                    self.service.calibrate(Request::new(request)).await,
-                )?;
+                let refused = self.calibrate_with(&id, pairs.clone()).await;
+                self.refused("Calibrate", Code::InvalidArgument, refused)?;
                 pairs.truncate(2);
                 if let Some(pair) = pairs.get_mut(1) {
                     pair.weight = None;
                 }
-                let request = pb::CalibrateRequest {
-                    session_id: id.clone(),
-                    point_pairs: pairs,
-                    ..Default::default()
-                };
-                self.refused(
-                    "Calibrate",
-                    Code::InvalidArgument,
-                    self.service.calibrate(Request::new(request)).await,
-                )?;
+                let refused = self.calibrate_with(&id, pairs).await;
+                self.refused("Calibrate", Code::InvalidArgument, refused)?;
             }
         }
         self.get_and_close(&id).await
@@ -548,15 +532,10 @@ const STOPPED_GOAL_M: [f64; 3] = [0.6, -0.35, 0.35];
 /// The full session's scene: a camera-sized box (0.10 x 0.10 x 0.15 m) across the straight way
 /// to the goal, and bounds that keep the tool in front of the robot.
 fn full_scene() -> pb::Scene {
-    let base = |p: [f64; 3]| pb::Pose {
-        position_m: Some(vector(p)),
-        orientation: None,
-        frame: pb::Frame::Base as i32,
-    };
     pb::Scene {
         obstacles: vec![pb::Obstacle {
             id: "camera".into(),
-            pose: Some(base([0.62, 0.25, 0.3])),
+            pose: Some(base_pose([0.62, 0.25, 0.3])),
             shape: Some(pb::obstacle::Shape::Box(pb::Box {
                 half_extents: Some(vector([0.05, 0.05, 0.075])),
             })),
@@ -601,6 +580,14 @@ const CALIBRATION_WORLD_M: [[f64; 3]; 5] = [
 /// The scripts' true calibration: world rotated 90° about z, then shifted (m).
 fn base_from_world([x, y, z]: [f64; 3]) -> [f64; 3] {
     [-y + 0.5, x + 0.1, z + 0.05]
+}
+
+/// The calibration scripts' pairs: each hologram point with where it truly is in BASE.
+fn calibration_pairs() -> Vec<pb::CalibrationPointPair> {
+    CALIBRATION_WORLD_M
+        .iter()
+        .map(|&w| point_pair(w, base_from_world(w)))
+        .collect()
 }
 
 fn world_from_base([x, y, z]: [f64; 3]) -> [f64; 3] {
