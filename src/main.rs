@@ -2,7 +2,7 @@
 
 use std::{path::PathBuf, process::ExitCode};
 
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 use holoplan_server::{Config, RawConfig};
 
 /// holoplan: plan, select, solve and execute robot arm motions from an AR headset.
@@ -18,56 +18,7 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Serve the holoplan gRPC API (gRPC, gRPC-Web, reflection, health) on one port.
-    Serve {
-        /// Address to listen on.
-        #[arg(long, env = "HOLOPLAN_LISTEN", default_value = "127.0.0.1:50051")]
-        listen: String,
-        /// Where session recordings (.mcap) are written; never the golden recordings/ folder.
-        #[arg(long, env = "HOLOPLAN_SESSIONS_DIR", default_value = "./sessions")]
-        sessions_dir: String,
-        /// The robot: `sim` (embedded simulated arm) or `kortex://[USER:PASSWORD@]HOST[:PORT]`
-        /// (login otherwise from HOLOPLAN_KORTEX_USER / HOLOPLAN_KORTEX_PASSWORD, default
-        /// admin/admin; prefer the variables: flags show in `ps`).
-        #[arg(long, env = "HOLOPLAN_ROBOT", default_value = "sim")]
-        robot: String,
-        /// A file whose first line is the operator token (or set HOLOPLAN_TOKEN).
-        #[arg(long, env = "HOLOPLAN_TOKEN_FILE")]
-        token_file: Option<String>,
-        /// Serve on a non-loopback address without an operator token or TLS.
-        #[arg(long)]
-        insecure: bool,
-        /// Serve TLS (rustls) with this PEM certificate chain (needs --tls-key).
-        #[arg(long, env = "HOLOPLAN_TLS_CERT")]
-        tls_cert: Option<String>,
-        /// The PEM private key of --tls-cert.
-        #[arg(long, env = "HOLOPLAN_TLS_KEY")]
-        tls_key: Option<String>,
-        /// With an operator token: an origin gRPC-Web CORS allows (repeatable; none by default).
-        #[arg(long = "allow-origin")]
-        allow_origins: Vec<String>,
-        /// HTTP/2 keepalive ping period, ms (default 1000).
-        #[arg(long)]
-        keepalive_interval_ms: Option<u64>,
-        /// Close a connection whose keepalive ping goes unanswered this long, ms (default 2000).
-        #[arg(long)]
-        keepalive_timeout_ms: Option<u64>,
-        /// Stop the arm when an execution that needs heartbeats (every gRPC-Web one) has had
-        /// none for this long, ms (default 3000).
-        #[arg(long)]
-        heartbeat_timeout_ms: Option<u64>,
-        /// Quota of the sessions directory, bytes (default 10 GiB): past it CreateSession is
-        /// refused RESOURCE_EXHAUSTED.
-        #[arg(long, env = "HOLOPLAN_SESSIONS_MAX_BYTES")]
-        sessions_max_bytes: Option<u64>,
-        /// Past the quota, delete the oldest closed recordings to make room (never by default:
-        /// recordings are data).
-        #[arg(long)]
-        sessions_rotate: bool,
-        /// The embedded simulated arm's pace: trajectory seconds per second (default 1, real
-        /// time; at most 100), for rehearsals and tests that need not wait out real motions.
-        #[arg(long, value_name = "FACTOR")]
-        sim_speed: Option<f64>,
-    },
+    Serve(ServeArgs),
     /// Serve a simulated Kinova arm over the Kortex TCP protocol, to rehearse without a robot
     /// (`holoplan serve --robot kortex://127.0.0.1:10000`).
     KortexSim {
@@ -109,6 +60,83 @@ enum Command {
     },
 }
 
+// The flags of `serve`: the RawConfig fields that come from the command line. A plain comment,
+// not a doc comment, so that the variant's doc stays the subcommand's help.
+#[derive(Debug, Args)]
+struct ServeArgs {
+    /// Address to listen on.
+    #[arg(long, env = "HOLOPLAN_LISTEN", default_value = "127.0.0.1:50051")]
+    listen: String,
+    /// Where session recordings (.mcap) are written; never the golden recordings/ folder.
+    #[arg(long, env = "HOLOPLAN_SESSIONS_DIR", default_value = "./sessions")]
+    sessions_dir: String,
+    /// The robot: `sim` (embedded simulated arm) or `kortex://[USER:PASSWORD@]HOST[:PORT]`
+    /// (login otherwise from HOLOPLAN_KORTEX_USER / HOLOPLAN_KORTEX_PASSWORD, default
+    /// admin/admin; prefer the variables: flags show in `ps`).
+    #[arg(long, env = "HOLOPLAN_ROBOT", default_value = "sim")]
+    robot: String,
+    /// A file whose first line is the operator token (or set HOLOPLAN_TOKEN).
+    #[arg(long, env = "HOLOPLAN_TOKEN_FILE")]
+    token_file: Option<String>,
+    /// Serve on a non-loopback address without an operator token or TLS.
+    #[arg(long)]
+    insecure: bool,
+    /// Serve TLS (rustls) with this PEM certificate chain (needs --tls-key).
+    #[arg(long, env = "HOLOPLAN_TLS_CERT")]
+    tls_cert: Option<String>,
+    /// The PEM private key of --tls-cert.
+    #[arg(long, env = "HOLOPLAN_TLS_KEY")]
+    tls_key: Option<String>,
+    /// With an operator token: an origin gRPC-Web CORS allows (repeatable; none by default).
+    #[arg(long = "allow-origin")]
+    allow_origins: Vec<String>,
+    /// HTTP/2 keepalive ping period, ms (default 1000).
+    #[arg(long)]
+    keepalive_interval_ms: Option<u64>,
+    /// Close a connection whose keepalive ping goes unanswered this long, ms (default 2000).
+    #[arg(long)]
+    keepalive_timeout_ms: Option<u64>,
+    /// Stop the arm when an execution that needs heartbeats (every gRPC-Web one) has had
+    /// none for this long, ms (default 3000).
+    #[arg(long)]
+    heartbeat_timeout_ms: Option<u64>,
+    /// Quota of the sessions directory, bytes (default 10 GiB): past it CreateSession is
+    /// refused RESOURCE_EXHAUSTED.
+    #[arg(long, env = "HOLOPLAN_SESSIONS_MAX_BYTES")]
+    sessions_max_bytes: Option<u64>,
+    /// Past the quota, delete the oldest closed recordings to make room (never by default:
+    /// recordings are data).
+    #[arg(long)]
+    sessions_rotate: bool,
+    /// The embedded simulated arm's pace: trajectory seconds per second (default 1, real
+    /// time; at most 100), for rehearsals and tests that need not wait out real motions.
+    #[arg(long, value_name = "FACTOR")]
+    sim_speed: Option<f64>,
+}
+
+impl ServeArgs {
+    fn into_raw_config(self) -> RawConfig {
+        RawConfig {
+            listen: self.listen,
+            sessions_dir: self.sessions_dir,
+            robot: self.robot,
+            // Read here, not in a flag, so the token never shows in `ps`.
+            token: std::env::var("HOLOPLAN_TOKEN").ok(),
+            token_file: self.token_file,
+            insecure: self.insecure,
+            tls_cert: self.tls_cert,
+            tls_key: self.tls_key,
+            allow_origins: self.allow_origins,
+            keepalive_interval_ms: self.keepalive_interval_ms,
+            keepalive_timeout_ms: self.keepalive_timeout_ms,
+            heartbeat_timeout_ms: self.heartbeat_timeout_ms,
+            sessions_max_bytes: self.sessions_max_bytes,
+            sessions_rotate: self.sessions_rotate,
+            sim_speed: self.sim_speed,
+        }
+    }
+}
+
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -124,39 +152,7 @@ fn main() -> ExitCode {
         .init();
     let cli = Cli::parse();
     match cli.command {
-        Command::Serve {
-            listen,
-            sessions_dir,
-            robot,
-            token_file,
-            insecure,
-            tls_cert,
-            tls_key,
-            allow_origins,
-            keepalive_interval_ms,
-            keepalive_timeout_ms,
-            heartbeat_timeout_ms,
-            sessions_max_bytes,
-            sessions_rotate,
-            sim_speed,
-        } => serve(RawConfig {
-            listen,
-            sessions_dir,
-            robot,
-            // Read here, not in a flag, so the token never shows in `ps`.
-            token: std::env::var("HOLOPLAN_TOKEN").ok(),
-            token_file,
-            insecure,
-            tls_cert,
-            tls_key,
-            allow_origins,
-            keepalive_interval_ms,
-            keepalive_timeout_ms,
-            heartbeat_timeout_ms,
-            sessions_max_bytes,
-            sessions_rotate,
-            sim_speed,
-        }),
+        Command::Serve(args) => serve(args.into_raw_config()),
         Command::KortexSim { listen } => kortex_sim(&listen),
         Command::Replay {
             files,
@@ -240,30 +236,10 @@ fn kortex_sim(listen: &str) -> ExitCode {
         );
         return ExitCode::from(2);
     };
-    let runtime = match tokio::runtime::Runtime::new() {
-        Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("holoplan kortex-sim: cannot start the runtime: {e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    runtime.block_on(async move {
-        let listener = match tokio::net::TcpListener::bind(addr).await {
-            Ok(l) => l,
-            Err(e) => {
-                eprintln!("holoplan kortex-sim: cannot listen on {addr}: {e}");
-                return ExitCode::FAILURE;
-            }
-        };
+    serve_on("kortex-sim", addr, |listener| {
         tracing::info!(%addr, "kortex simulator serving");
         let config = holoplan_kortex::KortexSimConfig::default();
-        match holoplan_kortex::serve_kortex_sim(listener, config, shutdown_signal()).await {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("holoplan kortex-sim: {e}");
-                ExitCode::FAILURE
-            }
-        }
+        holoplan_kortex::serve_kortex_sim(listener, config, shutdown_signal())
     })
 }
 
@@ -275,25 +251,42 @@ fn serve(raw: RawConfig) -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    serve_on("serve", config.listen, move |listener| {
+        holoplan_server::run(listener, config, shutdown_signal())
+    })
+}
+
+/// Runs `serve` on a new runtime with a listener bound to `addr`, until it ends. A runtime that
+/// does not start, an address that cannot be bound and an error of `serve` are said on stderr as
+/// `holoplan <command>: ...` and exit FAILURE.
+fn serve_on<F, E>(
+    command: &str,
+    addr: std::net::SocketAddr,
+    serve: impl FnOnce(tokio::net::TcpListener) -> F,
+) -> ExitCode
+where
+    F: std::future::Future<Output = Result<(), E>>,
+    E: std::fmt::Display,
+{
     let runtime = match tokio::runtime::Runtime::new() {
         Ok(rt) => rt,
         Err(e) => {
-            eprintln!("holoplan serve: cannot start the runtime: {e}");
+            eprintln!("holoplan {command}: cannot start the runtime: {e}");
             return ExitCode::FAILURE;
         }
     };
     runtime.block_on(async move {
-        let listener = match tokio::net::TcpListener::bind(config.listen).await {
+        let listener = match tokio::net::TcpListener::bind(addr).await {
             Ok(l) => l,
             Err(e) => {
-                eprintln!("holoplan serve: cannot listen on {}: {e}", config.listen);
+                eprintln!("holoplan {command}: cannot listen on {addr}: {e}");
                 return ExitCode::FAILURE;
             }
         };
-        match holoplan_server::run(listener, config, shutdown_signal()).await {
+        match serve(listener).await {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
-                eprintln!("holoplan serve: {e}");
+                eprintln!("holoplan {command}: {e}");
                 ExitCode::FAILURE
             }
         }
