@@ -43,6 +43,23 @@ pub(crate) const DEFAULT_MAX_TOOL_SPEED_M_S: f64 = 0.25;
 /// encodes to about 85 bytes, so this keeps the answer under the 4 MiB message limit.
 /// StreamCandidates sends one candidate per message and is not bound by it.
 pub(crate) const MAX_WAYPOINTS_PER_ANSWER: u64 = 40_000;
+/// Refuses `what` while the session executes: UpdateScene and PlanCandidates act in every other
+/// state.
+fn require_not_executing(session: &Session, what: &str) -> Result<(), ServiceError> {
+    session.require_state(
+        what,
+        &[
+            FlowState::Created,
+            FlowState::Planned,
+            FlowState::Selected,
+            FlowState::Solved,
+            FlowState::Done,
+            FlowState::Aborted,
+        ],
+        "wait for the execution to end (or Stop it)",
+    )
+}
+
 /// Longest accepted RRT* step, metres.
 const MAX_STEP_M: f64 = 1.0;
 /// Largest accepted tool clearance, metres (the scene margin's limit too).
@@ -59,18 +76,7 @@ pub(crate) fn update_scene(
     let frames = session.frames();
     let scene = scene_from_wire(&state.config.limits, &frames, &root.field("scene"), wire)?;
     require_token_for_zones(state, &call.metadata, "UpdateScene", session, &scene)?;
-    session.require_state(
-        "UpdateScene",
-        &[
-            FlowState::Created,
-            FlowState::Planned,
-            FlowState::Selected,
-            FlowState::Solved,
-            FlowState::Done,
-            FlowState::Aborted,
-        ],
-        "wait for the execution to end (or Stop it)",
-    )?;
+    require_not_executing(session, "UpdateScene")?;
     set_scene(session, scene);
     Ok(pb::UpdateSceneResponse {
         scene_version: session.scene_version,
@@ -226,18 +232,7 @@ fn prepare_plan(
     let (state, sequence, session) = (&*call.state, call.sequence, &mut *call.session);
     let root = FieldPath::root();
     let limits = &state.config.limits;
-    session.require_state(
-        "PlanCandidates",
-        &[
-            FlowState::Created,
-            FlowState::Planned,
-            FlowState::Selected,
-            FlowState::Solved,
-            FlowState::Done,
-            FlowState::Aborted,
-        ],
-        "wait for the execution to end (or Stop it)",
-    )?;
+    require_not_executing(session, "PlanCandidates")?;
     let frames = session.frames();
     let output = frames.output(&root.field("output_frame"), request.output_frame)?;
     let start_path = root.field("start");
