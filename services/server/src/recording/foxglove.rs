@@ -63,20 +63,11 @@ fn draw(entity: &mut SceneEntity, object: &SceneObject, color: Color) {
         ObjectShape::Cylinder {
             radius_m,
             half_height_m,
-        } => {
-            entity.cylinders.push(foxglove::cylinder(
-                xyz(pose),
-                wxyz(pose),
-                radius_m,
-                2.0 * half_height_m,
-                color,
-            ));
         }
-        ObjectShape::Capsule {
+        | ObjectShape::Capsule {
             radius_m,
             half_height_m,
         } => {
-            // A cylinder with a ball at each end of its core segment.
             entity.cylinders.push(foxglove::cylinder(
                 xyz(pose),
                 wxyz(pose),
@@ -84,11 +75,15 @@ fn draw(entity: &mut SceneEntity, object: &SceneObject, color: Color) {
                 2.0 * half_height_m,
                 color,
             ));
-            for sign in [-1.0, 1.0] {
-                let end = pose * holoplan_planner::math::Point::new(0.0, 0.0, sign * half_height_m);
-                entity
-                    .spheres
-                    .push(foxglove::sphere([end.x, end.y, end.z], radius_m, color));
+            // A capsule is that cylinder with a ball at each end of its core segment.
+            if let ObjectShape::Capsule { .. } = object.shape {
+                for sign in [-1.0, 1.0] {
+                    let end =
+                        pose * holoplan_planner::math::Point::new(0.0, 0.0, sign * half_height_m);
+                    entity
+                        .spheres
+                        .push(foxglove::sphere([end.x, end.y, end.z], radius_m, color));
+                }
             }
         }
     }
