@@ -186,9 +186,7 @@ pub(crate) async fn stop_executions(state: &ServerState, session_id: Option<&str
     if running.is_empty() {
         return false;
     }
-    state
-        .stop_epoch
-        .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    bump_stop_epoch(state);
     if let Err(e) = state.robot.stop().await {
         tracing::error!("stopping the arm of a running execution: {e}");
     }
@@ -209,15 +207,21 @@ pub(crate) async fn stop_executions(state: &ServerState, session_id: Option<&str
     true
 }
 
+/// Counts a stop in [`ServerState::stop_epoch`], so that an execution of several motions sees a
+/// stop that arrives between two of them.
+fn bump_stop_epoch(state: &ServerState) {
+    state
+        .stop_epoch
+        .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+}
+
 /// Stop: stops the robot at once (whoever asks, in any state); [`crate::call::record_acted`]
 /// records the call afterwards.
 pub(crate) async fn stop(
     state: &ServerState,
     _request: &pb::StopRequest,
 ) -> Result<pb::StopResponse, ServiceError> {
-    state
-        .stop_epoch
-        .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    bump_stop_epoch(state);
     let was_moving = state.robot.snapshot().await.arm == ArmState::Executing;
     state.robot.stop().await?;
     Ok(pb::StopResponse { was_moving })
@@ -229,9 +233,7 @@ pub(crate) async fn emergency_stop(
     state: &ServerState,
     _request: &pb::EmergencyStopRequest,
 ) -> Result<pb::EmergencyStopResponse, ServiceError> {
-    state
-        .stop_epoch
-        .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    bump_stop_epoch(state);
     state.robot.emergency_stop().await?;
     Ok(pb::EmergencyStopResponse {})
 }
