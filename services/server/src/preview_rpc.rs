@@ -322,6 +322,24 @@ mod tests {
         plan
     }
 
+    /// A PLANNED session whose plan's candidate 0 is [`reachable_plan`].
+    async fn session_with_reachable_plan(state: &ServerState) -> crate::session::Session {
+        let mut s = session_with(FlowState::Planned, None);
+        let model = s.spec.model.clone();
+        s.plan = Some(reachable_plan(state, &model).await);
+        s
+    }
+
+    /// A Preview of candidate `id` in `samples` samples (0: the default).
+    fn candidate(id: &str, samples: u32) -> pb::PreviewRequest {
+        request(Source::CandidateId(id.into()), samples)
+    }
+
+    /// A Preview of stored trajectory `id` in `samples` samples (0: the default).
+    fn trajectory(id: &str, samples: u32) -> pb::PreviewRequest {
+        request(Source::TrajectoryId(id.into()), samples)
+    }
+
     fn request(source: Source, samples: u32) -> pb::PreviewRequest {
         pb::PreviewRequest {
             session_id: "s".into(),
@@ -334,17 +352,11 @@ mod tests {
     #[tokio::test]
     async fn a_candidate_previews_k_frames_of_every_link() {
         let state = server_state();
-        let mut s = session_with(FlowState::Planned, None);
+        let s = session_with_reachable_plan(&state).await;
         let model = s.spec.model.clone();
-        s.plan = Some(reachable_plan(&state, &model).await);
-        let r = preview_on(
-            &state,
-            &s,
-            3,
-            &request(Source::CandidateId("plan-1.c0".into()), 0),
-        )
-        .await
-        .unwrap();
+        let r = preview_on(&state, &s, 3, &candidate("plan-1.c0", 0))
+            .await
+            .unwrap();
         assert_eq!(r.frames.len(), DEFAULT_PREVIEW_SAMPLES);
         assert_eq!(r.link_names, model.link_names());
         assert!(r.link_names.len() >= 9);
@@ -375,14 +387,9 @@ mod tests {
             assert!((got.z - expected.z).abs() < 1e-9);
         }
         // Deterministic for the same call.
-        let again = preview_on(
-            &state,
-            &s,
-            3,
-            &request(Source::CandidateId("plan-1.c0".into()), 0),
-        )
-        .await
-        .unwrap();
+        let again = preview_on(&state, &s, 3, &candidate("plan-1.c0", 0))
+            .await
+            .unwrap();
         assert_eq!(again.encode_to_vec(), r.encode_to_vec());
     }
 
@@ -423,14 +430,9 @@ mod tests {
                 half_extents_m: holoplan_planner::math::Vec3::new(0.05, 0.05, 0.05),
             },
         });
-        let r = preview_on(
-            &state,
-            &s,
-            2,
-            &request(Source::TrajectoryId("traj-1".into()), 7),
-        )
-        .await
-        .unwrap();
+        let r = preview_on(&state, &s, 2, &trajectory("traj-1", 7))
+            .await
+            .unwrap();
         assert_eq!(r.frames.len(), 7);
         // Sample 4 is at t = 2 s: halfway between the points at 1 s and 3 s.
         let mid = &r.frames[4];
@@ -452,28 +454,18 @@ mod tests {
     async fn refusals_name_the_field_state_or_id() {
         let state = server_state();
         let s = session_with(FlowState::Created, None);
-        let e = preview_on(
-            &state,
-            &s,
-            1,
-            &request(Source::CandidateId("plan-1.c0".into()), 0),
-        )
-        .await
-        .unwrap_err();
+        let e = preview_on(&state, &s, 1, &candidate("plan-1.c0", 0))
+            .await
+            .unwrap_err();
         assert!(matches!(e, ServiceError::FailedPrecondition { .. }));
         assert!(e.to_string().contains("SESSION_CREATED"), "{e}");
 
         let mut plan = plan_with(2);
         plan.candidates[1].wire.status = pb::CandidateStatus::NoPath as i32;
         let s = session_with(FlowState::Planned, Some(plan));
-        let e = preview_on(
-            &state,
-            &s,
-            1,
-            &request(Source::CandidateId("plan-1.c5".into()), 0),
-        )
-        .await
-        .unwrap_err();
+        let e = preview_on(&state, &s, 1, &candidate("plan-1.c5", 0))
+            .await
+            .unwrap_err();
         assert!(
             matches!(
                 e,
@@ -484,23 +476,13 @@ mod tests {
             ),
             "{e}"
         );
-        let e = preview_on(
-            &state,
-            &s,
-            1,
-            &request(Source::CandidateId("plan-1.c1".into()), 0),
-        )
-        .await
-        .unwrap_err();
+        let e = preview_on(&state, &s, 1, &candidate("plan-1.c1", 0))
+            .await
+            .unwrap_err();
         assert!(e.to_string().contains("NO_PATH"), "{e}");
-        let e = preview_on(
-            &state,
-            &s,
-            1,
-            &request(Source::TrajectoryId("traj-1".into()), 0),
-        )
-        .await
-        .unwrap_err();
+        let e = preview_on(&state, &s, 1, &trajectory("traj-1", 0))
+            .await
+            .unwrap_err();
         assert!(
             matches!(
                 e,
@@ -520,32 +502,18 @@ mod tests {
     #[tokio::test]
     async fn sample_count_at_and_past_the_limit() {
         let state = server_state();
-        let mut s = session_with(FlowState::Planned, None);
-        let model = s.spec.model.clone();
-        s.plan = Some(reachable_plan(&state, &model).await);
+        let s = session_with_reachable_plan(&state).await;
         let limit = state.config.limits.max_samples;
         let past = u32::try_from(limit + 1).unwrap();
-        let e = preview_on(
-            &state,
-            &s,
-            1,
-            &request(Source::CandidateId("plan-1.c0".into()), past),
-        )
-        .await
-        .unwrap_err();
+        let e = preview_on(&state, &s, 1, &candidate("plan-1.c0", past))
+            .await
+            .unwrap_err();
         assert!(e.to_string().starts_with("samples:"), "{e}");
         assert!(e.to_string().contains(&limit.to_string()), "{e}");
         // At the limit the count is accepted; it either fits the message limit or is refused
         // naming how many fit.
         let at = u32::try_from(limit).unwrap();
-        match preview_on(
-            &state,
-            &s,
-            1,
-            &request(Source::CandidateId("plan-1.c0".into()), at),
-        )
-        .await
-        {
+        match preview_on(&state, &s, 1, &candidate("plan-1.c0", at)).await {
             Ok(r) => assert_eq!(r.frames.len(), limit),
             Err(e) => {
                 assert!(e.to_string().contains("message limit"), "{e}");
@@ -560,10 +528,7 @@ mod tests {
                     &state,
                     &s,
                     1,
-                    &request(
-                        Source::CandidateId("plan-1.c0".into()),
-                        u32::try_from(fit).unwrap(),
-                    ),
+                    &candidate("plan-1.c0", u32::try_from(fit).unwrap()),
                 )
                 .await
                 .unwrap();
