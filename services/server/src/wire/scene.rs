@@ -236,28 +236,28 @@ mod tests {
             index: 3,
             field,
         };
-        assert_eq!(
-            wire_path(object(ObjectList::Obstacles, "sphere.radius")),
-            "scene.obstacles[3].sphere.radius_m"
-        );
-        assert_eq!(
-            wire_path(object(ObjectList::ProtectionZones, "pose.position.y")),
-            "scene.protection_zones[3].pose.position_m.y"
-        );
-        assert_eq!(
-            wire_path(object(ObjectList::Obstacles, "box.half_extents.x")),
-            "scene.obstacles[3].box.half_extents.x"
-        );
-        assert_eq!(
-            wire_path(object(ObjectList::Obstacles, "id")),
-            "scene.obstacles[3].id"
-        );
-        assert_eq!(wire_path(SceneField::Scene("margin")), "scene.margin_m");
-        assert_eq!(
-            wire_path(SceneField::Scene("bounds.high.z")),
-            "scene.bounds.high_m.z"
-        );
-        assert_eq!(wire_path(SceneField::Objects), "scene.obstacles");
+        // Each planner field with the proto path it reads as.
+        let cases = [
+            (
+                object(ObjectList::Obstacles, "sphere.radius"),
+                "scene.obstacles[3].sphere.radius_m",
+            ),
+            (
+                object(ObjectList::ProtectionZones, "pose.position.y"),
+                "scene.protection_zones[3].pose.position_m.y",
+            ),
+            (
+                object(ObjectList::Obstacles, "box.half_extents.x"),
+                "scene.obstacles[3].box.half_extents.x",
+            ),
+            (object(ObjectList::Obstacles, "id"), "scene.obstacles[3].id"),
+            (SceneField::Scene("margin"), "scene.margin_m"),
+            (SceneField::Scene("bounds.high.z"), "scene.bounds.high_m.z"),
+            (SceneField::Objects, "scene.obstacles"),
+        ];
+        for (field, path) in cases {
+            assert_eq!(wire_path(field), path);
+        }
     }
 
     #[test]
