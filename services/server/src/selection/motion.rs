@@ -429,12 +429,8 @@ mod tests {
 
     #[test]
     fn a_drag_selects_that_path_at_the_frame_it_starts() {
-        let plan = plan_with(3);
-        let limits = Limits::default();
         let frames = drag(20, &["plan-1.c1"], 0.002, 7);
-        let (state, outcome) = MotionState::default()
-            .apply(&context(&plan, &limits), &frames)
-            .unwrap();
+        let (state, outcome) = fresh_apply(&frames).unwrap();
         // Three holograms moving 2 mm each: 6 mm > 5 mm, from frame 7 on (frame 7 is the first
         // displaced one relative to frame 6).
         assert_eq!(
@@ -451,6 +447,16 @@ mod tests {
         assert_eq!(state.frames_skipped(), 0);
     }
 
+    /// What a fresh motion state makes of `frames` over `plan_with(3)` with the default limits:
+    /// the setting of most tests here.
+    fn fresh_apply(
+        frames: &[pb::HologramFrame],
+    ) -> Result<(MotionState, MotionOutcome), ServiceError> {
+        let plan = plan_with(3);
+        let limits = Limits::default();
+        MotionState::default().apply(&context(&plan, &limits), frames)
+    }
+
     fn outcome_displacement(outcome: &MotionOutcome) -> f64 {
         match outcome.events.first() {
             Some(MotionEvent::Selected { displacement_m, .. }) => *displacement_m,
@@ -460,25 +466,17 @@ mod tests {
 
     #[test]
     fn jitter_under_the_threshold_selects_nothing() {
-        let plan = plan_with(3);
-        let limits = Limits::default();
         // 3 holograms x 1.6 mm = 4.8 mm per frame: under 5 mm.
         let frames = drag(30, &["plan-1.c0", "plan-1.c2"], 0.0016, 0);
-        let (_, outcome) = MotionState::default()
-            .apply(&context(&plan, &limits), &frames)
-            .unwrap();
+        let (_, outcome) = fresh_apply(&frames).unwrap();
         assert!(outcome.events.is_empty(), "{:?}", outcome.events);
         assert_eq!(outcome.selected, None);
     }
 
     #[test]
     fn two_paths_moving_is_ambiguous_and_selects_nothing() {
-        let plan = plan_with(3);
-        let limits = Limits::default();
         let frames = drag(5, &["plan-1.c2", "plan-1.c0"], 0.01, 2);
-        let (_, outcome) = MotionState::default()
-            .apply(&context(&plan, &limits), &frames)
-            .unwrap();
+        let (_, outcome) = fresh_apply(&frames).unwrap();
         assert_eq!(outcome.selected, None);
         assert_eq!(outcome.events.len(), 3, "frames 2, 3, 4");
         let MotionEvent::Ambiguous { frame_index, moved } = &outcome.events[0] else {
@@ -596,14 +594,8 @@ mod tests {
 
     #[test]
     fn the_same_frames_give_the_same_events_bit_for_bit() {
-        let plan = plan_with(3);
-        let limits = Limits::default();
         let frames = drag(40, &["plan-1.c2"], 0.00171, 5);
-        let run = || {
-            MotionState::default()
-                .apply(&context(&plan, &limits), &frames)
-                .unwrap()
-        };
+        let run = || fresh_apply(&frames).unwrap();
         let (a_state, a) = run();
         let (b_state, b) = run();
         assert_eq!(a_state, b_state);
