@@ -216,8 +216,8 @@ async fn waypoints_and_preview_link_poses_round_trip_base_world_base() {
     let plan = |frame: pb::Frame| plan_across(&session, 2, 400, 3, frame);
     let in_base = answer(client.plan_candidates(plan(pb::Frame::Base))).await;
     let in_world = answer(client.plan_candidates(plan(pb::Frame::World))).await;
-    let ok: Vec<usize> = ok_candidates(&in_base)
-        .map(|c| in_base.candidates.iter().position(|d| d == c).unwrap())
+    let ok: Vec<usize> = (0..in_base.candidates.len())
+        .filter(|&i| in_base.candidates[i].status == pb::CandidateStatus::Ok as i32)
         .collect();
     assert!(!ok.is_empty(), "a path in the empty scene");
     for &i in &ok {

@@ -43,6 +43,11 @@ pub(crate) const DEFAULT_MAX_TOOL_SPEED_M_S: f64 = 0.25;
 /// encodes to about 85 bytes, so this keeps the answer under the 4 MiB message limit.
 /// StreamCandidates sends one candidate per message and is not bound by it.
 pub(crate) const MAX_WAYPOINTS_PER_ANSWER: u64 = 40_000;
+/// Longest accepted RRT* step, metres.
+const MAX_STEP_M: f64 = 1.0;
+/// Largest accepted tool clearance, metres (the scene margin's limit too).
+const MAX_TOOL_CLEARANCE_M: f64 = 0.5;
+
 /// Refuses `what` while the session executes: UpdateScene and PlanCandidates act in every other
 /// state.
 fn require_not_executing(session: &Session, what: &str) -> Result<(), ServiceError> {
@@ -59,11 +64,6 @@ fn require_not_executing(session: &Session, what: &str) -> Result<(), ServiceErr
         "wait for the execution to end (or Stop it)",
     )
 }
-
-/// Longest accepted RRT* step, metres.
-const MAX_STEP_M: f64 = 1.0;
-/// Largest accepted tool clearance, metres (the scene margin's limit too).
-const MAX_TOOL_CLEARANCE_M: f64 = 0.5;
 
 /// UpdateScene.
 pub(crate) fn update_scene(
