@@ -13,14 +13,18 @@
 //!   `sum_j R[b][j] |dq_j|` for a joint change `dq`, where `R[b][j]` bounds the distance of any
 //!   point of body `b` from joint `j`'s axis (the chain's link lengths from that joint to the body
 //!   plus the body's own extent; valid at every configuration). The next configuration checked
-//!   is the farthest one whose motion bound stays below the smallest clearance (half of it for
-//!   self pairs, since both bodies move). So the whole continuous path is clear whenever it is
-//!   reported clear. A clearance below [`MIN_ADVANCE_CLEARANCE_M`] counts as contact (the
+//!   is the farthest one at which every body's motion bound stays below its own clearance (for a
+//!   self pair, the two bodies' bounds together below theirs, since both move). So the whole
+//!   continuous path is clear whenever it is reported clear. A clearance below [`MIN_ADVANCE_CLEARANCE_M`] counts as contact (the
 //!   advancement would otherwise crawl).
 //! - Bodies no joint moves (the base link's) are not checked against the scene: a scene
 //!   usually holds the surface the robot stands on, and nothing a plan does can change them.
 //! - No allocation per check: frames, body poses and clearances live in the checker.
-//! - Distances come from parry (GJK, accurate to about 1e-8 m). Clearances above
+//! - Distances are closed-form ([`crate::distance`]) for capsules against boxes, balls and
+//!   capsules, and for the gripper's box against balls, capsules and the other bodies; box
+//!   against box is settled by a face-normal lower bound when that is enough for the verdict
+//!   (without a clearance report), and otherwise, like the rest, comes from parry (GJK,
+//!   accurate to about 1e-8 m). Clearances above
 //!   [`CLEARANCE_REPORT_CAP_M`] are not computed exactly (far objects are skipped by their
 //!   bounding boxes), so reported minimum clearances are exact below that cap and "at least the
 //!   cap" otherwise.
@@ -113,6 +117,10 @@ pub struct ArmChecker<'m> {
     /// A capsule body's core segment and radius in the base frame (closed-form distances).
     body_segment: Vec<Option<(Point, Point, Real)>>,
     q: Vec<Real>,
+    /// Per body: the bound on its motion over the path segment being checked (m).
+    motion: Vec<Real>,
+    /// A motion of 1 for every body: clearances in metres.
+    unit_motion: Vec<Real>,
     /// Whether checks compute the raw clearance report (objects within
     /// [`CLEARANCE_REPORT_CAP_M`] are then measured even when they cannot decide the check).
     report_clearance: bool,
@@ -193,6 +201,8 @@ impl<'m> ArmChecker<'m> {
             body_aabb: vec![Aabb::new_invalid(); bodies.len()],
             body_segment: vec![None; bodies.len()],
             q: vec![0.0; dof],
+            motion: vec![0.0; bodies.len()],
+            unit_motion: vec![1.0; bodies.len()],
             report_clearance: true,
         }
     }
@@ -210,20 +220,33 @@ impl<'m> ArmChecker<'m> {
                 BodyGeom::Cuboid(_, link_from_box) => link * link_from_box,
             };
             self.body_pose[b] = pose;
-            self.body_aabb[b] = self.geoms[b].shape().compute_aabb(&pose);
-            self.body_segment[b] = match &self.geoms[b] {
-                BodyGeom::Capsule(c) => Some((pose * c.segment.a, pose * c.segment.b, c.radius)),
-                BodyGeom::Cuboid(..) => None,
+            // A capsule's box is its placed segment's, widened by the radius (what parry's
+            // `compute_aabb` does, without the dynamic dispatch).
+            let (aabb, segment) = match &self.geoms[b] {
+                BodyGeom::Capsule(c) => {
+                    let (a, e) = (pose * c.segment.a, pose * c.segment.b);
+                    let r = Vec3::repeat(c.radius);
+                    (
+                        Aabb::new(a.inf(&e) - r, a.sup(&e) + r),
+                        Some((a, e, c.radius)),
+                    )
+                }
+                BodyGeom::Cuboid(..) => (self.geoms[b].shape().compute_aabb(&pose), None),
             };
+            self.body_aabb[b] = aabb;
+            self.body_segment[b] = segment;
         }
     }
 
-    /// Smallest clearance beyond the required one, over bodies vs objects and self pairs (each
-    /// self pair's halved), with the first contact if one is at or below `floor`; objects whose
-    /// boxes are farther than `cap` are skipped. Also returns the smallest raw distance seen.
+    /// Smallest clearance beyond the required one, each divided by how far its bodies can move
+    /// (`motion[b]` for body `b` against an object, `motion[i] + motion[j]` for a self pair),
+    /// with the first contact if a clearance is at or below `floor` (m); pairs whose boxes are
+    /// farther apart than `cap` such units are skipped. Also returns the smallest raw distance
+    /// seen. With a motion of 1 for every body the result is in metres, self pairs halved.
     fn clearances(
         &self,
         scene: &PreparedScene,
+        motion: &[Real],
         cap: Real,
         floor: Real,
         keep_m: Real,
@@ -231,7 +254,7 @@ impl<'m> ArmChecker<'m> {
         let mut slack = cap;
         let mut raw_min = CLEARANCE_REPORT_CAP_M;
         let objects = scene.objects();
-        for b in 0..self.geoms.len() {
+        for (b, &motion_b) in motion.iter().enumerate().take(self.geoms.len()) {
             if !self.moving[b] {
                 continue;
             }
@@ -244,26 +267,58 @@ impl<'m> ArmChecker<'m> {
                     o.aabb_inflated.maxs - Vec3::repeat(o.inflation_m),
                 );
                 let lb = aabb_distance(&self.body_aabb[b], &raw_box);
-                if lb - o.inflation_m - keep_m >= slack && (!self.report_clearance || lb >= raw_min)
+                if lb - o.inflation_m - keep_m >= slack * motion_b
+                    && (!self.report_clearance || lb >= raw_min)
                 {
                     continue;
                 }
-                let d = match (&self.body_segment[b], &o.shape) {
-                    (Some((a, e, r)), PreparedShape::Cuboid(c)) => {
+                let body_box = match &self.geoms[b] {
+                    BodyGeom::Cuboid(c, _) => Some((&self.body_pose[b], &c.half_extents)),
+                    BodyGeom::Capsule(_) => None,
+                };
+                let d = match (&self.body_segment[b], body_box, &o.shape) {
+                    (Some((a, e, r)), _, PreparedShape::Cuboid(c)) => {
                         let a = o.base_from_shape.inverse_transform_point(a);
                         let e = o.base_from_shape.inverse_transform_point(e);
                         (distance::segment_box(&a, &e, &c.half_extents) - r).max(0.0)
                     }
-                    (Some((a, e, r)), PreparedShape::Ball(ball)) => {
+                    (Some((a, e, r)), _, PreparedShape::Ball(ball)) => {
                         let centre = Point::from(o.base_from_shape.translation.vector);
                         (distance::segment_point(a, e, &centre) - r - ball.radius).max(0.0)
                     }
-                    (Some((a, e, r)), PreparedShape::Capsule(c)) => {
+                    (Some((a, e, r)), _, PreparedShape::Capsule(c)) => {
                         let (c0, c1) = (
                             o.base_from_shape * c.segment.a,
                             o.base_from_shape * c.segment.b,
                         );
                         (distance::segment_segment(a, e, &c0, &c1) - r - c.radius).max(0.0)
+                    }
+                    (None, Some((pose, half)), PreparedShape::Ball(ball)) => {
+                        let centre = pose.inverse_transform_point(&Point::from(
+                            o.base_from_shape.translation.vector,
+                        ));
+                        (distance::point_box(&centre, half) - ball.radius).max(0.0)
+                    }
+                    (None, Some((pose, half)), PreparedShape::Capsule(c)) => {
+                        let body_from_shape = pose.inverse() * o.base_from_shape;
+                        let (c0, c1) =
+                            (body_from_shape * c.segment.a, body_from_shape * c.segment.b);
+                        (distance::segment_box(&c0, &c1, half) - c.radius).max(0.0)
+                    }
+                    (None, Some((pose, half)), PreparedShape::Cuboid(c)) => {
+                        // The face-normal bound settles most box pairs; only a pair it cannot
+                        // settle (or a clearance report) needs GJK's exact distance.
+                        let lb = distance::box_box_lower_bound(
+                            half,
+                            &(pose.inverse() * o.base_from_shape),
+                            &c.half_extents,
+                        );
+                        if !self.report_clearance && lb - o.inflation_m - keep_m > floor {
+                            lb
+                        } else {
+                            query::distance(pose, shape, &o.base_from_shape, o.shape.as_shape())
+                                .unwrap_or(0.0)
+                        }
                     }
                     _ => query::distance(
                         &self.body_pose[b],
@@ -285,28 +340,36 @@ impl<'m> ArmChecker<'m> {
                         }),
                     );
                 }
-                slack = slack.min(s);
+                slack = slack.min(s / motion_b);
             }
         }
         for &(i, j) in self.model.self_collision_pairs() {
             let (Some(gi), Some(gj)) = (self.geoms.get(i), self.geoms.get(j)) else {
                 continue;
             };
-            if aabb_distance(&self.body_aabb[i], &self.body_aabb[j]) - keep_m >= 2.0 * slack {
+            let pair_motion = motion[i] + motion[j];
+            if aabb_distance(&self.body_aabb[i], &self.body_aabb[j]) - keep_m >= slack * pair_motion
+            {
                 continue;
             }
-            let d = match (&self.body_segment[i], &self.body_segment[j]) {
+            let closed = match (&self.body_segment[i], &self.body_segment[j]) {
                 (Some((a, b, r)), Some((c, e, s))) => {
-                    (distance::segment_segment(a, b, c, e) - r - s).max(0.0)
+                    Some((distance::segment_segment(a, b, c, e) - r - s).max(0.0))
                 }
-                _ => query::distance(
+                // A capsule and the gripper's box: the segment in the box's frame.
+                (Some((a, b, r)), None) => self.segment_to_box(j, a, b).map(|d| (d - r).max(0.0)),
+                (None, Some((a, b, r))) => self.segment_to_box(i, a, b).map(|d| (d - r).max(0.0)),
+                (None, None) => None,
+            };
+            let d = closed.unwrap_or_else(|| {
+                query::distance(
                     &self.body_pose[i],
                     gi.shape(),
                     &self.body_pose[j],
                     gj.shape(),
                 )
-                .unwrap_or(0.0),
-            } - keep_m;
+                .unwrap_or(0.0)
+            }) - keep_m;
             if d <= floor {
                 return (
                     d,
@@ -317,14 +380,28 @@ impl<'m> ArmChecker<'m> {
                     }),
                 );
             }
-            slack = slack.min(0.5 * d);
+            slack = slack.min(d / pair_motion);
         }
         (slack, raw_min, None)
     }
 
+    /// Distance from the base-frame segment `a`-`b` to body `k` when it is a box.
+    fn segment_to_box(&self, k: usize, a: &Point, b: &Point) -> Option<Real> {
+        let BodyGeom::Cuboid(c, _) = &self.geoms[k] else {
+            return None;
+        };
+        let pose = &self.body_pose[k];
+        let (a, b) = (
+            pose.inverse_transform_point(a),
+            pose.inverse_transform_point(b),
+        );
+        Some(distance::segment_box(&a, &b, &c.half_extents))
+    }
+
     /// Whether checks also measure the minimum clearance they report (on by default). Off, an
-    /// object that cannot decide the check is skipped on its bounding box, and the reported
-    /// `min_clearance_m` is only an upper bound: for searches that need the verdict alone.
+    /// object that cannot decide the check is skipped on its bounding box, a box pair may be
+    /// measured by a lower bound, and the reported `min_clearance_m` is no measurement at all:
+    /// for searches that need the verdict alone.
     pub fn set_report_clearance(&mut self, on: bool) {
         self.report_clearance = on;
     }
@@ -332,22 +409,30 @@ impl<'m> ArmChecker<'m> {
     /// The first contact at configuration `q` (obstacles within their margin, zones, self).
     pub fn check(&mut self, scene: &PreparedScene, q: &[Real]) -> Option<Contact> {
         self.place(q);
-        self.clearances(scene, 0.0, 0.0, 0.0).2
+        self.clearances(scene, &self.unit_motion, 0.0, 0.0, 0.0).2
     }
 
     /// Whether, at `q`, some body comes within the required clearance plus `keep_m` of an
     /// object or of another body: a contact check with a wider margin, as cheap as one.
     pub fn is_within(&mut self, scene: &PreparedScene, q: &[Real], keep_m: Real) -> bool {
         self.place(q);
-        self.clearances(scene, 0.0, 0.0, keep_m).2.is_some()
+        self.clearances(scene, &self.unit_motion, 0.0, 0.0, keep_m)
+            .2
+            .is_some()
     }
 
     /// Minimum distance of any body to any raw object at `q` (capped at
     /// [`CLEARANCE_REPORT_CAP_M`]).
     pub fn clearance(&mut self, scene: &PreparedScene, q: &[Real]) -> Real {
         self.place(q);
-        self.clearances(scene, CLEARANCE_REPORT_CAP_M, Real::NEG_INFINITY, 0.0)
-            .1
+        self.clearances(
+            scene,
+            &self.unit_motion,
+            CLEARANCE_REPORT_CAP_M,
+            Real::NEG_INFINITY,
+            0.0,
+        )
+        .1
     }
 
     /// Bound on how far any body point moves for the joint change `dq`.
@@ -396,6 +481,7 @@ impl<'m> ArmChecker<'m> {
             self.place(first);
             let (_, raw, c) = self.clearances(
                 scene,
+                &self.unit_motion,
                 CLEARANCE_REPORT_CAP_M,
                 MIN_ADVANCE_CLEARANCE_M,
                 keep_m,
@@ -411,9 +497,17 @@ impl<'m> ArmChecker<'m> {
         }
         for (k, w) in path.windows(2).enumerate() {
             let (a, b) = (&w[0], &w[1]);
-            let full = self.motion_bound(|j| {
-                b.get(j).copied().unwrap_or(0.0) - a.get(j).copied().unwrap_or(0.0)
-            });
+            let mut moves = false;
+            for (body, m) in self.motion.iter_mut().enumerate() {
+                let r = &self.reach[body * dof..(body + 1) * dof];
+                *m = (0..dof)
+                    .map(|j| {
+                        r[j] * (b.get(j).copied().unwrap_or(0.0) - a.get(j).copied().unwrap_or(0.0))
+                            .abs()
+                    })
+                    .sum();
+                moves |= *m > 0.0;
+            }
             let mut t: Real = 0.0;
             loop {
                 for j in 0..dof {
@@ -426,10 +520,16 @@ impl<'m> ArmChecker<'m> {
                 let q = std::mem::take(&mut self.q);
                 self.place(&q);
                 self.q = q;
-                // Enough clearance to finish the segment in one step is all we need to know.
-                let remaining = full * (1.0 - t);
-                let (slack, raw, c) =
-                    self.clearances(scene, remaining.max(1e-9), MIN_ADVANCE_CLEARANCE_M, keep_m);
+                // Clearances in units of this segment's parameter: each body may move on until
+                // its own motion bound reaches its clearance. Enough to finish the segment in
+                // one step is all we need to know.
+                let (slack, raw, c) = self.clearances(
+                    scene,
+                    &self.motion,
+                    (1.0 - t).max(1e-12),
+                    MIN_ADVANCE_CLEARANCE_M,
+                    keep_m,
+                );
                 out.configurations_checked += 1;
                 out.min_clearance_m = out.min_clearance_m.min(raw);
                 if let Some(contact) = c {
@@ -440,11 +540,11 @@ impl<'m> ArmChecker<'m> {
                     });
                     return out;
                 }
-                if t >= 1.0 || full <= 0.0 {
+                if t >= 1.0 || !moves {
                     break;
                 }
-                // The motion bound is linear in t: advance while it stays below the slack.
-                t = (t + slack / full).min(1.0);
+                // The motion bounds are linear in t: advance while each stays below its slack.
+                t = (t + slack).min(1.0);
             }
         }
         out
@@ -533,6 +633,110 @@ mod tests {
         // Without the ball the same sweep is clear.
         let clear = ck.check_path(&scene_with(vec![], 0.0), &[home, swung]);
         assert!(clear.first_contact.is_none());
+    }
+
+    /// Soundness of the advancement with per-body motion bounds and the closed-form and
+    /// bounded distances: over random sweeps of the arm among random boxes, balls and capsules,
+    /// a path reported clear has no contact at any of 2,000 evenly spaced configurations, with
+    /// and without the clearance report.
+    #[test]
+    fn a_path_reported_clear_is_clear_when_sampled_densely() {
+        let model = RobotModel::gen3_robotiq_2f85();
+        let mut rng = crate::seeds::rng(21, 0);
+        let mut u = |lo: Real, hi: Real| lo + (hi - lo) * crate::seeds::unit_f64(&mut rng);
+        let (mut clear, mut blocked) = (0, 0);
+        for case in 0..150 {
+            let home = model.home_rad().to_vec();
+            let from: Vec<Real> = home.iter().map(|q| q + u(-0.4, 0.4)).collect();
+            let to: Vec<Real> = from.iter().map(|q| q + u(-0.5, 0.5)).collect();
+            let mid: Vec<Real> = from.iter().zip(&to).map(|(a, b)| 0.5 * (a + b)).collect();
+            let mut frames = vec![Pose::identity(); model.link_names().len()];
+            model.link_frames_into(&mid, &mut frames);
+            let near = |k: usize| frames[k].translation.vector;
+            let tool = near(frames.len() - 1);
+            let elbow = near(frames.len() / 2);
+            let obstacles = vec![
+                SceneObject {
+                    id: "box".into(),
+                    base_from_object: Pose::translation(
+                        tool.x + u(-0.3, 0.3),
+                        tool.y + u(-0.3, 0.3),
+                        tool.z + u(-0.3, 0.3),
+                    ) * Pose::rotation(Vec3::new(
+                        u(-1.0, 1.0),
+                        u(-1.0, 1.0),
+                        u(-1.0, 1.0),
+                    )),
+                    shape: ObjectShape::Box {
+                        half_extents_m: Vec3::new(u(0.01, 0.08), u(0.01, 0.08), u(0.01, 0.08)),
+                    },
+                },
+                // A thin ball beside where the tool passes mid-sweep: touched, if at all,
+                // only between the ends, where a step too long skips it.
+                {
+                    let t = u(0.2, 0.8);
+                    let q: Vec<Real> = from.iter().zip(&to).map(|(a, b)| a + (b - a) * t).collect();
+                    let at = model.tool_pose(&q).translation.vector;
+                    ball(
+                        "thin",
+                        Point::new(
+                            at.x + u(-0.12, 0.12),
+                            at.y + u(-0.12, 0.12),
+                            at.z + u(-0.12, 0.12),
+                        ),
+                        u(0.002, 0.01),
+                    )
+                },
+                ball(
+                    "ball",
+                    Point::new(
+                        elbow.x + u(-0.3, 0.3),
+                        elbow.y + u(-0.3, 0.3),
+                        elbow.z + u(-0.3, 0.3),
+                    ),
+                    u(0.01, 0.05),
+                ),
+                SceneObject {
+                    id: "rod".into(),
+                    base_from_object: Pose::translation(
+                        tool.x + u(-0.3, 0.3),
+                        tool.y + u(-0.3, 0.3),
+                        tool.z + u(-0.3, 0.3),
+                    ) * Pose::rotation(Vec3::new(
+                        u(-1.5, 1.5),
+                        u(-1.5, 1.5),
+                        0.0,
+                    )),
+                    shape: ObjectShape::Capsule {
+                        radius_m: u(0.005, 0.03),
+                        half_height_m: u(0.02, 0.15),
+                    },
+                },
+            ];
+            let scene = scene_with(obstacles, 0.01);
+            for report in [true, false] {
+                let mut ck = ArmChecker::new(&model);
+                ck.set_report_clearance(report);
+                let verdict = ck.check_path(&scene, &[from.clone(), to.clone()]);
+                let mut dense = ArmChecker::new(&model);
+                let n = 2000;
+                let hit = (0..=n).find(|&i| {
+                    let t = i as Real / n as Real;
+                    let q: Vec<Real> = from.iter().zip(&to).map(|(a, b)| a + (b - a) * t).collect();
+                    dense.check(&scene, &q).is_some()
+                });
+                match (verdict.first_contact, hit) {
+                    (None, Some(i)) => panic!("case {case}: reported clear, contact at {i}/{n}"),
+                    (None, None) => clear += 1,
+                    (Some(_), _) => blocked += 1,
+                }
+            }
+        }
+        // Both verdicts occur, so the property is exercised.
+        assert!(
+            clear > 10 && blocked > 10,
+            "{clear} clear, {blocked} blocked"
+        );
     }
 
     #[test]

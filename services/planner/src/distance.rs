@@ -1,13 +1,15 @@
 //! Closed-form distances for the shapes the whole-arm check meets most: a capsule (a segment
 //! swept by a ball) against a box, a ball or another capsule.
 //!
-//! Contract: every function returns the exact Euclidean distance between the shapes (0 when
-//! they touch or overlap), up to floating-point rounding, with no iteration budget: unlike
-//! GJK they cannot stop early on an approximation. The checker ([`crate::collision`]) uses
-//! them in place of parry's general queries for these pairs and falls back to parry for the
-//! others; the tests compare them with parry.
+//! Contract: every function but [`box_box_lower_bound`] returns the exact Euclidean distance
+//! between the shapes (0 when they touch or overlap), up to floating-point rounding, with no
+//! iteration budget: unlike GJK they cannot stop early on an approximation. The box pair gets a
+//! lower bound instead (the widest gap between the boxes' shadows on their six face normals),
+//! for a checker that only needs to know the pair is far enough apart. The checker
+//! ([`crate::collision`]) uses them in place of parry's general queries for these pairs and
+//! falls back to parry for the others; the tests compare them with parry.
 
-use crate::math::{Point, Real, Vec3};
+use crate::math::{Point, Pose, Real, Vec3};
 
 /// Distance between the segment `a`-`b` and the point `p`.
 pub(crate) fn segment_point(a: &Point, b: &Point, p: &Point) -> Real {
@@ -133,6 +135,42 @@ pub(crate) fn segment_box(a: &Point, b: &Point, half: &Vec3) -> Real {
     best.sqrt()
 }
 
+/// Distance between the point `p` and the axis-aligned box `[-half, half]` (both in the box's
+/// frame).
+pub(crate) fn point_box(p: &Point, half: &Vec3) -> Real {
+    let mut s = 0.0;
+    for i in 0..3 {
+        let g = (p[i].abs() - half[i]).max(0.0);
+        s += g * g;
+    }
+    s.sqrt()
+}
+
+/// A lower bound on the distance between the box `[-half_a, half_a]` (in its own frame) and
+/// the box `[-half_b, half_b]` placed by `a_from_b`: the widest gap between the two boxes'
+/// shadows on one of the six face normals, 0 when every pair of shadows overlaps. The shadows
+/// of two sets on a unit direction are never farther apart than the sets, so this never
+/// exceeds the distance; it equals it when the closest features are a face and what lies
+/// squarely in front of it.
+pub(crate) fn box_box_lower_bound(half_a: &Vec3, a_from_b: &Pose, half_b: &Vec3) -> Real {
+    let r = a_from_b.rotation.to_rotation_matrix();
+    let r = r.matrix();
+    let t = a_from_b.translation.vector;
+    let mut gap: Real = 0.0;
+    for i in 0..3 {
+        // A's axis i: B's half-width on it is sum_j |R_ij| hb_j.
+        let reach_b =
+            r[(i, 0)].abs() * half_b[0] + r[(i, 1)].abs() * half_b[1] + r[(i, 2)].abs() * half_b[2];
+        gap = gap.max(t[i].abs() - half_a[i] - reach_b);
+        // B's axis i (column i of R in A's frame): A's half-width on it is sum_j |R_ji| ha_j.
+        let reach_a =
+            r[(0, i)].abs() * half_a[0] + r[(1, i)].abs() * half_a[1] + r[(2, i)].abs() * half_a[2];
+        let centre = t[0] * r[(0, i)] + t[1] * r[(1, i)] + t[2] * r[(2, i)];
+        gap = gap.max(centre.abs() - half_b[i] - reach_a);
+    }
+    gap
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -250,6 +288,58 @@ mod tests {
             .expect("supported");
             assert!((ours - parry).abs() < 1e-4, "{ours} vs {parry}");
         }
+    }
+
+    fn rotation(rng: &mut ChaCha8Rng) -> Pose {
+        let axis = Vec3::new(unit(rng), unit(rng), unit(rng)) + Vec3::new(1e-3, 0.0, 0.0);
+        Pose::rotation(axis.normalize() * (unit(rng) * std::f64::consts::PI))
+    }
+
+    #[test]
+    fn point_box_matches_parry_and_the_box_bound_never_exceeds_it() {
+        let mut rng = seeds::rng(13, 0);
+        let mut tight = 0;
+        for _ in 0..400 {
+            let half = |rng: &mut ChaCha8Rng| {
+                Vec3::new(
+                    0.01 + crate::seeds::unit_f64(rng) * 0.2,
+                    0.01 + crate::seeds::unit_f64(rng) * 0.2,
+                    0.01 + crate::seeds::unit_f64(rng) * 0.2,
+                )
+            };
+            let (ha, hb) = (half(&mut rng), half(&mut rng));
+            let c = point(&mut rng, 0.6);
+            let ours = point_box(&c, &ha);
+            let parry = query::distance(
+                &Pose::identity(),
+                &Cuboid::new(ha),
+                &Pose::translation(c.x, c.y, c.z),
+                &Ball::new(0.0),
+            )
+            .expect("supported");
+            assert!((ours - parry).abs() < 1e-6, "{ours} vs {parry}");
+            let a_from_b = Pose::translation(c.x, c.y, c.z) * rotation(&mut rng);
+            let lb = box_box_lower_bound(&ha, &a_from_b, &hb);
+            let exact = query::distance(
+                &Pose::identity(),
+                &Cuboid::new(ha),
+                &a_from_b,
+                &Cuboid::new(hb),
+            )
+            .expect("supported");
+            assert!(lb >= 0.0 && lb <= exact + 1e-9, "{lb} > {exact}");
+            if exact > 0.0 && (exact - lb) < 1e-6 {
+                tight += 1;
+            }
+        }
+        assert!(
+            tight > 40,
+            "the bound is exact face to vertex ({tight} of 400)"
+        );
+        // Face to face, squarely: exact.
+        let h = Vec3::new(0.1, 0.1, 0.1);
+        let lb = box_box_lower_bound(&h, &Pose::translation(0.5, 0.0, 0.0), &h);
+        assert!((lb - 0.3).abs() < 1e-12);
     }
 
     #[test]

@@ -815,6 +815,7 @@ impl<'s> LegsPlanner<'s> {
                 unconverged: a.unconverged + b.unconverged,
                 jumps: a.jumps + b.jumps,
                 contacts: a.contacts + b.contacts,
+                configurations: a.configurations + b.configurations,
             })
     }
 

@@ -106,6 +106,8 @@ pub struct ArmSteerStats {
     pub jumps: u64,
     /// Edges rejected because the arm touched something.
     pub contacts: u64,
+    /// Arm configurations placed and checked against the scene and itself.
+    pub configurations: u64,
 }
 
 /// The arm state of one tree (see the module contract).
@@ -279,12 +281,16 @@ impl<'s> ArmSteer<'s> {
                 self.stats.jumps += 1;
                 return false;
             }
-            if self
-                .checker
-                .check_path(self.scene, &self.chord)
-                .first_contact
-                .is_some()
-            {
+            // The piece's end alone first: most rejected pieces end in contact, and one
+            // placement finds that where the advancement along the chord takes many.
+            self.stats.configurations += 1;
+            if self.checker.check(self.scene, &next[0]).is_some() {
+                self.stats.contacts += 1;
+                return false;
+            }
+            let check = self.checker.check_path(self.scene, &self.chord);
+            self.stats.configurations += check.configurations_checked as u64;
+            if check.first_contact.is_some() {
                 self.stats.contacts += 1;
                 return false;
             }
