@@ -15,8 +15,8 @@
 //!   plus the body's own extent; valid at every configuration). The next configuration checked
 //!   is the farthest one at which every body's motion bound stays below its own clearance (for a
 //!   self pair, the two bodies' bounds together below theirs, since both move). So the whole
-//!   continuous path is clear whenever it is reported clear. A clearance below [`MIN_ADVANCE_CLEARANCE_M`] counts as contact (the
-//!   advancement would otherwise crawl).
+//!   continuous path is clear whenever it is reported clear. A clearance below
+//!   [`MIN_ADVANCE_CLEARANCE_M`] counts as contact (the advancement would otherwise crawl).
 //! - Bodies no joint moves (the base link's) are not checked against the scene: a scene
 //!   usually holds the surface the robot stands on, and nothing a plan does can change them.
 //! - No allocation per check: frames, body poses and clearances live in the checker.
@@ -24,10 +24,9 @@
 //!   capsules, and for the gripper's box against balls, capsules and the other bodies; box
 //!   against box is settled by a face-normal lower bound when that is enough for the verdict
 //!   (without a clearance report), and otherwise, like the rest, comes from parry (GJK,
-//!   accurate to about 1e-8 m). Clearances above
-//!   [`CLEARANCE_REPORT_CAP_M`] are not computed exactly (far objects are skipped by their
-//!   bounding boxes), so reported minimum clearances are exact below that cap and "at least the
-//!   cap" otherwise.
+//!   accurate to about 1e-8 m). Clearances above [`CLEARANCE_REPORT_CAP_M`] are not computed
+//!   exactly (far objects are skipped by their bounding boxes), so reported minimum clearances
+//!   are exact below that cap and "at least the cap" otherwise.
 
 use crate::distance;
 use crate::math::{Point, Pose, Real, Vec3};
