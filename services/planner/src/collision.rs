@@ -634,6 +634,15 @@ mod tests {
         assert!(clear.first_contact.is_none());
     }
 
+    fn placed(p: Point) -> Pose {
+        Pose::translation(p.x, p.y, p.z)
+    }
+
+    /// A point within `r` (per axis) of `p`, drawn with `u`.
+    fn jitter(u: &mut impl FnMut(Real, Real) -> Real, p: &Vec3, r: Real) -> Point {
+        Point::new(p.x + u(-r, r), p.y + u(-r, r), p.z + u(-r, r))
+    }
+
     /// Soundness of the advancement with per-body motion bounds and the closed-form and
     /// bounded distances: over random sweeps of the arm among random boxes, balls and capsules,
     /// a path reported clear has no contact at any of 2,000 evenly spaced configurations, with
@@ -657,15 +666,8 @@ mod tests {
             let obstacles = vec![
                 SceneObject {
                     id: "box".into(),
-                    base_from_object: Pose::translation(
-                        tool.x + u(-0.3, 0.3),
-                        tool.y + u(-0.3, 0.3),
-                        tool.z + u(-0.3, 0.3),
-                    ) * Pose::rotation(Vec3::new(
-                        u(-1.0, 1.0),
-                        u(-1.0, 1.0),
-                        u(-1.0, 1.0),
-                    )),
+                    base_from_object: placed(jitter(&mut u, &tool, 0.3))
+                        * Pose::rotation(Vec3::new(u(-1.0, 1.0), u(-1.0, 1.0), u(-1.0, 1.0))),
                     shape: ObjectShape::Box {
                         half_extents_m: Vec3::new(u(0.01, 0.08), u(0.01, 0.08), u(0.01, 0.08)),
                     },
@@ -676,36 +678,13 @@ mod tests {
                     let t = u(0.2, 0.8);
                     let q: Vec<Real> = from.iter().zip(&to).map(|(a, b)| a + (b - a) * t).collect();
                     let at = model.tool_pose(&q).translation.vector;
-                    ball(
-                        "thin",
-                        Point::new(
-                            at.x + u(-0.12, 0.12),
-                            at.y + u(-0.12, 0.12),
-                            at.z + u(-0.12, 0.12),
-                        ),
-                        u(0.002, 0.01),
-                    )
+                    ball("thin", jitter(&mut u, &at, 0.12), u(0.002, 0.01))
                 },
-                ball(
-                    "ball",
-                    Point::new(
-                        elbow.x + u(-0.3, 0.3),
-                        elbow.y + u(-0.3, 0.3),
-                        elbow.z + u(-0.3, 0.3),
-                    ),
-                    u(0.01, 0.05),
-                ),
+                ball("ball", jitter(&mut u, &elbow, 0.3), u(0.01, 0.05)),
                 SceneObject {
                     id: "rod".into(),
-                    base_from_object: Pose::translation(
-                        tool.x + u(-0.3, 0.3),
-                        tool.y + u(-0.3, 0.3),
-                        tool.z + u(-0.3, 0.3),
-                    ) * Pose::rotation(Vec3::new(
-                        u(-1.5, 1.5),
-                        u(-1.5, 1.5),
-                        0.0,
-                    )),
+                    base_from_object: placed(jitter(&mut u, &tool, 0.3))
+                        * Pose::rotation(Vec3::new(u(-1.5, 1.5), u(-1.5, 1.5), 0.0)),
                     shape: ObjectShape::Capsule {
                         radius_m: u(0.005, 0.03),
                         half_height_m: u(0.02, 0.15),
