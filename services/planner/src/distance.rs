@@ -1,5 +1,6 @@
 //! Closed-form distances for the shapes the whole-arm check meets most: a capsule (a segment
-//! swept by a ball) against a box, a ball or another capsule.
+//! swept by a ball) against a box, a ball or another capsule; a point (a ball's centre) against
+//! a box; and a lower bound for a box against a box.
 //!
 //! Contract: every function but [`box_box_lower_bound`] returns the exact Euclidean distance
 //! between the shapes (0 when they touch or overlap), up to floating-point rounding, with no
