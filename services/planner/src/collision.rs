@@ -17,6 +17,10 @@
 //!   self pair, the two bodies' bounds together below theirs, since both move). So the whole
 //!   continuous path is clear whenever it is reported clear. A clearance below
 //!   [`MIN_ADVANCE_CLEARANCE_M`] counts as contact (the advancement would otherwise crawl).
+//! - [`ArmChecker::check_strict`] is the point check at that floor, and
+//!   [`ArmChecker::check_path_to_checked_end`] the path check of a path whose end passed it:
+//!   the same verdict as [`ArmChecker::check_path`] without placing the end again (a search
+//!   that rejects most pieces at their end checks the end first).
 //! - Bodies no joint moves (the base link's) are not checked against the scene: a scene
 //!   usually holds the surface the robot stands on, and nothing a plan does can change them.
 //! - No allocation per check: frames, body poses and clearances live in the checker.
@@ -467,6 +471,47 @@ impl<'m> ArmChecker<'m> {
         path: &[Vec<Real>],
         keep_m: Real,
     ) -> PathCheck {
+        self.advance(scene, path, keep_m, false)
+    }
+
+    /// [`Self::check`] held to the path check's floor: the first configuration at which some
+    /// body comes within [`MIN_ADVANCE_CLEARANCE_M`] of what it must keep. A configuration it
+    /// passes, [`Self::check_path`] passes too, which lets
+    /// [`Self::check_path_to_checked_end`] leave it out.
+    pub fn check_strict(&mut self, scene: &PreparedScene, q: &[Real]) -> Option<Contact> {
+        self.place(q);
+        // A cap above the floor: no pair that could be within the floor is skipped on its box.
+        self.clearances(
+            scene,
+            &self.unit_motion,
+            2.0 * MIN_ADVANCE_CLEARANCE_M,
+            MIN_ADVANCE_CLEARANCE_M,
+            0.0,
+        )
+        .2
+    }
+
+    /// [`Self::check_path`] for a path whose last configuration already passed
+    /// [`Self::check_strict`]: the advancement stops when its next step would reach that
+    /// configuration instead of placing it again. The verdict is the same as `check_path`'s;
+    /// one placement fewer per call, which matters to callers that check many short paths.
+    pub fn check_path_to_checked_end(
+        &mut self,
+        scene: &PreparedScene,
+        path: &[Vec<Real>],
+    ) -> PathCheck {
+        self.advance(scene, path, 0.0, true)
+    }
+
+    /// The conservative advancement of the path checks (see the module contract); with
+    /// `end_checked`, the path's last configuration is taken as checked.
+    fn advance(
+        &mut self,
+        scene: &PreparedScene,
+        path: &[Vec<Real>],
+        keep_m: Real,
+        end_checked: bool,
+    ) -> PathCheck {
         let dof = self.model.dof();
         let mut out = PathCheck {
             first_contact: None,
@@ -477,6 +522,9 @@ impl<'m> ArmChecker<'m> {
             return out;
         };
         if path.len() == 1 {
+            if end_checked {
+                return out;
+            }
             self.place(first);
             let (_, raw, c) = self.clearances(
                 scene,
@@ -494,6 +542,7 @@ impl<'m> ArmChecker<'m> {
             });
             return out;
         }
+        let last_segment = path.len() - 2;
         for (k, w) in path.windows(2).enumerate() {
             let (a, b) = (&w[0], &w[1]);
             let mut moves = false;
@@ -544,6 +593,9 @@ impl<'m> ArmChecker<'m> {
                 }
                 // The motion bounds are linear in t: advance while each stays below its slack.
                 t = (t + slack).min(1.0);
+                if end_checked && k == last_segment && t >= 1.0 {
+                    break;
+                }
             }
         }
         out
@@ -646,13 +698,14 @@ mod tests {
     /// Soundness of the advancement with per-body motion bounds and the closed-form and
     /// bounded distances: over random sweeps of the arm among random boxes, balls and capsules,
     /// a path reported clear has no contact at any of 2,000 evenly spaced configurations, with
-    /// and without the clearance report.
+    /// and without the clearance report; and where the end passes the strict check, the path
+    /// check that leaves the end out gives the same verdict.
     #[test]
     fn a_path_reported_clear_is_clear_when_sampled_densely() {
         let model = RobotModel::gen3_robotiq_2f85();
         let mut rng = crate::seeds::rng(21, 0);
         let mut u = |lo: Real, hi: Real| lo + (hi - lo) * crate::seeds::unit_f64(&mut rng);
-        let (mut clear, mut blocked) = (0, 0);
+        let (mut clear, mut blocked, mut strict_ends) = (0, 0, 0);
         for case in 0..150 {
             let home = model.home_rad().to_vec();
             let from: Vec<Real> = home.iter().map(|q| q + u(-0.4, 0.4)).collect();
@@ -708,8 +761,24 @@ mod tests {
                     (None, None) => clear += 1,
                     (Some(_), _) => blocked += 1,
                 }
+                // An end that passed the strict check: leaving it out changes no verdict and
+                // saves at most its one placement.
+                if ck.check_strict(&scene, &to).is_none() {
+                    strict_ends += 1;
+                    let rest = ck.check_path_to_checked_end(&scene, &[from.clone(), to.clone()]);
+                    assert_eq!(rest.first_contact, verdict.first_contact, "case {case}");
+                    let saved = verdict.configurations_checked - rest.configurations_checked;
+                    assert!(saved <= 1, "case {case}: {saved} configurations left out");
+                } else {
+                    // It refuses only what comes within its floor.
+                    assert!(ck.is_within(&scene, &to, 2.0 * MIN_ADVANCE_CLEARANCE_M));
+                }
             }
         }
+        assert!(
+            strict_ends > 10,
+            "{strict_ends} ends passed the strict check"
+        );
         // Both verdicts occur, so the property is exercised.
         assert!(
             clear > 10 && blocked > 10,

@@ -10,7 +10,8 @@
 //!   converge within
 //!   the path-IK tolerances, turn no joint more than [`ArmSteerSpec::max_joint_step_rad`], and
 //!   leave the whole arm, the gripper and self pairs clear along the joint-space chord from the
-//!   previous piece ([`ArmChecker::check_path`]: obstacles by the scene's margin, protection
+//!   previous piece ([`ArmChecker::check_strict`] at the end, then
+//!   [`ArmChecker::check_path_to_checked_end`]: obstacles by the scene's margin, protection
 //!   zones and self pairs by 0). A failure rejects the edge, so arm collisions and IK failures
 //!   change where the tree grows, not only what it keeps.
 //! - Orientation law during the search: a vertex reached at cost-to-come `c` with `d` left to
@@ -282,13 +283,16 @@ impl<'s> ArmSteer<'s> {
                 return false;
             }
             // The piece's end alone first: most rejected pieces end in contact, and one
-            // placement finds that where the advancement along the chord takes many.
+            // placement finds that where the advancement along the chord takes many. Held to
+            // the path check's floor, the end need not be placed again by the advancement.
             self.stats.configurations += 1;
-            if self.checker.check(self.scene, &next[0]).is_some() {
+            if self.checker.check_strict(self.scene, &next[0]).is_some() {
                 self.stats.contacts += 1;
                 return false;
             }
-            let check = self.checker.check_path(self.scene, &self.chord);
+            let check = self
+                .checker
+                .check_path_to_checked_end(self.scene, &self.chord);
             self.stats.configurations += check.configurations_checked as u64;
             if check.first_contact.is_some() {
                 self.stats.contacts += 1;
