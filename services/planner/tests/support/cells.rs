@@ -91,6 +91,16 @@ pub(crate) fn cells() -> Vec<Cell> {
                 .expect("obstacles")
                 .iter()
                 .map(|o| {
+                    // The anchor's allowed contacts: the checker never tests the base link's
+                    // bodies against the scene (no joint moves them), so that is the one touch
+                    // link a cell may name; any other would be a contact we do not allow.
+                    if let Some(links) = o["touch_links"].as_array() {
+                        assert!(
+                            links.iter().all(|l| l == "base_link"),
+                            "obstacle {}: touch_links {links:?}; only base_link is allowed",
+                            o["name"]
+                        );
+                    }
                     let rotation = if o["quat_wxyz"].is_null() {
                         UnitQuaternion::identity()
                     } else {
