@@ -1,13 +1,14 @@
 //! The tower stack end to end: load shedding answers RESOURCE_EXHAUSTED while health stays
 //! SERVING; a call past its deadline answers DEADLINE_EXCEEDED (not CANCELLED); the server's
-//! request timeout reaches the planner, which stops early and answers with what it has.
+//! request timeout reaches the planner, which stops early and answers with what it has; so does a
+//! client that goes away, and the session is free again.
 
 mod support;
 
 use std::time::Duration;
 
 use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
-use support::{TestServer, answer, health_status, home_oriented_pose, within};
+use support::{Client, TestServer, answer, health_status, home_oriented_pose, within};
 use tonic::Code;
 use tonic_health::pb::health_check_response::ServingStatus;
 
@@ -33,6 +34,19 @@ fn long_plan(session_id: &str) -> pb::PlanCandidatesRequest {
 fn get(session_id: &str) -> pb::GetSessionRequest {
     pb::GetSessionRequest {
         session_id: session_id.to_owned(),
+    }
+}
+
+/// Waits until a short call on session `id` cannot get through because another call holds the
+/// session, and returns how that short call was refused.
+async fn held_by_another_call(client: &mut Client, id: &str) -> tonic::Status {
+    loop {
+        let mut request = tonic::Request::new(get(id));
+        request.set_timeout(Duration::from_millis(400));
+        match client.get_session(request).await {
+            Ok(_) => tokio::time::sleep(Duration::from_millis(10)).await,
+            Err(status) => break status,
+        }
     }
 }
 
@@ -96,14 +110,7 @@ async fn a_call_past_its_deadline_answers_deadline_exceeded() {
             let id = id.clone();
             async move { client.plan_candidates(long_plan(&id)).await }
         });
-        let expired = loop {
-            let mut request = tonic::Request::new(get(&id));
-            request.set_timeout(Duration::from_millis(400));
-            match client.get_session(request).await {
-                Ok(_) => tokio::time::sleep(Duration::from_millis(10)).await,
-                Err(status) => break status,
-            }
-        };
+        let expired = held_by_another_call(&mut client, &id).await;
         assert_eq!(expired.code(), Code::DeadlineExceeded, "{expired:?}");
         assert!(expired.message().contains("grpc-timeout"), "{expired:?}");
         assert_eq!(
@@ -152,6 +159,65 @@ async fn the_request_timeout_reaches_the_planner_which_answers_early() {
         // The session is usable again once the stopped plan let go of it.
         let info = answer(client.get_session(get(&id))).await;
         assert_eq!(info.session.unwrap().session_id, id);
+        server.shutdown().await;
+    })
+    .await;
+}
+
+/// How long a session may stay held after the client of the plan holding it went away: far
+/// more than a stopped plan needs to answer, far less than the plan's own deadline (80% of
+/// the server's 120 s request timeout), which held it before clients' leaving reached it.
+const FREED_WITHIN: Duration = Duration::from_secs(30);
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_plan_whose_client_went_away_stops_and_is_recorded_as_it_ran() {
+    within(BOUND, async {
+        let server = TestServer::start().await;
+        let channel = server.channel().await;
+        let mut client = HoloPlanClient::new(channel.clone());
+        let id = support::create_session(&mut client, 5).await;
+        let long = tokio::spawn({
+            let mut client = HoloPlanClient::new(channel.clone());
+            let id = id.clone();
+            async move { client.plan_candidates(long_plan(&id)).await }
+        });
+        held_by_another_call(&mut client, &id).await;
+        long.abort();
+        let _ = long.await;
+
+        // The plan stopped and gave the session back.
+        let mut request = tonic::Request::new(get(&id));
+        request.set_timeout(FREED_WITHIN);
+        answer(client.get_session(request)).await;
+        client
+            .close_session(pb::CloseSessionRequest {
+                session_id: id.clone(),
+            })
+            .await
+            .unwrap();
+
+        // What it ran is recorded, short of the budget, and replays as it ran.
+        let recording = server.read_recording(&id);
+        let planned = recording
+            .calls
+            .iter()
+            .find(|c| c.rpc == "PlanCandidates")
+            .expect("the plan was recorded");
+        let effective: pb::PlanCandidatesRequest =
+            prost::Message::decode(planned.request.data.as_slice()).unwrap();
+        assert_eq!(
+            effective.iterations_per_candidate.len(),
+            CANDIDATES as usize
+        );
+        assert!(
+            effective
+                .iterations_per_candidate
+                .iter()
+                .all(|&n| n < ITERATIONS),
+            "stopped short: {:?}",
+            effective.iterations_per_candidate
+        );
+        server.assert_session_replays(&id).await;
         server.shutdown().await;
     })
     .await;

@@ -36,6 +36,7 @@ use crate::{
     recording::{CallRecorder, SessionRecording},
     robot_tape::Observer,
     session::{Session, SessionHandle},
+    stack::Abandoned,
     state::ServerState,
     streams::StreamPermit,
 };
@@ -60,6 +61,8 @@ pub(crate) struct Call<S = SessionGuard> {
     pub(crate) sequence: u64,
     /// The locked session.
     pub(crate) session: S,
+    /// Raised when the call's answer is no longer awaited (see [`crate::stack::Abandoned`]).
+    pub(crate) abandoned: Abandoned,
 }
 
 /// The session of a call, if it has one.
@@ -147,7 +150,7 @@ impl Call {
         rpc: &'static str,
         request: Request<Req>,
     ) -> Result<(Self, Req), Status> {
-        let (metadata, _, request) = request.into_parts();
+        let (metadata, extensions, request) = request.into_parts();
         let id = request.session_id();
         crate::stack::record_session(id);
         let handle = state.sessions.get(session_id(id)?).map_err(Status::from)?;
@@ -158,6 +161,7 @@ impl Call {
             rpc,
             sequence,
             session,
+            abandoned: Abandoned::of(&extensions),
         };
         Ok((call, request))
     }
@@ -178,6 +182,7 @@ impl Call {
             rpc,
             sequence,
             session,
+            abandoned: Abandoned::default(),
         }
     }
 
@@ -241,13 +246,14 @@ impl Call<Option<SessionGuard>> {
         request: Request<Req>,
     ) -> Result<(Self, Req), Status> {
         if request.get_ref().session_id().is_empty() {
-            let (metadata, _, request) = request.into_parts();
+            let (metadata, extensions, request) = request.into_parts();
             let call = Self {
                 state: state.clone(),
                 metadata,
                 rpc,
                 sequence: 0,
                 session: None,
+                abandoned: Abandoned::of(&extensions),
             };
             return Ok((call, request));
         }
@@ -258,6 +264,7 @@ impl Call<Option<SessionGuard>> {
             rpc: call.rpc,
             sequence: call.sequence,
             session: Some(call.session),
+            abandoned: call.abandoned,
         };
         Ok((call, request))
     }
@@ -607,6 +614,7 @@ fn acted_call(state: Arc<ServerState>, rpc: &'static str, session: SessionGuard)
         rpc,
         sequence,
         session,
+        abandoned: Abandoned::default(),
     }
 }
 

@@ -33,6 +33,7 @@ use crate::{
     frames::OutputFrame,
     limits::{MAX_MOTION_DURATION_S, MAX_TIME_BUDGET_MS, TOOL_SPEED_RANGE_M_S},
     session::{FlowState, Session, StoredCandidate, StoredPlan},
+    stack::Abandoned,
     state::ServerState,
     wire::{self, scene::scene_from_wire},
 };
@@ -158,7 +159,7 @@ pub(crate) async fn plan_candidates(
     let deadline = grpc_timeout(&call.metadata);
     fill_start_joints(&call.state, request).await?;
     let prepared = prepare_plan(call, request, false)?;
-    let guard = StopGuard::new(deadline, prepared.time_budget);
+    let guard = StopGuard::new(&call.abandoned, deadline, prepared.time_budget);
     let outcome = run_plan(&prepared, guard.flag(), |_| {}).await?;
     Ok(store_plan(&mut call.session, &prepared, &outcome, request))
 }
@@ -181,7 +182,11 @@ pub(crate) async fn stream_candidates(
     prepared: PreparedPlan,
     mut sink: StreamSink<pb::StreamCandidatesResponse>,
 ) -> (Call, pb::PlanCandidatesRequest, Option<tonic::Status>) {
-    let guard = StopGuard::new(grpc_timeout(&call.metadata), prepared.time_budget);
+    let guard = StopGuard::new(
+        &call.abandoned,
+        grpc_timeout(&call.metadata),
+        prepared.time_budget,
+    );
     let stop = guard.flag();
     let (found_tx, mut found_rx) = tokio::sync::mpsc::unbounded_channel();
     let run = run_plan(&prepared, guard.flag(), move |c| {
@@ -478,18 +483,19 @@ fn prepare_plan(
     })
 }
 
-/// Raises `stop` when dropped (the call was cancelled), when `deadline` is near or when the
-/// anytime `budget` is spent, whichever comes first.
+/// The planner's stop flag: the call's [`Abandoned`] (raised when nobody awaits the answer),
+/// raised too when the guard is dropped, when `deadline` is near or when the anytime `budget`
+/// is spent, whichever comes first.
 struct StopGuard {
     stop: Arc<AtomicBool>,
     timer: Option<tokio::task::JoinHandle<()>>,
 }
 
 impl StopGuard {
-    /// A guard raising `stop` at 80% of `deadline`, if any (the rest is left for smoothing,
-    /// reachability and the answer), or at `budget`, if sooner.
-    fn new(deadline: Option<Duration>, budget: Option<Duration>) -> Self {
-        let stop = Arc::new(AtomicBool::new(false));
+    /// A guard raising `gone`'s flag at 80% of `deadline`, if any (the rest is left for
+    /// smoothing, reachability and the answer), or at `budget`, if sooner.
+    fn new(gone: &Abandoned, deadline: Option<Duration>, budget: Option<Duration>) -> Self {
+        let stop = gone.flag();
         let at = match (deadline.map(|d| d.mul_f64(0.8)), budget) {
             (Some(d), Some(b)) => Some(d.min(b)),
             (d, b) => d.or(b),

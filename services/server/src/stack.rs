@@ -22,6 +22,10 @@
 //!
 //! Each handler runs in its own task, to its end: a client that leaves or a deadline that answers
 //! first does not cut it off half-way, so every call that took a sequence number is recorded.
+//! It is told instead: the request carries an [`Abandoned`] flag, raised when the call's answer
+//! is no longer awaited (the client reset the call or closed its connection, or the deadline was
+//! answered) before the handler ended, so long work (planning) stops early, answers what it
+//! has, and records it, instead of holding its session until its own deadline.
 //!
 //! Refusals are proper gRPC trailers-only responses (HTTP 200, `grpc-status` in the headers,
 //! no body) through [`crate::error`]'s table, never an HTTP error. Message size limits are set
@@ -31,7 +35,10 @@
 use std::{
     future::Future,
     pin::Pin,
-    sync::Arc,
+    sync::{
+        Arc,
+        atomic::{AtomicBool, Ordering},
+    },
     task::{Context, Poll},
     time::Duration,
 };
@@ -52,6 +59,41 @@ pub const STOP_LANE: [&str; 2] = [
     "/holoplan.v1.HoloPlan/Stop",
     "/holoplan.v1.HoloPlan/EmergencyStop",
 ];
+
+/// Raised when nobody awaits the call's answer any more, before its handler ended (see the
+/// module doc). A request that did not come through the stack (replay, unit tests) has a flag
+/// of its own that nothing raises.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Abandoned(Arc<AtomicBool>);
+
+impl Abandoned {
+    /// The flag of `extensions`' call, or a fresh one.
+    pub(crate) fn of(extensions: &tonic::Extensions) -> Self {
+        extensions.get::<Self>().cloned().unwrap_or_default()
+    }
+
+    /// The flag itself, for work that polls it (it may be raised for other reasons too).
+    pub(crate) fn flag(&self) -> Arc<AtomicBool> {
+        self.0.clone()
+    }
+}
+
+/// Raises an [`Abandoned`] when dropped, unless the handler's answer was taken first.
+struct RaiseOnDrop(Option<Arc<AtomicBool>>);
+
+impl RaiseOnDrop {
+    fn disarm(&mut self) {
+        self.0 = None;
+    }
+}
+
+impl Drop for RaiseOnDrop {
+    fn drop(&mut self) {
+        if let Some(flag) = self.0.take() {
+            flag.store(true, Ordering::Relaxed);
+        }
+    }
+}
 
 /// A concurrency slot, given back by whichever comes first: the handler's end or the deadline
 /// answer. `None` for the stop lane.
@@ -136,6 +178,10 @@ where
         // and says CANCELLED.
         let answer_by = tokio::time::sleep(timeout.saturating_sub(answer_margin(timeout)));
 
+        let gone = Abandoned::default();
+        request.extensions_mut().insert(gone.clone());
+        let mut raise_on_drop = RaiseOnDrop(Some(gone.flag()));
+
         // The clone that was polled ready is the one that must be called.
         let clone = self.inner.clone();
         let mut inner = std::mem::replace(&mut self.inner, clone);
@@ -163,7 +209,11 @@ where
                 tokio::select! {
                     biased;
                     joined = handler => match joined {
-                        Ok(response) => response.map(refine_wire_refusal),
+                        Ok(response) => {
+                            // Answered: a stream's body goes on, and watches its own client.
+                            raise_on_drop.disarm();
+                            response.map(refine_wire_refusal)
+                        }
                         Err(e) => {
                             // The panic payload stays in the operator log, out of the status.
                             tracing::error!("the handler task failed: {e}");
