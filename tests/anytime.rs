@@ -52,14 +52,8 @@ async fn a_time_budget_ends_the_search_and_the_recording_replays_it_exactly() {
     );
     client.close_session(session.close()).await.unwrap();
 
-    let recording = server.read_recording(&session.id);
-    let planned = recording
-        .calls
-        .iter()
-        .find(|c| c.rpc == "PlanCandidates")
-        .expect("the plan was recorded");
     let effective: pb::PlanCandidatesRequest =
-        prost::Message::decode(planned.request.data.as_slice()).unwrap();
+        server.recorded_request(&session.id, "PlanCandidates");
     assert_eq!(
         effective.time_budget_ms, None,
         "the counts stand for the budget"

@@ -10,6 +10,7 @@ use std::time::Duration;
 use holoplan_proto::pb::{self, holo_plan_client::HoloPlanClient};
 use support::{Client, TestServer, answer, health_status, home_oriented_pose, within};
 use tonic::Code;
+use tonic::transport::Channel;
 use tonic_health::pb::health_check_response::ServingStatus;
 
 /// One generous bound per test, so a hang fails instead of blocking CI.
@@ -35,6 +36,17 @@ fn get(session_id: &str) -> pb::GetSessionRequest {
     pb::GetSessionRequest {
         session_id: session_id.to_owned(),
     }
+}
+
+/// Starts [`long_plan`] on session `id` from a client of its own: aborting the task is that
+/// client going away.
+fn spawn_long_plan(
+    channel: &Channel,
+    id: &str,
+) -> tokio::task::JoinHandle<Result<tonic::Response<pb::PlanCandidatesResponse>, tonic::Status>> {
+    let mut client = HoloPlanClient::new(channel.clone());
+    let request = long_plan(id);
+    tokio::spawn(async move { client.plan_candidates(request).await })
 }
 
 /// Waits until a short call on session `id` cannot get through because another call holds the
@@ -64,10 +76,7 @@ async fn over_the_concurrency_limit_calls_are_shed_and_health_serves() {
         let other = support::create_session(&mut client, 2).await;
 
         // The one slot is taken by a long plan...
-        let long = tokio::spawn({
-            let mut client = HoloPlanClient::new(channel.clone());
-            async move { client.plan_candidates(long_plan(&busy)).await }
-        });
+        let long = spawn_long_plan(&channel, &busy);
         // ...so once it is in, any other call is shed at once (until then they pass).
         let shed = loop {
             match client.get_session(get(&other)).await {
@@ -95,22 +104,49 @@ async fn over_the_concurrency_limit_calls_are_shed_and_health_serves() {
     .await;
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_call_past_its_deadline_answers_deadline_exceeded() {
-    within(BOUND, async {
+/// A server whose one session is held by [`long_plan`], started from a client of its own.
+struct Held {
+    server: TestServer,
+    channel: Channel,
+    client: Client,
+    id: String,
+    long:
+        tokio::task::JoinHandle<Result<tonic::Response<pb::PlanCandidatesResponse>, tonic::Status>>,
+    /// How a short call on the session was refused once the plan held it.
+    refusal: tonic::Status,
+}
+
+impl Held {
+    async fn start() -> Self {
         let server = TestServer::start().await;
         let channel = server.channel().await;
         let mut client = HoloPlanClient::new(channel.clone());
         let id = support::create_session(&mut client, 5).await;
+        let long = spawn_long_plan(&channel, &id);
+        let refusal = held_by_another_call(&mut client, &id).await;
+        Held {
+            server,
+            channel,
+            client,
+            id,
+            long,
+            refusal,
+        }
+    }
+}
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_call_past_its_deadline_answers_deadline_exceeded() {
+    within(BOUND, async {
         // Calls on one session are serialised: while the long plan holds the session, a call
         // on it waits, and its deadline passes.
-        let long = tokio::spawn({
-            let mut client = HoloPlanClient::new(channel.clone());
-            let id = id.clone();
-            async move { client.plan_candidates(long_plan(&id)).await }
-        });
-        let expired = held_by_another_call(&mut client, &id).await;
+        let Held {
+            server,
+            channel,
+            long,
+            refusal: expired,
+            ..
+        } = Held::start().await;
         assert_eq!(expired.code(), Code::DeadlineExceeded, "{expired:?}");
         assert!(expired.message().contains("grpc-timeout"), "{expired:?}");
         assert_eq!(
@@ -172,16 +208,13 @@ const FREED_WITHIN: Duration = Duration::from_secs(30);
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_plan_whose_client_went_away_stops_and_is_recorded_as_it_ran() {
     within(BOUND, async {
-        let server = TestServer::start().await;
-        let channel = server.channel().await;
-        let mut client = HoloPlanClient::new(channel.clone());
-        let id = support::create_session(&mut client, 5).await;
-        let long = tokio::spawn({
-            let mut client = HoloPlanClient::new(channel.clone());
-            let id = id.clone();
-            async move { client.plan_candidates(long_plan(&id)).await }
-        });
-        held_by_another_call(&mut client, &id).await;
+        let Held {
+            server,
+            mut client,
+            id,
+            long,
+            ..
+        } = Held::start().await;
         long.abort();
         let _ = long.await;
 
@@ -197,14 +230,7 @@ async fn a_plan_whose_client_went_away_stops_and_is_recorded_as_it_ran() {
             .unwrap();
 
         // What it ran is recorded, short of the budget, and replays as it ran.
-        let recording = server.read_recording(&id);
-        let planned = recording
-            .calls
-            .iter()
-            .find(|c| c.rpc == "PlanCandidates")
-            .expect("the plan was recorded");
-        let effective: pb::PlanCandidatesRequest =
-            prost::Message::decode(planned.request.data.as_slice()).unwrap();
+        let effective: pb::PlanCandidatesRequest = server.recorded_request(&id, "PlanCandidates");
         assert_eq!(
             effective.iterations_per_candidate.len(),
             CANDIDATES as usize

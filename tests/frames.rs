@@ -678,13 +678,8 @@ async fn a_session_of_world_answers_and_the_model_replays_ok() {
     let recording = server.read_recording(&session.id);
     let rpcs: Vec<&str> = recording.calls.iter().map(|c| c.rpc.as_str()).collect();
     assert!(rpcs.contains(&"GetRobotModel"), "{rpcs:?}");
-    let planned_call = recording
-        .calls
-        .iter()
-        .find(|c| c.rpc == "PlanCandidates")
-        .unwrap();
     let effective: pb::PlanCandidatesRequest =
-        Message::decode(planned_call.request.data.as_slice()).unwrap();
+        server.recorded_request(&session.id, "PlanCandidates");
     assert_eq!(effective.output_frame, pb::Frame::World as i32);
     server.assert_session_replays(&session.id).await;
     server.shutdown().await;

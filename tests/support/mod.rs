@@ -119,6 +119,17 @@ impl TestServer {
         holoplan_recorder::read_session(&bytes).expect("a readable recording")
     }
 
+    /// The effective request of the first `rpc` call recorded in session `session_id`.
+    pub fn recorded_request<M: prost::Message + Default>(&self, session_id: &str, rpc: &str) -> M {
+        let recording = self.read_recording(session_id);
+        let call = recording
+            .calls
+            .iter()
+            .find(|c| c.rpc == rpc)
+            .unwrap_or_else(|| panic!("no {rpc} recorded"));
+        M::decode(call.request.data.as_slice()).unwrap()
+    }
+
     /// Replays the recording of session `session_id` and asserts that every call answered as
     /// recorded.
     pub async fn assert_session_replays(&self, session_id: &str) {
