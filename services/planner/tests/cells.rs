@@ -519,3 +519,86 @@ fn print_configurations_for_the_anchor_check() {
         solved.joints_rad.iter().step_by(4).for_each(|q| print(q));
     }
 }
+
+/// A candidate path of `wall_beside_elbow` (a plan over the wire at its time) whose 1 mm
+/// re-solve needs a restart at sample 1008: where the restart lands depends on the seed, clear
+/// with the plan's and in contact with others. One line per waypoint: time, position, wxyz.
+const WALL_DENSE_RESTART_PATH: &str = include_str!("data/wall_dense_restart_path.txt");
+
+#[test]
+fn a_path_whose_dense_resolve_jumps_branch_is_not_executable() {
+    use holoplan_planner::math::{Point, pose_from_parts};
+    use holoplan_planner::path_ik::{TimedPose, solve_path_in};
+    use nalgebra::{Quaternion, UnitQuaternion};
+    let model = RobotModel::gen3_robotiq_2f85();
+    let cell = cells()
+        .into_iter()
+        .find(|c| c.name == "wall_beside_elbow")
+        .expect("the wall cell");
+    let scene = cell.scene.prepare(256).unwrap();
+    let waypoints: Vec<TimedWaypoint> = WALL_DENSE_RESTART_PATH
+        .lines()
+        .map(|l| {
+            let v: Vec<Real> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            TimedWaypoint {
+                time_s: v[0],
+                position_m: Point::new(v[1], v[2], v[3]),
+                orientation: UnitQuaternion::new_unchecked(Quaternion::new(v[4], v[5], v[6], v[7])),
+            }
+        })
+        .collect();
+    let plan_seed = 16_797_720_163_059_434_065;
+    // The premise: the dense solve restarts, and another seed's restart is in contact.
+    let mut dense = vec![TimedPose::from(&waypoints[0])];
+    for w in waypoints.windows(2) {
+        let pieces = ((w[1].position_m - w[0].position_m).norm() / 1e-3)
+            .ceil()
+            .max(1.0) as usize;
+        for k in 1..=pieces {
+            let s = k as Real / pieces as Real;
+            dense.push(TimedPose {
+                time_s: w[0].time_s + (w[1].time_s - w[0].time_s) * s,
+                base_from_tool: pose_from_parts(
+                    w[0].position_m.coords + (w[1].position_m - w[0].position_m) * s,
+                    w[0].orientation.slerp(&w[1].orientation, s),
+                ),
+            });
+        }
+    }
+    let options = PathIkOptions::default();
+    let with_plan_seed = solve_path_in(
+        &model,
+        Some(&scene),
+        &dense,
+        &cell.start_joints_rad,
+        &options,
+        plan_seed,
+    )
+    .unwrap();
+    assert!(
+        !with_plan_seed.restarted.is_empty(),
+        "the fixture no longer restarts: the test checks nothing"
+    );
+    assert!(recheck(&model, &scene, &cell.start_joints_rad, &waypoints) > 0);
+    let length_m = waypoints
+        .windows(2)
+        .map(|w| (w[1].position_m - w[0].position_m).norm())
+        .sum();
+    let path = TimedPath {
+        duration_s: waypoints.last().unwrap().time_s,
+        waypoints,
+        length_m,
+        used_spline: true,
+    };
+    let reach = ArmReachability {
+        model: &model,
+        start_rad: cell.start_joints_rad.clone(),
+        options,
+    };
+    let report = reach.assess(&scene, &path, plan_seed, false);
+    assert!(!report.executable(), "a branch jump let through as OK");
+    assert_eq!(
+        report.failure.map(|f| f.kind),
+        Some(holoplan_planner::candidates::assess::ArmFailureKind::Unreachable)
+    );
+}

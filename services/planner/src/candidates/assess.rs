@@ -28,7 +28,8 @@
 //!   within the joint position limits (a cubic between two samples at a limit can overshoot).
 //! - Dense re-solve: the tool path cut into [`DENSE_STEP_M`] pieces (positions linear,
 //!   orientations SLERP between waypoints) and solved by path IK from `start_rad` must reach
-//!   every pose and leave every configuration clear: SolveIK given those poses finds them.
+//!   every pose without a restart and leave every configuration clear: SolveIK given those
+//!   poses finds them, whatever its seed.
 //! - Endpoints ([`Reachability::endpoint`]): the start is reachable if the warm solve from
 //!   `start_rad` reaches it collision-free; otherwise, and for vias and the goal,
 //!   [`ENDPOINT_IK_RESTARTS`] solves from configurations drawn uniformly in the limits on the
@@ -326,8 +327,9 @@ impl ArmReachability<'_> {
     /// [`DENSE_STEP_M`] pieces (positions linear, orientations SLERP), solved by path IK from
     /// the start joints as SolveIK would solve those poses, every configuration point-checked.
     /// A 7-joint arm warm-started at another spacing drifts along its redundancy, so the
-    /// waypoints' joint path being clear does not make this one clear. Returns the waypoint
-    /// segment of the first failure and what failed.
+    /// waypoints' joint path being clear does not make this one clear. A sample that needed a
+    /// restart fails as unreachable, as in the module contract. Returns the waypoint segment of
+    /// the first failure and what failed.
     fn dense_failure(
         &self,
         scene: &PreparedScene,
@@ -365,7 +367,9 @@ impl ArmReachability<'_> {
             seed,
         )
         .ok()?;
-        if let Some(&k) = solved.unreachable.first() {
+        // A restart is a jump to another branch, as in the waypoints' own solve: SolveIK from
+        // another seed lands elsewhere, so the path fails there too.
+        if let Some(k) = Self::first_discontinuity(&solved) {
             return Some((segment[k], ArmFailureKind::Unreachable));
         }
         for (k, q) in solved.joints_rad.iter().enumerate() {
