@@ -16,7 +16,7 @@
 //! - [`timing`]: time laws (cosine, time-optimal).
 //! - [`scene`]: obstacles, protection zones, bounds, margin.
 //! - [`collision`]: whole-arm collision against a scene, along joint paths.
-//! - [`rrt`]: seeded RRT* for the tool point.
+//! - [`rrt`]: seeded RRT* for the tool point, steered by the arm, and the arm's shortcut.
 //! - [`smoothing`]: shortcutting, spline resampling, SLERP.
 //! - [`candidates`]: N independent candidates in parallel, diversity, metrics.
 //! - [`calibration`]: fitting the headset world frame to the robot base.

@@ -21,6 +21,7 @@
 //! - All node storage is reserved for the budget in [`RrtStar::new`]; the loop does not allocate.
 
 pub mod arm;
+pub mod arm_shortcut;
 pub mod kdtree;
 
 use crate::math::{Point, Real, Vec3};
@@ -373,6 +374,30 @@ impl<'s> RrtStar<'s> {
         if out.last().is_none_or(|p| *p != self.goal) {
             out.push(self.goal);
         }
+        true
+    }
+
+    /// With the arm steering: writes the joints of each vertex of the best path (start ...
+    /// goal, as [`Self::path_into`]; `dof` values each) into `out`. False (and `out` empty)
+    /// without the arm, a path, or when the path is the direct segment (it has no goal vertex).
+    pub fn path_joints_into(&self, out: &mut Vec<Real>) -> bool {
+        out.clear();
+        let (Some(arm), Some((g, _)), false) = (&self.arm, self.best(), self.direct) else {
+            return false;
+        };
+        let dof = arm.joints(0).len();
+        let mut n = g;
+        while n != NONE {
+            // Reversed vertex by vertex, so each vertex's joints are pushed in reverse too.
+            out.extend(arm.joints(n).iter().rev());
+            n = self.parent[n as usize];
+        }
+        out.reverse();
+        if self.pos[g as usize] != self.goal {
+            out.clear();
+            return false;
+        }
+        debug_assert_eq!(out.len() % dof, 0);
         true
     }
 
@@ -801,6 +826,17 @@ impl<'s> LegsPlanner<'s> {
             leg_ends.push(out.len() - 1);
         }
         true
+    }
+
+    /// Each leg's [`RrtStar::path_joints_into`] (`None` for a leg that has none).
+    pub fn path_joints(&self) -> Vec<Option<Vec<Real>>> {
+        self.legs
+            .iter()
+            .map(|leg| {
+                let mut q = Vec::new();
+                leg.path_joints_into(&mut q).then_some(q)
+            })
+            .collect()
     }
 
     /// The arm's edge-check counters summed over the legs, when the arm steers.

@@ -3,7 +3,9 @@
 //!
 //! Contract:
 //! - Candidate `i` runs RRT* on `seeds::rng(seed, RRT_CANDIDATE_BASE + i)` with its own iteration
-//!   budget, then shortcuts on `seeds::rng(seed, SHORTCUT_BASE + i)`. Work is handed out to a
+//!   budget, then shortcuts: with the arm steering, only by cuts the arm follows
+//!   ([`crate::rrt::arm_shortcut`], no randomness); for the tool point alone, on
+//!   `seeds::rng(seed, SHORTCUT_BASE + i)` ([`crate::smoothing::shortcut`]). Work is handed out to a
 //!   bounded pool of scoped std threads, but every candidate is a pure function of the request and
 //!   its index, and results are assembled and emitted in candidate order: the outcome is bit for
 //!   bit the same for any thread count.

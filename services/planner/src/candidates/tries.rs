@@ -13,6 +13,7 @@ use super::speculate::{Board, Rank};
 use super::{Candidate, CandidateStatus, PlanRequest, Reachability, ReachabilityReport};
 use crate::math::{Point, Pose, Real};
 use crate::rrt::arm::LegsArmSpec;
+use crate::rrt::arm_shortcut::shortcut_steered;
 use crate::rrt::{LegsPlanner, RrtConfig};
 use crate::scene::{ObjectShape, PreparedScene, SceneObject};
 use crate::seeds;
@@ -214,15 +215,33 @@ impl Shared<'_> {
             first_solution_iteration,
             raw,
         };
-        if found {
-            let mut srng = seeds::rng(self.request.seed, shortcut_stream);
-            smoothing::shortcut(
-                scene,
-                &mut route.polyline,
-                &mut route.leg_ends,
-                &self.request.tuning.smoothing,
-                &mut srng,
-            );
+        match (&arm, found) {
+            (_, false) => {}
+            // The tool-point shortcut knows nothing of the arm and its cuts near the obstacles
+            // that steered the tree break it, so with the arm only cuts it follows are made.
+            (Some(arm), true) => {
+                if let Some(cut) = shortcut_steered(
+                    arm,
+                    scene,
+                    &route.polyline,
+                    &route.leg_ends,
+                    &planner.path_joints(),
+                    self.request.tuning.smoothing.slack_m,
+                ) {
+                    route.polyline = cut.polyline;
+                    route.leg_ends = cut.leg_ends;
+                }
+            }
+            (None, true) => {
+                let mut srng = seeds::rng(self.request.seed, shortcut_stream);
+                smoothing::shortcut(
+                    scene,
+                    &mut route.polyline,
+                    &mut route.leg_ends,
+                    &self.request.tuning.smoothing,
+                    &mut srng,
+                );
+            }
         }
         route
     }
@@ -277,10 +296,11 @@ impl Shared<'_> {
         })
     }
 
-    /// The route timed and assessed. Post-processing keeps the path executable: when the
-    /// shortcut and spline path fails the arm's assessment and the arm steered the search,
-    /// the steps are undone one at a time (the shortcut path without the spline, the tree's
-    /// own path with, then without it) and the first executable one is kept; if none is, the
+    /// The route timed and assessed. Post-processing keeps the path executable: each cut of
+    /// the arm's shortcut was followed by the arm ([`shortcut_steered`]); when the shortcut
+    /// and spline path still fails the arm's assessment and the arm steered the search, the
+    /// steps are undone one at a time (the shortcut path without the spline, the tree's own
+    /// path with, then without it) and the first executable one is kept; if none is, the
     /// fully processed path and its failure are reported. `cancel` skips the assessment.
     fn time_assessed(
         &self,
@@ -307,9 +327,13 @@ impl Shared<'_> {
             (raw, raw_ends, &smooth),
             (raw, raw_ends, &plain),
         ];
-        for (polyline, ends, cfg) in fallbacks {
+        for (k, (polyline, ends, cfg)) in fallbacks.into_iter().enumerate() {
             if cancel.load(Ordering::Relaxed) {
                 break;
+            }
+            // When no cut was made the shortcut path is the tree's: skip its repeat.
+            if k > 0 && polyline == &route.polyline && ends == &route.leg_ends {
+                continue;
             }
             if let Some(t) = self.time_polyline(plan_scene, polyline, ends, cfg) {
                 let r = self.assess(&t.path);

@@ -316,6 +316,13 @@ impl<'s> ArmSteer<'s> {
         self.orientation.push(orientation);
     }
 
+    /// Appends a vertex with `joints` (an edge already checked elsewhere, the tree's own) and
+    /// `orientation`; they also become the arrival.
+    pub fn push_joints(&mut self, joints: &[Real], orientation: UnitQuaternion<Real>) {
+        self.arrival.copy_from_slice(joints);
+        self.push(orientation);
+    }
+
     /// Whether vertex `to` (at `to_m`) can hang from `from` (at `from_m`): the edge is
     /// followable and arrives at `to`'s joints (within the rewire tolerance) or `to` has no
     /// children (`leaf`), whose joints then become the arrival's.
