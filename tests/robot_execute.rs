@@ -378,3 +378,64 @@ async fn an_approach_from_inside_the_margin_of_a_limit_is_taken() {
     );
     server.shutdown().await;
 }
+
+/// The plan's start offset tells beforehand what Execute will do: planned from the arm's tool
+/// pose it is nil and the selected candidate runs without an approach; planned from a start
+/// 0.23 m away it reports an approach past Execute's bound, and Execute (approach: true)
+/// refuses the selected candidate for that reason.
+#[tokio::test]
+async fn the_plans_start_offset_says_whether_execute_can_reach_its_start() {
+    let server = server(20.0, Duration::from_secs(2)).await;
+    let mut client = server.client().await;
+    let id = TestSession::open(&mut client, Default::default()).await;
+    let goal = support::pose(0.5, 0.2, 0.35);
+    let at_arm = poses_from_home(0.0)[0].pose.unwrap();
+    let far = support::pose(0.5, -0.2, 0.35);
+    // The refused one first: the arm stays at home for the second plan.
+    for (start, reachable) in [(far, false), (at_arm, true)] {
+        let plan = answer(client.plan_candidates(pb::PlanCandidatesRequest {
+            candidates: 2,
+            ..id.plan(start, goal)
+        }))
+        .await;
+        let o = plan
+            .start_offset
+            .expect("the plan reports its start offset");
+        assert!(o.reached, "{o:?}");
+        if reachable {
+            assert!(o.tool_position_m < 1e-6 && o.approach_rad < 1e-3, "{o:?}");
+        } else {
+            assert!((o.tool_position_m - 0.231).abs() < 0.01, "{o:?}");
+            assert!(
+                o.approach_rad > 0.5 && o.approach_contact.is_empty(),
+                "{o:?}"
+            );
+        }
+        let ok = plan
+            .candidates
+            .iter()
+            .find(|c| c.status == pb::CandidateStatus::Ok as i32)
+            .expect("an OK candidate");
+        client
+            .select_path(id.select(&ok.candidate_id))
+            .await
+            .unwrap();
+        let solved = answer(client.solve_ik(id.solve_selection())).await;
+        assert!(solved.valid, "{:?}", solved.validation_errors);
+        let run = pb::ExecuteRequest {
+            approach: true,
+            ..id.execute(&solved.trajectory_id)
+        };
+        if reachable {
+            let (_, error) = execute_to_end(&mut client, run).await;
+            assert!(error.is_none(), "{error:?}");
+        } else {
+            let e = refusal(client.execute(run)).await;
+            assert_eq!(e.code(), Code::FailedPrecondition);
+            assert!(
+                e.message().contains("an approach moves at most 0.5 rad"),
+                "{e:?}"
+            );
+        }
+    }
+}

@@ -602,3 +602,50 @@ fn a_path_whose_dense_resolve_jumps_branch_is_not_executable() {
         Some(holoplan_planner::candidates::assess::ArmFailureKind::Unreachable)
     );
 }
+
+/// Every cell's plan starts where its start joints put the tool: the offset is nil. With the
+/// arm standing at the goal instead, the offset says how far the tool and the first
+/// configuration are, and that Execute's approach cannot bring the arm there; the candidates
+/// are planned all the same (a plan may be made ahead of moving the arm).
+#[test]
+fn the_start_offset_says_how_far_the_plan_starts_from_where_the_arm_stands() {
+    use holoplan_planner::candidates::MAX_APPROACH_RAD;
+    let model = RobotModel::gen3_robotiq_2f85();
+    for cell in cells() {
+        let mut r = cell.request(3, 2);
+        r.iterations = vec![50];
+        let at_start = plan_candidates(&model, &r, 1, &AtomicBool::new(false)).unwrap();
+        let o = at_start
+            .start_offset
+            .clone()
+            .expect("an offset with the arm");
+        assert!(o.reached && o.approachable(), "{}: {o:?}", cell.name);
+        assert!(
+            o.tool_position_m < 1e-3 && o.approach_rad < 0.05,
+            "{}: {o:?}",
+            cell.name
+        );
+
+        r.start_joints_rad = Some(cell.goal_joints_rad.clone());
+        let away = plan_candidates(&model, &r, 1, &AtomicBool::new(false)).unwrap();
+        let o = away.start_offset.clone().expect("an offset with the arm");
+        let goal_m = (cell.goal.translation.vector - cell.start.translation.vector).norm();
+        assert!(
+            (o.tool_position_m - goal_m).abs() < 1e-3,
+            "{}: the tool stands at the goal: {o:?}",
+            cell.name
+        );
+        assert!(!o.approachable(), "{}: {o:?}", cell.name);
+        assert!(
+            !o.reached || o.approach_rad > MAX_APPROACH_RAD || o.approach_contact.is_some(),
+            "{}: {o:?}",
+            cell.name
+        );
+        // The offset changes nothing else: the same candidates as without it.
+        let mut without = away.clone();
+        without.start_offset = None;
+        let mut again = plan_candidates(&model, &r, 1, &AtomicBool::new(false)).unwrap();
+        again.start_offset = None;
+        assert_eq!(without, again);
+    }
+}

@@ -622,5 +622,9 @@ fn store_plan(
         candidates_asked: outcome.asked(),
         candidates_tried: outcome.tried(),
         candidates_found: outcome.found(),
+        start_offset: outcome
+            .start_offset
+            .as_ref()
+            .map(wire::plan::start_offset_to_wire),
     }
 }

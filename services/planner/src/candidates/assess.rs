@@ -144,6 +144,41 @@ impl ReachabilityReport {
     }
 }
 
+/// The longest approach move on any joint (rad): how far Execute moves the arm from where it
+/// stands to a trajectory's first point before running it. A plan whose first configuration is
+/// farther than this from the start joints cannot be executed from there.
+pub const MAX_APPROACH_RAD: Real = 0.5;
+
+/// Where the plan starts relative to where the arm stands: the start pose against the tool at
+/// the start joints, and the plan's first configuration (the start pose solved warm from the
+/// start joints, as every candidate's first sample is) against the start joints.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StartOffset {
+    /// Distance (m) between the start pose's position and the tool's at the start joints.
+    pub tool_position_m: Real,
+    /// Angle (rad) between the start pose's orientation and the tool's at the start joints.
+    pub tool_rotation_rad: Real,
+    /// Whether the warm solve from the start joints reached the start pose at all (without a
+    /// restart); when not, there is no first configuration and the approach fields are 0.
+    pub reached: bool,
+    /// The largest joint move (rad) from the start joints to the first configuration.
+    pub approach_rad: Real,
+    /// The joint of `approach_rad`.
+    pub approach_joint: usize,
+    /// What the arm touches first on the straight joint-space move there (the approach
+    /// Execute makes), if anything.
+    pub approach_contact: Option<String>,
+}
+
+impl StartOffset {
+    /// Whether Execute can move the arm from the start joints to the plan's first
+    /// configuration: it exists, within [`MAX_APPROACH_RAD`] on every joint and clear on the
+    /// way.
+    pub fn approachable(&self) -> bool {
+        self.reached && self.approach_rad <= MAX_APPROACH_RAD && self.approach_contact.is_none()
+    }
+}
+
 /// Why an endpoint (start, via or goal) has no configuration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EndpointFailure {
@@ -179,6 +214,12 @@ pub trait Reachability: Sync {
         _pose: &Pose,
         _seed: u64,
     ) -> Option<EndpointFailure> {
+        None
+    }
+
+    /// Where the plan starts relative to the start joints (see [`StartOffset`]); `None` when
+    /// this implementation has no arm.
+    fn start_offset(&self, _scene: &PreparedScene, _start: &Pose) -> Option<StartOffset> {
         None
     }
 }
@@ -223,6 +264,29 @@ fn body_name(model: &RobotModel, b: usize) -> String {
 }
 
 impl ArmReachability<'_> {
+    /// Every candidate's first configuration: `start` solved by path IK from the start joints
+    /// as its first sample (path IK warm-starts sample by sample, so a one-sample path solves
+    /// exactly as the first sample of any longer one). `None` if that needs a restart or fails.
+    fn first_configuration(&self, scene: &PreparedScene, start: &Pose) -> Option<Vec<Real>> {
+        let first = [TimedPose {
+            time_s: 0.0,
+            base_from_tool: *start,
+        }];
+        let solved = solve_path_in(
+            self.model,
+            Some(scene),
+            &first,
+            &self.start_rad,
+            &self.options,
+            0,
+        )
+        .ok()?;
+        if Self::first_discontinuity(&solved).is_some() {
+            return None;
+        }
+        solved.joints_rad.into_iter().next()
+    }
+
     fn unreachable_at(&self, path: &TimedPath, sample: usize) -> ReachabilityReport {
         ReachabilityReport {
             checked: true,
@@ -550,6 +614,49 @@ impl Reachability for ArmReachability<'_> {
         }
         report.joints_rad = solved.joints_rad;
         report
+    }
+
+    fn start_offset(&self, scene: &PreparedScene, start: &Pose) -> Option<StartOffset> {
+        let at_start = self.model.tool_pose(&self.start_rad);
+        let tool_position_m = (start.translation.vector - at_start.translation.vector).norm();
+        let tool_rotation_rad = start.rotation.angle_to(&at_start.rotation);
+        let Some(first) = self.first_configuration(scene, start) else {
+            return Some(StartOffset {
+                tool_position_m,
+                tool_rotation_rad,
+                reached: false,
+                approach_rad: 0.0,
+                approach_joint: 0,
+                approach_contact: None,
+            });
+        };
+        let (approach_joint, approach_rad) = first
+            .iter()
+            .zip(&self.start_rad)
+            .map(|(a, b)| (a - b).abs())
+            .enumerate()
+            .fold(
+                (0, 0.0),
+                |best, (j, d)| if d > best.1 { (j, d) } else { best },
+            );
+        let mut checker = ArmChecker::new(self.model);
+        let path = [self.start_rad.clone(), first];
+        let approach_contact =
+            checker
+                .check_path(scene, &path)
+                .first_contact
+                .map(|c| match c.contact.with {
+                    ContactWith::Object(k) => scene.object_id(k).unwrap_or_default().to_owned(),
+                    ContactWith::Body(j) => body_name(self.model, j),
+                });
+        Some(StartOffset {
+            tool_position_m,
+            tool_rotation_rad,
+            reached: true,
+            approach_rad,
+            approach_joint,
+            approach_contact,
+        })
     }
 
     fn endpoint(

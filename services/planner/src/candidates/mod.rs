@@ -66,7 +66,8 @@ mod speculate;
 mod tries;
 
 pub use assess::{
-    ArmReachability, NoReachability, REACH_PROBE_SAMPLES, Reachability, ReachabilityReport,
+    ArmReachability, MAX_APPROACH_RAD, NoReachability, REACH_PROBE_SAMPLES, Reachability,
+    ReachabilityReport, StartOffset,
 };
 pub use diversity::discrete_frechet;
 use pool::run_pipeline;
@@ -152,6 +153,10 @@ pub struct PlanOutcome {
     /// [`PlanRequest::drop_tool_clearance_without_path`] unset, so that a replay plans in the
     /// scene that was used.
     pub tool_clearance_m: Real,
+    /// Where the plan starts relative to the start joints, with a model-backed reachability,
+    /// when no endpoint failed first. It reports and changes nothing: a plan may be made from a
+    /// start the arm is not at yet (Execute then refuses it, or approaches when close enough).
+    pub start_offset: Option<StartOffset>,
 }
 
 impl PlanOutcome {
@@ -328,16 +333,23 @@ pub fn plan_candidates_with(
         orientations.push(p.rotation);
     }
     let n = request.candidates;
-    let blocked = endpoint_status(&scene, &waypoints).or_else(|| {
-        arm_endpoint_status(
-            &scene,
-            reach,
-            &request.start,
-            &request.vias,
-            &request.goal,
-            request.seed,
-        )
-    });
+    let mut start_offset = None;
+    let blocked = endpoint_status(&scene, &waypoints)
+        .or_else(|| {
+            arm_endpoint_status(
+                &scene,
+                reach,
+                &request.start,
+                &request.vias,
+                &request.goal,
+                request.seed,
+            )
+        })
+        .or_else(|| {
+            // The arm can stand at every endpoint: how far is the start from where it stands?
+            start_offset = reach.start_offset(&scene, &request.start);
+            None
+        });
     if let Some(EndpointBlock { status, blocked_by }) = blocked {
         let mut out = Vec::with_capacity(n as usize);
         for i in 0..n {
@@ -366,6 +378,7 @@ pub fn plan_candidates_with(
             candidates: out,
             seed: request.seed,
             tool_clearance_m: 0.0,
+            start_offset,
         });
     }
     // The tool point plans with the tool clearance when its endpoints allow it.
@@ -402,6 +415,7 @@ pub fn plan_candidates_with(
                 candidates,
                 seed: request.seed,
                 tool_clearance_m: request.tool_clearance_m,
+                start_offset,
             });
         }
     }
@@ -412,6 +426,7 @@ pub fn plan_candidates_with(
         candidates,
         seed: request.seed,
         tool_clearance_m: 0.0,
+        start_offset,
     })
 }
 

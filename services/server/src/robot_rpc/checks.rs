@@ -35,8 +35,9 @@ pub(crate) const LIMIT_TOLERANCE: f64 = 1e-9;
 /// The stale-plan guard: how far (per joint) the robot may be from a trajectory's first point.
 pub(crate) const START_TOLERANCE_RAD: f64 = 0.01;
 /// The longest approach move on any joint, rad: beyond it the operator must plan from where
-/// the robot is (the approach is not previewed).
-pub(crate) const MAX_APPROACH_RAD: f64 = 0.5;
+/// the robot is (the approach is not previewed). The planner's, so that a plan's start offset
+/// (`approach_rad`) is judged by the same bound.
+pub(crate) use holoplan_planner::candidates::MAX_APPROACH_RAD;
 /// Fraction of the velocity and acceleration limits an approach move uses.
 pub(crate) const APPROACH_LIMIT_FRACTION: f64 = 0.5;
 /// The shortest approach move, s.

@@ -40,6 +40,18 @@ fn candidate_id(plan_id: &str, index: u32) -> String {
     format!("{plan_id}.c{index}")
 }
 
+/// The wire form of a plan's start offset.
+pub(crate) fn start_offset_to_wire(o: &candidates::StartOffset) -> pb::StartOffset {
+    pb::StartOffset {
+        tool_position_m: o.tool_position_m,
+        tool_rotation_rad: o.tool_rotation_rad,
+        reached: o.reached,
+        approach_rad: o.approach_rad,
+        approach_joint: o.approach_joint as u32,
+        approach_contact: o.approach_contact.clone().unwrap_or_default(),
+    }
+}
+
 /// The wire form of candidate `c` of plan `plan_id`, its waypoints in `output`'s frame and
 /// its joints only when asked (`include_joints`: the answer's size cap).
 pub(crate) fn candidate_to_wire(
