@@ -170,10 +170,8 @@ fn whole_flow<'a>(
             ..session.plan(start, goal)
         }))
         .await;
-        let ok = plan
-            .candidates
-            .iter()
-            .find(|c| c.status == pb::CandidateStatus::Ok as i32)
+        let ok = support::ok_candidates(&plan)
+            .next()
             .expect("an OK candidate");
         client
             .select_path(session.select(&ok.candidate_id))

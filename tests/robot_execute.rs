@@ -400,6 +400,7 @@ async fn the_plans_start_offset_says_whether_execute_can_reach_its_start() {
         .await;
         let o = plan
             .start_offset
+            .clone()
             .expect("the plan reports its start offset");
         assert!(o.reached, "{o:?}");
         if reachable {
@@ -411,10 +412,8 @@ async fn the_plans_start_offset_says_whether_execute_can_reach_its_start() {
                 "{o:?}"
             );
         }
-        let ok = plan
-            .candidates
-            .iter()
-            .find(|c| c.status == pb::CandidateStatus::Ok as i32)
+        let ok = support::ok_candidates(&plan)
+            .next()
             .expect("an OK candidate");
         client
             .select_path(id.select(&ok.candidate_id))

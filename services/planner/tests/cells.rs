@@ -256,25 +256,11 @@ fn print_cell_joints() {
     }
 }
 
-/// Re-checks a tool path as the executor will follow it, independently of the planner's own
-/// assessment: the path densified to 1 mm (positions linear, orientations SLERP, times linear
-/// between waypoints) and solved afresh by path IK from `start_rad` with default options in the
-/// scene (as SolveIK solves it), every
-/// configuration point-checked; then the waypoints' own joint path sampled every 1 ms along the
-/// simulated arm's interpolation (cubic Hermite with the finite-difference velocities path IK
-/// gives SolveIK), every sample point-checked; the joint path's samples within the usable
-/// bounds, the interpolation within the limits. Returns the failures (unreached, in contact or
-/// past a bound).
-fn recheck(
-    model: &RobotModel,
-    scene: &holoplan_planner::scene::PreparedScene,
-    start_rad: &[Real],
-    waypoints: &[TimedWaypoint],
-) -> usize {
+/// `waypoints` with poses added every 1 mm of tool travel between them (positions linear,
+/// orientations SLERP, times linear), as a SolveIK user densifies a tool path.
+fn densified_1mm(waypoints: &[TimedWaypoint]) -> Vec<holoplan_planner::path_ik::TimedPose> {
     use holoplan_planner::math::pose_from_parts;
-    use holoplan_planner::path_ik::{TimedPose, solve_path_in};
-    let mut checker = ArmChecker::new(model);
-    let mut failures = 0;
+    use holoplan_planner::path_ik::TimedPose;
     let mut dense = vec![TimedPose::from(&waypoints[0])];
     for w in waypoints.windows(2) {
         let pieces = ((w[1].position_m - w[0].position_m).norm() / 1e-3)
@@ -291,6 +277,28 @@ fn recheck(
             });
         }
     }
+    dense
+}
+
+/// Re-checks a tool path as the executor will follow it, independently of the planner's own
+/// assessment: the path densified to 1 mm (positions linear, orientations SLERP, times linear
+/// between waypoints) and solved afresh by path IK from `start_rad` with default options in the
+/// scene (as SolveIK solves it), every
+/// configuration point-checked; then the waypoints' own joint path sampled every 1 ms along the
+/// simulated arm's interpolation (cubic Hermite with the finite-difference velocities path IK
+/// gives SolveIK), every sample point-checked; the joint path's samples within the usable
+/// bounds, the interpolation within the limits. Returns the failures (unreached, in contact or
+/// past a bound).
+fn recheck(
+    model: &RobotModel,
+    scene: &holoplan_planner::scene::PreparedScene,
+    start_rad: &[Real],
+    waypoints: &[TimedWaypoint],
+) -> usize {
+    use holoplan_planner::path_ik::{TimedPose, solve_path_in};
+    let mut checker = ArmChecker::new(model);
+    let mut failures = 0;
+    let dense = densified_1mm(waypoints);
     let options = PathIkOptions::default();
     let solved = solve_path_in(model, Some(scene), &dense, start_rad, &options, 7).unwrap();
     failures += solved.unreachable.len();
@@ -527,8 +535,8 @@ const WALL_DENSE_RESTART_PATH: &str = include_str!("data/wall_dense_restart_path
 
 #[test]
 fn a_path_whose_dense_resolve_jumps_branch_is_not_executable() {
-    use holoplan_planner::math::{Point, pose_from_parts};
-    use holoplan_planner::path_ik::{TimedPose, solve_path_in};
+    use holoplan_planner::math::Point;
+    use holoplan_planner::path_ik::solve_path_in;
     use nalgebra::{Quaternion, UnitQuaternion};
     let model = RobotModel::gen3_robotiq_2f85();
     let cell = cells()
@@ -549,22 +557,7 @@ fn a_path_whose_dense_resolve_jumps_branch_is_not_executable() {
         .collect();
     let plan_seed = 16_797_720_163_059_434_065;
     // The premise: the dense solve restarts, and another seed's restart is in contact.
-    let mut dense = vec![TimedPose::from(&waypoints[0])];
-    for w in waypoints.windows(2) {
-        let pieces = ((w[1].position_m - w[0].position_m).norm() / 1e-3)
-            .ceil()
-            .max(1.0) as usize;
-        for k in 1..=pieces {
-            let s = k as Real / pieces as Real;
-            dense.push(TimedPose {
-                time_s: w[0].time_s + (w[1].time_s - w[0].time_s) * s,
-                base_from_tool: pose_from_parts(
-                    w[0].position_m.coords + (w[1].position_m - w[0].position_m) * s,
-                    w[0].orientation.slerp(&w[1].orientation, s),
-                ),
-            });
-        }
-    }
+    let dense = densified_1mm(&waypoints);
     let options = PathIkOptions::default();
     let with_plan_seed = solve_path_in(
         &model,
