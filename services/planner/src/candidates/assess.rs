@@ -263,6 +263,15 @@ fn body_name(model: &RobotModel, b: usize) -> String {
         .map_or_else(String::new, |b| b.name.clone())
 }
 
+/// What a body touched, by name (the object's id or the other body's name), and whether it is
+/// an object of the scene.
+fn contact_with(model: &RobotModel, scene: &PreparedScene, with: ContactWith) -> (String, bool) {
+    match with {
+        ContactWith::Object(k) => (scene.object_id(k).unwrap_or_default().to_owned(), true),
+        ContactWith::Body(j) => (body_name(model, j), false),
+    }
+}
+
 impl ArmReachability<'_> {
     /// Every candidate's first configuration: `start` solved by path IK from the start joints
     /// as its first sample (path IK warm-starts sample by sample, so a one-sample path solves
@@ -439,12 +448,7 @@ impl ArmReachability<'_> {
         for (k, q) in solved.joints_rad.iter().enumerate() {
             if let Some(c) = checker.check(scene, q) {
                 let body = body_name(self.model, c.body);
-                let (with, object) = match c.with {
-                    ContactWith::Object(o) => {
-                        (scene.object_id(o).unwrap_or_default().to_owned(), true)
-                    }
-                    ContactWith::Body(j) => (body_name(self.model, j), false),
-                };
+                let (with, object) = contact_with(self.model, scene, c.with);
                 return Some((segment[k], ArmFailureKind::Contact { body, with, object }));
             }
         }
@@ -568,10 +572,7 @@ impl Reachability for ArmReachability<'_> {
         if let Some(c) = check.first_contact {
             let sample = segment.get(c.sample).copied().unwrap_or(0);
             let body = body_name(self.model, c.contact.body);
-            let (with, object) = match c.contact.with {
-                ContactWith::Object(k) => (scene.object_id(k).unwrap_or_default().to_owned(), true),
-                ContactWith::Body(j) => (body_name(self.model, j), false),
-            };
+            let (with, object) = contact_with(self.model, scene, c.contact.with);
             report.first_contact = Some(ArmContact {
                 sample: sample as u32,
                 body: body.clone(),
@@ -641,14 +642,10 @@ impl Reachability for ArmReachability<'_> {
             );
         let mut checker = ArmChecker::new(self.model);
         let path = [self.start_rad.clone(), first];
-        let approach_contact =
-            checker
-                .check_path(scene, &path)
-                .first_contact
-                .map(|c| match c.contact.with {
-                    ContactWith::Object(k) => scene.object_id(k).unwrap_or_default().to_owned(),
-                    ContactWith::Body(j) => body_name(self.model, j),
-                });
+        let approach_contact = checker
+            .check_path(scene, &path)
+            .first_contact
+            .map(|c| contact_with(self.model, scene, c.contact.with).0);
         Some(StartOffset {
             tool_position_m,
             tool_rotation_rad,
@@ -673,12 +670,7 @@ impl Reachability for ArmReachability<'_> {
                 None => true,
                 Some(c) => {
                     if blocked_by.is_none() {
-                        *blocked_by = Some(match c.with {
-                            ContactWith::Object(k) => {
-                                scene.object_id(k).unwrap_or_default().to_owned()
-                            }
-                            ContactWith::Body(j) => body_name(self.model, j),
-                        });
+                        *blocked_by = Some(contact_with(self.model, scene, c.with).0);
                     }
                     false
                 }
