@@ -316,8 +316,13 @@ impl<'m> ArmChecker<'m> {
                             &(pose.inverse() * o.base_from_shape),
                             &c.half_extents,
                         );
-                        if !self.report_clearance && lb - o.inflation_m - keep_m > floor {
+                        let lb_s = lb - o.inflation_m - keep_m;
+                        if !self.report_clearance && lb_s > floor {
                             lb
+                        } else if lb_s > floor && lb_s >= slack * motion_b && lb >= raw_min {
+                            // The exact distance is at least the bound, so it could lower
+                            // neither the slack nor the reported minimum: skip the GJK.
+                            continue;
                         } else {
                             query::distance(pose, shape, &o.base_from_shape, o.shape.as_shape())
                                 .unwrap_or(0.0)
