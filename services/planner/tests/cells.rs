@@ -642,3 +642,38 @@ fn the_start_offset_says_how_far_the_plan_starts_from_where_the_arm_stands() {
         assert_eq!(without, again);
     }
 }
+
+/// The overhead beam is the cell where an arm-steered tree grows slowest: at the default 300
+/// iterations most primaries find no path, and reruns at that same budget mostly fail again
+/// (51 of 80 candidates NO_PATH over 10 seeds, a median of 2 distinct OK candidates). A rerun
+/// after a run that found nothing runs a grown budget, so the plan gets its routes.
+#[test]
+fn the_beam_gets_several_routes_because_reruns_after_no_path_grow() {
+    let model = RobotModel::gen3_robotiq_2f85();
+    let cell = cells()
+        .into_iter()
+        .find(|c| c.name == "overhead_beam_example")
+        .unwrap();
+    let (mut no_path, mut distinct) = (0, Vec::new());
+    for seed in 0..3 {
+        let mut r = cell.request(seed, 8);
+        r.iterations = vec![300];
+        let out = plan_candidates(&model, &r, 2, &AtomicBool::new(false)).unwrap();
+        no_path += out
+            .candidates
+            .iter()
+            .filter(|c| c.status == CandidateStatus::NoPath)
+            .count();
+        distinct.push(
+            out.candidates
+                .iter()
+                .filter(|c| c.status == CandidateStatus::Ok && c.similar_to.is_none())
+                .count(),
+        );
+    }
+    assert!(no_path <= 3, "{no_path} of 24 candidates found no path");
+    assert!(
+        distinct.iter().all(|&d| d >= 4),
+        "distinct OK candidates per plan: {distinct:?}"
+    );
+}

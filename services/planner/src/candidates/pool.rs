@@ -51,6 +51,7 @@ pub(super) fn run_pipeline(
                     candidate: i as u32,
                     k: 0,
                     iterations: r.iterations_run.max(1),
+                    after_no_path: u32::from(p.timed.is_none()),
                     keep_out: None,
                     arm_keep_out,
                 };

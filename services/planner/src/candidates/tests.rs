@@ -249,3 +249,52 @@ fn stopped_run_replays_from_reported_counts() {
     let o2 = plan_tool_point(&replay, 1);
     assert_eq!(bits(&o), bits(&o2));
 }
+
+fn try_key(iterations: u32, after_no_path: u32, keep_out: Option<Vec<Point>>) -> tries::TryKey {
+    tries::TryKey {
+        candidate: 0,
+        k: 0,
+        iterations,
+        after_no_path,
+        keep_out,
+        arm_keep_out: Vec::new(),
+    }
+}
+
+#[test]
+fn a_try_after_runs_that_found_no_path_runs_a_grown_budget() {
+    let runs = |iterations, after| try_key(iterations, after, None).run_iterations();
+    assert_eq!(
+        runs(300, 0),
+        300,
+        "after a run that found a path: the primary's budget"
+    );
+    assert_eq!(runs(300, 1), 600);
+    assert_eq!(runs(300, 2), 900);
+    assert_eq!(
+        runs(300, 7),
+        900,
+        "grown at most {}x",
+        tries::NO_PATH_GROWTH_MAX
+    );
+    assert_eq!(runs(60_000, 2), 100_000, "never past the request limit");
+    assert_eq!(runs(0, 3), 0);
+}
+
+#[test]
+fn guessed_reruns_follow_one_more_run_without_a_path_and_diversity_tries_do_not() {
+    let rerun = try_key(300, 1, None);
+    let grown: Vec<u32> = rerun
+        .guesses(None, 3, 8)
+        .iter()
+        .map(|(g, _)| g.after_no_path)
+        .collect();
+    assert_eq!(grown, [1, 2, 3, 4]);
+    let diversity = try_key(300, 0, Some(vec![Point::origin()]));
+    let kept: Vec<u32> = diversity
+        .guesses(Some(Point::origin()), 3, 8)
+        .iter()
+        .map(|(g, _)| g.after_no_path)
+        .collect();
+    assert_eq!(kept, [0, 0, 0, 0]);
+}

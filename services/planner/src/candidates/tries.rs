@@ -27,6 +27,15 @@ use std::sync::atomic::{AtomicBool, Ordering};
 pub(super) const ARM_KEEP_OUT_RADIUS_M: Real = 0.1;
 /// Smallest useful arm keep-out (m): below it the failure is at an endpoint.
 pub(super) const MIN_ARM_KEEP_OUT_RADIUS_M: Real = 0.01;
+/// A try that follows `n` runs of its candidate in a row that found no path runs
+/// `min(1 + n, NO_PATH_GROWTH_MAX)` times its primary's iterations: no path within a budget says
+/// the budget is short for this scene (an arm-steered tree in a tight cell grows slowly), and a
+/// rerun as short as the run that failed mostly fails again. Three: on `overhead_beam_example`
+/// (10 seeds) it turned 51 NO_PATH candidates of 80 into 2, where reruns at the primary's
+/// budget left the plans a median of 2 distinct OK candidates.
+pub(super) const NO_PATH_GROWTH_MAX: u32 = 3;
+/// The most iterations a grown try runs (the request limit on a primary's).
+const MAX_GROWN_ITERATIONS: u32 = 100_000;
 
 /// A planned (not yet timed) route.
 #[derive(Debug, Clone)]
@@ -124,15 +133,18 @@ pub(super) struct Primary {
     pub(super) reach: Option<ReachabilityReport>,
 }
 
-/// One replacement try of a candidate: its try number (which picks its stream), the iterations
-/// it runs (its primary's), for a diversity try the keep-out centres it avoids (`None`: a rerun
-/// after the primary found no path, or an arm repair), and the arm keep-outs: the tool
-/// positions where earlier paths of this candidate failed for the arm.
+/// One replacement try of a candidate: its try number (which picks its stream), its primary's
+/// iterations and how many runs of the candidate in a row before it found no path (together
+/// they fix the iterations it runs, [`TryKey::run_iterations`]), for a diversity try the
+/// keep-out centres it avoids (`None`: a rerun after the primary found no path, or an arm
+/// repair), and the arm keep-outs: the tool positions where earlier paths of this candidate
+/// failed for the arm.
 #[derive(Debug, Clone, PartialEq)]
 pub(super) struct TryKey {
     pub(super) candidate: u32,
     pub(super) k: u32,
     pub(super) iterations: u32,
+    pub(super) after_no_path: u32,
     pub(super) keep_out: Option<Vec<Point>>,
     pub(super) arm_keep_out: Vec<Point>,
 }
@@ -146,16 +158,33 @@ impl TryKey {
         (self.candidate, self.k)
     }
 
+    /// The iterations this try runs: its primary's, grown after runs that found no path (see
+    /// [`NO_PATH_GROWTH_MAX`]), never fewer than the primary's.
+    pub(super) fn run_iterations(&self) -> u32 {
+        let factor = self.after_no_path.saturating_add(1).min(NO_PATH_GROWTH_MAX);
+        self.iterations
+            .saturating_mul(factor)
+            .min(MAX_GROWN_ITERATIONS)
+            .max(self.iterations)
+    }
+
     /// This try and the `lookahead` after it (below `tries`), as they run if none of them
-    /// changes the candidate: a diversity try's keep-outs gain `repeat` once per try.
-    fn guesses(&self, repeat: Option<Point>, lookahead: u32, tries: u32) -> Vec<(TryKey, Rank)> {
+    /// changes the candidate: a diversity try's keep-outs gain `repeat` once per try, and a
+    /// rerun follows one more run that found no path.
+    pub(super) fn guesses(
+        &self,
+        repeat: Option<Point>,
+        lookahead: u32,
+        tries: u32,
+    ) -> Vec<(TryKey, Rank)> {
         (0..=lookahead)
             .take_while(|m| self.k + m < tries)
             .map(|m| {
                 let mut g = self.clone();
                 g.k += m;
-                if let Some(c) = &mut g.keep_out {
-                    c.extend((0..m).filter_map(|_| repeat));
+                match &mut g.keep_out {
+                    Some(c) => c.extend((0..m).filter_map(|_| repeat)),
+                    None => g.after_no_path += m,
                 }
                 let rank = g.rank();
                 (g, rank)
@@ -441,7 +470,7 @@ impl Shared<'_> {
         let stream = key.stream();
         let centres = key.keep_out.as_deref().unwrap_or_default();
         let (route, timed) = if centres.is_empty() && key.arm_keep_out.is_empty() {
-            let route = self.run_route(self.scene, key.iterations, stream, stream, cancel);
+            let route = self.run_route(self.scene, key.run_iterations(), stream, stream, cancel);
             let timed = self.time_assessed(self.scene, &route, cancel);
             (route, timed)
         } else {
@@ -450,7 +479,7 @@ impl Shared<'_> {
                 centres,
                 &key.arm_keep_out,
             ));
-            let route = self.run_route(&biased, key.iterations, stream, stream, cancel);
+            let route = self.run_route(&biased, key.run_iterations(), stream, stream, cancel);
             // Arm keep-outs bind the smoothing too; diversity keep-outs only push the search.
             let plan_scene = if key.arm_keep_out.is_empty() {
                 self.scene
@@ -469,6 +498,7 @@ impl Shared<'_> {
         {
             let next = TryKey {
                 k: key.k + 1,
+                after_no_path: key.after_no_path + 1,
                 ..key.clone()
             };
             let rank = next.rank();
@@ -537,10 +567,14 @@ impl Shared<'_> {
         };
         let mut tries_run = 0;
         let mut k = 0;
-        let key_at = |k: u32, keep_out: Option<Vec<Point>>, arm_keep_out: &[Point]| TryKey {
+        let key_at = |k: u32,
+                      after_no_path: u32,
+                      keep_out: Option<Vec<Point>>,
+                      arm_keep_out: &[Point]| TryKey {
             candidate: i,
             k,
             iterations: primary_iters.max(1),
+            after_no_path,
             keep_out,
             arm_keep_out: arm_keep_out.to_vec(),
         };
@@ -549,7 +583,8 @@ impl Shared<'_> {
         if kept.timed.is_none() && !primary_stopped {
             while k < tries && !self.stop.load(Ordering::Relaxed) {
                 tries_run += 1;
-                let key = key_at(k, None, &[]);
+                // The primary and the `k` reruns before this one found nothing.
+                let key = key_at(k, k + 1, None, &[]);
                 k += 1;
                 board.guess(&key.guesses(None, lookahead, tries));
                 let t = board.obtain(&key, &run);
@@ -563,6 +598,7 @@ impl Shared<'_> {
         // position where the arm failed (accumulated over the repairs), so the search goes
         // elsewhere; every path found is assessed again.
         let mut arm_centres: Vec<Point> = Vec::new();
+        let mut repairs_without_path = 0;
         while kept.timed.is_some() && !kept.executable() {
             if k >= tries || self.stop.load(Ordering::Relaxed) {
                 break;
@@ -572,11 +608,14 @@ impl Shared<'_> {
             };
             arm_centres.push(centre);
             tries_run += 1;
-            let key = key_at(k, None, &arm_centres);
+            let key = key_at(k, repairs_without_path, None, &arm_centres);
             k += 1;
             let t = board.obtain(&key, &run);
             if t.timed.is_some() {
                 kept = Kept::from_try(t, k - 1);
+                repairs_without_path = 0;
+            } else {
+                repairs_without_path += 1;
             }
         }
         if kept.timed.is_some() && kept.executable() {
@@ -598,7 +637,7 @@ impl Shared<'_> {
                         .with_extra_zones(&self.keep_out_objects(i, &centres, &arm_centres));
                 let endpoints_clear = self.waypoints.iter().all(|p| biased.point_free(p));
                 tries_run += 1;
-                let key = key_at(k, Some(centres.clone()), &arm_centres);
+                let key = key_at(k, 0, Some(centres.clone()), &arm_centres);
                 k += 1;
                 if !endpoints_clear {
                     break;
