@@ -646,7 +646,7 @@ fn the_start_offset_says_how_far_the_plan_starts_from_where_the_arm_stands() {
 /// The overhead beam is the cell where an arm-steered tree grows slowest: at the default 300
 /// iterations most primaries find no path, and reruns at that same budget mostly fail again
 /// (51 of 80 candidates NO_PATH over 10 seeds, a median of 2 distinct OK candidates). A rerun
-/// after a run that found nothing runs a grown budget, so the plan gets its routes.
+/// after two runs that found nothing runs a grown budget, so the plan gets its routes.
 #[test]
 fn the_beam_gets_several_routes_because_reruns_after_no_path_grow() {
     let model = RobotModel::gen3_robotiq_2f85();

@@ -24,13 +24,13 @@
 //!   only. After the allowed tries the best-separated path is kept and flagged (`similar_to`).
 //! - A candidate whose primary run found no path within its full budget is rerun on the same
 //!   replacement streams (same try counter), before any diversity tries. A rerun, or an arm
-//!   repair, that follows `n` runs of its candidate in a row that found no path runs
-//!   `min(1 + n, 3)` times its primary's iterations (`tries::NO_PATH_GROWTH_MAX`): a budget
-//!   that found nothing is short for the scene.
+//!   repair, that follows `n >= 2` runs of its candidate in a row that found no path runs
+//!   `min(n, 3)` times its primary's iterations (`tries::NO_PATH_GROWTH_MAX`): a budget that
+//!   twice found nothing is short for the scene.
 //! - Budgets: the stop flag ends primary runs early (the candidate reports the iterations it ran)
 //!   and prevents further replacement tries (each reports how many ran). Replacement runs use the
-//!   iteration count their primary actually ran (grown as above). Replaying with the reported `iterations` and
-//!   `replacement_tries` reproduces the outcome exactly.
+//!   iteration count their primary actually ran (grown as above). Replaying with the reported
+//!   `iterations` and `replacement_tries` reproduces the outcome exactly.
 //! - OK means executable ([`assess`]): with a model-backed [`Reachability`], a candidate is OK
 //!   only if the arm can follow its path from the start configuration (IK-continuous, joint
 //!   turns bounded, limits met at the execution fraction, whole arm, gripper and self pairs

@@ -269,15 +269,20 @@ fn a_try_after_runs_that_found_no_path_runs_a_grown_budget() {
         300,
         "after a run that found a path: the primary's budget"
     );
-    assert_eq!(runs(300, 1), 600);
-    assert_eq!(runs(300, 2), 900);
+    assert_eq!(
+        runs(300, 1),
+        300,
+        "the first rerun: a fresh stream, the same budget"
+    );
+    assert_eq!(runs(300, 2), 600);
+    assert_eq!(runs(300, 3), 900);
     assert_eq!(
         runs(300, 7),
         900,
         "grown at most {}x",
         tries::NO_PATH_GROWTH_MAX
     );
-    assert_eq!(runs(60_000, 2), 100_000, "never past the request limit");
+    assert_eq!(runs(60_000, 3), 100_000, "never past the request limit");
     assert_eq!(runs(0, 3), 0);
 }
 
