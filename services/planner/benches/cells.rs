@@ -104,6 +104,8 @@ fn floors(cell: &Cell, a: &Args) {
     let mut statuses: BTreeMap<String, u32> = BTreeMap::new();
     let mut blocked_by: BTreeMap<String, u32> = BTreeMap::new();
     let mut tried = 0u64;
+    // The seeds of the plans whose best OK path is longest, for a look at them.
+    let mut worst_seeds: Vec<(f64, u64)> = Vec::new();
     for seed in 0..a.seeds {
         let r = request(cell, seed, a.candidates, a.iters);
         let t0 = Instant::now();
@@ -135,6 +137,7 @@ fn floors(cell: &Cell, a: &Args) {
         distinct.push(ok.iter().filter(|c| c.similar_to.is_none()).count() as f64);
         if let Some(b) = ok.iter().map(|c| c.length_m).min_by(f64::total_cmp) {
             best.push(b);
+            worst_seeds.push((b, seed));
         }
         for c in &out.candidates {
             *statuses.entry(format!("{:?}", c.status)).or_default() += 1;
@@ -167,6 +170,13 @@ fn floors(cell: &Cell, a: &Args) {
         tried as f64 / a.seeds as f64,
     );
     println!("  statuses {statuses:?} blocked_by {blocked_by:?}");
+    worst_seeds.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)));
+    let worst: Vec<String> = worst_seeds
+        .iter()
+        .take(3)
+        .map(|(b, seed)| format!("seed {seed} {:.3}", b / reference))
+        .collect();
+    println!("  worst plans (best/ref): {}", worst.join(", "));
 }
 
 /// Tool-point plans (no arm in the search), filtered by the arm afterwards, rerun on new seeds
