@@ -16,7 +16,7 @@ use holoplan_planner::posture::{Posture, PostureOptions};
 use holoplan_planner::smoothing::{TimedPath, TimedWaypoint};
 use std::f64::consts::TAU;
 use std::sync::atomic::AtomicBool;
-use support::cells::cells;
+use support::cells::{cell, cells};
 
 /// The straight tool line of a cell: positions evenly spaced, orientation by SLERP.
 fn straight_line(cell: &support::cells::Cell, samples: usize) -> TimedPath {
@@ -52,10 +52,7 @@ fn there_are_the_six_required_cells() {
     ] {
         assert!(names.iter().any(|n| n == required), "missing {required}");
     }
-    let clutter = cells()
-        .into_iter()
-        .find(|c| c.name == "table_clutter")
-        .unwrap();
+    let clutter = cell("table_clutter");
     assert!(
         clutter.scene.obstacles.len() > 8,
         "clutter has >= 8 boxes and the table"
@@ -185,10 +182,7 @@ fn warm_line(cell: &support::cells::Cell, with_posture: bool) -> (usize, Real) {
 /// gripper, is left out: this is about the wall.)
 #[test]
 fn posture_keeps_the_elbow_off_the_wall_beside_it() {
-    let mut cell = cells()
-        .into_iter()
-        .find(|c| c.name == "wall_beside_elbow")
-        .unwrap();
+    let mut cell = cell("wall_beside_elbow");
     let before = cell.scene.obstacles.len();
     cell.scene.obstacles.retain(|o| o.id != "box");
     assert_eq!(cell.scene.obstacles.len(), before - 1, "the cell has a box");
@@ -539,10 +533,7 @@ fn a_path_whose_dense_resolve_jumps_branch_is_not_executable() {
     use holoplan_planner::path_ik::solve_path_in;
     use nalgebra::{Quaternion, UnitQuaternion};
     let model = RobotModel::gen3_robotiq_2f85();
-    let cell = cells()
-        .into_iter()
-        .find(|c| c.name == "wall_beside_elbow")
-        .expect("the wall cell");
+    let cell = cell("wall_beside_elbow");
     let scene = cell.scene.prepare(256).unwrap();
     let waypoints: Vec<TimedWaypoint> = WALL_DENSE_RESTART_PATH
         .lines()
@@ -650,10 +641,7 @@ fn the_start_offset_says_how_far_the_plan_starts_from_where_the_arm_stands() {
 #[test]
 fn the_beam_gets_several_routes_because_reruns_after_no_path_grow() {
     let model = RobotModel::gen3_robotiq_2f85();
-    let cell = cells()
-        .into_iter()
-        .find(|c| c.name == "overhead_beam_example")
-        .unwrap();
+    let cell = cell("overhead_beam_example");
     let (mut no_path, mut distinct) = (0, Vec::new());
     for seed in 0..3 {
         let mut r = cell.request(seed, 8);

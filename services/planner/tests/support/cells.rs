@@ -78,6 +78,15 @@ fn joints(v: &Value) -> Vec<Real> {
 }
 
 /// Every cell of the file, in file order.
+/// The cell called `name` (panics if the file has none: a test names a cell it relies on).
+#[allow(dead_code)] // not every test binary that includes the support looks a cell up by name
+pub(crate) fn cell(name: &str) -> Cell {
+    cells()
+        .into_iter()
+        .find(|c| c.name == name)
+        .unwrap_or_else(|| panic!("no cell {name} in data/cells.json"))
+}
+
 pub(crate) fn cells() -> Vec<Cell> {
     let doc: Value = serde_json::from_str(CELLS_JSON).expect("cells.json parses");
     let margin_m = f(&doc["margin_m"]);
