@@ -77,6 +77,10 @@ pub struct PostureOutcome {
     pub clearance_m: Real,
     /// Trials that were kept.
     pub steps: u32,
+    /// Whether every body was found farther than the activation distance from every object
+    /// and every other body it pairs with (the configuration is then returned as it came, and
+    /// is clear for [`ArmChecker::check_strict`] too: its floor is below that distance).
+    pub far: bool,
 }
 
 /// The posture resolver of one model (buffers sized at construction).
@@ -190,6 +194,7 @@ impl<'m> Posture<'m> {
             return PostureOutcome {
                 clearance_m: activation_m,
                 steps: 0,
+                far: true,
             };
         }
         let mut clearance_m = self.checker.clearance(scene, q);
@@ -235,7 +240,11 @@ impl<'m> Posture<'m> {
             clearance_m = best_m;
             steps += 1;
         }
-        PostureOutcome { clearance_m, steps }
+        PostureOutcome {
+            clearance_m,
+            steps,
+            far: false,
+        }
     }
 
     /// Whether the trial brings a joint within [`LIMIT_MARGIN_RAD`] of a limit, closer than
@@ -345,5 +354,41 @@ mod tests {
             q.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
             again.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
         );
+    }
+
+    #[test]
+    fn an_arm_found_far_from_everything_passes_the_strict_check() {
+        // The arm steering skips `check_strict` when posture found the arm far: that must
+        // never let a contact through. Configurations around home against boxes from touching
+        // the arm to well clear of it, so both verdicts occur.
+        let model = RobotModel::gen3_robotiq_2f85();
+        let home = model.home_rad().to_vec();
+        let mut checker = ArmChecker::new(&model);
+        let (mut far, mut near) = (0, 0);
+        for (k, gap) in [0.0, 0.03, 0.05, 0.07, 0.1, 0.2].iter().enumerate() {
+            let tool = model.tool_pose(&home).translation.vector;
+            let scene = box_scene(
+                Point::new(tool.x + 0.1 + gap, tool.y, tool.z),
+                Vec3::new(0.05, 0.3, 0.3),
+            );
+            let mut p = posture(&model);
+            for n in 0..40 {
+                let q: Vec<Real> = home
+                    .iter()
+                    .enumerate()
+                    .map(|(j, h)| h + 0.3 * ((n * (j + 1) + k) as Real).sin())
+                    .collect();
+                let mut moved = q.clone();
+                let out = p.clear(&scene, &model.tool_pose(&q), &mut moved);
+                if out.far {
+                    far += 1;
+                    assert_eq!(moved, q, "a far arm is returned as it came");
+                    assert_eq!(checker.check_strict(&scene, &q), None, "gap {gap}, n {n}");
+                } else {
+                    near += 1;
+                }
+            }
+        }
+        assert!(far > 20 && near > 20, "far {far}, near {near}");
     }
 }

@@ -272,7 +272,7 @@ impl<'s> ArmSteer<'s> {
                 *out = v;
             }
             // As path IK does: near an obstacle, the elbow moves along the self-motion.
-            self.posture.clear(self.scene, &target, &mut next[0]);
+            let far = self.posture.clear(self.scene, &target, &mut next[0]).far;
             let worst = prev[0]
                 .iter()
                 .zip(&next[0])
@@ -285,10 +285,14 @@ impl<'s> ArmSteer<'s> {
             // The piece's end alone first: most rejected pieces end in contact, and one
             // placement finds that where the advancement along the chord takes many. Held to
             // the path check's floor, the end need not be placed again by the advancement.
-            self.stats.configurations += 1;
-            if self.checker.check_strict(self.scene, &next[0]).is_some() {
-                self.stats.contacts += 1;
-                return false;
+            // Posture's own check already found an end far from everything clear by more
+            // than that floor, so only an end near something is checked again.
+            if !far {
+                self.stats.configurations += 1;
+                if self.checker.check_strict(self.scene, &next[0]).is_some() {
+                    self.stats.contacts += 1;
+                    return false;
+                }
             }
             let check = self
                 .checker
