@@ -647,6 +647,13 @@ fn the_beam_gets_several_routes_because_reruns_after_no_path_grow() {
         let mut r = cell.request(seed, 8);
         r.iterations = vec![300];
         let out = plan_candidates(&model, &r, 2, &AtomicBool::new(false)).unwrap();
+        if seed == 0 {
+            // Grown reruns are run ahead on spare threads too: the plan must not depend on
+            // how many there are (Debug prints every float exactly, so equal text is equal
+            // bits).
+            let alone = plan_candidates(&model, &r, 1, &AtomicBool::new(false)).unwrap();
+            assert_eq!(format!("{alone:?}"), format!("{out:?}"), "1 vs 2 threads");
+        }
         no_path += out
             .candidates
             .iter()
