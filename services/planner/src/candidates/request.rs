@@ -376,6 +376,8 @@ fn pose_finite(p: &Pose) -> bool {
 pub(super) struct Resolved {
     pub(super) iterations: Vec<u32>,
     pub(super) tries: Vec<u32>,
+    /// The limit on a candidate's iterations, which a grown rerun does not pass either.
+    pub(super) max_iterations: u32,
 }
 
 pub(super) fn validate(request: &PlanRequest, limits: &PlanLimits) -> Result<Resolved, PlanError> {
@@ -490,5 +492,9 @@ pub(super) fn validate(request: &PlanRequest, limits: &PlanLimits) -> Result<Res
             reason: "must be finite".into(),
         });
     }
-    Ok(Resolved { iterations, tries })
+    Ok(Resolved {
+        iterations,
+        tries,
+        max_iterations: limits.max_iterations,
+    })
 }

@@ -263,7 +263,8 @@ fn try_key(iterations: u32, after_no_path: u32, keep_out: Option<Vec<Point>>) ->
 
 #[test]
 fn a_try_after_runs_that_found_no_path_runs_a_grown_budget() {
-    let runs = |iterations, after| try_key(iterations, after, None).run_iterations();
+    let limit = PlanLimits::default().max_iterations;
+    let runs = |iterations, after| try_key(iterations, after, None).run_iterations(limit);
     assert_eq!(
         runs(300, 0),
         300,

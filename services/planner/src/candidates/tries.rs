@@ -35,8 +35,6 @@ pub(super) const MIN_ARM_KEEP_OUT_RADIUS_M: Real = 0.01;
 /// short mostly fail again. On `overhead_beam_example` (10 seeds) this took the NO_PATH
 /// candidates from 51 of 80 to 2 and the median of distinct OK candidates from 2 to 7.
 pub(super) const NO_PATH_GROWTH_MAX: u32 = 3;
-/// The most iterations a grown try runs (the request limit on a primary's).
-const MAX_GROWN_ITERATIONS: u32 = 100_000;
 
 /// A planned (not yet timed) route.
 #[derive(Debug, Clone)]
@@ -160,12 +158,13 @@ impl TryKey {
     }
 
     /// The iterations this try runs: its primary's, grown after runs that found no path (see
-    /// [`NO_PATH_GROWTH_MAX`]), never fewer than the primary's.
-    pub(super) fn run_iterations(&self) -> u32 {
+    /// [`NO_PATH_GROWTH_MAX`]) up to `max_iterations` (the request limit on a candidate's),
+    /// never fewer than the primary's.
+    pub(super) fn run_iterations(&self, max_iterations: u32) -> u32 {
         let factor = self.after_no_path.clamp(1, NO_PATH_GROWTH_MAX);
         self.iterations
             .saturating_mul(factor)
-            .min(MAX_GROWN_ITERATIONS)
+            .min(max_iterations)
             .max(self.iterations)
     }
 
@@ -471,7 +470,8 @@ impl Shared<'_> {
         let stream = key.stream();
         let centres = key.keep_out.as_deref().unwrap_or_default();
         let (route, timed) = if centres.is_empty() && key.arm_keep_out.is_empty() {
-            let route = self.run_route(self.scene, key.run_iterations(), stream, stream, cancel);
+            let iterations = key.run_iterations(self.resolved.max_iterations);
+            let route = self.run_route(self.scene, iterations, stream, stream, cancel);
             let timed = self.time_assessed(self.scene, &route, cancel);
             (route, timed)
         } else {
@@ -480,7 +480,8 @@ impl Shared<'_> {
                 centres,
                 &key.arm_keep_out,
             ));
-            let route = self.run_route(&biased, key.run_iterations(), stream, stream, cancel);
+            let iterations = key.run_iterations(self.resolved.max_iterations);
+            let route = self.run_route(&biased, iterations, stream, stream, cancel);
             // Arm keep-outs bind the smoothing too; diversity keep-outs only push the search.
             let plan_scene = if key.arm_keep_out.is_empty() {
                 self.scene
