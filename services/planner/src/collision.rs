@@ -27,8 +27,9 @@
 //! - Distances are closed-form ([`crate::distance`]) for capsules against boxes, balls and
 //!   capsules, and for the gripper's box against balls, capsules and the other bodies; box
 //!   against box is settled by a face-normal lower bound when that is enough for the verdict
-//!   (without a clearance report), and otherwise, like the rest, comes from parry (GJK,
-//!   accurate to about 1e-8 m). Clearances above [`CLEARANCE_REPORT_CAP_M`] are not computed
+//!   (without a clearance report), is skipped when that bound shows the exact distance could
+//!   change neither the verdict nor the reported minimum (with one), and otherwise, like the
+//!   rest, comes from parry (GJK, accurate to about 1e-8 m). Clearances above [`CLEARANCE_REPORT_CAP_M`] are not computed
 //!   exactly (far objects are skipped by their bounding boxes), so reported minimum clearances
 //!   are exact below that cap and "at least the cap" otherwise.
 
