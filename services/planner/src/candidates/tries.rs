@@ -464,8 +464,9 @@ impl Shared<'_> {
     /// One replacement try, a pure function of its key: RRT* on the try's own stream (in the
     /// tool scene, plus the keep-outs for a diversity try), then timing and resampling against
     /// the real scene. `cancel` cuts the run short (only speculative runs are ever cancelled,
-    /// and their results are discarded). A failed no-path rerun queues the next rerun of its
-    /// candidate on `board` as certain work.
+    /// and their results are discarded). A failed no-path rerun or arm repair queues the next
+    /// one of its candidate on `board` as certain work (a repair's with its last keep-out once
+    /// more: the path it repairs is still the same).
     pub(super) fn run_try(&self, board: &TryBoard, key: &TryKey, cancel: &AtomicBool) -> TryResult {
         let stream = key.stream();
         let centres = key.keep_out.as_deref().unwrap_or_default();
@@ -498,11 +499,16 @@ impl Shared<'_> {
             && key.k + 1 < self.resolved.tries[key.candidate as usize]
             && !cancel.load(Ordering::Relaxed)
         {
-            let next = TryKey {
+            let mut next = TryKey {
                 k: key.k + 1,
                 after_no_path: key.after_no_path + 1,
                 ..key.clone()
             };
+            // As `finalize` keys it: the next repair adds the failure centre of the unchanged
+            // kept path, the one this repair added.
+            if let Some(&last) = key.arm_keep_out.last() {
+                next.arm_keep_out.push(last);
+            }
             let rank = next.rank();
             board.push_certain(next, rank);
         }
