@@ -76,9 +76,16 @@ async fn over_the_concurrency_limit_calls_are_shed_and_health_serves() {
         let other = support::create_session(&mut client, 2).await;
 
         // The one slot is taken by a long plan...
-        let long = spawn_long_plan(&channel, &busy);
+        let mut long = spawn_long_plan(&channel, &busy);
         // ...so once it is in, any other call is shed at once (until then they pass).
         let shed = loop {
+            if long.is_finished() {
+                // It came in while a probe below held the slot, and was shed itself: the same
+                // rule, seen from the other side. It cannot end otherwise before it is let go.
+                let refused = long.await.unwrap().expect_err("the long plan answered");
+                assert_eq!(refused.code(), Code::ResourceExhausted, "{refused:?}");
+                long = spawn_long_plan(&channel, &busy);
+            }
             match client.get_session(get(&other)).await {
                 Ok(_) => tokio::time::sleep(Duration::from_millis(10)).await,
                 Err(status) => break status,
