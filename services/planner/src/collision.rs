@@ -23,6 +23,9 @@
 //!   that rejects most pieces at their end checks the end first).
 //! - Bodies no joint moves (the base link's) are not checked against the scene: a scene
 //!   usually holds the surface the robot stands on, and nothing a plan does can change them.
+//! - [`ArmChecker::clearance`] is the objects' minimum raw distance (self pairs cannot change
+//!   it and are not measured); [`ArmChecker::near_clearance`] is [`ArmChecker::is_within`]
+//!   and, when that holds, the clearance capped, from one placement and with the same bits.
 //! - No allocation per check: frames, body poses and clearances live in the checker.
 //! - Distances are closed-form ([`crate::distance`]) for capsules against boxes, balls and
 //!   capsules, and for the gripper's box against balls, capsules and the other bodies; box
@@ -34,7 +37,7 @@
 //!   are exact below that cap and "at least the cap" otherwise.
 
 use crate::distance;
-use crate::math::{Point, Pose, Real, Vec3};
+use crate::math::{Point, Pose, Real};
 use crate::model::{BodyShape, RobotModel};
 use crate::scene::{PreparedScene, PreparedShape};
 use parry3d_f64::bounding_volume::Aabb;
@@ -105,6 +108,25 @@ impl BodyGeom {
     }
 }
 
+/// What one pass of [`ArmChecker::clearances`] measures.
+#[derive(Debug, Clone, Copy)]
+struct Pass {
+    /// Slack (in motion units) beyond which pairs are skipped on their boxes.
+    cap: Real,
+    /// A clearance at or below this is a contact.
+    floor: Real,
+    /// Clearance kept beyond what each pair requires.
+    keep_m: Real,
+    /// Whether the raw minimum is measured (see [`ArmChecker::set_report_clearance`]).
+    report: bool,
+    /// Whether self pairs are checked (they count for verdicts and slack, never for the
+    /// raw minimum, which is the objects').
+    self_pairs: bool,
+    /// Where the raw minimum starts: objects whose boxes are at least this far are skipped
+    /// when the pass has no other use for them.
+    raw_cap_m: Real,
+}
+
 /// Reusable whole-arm checker for one model.
 #[derive(Debug, Clone)]
 pub struct ArmChecker<'m> {
@@ -130,10 +152,31 @@ pub struct ArmChecker<'m> {
     report_clearance: bool,
 }
 
+/// The box of the capsule of core `a`-`b` and radius `r`: per axis, the smaller and the larger
+/// end widened by `r`. Comparisons instead of nalgebra's `inf`/`sup` for the reason
+/// [`aabb_distance`] gives; the same bits for numbers and a positive `r`.
+fn segment_aabb(a: &Point, b: &Point, r: Real) -> Aabb {
+    let mut lo = Point::origin();
+    let mut hi = Point::origin();
+    for i in 0..3 {
+        let (x, y) = (a[i], b[i]);
+        let (small, large) = if x < y { (x, y) } else { (y, x) };
+        lo[i] = small - r;
+        hi[i] = large + r;
+    }
+    Aabb::new(lo, hi)
+}
+
+/// Distance between two boxes (0 when they overlap), the lower bound that settles most pairs.
+/// Hot: comparisons instead of `f64::max`, whose NaN rules cost several instructions a call;
+/// for numbers the result is the same bits (a NaN box gives 0 or NaN, and either has the pair
+/// measured exactly, never skipped).
 fn aabb_distance(a: &Aabb, b: &Aabb) -> Real {
     let mut s = 0.0;
     for i in 0..3 {
-        let gap = (b.mins[i] - a.maxs[i]).max(a.mins[i] - b.maxs[i]).max(0.0);
+        let (below, above) = (b.mins[i] - a.maxs[i], a.mins[i] - b.maxs[i]);
+        let gap = if below > above { below } else { above };
+        let gap = if gap > 0.0 { gap } else { 0.0 };
         s += gap * gap;
     }
     s.sqrt()
@@ -229,11 +272,7 @@ impl<'m> ArmChecker<'m> {
             let (aabb, segment) = match &self.geoms[b] {
                 BodyGeom::Capsule(c) => {
                     let (a, e) = (pose * c.segment.a, pose * c.segment.b);
-                    let r = Vec3::repeat(c.radius);
-                    (
-                        Aabb::new(a.inf(&e) - r, a.sup(&e) + r),
-                        Some((a, e, c.radius)),
-                    )
+                    (segment_aabb(&a, &e, c.radius), Some((a, e, c.radius)))
                 }
                 BodyGeom::Cuboid(..) => (self.geoms[b].shape().compute_aabb(&pose), None),
             };
@@ -251,12 +290,18 @@ impl<'m> ArmChecker<'m> {
         &self,
         scene: &PreparedScene,
         motion: &[Real],
-        cap: Real,
-        floor: Real,
-        keep_m: Real,
+        pass: Pass,
     ) -> (Real, Real, Option<Contact>) {
+        let Pass {
+            cap,
+            floor,
+            keep_m,
+            report,
+            self_pairs,
+            raw_cap_m,
+        } = pass;
         let mut slack = cap;
-        let mut raw_min = CLEARANCE_REPORT_CAP_M;
+        let mut raw_min = raw_cap_m;
         let objects = scene.objects();
         for (b, &motion_b) in motion.iter().enumerate().take(self.geoms.len()) {
             if !self.moving[b] {
@@ -264,16 +309,9 @@ impl<'m> ArmChecker<'m> {
             }
             let shape = self.geoms[b].shape();
             for (k, o) in objects.iter().enumerate() {
-                // The raw object's box (the inflated one shrunk back) bounds the raw distance
-                // from below.
-                let raw_box = Aabb::new(
-                    o.aabb_inflated.mins + Vec3::repeat(o.inflation_m),
-                    o.aabb_inflated.maxs - Vec3::repeat(o.inflation_m),
-                );
-                let lb = aabb_distance(&self.body_aabb[b], &raw_box);
-                if lb - o.inflation_m - keep_m >= slack * motion_b
-                    && (!self.report_clearance || lb >= raw_min)
-                {
+                // The raw object's box bounds the raw distance from below.
+                let lb = aabb_distance(&self.body_aabb[b], &o.aabb_raw);
+                if lb - o.inflation_m - keep_m >= slack * motion_b && (!report || lb >= raw_min) {
                     continue;
                 }
                 let body_box = match &self.geoms[b] {
@@ -318,7 +356,7 @@ impl<'m> ArmChecker<'m> {
                             &c.half_extents,
                         );
                         let lb_s = lb - o.inflation_m - keep_m;
-                        if !self.report_clearance && lb_s > floor {
+                        if !report && lb_s > floor {
                             lb
                         } else if lb_s > floor && lb_s >= slack * motion_b && lb >= raw_min {
                             // The exact distance is at least the bound, so it could lower
@@ -351,6 +389,9 @@ impl<'m> ArmChecker<'m> {
                 }
                 slack = slack.min(s / motion_b);
             }
+        }
+        if !self_pairs {
+            return (slack, raw_min, None);
         }
         for &(i, j) in self.model.self_collision_pairs() {
             let (Some(gi), Some(gj)) = (self.geoms.get(i), self.geoms.get(j)) else {
@@ -418,30 +459,73 @@ impl<'m> ArmChecker<'m> {
     /// The first contact at configuration `q` (obstacles within their margin, zones, self).
     pub fn check(&mut self, scene: &PreparedScene, q: &[Real]) -> Option<Contact> {
         self.place(q);
-        self.clearances(scene, &self.unit_motion, 0.0, 0.0, 0.0).2
+        self.clearances(scene, &self.unit_motion, self.pass(0.0, 0.0, 0.0))
+            .2
     }
 
     /// Whether, at `q`, some body comes within the required clearance plus `keep_m` of an
     /// object or of another body: a contact check with a wider margin, as cheap as one.
     pub fn is_within(&mut self, scene: &PreparedScene, q: &[Real], keep_m: Real) -> bool {
         self.place(q);
-        self.clearances(scene, &self.unit_motion, 0.0, 0.0, keep_m)
+        self.clearances(scene, &self.unit_motion, self.pass(0.0, 0.0, keep_m))
             .2
             .is_some()
     }
 
     /// Minimum distance of any body to any raw object at `q` (capped at
-    /// [`CLEARANCE_REPORT_CAP_M`]).
+    /// [`CLEARANCE_REPORT_CAP_M`]). Self pairs are not measured: they cannot change it.
     pub fn clearance(&mut self, scene: &PreparedScene, q: &[Real]) -> Real {
         self.place(q);
-        self.clearances(
-            scene,
-            &self.unit_motion,
-            CLEARANCE_REPORT_CAP_M,
-            Real::NEG_INFINITY,
-            0.0,
-        )
-        .1
+        self.placed_clearance(scene, CLEARANCE_REPORT_CAP_M)
+    }
+
+    /// [`Self::is_within`] and, when it holds, [`Self::clearance`] capped at `cap_m`, from one
+    /// placement of `q`: `None` when every body is farther than its required clearance plus
+    /// `keep_m` from every object and from every body it pairs with, otherwise
+    /// `Some(min(clearance, cap_m))`, the same bits as `clearance(q).min(cap_m)`. The verdict
+    /// is taken as with [`Self::set_report_clearance`] off, whatever the setting.
+    pub fn near_clearance(
+        &mut self,
+        scene: &PreparedScene,
+        q: &[Real],
+        keep_m: Real,
+        cap_m: Real,
+    ) -> Option<Real> {
+        self.place(q);
+        let verdict = Pass {
+            report: false,
+            ..self.pass(0.0, 0.0, keep_m)
+        };
+        self.clearances(scene, &self.unit_motion, verdict).2?;
+        Some(self.placed_clearance(scene, cap_m))
+    }
+
+    /// The objects' minimum raw distance at the placed configuration, capped at
+    /// `min(cap_m, CLEARANCE_REPORT_CAP_M)`. Exact below the cap: an object is skipped only
+    /// when its box is at least as far as the minimum already measured (or the cap).
+    fn placed_clearance(&self, scene: &PreparedScene, cap_m: Real) -> Real {
+        let cap = cap_m.min(CLEARANCE_REPORT_CAP_M);
+        let pass = Pass {
+            cap,
+            floor: Real::NEG_INFINITY,
+            keep_m: 0.0,
+            report: true,
+            self_pairs: false,
+            raw_cap_m: cap,
+        };
+        self.clearances(scene, &self.unit_motion, pass).1
+    }
+
+    /// A pass over objects and self pairs with this checker's report setting.
+    fn pass(&self, cap: Real, floor: Real, keep_m: Real) -> Pass {
+        Pass {
+            cap,
+            floor,
+            keep_m,
+            report: self.report_clearance,
+            self_pairs: true,
+            raw_cap_m: CLEARANCE_REPORT_CAP_M,
+        }
     }
 
     /// Bound on how far any body point moves for the joint change `dq`.
@@ -490,9 +574,7 @@ impl<'m> ArmChecker<'m> {
         self.clearances(
             scene,
             &self.unit_motion,
-            2.0 * MIN_ADVANCE_CLEARANCE_M,
-            MIN_ADVANCE_CLEARANCE_M,
-            0.0,
+            self.pass(2.0 * MIN_ADVANCE_CLEARANCE_M, MIN_ADVANCE_CLEARANCE_M, 0.0),
         )
         .2
     }
@@ -535,9 +617,7 @@ impl<'m> ArmChecker<'m> {
             let (_, raw, c) = self.clearances(
                 scene,
                 &self.unit_motion,
-                CLEARANCE_REPORT_CAP_M,
-                MIN_ADVANCE_CLEARANCE_M,
-                keep_m,
+                self.pass(CLEARANCE_REPORT_CAP_M, MIN_ADVANCE_CLEARANCE_M, keep_m),
             );
             out.configurations_checked = 1;
             out.min_clearance_m = raw;
@@ -577,13 +657,8 @@ impl<'m> ArmChecker<'m> {
                 // Clearances in units of this segment's parameter: each body may move on until
                 // its own motion bound reaches its clearance. Enough to finish the segment in
                 // one step is all we need to know.
-                let (slack, raw, c) = self.clearances(
-                    scene,
-                    &self.motion,
-                    (1.0 - t).max(1e-12),
-                    MIN_ADVANCE_CLEARANCE_M,
-                    keep_m,
-                );
+                let pass = self.pass((1.0 - t).max(1e-12), MIN_ADVANCE_CLEARANCE_M, keep_m);
+                let (slack, raw, c) = self.clearances(scene, &self.motion, pass);
                 out.configurations_checked += 1;
                 out.min_clearance_m = out.min_clearance_m.min(raw);
                 if let Some(contact) = c {
@@ -611,7 +686,7 @@ impl<'m> ArmChecker<'m> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::math::Point;
+    use crate::math::{Point, Vec3};
     use crate::scene::{Bounds, ObjectShape, Scene, SceneObject};
 
     fn scene_with(obstacles: Vec<SceneObject>, margin_m: Real) -> PreparedScene {
@@ -694,6 +769,87 @@ mod tests {
 
     fn placed(p: Point) -> Pose {
         Pose::translation(p.x, p.y, p.z)
+    }
+
+    /// The comparison forms of the hot box helpers give the bits of the `f64::max` and
+    /// nalgebra forms they replaced, ties and signed zeros included.
+    #[test]
+    fn the_box_helpers_match_their_plain_forms_bit_for_bit() {
+        let reference_distance = |a: &Aabb, b: &Aabb| {
+            let mut s: Real = 0.0;
+            for i in 0..3 {
+                let gap = (b.mins[i] - a.maxs[i]).max(a.mins[i] - b.maxs[i]).max(0.0);
+                s += gap * gap;
+            }
+            s.sqrt()
+        };
+        let mut rng = crate::seeds::rng(5, 1);
+        let mut u = |lo: Real, hi: Real| lo + (hi - lo) * crate::seeds::unit_f64(&mut rng);
+        let point = |u: &mut dyn FnMut(Real, Real) -> Real| {
+            // Coarse values make ties and zero gaps common.
+            let mut c = || (u(-4.0, 4.0) * 4.0).round() / 4.0;
+            Point::new(c(), c(), c())
+        };
+        for _ in 0..5_000 {
+            let (a, e) = (point(&mut u), point(&mut u));
+            // A capsule's radius is positive (at 0 the two forms may differ in the sign of a
+            // zero).
+            let r = ((u(0.0, 0.1) * 20.0).round() + 1.0) / 20.0;
+            let box_a = segment_aabb(&a, &e, r);
+            let rv = Vec3::repeat(r);
+            let plain = Aabb::new(a.inf(&e) - rv, a.sup(&e) + rv);
+            for i in 0..3 {
+                assert_eq!(box_a.mins[i].to_bits(), plain.mins[i].to_bits());
+                assert_eq!(box_a.maxs[i].to_bits(), plain.maxs[i].to_bits());
+            }
+            let (c, f) = (point(&mut u), point(&mut u));
+            let box_b = Aabb::new(c.inf(&f), c.sup(&f));
+            assert_eq!(
+                aabb_distance(&box_a, &box_b).to_bits(),
+                reference_distance(&box_a, &box_b).to_bits()
+            );
+        }
+    }
+
+    /// `near_clearance` is `is_within` and then `clearance` capped, from one placement, with
+    /// the same bits; `clearance` leaves self pairs out, which cannot change it.
+    #[test]
+    fn near_clearance_is_the_verdict_then_the_capped_clearance() {
+        let model = RobotModel::gen3_robotiq_2f85();
+        let home = model.home_rad().to_vec();
+        let mut frames = vec![Pose::identity(); model.link_names().len()];
+        model.link_frames_into(&home, &mut frames);
+        let tool = frames[frames.len() - 1].translation.vector;
+        let mut rng = crate::seeds::rng(6, 2);
+        let mut u = |lo: Real, hi: Real| lo + (hi - lo) * crate::seeds::unit_f64(&mut rng);
+        let (mut near, mut far) = (0, 0);
+        for _ in 0..200 {
+            let q: Vec<Real> = home.iter().map(|v| v + u(-0.6, 0.6)).collect();
+            let scene = scene_with(
+                vec![
+                    ball("a", jitter(&mut u, &tool, 0.25), u(0.01, 0.05)),
+                    SceneObject {
+                        id: "b".into(),
+                        base_from_object: placed(jitter(&mut u, &tool, 0.3)),
+                        shape: ObjectShape::Box {
+                            half_extents_m: Vec3::new(u(0.01, 0.1), u(0.01, 0.1), u(0.01, 0.1)),
+                        },
+                    },
+                ],
+                0.01,
+            );
+            let (keep_m, cap_m) = (u(0.0, 0.08), u(0.0, 0.3));
+            let mut one = ArmChecker::new(&model);
+            let mut other = ArmChecker::new(&model);
+            other.set_report_clearance(false);
+            let expected = other
+                .is_within(&scene, &q, keep_m)
+                .then(|| one.clearance(&scene, &q).min(cap_m));
+            let got = ArmChecker::new(&model).near_clearance(&scene, &q, keep_m, cap_m);
+            assert_eq!(got.map(Real::to_bits), expected.map(Real::to_bits));
+            if got.is_some() { near += 1 } else { far += 1 }
+        }
+        assert!(near > 20 && far > 20, "near {near}, far {far}");
     }
 
     /// A point within `r` (per axis) of `p`, drawn with `u`.

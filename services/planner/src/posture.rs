@@ -72,8 +72,8 @@ impl Default for PostureOptions {
 /// What [`Posture::clear`] did.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PostureOutcome {
-    /// The arm's clearance (m) at the returned configuration; when nothing was near, the
-    /// activation distance (a lower bound).
+    /// The arm's clearance (m) at the returned configuration, or the activation distance (a
+    /// lower bound) when nothing was near or the arm already stood that clear.
     pub clearance_m: Real,
     /// Trials that were kept.
     pub steps: u32,
@@ -89,8 +89,6 @@ pub struct Posture<'m> {
     model: &'m RobotModel,
     solver: IkSolver<'m>,
     checker: ArmChecker<'m>,
-    /// Verdicts only (no clearance measured): the cheap "is anything near" test.
-    near: ArmChecker<'m>,
     options: PostureOptions,
     continuous: Vec<bool>,
     /// Usable limits per joint (infinite for continuous joints).
@@ -125,11 +123,6 @@ impl<'m> Posture<'m> {
             model,
             solver,
             checker: ArmChecker::new(model),
-            near: {
-                let mut near = ArmChecker::new(model);
-                near.set_report_clearance(false);
-                near
-            },
             options,
             continuous: model.joints().iter().map(|j| j.is_continuous()).collect(),
             bounds: model
@@ -189,15 +182,19 @@ impl<'m> Posture<'m> {
     ) -> PostureOutcome {
         let activation_m = scene.margin_m() + self.options.activation_m;
         // Most configurations are far from everything: a contact check with the activation
-        // distance as extra margin settles them without measuring the clearance.
-        if !self.near.is_within(scene, q, self.options.activation_m) {
+        // distance as extra margin settles them without measuring the clearance. Otherwise
+        // the clearance is measured on the same placement, up to the activation distance
+        // (beyond it nothing is moved, so its exact value would change nothing).
+        let Some(mut clearance_m) =
+            self.checker
+                .near_clearance(scene, q, self.options.activation_m, activation_m)
+        else {
             return PostureOutcome {
                 clearance_m: activation_m,
                 steps: 0,
                 far: true,
             };
-        }
-        let mut clearance_m = self.checker.clearance(scene, q);
+        };
         let mut steps = 0;
         for _ in 0..self.options.max_rounds {
             if clearance_m >= activation_m || self.null_direction(q).is_none() {

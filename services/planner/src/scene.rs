@@ -436,6 +436,9 @@ pub struct PreparedObject {
     local_half_m: Vec3,
     /// World AABB of the inflated shape.
     pub aabb_inflated: Aabb,
+    /// `aabb_inflated` shrunk back by `inflation_m`: a box the raw shape lies in, which
+    /// bounds distances to it from below (computed once, not per query).
+    pub aabb_raw: Aabb,
     /// Whether `base_from_shape` has no rotation (skips the rotation in slab tests).
     axis_aligned: bool,
 }
@@ -522,6 +525,10 @@ impl PreparedObject {
             .as_shape()
             .compute_aabb(&base_from_shape)
             .loosened(inflation_m);
+        let aabb_raw = Aabb::new(
+            aabb_inflated.mins + Vector3::repeat(inflation_m),
+            aabb_inflated.maxs - Vector3::repeat(inflation_m),
+        );
         let axis_aligned = base_from_shape.rotation.angle() == 0.0;
         PreparedObject {
             id: o.id.clone(),
@@ -532,6 +539,7 @@ impl PreparedObject {
             inflation_m,
             local_half_m,
             aabb_inflated,
+            aabb_raw,
             axis_aligned,
         }
     }
