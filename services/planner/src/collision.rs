@@ -12,7 +12,10 @@
 //!   0 for zones and other bodies), and no point of a body can move farther than
 //!   `sum_j R[b][j] |dq_j|` for a joint change `dq`, where `R[b][j]` bounds the distance of any
 //!   point of body `b` from joint `j`'s axis (the chain's link lengths from that joint to the body
-//!   plus the body's own extent; valid at every configuration). The next configuration checked
+//!   plus the body's own extent; valid at every configuration). Along a segment the checker
+//!   uses the smaller `sum_j min(R[b][j], D[b][j] + sum_{k>j} R[b][k] |dq_k|) |dq_j|`, where
+//!   `D[b][j]` is the body's farthest distance from joint `j`'s axis at the segment's first
+//!   configuration (the distance can grow only through the joints after `j`). The next configuration checked
 //!   is the farthest one at which every body's motion bound stays below its own clearance (for a
 //!   self pair, the two bodies' bounds together below theirs, since both move). So the whole
 //!   continuous path is clear whenever it is reported clear. A clearance below
@@ -37,7 +40,7 @@
 //!   are exact below that cap and "at least the cap" otherwise.
 
 use crate::distance;
-use crate::math::{Point, Pose, Real};
+use crate::math::{Point, Pose, Real, Vec3};
 use crate::model::{BodyShape, RobotModel};
 use crate::scene::{PreparedScene, PreparedShape};
 use parry3d_f64::bounding_volume::Aabb;
@@ -143,6 +146,14 @@ pub struct ArmChecker<'m> {
     /// A capsule body's core segment and radius in the base frame (closed-form distances).
     body_segment: Vec<Option<(Point, Point, Real)>>,
     q: Vec<Real>,
+    /// Per joint: the link whose origin its axis passes through, and the axis in that link's
+    /// frame (`None` for a joint that moves no link).
+    joint_axis: Vec<Option<(usize, Vec3)>>,
+    /// Per joint: `|dq_j|` over the path segment being checked.
+    dq_abs: Vec<Real>,
+    /// `after[b * dof + j]`: how fast body `b` can move relative to joint `j`'s axis over the
+    /// segment (m per unit of the segment's parameter): `sum_{k > j} reach[b][k] |dq_k|`.
+    after: Vec<Real>,
     /// Per body: the bound on its motion over the path segment being checked (m).
     motion: Vec<Real>,
     /// A motion of 1 for every body: clearances in metres.
@@ -238,6 +249,13 @@ impl<'m> ArmChecker<'m> {
         let moving = (0..bodies.len())
             .map(|b| reach[b * dof..(b + 1) * dof].iter().any(|&r| r > 0.0))
             .collect();
+        let joint_axis = (0..dof)
+            .map(|j| {
+                let jl = joint_link[j];
+                let (_, axis) = steps.get(jl.checked_sub(1)?)?.actuated?;
+                Some((jl, axis.into_inner()))
+            })
+            .collect();
         ArmChecker {
             model,
             geoms,
@@ -248,6 +266,9 @@ impl<'m> ArmChecker<'m> {
             body_aabb: vec![Aabb::new_invalid(); bodies.len()],
             body_segment: vec![None; bodies.len()],
             q: vec![0.0; dof],
+            joint_axis,
+            dq_abs: vec![0.0; dof],
+            after: vec![0.0; bodies.len() * dof],
             motion: vec![0.0; bodies.len()],
             unit_motion: vec![1.0; bodies.len()],
             report_clearance: true,
@@ -528,6 +549,76 @@ impl<'m> ArmChecker<'m> {
         }
     }
 
+    /// Sets the configuration-free motion bounds of the segment `a`-`b` (and what
+    /// [`Self::tighten_motion`] needs); whether anything moves.
+    fn start_segment(&mut self, a: &[Real], b: &[Real]) -> bool {
+        let dof = self.model.dof();
+        for (j, d) in self.dq_abs.iter_mut().enumerate() {
+            *d = (b.get(j).copied().unwrap_or(0.0) - a.get(j).copied().unwrap_or(0.0)).abs();
+        }
+        let mut moves = false;
+        for (body, m) in self.motion.iter_mut().enumerate() {
+            let r = &self.reach[body * dof..(body + 1) * dof];
+            *m = (0..dof).map(|j| r[j] * self.dq_abs[j]).sum();
+            moves |= *m > 0.0;
+            let after = &mut self.after[body * dof..(body + 1) * dof];
+            let mut later = 0.0;
+            for j in (0..dof).rev() {
+                after[j] = later;
+                later += r[j] * self.dq_abs[j];
+            }
+        }
+        moves
+    }
+
+    /// Tightens each body's motion bound over the segment from its placed first
+    /// configuration: a point `p` of body `b` moves at most `sum_j |dq_j| dist(p, axis_j)` per
+    /// unit of the segment's parameter, and along the segment `dist(p, axis_j)` grows by at
+    /// most what the joints after `j` can move `p` (joints before `j` move `p` and the axis
+    /// alike, and `j` itself turns `p` about that very axis): at most `D_bj + after[b][j]`,
+    /// and never more than the configuration-free `reach[b][j]`. `D_bj`, the farthest point of
+    /// the body from the axis at the start, is exact for a capsule (its core's farther end
+    /// plus the radius; distance to a line is convex) and bounded for the box (its centre
+    /// plus its half diagonal).
+    fn tighten_motion(&mut self) {
+        // Rounding in the placed frames is far below this.
+        const SLACK_M: Real = 1e-9;
+        let dof = self.model.dof();
+        for b in 0..self.geoms.len() {
+            if !self.moving[b] {
+                continue;
+            }
+            let r = &self.reach[b * dof..(b + 1) * dof];
+            let after = &self.after[b * dof..(b + 1) * dof];
+            let mut m = 0.0;
+            for j in 0..dof {
+                if r[j] <= 0.0 || self.dq_abs[j] == 0.0 {
+                    continue;
+                }
+                let Some((link, axis_local)) = self.joint_axis[j] else {
+                    m += r[j] * self.dq_abs[j];
+                    continue;
+                };
+                let frame = &self.frames[link];
+                let (origin, axis) = (frame.translation.vector, frame.rotation * axis_local);
+                let from_axis2 = |p: &Point| (p.coords - origin).cross(&axis).norm_squared();
+                let farthest = match (&self.body_segment[b], &self.geoms[b]) {
+                    (Some((pa, pe, radius)), _) => {
+                        from_axis2(pa).max(from_axis2(pe)).sqrt() + radius
+                    }
+                    (None, BodyGeom::Cuboid(c, _)) => {
+                        from_axis2(&Point::from(self.body_pose[b].translation.vector)).sqrt()
+                            + c.half_extents.norm()
+                    }
+                    (None, BodyGeom::Capsule(_)) => r[j],
+                };
+                let bound = (farthest + SLACK_M + after[j]).min(r[j]);
+                m += bound * self.dq_abs[j];
+            }
+            self.motion[b] = m;
+        }
+    }
+
     /// Bound on how far any body point moves for the joint change `dq`.
     fn motion_bound(&self, dq: impl Fn(usize) -> Real) -> Real {
         let dof = self.model.dof();
@@ -631,17 +722,7 @@ impl<'m> ArmChecker<'m> {
         let last_segment = path.len() - 2;
         for (k, w) in path.windows(2).enumerate() {
             let (a, b) = (&w[0], &w[1]);
-            let mut moves = false;
-            for (body, m) in self.motion.iter_mut().enumerate() {
-                let r = &self.reach[body * dof..(body + 1) * dof];
-                *m = (0..dof)
-                    .map(|j| {
-                        r[j] * (b.get(j).copied().unwrap_or(0.0) - a.get(j).copied().unwrap_or(0.0))
-                            .abs()
-                    })
-                    .sum();
-                moves |= *m > 0.0;
-            }
+            let moves = self.start_segment(a, b);
             let mut t: Real = 0.0;
             loop {
                 for j in 0..dof {
@@ -654,6 +735,11 @@ impl<'m> ArmChecker<'m> {
                 let q = std::mem::take(&mut self.q);
                 self.place(&q);
                 self.q = q;
+                // Once a segment: again at each step would save a quarter of the placements
+                // but cost more than they do.
+                if moves && t == 0.0 {
+                    self.tighten_motion();
+                }
                 // Clearances in units of this segment's parameter: each body may move on until
                 // its own motion bound reaches its clearance. Enough to finish the segment in
                 // one step is all we need to know.
@@ -946,6 +1032,81 @@ mod tests {
             clear > 10 && blocked > 10,
             "{clear} clear, {blocked} blocked"
         );
+    }
+
+    #[test]
+    fn the_segment_motion_bound_dominates_actual_motion() {
+        let model = RobotModel::gen3_robotiq_2f85();
+        let mut ck = ArmChecker::new(&model);
+        let home = model.home_rad().to_vec();
+        let mut rng = crate::seeds::rng(8, 3);
+        let mut u = |lo: Real, hi: Real| lo + (hi - lo) * crate::seeds::unit_f64(&mut rng);
+        let mut frames = vec![Pose::identity(); model.link_names().len()];
+        let mut before = frames.clone();
+        let (mut tighter, mut bodies) = (0, 0);
+        for case in 0..200 {
+            let a: Vec<Real> = home.iter().map(|q| q + u(-1.5, 1.5)).collect();
+            // Long segments too, where a body's distance from an axis grows along the way.
+            let reach = if case % 2 == 0 { 0.8 } else { 3.0 };
+            let b: Vec<Real> = a.iter().map(|q| q + u(-reach, reach)).collect();
+            assert!(ck.start_segment(&a, &b));
+            let loose = ck.motion.clone();
+            ck.place(&a);
+            ck.tighten_motion();
+            // Points on each body's surface, in its link's frame: a capsule's core ends pushed
+            // out by the radius along the axes, a box's corners.
+            for (k, body) in model.collision_bodies().iter().enumerate() {
+                if !ck.moving[k] {
+                    continue;
+                }
+                bodies += 1;
+                tighter += usize::from(ck.motion[k] < loose[k]);
+                assert!(ck.motion[k] <= loose[k]);
+                let points: Vec<Point> = match &body.shape {
+                    BodyShape::Capsule { a_m, b_m, radius_m } => [a_m, b_m]
+                        .into_iter()
+                        .flat_map(|p| {
+                            [
+                                Vec3::x(),
+                                -Vec3::x(),
+                                Vec3::y(),
+                                -Vec3::y(),
+                                Vec3::z(),
+                                -Vec3::z(),
+                            ]
+                            .map(|n| p + n * *radius_m)
+                        })
+                        .collect(),
+                    BodyShape::Cuboid {
+                        link_from_box,
+                        half_extents_m: h,
+                    } => (0..8)
+                        .map(|c| {
+                            let s = |bit: usize| if c & bit == 0 { -1.0 } else { 1.0 };
+                            link_from_box * Point::new(s(1) * h.x, s(2) * h.y, s(4) * h.z)
+                        })
+                        .collect(),
+                };
+                // The path length of each point, over 400 steps, stays within the bound.
+                let n = 400;
+                let mut travelled = vec![0.0; points.len()];
+                model.link_frames_into(&a, &mut before);
+                for i in 1..=n {
+                    let t = i as Real / n as Real;
+                    let q: Vec<Real> = a.iter().zip(&b).map(|(x, y)| x + (y - x) * t).collect();
+                    model.link_frames_into(&q, &mut frames);
+                    for (d, p) in travelled.iter_mut().zip(&points) {
+                        *d += (frames[body.link] * p - before[body.link] * p).norm();
+                    }
+                    std::mem::swap(&mut frames, &mut before);
+                }
+                for d in travelled {
+                    assert!(d <= ck.motion[k] + 1e-9, "{d} > {}", ck.motion[k]);
+                }
+            }
+        }
+        // It is tighter for most bodies, or it would not be worth its cost.
+        assert!(tighter * 2 > bodies, "tighter for {tighter} of {bodies}");
     }
 
     #[test]
