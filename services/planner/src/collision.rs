@@ -111,6 +111,12 @@ impl BodyGeom {
     }
 }
 
+/// The cap of the point verdicts: above their floor of 0, so that a pair is skipped on its
+/// boxes only when they prove it clear (at a cap equal to the floor, touching boxes of a
+/// zone, which keeps no margin, would count as proof), and tiny, so that no other pair is
+/// measured.
+const POINT_CAP: Real = 1e-12;
+
 /// What one pass of [`ArmChecker::clearances`] measures.
 #[derive(Debug, Clone, Copy)]
 struct Pass {
@@ -469,10 +475,11 @@ impl<'m> ArmChecker<'m> {
         Some(distance::segment_box(&a, &b, &c.half_extents))
     }
 
-    /// Whether checks also measure the minimum clearance they report (on by default). Off, an
-    /// object that cannot decide the check is skipped on its bounding box, a box pair may be
-    /// measured by a lower bound, and the reported `min_clearance_m` is no measurement at all:
-    /// for searches that need the verdict alone.
+    /// Whether path checks also measure the minimum clearance they report (on by default).
+    /// Off, an object that cannot decide the check is skipped on its bounding box, a box pair
+    /// may be measured by a lower bound, and the reported `min_clearance_m` is no measurement
+    /// at all: for searches that need the verdict alone. The point checks ([`Self::check`],
+    /// [`Self::check_strict`], [`Self::is_within`]) report nothing and always run so.
     pub fn set_report_clearance(&mut self, on: bool) {
         self.report_clearance = on;
     }
@@ -480,7 +487,7 @@ impl<'m> ArmChecker<'m> {
     /// The first contact at configuration `q` (obstacles within their margin, zones, self).
     pub fn check(&mut self, scene: &PreparedScene, q: &[Real]) -> Option<Contact> {
         self.place(q);
-        self.clearances(scene, &self.unit_motion, self.pass(0.0, 0.0, 0.0))
+        self.clearances(scene, &self.unit_motion, Self::verdict(POINT_CAP, 0.0, 0.0))
             .2
     }
 
@@ -488,9 +495,13 @@ impl<'m> ArmChecker<'m> {
     /// object or of another body: a contact check with a wider margin, as cheap as one.
     pub fn is_within(&mut self, scene: &PreparedScene, q: &[Real], keep_m: Real) -> bool {
         self.place(q);
-        self.clearances(scene, &self.unit_motion, self.pass(0.0, 0.0, keep_m))
-            .2
-            .is_some()
+        self.clearances(
+            scene,
+            &self.unit_motion,
+            Self::verdict(POINT_CAP, 0.0, keep_m),
+        )
+        .2
+        .is_some()
     }
 
     /// Minimum distance of any body to any raw object at `q` (capped at
@@ -513,10 +524,7 @@ impl<'m> ArmChecker<'m> {
         cap_m: Real,
     ) -> Option<Real> {
         self.place(q);
-        let verdict = Pass {
-            report: false,
-            ..self.pass(0.0, 0.0, keep_m)
-        };
+        let verdict = Self::verdict(POINT_CAP, 0.0, keep_m);
         self.clearances(scene, &self.unit_motion, verdict).2?;
         Some(self.placed_clearance(scene, cap_m))
     }
@@ -535,6 +543,19 @@ impl<'m> ArmChecker<'m> {
             raw_cap_m: cap,
         };
         self.clearances(scene, &self.unit_motion, pass).1
+    }
+
+    /// A pass over objects and self pairs for a verdict alone (no raw minimum measured, as
+    /// with the report off): what the point checks return.
+    fn verdict(cap: Real, floor: Real, keep_m: Real) -> Pass {
+        Pass {
+            cap,
+            floor,
+            keep_m,
+            report: false,
+            self_pairs: true,
+            raw_cap_m: CLEARANCE_REPORT_CAP_M,
+        }
     }
 
     /// A pass over objects and self pairs with this checker's report setting.
@@ -665,7 +686,7 @@ impl<'m> ArmChecker<'m> {
         self.clearances(
             scene,
             &self.unit_motion,
-            self.pass(2.0 * MIN_ADVANCE_CLEARANCE_M, MIN_ADVANCE_CLEARANCE_M, 0.0),
+            Self::verdict(2.0 * MIN_ADVANCE_CLEARANCE_M, MIN_ADVANCE_CLEARANCE_M, 0.0),
         )
         .2
     }
@@ -810,6 +831,38 @@ mod tests {
         assert_eq!(c.with, ContactWith::Object(0));
         // The body hit is on the gripper or the last links.
         assert!(model.collision_bodies()[c.body].link >= model.link_names().len() / 2);
+    }
+
+    /// An object that keeps no margin (a zone, or an obstacle at margin 0) and overlaps a body
+    /// is a contact for every point check, with the clearance report on or off: overlapping
+    /// boxes, 0 apart, prove nothing.
+    #[test]
+    fn an_overlap_without_margin_is_a_contact_for_every_point_check() {
+        let model = RobotModel::gen3_robotiq_2f85();
+        let home = model.home_rad().to_vec();
+        let tool = model.tool_pose(&home).translation.vector;
+        let zone = Scene {
+            obstacles: vec![],
+            protection_zones: vec![ball("zone", Point::from(tool), 0.02)],
+            bounds: Bounds {
+                low_m: Point::new(-2.0, -2.0, -1.0),
+                high_m: Point::new(2.0, 2.0, 2.0),
+            },
+            margin_m: 0.05,
+        }
+        .prepare(64)
+        .unwrap();
+        let obstacle = scene_with(vec![ball("x", Point::from(tool), 0.02)], 0.0);
+        for scene in [&zone, &obstacle] {
+            for report in [true, false] {
+                let mut ck = ArmChecker::new(&model);
+                ck.set_report_clearance(report);
+                assert!(ck.check(scene, &home).is_some(), "report {report}");
+                assert!(ck.check_strict(scene, &home).is_some(), "report {report}");
+                assert!(ck.is_within(scene, &home, 0.0), "report {report}");
+                assert!(ck.near_clearance(scene, &home, 0.0, 0.1).is_some());
+            }
+        }
     }
 
     #[test]
