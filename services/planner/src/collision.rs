@@ -956,8 +956,7 @@ mod tests {
     fn near_clearance_is_the_verdict_then_the_capped_clearance() {
         let model = RobotModel::gen3_robotiq_2f85();
         let home = model.home_rad().to_vec();
-        let mut frames = vec![Pose::identity(); model.link_names().len()];
-        model.link_frames_into(&home, &mut frames);
+        let frames = model.link_frames(&home);
         let tool = frames[frames.len() - 1].translation.vector;
         let mut rng = crate::seeds::rng(6, 2);
         let mut u = |lo: Real, hi: Real| lo + (hi - lo) * crate::seeds::unit_f64(&mut rng);
@@ -1012,8 +1011,7 @@ mod tests {
             let from: Vec<Real> = home.iter().map(|q| q + u(-0.4, 0.4)).collect();
             let to: Vec<Real> = from.iter().map(|q| q + u(-0.5, 0.5)).collect();
             let mid: Vec<Real> = from.iter().zip(&to).map(|(a, b)| 0.5 * (a + b)).collect();
-            let mut frames = vec![Pose::identity(); model.link_names().len()];
-            model.link_frames_into(&mid, &mut frames);
+            let frames = model.link_frames(&mid);
             let near = |k: usize| frames[k].translation.vector;
             let tool = near(frames.len() - 1);
             let elbow = near(frames.len() / 2);

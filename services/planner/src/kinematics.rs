@@ -53,6 +53,14 @@ impl RobotModel {
         }
     }
 
+    /// `base_from_link` for every link at `q`, in a new vector: for set-up code (loops use
+    /// [`Self::link_frames_into`], which allocates nothing).
+    pub fn link_frames(&self, q: &[f64]) -> Vec<Pose> {
+        let mut frames = vec![Pose::identity(); self.link_names().len()];
+        self.link_frames_into(q, &mut frames);
+        frames
+    }
+
     /// The tool pose and the 6 x dof geometric Jacobian at `q`, written into `jac` (column-major,
     /// `6 * dof` entries; column `i` is `[a_i x (p_tool - p_i); a_i]`).
     pub(crate) fn tool_pose_and_jacobian(&self, q: &[f64], jac: &mut [f64]) -> Pose {
@@ -218,8 +226,7 @@ mod proptests {
                     prop_assert!((jac[(3 + k, i)] - w[k]).abs() < 1e-7);
                 }
             }
-            let mut frames = vec![Pose::identity(); model.link_names().len()];
-            model.link_frames_into(&q, &mut frames);
+            let frames = model.link_frames(&q);
             for f in &frames {
                 prop_assert!((f.rotation.quaternion().norm() - 1.0).abs() < 1e-12);
             }

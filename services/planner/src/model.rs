@@ -867,8 +867,7 @@ mod tests {
     fn link_origins_redo_the_link_frames() {
         let model = RobotModel::gen3_robotiq_2f85();
         let q = [0.3, -0.4, 1.1, -1.9, 0.2, 0.7, -2.5];
-        let mut frames = vec![Pose::identity(); model.link_names().len()];
-        model.link_frames_into(&q, &mut frames);
+        let frames = model.link_frames(&q);
         assert!(model.link_origin(0).is_none());
         assert!(model.link_origin(frames.len()).is_none());
         let mut base_from = Pose::identity();

@@ -476,8 +476,7 @@ mod tests {
         use crate::math::{Point, Vec3};
         let model = RobotModel::gen3_robotiq_2f85();
         let home = model.home_rad().to_vec();
-        let mut frames = vec![Pose::identity(); model.link_names().len()];
-        model.link_frames_into(&home, &mut frames);
+        let frames = model.link_frames(&home);
         let e = frames[model.link_index("forearm_link").unwrap()]
             .translation
             .vector;

@@ -317,8 +317,7 @@ mod tests {
         let q0 = model.home_rad().to_vec();
         let target = model.tool_pose(&q0);
         // A box near (not touching) the elbow, the forearm link's origin, at home.
-        let mut frames = vec![Pose::identity(); model.link_names().len()];
-        model.link_frames_into(&q0, &mut frames);
+        let frames = model.link_frames(&q0);
         let elbow = model.link_index("forearm_link").unwrap();
         let e = frames[elbow].translation.vector;
         let scene = box_scene(

@@ -479,8 +479,7 @@ mod tests {
         let r = free.goal_orientation();
         assert!(free.edge(0, &start, &to, &r));
         // A box around the elbow of the configuration reached: the tool point is far from it.
-        let mut frames = vec![Pose::identity(); model.link_names().len()];
-        model.link_frames_into(free.arrival(), &mut frames);
+        let frames = model.link_frames(free.arrival());
         let elbow = frames[frames.len() / 2].translation.vector;
         assert!(
             (Point::from(elbow) - to).norm() > 0.2,
