@@ -185,9 +185,10 @@ fn segment_aabb(a: &Point, b: &Point, r: Real) -> Aabb {
 }
 
 /// Distance between two boxes (0 when they overlap), the lower bound that settles most pairs.
-/// Hot: comparisons instead of `f64::max`, whose NaN rules cost several instructions a call;
-/// for numbers the result is the same bits (a NaN box gives 0 or NaN, and either has the pair
-/// measured exactly, never skipped).
+/// Hot: comparisons instead of `f64::max`, whose NaN rules cost several instructions a call.
+/// For numbers the result is the same bits; with a NaN coordinate it is never larger than the
+/// `f64::max` form's (that axis counts a gap of 0, or the other side's), so no pair that form
+/// would measure is skipped.
 fn aabb_distance(a: &Aabb, b: &Aabb) -> Real {
     let mut s = 0.0;
     for i in 0..3 {
