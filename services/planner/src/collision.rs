@@ -487,14 +487,23 @@ impl<'m> ArmChecker<'m> {
 
     /// The first contact at configuration `q` (obstacles within their margin, zones, self).
     pub fn check(&mut self, scene: &PreparedScene, q: &[Real]) -> Option<Contact> {
-        self.place(q);
-        self.clearances(scene, &self.unit_motion, Self::verdict(POINT_CAP, 0.0, 0.0))
-            .2
+        self.point_contact(scene, q, 0.0)
     }
 
     /// Whether, at `q`, some body comes within the required clearance plus `keep_m` of an
     /// object or of another body: a contact check with a wider margin, as cheap as one.
     pub fn is_within(&mut self, scene: &PreparedScene, q: &[Real], keep_m: Real) -> bool {
+        self.point_contact(scene, q, keep_m).is_some()
+    }
+
+    /// Places `q` and returns the first pair within its required clearance plus `keep_m`: the
+    /// one verdict behind the point checks.
+    fn point_contact(
+        &mut self,
+        scene: &PreparedScene,
+        q: &[Real],
+        keep_m: Real,
+    ) -> Option<Contact> {
         self.place(q);
         self.clearances(
             scene,
@@ -502,7 +511,6 @@ impl<'m> ArmChecker<'m> {
             Self::verdict(POINT_CAP, 0.0, keep_m),
         )
         .2
-        .is_some()
     }
 
     /// Minimum distance of any body to any raw object at `q` (capped at
@@ -515,8 +523,7 @@ impl<'m> ArmChecker<'m> {
     /// [`Self::is_within`] and, when it holds, [`Self::clearance`] capped at `cap_m`, from one
     /// placement of `q`: `None` when every body is farther than its required clearance plus
     /// `keep_m` from every object and from every body it pairs with, otherwise
-    /// `Some(min(clearance, cap_m))`, the same bits as `clearance(q).min(cap_m)`. The verdict
-    /// is taken as with [`Self::set_report_clearance`] off, whatever the setting.
+    /// `Some(min(clearance, cap_m))`, the same bits as `clearance(q).min(cap_m)`.
     pub fn near_clearance(
         &mut self,
         scene: &PreparedScene,
@@ -524,9 +531,7 @@ impl<'m> ArmChecker<'m> {
         keep_m: Real,
         cap_m: Real,
     ) -> Option<Real> {
-        self.place(q);
-        let verdict = Self::verdict(POINT_CAP, 0.0, keep_m);
-        self.clearances(scene, &self.unit_motion, verdict).2?;
+        self.point_contact(scene, q, keep_m)?;
         Some(self.placed_clearance(scene, cap_m))
     }
 
