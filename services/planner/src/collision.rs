@@ -27,8 +27,10 @@
 //! - Bodies no joint moves (the base link's) are not checked against the scene: a scene
 //!   usually holds the surface the robot stands on, and nothing a plan does can change them.
 //! - [`ArmChecker::clearance`] is the objects' minimum raw distance (self pairs cannot change
-//!   it and are not measured); [`ArmChecker::near_clearance`] is [`ArmChecker::is_within`]
-//!   and, when that holds, the clearance capped, from one placement and with the same bits.
+//!   it and are not measured); [`ArmChecker::arm_clearance`] lowers it to the nearest self
+//!   pair plus an offset (the scale on which posture compares both); and
+//!   [`ArmChecker::near_clearance`] is [`ArmChecker::is_within`] and, when that holds,
+//!   `arm_clearance` capped, from one placement and with the same bits.
 //! - No allocation per check: frames, body poses and clearances live in the checker.
 //! - Distances are closed-form ([`crate::distance`]) for capsules against boxes, balls and
 //!   capsules, and for the gripper's box against balls, capsules and the other bodies; box
@@ -430,24 +432,7 @@ impl<'m> ArmChecker<'m> {
             {
                 continue;
             }
-            let closed = match (&self.body_segment[i], &self.body_segment[j]) {
-                (Some((a, b, r)), Some((c, e, s))) => {
-                    Some((distance::segment_segment(a, b, c, e) - r - s).max(0.0))
-                }
-                // A capsule and the gripper's box: the segment in the box's frame.
-                (Some((a, b, r)), None) => self.segment_to_box(j, a, b).map(|d| (d - r).max(0.0)),
-                (None, Some((a, b, r))) => self.segment_to_box(i, a, b).map(|d| (d - r).max(0.0)),
-                (None, None) => None,
-            };
-            let d = closed.unwrap_or_else(|| {
-                query::distance(
-                    &self.body_pose[i],
-                    gi.shape(),
-                    &self.body_pose[j],
-                    gj.shape(),
-                )
-                .unwrap_or(0.0)
-            }) - keep_m;
+            let d = self.pair_distance(i, j, gi, gj) - keep_m;
             if d <= floor {
                 return (
                     d,
@@ -461,6 +446,50 @@ impl<'m> ArmChecker<'m> {
             slack = slack.min(d / pair_motion);
         }
         (slack, raw_min, None)
+    }
+
+    /// Distance between the placed bodies `i` and `j` (geometries `gi`, `gj`), 0 in contact.
+    fn pair_distance(&self, i: usize, j: usize, gi: &BodyGeom, gj: &BodyGeom) -> Real {
+        let closed = match (&self.body_segment[i], &self.body_segment[j]) {
+            (Some((a, b, r)), Some((c, e, s))) => {
+                Some((distance::segment_segment(a, b, c, e) - r - s).max(0.0))
+            }
+            // A capsule and the gripper's box: the segment in the box's frame.
+            (Some((a, b, r)), None) => self.segment_to_box(j, a, b).map(|d| (d - r).max(0.0)),
+            (None, Some((a, b, r))) => self.segment_to_box(i, a, b).map(|d| (d - r).max(0.0)),
+            (None, None) => None,
+        };
+        closed.unwrap_or_else(|| {
+            query::distance(
+                &self.body_pose[i],
+                gi.shape(),
+                &self.body_pose[j],
+                gj.shape(),
+            )
+            .unwrap_or(0.0)
+        })
+    }
+
+    /// The nearest self pair's distance at the placed configuration when it is below `cap_m`
+    /// (`None` otherwise): a pair is skipped when its boxes are at least the smallest distance
+    /// so far apart.
+    fn placed_self_clearance(&self, cap_m: Real) -> Option<Real> {
+        let mut min_m = cap_m;
+        let mut found = false;
+        for &(i, j) in self.model.self_collision_pairs() {
+            let (Some(gi), Some(gj)) = (self.geoms.get(i), self.geoms.get(j)) else {
+                continue;
+            };
+            if aabb_distance(&self.body_aabb[i], &self.body_aabb[j]) >= min_m {
+                continue;
+            }
+            let d = self.pair_distance(i, j, gi, gj);
+            if d < min_m {
+                min_m = d;
+                found = true;
+            }
+        }
+        found.then_some(min_m)
     }
 
     /// Distance from the base-frame segment `a`-`b` to body `k` when it is a box.
@@ -520,19 +549,51 @@ impl<'m> ArmChecker<'m> {
         self.placed_clearance(scene, CLEARANCE_REPORT_CAP_M)
     }
 
-    /// [`Self::is_within`] and, when it holds, [`Self::clearance`] capped at `cap_m`, from one
-    /// placement of `q`: `None` when every body is farther than its required clearance plus
+    /// The arm's clearance counting its own links: `min(clearance(q), nearest self pair +
+    /// self_offset_m)`, capped at [`CLEARANCE_REPORT_CAP_M`]. Self pairs keep no margin, so a
+    /// caller that compares the result with the scene's margin plus a distance passes that
+    /// margin as `self_offset_m`: then a self pair within that distance counts as near as an
+    /// obstacle within it.
+    pub fn arm_clearance(
+        &mut self,
+        scene: &PreparedScene,
+        q: &[Real],
+        self_offset_m: Real,
+    ) -> Real {
+        self.place(q);
+        self.placed_arm_clearance(scene, CLEARANCE_REPORT_CAP_M, self_offset_m)
+    }
+
+    /// [`Self::is_within`] and, when it holds, [`Self::arm_clearance`] capped at `cap_m`, from
+    /// one placement of `q`: `None` when every body is farther than its required clearance plus
     /// `keep_m` from every object and from every body it pairs with, otherwise
-    /// `Some(min(clearance, cap_m))`, the same bits as `clearance(q).min(cap_m)`.
+    /// `Some(min(arm_clearance, cap_m))`, the same bits as
+    /// `arm_clearance(q, self_offset_m).min(cap_m)`.
     pub fn near_clearance(
         &mut self,
         scene: &PreparedScene,
         q: &[Real],
         keep_m: Real,
         cap_m: Real,
+        self_offset_m: Real,
     ) -> Option<Real> {
         self.point_contact(scene, q, keep_m)?;
-        Some(self.placed_clearance(scene, cap_m))
+        Some(self.placed_arm_clearance(scene, cap_m, self_offset_m))
+    }
+
+    /// [`Self::placed_clearance`], lowered to the nearest self pair plus `self_offset_m`.
+    fn placed_arm_clearance(
+        &self,
+        scene: &PreparedScene,
+        cap_m: Real,
+        self_offset_m: Real,
+    ) -> Real {
+        let objects_m = self.placed_clearance(scene, cap_m);
+        // Only a self pair nearer than `objects_m - self_offset_m` can lower the result.
+        match self.placed_self_clearance(objects_m - self_offset_m) {
+            Some(self_m) => objects_m.min(self_m + self_offset_m),
+            None => objects_m,
+        }
     }
 
     /// The objects' minimum raw distance at the placed configuration, capped at
@@ -866,7 +927,7 @@ mod tests {
                 assert!(ck.check(scene, &home).is_some(), "report {report}");
                 assert!(ck.check_strict(scene, &home).is_some(), "report {report}");
                 assert!(ck.is_within(scene, &home, 0.0), "report {report}");
-                assert!(ck.near_clearance(scene, &home, 0.0, 0.1).is_some());
+                assert!(ck.near_clearance(scene, &home, 0.0, 0.1, 0.0).is_some());
             }
         }
     }
@@ -956,8 +1017,8 @@ mod tests {
         }
     }
 
-    /// `near_clearance` is `is_within` and then `clearance` capped, from one placement, with
-    /// the same bits; `clearance` leaves self pairs out, which cannot change it.
+    /// `near_clearance` is `is_within` and then `arm_clearance` capped, from one placement,
+    /// with the same bits.
     #[test]
     fn near_clearance_is_the_verdict_then_the_capped_clearance() {
         let model = RobotModel::gen3_robotiq_2f85();
@@ -982,18 +1043,59 @@ mod tests {
                 ],
                 0.01,
             );
-            let (keep_m, cap_m) = (u(0.0, 0.08), u(0.0, 0.3));
+            let (keep_m, cap_m, self_offset_m) = (u(0.0, 0.08), u(0.0, 0.3), u(0.0, 0.05));
             let mut one = ArmChecker::new(&model);
             let mut other = ArmChecker::new(&model);
             other.set_report_clearance(false);
             let expected = other
                 .is_within(&scene, &q, keep_m)
-                .then(|| one.clearance(&scene, &q).min(cap_m));
-            let got = ArmChecker::new(&model).near_clearance(&scene, &q, keep_m, cap_m);
+                .then(|| one.arm_clearance(&scene, &q, self_offset_m).min(cap_m));
+            let got =
+                ArmChecker::new(&model).near_clearance(&scene, &q, keep_m, cap_m, self_offset_m);
             assert_eq!(got.map(Real::to_bits), expected.map(Real::to_bits));
             if got.is_some() { near += 1 } else { far += 1 }
         }
         assert!(near > 20 && far > 20, "near {near}, far {far}");
+    }
+
+    /// `arm_clearance` is the objects' clearance lowered to the nearest self pair (measured
+    /// here pair by pair with parry's GJK) plus the offset, and some random configurations bring a
+    /// self pair nearer than the objects.
+    #[test]
+    fn arm_clearance_counts_the_nearest_self_pair() {
+        let model = RobotModel::gen3_robotiq_2f85();
+        let home = model.home_rad().to_vec();
+        let scene = scene_with(vec![ball("far", Point::new(0.0, 0.0, 1.5), 0.05)], 0.02);
+        let mut rng = crate::seeds::rng(6, 3);
+        let mut u = |lo: Real, hi: Real| lo + (hi - lo) * crate::seeds::unit_f64(&mut rng);
+        let mut self_nearer = 0;
+        for _ in 0..300 {
+            let q: Vec<Real> = home.iter().map(|v| v + u(-2.0, 2.0)).collect();
+            let self_offset_m = u(0.0, 0.05);
+            let mut ck = ArmChecker::new(&model);
+            let objects_m = ck.clearance(&scene, &q);
+            let got = ck.arm_clearance(&scene, &q, self_offset_m);
+            let nearest_self_m = model
+                .self_collision_pairs()
+                .iter()
+                .map(|&(i, j)| {
+                    query::distance(
+                        &ck.body_pose[i],
+                        ck.geoms[i].shape(),
+                        &ck.body_pose[j],
+                        ck.geoms[j].shape(),
+                    )
+                    .unwrap()
+                })
+                .fold(Real::INFINITY, Real::min);
+            let expected = objects_m.min(nearest_self_m + self_offset_m);
+            // The closed forms are exact; parry's GJK stops up to a few micrometres above.
+            assert!((got - expected).abs() < 1e-5, "{got} vs {expected}");
+            if nearest_self_m + self_offset_m < objects_m {
+                self_nearer += 1;
+            }
+        }
+        assert!(self_nearer > 10, "{self_nearer}");
     }
 
     /// A point within `r` (per axis) of `p`, drawn with `u`.

@@ -9,7 +9,8 @@
 //!   depends on the configuration only. `None` for other arms, and at a singular configuration
 //!   (the cofactors vanish: the self-motion is not one direction there).
 //! - [`Posture::clear`]: from a configuration that reaches `target`, while the arm's clearance
-//!   (nearest distance of any body to any object, [`ArmChecker::clearance`]) is below the
+//!   (nearest distance of any body to any object, or of two bodies that pair for self
+//!   collision plus the scene's margin: [`ArmChecker::arm_clearance`]) is below the
 //!   scene's margin plus [`PostureOptions::activation_m`], steps `±step_rad` along the null
 //!   direction, re-solves the pose from there with a warm local solve (no restarts), and keeps
 //!   the clearer of the two if it is clearer than the current one and brings no joint within
@@ -185,10 +186,13 @@ impl<'m> Posture<'m> {
         // distance as extra margin settles them without measuring the clearance. Otherwise
         // the clearance is measured on the same placement, up to the activation distance
         // (beyond it nothing is moved, so its exact value would change nothing).
-        let Some(mut clearance_m) =
-            self.checker
-                .near_clearance(scene, q, self.options.activation_m, activation_m)
-        else {
+        let Some(mut clearance_m) = self.checker.near_clearance(
+            scene,
+            q,
+            self.options.activation_m,
+            activation_m,
+            scene.margin_m(),
+        ) else {
             return PostureOutcome {
                 clearance_m: activation_m,
                 steps: 0,
@@ -224,7 +228,9 @@ impl<'m> Posture<'m> {
                 if self.nears_a_limit(q) {
                     continue;
                 }
-                let trial_m = self.checker.clearance(scene, &self.trial);
+                let trial_m = self
+                    .checker
+                    .arm_clearance(scene, &self.trial, scene.margin_m());
                 if trial_m > best_m {
                     best_m = trial_m;
                     self.best.copy_from_slice(&self.trial);
@@ -326,7 +332,7 @@ mod tests {
         );
         let mut p = posture(&model);
         let mut checker = ArmChecker::new(&model);
-        let before = checker.clearance(&scene, &q0);
+        let before = checker.arm_clearance(&scene, &q0, scene.margin_m());
         assert!(
             before < DEFAULT_ACTIVATION_M,
             "the box is not near: {before}"
@@ -335,7 +341,10 @@ mod tests {
         let out = p.clear(&scene, &target, &mut q);
         assert!(out.steps > 0, "before {before}, after {}", out.clearance_m);
         assert!(out.clearance_m > before, "{} <= {before}", out.clearance_m);
-        assert_eq!(out.clearance_m, checker.clearance(&scene, &q));
+        assert_eq!(
+            out.clearance_m,
+            checker.arm_clearance(&scene, &q, scene.margin_m())
+        );
         let reached = model.tool_pose(&q);
         let ik = IkOptions::default();
         assert!(
@@ -349,6 +358,51 @@ mod tests {
         assert_eq!(
             q.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
             again.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
+    }
+
+    /// With nothing near but the arm itself (the gripper beside the shoulder, say), posture
+    /// moves the arm away from its own links as from an obstacle: the search and path IK then
+    /// avoid self contacts instead of only refusing them.
+    #[test]
+    fn a_self_pair_near_contact_is_moved_away_from_with_the_tool_kept() {
+        let model = RobotModel::gen3_robotiq_2f85();
+        let scene = box_scene(Point::new(0.0, 0.0, 1.8), Vec3::new(0.05, 0.05, 0.05));
+        let home = model.home_rad().to_vec();
+        let mut checker = ArmChecker::new(&model);
+        let mut rng = crate::seeds::rng(7, 1);
+        let ik = IkOptions::default();
+        let mut moved = 0;
+        for _ in 0..2000 {
+            let q0: Vec<Real> = home
+                .iter()
+                .map(|h| h + 4.0 * (crate::seeds::unit_f64(&mut rng) - 0.5))
+                .collect();
+            let objects_m = checker.clearance(&scene, &q0);
+            let before = checker.arm_clearance(&scene, &q0, scene.margin_m());
+            let near = before < scene.margin_m() + DEFAULT_ACTIVATION_M;
+            if !near || objects_m < scene.margin_m() + DEFAULT_ACTIVATION_M || before <= 0.0 {
+                continue;
+            }
+            let target = model.tool_pose(&q0);
+            let mut q = q0.clone();
+            let out = posture(&model).clear(&scene, &target, &mut q);
+            assert!(out.clearance_m >= before, "{} < {before}", out.clearance_m);
+            if out.steps == 0 {
+                continue;
+            }
+            moved += 1;
+            assert!(out.clearance_m > before);
+            let reached = model.tool_pose(&q);
+            assert!(
+                (reached.translation.vector - target.translation.vector).norm()
+                    <= ik.position_tolerance_m
+            );
+            assert!(reached.rotation.angle_to(&target.rotation) <= ik.orientation_tolerance_rad);
+        }
+        assert!(
+            moved >= 20,
+            "{moved} configurations moved away from a self pair"
         );
     }
 

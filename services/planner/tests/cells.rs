@@ -668,8 +668,9 @@ fn the_beam_gets_several_routes_because_reruns_after_no_path_grow() {
         );
     }
     assert!(no_path <= 3, "{no_path} of 24 candidates found no path");
-    // The floor's own statistic: a median of 4 distinct OK candidates. (Some of the beam's
-    // routes bring the gripper beside the shoulder, where the arm's own links refuse them.)
+    // The floor's own statistic: a median of 4 distinct OK candidates. (Routes that bring the
+    // gripper beside the shoulder stay OK only because posture moves the arm away from its own
+    // links: these three plans give [8, 6, 7]; with objects alone counted they gave [5, 4, 3].)
     distinct.sort_unstable();
     assert!(
         distinct[distinct.len() / 2] >= 4,
