@@ -381,6 +381,7 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
         .collect();
     let solved = answer(client.solve_ik(session.solve(poses.clone()))).await;
     assert!(solved.unreachable_samples.is_empty());
+    assert!(solved.restarted_samples.is_empty());
     assert!(!solved.trajectory_id.is_empty());
     let trajectory = solved.trajectory.unwrap();
     assert_eq!(trajectory.points.len(), n);
@@ -417,8 +418,39 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
     ])))
     .await;
     assert_eq!(far.unreachable_samples, vec![1]);
+    assert_eq!(
+        far.restarted_samples,
+        vec![1],
+        "restarts were tried there too"
+    );
     assert!(far.trajectory_id.is_empty());
     assert!(!far.valid);
+
+    // In one step the tool rises 0.45 m and turns a quarter about the vertical: the short warm
+    // solve from sample 0 cannot follow, a restart solve reaches the pose, and the answer says
+    // where the arm may swing off the tool path.
+    let swing = answer(client.solve_ik(session.solve(vec![
+        pb::TimedPose {
+            time_s: 0.0,
+            pose: Some(pose(0.55, 0.0, 0.40)),
+        },
+        pb::TimedPose {
+            time_s: 2.0,
+            pose: Some(pb::Pose {
+                position_m: vector3([0.3, 0.0, 0.8]),
+                orientation: Some(pb::Quaternion {
+                    w: std::f64::consts::FRAC_1_SQRT_2,
+                    x: 0.0,
+                    y: 0.0,
+                    z: std::f64::consts::FRAC_1_SQRT_2,
+                }),
+                frame: pb::Frame::Base as i32,
+            }),
+        },
+    ])))
+    .await;
+    assert!(swing.unreachable_samples.is_empty());
+    assert_eq!(swing.restarted_samples, vec![1]);
 
     // Bad input names the field.
     let nan = refusal(client.solve_ik(session.solve(vec![pb::TimedPose {

@@ -316,6 +316,8 @@ pub struct SolveView {
     pub worst_orientation_error_rad: f64,
     /// Unreachable sample indices.
     pub unreachable_samples: Vec<u32>,
+    /// Samples reached only by a restart solve (the arm may swing off the path before them).
+    pub restarted_samples: Vec<u32>,
     /// Number of limit violations.
     pub violations: usize,
     /// Time scale that would remove the violations.
@@ -337,6 +339,7 @@ impl SolveView {
             worst_position_error_m: r.worst_position_error_m,
             worst_orientation_error_rad: r.worst_orientation_error_rad,
             unreachable_samples: r.unreachable_samples.clone(),
+            restarted_samples: r.restarted_samples.clone(),
             violations: r.violations.len(),
             suggested_time_scale: r.suggested_time_scale,
         }
@@ -367,6 +370,13 @@ impl Render for SolveView {
         );
         if !self.unreachable_samples.is_empty() {
             let _ = writeln!(out, "unreachable samples: {:?}", self.unreachable_samples);
+        }
+        if !self.restarted_samples.is_empty() {
+            let _ = writeln!(
+                out,
+                "restarted samples (the arm may swing off the path before them): {:?}",
+                self.restarted_samples
+            );
         }
         if self.violations > 0 {
             let _ = writeln!(

@@ -522,5 +522,6 @@ pub(crate) async fn solve_ik(
         valid,
         validation_errors,
         candidate_id: solve.source.map(|(_, c)| c).unwrap_or_default(),
+        restarted_samples: r.restarted.iter().map(|i| u32_of(*i)).collect(),
     })
 }
