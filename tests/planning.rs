@@ -9,6 +9,14 @@ use support::{
 use tokio_stream::StreamExt;
 use tonic::Code;
 
+/// The pose `pose` at `time_s` along a SolveIK path.
+fn timed(time_s: f64, pose: pb::Pose) -> pb::TimedPose {
+    pb::TimedPose {
+        time_s,
+        pose: Some(pose),
+    }
+}
+
 /// A 6 x 6 x 16 cm box `id` (a camera, a crate) standing at (x, y, z) m, axis-aligned.
 fn crate_box(id: &str, x: f64, y: f64, z: f64) -> pb::Obstacle {
     box_obstacle(id, at([x, y, z]), [0.03, 0.03, 0.08])
@@ -373,10 +381,7 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
         .map(|i| {
             let s = i as f64 / (n - 1) as f64;
             let u = 0.5 - 0.5 * (std::f64::consts::PI * s).cos();
-            pb::TimedPose {
-                time_s: 2.0 * s,
-                pose: Some(pose(0.55, -0.05 + 0.1 * u, 0.40)),
-            }
+            timed(2.0 * s, pose(0.55, -0.05 + 0.1 * u, 0.40))
         })
         .collect();
     let solved = answer(client.solve_ik(session.solve(poses.clone()))).await;
@@ -407,14 +412,8 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
 
     // A pose far outside the workspace: an OK answer naming the sample.
     let far = answer(client.solve_ik(session.solve(vec![
-        pb::TimedPose {
-            time_s: 0.0,
-            pose: Some(pose(0.55, 0.0, 0.40)),
-        },
-        pb::TimedPose {
-            time_s: 1.0,
-            pose: Some(pose(3.0, 0.0, 0.40)),
-        },
+        timed(0.0, pose(0.55, 0.0, 0.40)),
+        timed(1.0, pose(3.0, 0.0, 0.40)),
     ])))
     .await;
     assert_eq!(far.unreachable_samples, vec![1]);
@@ -430,13 +429,10 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
     // solve from sample 0 cannot follow, a restart solve reaches the pose, and the answer says
     // where the arm may swing off the tool path.
     let swing = answer(client.solve_ik(session.solve(vec![
-        pb::TimedPose {
-            time_s: 0.0,
-            pose: Some(pose(0.55, 0.0, 0.40)),
-        },
-        pb::TimedPose {
-            time_s: 2.0,
-            pose: Some(pb::Pose {
+        timed(0.0, pose(0.55, 0.0, 0.40)),
+        timed(
+            2.0,
+            pb::Pose {
                 position_m: vector3([0.3, 0.0, 0.8]),
                 orientation: Some(pb::Quaternion {
                     w: std::f64::consts::FRAC_1_SQRT_2,
@@ -445,32 +441,23 @@ async fn solve_ik_for_explicit_poses_and_before_a_selection() {
                     z: std::f64::consts::FRAC_1_SQRT_2,
                 }),
                 frame: pb::Frame::Base as i32,
-            }),
-        },
+            },
+        ),
     ])))
     .await;
     assert!(swing.unreachable_samples.is_empty());
     assert_eq!(swing.restarted_samples, vec![1]);
 
     // Bad input names the field.
-    let nan = refusal(client.solve_ik(session.solve(vec![pb::TimedPose {
-        time_s: f64::NAN,
-        pose: Some(pose(0.55, 0.0, 0.40)),
-    }])))
-    .await;
+    let nan =
+        refusal(client.solve_ik(session.solve(vec![timed(f64::NAN, pose(0.55, 0.0, 0.40))]))).await;
     assert_eq!(nan.code(), Code::InvalidArgument);
     assert_eq!(nan.message(), "poses[0].time_s: must be finite");
     // The pose times span at most 600 s: at the limit a (slow) trajectory, past it refused.
     let span = |end_s: f64| {
         session.solve(vec![
-            pb::TimedPose {
-                time_s: 1.0,
-                pose: Some(pose(0.55, -0.05, 0.40)),
-            },
-            pb::TimedPose {
-                time_s: end_s,
-                pose: Some(pose(0.55, 0.05, 0.40)),
-            },
+            timed(1.0, pose(0.55, -0.05, 0.40)),
+            timed(end_s, pose(0.55, 0.05, 0.40)),
         ])
     };
     let at = answer(client.solve_ik(span(601.0))).await;
@@ -517,14 +504,8 @@ async fn at_most_64_trajectories_are_stored_per_session() {
     let mut client = server.client().await;
     let session = TestSession::seeded(&mut client, 9).await;
     let poses = vec![
-        pb::TimedPose {
-            time_s: 0.0,
-            pose: Some(pose(0.55, -0.02, 0.40)),
-        },
-        pb::TimedPose {
-            time_s: 0.5,
-            pose: Some(pose(0.55, 0.02, 0.40)),
-        },
+        timed(0.0, pose(0.55, -0.02, 0.40)),
+        timed(0.5, pose(0.55, 0.02, 0.40)),
     ];
     let mut ids = Vec::new();
     for _ in 0..65 {

@@ -115,9 +115,33 @@ pub fn wrap_pi(angle_rad: Real) -> Real {
     }
 }
 
+/// The value of a continuous joint's `angle_rad` (plus a whole number of turns) nearest
+/// `reference_rad`: how a solved angle is unwrapped so that a joint path does not jump by a
+/// turn between neighbouring samples. Exact for an angle already within half a turn (no turn
+/// is added: `round` gives 0).
+pub fn nearest_turn(angle_rad: Real, reference_rad: Real) -> Real {
+    angle_rad + TAU * ((reference_rad - angle_rad) / TAU).round()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn nearest_turn_adds_whole_turns_towards_the_reference() {
+        assert_eq!(nearest_turn(0.3, 0.1).to_bits(), 0.3f64.to_bits());
+        assert!((nearest_turn(0.3, 2.0 * TAU) - (0.3 + 2.0 * TAU)).abs() < 1e-12);
+        assert!((nearest_turn(3.0, -3.0) - (3.0 - TAU)).abs() < 1e-12);
+        for k in 0..200 {
+            let (a, r) = (
+                (k as Real * 0.37).sin() * 20.0,
+                (k as Real * 0.11).cos() * 20.0,
+            );
+            let n = nearest_turn(a, r);
+            assert!((n - r).abs() <= PI + 1e-9, "{a} {r} {n}");
+            assert!((((n - a) / TAU).round() * TAU - (n - a)).abs() < 1e-9);
+        }
+    }
 
     #[test]
     fn wrap_pi_is_half_open_and_keeps_in_range_bits() {

@@ -26,7 +26,7 @@
 //!   [`PathIkError`] naming the field; unreachable poses are a result.
 
 use crate::ik::{IkError, IkMethod, IkOptions, IkSolver, validate_target};
-use crate::math::{Pose, pose_from_parts};
+use crate::math::{Pose, nearest_turn, pose_from_parts};
 use crate::model::RobotModel;
 use crate::posture::{Posture, PostureOptions};
 use crate::scene::PreparedScene;
@@ -233,7 +233,6 @@ pub fn solve_path_in(
     options: &PathIkOptions,
     seed: u64,
 ) -> Result<PathIkResult, PathIkError> {
-    use std::f64::consts::TAU;
     if poses.is_empty() {
         return Err(PathIkError::Empty);
     }
@@ -315,7 +314,7 @@ pub fn solve_path_in(
             let mut q = solved.to_vec();
             for ((v, j), prev) in q.iter_mut().zip(model.joints()).zip(previous) {
                 if j.is_continuous() {
-                    *v += TAU * ((prev - *v) / TAU).round();
+                    *v = nearest_turn(*v, *prev);
                 }
             }
             q

@@ -33,10 +33,9 @@ use nalgebra::Matrix6;
 
 use crate::collision::ArmChecker;
 use crate::ik::{IkError, IkMethod, IkOptions, IkSolver};
-use crate::math::{Pose, Real};
+use crate::math::{Pose, Real, nearest_turn};
 use crate::model::RobotModel;
 use crate::scene::PreparedScene;
-use std::f64::consts::TAU;
 
 /// Clearance (m) beyond the scene's margin below which [`Posture::clear`] moves the arm.
 pub const DEFAULT_ACTIVATION_M: Real = 0.06;
@@ -220,7 +219,7 @@ impl<'m> Posture<'m> {
                     .enumerate()
                 {
                     *t = if self.continuous[j] {
-                        solved + TAU * ((q[j] - solved) / TAU).round()
+                        nearest_turn(solved, q[j])
                     } else {
                         solved
                     };

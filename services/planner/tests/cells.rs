@@ -9,12 +9,11 @@ use holoplan_planner::candidates::{
 };
 use holoplan_planner::collision::ArmChecker;
 use holoplan_planner::ik::{IkMethod, IkOptions, IkSolver};
-use holoplan_planner::math::{Pose, Real};
+use holoplan_planner::math::{Pose, Real, nearest_turn};
 use holoplan_planner::model::RobotModel;
 use holoplan_planner::path_ik::PathIkOptions;
 use holoplan_planner::posture::{Posture, PostureOptions};
 use holoplan_planner::smoothing::{TimedPath, TimedWaypoint};
-use std::f64::consts::TAU;
 use std::sync::atomic::AtomicBool;
 use support::cells::{cell, cells};
 
@@ -157,7 +156,7 @@ fn warm_line(cell: &support::cells::Cell, with_posture: bool) -> (usize, Real) {
             .joints_rad
             .iter()
             .zip(&q)
-            .map(|(&v, &prev)| v + TAU * ((prev - v) / TAU).round())
+            .map(|(&v, &prev)| nearest_turn(v, prev))
             .collect();
         if with_posture {
             posture.clear(&scene, &target, &mut next);

@@ -27,14 +27,13 @@
 
 use crate::collision::ArmChecker;
 use crate::ik::{IkMethod, IkOptions, IkSolver};
-use crate::math::{Point, Pose, Real, pose_from_parts};
+use crate::math::{Point, Pose, Real, nearest_turn, pose_from_parts};
 use crate::model::RobotModel;
 use crate::path_ik::PathIkOptions;
 use crate::posture::{Posture, PostureOptions};
 use crate::scene::PreparedScene;
 use crate::smoothing::slerp_shortest;
 use nalgebra::UnitQuaternion;
-use std::f64::consts::TAU;
 
 /// Longest tool-point piece (m) between IK solves along an edge. 4 cm keeps the warm start
 /// on its branch; the final path is re-solved densely and assessed, so the tree's chords only
@@ -265,11 +264,11 @@ impl<'s> ArmSteer<'s> {
             let (prev, next) = self.chord.split_at_mut(1);
             for (j, (&solved_j, out)) in solved.iter().zip(next[0].iter_mut()).enumerate() {
                 let prev_j = prev[0][j];
-                let mut v = solved_j;
-                if self.continuous[j] {
-                    v += TAU * ((prev_j - v) / TAU).round();
-                }
-                *out = v;
+                *out = if self.continuous[j] {
+                    nearest_turn(solved_j, prev_j)
+                } else {
+                    solved_j
+                };
             }
             // As path IK does: near an obstacle, the elbow moves along the self-motion.
             let far = self.posture.clear(self.scene, &target, &mut next[0]).far;
@@ -384,7 +383,7 @@ impl<'s> LegsArmSpec<'s> {
             let mut q = solver.last_rad().to_vec();
             for ((v, j), prev) in q.iter_mut().zip(self.model.joints()).zip(&self.start_rad) {
                 if j.is_continuous() {
-                    *v += TAU * ((prev - *v) / TAU).round();
+                    *v = nearest_turn(*v, *prev);
                 }
             }
             q
