@@ -95,13 +95,14 @@ fn contacts(
     }
 }
 
-/// Re-checks every OK candidate of `cell`'s plan with `seed`; the number checked.
+/// Re-checks every OK candidate of `cell`'s plan with `seed`; the number checked, and the
+/// number of ARM_BLOCKED candidates whose failure text was checked.
 async fn recheck_cell(
     client: &mut Client,
     model: &RobotModel,
     cell: &cells::Cell,
     seed: u64,
-) -> usize {
+) -> (usize, usize) {
     let session = TestSession::seeded(client, seed).await;
     let plan = answer(client.plan_candidates(pb::PlanCandidatesRequest {
         scene: Some(scene_to_wire(cell)),
@@ -110,6 +111,24 @@ async fn recheck_cell(
         ..session.plan(pose_to_wire(&cell.start), pose_to_wire(&cell.goal))
     }))
     .await;
+    // Every candidate the arm cannot follow says why, from its first failing sample; an OK
+    // one says nothing.
+    let mut blocked = 0;
+    for c in &plan.candidates {
+        let failure = &c.reachability.as_ref().unwrap().failure;
+        if c.status == pb::CandidateStatus::ArmBlocked as i32 {
+            let sample = c.first_failing_sample.unwrap();
+            assert!(
+                failure.starts_with(&format!("sample {sample}: ")),
+                "{} seed {seed} {}: {failure:?}",
+                cell.name,
+                c.candidate_id
+            );
+            blocked += 1;
+        } else if c.status == pb::CandidateStatus::Ok as i32 {
+            assert_eq!(failure, "", "{} seed {seed}", cell.name);
+        }
+    }
     let scene = cell.scene.prepare(256).unwrap();
     let mut checker = ArmChecker::new(model);
     let mut checked = 0;
@@ -161,7 +180,7 @@ async fn recheck_cell(
         checked += 1;
     }
     client.close_session(session.close()).await.unwrap();
-    checked
+    (checked, blocked)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -169,13 +188,15 @@ async fn every_ok_candidate_of_every_bench_cell_passes_a_dense_recheck_over_the_
     let server = TestServer::start().await;
     let mut client = server.client().await;
     let model = RobotModel::gen3_robotiq_2f85();
-    let mut checked = 0;
+    let (mut checked, mut blocked) = (0, 0);
     for cell in cells::cells() {
         for seed in 0..seeds() {
-            checked += recheck_cell(&mut client, &model, &cell, seed).await;
+            let (ok, arm_blocked) = recheck_cell(&mut client, &model, &cell, seed).await;
+            checked += ok;
+            blocked += arm_blocked;
         }
     }
-    println!("re-checked {checked} OK candidates over the wire");
+    println!("re-checked {checked} OK candidates over the wire ({blocked} ARM_BLOCKED said why)");
     assert!(checked >= 6, "too few OK candidates to re-check: {checked}");
     server.shutdown().await;
 }

@@ -44,6 +44,9 @@ impl CandidateView {
             // Not assessed (a candidate without a path): unknown, not "unreachable".
             None => (None, None),
             Some(r) if !r.checked => (None, None),
+            // The server's own words, which also cover the failures that are neither IK nor a
+            // contact (a joint turned too far, a limit): the arm cannot follow this path.
+            Some(r) if !r.failure.is_empty() => (Some(false), Some(r.failure.clone())),
             Some(r) => {
                 let mut why = Vec::new();
                 if !r.ik_reachable {
@@ -235,6 +238,41 @@ index  id     status                       length m  clearance m  duration s  re
         v.min_clearance_m = f64::MAX;
         let table = candidates(&[v]);
         assert!(table.lines().nth(1).unwrap().contains("  inf  "), "{table}");
+    }
+
+    /// A candidate the arm cannot follow for a joint turn (IK reached every sample and the arm
+    /// was clear) is not reachable, in the server's words.
+    #[test]
+    fn a_failure_that_is_neither_ik_nor_a_contact_is_not_reachable() {
+        let c = pb::Candidate {
+            status: pb::CandidateStatus::ArmBlocked as i32,
+            reachability: Some(pb::Reachability {
+                checked: true,
+                ik_reachable: true,
+                arm_clear: true,
+                failure: "sample 7: joint 0 turns more than pi beyond the start-to-goal difference"
+                    .into(),
+                ..Default::default()
+            }),
+            ..Default::default()
+        };
+        let v = CandidateView::new(&c);
+        assert_eq!(v.reachable, Some(false));
+        assert!(
+            v.unreachable_reason
+                .unwrap()
+                .starts_with("sample 7: joint 0")
+        );
+        let ok = pb::Candidate {
+            reachability: Some(pb::Reachability {
+                checked: true,
+                ik_reachable: true,
+                arm_clear: true,
+                ..Default::default()
+            }),
+            ..c
+        };
+        assert_eq!(CandidateView::new(&ok).reachable, Some(true));
     }
 
     #[test]

@@ -300,6 +300,8 @@ function addCandidateRow(candidate, colour) {
     row.append(cell);
   }
   row.classList.add(candidate.status === 'OK' ? 'ok' : 'not-ok');
+  // Why the arm cannot follow it, on hover (empty for an OK candidate).
+  if (candidate.reachability?.failure) row.title = candidate.reachability.failure;
   row.addEventListener('click', () => selectPath(candidate.candidate_id));
   $('candidate-rows').append(row);
 }

@@ -103,6 +103,48 @@ pub struct ArmFailure {
     pub kind: ArmFailureKind,
 }
 
+impl std::fmt::Display for ArmFailure {
+    /// One line for an operator: the sample, then what failed there (joints 0-based). For a
+    /// contact between two samples, the sample is the first of the two.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let s = self.sample;
+        match &self.kind {
+            ArmFailureKind::Unreachable => write!(
+                f,
+                "sample {s}: IK does not reach the pose by a continuous motion from the previous \
+                 sample"
+            ),
+            ArmFailureKind::Contact {
+                body,
+                with,
+                object: true,
+            } => write!(
+                f,
+                "sample {s}: {body} touches object {with} (its margin included)"
+            ),
+            ArmFailureKind::Contact {
+                body,
+                with,
+                object: false,
+            } => write!(f, "sample {s}: {body} touches the arm's own {with}"),
+            ArmFailureKind::JointTurn { joint } => write!(
+                f,
+                "sample {s}: joint {joint} turns more than pi beyond the start-to-goal difference"
+            ),
+            ArmFailureKind::PositionLimit { joint } => write!(
+                f,
+                "sample {s}: the executor's motion to the next sample leaves joint {joint}'s \
+                 position limits"
+            ),
+            ArmFailureKind::Limits { time_scale_factor } => write!(
+                f,
+                "sample {s}: a joint velocity or acceleration limit is broken and the duration is \
+                 fixed (stretching it {time_scale_factor:.3}x would meet them)"
+            ),
+        }
+    }
+}
+
 /// The first contact along a joint path.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ArmContact {
@@ -722,6 +764,54 @@ impl Reachability for ArmReachability<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Each failure reads as the sample and what failed there, naming the body and what it
+    /// touched, or the joint.
+    #[test]
+    fn a_failure_says_where_and_what() {
+        let at = |kind| ArmFailure {
+            sample: 12,
+            tool_position_m: Point::origin(),
+            kind,
+        };
+        let texts: Vec<String> = [
+            ArmFailureKind::Unreachable,
+            ArmFailureKind::Contact {
+                body: "forearm_link".into(),
+                with: "post".into(),
+                object: true,
+            },
+            ArmFailureKind::Contact {
+                body: "robotiq_2f_85_box".into(),
+                with: "half_arm_1_link".into(),
+                object: false,
+            },
+            ArmFailureKind::JointTurn { joint: 0 },
+            ArmFailureKind::PositionLimit { joint: 3 },
+            ArmFailureKind::Limits {
+                time_scale_factor: 1.25,
+            },
+        ]
+        .into_iter()
+        .map(|k| at(k).to_string())
+        .collect();
+        assert!(
+            texts.iter().all(|t| t.starts_with("sample 12: ")),
+            "{texts:?}"
+        );
+        assert!(texts[0].contains("does not reach"));
+        assert_eq!(
+            texts[1],
+            "sample 12: forearm_link touches object post (its margin included)"
+        );
+        assert_eq!(
+            texts[2],
+            "sample 12: robotiq_2f_85_box touches the arm's own half_arm_1_link"
+        );
+        assert!(texts[3].contains("joint 0 turns"));
+        assert!(texts[4].contains("joint 3's position limits"));
+        assert!(texts[5].contains("1.250x"));
+    }
 
     #[test]
     fn a_cubic_overshooting_a_limit_is_found_between_samples_within_it() {

@@ -120,6 +120,11 @@ pub(crate) fn candidate_to_wire(
                 .unwrap_or_default(),
             checked: r.checked,
             arm_min_clearance_m: r.arm_min_clearance_m.map(finite_or_max),
+            failure: r
+                .failure
+                .as_ref()
+                .map(ToString::to_string)
+                .unwrap_or_default(),
         }),
         similar_to: c.similar_to,
         replacements: c.replacement_tries_run,
