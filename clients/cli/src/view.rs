@@ -316,7 +316,8 @@ pub struct SolveView {
     pub worst_orientation_error_rad: f64,
     /// Unreachable sample indices.
     pub unreachable_samples: Vec<u32>,
-    /// Samples reached only by a restart solve (the arm may swing off the path before them).
+    /// Samples the warm solve from the previous one could not reach, solved again with
+    /// restarts (unreachable ones among them): the arm may swing off the path before them.
     pub restarted_samples: Vec<u32>,
     /// Number of limit violations.
     pub violations: usize,

@@ -475,7 +475,6 @@ impl<'m> ArmChecker<'m> {
     /// so far apart.
     fn placed_self_clearance(&self, cap_m: Real) -> Option<Real> {
         let mut min_m = cap_m;
-        let mut found = false;
         for &(i, j) in self.model.self_collision_pairs() {
             let (Some(gi), Some(gj)) = (self.geoms.get(i), self.geoms.get(j)) else {
                 continue;
@@ -483,13 +482,9 @@ impl<'m> ArmChecker<'m> {
             if aabb_distance(&self.body_aabb[i], &self.body_aabb[j]) >= min_m {
                 continue;
             }
-            let d = self.pair_distance(i, j, gi, gj);
-            if d < min_m {
-                min_m = d;
-                found = true;
-            }
+            min_m = min_m.min(self.pair_distance(i, j, gi, gj));
         }
-        found.then_some(min_m)
+        (min_m < cap_m).then_some(min_m)
     }
 
     /// Distance from the base-frame segment `a`-`b` to body `k` when it is a box.
