@@ -38,6 +38,7 @@ pub mod math;
 pub mod model;
 pub mod path_ik;
 pub mod posture;
+pub mod reach;
 pub mod rrt;
 pub mod scene;
 pub mod seeds;

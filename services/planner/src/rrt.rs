@@ -849,6 +849,7 @@ impl<'s> LegsPlanner<'s> {
                 rejected: a.rejected + b.rejected,
                 solves: a.solves + b.solves,
                 unconverged: a.unconverged + b.unconverged,
+                out_of_reach: a.out_of_reach + b.out_of_reach,
                 jumps: a.jumps + b.jumps,
                 contacts: a.contacts + b.contacts,
                 configurations: a.configurations + b.configurations,

@@ -41,6 +41,7 @@ use crate::ik::{IkMethod, IkOptions, IkSolver};
 use crate::math::{Point, Pose, Real, pose_from_parts};
 use crate::model::RobotModel;
 use crate::path_ik::{PathIkOptions, PathIkResult, TimedPose, solve_path_in};
+use crate::reach::ReachBound;
 use crate::scene::PreparedScene;
 use crate::seeds;
 use crate::seeds::unit_f64;
@@ -705,6 +706,14 @@ impl Reachability for ArmReachability<'_> {
         pose: &Pose,
         seed: u64,
     ) -> Option<EndpointFailure> {
+        // A pose beyond the arm's reach is refused by every restart, at their whole budget.
+        let (tp, tr) = (
+            self.options.ik.position_tolerance_m,
+            self.options.ik.orientation_tolerance_rad,
+        );
+        if ReachBound::new(self.model).is_some_and(|reach| reach.excludes(pose, tp, tr)) {
+            return Some(EndpointFailure { blocked_by: None });
+        }
         let mut checker = ArmChecker::new(self.model);
         let mut blocked_by = None;
         let mut clear = |q: &[Real], blocked_by: &mut Option<String>| -> bool {
@@ -855,5 +864,27 @@ mod tests {
             hermite_pieces(&checker, &[0.0, 1.0], &[q0, q1], &[wild.clone(), wild]);
         assert_eq!(configs.len(), MAX_HERMITE_PIECES + 1);
         assert!(tolerance_m > HERMITE_CHORD_TOLERANCE_M);
+    }
+    #[test]
+    fn an_endpoint_beyond_reach_fails_without_naming_a_blocker_and_one_within_passes() {
+        let model = RobotModel::gen3_robotiq_2f85();
+        // A box far from everything the arm can reach: the scene cannot block it.
+        let scene = crate::test_util::box_scene(
+            Point::new(-1.4, -1.4, 1.4),
+            crate::math::Vec3::repeat(0.05),
+        );
+        let reach = ArmReachability {
+            model: &model,
+            start_rad: model.home_rad().to_vec(),
+            options: PathIkOptions::default(),
+        };
+        let home_tool = model.tool_pose(model.home_rad());
+        assert!(reach.endpoint(&scene, 2, &home_tool, 5).is_none());
+        let mut far = home_tool;
+        far.translation.vector.x += 1.2;
+        let failure = reach
+            .endpoint(&scene, 2, &far, 5)
+            .expect("1.2 m beyond home");
+        assert_eq!(failure.blocked_by, None);
     }
 }

@@ -13,7 +13,9 @@
 //!   previous piece ([`ArmChecker::check_strict`] at the end, then
 //!   [`ArmChecker::check_path_to_checked_end`]: obstacles by the scene's margin, protection
 //!   zones and self pairs by 0). A failure rejects the edge, so arm collisions and IK failures
-//!   change where the tree grows, not only what it keeps.
+//!   change where the tree grows, not only what it keeps. An edge with a piece end that
+//!   [`ReachBound`] excludes is rejected before any solve: that solve could not converge, so
+//!   the verdict is the same, without the solver's whole budget spent to find it.
 //! - Orientation law during the search: a vertex reached at cost-to-come `c` with `d` left to
 //!   the goal gets `slerp(start, goal, c / (c + d))` (shortest arc); the goal gets the goal's
 //!   orientation; the pieces of an edge SLERP between its ends' orientations. This approximates
@@ -31,6 +33,7 @@ use crate::math::{Point, Pose, Real, nearest_turn, pose_from_parts};
 use crate::model::RobotModel;
 use crate::path_ik::PathIkOptions;
 use crate::posture::{Posture, PostureOptions};
+use crate::reach::ReachBound;
 use crate::scene::PreparedScene;
 use crate::smoothing::slerp_shortest;
 use nalgebra::UnitQuaternion;
@@ -102,6 +105,9 @@ pub struct ArmSteerStats {
     pub solves: u64,
     /// Edges rejected because a piece's IK did not converge.
     pub unconverged: u64,
+    /// Edges rejected before any solve because a piece's end is beyond the arm's reach
+    /// ([`ReachBound`]).
+    pub out_of_reach: u64,
     /// Edges rejected because a piece turned a joint too far (a branch jump).
     pub jumps: u64,
     /// Edges rejected because the arm touched something.
@@ -117,6 +123,9 @@ pub struct ArmSteer<'s> {
     solver: IkSolver<'s>,
     checker: ArmChecker<'s>,
     posture: Posture<'s>,
+    reach: Option<ReachBound>,
+    position_tolerance_m: Real,
+    orientation_tolerance_rad: Real,
     continuous: Vec<bool>,
     dof: usize,
     start_orientation: UnitQuaternion<Real>,
@@ -167,6 +176,9 @@ impl<'s> ArmSteer<'s> {
             solver,
             checker,
             posture,
+            reach: ReachBound::new(spec.model),
+            position_tolerance_m: spec.options.ik.position_tolerance_m,
+            orientation_tolerance_rad: spec.options.ik.orientation_tolerance_rad,
             continuous: spec
                 .model
                 .joints()
@@ -249,11 +261,29 @@ impl<'s> ArmSteer<'s> {
         self.chord[0].copy_from_slice(&self.joints[f * dof..(f + 1) * dof]);
         let length = (to_m - from_m).norm();
         let pieces = ((length / self.piece_m).ceil() as usize).max(1);
-        for i in 1..=pieces {
+        let piece_target = |i: usize| {
             let t = i as Real / pieces as Real;
             let p = from_m + (to_m - from_m) * t;
             let r = slerp_shortest(&from_orientation, to_orientation, t);
-            let target: Pose = pose_from_parts(p.coords, r);
+            pose_from_parts(p.coords, r)
+        };
+        // A piece end beyond the arm's reach fails its solve whatever the warm start, after
+        // the solver's whole budget: refuse the edge before solving any piece.
+        if let Some(reach) = &self.reach {
+            let beyond = (1..=pieces).any(|i| {
+                reach.excludes(
+                    &piece_target(i),
+                    self.position_tolerance_m,
+                    self.orientation_tolerance_rad,
+                )
+            });
+            if beyond {
+                self.stats.out_of_reach += 1;
+                return false;
+            }
+        }
+        for i in 1..=pieces {
+            let target: Pose = piece_target(i);
             self.stats.solves += 1;
             let out = self.solver.solve_raw(&target, &self.chord[0], 0, 0);
             if !out.converged {
