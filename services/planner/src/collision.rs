@@ -24,6 +24,9 @@
 //!   [`ArmChecker::check_path_to_checked_end`] the path check of a path whose end passed it:
 //!   the same verdict as [`ArmChecker::check_path`] without placing the end again (a search
 //!   that rejects most pieces at their end checks the end first).
+//! - [`ArmChecker::tool_contact`] checks the tool's bodies alone, placed by a tool pose (they
+//!   move with it, so no joints are needed): a search refuses a pose at which they touch
+//!   something before solving its IK.
 //! - Bodies no joint moves (the base link's) are not checked against the scene: a scene
 //!   usually holds the surface the robot stands on, and nothing a plan does can change them.
 //! - [`ArmChecker::clearance`] is the objects' minimum raw distance (self pairs cannot change
@@ -136,6 +139,8 @@ struct Pass {
     /// Where the raw minimum starts: objects whose boxes are at least this far are skipped
     /// when the pass has no other use for them.
     raw_cap_m: Real,
+    /// Whether only the tool's bodies are checked ([`ArmChecker::tool_contact`]).
+    tool_only: bool,
 }
 
 /// Reusable whole-arm checker for one model.
@@ -169,6 +174,11 @@ pub struct ArmChecker<'m> {
     /// Whether checks compute the raw clearance report (objects within
     /// [`CLEARANCE_REPORT_CAP_M`] are then measured even when they cannot decide the check).
     report_clearance: bool,
+    /// Per body: its link's pose in the tool frame for a body of the tool (on a link fixed
+    /// past the last actuated joint's, as [`RobotModel::tool_body_reach_m`] counts them).
+    tool_from_link: Vec<Option<Pose>>,
+    /// How far the tool's bodies reach from the tool point (m).
+    tool_reach_m: Real,
 }
 
 /// The box of the capsule of core `a`-`b` and radius `r`: per axis, the smaller and the larger
@@ -200,6 +210,28 @@ fn aabb_distance(a: &Aabb, b: &Aabb) -> Real {
         s += gap * gap;
     }
     s.sqrt()
+}
+
+/// Per collision body of `model`: its link's pose in the tool frame when the link is fixed
+/// past the last actuated joint's link (the tool's bodies), `None` otherwise. From the home
+/// configuration; the pose is the same at every one, up to rounding.
+fn tool_links(model: &RobotModel) -> Vec<Option<Pose>> {
+    let frames = model.link_frames(model.home_rad());
+    let tool_from_base = model.tool_pose(model.home_rad()).inverse();
+    // steps[i] leads to link i + 1: the links after the last actuated one's are the tool.
+    let first_tool_link = model
+        .steps
+        .iter()
+        .rposition(|step| step.actuated.is_some())
+        .map_or(usize::MAX, |i| i + 2);
+    model
+        .collision_bodies()
+        .iter()
+        .map(|body| {
+            let base_from_link = frames.get(body.link)?;
+            (body.link >= first_tool_link).then(|| tool_from_base * base_from_link)
+        })
+        .collect()
 }
 
 impl<'m> ArmChecker<'m> {
@@ -265,7 +297,10 @@ impl<'m> ArmChecker<'m> {
                 Some((jl, axis.into_inner()))
             })
             .collect();
+        let tool_from_link = tool_links(model);
         ArmChecker {
+            tool_reach_m: model.tool_body_reach_m(),
+            tool_from_link,
             model,
             geoms,
             moving,
@@ -292,23 +327,28 @@ impl<'m> ArmChecker<'m> {
                 .get(body.link)
                 .copied()
                 .unwrap_or_else(Pose::identity);
-            let pose = match &self.geoms[b] {
-                BodyGeom::Capsule(_) => link,
-                BodyGeom::Cuboid(_, link_from_box) => link * link_from_box,
-            };
-            self.body_pose[b] = pose;
-            // A capsule's box is its placed segment's, widened by the radius (what parry's
-            // `compute_aabb` does, without the dynamic dispatch).
-            let (aabb, segment) = match &self.geoms[b] {
-                BodyGeom::Capsule(c) => {
-                    let (a, e) = (pose * c.segment.a, pose * c.segment.b);
-                    (segment_aabb(&a, &e, c.radius), Some((a, e, c.radius)))
-                }
-                BodyGeom::Cuboid(..) => (self.geoms[b].shape().compute_aabb(&pose), None),
-            };
-            self.body_aabb[b] = aabb;
-            self.body_segment[b] = segment;
+            self.place_body(b, link);
         }
+    }
+
+    /// Places body `b` with its link at `link` (base frame).
+    fn place_body(&mut self, b: usize, link: Pose) {
+        let pose = match &self.geoms[b] {
+            BodyGeom::Capsule(_) => link,
+            BodyGeom::Cuboid(_, link_from_box) => link * link_from_box,
+        };
+        self.body_pose[b] = pose;
+        // A capsule's box is its placed segment's, widened by the radius (what parry's
+        // `compute_aabb` does, without the dynamic dispatch).
+        let (aabb, segment) = match &self.geoms[b] {
+            BodyGeom::Capsule(c) => {
+                let (a, e) = (pose * c.segment.a, pose * c.segment.b);
+                (segment_aabb(&a, &e, c.radius), Some((a, e, c.radius)))
+            }
+            BodyGeom::Cuboid(..) => (self.geoms[b].shape().compute_aabb(&pose), None),
+        };
+        self.body_aabb[b] = aabb;
+        self.body_segment[b] = segment;
     }
 
     /// Smallest clearance beyond the required one, each divided by how far its bodies can move
@@ -329,12 +369,13 @@ impl<'m> ArmChecker<'m> {
             report,
             self_pairs,
             raw_cap_m,
+            tool_only,
         } = pass;
         let mut slack = cap;
         let mut raw_min = raw_cap_m;
         let objects = scene.objects();
         for (b, &motion_b) in motion.iter().enumerate().take(self.geoms.len()) {
-            if !self.moving[b] {
+            if !self.moving[b] || (tool_only && self.tool_from_link[b].is_none()) {
                 continue;
             }
             let shape = self.geoms[b].shape();
@@ -603,6 +644,7 @@ impl<'m> ArmChecker<'m> {
             report: true,
             self_pairs: false,
             raw_cap_m: cap,
+            tool_only: false,
         };
         self.clearances(scene, &self.unit_motion, pass).1
     }
@@ -617,6 +659,7 @@ impl<'m> ArmChecker<'m> {
             report: false,
             self_pairs: true,
             raw_cap_m: CLEARANCE_REPORT_CAP_M,
+            tool_only: false,
         }
     }
 
@@ -629,6 +672,7 @@ impl<'m> ArmChecker<'m> {
             report: self.report_clearance,
             self_pairs: true,
             raw_cap_m: CLEARANCE_REPORT_CAP_M,
+            tool_only: false,
         }
     }
 
@@ -751,6 +795,37 @@ impl<'m> ArmChecker<'m> {
             Self::verdict(2.0 * MIN_ADVANCE_CLEARANCE_M, MIN_ADVANCE_CLEARANCE_M, 0.0),
         )
         .2
+    }
+
+    /// Whether the tool's bodies, placed with the tool at `base_from_tool` (no joints: they
+    /// move with the tool), come within `floor_m` of what they must keep from an object: the
+    /// first such contact. Self pairs are not checked (they need the arm). A tool pose within
+    /// `d` of `base_from_tool` (position error plus orientation error times
+    /// [`Self::tool_reach_m`]) moves no point of them farther than `d`, so a contact at a floor
+    /// of `MIN_ADVANCE_CLEARANCE_M - d` means that every configuration reaching that pose
+    /// fails [`Self::check_strict`]: a search can refuse a pose before solving it.
+    pub fn tool_contact(
+        &mut self,
+        scene: &PreparedScene,
+        base_from_tool: &Pose,
+        floor_m: Real,
+    ) -> Option<Contact> {
+        for b in 0..self.tool_from_link.len() {
+            if let Some(tool_from_link) = self.tool_from_link[b] {
+                self.place_body(b, base_from_tool * tool_from_link);
+            }
+        }
+        let pass = Pass {
+            tool_only: true,
+            self_pairs: false,
+            ..Self::verdict(2.0 * MIN_ADVANCE_CLEARANCE_M.max(floor_m), floor_m, 0.0)
+        };
+        self.clearances(scene, &self.unit_motion, pass).2
+    }
+
+    /// How far the tool's collision bodies reach from the tool point (m; 0 without any).
+    pub fn tool_reach_m(&self) -> Real {
+        self.tool_reach_m
     }
 
     /// [`Self::check_path`] for a path whose last configuration already passed
@@ -1287,5 +1362,77 @@ mod tests {
                 }
             }
         }
+    }
+    #[test]
+    fn a_tool_contact_near_the_tool_pose_is_an_end_check_contact_there() {
+        // The steering's claim: a tool pose within the IK tolerances of a target at which the
+        // tool's bodies touch something (at the floor less what the tolerances can move them)
+        // fails the end check, whatever joints reach it.
+        let model = RobotModel::gen3_robotiq_2f85();
+        let mut checker = ArmChecker::new(&model);
+        let (tol_p, tol_r) = (1e-5, 1e-4);
+        let floor = MIN_ADVANCE_CLEARANCE_M - (tol_p + tol_r * checker.tool_reach_m() + 1e-7);
+        assert!(
+            checker.tool_reach_m() > 0.1,
+            "the 2F-85 box reaches past the tool point"
+        );
+        let mut rng = crate::seeds::rng(21, 0);
+        let mut u = |lo: Real, hi: Real| lo + (hi - lo) * crate::seeds::unit_f64(&mut rng);
+        let (mut by_tool, mut by_arm_only, mut clear) = (0, 0, 0);
+        for _ in 0..1500 {
+            let q: Vec<Real> = model
+                .joints()
+                .iter()
+                .map(|j| {
+                    let (lo, hi) = j.usable_bounds_rad();
+                    u(lo.max(-3.0), hi.min(3.0))
+                })
+                .collect();
+            let tool = model.tool_pose(&q);
+            let at = tool.translation.vector;
+            let near = |u: &mut dyn FnMut(Real, Real) -> Real, r: Real| {
+                Point::new(at.x + u(-r, r), at.y + u(-r, r), at.z + u(-r, r))
+            };
+            let scene = scene_with(
+                vec![
+                    SceneObject {
+                        id: "box".into(),
+                        base_from_object: Pose::from_parts(
+                            nalgebra::Translation3::from(near(&mut u, 0.25).coords),
+                            nalgebra::UnitQuaternion::from_scaled_axis(Vec3::new(
+                                u(-1.0, 1.0),
+                                u(-1.0, 1.0),
+                                u(-1.0, 1.0),
+                            )),
+                        ),
+                        shape: ObjectShape::Box {
+                            half_extents_m: Vec3::new(u(0.01, 0.06), u(0.01, 0.06), u(0.01, 0.06)),
+                        },
+                    },
+                    ball("ball", near(&mut u, 0.25), u(0.01, 0.04)),
+                ],
+                0.01,
+            );
+            // The target: the reached pose moved by up to the tolerances.
+            let dir = Vec3::new(u(-1.0, 1.0), u(-1.0, 1.0), u(-1.0, 1.0)).normalize();
+            let target = Pose::from_parts(
+                nalgebra::Translation3::from(at + dir * tol_p),
+                nalgebra::UnitQuaternion::from_scaled_axis(
+                    dir.cross(&Vec3::z()).normalize() * tol_r,
+                ) * tool.rotation,
+            );
+            let strict = checker.check_strict(&scene, &q).is_some();
+            if checker.tool_contact(&scene, &target, floor).is_some() {
+                by_tool += 1;
+                assert!(strict, "q {q:?}: the tool touches at the target, not at q");
+            } else if strict {
+                by_arm_only += 1;
+            } else {
+                clear += 1;
+            }
+        }
+        assert!(by_tool > 100, "tool contacts {by_tool}");
+        assert!(by_arm_only > 10, "arm-only contacts {by_arm_only}");
+        assert!(clear > 100, "clear {clear}");
     }
 }

@@ -850,6 +850,7 @@ impl<'s> LegsPlanner<'s> {
                 solves: a.solves + b.solves,
                 unconverged: a.unconverged + b.unconverged,
                 out_of_reach: a.out_of_reach + b.out_of_reach,
+                tool_contacts: a.tool_contacts + b.tool_contacts,
                 jumps: a.jumps + b.jumps,
                 contacts: a.contacts + b.contacts,
                 configurations: a.configurations + b.configurations,

@@ -15,7 +15,10 @@
 //!   zones and self pairs by 0). A failure rejects the edge, so arm collisions and IK failures
 //!   change where the tree grows, not only what it keeps. An edge with a piece end that
 //!   [`ReachBound`] excludes is rejected before any solve: that solve could not converge, so
-//!   the verdict is the same, without the solver's whole budget spent to find it.
+//!   the verdict is the same, without the solver's whole budget spent to find it. So is one
+//!   with a piece end at which the gripper's bodies, placed by the target pose alone, touch
+//!   something by more than the IK tolerances can move them ([`ArmChecker::tool_contact`]):
+//!   the end check of any configuration reaching that pose fails.
 //! - Orientation law during the search: a vertex reached at cost-to-come `c` with `d` left to
 //!   the goal gets `slerp(start, goal, c / (c + d))` (shortest arc); the goal gets the goal's
 //!   orientation; the pieces of an edge SLERP between its ends' orientations. This approximates
@@ -27,7 +30,7 @@
 //!   goal, a leaf), which takes the new joints.
 //! - No allocation per edge: all buffers are sized at construction.
 
-use crate::collision::ArmChecker;
+use crate::collision::{ArmChecker, MIN_ADVANCE_CLEARANCE_M};
 use crate::ik::{IkMethod, IkOptions, IkSolver};
 use crate::math::{Point, Pose, Real, nearest_turn, pose_from_parts};
 use crate::model::RobotModel;
@@ -46,6 +49,9 @@ pub const DEFAULT_PIECE_M: Real = 0.04;
 pub const DEFAULT_MAX_JOINT_STEP_RAD: Real = 0.35;
 /// How far (rad, any joint) a rewired vertex's joints may be from the new edge's arrival.
 pub const DEFAULT_REWIRE_TOLERANCE_RAD: Real = 0.05;
+/// Allowance (m) for the distances' own error (parry's GJK is accurate to about 1e-8 m) when
+/// a tool contact at a target pose stands for the end check of a configuration reaching it.
+const TOOL_CONTACT_SLACK_M: Real = 1e-7;
 
 /// What the arm steering of one leg needs.
 #[derive(Debug, Clone)]
@@ -108,6 +114,9 @@ pub struct ArmSteerStats {
     /// Edges rejected before any solve because a piece's end is beyond the arm's reach
     /// ([`ReachBound`]).
     pub out_of_reach: u64,
+    /// Edges rejected before any solve because the tool's bodies touch something at a piece's
+    /// end ([`ArmChecker::tool_contact`]).
+    pub tool_contacts: u64,
     /// Edges rejected because a piece turned a joint too far (a branch jump).
     pub jumps: u64,
     /// Edges rejected because the arm touched something.
@@ -126,6 +135,9 @@ pub struct ArmSteer<'s> {
     reach: Option<ReachBound>,
     position_tolerance_m: Real,
     orientation_tolerance_rad: Real,
+    /// The floor of [`ArmChecker::tool_contact`] at which a piece end's tool contact means
+    /// its end check fails (see [`TOOL_CONTACT_SLACK_M`]).
+    tool_floor_m: Real,
     continuous: Vec<bool>,
     dof: usize,
     start_orientation: UnitQuaternion<Real>,
@@ -164,6 +176,10 @@ impl<'s> ArmSteer<'s> {
         let solver = IkSolver::new(spec.model, warm_options(&spec.options)).ok()?;
         let mut checker = ArmChecker::new(spec.model);
         checker.set_report_clearance(false);
+        let tool_floor_m = MIN_ADVANCE_CLEARANCE_M
+            - (spec.options.ik.position_tolerance_m
+                + spec.options.ik.orientation_tolerance_rad * checker.tool_reach_m()
+                + TOOL_CONTACT_SLACK_M);
         let posture = Posture::new(
             spec.model,
             &spec.options.ik,
@@ -179,6 +195,7 @@ impl<'s> ArmSteer<'s> {
             reach: ReachBound::new(spec.model),
             position_tolerance_m: spec.options.ik.position_tolerance_m,
             orientation_tolerance_rad: spec.options.ik.orientation_tolerance_rad,
+            tool_floor_m,
             continuous: spec
                 .model
                 .joints()
@@ -268,7 +285,9 @@ impl<'s> ArmSteer<'s> {
             pose_from_parts(p.coords, r)
         };
         // A piece end beyond the arm's reach fails its solve whatever the warm start, after
-        // the solver's whole budget: refuse the edge before solving any piece.
+        // the solver's whole budget; one where the gripper touches something fails its end
+        // check, whatever joints reach it. Both verdicts need no joints: refuse the edge
+        // before solving any piece.
         if let Some(reach) = &self.reach {
             let beyond = (1..=pieces).any(|i| {
                 reach.excludes(
@@ -281,6 +300,14 @@ impl<'s> ArmSteer<'s> {
                 self.stats.out_of_reach += 1;
                 return false;
             }
+        }
+        if (1..=pieces).any(|i| {
+            self.checker
+                .tool_contact(self.scene, &piece_target(i), self.tool_floor_m)
+                .is_some()
+        }) {
+            self.stats.tool_contacts += 1;
+            return false;
         }
         for i in 1..=pieces {
             let target: Pose = piece_target(i);
