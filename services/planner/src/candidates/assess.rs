@@ -865,6 +865,7 @@ mod tests {
         assert_eq!(configs.len(), MAX_HERMITE_PIECES + 1);
         assert!(tolerance_m > HERMITE_CHORD_TOLERANCE_M);
     }
+
     #[test]
     fn an_endpoint_beyond_reach_fails_without_naming_a_blocker_and_one_within_passes() {
         let model = RobotModel::gen3_robotiq_2f85();
