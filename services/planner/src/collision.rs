@@ -212,18 +212,13 @@ fn aabb_distance(a: &Aabb, b: &Aabb) -> Real {
     s.sqrt()
 }
 
-/// Per collision body of `model`: its link's pose in the tool frame when the link is fixed
-/// past the last actuated joint's link (the tool's bodies), `None` otherwise. From the home
+/// Per collision body of `model`: its link's pose in the tool frame when the link is one of
+/// the tool's ([`RobotModel::first_tool_link`]), `None` otherwise. From the home
 /// configuration; the pose is the same at every one, up to rounding.
 fn tool_links(model: &RobotModel) -> Vec<Option<Pose>> {
     let frames = model.link_frames(model.home_rad());
     let tool_from_base = model.tool_pose(model.home_rad()).inverse();
-    // steps[i] leads to link i + 1: the links after the last actuated one's are the tool.
-    let first_tool_link = model
-        .steps
-        .iter()
-        .rposition(|step| step.actuated.is_some())
-        .map_or(usize::MAX, |i| i + 2);
+    let first_tool_link = model.first_tool_link().unwrap_or(usize::MAX);
     model
         .collision_bodies()
         .iter()
@@ -1363,6 +1358,7 @@ mod tests {
             }
         }
     }
+
     #[test]
     fn a_tool_contact_near_the_tool_pose_is_an_end_check_contact_there() {
         // The steering's claim: a tool pose within the IK tolerances of a target at which the

@@ -713,6 +713,16 @@ impl RobotModel {
         self.link_names.iter().position(|n| n == name)
     }
 
+    /// The first link of the tool: the links fixed past the last actuated joint's link (the
+    /// wrist link that joint turns is arm, not tool). `None` for a chain without joints.
+    pub(crate) fn first_tool_link(&self) -> Option<usize> {
+        // steps[i] leads to link i + 1: the links after the last actuated one's are the tool.
+        self.steps
+            .iter()
+            .rposition(|step| step.actuated.is_some())
+            .map(|i| i + 2)
+    }
+
     /// How far the tool's own collision bodies reach from the tool point (m): the largest
     /// distance from the tool frame's origin to a point of a body on a link fixed past the last
     /// actuated joint's link (a gripper on the flange; the wrist link the last joint turns is
@@ -725,13 +735,7 @@ impl RobotModel {
             return 0.0;
         };
         let tool_from_base = frames[tool_link].inverse();
-        // steps[i] leads to link i + 1: the links after the last actuated one's are the tool.
-        let Some(first_tool_link) = self
-            .steps
-            .iter()
-            .rposition(|step| step.actuated.is_some())
-            .map(|i| i + 2)
-        else {
+        let Some(first_tool_link) = self.first_tool_link() else {
             return 0.0;
         };
         let reach = |p_link: Point, base_from_link: &Pose| -> f64 {
